@@ -1,0 +1,95 @@
+"""Pinhole camera model of ``camera.yaml`` (SPEC section 3).
+
+Camera frame: x right, y down, z forward (optical axis). Pixels ``[u, v]`` =
+``[column, row]``, origin at the centre of the top-left pixel. Depth is measured
+along the optical axis, in metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+
+class Camera(BaseModel):
+    """Intrinsics and extrinsics of one RGB-D camera."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    fx: float = Field(gt=0)
+    fy: float = Field(gt=0)
+    cx: float
+    cy: float
+    depth_scale: float = Field(gt=0, description="metres per depth unit, e.g. 0.001")
+    T_world_camera: list[list[float]] = Field(description="4x4, camera frame in world frame")
+
+    @field_validator("T_world_camera")
+    @classmethod
+    def _rigid(cls, value: list[list[float]]) -> list[list[float]]:
+        T = np.asarray(value, dtype=float)
+        if T.shape != (4, 4):
+            raise ValueError(f"T_world_camera must be 4x4, got shape {T.shape}")
+        R = T[:3, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+            raise ValueError("T_world_camera rotation is not a proper rotation matrix")
+        if not np.allclose(T[3], [0, 0, 0, 1]):
+            raise ValueError("T_world_camera last row must be [0, 0, 0, 1]")
+        return value
+
+    @property
+    def K(self) -> np.ndarray:
+        """3x3 intrinsic matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def T_wc(self) -> np.ndarray:
+        """(4, 4) world-from-camera transform as a numpy array."""
+        return np.asarray(self.T_world_camera, dtype=float)
+
+    def in_image(self, uv: np.ndarray) -> np.ndarray:
+        """Mask of pixels ``(..., 2)`` that lie inside the image grid."""
+        uv = np.asarray(uv, dtype=float)
+        return (
+            (uv[..., 0] >= -0.5)
+            & (uv[..., 0] <= self.width - 0.5)
+            & (uv[..., 1] >= -0.5)
+            & (uv[..., 1] <= self.height - 0.5)
+        )
+
+    def pixels_to_camera(self, uv: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        """Back-project pixels ``(..., 2)`` with depths ``(...)`` [m] to camera-frame points."""
+        uv = np.asarray(uv, dtype=float)
+        z = np.asarray(depth_m, dtype=float)
+        x = (uv[..., 0] - self.cx) / self.fx * z
+        y = (uv[..., 1] - self.cy) / self.fy * z
+        return np.stack([x, y, z], axis=-1)
+
+    def pixels_to_world(self, uv: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        """Back-project pixels with depths [m] to world-frame points ``(..., 3)``."""
+        return self.camera_to_world(self.pixels_to_camera(uv, depth_m))
+
+    def camera_to_world(self, points_camera: np.ndarray) -> np.ndarray:
+        T = self.T_wc
+        return np.asarray(points_camera) @ T[:3, :3].T + T[:3, 3]
+
+    def world_to_camera(self, points_world: np.ndarray) -> np.ndarray:
+        T = self.T_wc
+        return (np.asarray(points_world) - T[:3, 3]) @ T[:3, :3]
+
+    def project_camera(self, points_camera: np.ndarray) -> np.ndarray:
+        """Project camera-frame points ``(..., 3)`` to pixels ``(..., 2)`` (float)."""
+        p = np.asarray(points_camera, dtype=float)
+        z = p[..., 2]
+        return np.stack([self.fx * p[..., 0] / z + self.cx, self.fy * p[..., 1] / z + self.cy], -1)
+
+    def project_world(self, points_world: np.ndarray) -> np.ndarray:
+        """Project world-frame points ``(..., 3)`` to pixels ``(..., 2)`` (float)."""
+        return self.project_camera(self.world_to_camera(points_world))
+
+    def depth_image_to_world(self, depth_m: np.ndarray) -> np.ndarray:
+        """Lift a whole (H, W) depth image [m] to world points (H, W, 3); 0 depth gives NaN."""
+        v, u = np.mgrid[0 : self.height, 0 : self.width]
+        d = np.where(depth_m > 0, depth_m, np.nan)
+        return self.pixels_to_world(np.stack([u, v], -1), d)

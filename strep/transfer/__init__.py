@@ -1,0 +1,1 @@
+"""Transfer: re-instantiate the source object trajectory in a deployment scene (paper III.D)."""
