@@ -1,0 +1,9 @@
+"""Command-line group placeholder: filled in by its module's owner."""
+
+from __future__ import annotations
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    """Add this module's commands to ``app``."""

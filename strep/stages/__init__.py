@@ -1,0 +1,1 @@
+"""The three stages of strep: acquire, adapt, compile (SPEC section 1)."""
