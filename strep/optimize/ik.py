@@ -1,0 +1,188 @@
+"""Inverse kinematics of the Panda TCP: damped least squares over Pinocchio.
+
+Used by the trajectory optimizer (initial guesses, grasp reachability) and by the plan
+(approach and retreat motions). The TCP frame is ``panda_hand_tcp`` in the world
+(= ``panda_link0``) frame. Joint position limits are respected at every iterate: a joint
+at its bound whose step would push it further out is frozen for that step (an active
+set), and the step is re-solved over the remaining joints.
+
+Error measure (metres, radians): the pose error is ``log6(T_tcp^-1 T_target)`` in the
+current TCP frame; ``position_error_m`` is the Euclidean distance of the TCP origin to
+the target origin (world), ``rotation_error_rad`` the angle of ``R_tcp^T R_target``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from strep.optimize.robot import Q_READY, PandaModel
+
+
+@dataclass(frozen=True)
+class IkResult:
+    """Outcome of one IK solve.
+
+    ``q`` (7,) radians, always within the joint limits; ``success`` when both tolerances
+    are met; errors as in the module docstring; ``iterations`` the Gauss-Newton steps.
+    """
+
+    q: np.ndarray
+    success: bool
+    position_error_m: float
+    rotation_error_rad: float
+    iterations: int
+
+
+def pose_errors(T_world_a: np.ndarray, T_world_b: np.ndarray) -> tuple[float, float]:
+    """(position distance m, rotation angle rad) between two (4, 4) poses."""
+    dp = float(np.linalg.norm(T_world_a[:3, 3] - T_world_b[:3, 3]))
+    R = T_world_a[:3, :3].T @ T_world_b[:3, :3]
+    c = float(np.clip((np.trace(R) - 1.0) * 0.5, -1.0, 1.0))
+    return dp, float(np.arccos(c))
+
+
+def solve_ik(
+    panda: PandaModel,
+    T_world_tcp: np.ndarray,
+    q_init: np.ndarray,
+    *,
+    max_iters: int = 200,
+    tol_pos: float = 1e-4,
+    tol_rot: float = 1e-3,
+    damping: float = 1e-6,
+    max_step: float = 0.5,
+    data: object | None = None,
+) -> IkResult:
+    """Damped-least-squares IK from ``q_init`` to the (4, 4) world-from-TCP pose.
+
+    Levenberg-Marquardt style: the step ``dq = -J^T (J J^T + mu I)^-1 e`` with
+    ``mu = damping + ||e||^2 * 1e-2``, scaled so no joint moves more than ``max_step``
+    rad, accepted only when it lowers ``||e||`` (otherwise halved, up to 6 times).
+    Joints are clipped to ``[q_lower, q_upper]``; joints at a bound pushed outward are
+    removed from the step. Never raises on an unreachable target: it returns the
+    closest configuration found with ``success=False``.
+    """
+    import pinocchio as pin
+
+    model = panda.model
+    fid = panda.tcp_frame_id
+    d = data if data is not None else model.createData()
+    T_target = np.asarray(T_world_tcp, dtype=float)
+    if T_target.shape != (4, 4) or not np.all(np.isfinite(T_target)):
+        raise ValueError("solve_ik: T_world_tcp must be a finite (4, 4) matrix")
+    oMdes = pin.SE3(T_target[:3, :3], T_target[:3, 3])
+    lo, hi = panda.q_lower, panda.q_upper
+    q = np.clip(np.asarray(q_init, dtype=float).copy(), lo, hi)
+    if not np.all(np.isfinite(q)):
+        q = Q_READY.copy()
+
+    def error(qq: np.ndarray) -> tuple[np.ndarray, object]:
+        pin.framesForwardKinematics(model, d, qq)
+        iMd = d.oMf[fid].actInv(oMdes)
+        return np.asarray(pin.log6(iMd).vector), iMd
+
+    err, iMd = error(q)
+    enorm = float(np.linalg.norm(err))
+    it = 0
+    for it in range(1, max_iters + 1):
+        dp, dr = pose_errors(np.asarray(d.oMf[fid].homogeneous), T_target)
+        if dp < tol_pos and dr < tol_rot:
+            it -= 1
+            break
+        J_local = pin.computeFrameJacobian(model, d, q, fid, pin.LOCAL)
+        J = (
+            pin.Jlog6(iMd.inverse()) @ J_local
+        )  # d e / d q  (e = log6(T^-1 T_des), minus sign below)
+        mu = damping + 1e-2 * enorm**2
+        free = np.ones(7, dtype=bool)
+        dq = np.zeros(7)
+        for _ in range(3):  # active set on the joint bounds
+            Jf = J[:, free]
+            dq_f = Jf.T @ np.linalg.solve(Jf @ Jf.T + mu * np.eye(6), err)
+            dq = np.zeros(7)
+            dq[free] = dq_f
+            blocked = ((q <= lo + 1e-9) & (dq < 0)) | ((q >= hi - 1e-9) & (dq > 0))
+            if not np.any(blocked & free):
+                break
+            free &= ~blocked
+            if not np.any(free):
+                break
+        biggest = float(np.max(np.abs(dq)))
+        if biggest > max_step:
+            dq *= max_step / biggest
+        alpha = 1.0
+        accepted = False
+        for _ in range(6):
+            q_new = np.clip(q + alpha * dq, lo, hi)
+            err_new, iMd_new = error(q_new)
+            en = float(np.linalg.norm(err_new))
+            if en < enorm:
+                q, err, iMd, enorm = q_new, err_new, iMd_new, en
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            error(q)  # restore the kinematics of the current iterate
+            break
+    pin.framesForwardKinematics(model, d, q)
+    dp, dr = pose_errors(np.asarray(d.oMf[fid].homogeneous), T_target)
+    return IkResult(
+        q=q,
+        success=bool(dp < tol_pos and dr < tol_rot),
+        position_error_m=dp,
+        rotation_error_rad=dr,
+        iterations=it,
+    )
+
+
+def default_seeds(panda: PandaModel) -> list[np.ndarray]:
+    """A few well-spread start configurations: ready pose and turned-wrist variants."""
+    seeds = [Q_READY.copy()]
+    for dq7 in (-1.5707963, 1.5707963):
+        s = Q_READY.copy()
+        s[6] = float(np.clip(s[6] + dq7, panda.q_lower[6], panda.q_upper[6]))
+        seeds.append(s)
+    elbow = Q_READY.copy()
+    elbow[1], elbow[3], elbow[5] = 0.3, -1.8, 2.1
+    seeds.append(elbow)
+    return seeds
+
+
+def solve_ik_multistart(
+    panda: PandaModel,
+    T_world_tcp: np.ndarray,
+    seeds: Sequence[np.ndarray] | None = None,
+    *,
+    prefer: np.ndarray | None = None,
+    max_iters: int = 200,
+    tol_pos: float = 1e-4,
+    tol_rot: float = 1e-3,
+) -> IkResult:
+    """IK from several seeds (default :func:`default_seeds`); the best result wins.
+
+    Among successful solves the one closest to ``prefer`` (default: the ready pose,
+    weighted by distance to the joint-range centre as a tiebreak) is returned; if none
+    succeeds, the one with the smallest pose error.
+    """
+    seeds = list(seeds) if seeds is not None else default_seeds(panda)
+    ref = prefer if prefer is not None else Q_READY
+    mid = 0.5 * (panda.q_lower + panda.q_upper)
+    half = 0.5 * (panda.q_upper - panda.q_lower)
+    d = panda.new_data()
+    results = [
+        solve_ik(
+            panda, T_world_tcp, s, max_iters=max_iters, tol_pos=tol_pos, tol_rot=tol_rot, data=d
+        )
+        for s in seeds
+    ]
+    ok = [r for r in results if r.success]
+    if ok:
+
+        def score(r: IkResult) -> float:
+            return float(np.sum((r.q - ref) ** 2) + 0.1 * np.sum(((r.q - mid) / half) ** 2))
+
+        return min(ok, key=score)
+    return min(results, key=lambda r: r.position_error_m + 0.1 * r.rotation_error_rad)
