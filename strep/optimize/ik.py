@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -54,7 +55,7 @@ def solve_ik(
     tol_rot: float = 1e-3,
     damping: float = 1e-6,
     max_step: float = 0.5,
-    data: object | None = None,
+    data: Any | None = None,
 ) -> IkResult:
     """Damped-least-squares IK from ``q_init`` to the (4, 4) world-from-TCP pose.
 
@@ -79,7 +80,7 @@ def solve_ik(
     if not np.all(np.isfinite(q)):
         q = Q_READY.copy()
 
-    def error(qq: np.ndarray) -> tuple[np.ndarray, object]:
+    def error(qq: np.ndarray) -> tuple[np.ndarray, Any]:
         pin.framesForwardKinematics(model, d, qq)
         iMd = d.oMf[fid].actInv(oMdes)
         return np.asarray(pin.log6(iMd).vector), iMd
