@@ -1,0 +1,1 @@
+"""The paper's evaluation (Sec. IV) reproduced in the synthetic world, with baselines."""
