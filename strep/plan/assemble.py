@@ -1,0 +1,498 @@
+"""The complete plan around the optimizer's task motion (plan stage, after ``optimize``).
+
+Given the chosen candidate's joint knots ``q`` (T, 7) (``q[0]`` realises the grasp,
+``q[-1]`` is the configuration at release), their demonstrated times and the TCP-from-
+object transform of the grasp, :func:`assemble_plan` builds, in order:
+
+1. ``to_pregrasp`` — start configuration (``Q_READY`` by default) to the pre-grasp, a
+   joint-space minimum-jerk move; the pre-grasp is the grasp pose moved
+   ``pregrasp_offset_m`` back along the TCP's -z (approach) axis, solved by IK seeded
+   from ``q[0]``;
+2. ``approach`` — a straight TCP line along +z to the grasp, through IK waypoints
+   solved backwards from ``q[0]`` (so the line ends exactly at the optimizer's grasp
+   configuration), gripper open;
+3. ``close`` — a dwell while the gripper closes (command ``grasp_command_m``);
+4. ``task`` — the task motion, re-timed within the limits (``strep.plan.timing``);
+5. ``release`` — a dwell while the gripper opens;
+6. ``retreat`` — a straight TCP line ``retreat_offset_m`` back along TCP -z;
+7. ``to_ready`` — optionally back to the start configuration.
+
+Every segment is sampled at the control rate; segment durations are rounded up to whole
+control periods so each event falls on a sample. Per-sample labels follow SPEC section
+7: ``phase`` is the skill phase index during the task motion, -1 during approach and
+grasp closing, -2 during release and retreat. Frames: world = ``panda_link0``; TCP =
+``panda_hand_tcp``; units metres, radians, seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.spatial.transform import Rotation, Slerp
+
+from strep.errors import StrepError
+from strep.optimize.ik import solve_ik
+from strep.optimize.robot import GRIPPER_MAX_OPENING, Q_READY, PandaModel, tcp_pose
+from strep.plan.timing import (
+    Hold,
+    RestToRest,
+    RetimingReport,
+    Segment,
+    TaskSpline,
+    rest_to_rest,
+    retime_knots,
+    round_up,
+)
+from strep.transfer.reference import ObjectReference
+
+#: Per-sample phase labels outside the task motion (SPEC section 7).
+PHASE_APPROACH = -1
+PHASE_RELEASE = -2
+
+
+class PlanSettings(BaseModel):
+    """Settings of the complete plan and its timing (recorded in ``plan.json``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    rate_hz: float = Field(100.0, gt=0.0, le=10000.0, description="control rate, Hz")
+    q_start: list[float] | None = Field(
+        None, min_length=7, max_length=7, description="start configuration; default Q_READY"
+    )
+    return_to_start: bool = Field(True, description="end the plan back at the start config")
+    pregrasp_offset_m: float = Field(0.10, ge=0.0, description="pre-grasp back along TCP -z")
+    retreat_offset_m: float = Field(0.10, ge=0.0, description="retreat back along TCP -z")
+    approach_waypoints: int = Field(11, ge=2, description="IK waypoints on approach/retreat")
+    max_tcp_speed_mps: float = Field(0.25, gt=0.0, description="TCP speed cap on the lines")
+    gripper_open_m: float = Field(GRIPPER_MAX_OPENING, ge=0.0, le=GRIPPER_MAX_OPENING)
+    grasp_command_m: float = Field(
+        0.0, ge=0.0, le=GRIPPER_MAX_OPENING, description="closing command (0 = force grasp)"
+    )
+    close_dwell_s: float = Field(0.5, ge=0.0, description="dwell while the gripper closes")
+    release_dwell_s: float = Field(0.5, ge=0.0, description="dwell while the gripper opens")
+    velocity_scale: float = Field(0.9, gt=0.0, le=1.0, description="fraction of v_max used")
+    acceleration_scale: float = Field(0.9, gt=0.0, le=1.0, description="fraction of a_max used")
+    max_waypoint_jump_rad: float = Field(
+        0.25, gt=0.0, description="largest joint change between line IK waypoints"
+    )
+
+
+class ApproachInfeasible(StrepError):
+    """The approach or retreat line of a candidate has no continuous IK solution."""
+
+    exit_code = 1
+
+
+@dataclass(frozen=True)
+class TaskMotion:
+    """The optimizer's result for the chosen grasp, as the plan needs it.
+
+    ``q`` (T, 7) joint knots, radians; ``knot_time_s`` (T,) demonstrated times of the
+    knots, seconds; ``knot_sample_index`` (T,) the reference sample of each knot;
+    ``T_tcp_obj`` (4, 4) the object in the TCP frame while grasped.
+    """
+
+    q: np.ndarray
+    knot_time_s: np.ndarray
+    knot_sample_index: np.ndarray
+    T_tcp_obj: np.ndarray
+
+    @classmethod
+    def from_candidate(cls, candidate: Any) -> TaskMotion:
+        """Adapter from ``strep.optimize.select.CandidateResult`` (duck-typed)."""
+        return cls(
+            q=np.asarray(candidate.q, dtype=float),
+            knot_time_s=np.asarray(candidate.knot_time_s, dtype=float),
+            knot_sample_index=np.asarray(candidate.knot_sample_index, dtype=int),
+            T_tcp_obj=np.asarray(candidate.T_tcp_obj, dtype=float),
+        )
+
+
+@dataclass(frozen=True)
+class Event:
+    """A named instant of the plan: ``time_s`` on the plan clock and its sample index."""
+
+    name: str
+    time_s: float
+    index: int
+
+    def as_dict(self) -> dict[str, object]:
+        return {"name": self.name, "time_s": round(self.time_s, 9), "index": self.index}
+
+
+@dataclass(frozen=True)
+class LimitUsage:
+    """Largest fraction of each limit used over the samples (1.0 = at the limit).
+
+    ``position`` is the largest |q - mid| / half-range; ``velocity`` and
+    ``acceleration`` the largest |dq| / v_max and |ddq| / a_max (exact derivatives of
+    the timed segments at the samples); ``*_joint`` the joint (1-based) where it occurs.
+    """
+
+    position: float
+    velocity: float
+    acceleration: float
+    position_joint: int
+    velocity_joint: int
+    acceleration_joint: int
+    within: bool
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "position_ratio": self.position,
+            "velocity_ratio": self.velocity,
+            "acceleration_ratio": self.acceleration,
+            "position_joint": self.position_joint,
+            "velocity_joint": self.velocity_joint,
+            "acceleration_joint": self.acceleration_joint,
+            "within_limits": self.within,
+        }
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The complete, time-parameterised plan sampled at ``rate_hz`` (M samples).
+
+    ``t`` (M,) s; ``q``, ``qd``, ``qdd`` (M, 7); ``gripper`` (M,) commanded opening, m;
+    ``tcp`` (M, 4, 4) world-from-TCP by forward kinematics; ``object_reference`` (M, 4, 4)
+    the reference on the plan clock (the initial object pose before the task motion, the
+    final reference pose after it); ``object_achieved`` (M, 4, 4) FK composed with
+    ``T_tcp_obj`` while grasped, the resting pose otherwise; ``phase`` (M,) int;
+    ``grasp`` (4, 4) TCP pose at grasp; ``grasp_index`` / ``release_index`` the samples
+    where the gripper command closes / opens.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    gripper: np.ndarray
+    tcp: np.ndarray
+    object_reference: np.ndarray
+    object_achieved: np.ndarray
+    phase: np.ndarray
+    grasp: np.ndarray
+    grasp_index: int
+    release_index: int
+    rate_hz: float
+    events: list[Event]
+    segments: list[dict[str, object]]
+    retiming: RetimingReport
+    limits: LimitUsage
+    lines: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def sample_poses(T: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """Poses T (N, 4, 4) given at samples 0..N-1, at fractional samples ``query`` (M,).
+
+    Slerp of the rotation and linear interpolation of the position between the
+    bracketing samples; queries outside [0, N-1] are clamped to the end poses.
+    """
+    T = np.asarray(T, dtype=float)
+    n = T.shape[0]
+    x = np.clip(np.asarray(query, dtype=float), 0.0, n - 1)
+    out = np.repeat(np.eye(4)[None], x.shape[0], axis=0)
+    if n == 1:
+        out[:] = T[0]
+        return out
+    grid = np.arange(n, dtype=float)
+    out[:, :3, :3] = Slerp(grid, Rotation.from_matrix(T[:, :3, :3]))(x).as_matrix()
+    for i in range(3):
+        out[:, i, 3] = np.interp(x, grid, T[:, i, 3])
+    return out
+
+
+def _offset_along_z(T_world_tcp: np.ndarray, distance: float) -> np.ndarray:
+    """The TCP pose moved ``distance`` metres along its own -z axis."""
+    T = np.array(T_world_tcp, dtype=float)
+    T[:3, 3] = T[:3, 3] - distance * T[:3, 2]
+    return T
+
+
+def _line_waypoints(
+    panda: PandaModel,
+    T_fixed: np.ndarray,
+    q_fixed: np.ndarray,
+    distance: float,
+    n: int,
+    settings: PlanSettings,
+    what: str,
+) -> tuple[np.ndarray, float]:
+    """IK along the TCP -z line from ``T_fixed`` (solved at ``q_fixed``) out to ``distance``.
+
+    Returns the joint waypoints (n, 7) ordered from the fixed end outwards and the
+    largest TCP position error of the waypoints (m). Each IK is seeded by its
+    neighbour, so the path stays on one branch; a failure or a jump larger than
+    ``max_waypoint_jump_rad`` raises :class:`ApproachInfeasible`.
+    """
+    data = panda.new_data()
+    qs = [np.asarray(q_fixed, dtype=float)]
+    worst = 0.0
+    for k in range(1, n):
+        T_k = _offset_along_z(T_fixed, distance * k / (n - 1))
+        res = solve_ik(panda, T_k, qs[-1], data=data)
+        if not res.success:
+            raise ApproachInfeasible(
+                f"{what}: no IK solution {distance * k / (n - 1):.3f} m along the TCP -z axis "
+                f"(position error {res.position_error_m * 1000:.1f} mm)"
+            )
+        jump = float(np.max(np.abs(res.q - qs[-1])))
+        if jump > settings.max_waypoint_jump_rad:
+            raise ApproachInfeasible(
+                f"{what}: IK jumps {jump:.2f} rad between line waypoints (branch change)"
+            )
+        worst = max(worst, res.position_error_m)
+        qs.append(res.q)
+    return np.stack(qs), worst
+
+
+def _line_segment(
+    name: str, W: np.ndarray, distance: float, panda: PandaModel, s: PlanSettings
+) -> RestToRest:
+    """Rest-to-rest timing of a TCP line, with the TCP speed capped."""
+    # minimum-jerk peak TCP speed on a straight line = 1.875 * L / T
+    min_T = 1.875 * distance / s.max_tcp_speed_mps
+    return rest_to_rest(
+        W,
+        panda.v_max,
+        panda.a_max,
+        velocity_scale=s.velocity_scale,
+        acceleration_scale=s.acceleration_scale,
+        min_duration=min_T,
+        name=name,
+    )
+
+
+def _joint_move(name: str, q0: np.ndarray, q1: np.ndarray, panda: PandaModel, s: PlanSettings):
+    return rest_to_rest(
+        np.stack([q0, q1]),
+        panda.v_max,
+        panda.a_max,
+        velocity_scale=s.velocity_scale,
+        acceleration_scale=s.acceleration_scale,
+        name=name,
+    )
+
+
+def limit_usage(panda: PandaModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> LimitUsage:
+    """Largest fractions of the joint position, velocity and acceleration limits used."""
+    mid = 0.5 * (panda.q_lower + panda.q_upper)
+    half = 0.5 * (panda.q_upper - panda.q_lower)
+    p = np.abs(q - mid) / half
+    v = np.abs(qd) / panda.v_max
+    a = np.abs(qdd) / panda.a_max
+    pj, vj, aj = (int(np.argmax(np.max(x, axis=0))) for x in (p, v, a))
+    pm, vm, am = float(p.max()), float(v.max()), float(a.max())
+    return LimitUsage(
+        position=pm,
+        velocity=vm,
+        acceleration=am,
+        position_joint=pj + 1,
+        velocity_joint=vj + 1,
+        acceleration_joint=aj + 1,
+        within=bool(pm <= 1.0 and vm <= 1.0 + 1e-9 and am <= 1.0 + 1e-9),
+    )
+
+
+# --------------------------------------------------------------------------- assembly
+
+
+def assemble_plan(
+    panda: PandaModel,
+    motion: TaskMotion,
+    reference: ObjectReference,
+    T_world_obj0: np.ndarray,
+    *,
+    settings: PlanSettings | None = None,
+) -> Plan:
+    """The complete plan of the module docstring for one candidate's task motion.
+
+    ``reference`` is the object reference tau-hat^d the knots track (its samples are
+    indexed by ``motion.knot_sample_index``); ``T_world_obj0`` (4, 4) the object's
+    initial (resting) pose. Raises :class:`ApproachInfeasible` when the approach or
+    retreat line cannot be followed.
+    """
+    s = settings if settings is not None else PlanSettings()
+    dt = 1.0 / s.rate_hz
+    q_knots = np.asarray(motion.q, dtype=float)
+    q_start = np.asarray(s.q_start, dtype=float) if s.q_start is not None else Q_READY.copy()
+    data = panda.new_data()
+    T_grasp = tcp_pose(panda, q_knots[0], data)
+    T_release = tcp_pose(panda, q_knots[-1], data)
+
+    # approach: waypoints solved outward from the grasp, then reversed (pre-grasp first)
+    W_app, app_err = _line_waypoints(
+        panda, T_grasp, q_knots[0], s.pregrasp_offset_m, s.approach_waypoints, s, "approach"
+    )
+    W_app = W_app[::-1]
+    W_ret, ret_err = _line_waypoints(
+        panda, T_release, q_knots[-1], s.retreat_offset_m, s.approach_waypoints, s, "retreat"
+    )
+    q_pre, q_after = W_app[0], W_ret[-1]
+
+    task = retime_knots(
+        q_knots,
+        motion.knot_time_s,
+        panda.v_max,
+        panda.a_max,
+        velocity_scale=s.velocity_scale,
+        acceleration_scale=s.acceleration_scale,
+    )
+    plan_segments: list[tuple[Segment, int, float]] = [  # (segment, phase label, gripper)
+        (_joint_move("to_pregrasp", q_start, q_pre, panda, s), PHASE_APPROACH, s.gripper_open_m),
+        (
+            _line_segment("approach", W_app, s.pregrasp_offset_m, panda, s),
+            PHASE_APPROACH,
+            s.gripper_open_m,
+        ),
+        (Hold("close", q_knots[0], s.close_dwell_s), PHASE_APPROACH, s.grasp_command_m),
+        (task, 0, s.grasp_command_m),
+        (Hold("release", q_knots[-1], s.release_dwell_s), PHASE_RELEASE, s.gripper_open_m),
+        (
+            _line_segment("retreat", W_ret, s.retreat_offset_m, panda, s),
+            PHASE_RELEASE,
+            s.gripper_open_m,
+        ),
+    ]
+    if s.return_to_start:
+        plan_segments.append(
+            (_joint_move("to_ready", q_after, q_start, panda, s), PHASE_RELEASE, s.gripper_open_m)
+        )
+
+    # durations rounded up to whole control periods (only ever slows a motion down)
+    timed: list[tuple[Segment, int, float, int]] = []
+    for seg, label, grip in plan_segments:
+        d = round_up(seg.duration, dt)
+        seg_r = seg if np.isclose(d, seg.duration, atol=1e-12) else seg.stretched(d)
+        timed.append((seg_r, label, grip, round(d / dt)))
+
+    M = sum(n for *_, n in timed) + 1
+    idx = np.arange(M)
+    t = idx * dt
+    q = np.zeros((M, 7))
+    qd = np.zeros((M, 7))
+    qdd = np.zeros((M, 7))
+    gripper = np.zeros(M)
+    phase = np.zeros(M, dtype=np.int64)
+    ref_sample = np.full(M, np.nan)  # fractional reference sample during the task motion
+    starts: dict[str, int] = {}
+    start = 0
+    for k, (seg, label, grip, n) in enumerate(timed):
+        last = k == len(timed) - 1
+        sel = np.arange(start, start + n + (1 if last else 0))
+        starts[seg.name] = start
+        if sel.size:
+            local = (sel - start) * dt
+            qs, vs, as_ = seg.evaluate(local)
+            q[sel], qd[sel], qdd[sel] = qs, vs, as_
+            gripper[sel] = grip
+            phase[sel] = label
+            if isinstance(seg, TaskSpline):
+                demo_abs = seg.demo_time(local) + float(motion.knot_time_s[0])
+                sf = np.interp(demo_abs, motion.knot_time_s, motion.knot_sample_index)
+                ref_sample[sel] = sf
+                ph = reference.phase[np.clip(np.floor(sf + 1e-9).astype(int), 0, None)]
+                phase[sel] = ph
+        start += n
+    starts["end"] = M - 1
+
+    grasp_index = starts["close"]
+    release_index = starts["release"]
+
+    # kinematics and object poses
+    tcp = np.stack([tcp_pose(panda, qq, data) for qq in q])
+    T_obj0 = np.asarray(T_world_obj0, dtype=float)
+    attached = (idx >= grasp_index) & (idx < release_index)
+    achieved = np.repeat(T_obj0[None], M, axis=0)
+    achieved[attached] = tcp[attached] @ motion.T_tcp_obj
+    achieved[idx >= release_index] = tcp[release_index] @ motion.T_tcp_obj
+    obj_ref = np.repeat(T_obj0[None], M, axis=0)
+    in_task = np.isfinite(ref_sample)
+    if np.any(in_task):
+        obj_ref[in_task] = sample_poses(reference.T_world_obj, ref_sample[in_task])
+    last_ref = sample_poses(reference.T_world_obj, np.array([motion.knot_sample_index[-1]]))[0]
+    obj_ref[idx >= release_index] = last_ref
+
+    events = [
+        Event("start", 0.0, 0),
+        Event("pregrasp_reached", float(t[starts["approach"]]), starts["approach"]),
+        Event("grasp", float(t[grasp_index]), grasp_index),
+        Event("task_start", float(t[starts["task"]]), starts["task"]),
+    ]
+    task_sel = np.flatnonzero(in_task)
+    for k, spec in enumerate(reference.phases):
+        hit = task_sel[phase[task_sel] == k]
+        if hit.size:
+            events.append(Event(f"phase:{spec.name}", float(t[hit[0]]), int(hit[0])))
+    events += [
+        Event("release", float(t[release_index]), release_index),
+        Event("retreat_start", float(t[starts["retreat"]]), starts["retreat"]),
+    ]
+    if s.return_to_start:
+        events.append(Event("retreat_end", float(t[starts["to_ready"]]), starts["to_ready"]))
+    events.append(Event("end", float(t[-1]), M - 1))
+    events.sort(key=lambda e: (e.index, e.time_s))
+
+    seg_info: list[dict[str, object]] = [
+        {
+            "name": seg.name,
+            "start_s": round(float(t[starts[seg.name]]), 9),
+            "duration_s": round(n * dt, 9),
+            "samples": n,
+            "phase": label if not isinstance(seg, TaskSpline) else "skill",
+        }
+        for seg, label, _, n in timed
+    ]
+    lines = {
+        "approach": _line_report(tcp[starts["approach"] : grasp_index + 1], s.pregrasp_offset_m),
+        "retreat": _line_report(
+            tcp[starts["retreat"] : starts.get("to_ready", M - 1) + 1], s.retreat_offset_m
+        ),
+    }
+    lines["approach"]["waypoint_ik_error_m"] = app_err
+    lines["retreat"]["waypoint_ik_error_m"] = ret_err
+    return Plan(
+        t=t,
+        q=q,
+        qd=qd,
+        qdd=qdd,
+        gripper=gripper,
+        tcp=tcp,
+        object_reference=obj_ref,
+        object_achieved=achieved,
+        phase=phase,
+        grasp=T_grasp,
+        grasp_index=int(grasp_index),
+        release_index=int(release_index),
+        rate_hz=float(s.rate_hz),
+        events=events,
+        segments=seg_info,
+        retiming=task.report,
+        limits=limit_usage(panda, q, qd, qdd),
+        lines=lines,
+    )
+
+
+def _line_report(tcp: np.ndarray, length: float) -> dict[str, float]:
+    """How straight a sampled TCP line is: the largest distance from the chord (m)."""
+    p = tcp[:, :3, 3]
+    a, b = p[0], p[-1]
+    d = b - a
+    L = float(np.linalg.norm(d))
+    if L < 1e-12:
+        dev = float(np.max(np.linalg.norm(p - a, axis=1)))
+    else:
+        u = d / L
+        rel = p - a
+        dev = float(np.max(np.linalg.norm(rel - np.outer(rel @ u, u), axis=1)))
+    return {"length_m": L, "nominal_length_m": float(length), "max_deviation_m": dev}
