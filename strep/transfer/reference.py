@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from strep.vocab import MotionSource, OrientationMode, Relation
+from strep.vocab import MotionSource, OrientationMode, Reference, Relation
 
 #: lambda_m of paper eq. E_pos: per-phase position weight by motion source.
 POSITION_WEIGHT = {MotionSource.retain_video: 1.0, MotionSource.transition: 0.03}
@@ -24,6 +24,9 @@ class PhaseSpec:
     ``axis_object`` is e in the object frame; ``axis_world`` is v in the world frame
     (already resolved from the target geometry, the reference pose at phase entry, or a
     world vector). ``fixed_residual`` is delta_k (residual: fixed_from_video).
+    ``relation`` says how R_O e must relate to v (v itself is never flipped).
+    ``frames`` is the phase's inclusive source-frame window w_k and ``reference`` its
+    r_k (None for transitions).
     """
 
     name: str
@@ -33,6 +36,8 @@ class PhaseSpec:
     axis_world: np.ndarray | None = None
     relation: Relation | None = None
     fixed_residual: bool = False
+    frames: tuple[int, int] | None = None
+    reference: Reference | None = None
 
     @property
     def position_weight(self) -> float:
@@ -45,13 +50,16 @@ class ObjectReference:
     """tau-hat^d sampled at the source video's frames.
 
     ``T_world_obj`` (N, 4, 4): reference object poses; ``phase`` (N,) int: index into
-    ``phases`` of each sample; ``fps``: samples per second of the source video.
+    ``phases`` of each sample; ``fps``: samples per second of the source video;
+    ``first_frame``: the source frame of sample 0 (sample i is source frame
+    ``first_frame + i``).
     """
 
     T_world_obj: np.ndarray
     phase: np.ndarray
     phases: tuple[PhaseSpec, ...]
     fps: float
+    first_frame: int = 0
 
     def __post_init__(self) -> None:
         n = self.T_world_obj.shape[0]
@@ -63,6 +71,16 @@ class ObjectReference:
     @property
     def n_samples(self) -> int:
         return int(self.T_world_obj.shape[0])
+
+    @property
+    def source_frames(self) -> np.ndarray:
+        """(N,) source-video frame index of every sample."""
+        return self.first_frame + np.arange(self.n_samples)
+
+    def phase_slice(self, k: int) -> slice:
+        """Samples of phase ``k`` (phases are contiguous)."""
+        idx = np.flatnonzero(self.phase == k)
+        return slice(int(idx[0]), int(idx[-1]) + 1) if idx.size else slice(0, 0)
 
     @property
     def duration(self) -> float:

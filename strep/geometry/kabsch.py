@@ -1,0 +1,44 @@
+"""Batched weighted Kabsch: the least-squares rigid transform between point sets.
+
+Used by motion recovery (RANSAC hypotheses and inlier refinement) and by anything
+registering corresponding 3D points. Everything is vectorised over leading batch
+dimensions so many hypotheses or frames are solved in one numpy call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def kabsch(
+    src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(R, p) minimising sum_i w_i ||R src_i + p - dst_i||^2 (Kabsch / Umeyama, no scale).
+
+    ``src``, ``dst``: (..., K, 3) corresponding points; ``weights``: (..., K) >= 0 or
+    None (all ones). Returns R (..., 3, 3) proper rotations and p (..., 3). With
+    c_s, c_d the weighted centroids and H = sum w (src - c_s)(dst - c_d)^T = U S V^T,
+    R = V diag(1, 1, det(V U^T)) U^T and p = c_d - R c_s. Batches whose weights sum
+    to 0 return the identity.
+    """
+    src = np.asarray(src, dtype=float)
+    dst = np.asarray(dst, dtype=float)
+    w = np.ones(src.shape[:-1]) if weights is None else np.asarray(weights, dtype=float)
+    wsum = w.sum(axis=-1, keepdims=True)
+    empty = wsum[..., 0] <= 0
+    wn = w / np.where(wsum > 0, wsum, 1.0)
+    c_s = (wn[..., None, :] @ src)[..., 0, :]
+    c_d = (wn[..., None, :] @ dst)[..., 0, :]
+    # H = sum_k w_k (src_k - c_s)(dst_k - c_d)^T = sum_k w_k src_k dst_k^T - c_s c_d^T
+    H = np.swapaxes(src * wn[..., None], -1, -2) @ dst - c_s[..., :, None] * c_d[..., None, :]
+    U, _, Vt = np.linalg.svd(H)
+    V = np.swapaxes(Vt, -1, -2)
+    d = np.sign(np.linalg.det(V @ np.swapaxes(U, -1, -2)))
+    d = np.where(d == 0, 1.0, d)
+    V[..., :, 2] *= d[..., None]
+    R = V @ np.swapaxes(U, -1, -2)
+    p = c_d - (R @ c_s[..., :, None])[..., 0]
+    if np.any(empty):
+        R[empty] = np.eye(3)
+        p[empty] = 0.0
+    return R, p

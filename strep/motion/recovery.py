@@ -1,0 +1,302 @@
+"""Rigid object motion tau^s from the video's 3D flow (paper Sec. III.D, "Video motion recovery").
+
+Pipeline position: ``flow.npz`` + the grounded source object (mask, frame-0 depth,
+object frame T^s(0)) -> the source rigid-body trajectory tau^s = {T^s(t)} that the
+transfer rules re-instantiate. Steps:
+
+1. **Track selection.** Tracks visible at frame 0 whose frame-0 pixel lies inside the
+   object mask are the object's (SPEC section 4).
+2. **Depth alignment** (skipped when the flow is ``metric``). The tracker's depth is
+   affine in the measured depth: z_meas = s z_trk + b, fitted robustly (soft-L1 loss)
+   on all tracks with a measured frame-0 depth; every tracker point is moved along its
+   own viewing ray to the aligned depth, p' = p (s z + b) / z.
+3. **Rigid registration** of each frame to frame 0 in the world frame:
+   X_t ~ A_t X_0 with A_t = T^s(t) T^s(0)^-1. RANSAC over 3-point Kabsch hypotheses
+   (vectorised across hypotheses and frames, MSAC scoring on a random subset of
+   tracks), then Kabsch refinement on the inliers (iterated). This rejects the
+   non-rigid hand tracks and outliers that start inside the mask.
+4. **Bridging.** Frames with fewer than ``min_inliers`` inliers get a pose interpolated
+   on SE(3) (slerp + lerp) between the nearest good frames and are flagged.
+5. **Temporal smoothing.** Zero-phase (forward-backward) Butterworth low-pass, order 4,
+   cutoff ``smoothing_cutoff_hz`` (6 Hz) on the position and on the sign-continuous
+   unit quaternion (renormalised). Gain at 3 Hz is 0.996, so tapping at 2-3 Hz
+   survives; sharper corners (impacts) are rounded at the ~6 Hz scale.
+6. T^s(t) = A_t T^s(0), re-anchored so T^s(0) equals the given object frame exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from strep.errors import StrepInputError
+from strep.geometry.kabsch import kabsch
+from strep.geometry.se3 import interpolate_trajectory, is_rigid, make_pose
+from strep.motion.flow import Flow
+from strep.scene.camera import Camera
+
+
+@dataclass(frozen=True)
+class RecoverySettings:
+    """Options of ``recover_object_motion`` (lengths in metres, frequencies in Hz)."""
+
+    min_object_tracks: int = 10
+    n_hypotheses: int = 128
+    n_score_points: int = 192
+    inlier_threshold_m: float = 0.01
+    refine_iterations: int = 3
+    min_inliers: int = 8
+    smoothing_cutoff_hz: float | None = 6.0
+    smoothing_order: int = 4
+    depth_fit_scale_m: float = 0.005
+    frame_chunk: int = 32
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class MotionRecovery:
+    """Result of motion recovery.
+
+    ``T_world_obj`` (N, 4, 4) object poses T^s(t) at the video's frames, world frame;
+    ``inlier_count`` (N,) rigid inliers per frame; ``residual_rms_m`` (N,) RMS inlier
+    residual of the registration [m] (NaN where the frame was bridged); ``bridged``
+    (N,) frames whose pose was interpolated; ``depth_scale``, ``depth_shift_m``: the
+    alignment z_meas = s z_trk + b (1, 0 for metric flows); ``n_object_tracks``:
+    tracks selected by the mask; ``fps``: frames per second.
+    """
+
+    T_world_obj: np.ndarray
+    inlier_count: np.ndarray
+    residual_rms_m: np.ndarray
+    bridged: np.ndarray
+    depth_scale: float
+    depth_shift_m: float
+    n_object_tracks: int
+    fps: float
+
+
+def _pixel_index(
+    uv: np.ndarray, width: int, height: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nearest pixel (row, col) of float pixels (P, 2) and a mask of those inside the image."""
+    col = np.rint(uv[:, 0]).astype(np.int64)
+    row = np.rint(uv[:, 1]).astype(np.int64)
+    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    return np.clip(row, 0, height - 1), np.clip(col, 0, width - 1), inside
+
+
+def fit_depth_alignment(
+    z_tracker: np.ndarray, z_measured: np.ndarray, *, f_scale_m: float = 0.005
+) -> tuple[float, float]:
+    """Robust fit of z_meas = s z_trk + b (soft-L1 loss, scale ``f_scale_m``); returns (s, b)."""
+    from scipy.optimize import least_squares
+
+    zt = np.asarray(z_tracker, dtype=float)
+    zm = np.asarray(z_measured, dtype=float)
+    s0 = float(np.median(zm) / np.median(zt))
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return x[0] * zt + x[1] - zm
+
+    # Start from the pure-scale fit, then free the shift.
+    sol = least_squares(residual, x0=[s0, 0.0], loss="soft_l1", f_scale=f_scale_m)
+    return float(sol.x[0]), float(sol.x[1])
+
+
+def _sample_visible(
+    order: np.ndarray, n_vis: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator
+) -> np.ndarray:
+    """Random indices (F, *shape) of visible tracks per frame (with replacement)."""
+    r = rng.random((order.shape[0], *shape))
+    k = np.floor(r * n_vis.reshape((-1,) + (1,) * len(shape))).astype(np.int64)
+    k = np.minimum(k, np.maximum(n_vis.reshape((-1,) + (1,) * len(shape)) - 1, 0))
+    return np.take_along_axis(order, k.reshape(order.shape[0], -1), axis=1).reshape(k.shape)
+
+
+def _register_frames(
+    X0: np.ndarray, Xt: np.ndarray, vis: np.ndarray, s: RecoverySettings, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """RANSAC + Kabsch of Xt (F, M, 3) onto ... from X0 (M, 3); returns R, p, inliers, rms."""
+    F, M, _ = Xt.shape
+    order = np.argsort(~vis, axis=1, kind="stable")  # visible tracks first
+    n_vis = vis.sum(axis=1)
+    H, S = s.n_hypotheses, s.n_score_points
+    thr2 = s.inlier_threshold_m**2
+    # Hypotheses: 3-point Kabsch, batched over (F, H).
+    tri = _sample_visible(order, n_vis, (H, 3), rng)  # (F, H, 3)
+    fr = np.arange(F)[:, None, None]
+    R_h, p_h = kabsch(X0[tri], Xt[fr, tri])  # (F, H, 3, 3), (F, H, 3)
+    # MSAC score on a random subset of visible tracks.
+    sub = _sample_visible(order, n_vis, (S,), rng)  # (F, S)
+    src = X0[sub]  # (F, S, 3)
+    dst = Xt[np.arange(F)[:, None], sub]
+    # residual R x + p - y for every hypothesis and scoring point, as (F, H, 3, S)
+    diff = R_h @ np.swapaxes(src, 1, 2)[:, None] + (
+        p_h[..., None] - np.swapaxes(dst, 1, 2)[:, None]
+    )
+    d2 = np.einsum("fhis,fhis->fhs", diff, diff)  # (F, H, S)
+    cost = np.minimum(d2, thr2).sum(-1)
+    best = np.argmin(cost, axis=1)
+    R = R_h[np.arange(F), best]
+    p = p_h[np.arange(F), best]
+    inl = np.zeros((F, M), dtype=bool)
+    X0b = np.broadcast_to(X0, Xt.shape)
+    for _ in range(max(s.refine_iterations, 1)):
+        res2 = _residual2(R, p, X0, Xt)
+        inl = vis & (res2 < thr2)
+        R, p = kabsch(X0b, Xt, inl.astype(float))
+    res2 = _residual2(R, p, X0, Xt)
+    inl = vis & (res2 < thr2)
+    cnt = inl.sum(axis=1)
+    rms = np.sqrt((res2 * inl).sum(axis=1) / np.maximum(cnt, 1))
+    return R, p, inl, rms
+
+
+def _residual2(R: np.ndarray, p: np.ndarray, X0: np.ndarray, Xt: np.ndarray) -> np.ndarray:
+    """||R_f x_m + p_f - y_fm||^2 as (F, M) for R (F,3,3), p (F,3), X0 (M,3), Xt (F,M,3)."""
+    d = X0 @ np.swapaxes(R, 1, 2) + (p[:, None, :] - Xt)
+    return np.einsum("fmi,fmi->fm", d, d)
+
+
+def lowpass_poses(T: np.ndarray, fps: float, *, cutoff_hz: float, order: int = 4) -> np.ndarray:
+    """Zero-phase Butterworth low-pass of a pose trajectory (N, 4, 4) at ``cutoff_hz``.
+
+    Filters positions and sign-continuous unit quaternions (then renormalised) forward
+    and backward (``scipy.signal.filtfilt``), so there is no lag. Returns the input
+    when the cutoff is at or above the Nyquist frequency or N is too short.
+    """
+    from scipy.signal import butter, filtfilt
+
+    T = np.asarray(T, dtype=float)
+    N = T.shape[0]
+    nyq = 0.5 * fps
+    if cutoff_hz >= nyq or N < 4:
+        return T.copy()
+    b, a = butter(order, cutoff_hz / nyq)
+    q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
+    flip = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0))
+    q[1:] *= flip[:, None]
+    padlen = min(3 * max(len(a), len(b)), N - 1)
+    p_f = filtfilt(b, a, T[:, :3, 3], axis=0, padlen=padlen)
+    q_f = filtfilt(b, a, q, axis=0, padlen=padlen)
+    q_f /= np.linalg.norm(q_f, axis=1, keepdims=True)
+    return make_pose(Rotation.from_quat(q_f).as_matrix(), p_f)
+
+
+def recover_object_motion(
+    flow: Flow,
+    object_mask: np.ndarray,
+    depth_m: np.ndarray,
+    camera: Camera,
+    T_world_obj0: np.ndarray,
+    *,
+    settings: RecoverySettings | None = None,
+) -> MotionRecovery:
+    """tau^s: the manipulated object's rigid trajectory T^s(t) (N, 4, 4), world frame.
+
+    ``flow``: tracks with points in the SOURCE CAMERA frame; ``object_mask`` (H, W) bool:
+    the object's segment at frame 0; ``depth_m`` (H, W) float metres measured at frame 0
+    (0 = missing); ``camera``: intrinsics and T_world_camera; ``T_world_obj0`` (4, 4):
+    the object frame at frame 0 (centroid origin, world-parallel axes). The result has
+    T_world_obj[0] == T_world_obj0. See the module docstring for the steps.
+    """
+    s = settings if settings is not None else RecoverySettings()
+    Hh, Ww = camera.height, camera.width
+    mask = np.asarray(object_mask)
+    depth = np.asarray(depth_m, dtype=float)
+    if mask.shape != (Hh, Ww):
+        raise StrepInputError(
+            f"object mask has shape {mask.shape}, but the camera image is (H, W) = {(Hh, Ww)}"
+        )
+    if depth.shape != (Hh, Ww):
+        raise StrepInputError(
+            f"depth image has shape {depth.shape}, but the camera image is (H, W) = {(Hh, Ww)}"
+        )
+    T0 = np.asarray(T_world_obj0, dtype=float)
+    if T0.shape != (4, 4) or not is_rigid(T0, atol=1e-4):
+        raise StrepInputError("T_world_obj0 must be a (4, 4) rigid transform")
+    mask = mask.astype(bool)
+
+    # 1. Object tracks: visible at frame 0, frame-0 pixel inside the mask.
+    row, col, inside = _pixel_index(flow.uv[0].astype(float), Ww, Hh)
+    sel = flow.visible[0] & inside & mask[row, col]
+    n_obj = int(sel.sum())
+    if n_obj < s.min_object_tracks:
+        raise StrepInputError(
+            f"object mask selects {n_obj} tracks visible at frame 0 "
+            f"(of {flow.n_tracks}); at least {s.min_object_tracks} are needed. "
+            "Check that the mask is the manipulated object's segment in the video's first frame."
+        )
+
+    # 2. Depth alignment z_meas = s z_trk + b.
+    pts = flow.points.astype(float)
+    if flow.metric:
+        scale, shift = 1.0, 0.0
+    else:
+        z_meas = depth[row, col]
+        z_trk = pts[0, :, 2]
+        fit = flow.visible[0] & inside & (z_meas > 0) & np.isfinite(z_meas) & (z_trk > 1e-6)
+        if int(fit.sum()) < s.min_object_tracks:
+            raise StrepInputError(
+                f"only {int(fit.sum())} tracks have a measured frame-0 depth; cannot align "
+                "the tracker's depth to depth.png (is the depth image empty?)"
+            )
+        scale, shift = fit_depth_alignment(z_trk[fit], z_meas[fit], f_scale_m=s.depth_fit_scale_m)
+        if not (np.isfinite(scale) and scale > 0):
+            raise StrepInputError(f"depth alignment failed (scale {scale}); check flow 'points'")
+    P = pts[:, sel]  # (N, M, 3) camera frame
+    vis = flow.visible[:, sel].copy()
+    if not flow.metric:
+        z = P[..., 2]
+        ok = z > 1e-6
+        vis &= ok
+        ratio = np.where(ok, (scale * z + shift) / np.where(ok, z, 1.0), 0.0)
+        P = P * ratio[..., None]
+    Twc = camera.T_wc
+    X = P @ Twc[:3, :3].T + Twc[:3, 3]  # world frame
+
+    # 3. Register every frame t >= 1 to frame 0.
+    N = flow.n_frames
+    rng = np.random.default_rng(s.seed)
+    R = np.tile(np.eye(3), (N, 1, 1))
+    p = np.zeros((N, 3))
+    counts = np.zeros(N, dtype=np.int64)
+    rms = np.full(N, np.nan)
+    counts[0] = n_obj
+    rms[0] = 0.0
+    X0 = X[0]
+    for a in range(1, N, s.frame_chunk):
+        b = min(a + s.frame_chunk, N)
+        R[a:b], p[a:b], inl, rms[a:b] = _register_frames(X0, X[a:b], vis[a:b], s, rng)
+        counts[a:b] = inl.sum(axis=1)
+
+    # 4. Bridge frames without enough inliers.
+    bridged = counts < s.min_inliers
+    bridged[0] = False
+    A = make_pose(R, p)
+    good = np.flatnonzero(~bridged)
+    if bridged.any():
+        frames = np.arange(N, dtype=float)
+        A[bridged] = interpolate_trajectory(frames[good], A[good], frames[bridged])
+        rms[bridged] = np.nan
+
+    # 5. Temporal smoothing on SE(3).
+    if s.smoothing_cutoff_hz is not None:
+        A = lowpass_poses(A, flow.fps, cutoff_hz=s.smoothing_cutoff_hz, order=s.smoothing_order)
+        A = np.linalg.inv(A[0]) @ A  # re-anchor: A_0 = I exactly
+
+    # 6. T^s(t) = A_t T^s(0).
+    T_world_obj = A @ T0
+    T_world_obj[0] = T0
+    return MotionRecovery(
+        T_world_obj=T_world_obj,
+        inlier_count=counts,
+        residual_rms_m=rms,
+        bridged=bridged,
+        depth_scale=float(scale),
+        depth_shift_m=float(shift),
+        n_object_tracks=n_obj,
+        fps=float(flow.fps),
+    )

@@ -1,0 +1,303 @@
+"""Synthetic 3D flows with known ground truth, for testing and benchmarking recovery.
+
+Not part of the compile pipeline: it stands in for a point tracker over a generated
+video so ``recover_object_motion`` can be measured against a known trajectory. A
+textured box (or cylinder) rests on the table z = 0, is lifted, taps quickly and is
+carried away; the flow holds the object's surface tracks, a non-rigid "hand" whose
+tracks start on the object surface inside the mask, static table tracks, gross
+outliers, Gaussian noise, burst occlusions and a tracker depth that is an affine
+distortion of the true depth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from strep.geometry.se3 import make_pose, transform_points
+from strep.motion.flow import Flow
+from strep.scene.camera import Camera
+
+
+@dataclass(frozen=True)
+class SyntheticFlow:
+    """A synthetic flow and everything recovery needs, plus the truth.
+
+    ``T_world_obj_true`` (N, 4, 4) true object poses; ``points_obj`` (K, 3) the dense
+    object surface in the object frame (for contact offsets, figures).
+    """
+
+    flow: Flow
+    object_mask: np.ndarray
+    depth_m: np.ndarray
+    camera: Camera
+    T_world_obj0: np.ndarray
+    T_world_obj_true: np.ndarray
+    points_obj: np.ndarray
+    is_object_track: np.ndarray
+    is_hand_track: np.ndarray
+
+
+def look_at_camera(
+    eye: np.ndarray | list[float],
+    target: np.ndarray | list[float],
+    *,
+    width: int = 640,
+    height: int = 480,
+    f: float = 600.0,
+) -> Camera:
+    """A pinhole camera at ``eye`` looking at ``target`` (world z up; camera x right, y down)."""
+    eye = np.asarray(eye, dtype=float)
+    z = np.asarray(target, dtype=float) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = make_pose(np.stack([x, y, z], axis=1), eye)
+    return Camera(
+        width=width,
+        height=height,
+        fx=f,
+        fy=f,
+        cx=(width - 1) / 2,
+        cy=(height - 1) / 2,
+        depth_scale=0.001,
+        T_world_camera=T.tolist(),
+    )
+
+
+def _box_surface(
+    size: np.ndarray, n: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """n points uniformly on a box surface centred at 0, with outward normals."""
+    sx, sy, sz = size
+    areas = np.array([sy * sz, sy * sz, sx * sz, sx * sz, sx * sy, sx * sy])
+    face = rng.choice(6, size=n, p=areas / areas.sum())
+    u = rng.random((n, 3)) - 0.5
+    pts = u * size
+    axis = face // 2
+    sign = np.where(face % 2 == 0, 1.0, -1.0)
+    pts[np.arange(n), axis] = sign * size[axis] / 2
+    normals = np.zeros((n, 3))
+    normals[np.arange(n), axis] = sign
+    return pts, normals
+
+
+def _cylinder_surface(
+    radius: float, height: float, n: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    side = 2 * np.pi * radius * height
+    cap = np.pi * radius**2
+    kind = rng.choice(3, size=n, p=np.array([side, cap, cap]) / (side + 2 * cap))
+    phi = rng.random(n) * 2 * np.pi
+    r = np.where(kind == 0, radius, radius * np.sqrt(rng.random(n)))
+    z = np.where(
+        kind == 0, (rng.random(n) - 0.5) * height, np.where(kind == 1, height / 2, -height / 2)
+    )
+    pts = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+    normals = np.where(
+        (kind == 0)[:, None],
+        np.stack([np.cos(phi), np.sin(phi), np.zeros(n)], axis=1),
+        np.stack([np.zeros(n), np.zeros(n), np.where(kind == 1, 1.0, -1.0)], axis=1),
+    )
+    return pts, normals
+
+
+def _min_jerk(s: np.ndarray) -> np.ndarray:
+    s = np.clip(s, 0.0, 1.0)
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+def scripted_motion(n_frames: int, fps: float, *, tap_hz: float = 2.5) -> np.ndarray:
+    """Object displacement A(t) (N, 4, 4) in the world frame, A(0) = I.
+
+    Rest, a lift and tilt (min-jerk), taps of 2 cm at ``tap_hz`` with a 6 deg wobble,
+    then a carry with a 40 deg turn about z.
+    """
+    t = np.arange(n_frames) / fps
+    dur = t[-1] if n_frames > 1 else 1.0
+    t1, t2, t3 = 0.08 * dur, 0.3 * dur, 0.75 * dur
+    lift = _min_jerk((t - t1) / (t2 - t1))
+    carry = _min_jerk((t - t3) / (dur - t3))
+    tapping = (t >= t2) & (t < t3)
+    tap = np.where(tapping, 0.5 - 0.5 * np.cos(2 * np.pi * tap_hz * (t - t2)), 0.0)
+    p = np.stack(
+        [
+            0.05 * lift - 0.10 * carry,
+            0.02 * lift + 0.12 * carry,
+            0.10 * lift - 0.02 * tap + 0.03 * carry,
+        ],
+        axis=1,
+    )
+    rv = (
+        np.outer(lift, np.radians([0.0, 25.0, 0.0]))
+        + np.outer(tap, np.radians([6.0, 0.0, 0.0]))
+        + np.outer(carry, np.radians([0.0, 0.0, 40.0]))
+    )
+    return make_pose(Rotation.from_rotvec(rv).as_matrix(), p)
+
+
+def _bursts(
+    n_frames: int, n_tracks: int, fraction: float, rng: np.random.Generator, mean_len: float = 12.0
+) -> np.ndarray:
+    """(N, P) bool occlusion mask: bursts of mean length ``mean_len`` covering ~``fraction``."""
+    occ = np.zeros((n_frames, n_tracks), dtype=bool)
+    n_bursts = rng.poisson(fraction * n_frames / mean_len, size=n_tracks)
+    for j in np.flatnonzero(n_bursts):
+        starts = rng.integers(1, n_frames, size=n_bursts[j])
+        lens = rng.geometric(1.0 / mean_len, size=n_bursts[j])
+        for a, ln in zip(starts, lens, strict=True):
+            occ[a : a + ln, j] = True
+    return occ
+
+
+def make_synthetic_flow(
+    *,
+    n_frames: int = 200,
+    n_tracks: int = 1000,
+    fps: float = 30.0,
+    shape: Literal["box", "cylinder"] = "box",
+    hand_fraction: float = 0.3,
+    background_fraction: float = 0.15,
+    gross_outlier_fraction: float = 0.03,
+    noise_m: float = 0.002,
+    occlusion_fraction: float = 0.2,
+    full_occlusion: tuple[int, int] | None = (120, 123),
+    depth_scale: float = 1.07,
+    depth_shift_m: float = 0.03,
+    metric: bool = False,
+    seed: int = 0,
+) -> SyntheticFlow:
+    """A flow of a rigid object moving on ``scripted_motion`` with the stated corruptions.
+
+    Of the object-mask tracks, ``hand_fraction`` belong to the hand (they start on the
+    object surface, then drift non-rigidly by up to ~5 cm). Tracker depth is
+    z_trk = ``depth_scale`` z_true + ``depth_shift_m`` (unless ``metric``), points moved
+    along their rays. ``full_occlusion`` hides every object track over those frames
+    (inclusive) to exercise bridging.
+    """
+    rng = np.random.default_rng(seed)
+    cam = look_at_camera([1.25, -0.35, 0.55], [0.5, 0.05, 0.05])
+    yaw = Rotation.from_euler("z", 20, degrees=True).as_matrix()
+    if shape == "box":
+        size = np.array([0.08, 0.06, 0.12])
+        body, body_n = _box_surface(size, 120_000, rng)
+        half_h = size[2] / 2
+    else:
+        body, body_n = _cylinder_surface(0.035, 0.12, 120_000, rng)
+        half_h = 0.06
+    # Object at rest on the table, centroid at c0; object frame world-parallel at frame 0.
+    c0 = np.array([0.5, 0.05, half_h])
+    pts_obj = body @ yaw.T
+    nrm_obj = body_n @ yaw.T
+    T0 = make_pose(np.eye(3), c0)
+    A = scripted_motion(n_frames, fps)
+    T_true = A @ T0
+
+    # Depth image and mask at frame 0: table plane z = 0, object splatted with a z-buffer.
+    H, W = cam.height, cam.width
+    v, u = np.mgrid[0:H, 0:W]
+    rays_c = np.stack(
+        [(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, np.ones_like(u, dtype=float)], -1
+    )
+    Twc = cam.T_wc
+    rays_w = rays_c @ Twc[:3, :3].T
+    lam = -Twc[2, 3] / rays_w[..., 2]  # camera z forward distance to z = 0 (z_c = lam)
+    depth = np.where(lam > 0, lam, 0.0)
+    obj_w0 = pts_obj + c0
+    obj_c0 = cam.world_to_camera(obj_w0)
+    uv0 = cam.project_camera(obj_c0)
+    col, row = np.rint(uv0[:, 0]).astype(int), np.rint(uv0[:, 1]).astype(int)
+    ok = (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    zflat = np.full(H * W, np.inf)
+    np.minimum.at(zflat, row[ok] * W + col[ok], obj_c0[ok, 2])
+    zbuf = zflat.reshape(H, W)
+    mask = np.isfinite(zbuf) & (zbuf < depth)
+    depth = np.where(mask, zbuf, depth).astype(np.float32)
+
+    # Candidate track points: object surface points visible at frame 0.
+    cam_pos = Twc[:3, 3]
+    facing = np.einsum("ki,ki->k", nrm_obj, cam_pos - obj_w0) > 0
+    seen = (
+        ok
+        & facing
+        & (
+            np.abs(
+                obj_c0[:, 2]
+                - np.where(ok, zbuf[np.clip(row, 0, H - 1), np.clip(col, 0, W - 1)], np.inf)
+            )
+            < 0.004
+        )
+    )
+    cand = np.flatnonzero(seen)
+    n_bg = round(background_fraction * n_tracks)
+    n_mask = n_tracks - n_bg
+    n_hand = round(hand_fraction * n_mask)
+    n_obj = n_mask - n_hand
+    pick = rng.choice(cand, size=n_mask, replace=False)
+    obj_idx, hand_idx = pick[:n_obj], pick[n_obj:]
+
+    N = n_frames
+    X = np.zeros((N, n_tracks, 3))
+    X[:, :n_obj] = transform_points(T_true, pts_obj[obj_idx])
+    # Hand: rigid with the object plus a smooth non-rigid drift d(t), d(0) = 0.
+    t = np.arange(N) / fps
+    k = np.arange(n_hand)
+    amp = rng.uniform(0.02, 0.05, size=(n_hand, 3)) * rng.choice([-1, 1], size=(n_hand, 3))
+    freq = rng.uniform(0.2, 1.5, size=(n_hand, 1))
+    phase = rng.uniform(0, 2 * np.pi, size=(n_hand, 1))
+    drift = np.sin(2 * np.pi * freq * t[None, :] + phase) - np.sin(phase)  # (n_hand, N)
+    X[:, n_obj : n_obj + n_hand] = transform_points(T_true, pts_obj[hand_idx]) + np.einsum(
+        "kn,kj->nkj", drift, amp
+    )
+    del k
+    # Background: static table points around the object, outside its footprint.
+    bg = np.stack(
+        [rng.uniform(0.3, 0.75, n_bg), rng.uniform(-0.25, 0.35, n_bg), np.zeros(n_bg)], axis=1
+    )
+    far = np.linalg.norm(bg[:, :2] - c0[:2], axis=1) > 0.12
+    bg[~far, 0] += 0.3
+    X[:, n_obj + n_hand :] = bg
+    # Gross outliers: random tracks jump to random positions on random frames.
+    n_gross = round(gross_outlier_fraction * n_tracks)
+    g_tr = rng.choice(n_mask, size=n_gross, replace=False)
+    for j in g_tr:
+        frames = rng.choice(np.arange(1, N), size=max(N // 5, 1), replace=False)
+        X[frames, j] += rng.normal(0, 0.05, size=(frames.size, 3))
+
+    X += rng.normal(0, noise_m, size=X.shape)
+    Pc = cam.world_to_camera(X)
+    uv = cam.project_camera(Pc)
+    if not metric:
+        z = Pc[..., 2]
+        Pc = Pc * ((depth_scale * z + depth_shift_m) / z)[..., None]
+
+    visible = ~_bursts(N, n_tracks, occlusion_fraction, rng)
+    visible[0] = True
+    if full_occlusion is not None:
+        visible[full_occlusion[0] : full_occlusion[1] + 1, :n_mask] = False
+    is_obj = np.zeros(n_tracks, dtype=bool)
+    is_obj[:n_obj] = True
+    is_hand = np.zeros(n_tracks, dtype=bool)
+    is_hand[n_obj:n_mask] = True
+    flow = Flow(
+        uv=uv.astype(np.float32),
+        points=Pc.astype(np.float32),
+        visible=visible,
+        fps=float(fps),
+        metric=metric,
+    )
+    return SyntheticFlow(
+        flow=flow,
+        object_mask=mask,
+        depth_m=depth,
+        camera=cam,
+        T_world_obj0=T0,
+        T_world_obj_true=T_true,
+        points_obj=pts_obj,
+        is_object_track=is_obj,
+        is_hand_track=is_hand,
+    )
