@@ -1,0 +1,284 @@
+"""Rendering of the three task-independent VLM prompt templates (paper Sec. IV.A).
+
+``prompts/source.j2`` asks for the source representation phi^s and grounding G^s,
+``prompts/deploy.j2`` for the adapted orientation policies c_k^d and grounding G^d,
+``prompts/grasps.j2`` for three grasp proposals. Everything a template says about the
+vocabulary or the reply format is rendered from one source of truth: the enums of
+:mod:`strep.vocab` (with the meanings in :data:`MEANINGS`) and the JSON Schema of the
+reply models in :mod:`strep.skill.models`. Each template's sha256 is recorded in the
+provenance of the skill or binding it helped build.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from enum import StrEnum
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel
+
+from strep.errors import StrepInputError
+from strep.skill.models import DeployReply, GraspReply, Skill, SourceReply
+from strep.vocab import (
+    AxisReference,
+    Geometry,
+    MotionSource,
+    OpeningCue,
+    OrientationMode,
+    Pointing,
+    Reference,
+    Relation,
+    ResidualPolicy,
+)
+
+ReplyKind = Literal["source", "deploy", "grasps"]
+KINDS: tuple[ReplyKind, ...] = ("source", "deploy", "grasps")
+
+#: The reply model of each prompt.
+REPLY_MODELS: dict[str, type[BaseModel]] = {
+    "source": SourceReply,
+    "deploy": DeployReply,
+    "grasps": GraspReply,
+}
+
+#: Maximum opening of the Panda's parallel jaws [m] (SPEC section 2).
+MAX_OPENING_M = 0.08
+
+#: What each vocabulary word means, as the prompts explain it (paper Sec. III.B-C), per enum
+#: (keyed by enum class: equal words of different enums, e.g. ``free``, mean different things).
+MEANINGS: dict[type[StrEnum], dict[str, str]] = {
+    Geometry: {
+        "point": "a target position; target-relative orientation is irrelevant",
+        "point_normal": "a localized target position and its surface normal "
+        "(e.g. placing something upright on a surface)",
+        "axis": "a physical or functional axis of the target, for motion about or along it "
+        "(e.g. a hinge)",
+        "plane": "an extended interaction surface (a plane) on which the motion happens",
+        "full_6D_pose": "a complete target frame (position and orientation), when nothing "
+        "simpler suffices",
+    },
+    MotionSource: {
+        "retain_video": "the object motion recovered from the video in this phase is kept and "
+        "transferred to the new scene",
+        "transition": "the video motion is replaced by a connecting motion to the entry pose "
+        "of the next phase",
+    },
+    Reference: {
+        "phase_initial": "the phase's motion is expressed relative to the object pose at "
+        "phase entry",
+        "target": "the phase's motion is expressed relative to the target geometry",
+    },
+    OrientationMode: {
+        "free": "no task-specific orientation requirement",
+        "axis_constrained": "one controlled object axis keeps a relation to a reference direction",
+        "full_tracking": "the complete video-derived orientation is tracked at every frame",
+    },
+    AxisReference: {
+        "target": "the direction of the target geometry (its normal or axis)",
+        "phase_entry": "the controlled object axis as it points at phase entry",
+        "world": "a fixed world direction, given in `direction`",
+    },
+    Relation: {
+        "aligned": "the object axis points along the reference direction",
+        "anti_aligned": "the object axis points opposite to the reference direction",
+        "perpendicular": "the object axis is perpendicular to the reference direction",
+    },
+    ResidualPolicy: {
+        "free": "the rotation about the constrained axis is left to the robot",
+        "fixed_from_video": "the rotation about the constrained axis softly follows the video",
+    },
+    Pointing: {
+        "down": "the gripper approaches straight down in the world",
+        "inward": "the gripper approaches into the surface at the anchor, along its inward normal",
+    },
+    OpeningCue: {
+        "normal": "the fingers open along the local surface normal at the anchor",
+        "pixels": "the fingers open along the line through two given pixels, "
+        "`pixels: [[u, v], [u, v]]`",
+    },
+}
+
+#: The target cues each geometry type needs (SPEC section 6), as the prompts state them.
+TARGET_CUES: dict[Geometry, str] = {
+    Geometry.point: "`point: [u, v]`, the target position",
+    Geometry.point_normal: "`surface: [[u, v], ...]`, at least 3 pixels spread over the "
+    "target surface around the target position",
+    Geometry.axis: "`axis: {along: [[u, v], ...], origin: [u, v]}`, at least 2 pixels along "
+    "the axis (its direction runs from the first to the last) and a pixel at its origin",
+    Geometry.plane: "`surface: [[u, v], ...]`, at least 3 pixels spread over the "
+    "interaction surface",
+    Geometry.full_6D_pose: "the `box` alone",
+}
+
+
+def prompts_dir() -> Path:
+    """The template folder: ``$STREP_PROMPTS_DIR`` or ``prompts/`` of the source tree."""
+    env = os.environ.get("STREP_PROMPTS_DIR")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "prompts"
+
+
+def template_path(kind: ReplyKind) -> Path:
+    if kind not in KINDS:
+        raise StrepInputError(f"unknown prompt kind {kind!r}; expected one of {', '.join(KINDS)}")
+    path = prompts_dir() / f"{kind}.j2"
+    if not path.is_file():
+        raise StrepInputError(f"{path}: prompt template missing")
+    return path
+
+
+def template_sha256(kind: ReplyKind) -> str:
+    """sha256 hex of the template file's bytes (what provenance.prompts records)."""
+    return hashlib.sha256(template_path(kind).read_bytes()).hexdigest()
+
+
+def reply_schema(kind: ReplyKind) -> dict[str, Any]:
+    """The JSON Schema of a reply, generated from its pydantic model."""
+    return REPLY_MODELS[kind].model_json_schema()
+
+
+def _words(enum: type[StrEnum]) -> list[tuple[str, str]]:
+    meanings = MEANINGS[enum]
+    return [(member.value, meanings[member.value]) for member in enum]
+
+
+def vocabulary() -> dict[str, Any]:
+    """The vocabulary context of every template, built from the enums of strep.vocab."""
+    return {
+        "geometry": _words(Geometry),
+        "motion": _words(MotionSource),
+        "reference": _words(Reference),
+        "orientation_mode": _words(OrientationMode),
+        "axis_reference": _words(AxisReference),
+        "relation": _words(Relation),
+        "residual": _words(ResidualPolicy),
+        "pointing": _words(Pointing),
+        "opening": _words(OpeningCue),
+        "cues": [(g.value, TARGET_CUES[g]) for g in Geometry],
+    }
+
+
+@dataclass(frozen=True)
+class RenderedPrompt:
+    """A rendered prompt: its text and the sha256 of the template it came from."""
+
+    kind: ReplyKind
+    text: str
+    template: str
+    sha256: str
+
+
+@lru_cache(maxsize=1)
+def _environment(folder: str) -> Any:
+    import jinja2
+
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(folder),
+        undefined=jinja2.StrictUndefined,
+        autoescape=False,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    )
+
+
+def render(kind: ReplyKind, context: dict[str, Any]) -> RenderedPrompt:
+    """Render template ``kind`` with ``context`` plus the vocabulary and reply schema."""
+    import jinja2
+
+    path = template_path(kind)
+    env = _environment(str(path.parent))
+    full = {
+        "vocab": vocabulary(),
+        "schema": json.dumps(reply_schema(kind), indent=1, sort_keys=True),
+        **context,
+    }
+    try:
+        text = env.get_template(path.name).render(**full)
+    except jinja2.TemplateError as exc:
+        raise StrepInputError(f"{path}: cannot render prompt: {exc}") from None
+    return RenderedPrompt(kind=kind, text=text, template=path.name, sha256=template_sha256(kind))
+
+
+def render_source(
+    *,
+    instruction: str,
+    image_size: tuple[int, int],
+    frame_count: int,
+    keyframes: list[int],
+    fps: float | None = None,
+) -> RenderedPrompt:
+    """The source prompt. ``image_size`` is (width, height) of rgb.png in pixels."""
+    width, height = image_size
+    return render(
+        "source",
+        {
+            "instruction": instruction.strip(),
+            "image": {"width": width, "height": height},
+            "video": {
+                "frame_count": int(frame_count),
+                "fps": None if fps is None else round(float(fps), 3),
+                "keyframes": [int(i) for i in keyframes],
+            },
+        },
+    )
+
+
+def skill_summary(skill: Skill) -> dict[str, Any]:
+    """The part of a skill the deployment prompt shows the VLM: phi^s without numbers."""
+    lines = []
+    for phase in skill.phases:
+        data = phase.model_dump(mode="json", exclude_none=True)
+        ordered = {
+            key: data[key]
+            for key in ("name", "frames", "motion", "reference", "orientation")
+            if key in data
+        }
+        lines.append("  - " + json.dumps(ordered))
+    return {
+        "instruction": skill.instruction,
+        "objects": {"manipulated": skill.objects.manipulated, "target": skill.objects.target},
+        "geometry": skill.geometry.value,
+        "phases": "\n".join(lines),
+        "retain_video": [p.name for p in skill.phases if p.motion is MotionSource.retain_video],
+    }
+
+
+def render_deploy(*, instruction: str, image_size: tuple[int, int], skill: Skill) -> RenderedPrompt:
+    """The deployment prompt for ``skill`` in a scene of ``image_size`` (width, height)."""
+    width, height = image_size
+    return render(
+        "deploy",
+        {
+            "instruction": instruction.strip(),
+            "image": {"width": width, "height": height},
+            "skill": skill_summary(skill),
+            "target_cue": TARGET_CUES[skill.geometry],
+        },
+    )
+
+
+def render_grasps(
+    *,
+    instruction: str,
+    image_size: tuple[int, int],
+    manipulated_label: str,
+    manipulated_box: list[int],
+) -> RenderedPrompt:
+    """The grasp prompt for the object grounded by the deployment reply."""
+    width, height = image_size
+    return render(
+        "grasps",
+        {
+            "instruction": instruction.strip(),
+            "image": {"width": width, "height": height},
+            "manipulated": {"label": manipulated_label, "box": list(manipulated_box)},
+            "gripper": {"max_opening_m": MAX_OPENING_M},
+        },
+    )
