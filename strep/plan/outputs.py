@@ -1,0 +1,230 @@
+"""Writing the compile output directory (SPEC section 7), atomically (plan stage, last step).
+
+Files: ``plan.json`` (everything a person or program needs to judge the plan),
+``trajectory.npz`` (the sampled plan), ``trajectory.csv`` (``t,q1..q7,gripper``),
+``joint_trajectory.json`` (a ROS ``trajectory_msgs/JointTrajectory``-shaped message)
+and ``plots/``. Everything is written into a temporary directory beside ``OUT_DIR``
+and renamed into place only when complete, so a half-written directory is never
+presented as a result, and an existing good output survives a failed compile.
+
+Determinism: the npz is written with fixed zip timestamps and the JSON with a fixed key
+order, so the same inputs give the same bytes (wall-clock timings are confined to
+``plan.json``'s ``timings`` field, which ``timings=False`` writes as null).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from strep.errors import StrepInputError
+from strep.plan.assemble import Plan
+
+PLAN_FORMAT = 1
+
+
+# --------------------------------------------------------------------------- arrays
+
+
+def trajectory_arrays(plan: Plan) -> dict[str, np.ndarray]:
+    """The arrays of ``trajectory.npz`` (SPEC section 7, plus ``qd``/``qdd`` rad/s, rad/s^2)."""
+    return {
+        "t": plan.t.astype(np.float64),
+        "q": plan.q.astype(np.float64),
+        "qd": plan.qd.astype(np.float64),
+        "qdd": plan.qdd.astype(np.float64),
+        "gripper": plan.gripper.astype(np.float64),
+        "tcp": plan.tcp.astype(np.float64),
+        "object_reference": plan.object_reference.astype(np.float64),
+        "object_achieved": plan.object_achieved.astype(np.float64),
+        "phase": plan.phase.astype(np.int64),
+        "grasp": plan.grasp.astype(np.float64),
+        "grasp_index": np.array(plan.grasp_index, dtype=np.int64),
+        "release_index": np.array(plan.release_index, dtype=np.int64),
+    }
+
+
+def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """``np.savez``-compatible archive with fixed timestamps (byte-for-byte reproducible)."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name, arr in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.array(arr, order="C"), allow_pickle=False)
+
+
+def write_csv(path: Path, plan: Plan) -> None:
+    """``t,q1..q7,gripper`` with a header row; seconds, radians, metres."""
+    header = "t," + ",".join(f"q{i}" for i in range(1, 8)) + ",gripper"
+    table = np.column_stack([plan.t, plan.q, plan.gripper])
+    np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.10g")
+
+
+def joint_trajectory_message(plan: Plan, joint_names: tuple[str, ...]) -> dict[str, Any]:
+    """A ``trajectory_msgs/JointTrajectory`` as JSON: joint_names and timed points."""
+    points = []
+    for k in range(plan.t.shape[0]):
+        ns_total = round(float(plan.t[k]) * 1e9)
+        points.append(
+            {
+                "positions": [float(x) for x in plan.q[k]],
+                "velocities": [float(x) for x in plan.qd[k]],
+                "accelerations": [float(x) for x in plan.qdd[k]],
+                "time_from_start": {"sec": ns_total // 10**9, "nanosec": ns_total % 10**9},
+            }
+        )
+    return {
+        "header": {"frame_id": "panda_link0"},
+        "joint_names": list(joint_names),
+        "points": points,
+    }
+
+
+# --------------------------------------------------------------------------- json
+
+
+def to_jsonable(obj: Any) -> Any:
+    """numpy scalars/arrays, paths and non-finite floats made JSON-safe (NaN/inf -> null)."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "value") and isinstance(obj.value, str):  # enums
+        return obj.value
+    return obj
+
+
+def write_json(path: Path, obj: Any) -> None:
+    path.write_text(json.dumps(to_jsonable(obj), indent=2, allow_nan=False) + "\n", "utf-8")
+
+
+def read_plan_status(out_dir: Path) -> str | None:
+    """``status`` of an existing output's plan.json, or None when there is none / unreadable."""
+    try:
+        data = json.loads((out_dir / "plan.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    status = data.get("status") if isinstance(data, dict) else None
+    return status if isinstance(status, str) else None
+
+
+# --------------------------------------------------------------------------- directory
+
+
+def check_out_dir(out_dir: Path, *, force: bool) -> None:
+    """Refuse to replace a directory that is not a strep compile output (unless forced)."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise StrepInputError(f"{out_dir}: exists and is not a directory")
+    if (
+        out_dir.is_dir()
+        and not force
+        and any(out_dir.iterdir())
+        and read_plan_status(out_dir) is None
+    ):
+        raise StrepInputError(
+            f"{out_dir}: exists, is not empty and holds no strep plan.json; "
+            "choose another -o or pass --force to replace it"
+        )
+
+
+def publish_dir(
+    out_dir: Path,
+    fill: Callable[[Path], None],
+    *,
+    good: bool,
+    force: bool = False,
+) -> Path:
+    """Fill a fresh temporary directory beside ``out_dir`` with ``fill(tmp)``, then rename it.
+
+    ``good`` says whether the content is a successful plan. A failed result never
+    replaces an existing good output (status ``ok``) unless ``force``: it is published
+    beside it as ``<OUT_DIR>.infeasible`` instead. Returns the directory written. If
+    ``fill`` raises, the temporary directory is removed and nothing is replaced.
+    """
+    out_dir = Path(out_dir).absolute()
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    target = out_dir
+    if not good and not force and read_plan_status(out_dir) == "ok":
+        target = out_dir.with_name(out_dir.name + ".infeasible")
+    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        fill(tmp)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = target.with_name(f".{target.name}.old-{os.getpid()}")
+    if target.exists():
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(target, old)
+    try:
+        os.replace(tmp, target)
+    except OSError:
+        if old.exists():
+            os.replace(old, target)
+        raise
+    if old.exists():
+        shutil.rmtree(old, ignore_errors=True)
+    return target
+
+
+# --------------------------------------------------------------------------- plan files
+
+
+def sha256_bytes(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def plan_section(plan: Plan) -> dict[str, Any]:
+    """The ``plan`` part of plan.json: clock, events, segments, timing method, limit usage."""
+    from strep.geometry.target import matrix_to_pose
+
+    return {
+        "rate_hz": plan.rate_hz,
+        "samples": int(plan.t.shape[0]),
+        "duration_s": round(plan.duration, 9),
+        "grasp_index": plan.grasp_index,
+        "release_index": plan.release_index,
+        "grasp_tcp_pose": matrix_to_pose(plan.grasp).model_dump(),
+        "events": [e.as_dict() for e in plan.events],
+        "segments": plan.segments,
+        "task_timing": plan.retiming.as_dict(),
+        "limits": plan.limits.as_dict(),
+        "lines": plan.lines,
+    }
+
+
+def write_trajectory_files(out: Path, plan: Plan, joint_names: tuple[str, ...]) -> dict[str, str]:
+    """trajectory.npz, trajectory.csv and joint_trajectory.json; returns name -> sha256."""
+    write_npz(out / "trajectory.npz", trajectory_arrays(plan))
+    write_csv(out / "trajectory.csv", plan)
+    write_json(out / "joint_trajectory.json", joint_trajectory_message(plan, joint_names))
+    return {
+        name: sha256_bytes(out / name)
+        for name in ("trajectory.npz", "trajectory.csv", "joint_trajectory.json")
+    }

@@ -1,0 +1,230 @@
+"""Pictures of a compiled plan for ``OUT_DIR/plots/`` (matplotlib, Agg backend).
+
+* ``object_path.png`` — the reference and the achieved object path in 3D (world frame,
+  metres) with the deployment target geometry;
+* ``joints.png`` — joint positions and velocities against their limits;
+* ``tracking.png`` — position and orientation tracking error over time, phases shaded;
+* ``grasp.png`` — the deployment image with the grounding cues, every grasp candidate
+  (projected TCP frame) and the chosen one.
+
+matplotlib is imported inside the functions (it is slow to import).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from strep.plan.assemble import Plan
+from strep.plan.tracking import orientation_errors
+from strep.transfer.reference import PhaseSpec
+
+_PHASE_COLOURS = ["#4C72B0", "#DD8452", "#55A868", "#C44E52", "#8172B3", "#937860"]
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _shade_phases(ax: Any, plan: Plan, phases: Sequence[PhaseSpec]) -> None:
+    for k, spec in enumerate(phases):
+        sel = np.flatnonzero(plan.phase == k)
+        if sel.size:
+            ax.axvspan(
+                plan.t[sel[0]],
+                plan.t[sel[-1]],
+                color=_PHASE_COLOURS[k % len(_PHASE_COLOURS)],
+                alpha=0.12,
+                lw=0,
+                label=spec.name,
+            )
+
+
+def plot_object_path(path: Path, plan: Plan, target: Any | None, title: str) -> None:
+    """3D reference vs achieved object path (while grasped) and the target geometry."""
+    plt = _plt()
+    fig = plt.figure(figsize=(6.4, 5.2), dpi=100)
+    ax = fig.add_subplot(projection="3d")
+    g, r = plan.grasp_index, plan.release_index
+    ref = plan.object_reference[g : r + 1, :3, 3]
+    ach = plan.object_achieved[g : r + 1, :3, 3]
+    ax.plot(*ref.T, color="0.3", lw=2.0, ls="--", label="reference")
+    ax.plot(*ach.T, color="#C44E52", lw=1.4, label="achieved")
+    ax.scatter(*ach[0], color="#55A868", s=30, label="grasp")
+    ax.scatter(*ach[-1], color="#8172B3", s=30, label="release")
+    pts = [ref, ach]
+    if target is not None:
+        p = np.asarray(target.reference_point, dtype=float)
+        ax.scatter(*p, color="k", marker="x", s=50, label=f"target ({target.kind.value})")
+        pts.append(p[None])
+        direction = target.normal if target.normal is not None else target.direction
+        if target.pose is not None:
+            for i, c in enumerate("rgb"):
+                ax.quiver(*p, *(0.06 * target.pose[:3, i]), color=c, lw=1.5)
+        elif direction is not None:
+            ax.quiver(*p, *(0.08 * np.asarray(direction)), color="k", lw=1.5)
+    allp = np.concatenate(pts)
+    c = 0.5 * (allp.max(0) + allp.min(0))
+    half = max(float(np.max(allp.max(0) - allp.min(0))) * 0.6, 0.05)
+    ax.set_xlim(c[0] - half, c[0] + half)
+    ax.set_ylim(c[1] - half, c[1] + half)
+    ax.set_zlim(c[2] - half, c[2] + half)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_joints(path: Path, plan: Plan, panda: Any) -> None:
+    """Each joint's position and velocity against its limits, events marked."""
+    plt = _plt()
+    fig, axes = plt.subplots(7, 2, figsize=(10, 11), dpi=80, sharex=True)
+    for j in range(7):
+        ax_q, ax_v = axes[j]
+        ax_q.plot(plan.t, plan.q[:, j], lw=1.2)
+        ax_q.axhline(panda.q_lower[j], color="r", lw=0.8, ls=":")
+        ax_q.axhline(panda.q_upper[j], color="r", lw=0.8, ls=":")
+        ax_q.set_ylabel(f"q{j + 1} [rad]", fontsize=8)
+        ax_v.plot(plan.t, plan.qd[:, j], lw=1.2, color="#DD8452")
+        ax_v.axhline(panda.v_max[j], color="r", lw=0.8, ls=":")
+        ax_v.axhline(-panda.v_max[j], color="r", lw=0.8, ls=":")
+        ax_v.set_ylabel(f"dq{j + 1} [rad/s]", fontsize=8)
+        for ax in (ax_q, ax_v):
+            ax.tick_params(labelsize=7)
+            for idx in (plan.grasp_index, plan.release_index):
+                ax.axvline(plan.t[idx], color="0.5", lw=0.6)
+    axes[-1][0].set_xlabel("t [s]")
+    axes[-1][1].set_xlabel("t [s]")
+    lim = plan.limits
+    fig.suptitle(
+        f"joint limits used: position {lim.position:.0%}, velocity {lim.velocity:.0%}, "
+        f"acceleration {lim.acceleration:.0%} (grey: grasp, release)",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_tracking(path: Path, plan: Plan, phases: Sequence[PhaseSpec]) -> None:
+    """Position (mm) and orientation (deg) error per sample during the task motion."""
+    plt = _plt()
+    fig, (ax_p, ax_r) = plt.subplots(2, 1, figsize=(8, 5), dpi=90, sharex=True)
+    sel = np.flatnonzero(plan.phase >= 0)
+    if sel.size:
+        t = plan.t[sel]
+        dp = np.linalg.norm(
+            plan.object_achieved[sel, :3, 3] - plan.object_reference[sel, :3, 3], axis=1
+        )
+        dr = np.zeros(sel.size)
+        for k, spec in enumerate(phases):
+            m = plan.phase[sel] == k
+            if np.any(m) and spec.mode.value != "free":
+                dr[m] = orientation_errors(
+                    plan.object_achieved[sel][m, :3, :3],
+                    plan.object_reference[sel][m, :3, :3],
+                    spec,
+                )
+            elif np.any(m):
+                dr[m] = np.nan  # free: nothing to track
+        ax_p.plot(t, dp * 1000.0, color="#C44E52", lw=1.2)
+        ax_r.plot(t, np.degrees(dr), color="#4C72B0", lw=1.2)
+    for ax in (ax_p, ax_r):
+        _shade_phases(ax, plan, phases)
+        ax.grid(alpha=0.3)
+    ax_p.set_ylabel("position error [mm]")
+    ax_r.set_ylabel("orientation error [deg]")
+    ax_r.set_xlabel("t [s] (plan clock)")
+    ax_p.legend(fontsize=8, loc="upper right")
+    ax_p.set_title("object tracking: achieved vs reference (orientation: constrained part)")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_grasp_overlay(
+    path: Path,
+    rgb: np.ndarray,
+    camera: Any,
+    grasps: Sequence[tuple[np.ndarray | None, bool]],
+    chosen: int | None,
+    *,
+    cues: dict[str, Any] | None = None,
+    base_image: np.ndarray | None = None,
+) -> None:
+    """The deployment image with grounding cues and each grasp's projected TCP frame.
+
+    ``grasps``: (T_world_tcp (4, 4) or None, feasible) per candidate; the chosen one is
+    drawn thick. ``cues``: the binding's grounding (``manipulated.box/point``,
+    ``target.box`` and its point / surface / axis pixels). ``base_image`` (H, W, 3), when
+    given (e.g. grounding's overlay), replaces ``rgb`` as the background.
+    """
+    plt = _plt()
+    img = base_image if base_image is not None else rgb
+    h, w = img.shape[:2]
+    fig = plt.figure(figsize=(w / 100.0, h / 100.0), dpi=100)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.imshow(img)
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.axis("off")
+    if cues is not None and base_image is None:
+        _draw_cues(ax, cues)
+    for i, (T, feasible) in enumerate(grasps):
+        if T is None:
+            continue
+        p = T[:3, 3]
+        ends = np.stack([p, p + 0.05 * T[:3, 0], p + 0.05 * T[:3, 1], p - 0.08 * T[:3, 2]])
+        cam = camera.world_to_camera(ends)
+        if np.any(cam[:, 2] <= 1e-3):
+            continue
+        uv = camera.project_camera(cam)
+        lw = 3.0 if i == chosen else 1.2
+        alpha = 1.0 if feasible else 0.45
+        for k, colour in ((1, "r"), (2, "g"), (3, "b")):
+            ax.plot(*np.stack([uv[0], uv[k]]).T, color=colour, lw=lw, alpha=alpha)
+        label = f"g{i}" + (" chosen" if i == chosen else "") + ("" if feasible else " x")
+        ax.text(*uv[0] + 4, label, color="w" if feasible else "0.7", fontsize=8, weight="bold")
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _draw_cues(ax: Any, cues: dict[str, Any]) -> None:
+    man = cues.get("manipulated") or {}
+    tgt = cues.get("target") or {}
+    for box, colour in ((man.get("box"), "#FFD700"), (tgt.get("box"), "#00E5FF")):
+        if box is not None:
+            u0, v0, u1, v1 = box
+            ax.add_patch(
+                _rect(u0 - 0.5, v0 - 0.5, u1 - u0 + 1, v1 - v0 + 1, colour),
+            )
+    if man.get("point") is not None:
+        ax.plot(*man["point"], marker="o", color="#FFD700", ms=6)
+    if tgt.get("point") is not None:
+        ax.plot(*tgt["point"], marker="x", color="#00E5FF", ms=8, mew=2)
+    if tgt.get("surface") is not None:
+        s = np.asarray(tgt["surface"], dtype=float)
+        ax.plot(s[:, 0], s[:, 1], "o", color="#00E5FF", ms=3)
+    axis = tgt.get("axis")
+    if axis is not None:
+        a = np.asarray(axis["along"], dtype=float)
+        ax.plot(a[:, 0], a[:, 1], "-", color="#00E5FF", lw=2)
+        ax.plot(*axis["origin"], marker="s", color="#00E5FF", ms=5)
+
+
+def _rect(x: float, y: float, w: float, h: float, colour: str) -> Any:
+    from matplotlib.patches import Rectangle
+
+    return Rectangle((x, y), w, h, fill=False, edgecolor=colour, lw=1.5)
