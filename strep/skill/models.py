@@ -10,9 +10,10 @@ object frame of SPEC section 2.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from strep.vocab import (
     AxisReference,
@@ -27,19 +28,72 @@ from strep.vocab import (
 
 #: Current skill file-format version (the integer ``strep:`` key).
 FORMAT_VERSION = 1
+#: Current deployment-binding file-format version (``strep:`` of ``deployment.yaml``).
+BINDING_FORMAT_VERSION = 1
+
+#: A unit vector whose norm is within this of 1 is taken as written.
+UNIT_EXACT_TOL = 1e-6
+#: A vector whose norm is within this of 1 is normalised (the loader warns); beyond it the
+#: vector is rejected as "not a unit vector" (a typo, not rounding).
+UNIT_NEAR_TOL = 1e-2
+#: Norms below this are a zero vector: no direction at all.
+ZERO_NORM = 1e-9
+
+
+def unit_vector_problem(values: list[float]) -> str | None:
+    """Why ``values`` cannot be used as a unit vector, or None when it can (maybe after
+    normalisation). Shared by the model validators and the loader's warnings."""
+    norm = math.sqrt(sum(float(v) * float(v) for v in values))
+    if not math.isfinite(norm):
+        return "must be finite"
+    if norm < ZERO_NORM:
+        return "is a zero vector; a unit vector is needed"
+    if abs(norm - 1.0) > UNIT_NEAR_TOL:
+        return f"is not a unit vector (norm {norm:.6g}); write it normalised"
+    return None
+
+
+def _normalised(values: list[float]) -> list[float]:
+    problem = unit_vector_problem(values)
+    if problem is not None:
+        raise ValueError(problem)
+    norm = math.sqrt(sum(float(v) * float(v) for v in values))
+    if abs(norm - 1.0) <= UNIT_EXACT_TOL:
+        return values
+    return [float(v) / norm for v in values]
+
+
+def _finite(values: list[float]) -> list[float]:
+    if not all(math.isfinite(float(v)) for v in values):
+        raise ValueError("must be finite (no nan or inf)")
+    return values
+
 
 # Fixed-length lists rather than tuples: tuples become ``prefixItems`` in JSON Schema,
 # which editors' YAML language servers handle badly.
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
-Quat = Annotated[list[float], Field(min_length=4, max_length=4)]
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3), AfterValidator(_finite)]
+#: A unit 3-vector: normalised when within 1e-2 of unit norm, rejected when zero or far off.
+UnitVec3 = Annotated[
+    list[float],
+    Field(min_length=3, max_length=3, description="unit 3-vector"),
+    AfterValidator(_normalised),
+]
+#: A unit quaternion [x, y, z, w] (scalar last), normalised like UnitVec3.
+Quat = Annotated[
+    list[float],
+    Field(min_length=4, max_length=4, description="unit quaternion [x, y, z, w]"),
+    AfterValidator(_normalised),
+]
+NonNegInt = Annotated[int, Field(ge=0)]
 Pixel = Annotated[
-    list[int], Field(min_length=2, max_length=2, description="[u, v] = [column, row]")
+    list[NonNegInt], Field(min_length=2, max_length=2, description="[u, v] = [column, row]")
 ]
 Box = Annotated[
-    list[int], Field(min_length=4, max_length=4, description="[u0, v0, u1, v1], inclusive")
+    list[NonNegInt],
+    Field(min_length=4, max_length=4, description="[u0, v0, u1, v1], inclusive"),
 ]
 FrameWindow = Annotated[
-    list[int],
+    list[NonNegInt],
     Field(min_length=2, max_length=2, description="[first, last] source frame, inclusive"),
 ]
 
@@ -60,9 +114,9 @@ class Pose(StrictModel):
 class AxisConstraint(StrictModel):
     """A_k: the controlled object axis e, its world reference direction v, and their relation."""
 
-    object_axis: Vec3 = Field(description="e, a unit vector in the object frame")
+    object_axis: UnitVec3 = Field(description="e, a unit vector in the object frame")
     reference: AxisReference
-    direction: Vec3 | None = Field(
+    direction: UnitVec3 | None = Field(
         default=None, description="v as a world vector; only for reference: world"
     )
     relation: Relation = Relation.aligned
@@ -93,11 +147,11 @@ class TargetGeometry(StrictModel):
     full_6D_pose -> pose. Metres, world frame.
     """
 
-    point: Vec3 | None = None
-    normal: Vec3 | None = None
-    origin: Vec3 | None = None
-    direction: Vec3 | None = None
-    pose: Pose | None = None
+    point: Vec3 | None = Field(default=None, description="p_g (point, point_normal, plane)")
+    normal: UnitVec3 | None = Field(default=None, description="n_g (point_normal, plane)")
+    origin: Vec3 | None = Field(default=None, description="axis origin (axis)")
+    direction: UnitVec3 | None = Field(default=None, description="axis direction (axis)")
+    pose: Pose | None = Field(default=None, description="T_world_target (full_6D_pose)")
 
 
 class SkillObjects(StrictModel):
@@ -123,7 +177,9 @@ class Provenance(StrictModel):
 class Skill(StrictModel):
     """A skill file (``skill.yaml``): the structured task representation phi^s."""
 
-    strep: int = Field(description="file-format version")
+    strep: int = Field(
+        ge=FORMAT_VERSION, le=FORMAT_VERSION, description="file-format version (integer)"
+    )
     name: str = Field(min_length=1, pattern=r"^[a-z0-9][a-z0-9_\-]*$")
     version: str = Field(pattern=r"^\d+\.\d+\.\d+(?:[-+][0-9A-Za-z.\-]+)?$")
     instruction: str = Field(min_length=1)
@@ -233,7 +289,9 @@ class GraspCandidateRecord(StrictModel):
 class DeploymentBinding(StrictModel):
     """``deployment.yaml``: the adapted representation phi^d and grounding G^d of one scene."""
 
-    strep: int
+    strep: int = Field(
+        ge=BINDING_FORMAT_VERSION, le=BINDING_FORMAT_VERSION, description="file-format version"
+    )
     skill: SkillRef
     instruction: str
     geometry: Geometry

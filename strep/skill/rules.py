@@ -1,0 +1,379 @@
+"""The rules of SPEC section 5 (and their counterparts for bindings and VLM replies).
+
+Pydantic checks the shape of a file; these functions check what relates fields to each
+other: phase windows ordered, contiguous and non-overlapping; at least one retain_video
+phase; every transition followed by a retain_video phase; ``reference`` and
+``orientation`` present exactly for retain_video phases; ``axis`` exactly for
+axis_constrained (``residual`` only there); an axis ``direction`` exactly for
+``reference: world``; ``reference: target`` only with a geometry that has a direction;
+target keys by geometry; grounding cues by geometry.
+
+They work on *plain data* (the dicts and lists the YAML or JSON parses to), reading it
+defensively, so they run even when pydantic found shape errors and a file's problems are
+all reported at once. Each returns ``(field path, message)`` pairs; the loader adds the
+file, line and column.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from typing import Any
+
+from strep.skill.issues import FieldPath
+from strep.skill.models import UNIT_EXACT_TOL, UNIT_NEAR_TOL, ZERO_NORM
+from strep.vocab import DIRECTIONAL_GEOMETRIES, Geometry
+
+RuleIssue = tuple[FieldPath, str]
+
+#: Keys of ``source.target`` (and a binding's ``target``) by geometry type (SPEC section 5).
+TARGET_KEYS: dict[str, tuple[str, ...]] = {
+    Geometry.point.value: ("point",),
+    Geometry.point_normal.value: ("point", "normal"),
+    Geometry.plane.value: ("point", "normal"),
+    Geometry.axis.value: ("origin", "direction"),
+    Geometry.full_6D_pose.value: ("pose",),
+}
+_ALL_TARGET_KEYS = ("point", "normal", "origin", "direction", "pose")
+
+#: Target cues of a VLM grounding by geometry type (SPEC section 6); the box is always there.
+TARGET_CUES: dict[str, tuple[str, ...]] = {
+    Geometry.point.value: ("point",),
+    Geometry.point_normal.value: ("surface",),
+    Geometry.plane.value: ("surface",),
+    Geometry.axis.value: ("axis",),
+    Geometry.full_6D_pose.value: (),
+}
+_ALL_CUES = ("point", "surface", "axis")
+
+_DIRECTIONAL = {g.value for g in DIRECTIONAL_GEOMETRIES}
+#: Keys whose values are unit vectors or unit quaternions in every model.
+_UNIT_KEYS = ("object_axis", "normal", "direction", "quaternion")
+
+
+def _map(value: Any) -> dict[str, Any]:
+    return value if isinstance(value, dict) else {}
+
+
+def _list(value: Any) -> list[Any]:
+    return value if isinstance(value, list) else []
+
+
+def _window(value: Any) -> tuple[int, int] | None:
+    if (
+        isinstance(value, list)
+        and len(value) == 2
+        and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+    ):
+        return value[0], value[1]
+    return None
+
+
+def _geometry(value: Any) -> str | None:
+    return value if isinstance(value, str) and value in TARGET_KEYS else None
+
+
+def orientation_rules(policy: Any, geometry: str | None, path: FieldPath) -> list[RuleIssue]:
+    """c_k: axis exactly for axis_constrained, residual only there, direction exactly for
+    reference: world, reference: target only with a directional geometry."""
+    out: list[RuleIssue] = []
+    o = _map(policy)
+    mode = o.get("mode")
+    axis = o.get("axis")
+    if mode == "axis_constrained":
+        if axis is None:
+            out.append(((*path, "axis"), "mode axis_constrained needs an axis"))
+    elif isinstance(mode, str):
+        if axis is not None:
+            out.append(
+                ((*path, "axis"), f"axis is only for mode axis_constrained (mode is {mode})")
+            )
+        if o.get("residual") is not None:
+            out.append(
+                (
+                    (*path, "residual"),
+                    f"residual is only for mode axis_constrained (mode is {mode})",
+                )
+            )
+    a = _map(axis)
+    ref = a.get("reference")
+    if ref == "world" and a.get("direction") is None:
+        out.append(((*path, "axis", "direction"), "reference: world needs a direction vector"))
+    if isinstance(ref, str) and ref != "world" and a.get("direction") is not None:
+        out.append(
+            (
+                (*path, "axis", "direction"),
+                f"direction is only for reference: world (reference is {ref})",
+            )
+        )
+    if ref == "target" and geometry is not None and geometry not in _DIRECTIONAL:
+        out.append(
+            (
+                (*path, "axis", "reference"),
+                f"reference: target needs a target geometry with a direction; geometry "
+                f"'{geometry}' has none (use point_normal, plane, axis or full_6D_pose, "
+                "or reference: world / phase_entry)",
+            )
+        )
+    return out
+
+
+def phase_rules(phases: Any, geometry: str | None, path: FieldPath) -> list[RuleIssue]:
+    """psi_1..psi_K of a skill or source reply (see module docstring)."""
+    out: list[RuleIssue] = []
+    items = _list(phases)
+    seen: dict[str, int] = {}
+    previous: tuple[str, tuple[int, int]] | None = None
+    motions: list[Any] = []
+    for k, item in enumerate(items):
+        p = _map(item)
+        here = (*path, k)
+        raw_name = p.get("name")
+        name: str = raw_name if isinstance(raw_name, str) else f"#{k}"
+        if isinstance(p.get("name"), str):
+            if name in seen:
+                out.append(
+                    ((*here, "name"), f"phase name '{name}' already used by phase {seen[name]}")
+                )
+            seen.setdefault(name, k)
+        window = _window(p.get("frames"))
+        if window is not None:
+            first, last = window
+            if last < first:
+                out.append(((*here, "frames"), f"window [{first}, {last}] ends before it starts"))
+            elif previous is not None:
+                prev_name, (prev_first, prev_last) = previous
+                if first < prev_first:
+                    out.append(
+                        (
+                            (*here, "frames"),
+                            f"phases out of order: starts at frame {first}, before phase "
+                            f"'{prev_name}' (starts at {prev_first})",
+                        )
+                    )
+                elif first <= prev_last:
+                    out.append(
+                        (
+                            (*here, "frames"),
+                            f"overlaps phase '{prev_name}' [{prev_first}, {prev_last}]: "
+                            f"must start at frame {prev_last + 1}",
+                        )
+                    )
+                elif first > prev_last + 1:
+                    out.append(
+                        (
+                            (*here, "frames"),
+                            f"gap after phase '{prev_name}': frames {prev_last + 1}..{first - 1} "
+                            f"belong to no phase (phases must be contiguous; start at "
+                            f"{prev_last + 1})",
+                        )
+                    )
+            if last >= first:
+                previous = (name, window)
+        motion = p.get("motion")
+        motions.append(motion)
+        if motion == "retain_video":
+            if p.get("reference") is None:
+                out.append(
+                    (
+                        (*here, "reference"),
+                        "a retain_video phase needs a reference (phase_initial or target)",
+                    )
+                )
+            if p.get("orientation") is None:
+                out.append(
+                    (
+                        (*here, "orientation"),
+                        "a retain_video phase needs an orientation policy (mode: free, "
+                        "axis_constrained or full_tracking)",
+                    )
+                )
+        elif motion == "transition":
+            if p.get("reference") is not None:
+                out.append(
+                    (
+                        (*here, "reference"),
+                        "only retain_video phases have a reference (unused for transition)",
+                    )
+                )
+            if p.get("orientation") is not None:
+                out.append(
+                    (
+                        (*here, "orientation"),
+                        "only retain_video phases have an orientation policy",
+                    )
+                )
+        if p.get("orientation") is not None:
+            out.extend(orientation_rules(p["orientation"], geometry, (*here, "orientation")))
+    if items and all(isinstance(m, str) for m in motions) and "retain_video" not in motions:
+        out.append((path, "no retain_video phase: a skill needs at least one"))
+    for k, motion in enumerate(motions):
+        if motion != "transition":
+            continue
+        if k == len(motions) - 1:
+            out.append(
+                (
+                    (*path, k, "motion"),
+                    "the last phase is a transition: every transition must be followed by a "
+                    "retain_video phase",
+                )
+            )
+        elif motions[k + 1] == "transition":
+            nxt = _map(items[k + 1]).get("name", f"#{k + 1}")
+            out.append(
+                (
+                    (*path, k, "motion"),
+                    f"transition followed by transition phase '{nxt}': every transition must "
+                    "be followed by a retain_video phase",
+                )
+            )
+    return out
+
+
+def target_rules(target: Any, geometry: str | None, path: FieldPath) -> list[RuleIssue]:
+    """Gamma_g: exactly the keys of the geometry type."""
+    if geometry is None or not isinstance(target, dict):
+        return []
+    want = TARGET_KEYS[geometry]
+    out: list[RuleIssue] = []
+    for key in want:
+        if target.get(key) is None:
+            out.append(((*path, key), f"geometry '{geometry}' needs target key '{key}'"))
+    for key in _ALL_TARGET_KEYS:
+        if key not in want and target.get(key) is not None:
+            out.append(
+                (
+                    (*path, key),
+                    f"'{key}' is not a key of a '{geometry}' target (keys: {', '.join(want)})",
+                )
+            )
+    return out
+
+
+def _box_rules(box: Any, path: FieldPath) -> list[RuleIssue]:
+    b = _list(box)
+    if len(b) == 4 and all(isinstance(v, int) for v in b) and (b[2] < b[0] or b[3] < b[1]):
+        return [(path, f"box {b} must be [u0, v0, u1, v1] with u0 <= u1 and v0 <= v1")]
+    return []
+
+
+def grounding_rules(grounding: Any, geometry: str | None, path: FieldPath) -> list[RuleIssue]:
+    """G^x: boxes well ordered and the target cues of the geometry type (SPEC section 6)."""
+    g = _map(grounding)
+    out: list[RuleIssue] = []
+    out += _box_rules(_map(g.get("manipulated")).get("box"), (*path, "manipulated", "box"))
+    target = _map(g.get("target"))
+    out += _box_rules(target.get("box"), (*path, "target", "box"))
+    if geometry is None or not target:
+        return out
+    want = TARGET_CUES[geometry]
+    for cue in want:
+        if target.get(cue) is None:
+            out.append(((*path, "target", cue), f"geometry '{geometry}' needs target cue '{cue}'"))
+    for cue in _ALL_CUES:
+        if cue not in want and target.get(cue) is not None:
+            allowed = ", ".join(("box", *want))
+            out.append(
+                (
+                    (*path, "target", cue),
+                    f"'{cue}' is not a cue of a '{geometry}' target (cues: {allowed})",
+                )
+            )
+    return out
+
+
+def _files_rules(files: Any, path: FieldPath) -> list[RuleIssue]:
+    out: list[RuleIssue] = []
+    for rel, digest in _map(files).items():
+        here = (*path, rel)
+        parts = str(rel).replace("\\", "/").split("/")
+        if str(rel).startswith("/") or ".." in parts or str(rel) == "" or ":" in parts[0]:
+            out.append((here, "must be a path relative to the skill directory, inside it"))
+        if not (
+            isinstance(digest, str)
+            and len(digest) == 64
+            and all(c in "0123456789abcdef" for c in digest)
+        ):
+            out.append((here, "must be a sha256 hex digest (64 lowercase hex characters)"))
+    return out
+
+
+def skill_rules(data: Any) -> list[RuleIssue]:
+    """Every rule of SPEC section 5 that needs no files (hashes and trajectory length are
+    checked by the loader)."""
+    d = _map(data)
+    geometry = _geometry(d.get("geometry"))
+    source = _map(d.get("source"))
+    out = phase_rules(d.get("phases"), geometry, ("phases",))
+    out += target_rules(source.get("target"), geometry, ("source", "target"))
+    out += _files_rules(source.get("files"), ("source", "files"))
+    return out
+
+
+def source_reply_rules(data: Any) -> list[RuleIssue]:
+    d = _map(data)
+    geometry = _geometry(d.get("geometry"))
+    return phase_rules(d.get("phases"), geometry, ("phases",)) + grounding_rules(
+        d.get("grounding"), geometry, ("grounding",)
+    )
+
+
+def _deploy_phase_rules(phases: Any, geometry: str | None, path: FieldPath) -> list[RuleIssue]:
+    out: list[RuleIssue] = []
+    seen: set[str] = set()
+    for k, item in enumerate(_list(phases)):
+        p = _map(item)
+        name = p.get("name")
+        if isinstance(name, str):
+            if name in seen:
+                out.append(((*path, k, "name"), f"phase name '{name}' listed twice"))
+            seen.add(name)
+        if p.get("orientation") is not None:
+            out += orientation_rules(p["orientation"], geometry, (*path, k, "orientation"))
+    return out
+
+
+def deploy_reply_rules(data: Any) -> list[RuleIssue]:
+    d = _map(data)
+    geometry = _geometry(d.get("geometry"))
+    return _deploy_phase_rules(d.get("phases"), geometry, ("phases",)) + grounding_rules(
+        d.get("grounding"), geometry, ("grounding",)
+    )
+
+
+def grasp_reply_rules(data: Any) -> list[RuleIssue]:
+    return []
+
+
+def binding_rules(data: Any) -> list[RuleIssue]:
+    d = _map(data)
+    geometry = _geometry(d.get("geometry"))
+    out = _deploy_phase_rules(d.get("phases"), geometry, ("phases",))
+    out += grounding_rules(d.get("grounding"), geometry, ("grounding",))
+    out += target_rules(d.get("target"), geometry, ("target",))
+    return out
+
+
+def near_unit_vectors(data: Any, path: FieldPath = ()) -> Iterator[tuple[FieldPath, float]]:
+    """(path, norm) of every unit-vector field that the models normalise (norm off by more
+    than 1e-6 but within 1e-2): the loader turns them into warnings."""
+    if isinstance(data, dict):
+        for key, value in data.items():
+            here = (*path, key)
+            if (
+                key in _UNIT_KEYS
+                and isinstance(value, list)
+                and value
+                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+            ):
+                try:
+                    norm = math.sqrt(sum(float(v) ** 2 for v in value))
+                except OverflowError:
+                    continue
+                if norm >= ZERO_NORM and UNIT_EXACT_TOL < abs(norm - 1.0) <= UNIT_NEAR_TOL:
+                    yield here, norm
+            else:
+                yield from near_unit_vectors(value, here)
+    elif isinstance(data, list):
+        for i, value in enumerate(data):
+            yield from near_unit_vectors(value, (*path, i))
