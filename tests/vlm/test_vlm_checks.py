@@ -1,3 +1,4 @@
+# ruff: noqa: E501
 """Checks beyond the schema: pixels, boxes, windows, cues, and skill compatibility."""
 
 from __future__ import annotations
@@ -43,58 +44,43 @@ def test_sample_replies_are_valid(vlm) -> None:
     assert errors_of("grasps", vlm.grasp_reply(), vlm) == []
 
 
+# (edit, field path of the error, a word of its message). The SPEC rules (phases, policies,
+# cues, inverted boxes) come from strep.skill.validate_reply; image and video bounds from here.
 @pytest.mark.parametrize(
-    ("edit", "expected"),
+    ("edit", "path", "word"),
     [
-        (lambda r: r["grounding"]["manipulated"].update(point=[64, 20]), "outside the 64x48"),
-        (lambda r: r["grounding"]["manipulated"].update(point=[20, 20]), "lies outside"),
-        (lambda r: r["grounding"]["target"].update(box=[30, 40, 60, 20]), "inverted"),
-        (lambda r: r["grounding"]["target"].update(box=[30, 20, 60, 48]), "corner [u1, v1]"),
-        (lambda r: r["grounding"]["target"].pop("surface"), "target.surface: missing"),
-        (
-            lambda r: r["grounding"]["target"].update(surface=[[35, 25], [40, 25], [45, 25]]),
-            "lie on one line",
-        ),
-        (
-            lambda r: r["grounding"]["target"].update(surface=[[35, 25], [35, 25], [45, 30]]),
-            "3 distinct",
-        ),
-        (
-            lambda r: r["grounding"]["target"].update(
-                axis={"along": [[1, 1], [5, 5]], "origin": [1, 1]}
-            ),
-            "target.axis: not a cue of geometry point_normal",
-        ),
-        (lambda r: r["phases"][1].update(frames=[20, 50]), "beyond the video's last frame 49"),
-        (lambda r: r["phases"][1].update(frames=[19, 49]), "overlaps"),
-        (lambda r: r["phases"][0].update(frames=[5, 0]), "inverted"),
-        (lambda r: r["phases"][1].pop("reference"), "reference: missing"),
-        (lambda r: r["phases"][0].update(reference="target"), "only for retain_video"),
-        (lambda r: r["phases"][0].update(orientation={"mode": "free"}), "orientation: only for"),
-        (lambda r: r["phases"][1].update(motion="transition"), "at least one phase"),
-        (lambda r: r["phases"].reverse(), "followed by a retain_video"),
-        (lambda r: r["phases"][1]["orientation"].pop("axis"), "axis: missing"),
-        (lambda r: r["phases"][1]["orientation"].update(mode="free"), "residual: only for"),
-        (
-            lambda r: r["phases"][1]["orientation"]["axis"].update(object_axis=[0, 0, 0]),
-            "zero vector",
-        ),
-        (
-            lambda r: r["phases"][1]["orientation"]["axis"].update(reference="world"),
-            "direction: missing",
-        ),
-        (
-            lambda r: r["phases"][1]["orientation"]["axis"].update(direction=[0, 0, 1]),
-            "direction: only for reference world",
-        ),
-        (lambda r: r["phases"][1].update(name="approach"), "used more than once"),
+        (lambda r: r["grounding"]["manipulated"].update(point=[64, 20]), "grounding.manipulated.point", "outside the 64x48"),
+        (lambda r: r["grounding"]["manipulated"].update(point=[20, 20]), "grounding.manipulated.point", "lies outside"),
+        (lambda r: r["grounding"]["target"].update(box=[30, 40, 60, 20]), "grounding.target.box", "v0 <= v1"),
+        (lambda r: r["grounding"]["target"].update(box=[30, 20, 60, 48]), "grounding.target.box corner [u1, v1]", "outside"),
+        (lambda r: r["grounding"]["target"].pop("surface"), "grounding.target.surface", "needs"),
+        (lambda r: r["grounding"]["target"].update(surface=[[35, 25], [40, 25], [45, 25]]), "grounding.target.surface", "one line"),
+        (lambda r: r["grounding"]["target"].update(surface=[[35, 25], [35, 25], [45, 30]]), "grounding.target.surface", "3 distinct"),
+        (lambda r: r["grounding"]["target"].update(surface=[[35, 25], [99, 25], [45, 30]]), "grounding.target.surface[1]", "outside"),
+        (lambda r: r["grounding"]["target"].update(axis={"along": [[1, 1], [5, 5]], "origin": [1, 1]}), "grounding.target.axis", "not a cue"),
+        (lambda r: r["phases"][1].update(frames=[20, 50]), "phases[1].frames", "beyond the video's last frame 49"),
+        (lambda r: r["phases"][1].update(frames=[19, 49]), "phases[1].frames", "overlaps"),
+        (lambda r: r["phases"][1].update(frames=[21, 49]), "phases[1].frames", "gap"),
+        (lambda r: r["phases"][0].update(frames=[5, 0]), "phases[0].frames", "before it starts"),
+        (lambda r: r["phases"][1].pop("reference"), "phases[1].reference", "needs a reference"),
+        (lambda r: r["phases"][1].pop("orientation"), "phases[1].orientation", "needs an orientation"),
+        (lambda r: r["phases"][0].update(reference="target"), "phases[0].reference", "only retain_video"),
+        (lambda r: r["phases"][0].update(orientation={"mode": "free"}), "phases[0].orientation", "only retain_video"),
+        (lambda r: r["phases"][1].update(motion="transition"), "phases", "retain_video"),
+        (lambda r: r["phases"][1]["orientation"].pop("axis"), "phases[1].orientation.axis", "needs an axis"),
+        (lambda r: r["phases"][1]["orientation"].update(mode="free"), "phases[1].orientation.residual", "only for"),
+        (lambda r: r["phases"][1]["orientation"]["axis"].update(object_axis=[0, 0, 0]), "phases[1].orientation.axis.object_axis", "zero"),
+        (lambda r: r["phases"][1]["orientation"]["axis"].update(reference="world"), "phases[1].orientation.axis.direction", "needs a direction"),
+        (lambda r: r["phases"][1]["orientation"]["axis"].update(direction=[0, 0, 1]), "phases[1].orientation.axis.direction", "only for"),
+        (lambda r: r["phases"][1].update(name="approach"), "phases[1].name", "already used"),
+        (lambda r: r.update(geometry="cylinder"), "geometry", "point"),
     ],
-)
-def test_source_reply_checks(vlm, edit, expected) -> None:
+)  # fmt: skip
+def test_source_reply_checks(vlm, edit, path, word) -> None:
     reply = copy.deepcopy(vlm.source_reply())
     edit(reply)
     errors = errors_of("source", reply, vlm, frame_count=vlm.FRAME_COUNT)
-    assert any(expected in e for e in errors), errors
+    assert any(e.startswith(path + ": ") and word in e for e in errors), errors
 
 
 def test_axis_to_target_needs_a_directional_geometry(vlm) -> None:
@@ -102,10 +88,8 @@ def test_axis_to_target_needs_a_directional_geometry(vlm) -> None:
     reply["geometry"] = "point"
     reply["grounding"]["target"] = {"label": "plate", "box": [30, 20, 60, 40], "point": [45, 30]}
     errors = errors_of("source", reply, vlm, frame_count=vlm.FRAME_COUNT)
-    assert errors == [
-        "phases[1] (place).orientation.axis.reference: target needs a geometry with a "
-        "direction, not point"
-    ]
+    assert len(errors) == 1
+    assert errors[0].startswith("phases[1].orientation.axis.reference: ") and "point" in errors[0]
 
 
 def test_cues_by_geometry(vlm) -> None:
@@ -127,9 +111,8 @@ def test_cues_by_geometry(vlm) -> None:
     reply = copy.deepcopy(base)
     reply["geometry"] = "full_6D_pose"
     reply["grounding"]["target"] = {"label": "t", "box": box, "point": [45, 30]}
-    assert errors_of("source", reply, vlm, frame_count=50) == [
-        "grounding.target.point: not a cue of geometry full_6D_pose (it takes the box alone)"
-    ]
+    (error,) = errors_of("source", reply, vlm, frame_count=50)
+    assert error.startswith("grounding.target.point: ") and "full_6D_pose" in error
     reply["geometry"] = "axis"
     reply["grounding"]["target"] = {
         "label": "t",
@@ -143,32 +126,36 @@ def test_deploy_reply_must_fit_the_skill(vlm) -> None:
     skill = skill_from(vlm.source_reply())
     reply = vlm.deploy_reply()
     reply["geometry"] = "plane"
-    assert any(
-        "must stay the skill's point_normal" in e
-        for e in errors_of("deploy", reply, vlm, skill=skill)
-    )
+    errors = errors_of("deploy", reply, vlm, skill=skill)
+    assert any("must stay the skill's 'point_normal', got 'plane'" in e for e in errors)
     reply = vlm.deploy_reply()
     reply["phases"].reverse()
     errors = errors_of("deploy", reply, vlm, skill=skill)
-    assert any(
-        "['approach', 'place'] in order by name, got ['place', 'approach']" in e for e in errors
-    )
+    assert errors == [
+        "phases: must list the skill's phases ['approach', 'place'] in order by name, "
+        "got ['place', 'approach']"
+    ]
+    reply = vlm.deploy_reply()
+    reply["phases"].pop(0)
+    assert any("got ['place']" in e for e in errors_of("deploy", reply, vlm, skill=skill))
     reply = vlm.deploy_reply()
     reply["phases"][0]["orientation"] = {"mode": "free"}
-    errors = errors_of("deploy", reply, vlm, skill=skill)
-    assert errors == [
-        "phases[0] (approach).orientation: only for retain_video phases (approach is a transition)"
+    assert errors_of("deploy", reply, vlm, skill=skill) == [
+        "phases[0].orientation: only retain_video phases take an orientation ('approach' is a "
+        "transition in the skill)"
     ]
     reply = vlm.deploy_reply()
     reply["phases"][1]["frames"] = [0, 10]  # frames cannot change at deployment
-    assert any(
-        "phases[1].frames: Extra inputs" in e for e in errors_of("deploy", reply, vlm, skill=skill)
-    )
+    errors = errors_of("deploy", reply, vlm, skill=skill)
+    assert any(e.startswith("phases[1].frames: unknown key") for e in errors), errors
     reply = vlm.deploy_reply()
     reply["phases"][1]["orientation"] = {"mode": "axis_constrained"}
-    assert errors_of("deploy", reply, vlm, skill=skill) == [
-        "phases[1] (place).orientation.axis: missing; mode axis_constrained needs it"
-    ]
+    (error,) = errors_of("deploy", reply, vlm, skill=skill)
+    assert error.startswith("phases[1].orientation.axis: ")
+    reply = vlm.deploy_reply()
+    reply["grounding"]["manipulated"]["box"] = [35, 10, 45, 60]
+    (error,) = errors_of("deploy", reply, vlm, skill=skill)
+    assert error.startswith("grounding.manipulated.box corner [u1, v1]: pixel [45, 60] is outside")
 
 
 def test_grasp_reply_checks(vlm) -> None:
@@ -180,23 +167,19 @@ def test_grasp_reply_checks(vlm) -> None:
     assert errors[0].startswith("proposals[1].opening.pixels[1]: pixel [44, 48] is outside")
     reply = vlm.grasp_reply()
     reply["proposals"][0]["opening"] = {"cue": "pixels"}
-    assert any(
-        "proposals[0].opening.pixels.pixels: Field required" in e
-        for e in errors_of("grasps", reply, vlm)
-    )
+    errors = errors_of("grasps", reply, vlm)
+    assert any(e.startswith("proposals[0].opening.pixels: ") for e in errors), errors
     reply = vlm.grasp_reply()
     reply["proposals"][0]["pointing"] = "up"
-    assert any(
-        "proposals[0].pointing" in e and "'down' or 'inward'" in e
-        for e in errors_of("grasps", reply, vlm)
-    )
+    errors = errors_of("grasps", reply, vlm)
+    assert any(e.startswith("proposals[0].pointing: ") and "'inward'" in e for e in errors)
 
 
 def test_parse_json() -> None:
-    assert parse_json('{"a": 1}') == ({"a": 1}, [])
-    assert parse_json('Here it is: {"a": 1} done') == ({"a": 1}, [])
-    assert parse_json('```json\n{"a": 1}\n```') == ({"a": 1}, [])
-    data, errors = parse_json("[1, 2]")
+    assert parse_json('{"a": 1}') == ({"a": 1}, '{"a": 1}', [])
+    assert parse_json('Here it is: {"a": 1} done') == ({"a": 1}, '{"a": 1}', [])
+    assert parse_json('```json\n{"a": 1}\n```') == ({"a": 1}, '{"a": 1}', [])
+    data, _, errors = parse_json("[1, 2]")
     assert data is None and "expected a JSON object" in errors[0]
-    data, errors = parse_json("")
+    data, _, errors = parse_json("")
     assert data is None and "not valid JSON" in errors[0]

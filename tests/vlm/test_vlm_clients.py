@@ -210,6 +210,7 @@ def test_invalid_recorded_reply_fails_at_once_with_all_errors(tmp_path, vlm) -> 
     msg = str(info.value)
     assert msg.startswith(f"{tmp_path / 'vlm' / 'source.json'}: invalid source reply")
     assert len(info.value.errors) == 3
-    assert "is inverted" in msg
-    assert "target.point: not a cue of geometry point_normal" in msg
-    assert "leaves a gap" in msg
+    assert "manipulated.box: box [15, 10, 5, 30] must be" in msg
+    assert "target.point: 'point' is not a cue" in msg
+    assert "gap after phase 'approach'" in msg
+    assert "(line " in msg  # schema errors of a recorded file name their line
