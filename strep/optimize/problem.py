@@ -1,0 +1,218 @@
+"""From an ObjectReference and a grasp to the optimizer's knots and terms.
+
+Knots sub-sample the reference (at most ``max_knots``, spread evenly, every phase's
+first sample included); each knot tracks one reference sample. For a grasp with TCP pose
+``T_world_tcp_grasp`` and initial object pose ``T_world_obj0`` the rigid no-slip grasp
+is ``T_tcp_obj = inv(T_world_tcp_grasp) @ T_world_obj0``; the TCP target of a knot is
+``T_hat_obj @ inv(T_tcp_obj)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from strep.optimize.collision import SphereModel
+from strep.optimize.settings import OptimizerSettings
+from strep.optimize.terms import (
+    AxisAlignment,
+    GraspPose,
+    NonlinearTerm,
+    OrientationTracking,
+    PositionTracking,
+    SelfCollision,
+    TableClearance,
+)
+from strep.transfer.reference import ObjectReference
+from strep.vocab import OrientationMode, Relation
+
+
+@dataclass(frozen=True)
+class KnotSchedule:
+    """``sample_index`` (T,) reference sample per knot; ``time_s`` (T,) at the reference
+    fps; ``dt`` (T-1,) knot spacing, s; ``phase`` (T,) phase index per knot."""
+
+    sample_index: np.ndarray
+    time_s: np.ndarray
+    dt: np.ndarray
+    phase: np.ndarray
+
+    @property
+    def n_knots(self) -> int:
+        return int(self.sample_index.shape[0])
+
+
+def knot_schedule(reference: ObjectReference, max_knots: int) -> KnotSchedule:
+    """At most ``max_knots`` knots spread over the samples, phase starts included."""
+    n = reference.n_samples
+    if n < 2:
+        raise ValueError("the object reference needs at least 2 samples")
+    if n <= max_knots:
+        idx = np.arange(n)
+    else:
+        starts = np.concatenate([[0], np.nonzero(np.diff(reference.phase))[0] + 1])
+
+        def pick(budget: int) -> np.ndarray:
+            even = np.round(np.linspace(0, n - 1, budget)).astype(int)
+            return np.unique(np.concatenate([even, starts]))
+
+        budget = max(max_knots - starts.size, 2)
+        idx = pick(budget)
+        while idx.size < max_knots and budget < max_knots:  # starts that coincide
+            budget += 1
+            trial = pick(budget)
+            if trial.size > max_knots:
+                break
+            idx = trial
+        while idx.size > max_knots and budget > 2:
+            budget -= 1
+            idx = pick(budget)
+    t = idx / float(reference.fps)
+    return KnotSchedule(sample_index=idx, time_s=t, dt=np.diff(t), phase=reference.phase[idx])
+
+
+def grasp_transform(T_world_tcp_grasp: np.ndarray, T_world_obj0: np.ndarray) -> np.ndarray:
+    """T_tcp_obj = inv(T_world_tcp_grasp) @ T_world_obj0 (rigid no-slip grasp)."""
+    return np.linalg.inv(T_world_tcp_grasp) @ T_world_obj0
+
+
+def object_lowest_z(T_world_obj: np.ndarray, points_obj: np.ndarray) -> np.ndarray:
+    """(N,) lowest world z of the object points for poses (N, 4, 4)."""
+    if points_obj.shape[0] == 0:
+        return T_world_obj[:, 2, 3].copy()
+    z = np.einsum("nj,kj->nk", T_world_obj[:, 2, :3], points_obj) + T_world_obj[:, 2, 3][:, None]
+    return z.min(axis=1)
+
+
+def build_terms(
+    reference: ObjectReference,
+    schedule: KnotSchedule,
+    *,
+    T_tcp_obj: np.ndarray,
+    T_world_tcp_grasp: np.ndarray,
+    settings: OptimizerSettings,
+    spheres: SphereModel,
+    object_points_obj: np.ndarray,
+    table_z: float,
+) -> list[NonlinearTerm]:
+    """The paper's cost/constraint terms for one grasp candidate (order = report order)."""
+    s = settings
+    T_ref = reference.T_world_obj[schedule.sample_index]
+    lam_m = np.array([reference.phases[k].position_weight for k in schedule.phase])
+    all_knots = np.arange(schedule.n_knots)
+    terms: list[NonlinearTerm] = [
+        PositionTracking(
+            knots=all_knots, p_ref=T_ref[:, :3, 3], weight=s.lambda_p * lam_m, T_tcp_obj=T_tcp_obj
+        )
+    ]
+    for k, spec in enumerate(reference.phases):
+        knots = np.nonzero(schedule.phase == k)[0]
+        if knots.size == 0 or spec.mode == OrientationMode.free:
+            continue
+        lm = spec.position_weight
+        if spec.mode == OrientationMode.axis_constrained:
+            if spec.axis_object is None or spec.axis_world is None:
+                raise ValueError(f"phase {spec.name!r}: axis_constrained needs axis_object/world")
+            e = np.asarray(spec.axis_object, dtype=float)
+            v = np.asarray(spec.axis_world, dtype=float)
+            terms.append(
+                AxisAlignment(
+                    knots=knots,
+                    axis_obj=e / np.linalg.norm(e),
+                    axis_world=v / np.linalg.norm(v),
+                    relation=spec.relation if spec.relation is not None else Relation.aligned,
+                    weight=np.full(knots.size, s.lambda_o * s.beta_A * lm),
+                    T_tcp_obj=T_tcp_obj,
+                    name=f"E_ori.e_A[{spec.name}]",
+                )
+            )
+            if spec.fixed_residual and s.beta_R > 0:
+                terms.append(
+                    OrientationTracking(
+                        knots=knots,
+                        R_ref=T_ref[knots, :3, :3],
+                        weight=np.full(knots.size, s.lambda_o * s.beta_R * lm),
+                        T_tcp_obj=T_tcp_obj,
+                        name=f"E_ori.e_R[{spec.name}]",
+                    )
+                )
+        elif spec.mode == OrientationMode.full_tracking:
+            terms.append(
+                OrientationTracking(
+                    knots=knots,
+                    R_ref=T_ref[knots, :3, :3],
+                    weight=np.full(knots.size, s.lambda_o * s.beta_F * lm),
+                    T_tcp_obj=T_tcp_obj,
+                    name=f"E_ori.e_F[{spec.name}]",
+                )
+            )
+    terms.append(
+        GraspPose(
+            T_world_tcp_grasp=T_world_tcp_grasp,
+            weight=s.grasp_weight,
+            kind=s.grasp_kind,
+            tol_pos=s.grasp_tol_pos_m,
+            tol_rot=s.grasp_tol_rot_rad,
+        )
+    )
+    if s.self_collision and s.w_self_collision > 0:
+        terms.append(
+            SelfCollision(
+                spheres=spheres,
+                weight=s.w_self_collision,
+                d_safe=s.self_collision_margin_m,
+                tol=s.self_collision_tol_m,
+            )
+        )
+    if s.w_table > 0:
+        lowest = object_lowest_z(T_ref, object_points_obj)
+        contact = lowest <= table_z + s.contact_detect_m
+        obj_bound = np.where(contact, table_z - s.contact_allowance_m, table_z)
+        terms.append(
+            TableClearance(
+                spheres=spheres,
+                table_z=table_z,
+                margin=s.table_margin_m,
+                points_obj=object_points_obj,
+                obj_bound=obj_bound,
+                T_tcp_obj=T_tcp_obj,
+                weight=s.w_table,
+                tol=s.table_tol_m,
+            )
+        )
+    return terms
+
+
+def subsample_points(points: np.ndarray | None, k: int) -> np.ndarray:
+    """Farthest-point subsample of object points (K, 3) to at most k (deterministic)."""
+    if points is None or k == 0:
+        return np.zeros((0, 3))
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if pts.shape[0] <= k:
+        return pts
+    chosen = [int(np.argmin(pts[:, 2]))]  # start from the lowest point (contact)
+    d = np.linalg.norm(pts - pts[chosen[0]], axis=1)
+    for _ in range(k - 1):
+        i = int(np.argmax(d))
+        chosen.append(i)
+        d = np.minimum(d, np.linalg.norm(pts - pts[i], axis=1))
+    return pts[chosen]
+
+
+def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
+    """(n,) rotation angles of R_a^T R_b, degrees."""
+    tr = np.einsum("nij,nij->n", R_a, R_b)
+    return np.degrees(np.arccos(np.clip((tr - 1.0) * 0.5, -1.0, 1.0)))
+
+
+def axis_error_deg(a: np.ndarray, v: np.ndarray, relation: Relation) -> np.ndarray:
+    """(n,) angle of the controlled axis a (n, 3) from its required relation to v (3,)."""
+    c = np.clip(a @ v, -1.0, 1.0)
+    ang = np.degrees(np.arccos(c))
+    if relation == Relation.aligned:
+        return np.asarray(ang)
+    if relation == Relation.anti_aligned:
+        return np.asarray(180.0 - ang)
+    return np.asarray(np.abs(90.0 - ang))

@@ -1,0 +1,366 @@
+"""One SQP step as a sparse QP: assembly (``build_qp``) separate from solving (``solve_qp``).
+
+Decision variable: the step ``dq`` of the whole joint trajectory, ``x = vec(dQ)`` knot
+major (``x[7 t + j]`` = joint j at knot t), n = 7 T. The QP is OSQP's form
+
+    minimise 1/2 x^T P x + q^T x   subject to   l <= A x <= u
+
+with ``P = 2 (sum_terms J^T W J + H_lin) + mu I`` (Gauss-Newton on the cost terms,
+the exact Hessian of the quadratic smoothness/acceleration terms ``H_lin``, and
+Levenberg-Marquardt damping ``mu``) and ``q = 2 (sum J^T W r + H_lin vec(Q))``.
+Rows of A: the identity (joint bounds intersected with the trust-region box), the
+consecutive-knot differences (velocity limits), then the rows of constraint terms (the
+grasp at knot 0).
+
+The sparsity pattern of P (7x7 blocks on the diagonal and two block off-diagonals: every
+cost term couples at most knots t, t+1, t+2) and of A is fixed by :class:`QpPattern`
+once per knot count, so successive iterations and grasp candidates only update values
+(``OSQP.update(Px=..., Ax=...)``), never re-setup.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from strep.optimize.terms import Residual
+
+NJ = 7
+
+
+@dataclass(frozen=True)
+class ConstraintBlock:
+    """Rows of a constraint term: ``m`` residual rows at each knot of ``knots``."""
+
+    name: str
+    knots: tuple[int, ...]
+    m: int
+
+
+@dataclass
+class QpPattern:
+    """Fixed sparsity of P (upper triangle, CSC) and A for T knots, with value maps.
+
+    ``P_perm`` maps the canonical value vector ``[upper(H0_t) for t, H1_t for t, H2_t
+    for t]`` to ``P.data``; ``A_perm`` does the same for the constraint-term rows of A.
+    """
+
+    n_knots: int
+    constraint_blocks: tuple[ConstraintBlock, ...]
+    P_template: sp.csc_matrix = field(init=False)
+    P_perm: np.ndarray = field(init=False)
+    A_template: sp.csc_matrix = field(init=False)
+    A_perm: np.ndarray = field(init=False)
+    A_const_data: np.ndarray = field(init=False)
+    n_bound_rows: int = field(init=False)
+    n_velocity_rows: int = field(init=False)
+    row_offset: dict[str, int] = field(init=False)
+
+    def __post_init__(self) -> None:
+        T = self.n_knots
+        iu, ju = np.triu_indices(NJ)
+        rows, cols = [], []
+        t = np.arange(T)
+        rows.append((7 * t[:, None] + iu[None]).ravel())
+        cols.append((7 * t[:, None] + ju[None]).ravel())
+        ii, jj = np.meshgrid(np.arange(NJ), np.arange(NJ), indexing="ij")
+        for off in (1, 2):
+            tt = np.arange(max(T - off, 0))
+            rows.append((7 * tt[:, None] + ii.ravel()[None]).ravel())
+            cols.append((7 * (tt[:, None] + off) + jj.ravel()[None]).ravel())
+        r, c = np.concatenate(rows), np.concatenate(cols)
+        n = 7 * T
+        coo = sp.coo_matrix((np.arange(1, r.size + 1, dtype=float), (r, c)), shape=(n, n))
+        P = coo.tocsc()
+        P.sort_indices()
+        self.P_perm = (P.data - 1).astype(np.int64)
+        P.data = np.zeros_like(P.data)
+        self.P_template = P
+
+        # A: identity, velocity differences, constraint-term rows
+        n_vel = 7 * max(T - 1, 0)
+        self.n_bound_rows, self.n_velocity_rows = n, n_vel
+        a_rows = [np.arange(n)]
+        a_cols = [np.arange(n)]
+        a_vals = [np.ones(n)]
+        k = np.arange(n_vel)
+        a_rows += [n + k, n + k]
+        a_cols += [k, k + 7]
+        a_vals += [-np.ones(n_vel), np.ones(n_vel)]
+        n_const = a_rows[0].size + 2 * n_vel
+        offset = n + n_vel
+        self.row_offset = {}
+        for blk in self.constraint_blocks:
+            self.row_offset[blk.name] = offset
+            for kk, knot in enumerate(blk.knots):
+                rr = offset + kk * blk.m + np.repeat(np.arange(blk.m), NJ)
+                cc = 7 * knot + np.tile(np.arange(NJ), blk.m)
+                a_rows.append(rr)
+                a_cols.append(cc)
+                a_vals.append(np.zeros(rr.size))
+            offset += blk.m * len(blk.knots)
+        ar, ac = np.concatenate(a_rows), np.concatenate(a_cols)
+        tag = np.arange(1, ar.size + 1, dtype=float)
+        A = sp.coo_matrix((tag, (ar, ac)), shape=(offset, n)).tocsc()
+        A.sort_indices()
+        order = (A.data - 1).astype(np.int64)  # canonical index of each CSC entry
+        values = np.concatenate(a_vals)
+        self.A_const_data = values[order]
+        is_term = order >= n_const
+        self.A_perm = np.nonzero(is_term)[0]  # CSC positions of the term rows ...
+        self._A_term_canon = order[is_term] - n_const  # ... and their canonical index
+        A.data = self.A_const_data.copy()
+        self.A_template = A
+
+    @property
+    def n_vars(self) -> int:
+        return NJ * self.n_knots
+
+    @property
+    def n_rows(self) -> int:
+        return int(self.A_template.shape[0])
+
+    def P_data(self, H0: np.ndarray, H1: np.ndarray, H2: np.ndarray) -> np.ndarray:
+        """P.data from block arrays H0 (T,7,7) sym, H1 (T-1,7,7), H2 (T-2,7,7)."""
+        iu, ju = np.triu_indices(NJ)
+        canon = np.concatenate([H0[:, iu, ju].ravel(), H1.ravel(), H2.ravel()])
+        return canon[self.P_perm]
+
+    def A_data(self, term_rows: np.ndarray) -> np.ndarray:
+        """A.data with the constraint-term Jacobian values (canonical row-major order)."""
+        data = self.A_const_data.copy()
+        data[self.A_perm] = term_rows[self._A_term_canon]
+        return data
+
+
+@dataclass(frozen=True)
+class QpProblem:
+    """One SQP step: minimise 1/2 x'Px + q'x s.t. l <= Ax <= u (P upper-triangular CSC).
+
+    ``meta``: knot count, term costs at the linearisation point, damping, row layout.
+    """
+
+    P: sp.csc_matrix
+    q: np.ndarray
+    A: sp.csc_matrix
+    l: np.ndarray
+    u: np.ndarray
+    meta: dict[str, Any]
+
+    def dump(self, path: str) -> None:
+        """Write the problem to an ``.npz`` for inspection (P, A as CSC triplets)."""
+        np.savez(
+            path,
+            P_data=self.P.data,
+            P_indices=self.P.indices,
+            P_indptr=self.P.indptr,
+            P_shape=self.P.shape,
+            q=self.q,
+            A_data=self.A.data,
+            A_indices=self.A.indices,
+            A_indptr=self.A.indptr,
+            A_shape=self.A.shape,
+            l=self.l,
+            u=self.u,
+        )
+
+    def objective(self, x: np.ndarray) -> float:
+        """1/2 x'Px + q'x with P given as its upper triangle."""
+        Px = self.P @ x + self.P.T @ x - self.P.diagonal() * x
+        return float(0.5 * x @ Px + self.q @ x)
+
+
+def accumulate_residuals(
+    residuals: list[Residual], n_knots: int
+) -> tuple[np.ndarray, np.ndarray, list[Residual]]:
+    """Gauss-Newton blocks of the cost residuals: H0 (T,7,7) = sum J'WJ, g (T,7) = sum J'Wr.
+
+    Returns (H0, g, constraint residuals). Cost terms only couple joints of one knot.
+    """
+    H0 = np.zeros((n_knots, NJ, NJ))
+    g = np.zeros((n_knots, NJ))
+    constraints = []
+    for res in residuals:
+        if res.kind == "constraint":
+            constraints.append(res)
+            continue
+        if res.r.shape[0] == 0:
+            continue
+        assert res.J is not None
+        WJ = res.weight[:, :, None] * res.J
+        h = np.einsum("nmi,nmj->nij", WJ, res.J)
+        gg = np.einsum("nmi,nm->ni", WJ, res.r)
+        knots = res.knots
+        if np.unique(knots).size == knots.size:
+            H0[knots] += h
+            g[knots] += gg
+        else:
+            np.add.at(H0, knots, h)
+            np.add.at(g, knots, gg)
+    return H0, g, constraints
+
+
+def build_qp(
+    pattern: QpPattern,
+    residuals: list[Residual],
+    Q: np.ndarray,
+    *,
+    S_lin: sp.spmatrix,
+    q_lower: np.ndarray,
+    q_upper: np.ndarray,
+    dq_velocity_max: np.ndarray,
+    damping: float,
+    max_step: float,
+) -> QpProblem:
+    """Assemble the QP of one SQP step at trajectory ``Q`` (T, 7).
+
+    ``S_lin`` (T, T) sparse: the quadratic linear-term cost is ``sum_j Q[:, j]' S Q[:, j]``
+    (smoothness + acceleration, pentadiagonal). ``dq_velocity_max`` (T-1, 7): hard bound
+    on ``|q_{t+1} - q_t|``. Joint bounds ``q_lower``/``q_upper`` (7,).
+    """
+    T = Q.shape[0]
+    H0, g, cons = accumulate_residuals(residuals, T)
+    S = sp.csr_matrix(S_lin)
+    d0 = S.diagonal(0)
+    d1 = S.diagonal(1) if T > 1 else np.zeros(0)
+    d2 = S.diagonal(2) if T > 2 else np.zeros(0)
+    eye = np.eye(NJ)
+    H0_total = 2.0 * (H0 + d0[:, None, None] * eye) + damping * eye
+    H1 = 2.0 * d1[:, None, None] * eye
+    H2 = 2.0 * d2[:, None, None] * eye
+    P = pattern.P_template.copy()
+    P.data = pattern.P_data(H0_total, H1, H2)
+    grad = 2.0 * (g + S @ Q)
+    # rows: bounds & trust region, velocity, constraint terms
+    lb = np.maximum(q_lower[None] - Q, -max_step).ravel()
+    ub = np.minimum(q_upper[None] - Q, max_step).ravel()
+    dQ = np.diff(Q, axis=0)
+    lv = (-dq_velocity_max - dQ).ravel()
+    uv = (dq_velocity_max - dQ).ravel()
+    term_rows, lc, uc = [], [], []
+    for blk in pattern.constraint_blocks:
+        res = next((c for c in cons if c.name == blk.name), None)
+        if res is None or res.J is None or res.lower is None or res.upper is None:
+            raise ValueError(f"build_qp: constraint term {blk.name!r} missing from residuals")
+        term_rows.append(res.J.reshape(-1))
+        lc.append((res.lower - res.r).ravel())
+        uc.append((res.upper - res.r).ravel())
+    A = pattern.A_template.copy()
+    if term_rows:
+        A.data = pattern.A_data(np.concatenate(term_rows))
+    l_all = np.concatenate([lb, lv, *lc])
+    u_all = np.concatenate([ub, uv, *uc])
+    costs = {r.name: r.cost() for r in residuals if r.kind == "cost"}
+    meta = {
+        "n_knots": T,
+        "damping": damping,
+        "costs": costs,
+        "rows": {
+            "bounds": (0, pattern.n_bound_rows),
+            "velocity": (pattern.n_bound_rows, pattern.n_bound_rows + pattern.n_velocity_rows),
+            **{
+                b.name: (
+                    pattern.row_offset[b.name],
+                    pattern.row_offset[b.name] + b.m * len(b.knots),
+                )
+                for b in pattern.constraint_blocks
+            },
+        },
+    }
+    return QpProblem(P=P, q=grad.ravel(), A=A, l=l_all, u=u_all, meta=meta)
+
+
+@dataclass(frozen=True)
+class QpSolution:
+    """OSQP outcome: ``x`` primal (n,), ``y`` dual (m,), status string, iterations, seconds."""
+
+    x: np.ndarray
+    y: np.ndarray
+    status: str
+    iterations: int
+    solve_time_s: float
+
+    @property
+    def solved(self) -> bool:
+        return self.status in ("solved", "solved inaccurate")
+
+
+class QpSolver:
+    """A persistent OSQP instance for one :class:`QpPattern`: setup once, then update().
+
+    The same solver serves every SQP iteration and every grasp candidate with the same
+    knot count, so OSQP's factorisation structure is built once.
+    """
+
+    def __init__(self, pattern: QpPattern, *, eps_abs: float, eps_rel: float, max_iter: int):
+        self.pattern = pattern
+        self.settings = dict(
+            eps_abs=eps_abs,
+            eps_rel=eps_rel,
+            max_iter=max_iter,
+            verbose=False,
+            polishing=False,
+            warm_starting=True,
+            adaptive_rho=True,
+            check_termination=10,
+        )
+        self._solver: Any = None
+        self.n_setups = 0
+
+    def solve(
+        self, problem: QpProblem, *, warm_start: tuple[np.ndarray, np.ndarray] | None
+    ) -> QpSolution:
+        import osqp
+
+        t0 = time.perf_counter()
+        if self._solver is None:
+            self._solver = osqp.OSQP()
+            self._solver.setup(
+                problem.P, problem.q, problem.A, problem.l, problem.u, **self.settings
+            )
+            self.n_setups += 1
+        else:
+            self._solver.update(
+                Px=problem.P.data, Ax=problem.A.data, q=problem.q, l=problem.l, u=problem.u
+            )
+        if warm_start is not None:
+            self._solver.warm_start(x=warm_start[0], y=warm_start[1])
+        res = self._solver.solve()
+        status = str(res.info.status)
+        x = np.asarray(res.x, dtype=float)
+        y = np.asarray(res.y, dtype=float)
+        if not np.all(np.isfinite(x)):
+            x = np.zeros(problem.q.shape)
+            y = np.zeros(problem.l.shape)
+        return QpSolution(
+            x=x,
+            y=y,
+            status=status,
+            iterations=int(res.info.iter),
+            solve_time_s=time.perf_counter() - t0,
+        )
+
+
+def solve_qp(
+    problem: QpProblem,
+    *,
+    warm_start: tuple[np.ndarray, np.ndarray] | None = None,
+    solver: QpSolver | None = None,
+    pattern: QpPattern | None = None,
+    eps_abs: float = 1e-7,
+    eps_rel: float = 1e-7,
+    max_iter: int = 4000,
+) -> QpSolution:
+    """Solve one QP with OSQP; reuse ``solver`` (update, no re-setup) when given."""
+    if solver is None:
+        if pattern is None:
+            # a throw-away pattern-less solver: set up directly on this problem
+            pattern_any: Any = None
+            solver = QpSolver(pattern_any, eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter)
+        else:
+            solver = QpSolver(pattern, eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter)
+    return solver.solve(problem, warm_start=warm_start)

@@ -1,0 +1,507 @@
+"""Sequential-QP trajectory optimization of one grasp candidate (paper Sec. III.E).
+
+    Q_i* = argmin_Q  lambda_p E_pos + lambda_o E_ori + E_robot
+
+over the joint knots Q (T, 7), q(0) included and tied to the grasp pose. Each iteration
+linearises the nonlinear terms at Q (Gauss-Newton), builds one sparse QP
+(:func:`strep.optimize.qp.build_qp`) and solves it with a persistent, warm-started OSQP
+instance. Globalisation: Levenberg-Marquardt damping ``mu`` (a trust region in disguise)
+plus a box ``|dq| <= max_step``, adapted from the ratio of actual to predicted decrease
+of the l1 merit ``cost + rho * violation``; rejected steps raise ``mu``.
+
+An :class:`OptimizerContext` holds what grasp candidates share (model, sphere model,
+knots, QP sparsity pattern and OSQP instance, smoothness matrix).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from strep.optimize.collision import SphereModel, load_sphere_model
+from strep.optimize.ik import IkResult, pose_errors, solve_ik, solve_ik_multistart
+from strep.optimize.kinematics import TrajectoryKinematics, compute_kinematics
+from strep.optimize.linear_terms import (
+    joint_limit_violations,
+    linear_costs,
+    smoothness_matrix,
+    velocity_step_bounds,
+    velocity_violations,
+)
+from strep.optimize.problem import (
+    KnotSchedule,
+    axis_error_deg,
+    build_terms,
+    grasp_transform,
+    knot_schedule,
+    rotation_angle_deg,
+    subsample_points,
+)
+from strep.optimize.qp import ConstraintBlock, QpPattern, QpSolver, build_qp
+from strep.optimize.result import CandidateResult, PhaseTracking, Status
+from strep.optimize.robot import PandaModel, load_panda
+from strep.optimize.settings import OptimizerSettings
+from strep.optimize.terms import GraspPose, NonlinearTerm, Residual, SelfCollision, TableClearance
+from strep.transfer.reference import ObjectReference
+from strep.vocab import MotionSource, OrientationMode, Relation
+
+#: Time scaling is capped (beyond this the reference is treated as unusable as timed).
+MAX_TIME_SCALE = 20.0
+
+
+@dataclass
+class OptimizerContext:
+    """What all grasp candidates of one reference share."""
+
+    panda: PandaModel
+    spheres: SphereModel
+    reference: ObjectReference
+    schedule: KnotSchedule
+    settings: OptimizerSettings
+    object_points_obj: np.ndarray
+    table_z: float
+    pattern: QpPattern
+    solver: QpSolver
+    data: Any
+    _S_cache: dict[float, sp.csr_matrix] = field(default_factory=dict)
+
+    @classmethod
+    def create(
+        cls,
+        reference: ObjectReference,
+        *,
+        settings: OptimizerSettings,
+        object_points_obj: np.ndarray | None,
+        table_z: float,
+        panda: PandaModel | None = None,
+    ) -> OptimizerContext:
+        panda = panda if panda is not None else load_panda()
+        schedule = knot_schedule(reference, settings.max_knots)
+        blocks: tuple[ConstraintBlock, ...] = ()
+        if settings.grasp_kind == "constraint":
+            blocks = (ConstraintBlock("grasp", (0,), 6),)
+        pattern = QpPattern(schedule.n_knots, blocks)
+        solver = QpSolver(
+            pattern,
+            eps_abs=settings.osqp_eps_abs,
+            eps_rel=settings.osqp_eps_rel,
+            max_iter=settings.osqp_max_iter,
+        )
+        return cls(
+            panda=panda,
+            spheres=load_sphere_model(panda),
+            reference=reference,
+            schedule=schedule,
+            settings=settings,
+            object_points_obj=subsample_points(object_points_obj, settings.max_object_points),
+            table_z=float(table_z),
+            pattern=pattern,
+            solver=solver,
+            data=panda.new_data(),
+        )
+
+    def smoothness(self, time_scale: float) -> sp.csr_matrix:
+        if time_scale not in self._S_cache:
+            s = self.settings
+            self._S_cache[time_scale] = smoothness_matrix(
+                self.schedule.dt * time_scale,
+                w_velocity=s.w_velocity,
+                w_acceleration=s.w_acceleration,
+            )
+        return self._S_cache[time_scale]
+
+
+@dataclass
+class _Evaluation:
+    kin: TrajectoryKinematics
+    residuals: list[Residual]
+    cost: float
+    violation: float
+    merit: float
+    linear: dict[str, float]
+
+
+def _evaluate(
+    ctx: OptimizerContext,
+    terms: list[NonlinearTerm],
+    Q: np.ndarray,
+    dt: np.ndarray,
+    v_step: np.ndarray,
+    *,
+    jacobian: bool = True,
+) -> _Evaluation:
+    s = ctx.settings
+    kin = compute_kinematics(ctx.panda, Q, ctx.data)
+    residuals = [t.evaluate(kin, jacobian=jacobian) for t in terms]
+    lin = linear_costs(Q, dt, w_velocity=s.w_velocity, w_acceleration=s.w_acceleration)
+    cost = sum(r.cost() for r in residuals) + lin["smoothness"] + lin["acceleration"]
+    viol = sum(r.violation() for r in residuals)
+    viol += float(np.sum(np.maximum(np.abs(np.diff(Q, axis=0)) - v_step, 0.0)))
+    return _Evaluation(kin, residuals, cost, viol, cost + s.merit_penalty * viol, lin)
+
+
+def initial_guess(
+    ctx: OptimizerContext, q0: np.ndarray, T_tcp_obj: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """Per-knot IK of the TCP targets T_hat_obj @ inv(T_tcp_obj), seeded from the previous
+    knot; knot 0 is ``q0``. Returns (Q (T, 7), number of knots whose IK failed)."""
+    T_obj_tcp = np.linalg.inv(T_tcp_obj)
+    ref = ctx.reference.T_world_obj[ctx.schedule.sample_index]
+    Q = np.empty((ctx.schedule.n_knots, 7))
+    Q[0] = q0
+    failed = 0
+    for t in range(1, Q.shape[0]):
+        res = solve_ik(
+            ctx.panda,
+            ref[t] @ T_obj_tcp,
+            Q[t - 1],
+            max_iters=12,
+            tol_pos=5e-4,
+            tol_rot=5e-3,
+            data=ctx.data,
+        )
+        Q[t] = res.q
+        failed += int(not res.success)
+    return Q, failed
+
+
+def optimize_candidate(
+    ctx: OptimizerContext,
+    T_world_tcp_grasp: np.ndarray,
+    T_world_obj0: np.ndarray,
+    *,
+    grasp_index: int = 0,
+    q_init: np.ndarray | None = None,
+) -> CandidateResult:
+    """Optimize the joint trajectory for one grasp candidate; never raises on infeasibility."""
+    s = ctx.settings
+    t_start = time.perf_counter()
+    T_grasp = np.asarray(T_world_tcp_grasp, dtype=float)
+    T_tcp_obj = grasp_transform(T_grasp, np.asarray(T_world_obj0, dtype=float))
+    sched = ctx.schedule
+    notes: list[str] = []
+
+    ik0: IkResult = solve_ik_multistart(ctx.panda, T_grasp)
+    if not ik0.success:
+        msg = (
+            f"grasp: pose unreachable by IK (closest {ik0.position_error_m * 1000:.1f} mm / "
+            f"{np.degrees(ik0.rotation_error_rad):.1f} deg away, at "
+            f"[{', '.join(f'{x:.3f}' for x in T_grasp[:3, 3])}] m)"
+        )
+        return _rejected(ctx, grasp_index, "grasp_unreachable", [msg], T_tcp_obj, T_grasp, t_start)
+
+    if q_init is not None:
+        Q = np.clip(
+            np.asarray(q_init, dtype=float).reshape(sched.n_knots, 7),
+            ctx.panda.q_lower,
+            ctx.panda.q_upper,
+        )
+        Q[0] = ik0.q
+        n_failed = 0
+    else:
+        Q, n_failed = initial_guess(ctx, ik0.q, T_tcp_obj)
+    if n_failed:
+        notes.append(
+            f"initial guess: IK missed the tracking target at {n_failed} of {sched.n_knots} knots"
+        )
+
+    v_max = ctx.panda.v_max
+    time_scale = 1.0
+    demand = float(np.max(np.abs(np.diff(Q, axis=0)) / (sched.dt[:, None] * v_max[None])))
+    if demand > s.velocity_limit_fraction:
+        needed = demand / s.velocity_limit_fraction
+        if s.auto_time_scale:
+            time_scale = float(min(needed * 1.02, MAX_TIME_SCALE))
+            notes.append(
+                f"time_scale: the reference at its own timing needs {demand:.2f}x the Panda's "
+                f"joint velocity limits; knots are spaced {time_scale:.2f}x slower"
+            )
+        else:
+            notes.append(
+                f"time_scale: the reference needs {demand:.2f}x the joint velocity limits; "
+                f"the plan must slow down by at least {needed:.2f}x"
+            )
+    dt = sched.dt * time_scale
+    v_step = velocity_step_bounds(dt, v_max, s.velocity_limit_fraction)
+    S_lin = ctx.smoothness(time_scale)
+    lo = ctx.panda.q_lower + s.joint_limit_margin_rad
+    hi = ctx.panda.q_upper - s.joint_limit_margin_rad
+    Q = np.clip(Q, lo, hi)
+
+    terms = build_terms(
+        ctx.reference,
+        sched,
+        T_tcp_obj=T_tcp_obj,
+        T_world_tcp_grasp=T_grasp,
+        settings=s,
+        spheres=ctx.spheres,
+        object_points_obj=ctx.object_points_obj,
+        table_z=ctx.table_z,
+    )
+    ev = _evaluate(ctx, terms, Q, dt, v_step)
+    mu = s.damping_init
+    iterations = 0
+    status: Status = "max_iterations"
+    qp_iters: list[int] = []
+    y_warm: np.ndarray | None = None
+    n = ctx.pattern.n_vars
+    t_loop = time.perf_counter()
+    while iterations < s.max_iterations:
+        iterations += 1
+        problem = build_qp(
+            ctx.pattern,
+            ev.residuals,
+            Q,
+            S_lin=S_lin,
+            q_lower=lo,
+            q_upper=hi,
+            dq_velocity_max=v_step,
+            damping=mu,
+            max_step=s.max_step_rad,
+        )
+        warm = (np.zeros(n), y_warm) if y_warm is not None else None
+        sol = ctx.solver.solve(problem, warm_start=warm)
+        qp_iters.append(sol.iterations)
+        if not sol.solved and sol.status not in ("maximum iterations reached",):
+            notes.append(f"QP of iteration {iterations}: OSQP status {sol.status!r}")
+            if mu >= s.damping_max:
+                status = "qp_failed"
+                break
+            mu = min(mu * 10.0, s.damping_max)
+            y_warm = None
+            continue
+        dx = sol.x
+        y_warm = sol.y
+        dQ = dx.reshape(-1, 7)
+        Q_new = np.clip(Q + dQ, lo, hi)
+        ev_new = _evaluate(ctx, terms, Q_new, dt, v_step)
+        # predicted decrease of the Gauss-Newton model (without the damping term)
+        pred = -(problem.objective(dx) - 0.5 * mu * float(dx @ dx))
+        pred += s.merit_penalty * ev.violation  # the linearised constraints are met
+        actual = ev.merit - ev_new.merit
+        ratio = actual / pred if pred > 1e-16 else (1.0 if actual >= 0 else -1.0)
+        step = float(np.max(np.abs(dQ)))
+        if actual > -1e-12 * abs(ev.merit):
+            rel = actual / max(abs(ev.merit), 1e-12)
+            Q, ev = Q_new, ev_new
+            if ratio > 0.75:
+                mu = max(mu / 3.0, s.damping_min)
+            elif ratio < 0.25:
+                mu = min(mu * 2.0, s.damping_max)
+            if step < s.tol_step_rad or (0 <= rel < s.tol_cost_rel):
+                status = "converged"
+                break
+        else:
+            mu = min(mu * 8.0, s.damping_max)
+            if step < s.tol_step_rad:
+                status = "converged"
+                break
+            if mu >= s.damping_max:
+                status = "stalled"
+                break
+    loop_time = time.perf_counter() - t_loop
+    return _finish(
+        ctx,
+        terms,
+        ev,
+        Q=Q,
+        dt=dt,
+        v_step=v_step,
+        lo=lo,
+        hi=hi,
+        status=status,
+        iterations=iterations,
+        loop_time=loop_time,
+        t_start=t_start,
+        grasp_index=grasp_index,
+        T_tcp_obj=T_tcp_obj,
+        T_grasp=T_grasp,
+        time_scale=time_scale,
+        notes=notes,
+        qp_iters=qp_iters,
+    )
+
+
+def _rejected(
+    ctx: OptimizerContext,
+    grasp_index: int,
+    status: Status,
+    violations: list[str],
+    T_tcp_obj: np.ndarray,
+    T_grasp: np.ndarray,
+    t_start: float,
+) -> CandidateResult:
+    return CandidateResult(
+        grasp_index=grasp_index,
+        status=status,
+        feasible=False,
+        violations=violations,
+        iterations=0,
+        time_per_iteration_s=0.0,
+        solve_time_s=time.perf_counter() - t_start,
+        term_costs={},
+        selection_cost=float("inf"),
+        phase_tracking={},
+        q=np.zeros((0, 7)),
+        knot_sample_index=ctx.schedule.sample_index.copy(),
+        knot_time_s=ctx.schedule.time_s.copy(),
+        T_tcp_obj=T_tcp_obj,
+        T_world_tcp_grasp=T_grasp,
+    )
+
+
+def phase_tracking(
+    reference: ObjectReference,
+    schedule: KnotSchedule,
+    T_world_obj: np.ndarray,
+) -> dict[str, PhaseTracking]:
+    """Per-phase position and orientation errors of achieved object poses (T, 4, 4)."""
+    ref = reference.T_world_obj[schedule.sample_index]
+    out: dict[str, PhaseTracking] = {}
+    for k, spec in enumerate(reference.phases):
+        knots = np.nonzero(schedule.phase == k)[0]
+        if knots.size == 0:
+            continue
+        dp = np.linalg.norm(T_world_obj[knots, :3, 3] - ref[knots, :3, 3], axis=1)
+        measure = "none"
+        err: np.ndarray | None = None
+        if (
+            spec.mode == OrientationMode.axis_constrained
+            and spec.axis_object is not None
+            and spec.axis_world is not None
+        ):
+            measure = "axis"
+            e = np.asarray(spec.axis_object, float)
+            v = np.asarray(spec.axis_world, float)
+            a = T_world_obj[knots, :3, :3] @ (e / np.linalg.norm(e))
+            rel = spec.relation if spec.relation is not None else Relation.aligned
+            err = axis_error_deg(a, v / np.linalg.norm(v), rel)
+        elif spec.mode == OrientationMode.full_tracking:
+            measure = "full"
+            err = rotation_angle_deg(T_world_obj[knots, :3, :3], ref[knots, :3, :3])
+        out[spec.name] = PhaseTracking(
+            name=spec.name,
+            mode=str(spec.mode),
+            n_knots=int(knots.size),
+            position_rms_m=float(np.sqrt(np.mean(dp**2))),
+            position_max_m=float(dp.max()),
+            orientation_measure=measure,  # type: ignore[arg-type]
+            orientation_rms_deg=None if err is None else float(np.sqrt(np.mean(err**2))),
+            orientation_max_deg=None if err is None else float(err.max()),
+        )
+    return out
+
+
+def _finish(
+    ctx: OptimizerContext,
+    terms: list[NonlinearTerm],
+    ev: _Evaluation,
+    *,
+    Q: np.ndarray,
+    dt: np.ndarray,
+    v_step: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    status: Status,
+    iterations: int,
+    loop_time: float,
+    t_start: float,
+    grasp_index: int,
+    T_tcp_obj: np.ndarray,
+    T_grasp: np.ndarray,
+    time_scale: float,
+    notes: list[str],
+    qp_iters: list[int],
+) -> CandidateResult:
+    s = ctx.settings
+    kin = ev.kin
+    violations: list[str] = []
+    for t in terms:
+        if isinstance(t, (GraspPose, SelfCollision, TableClearance)):
+            violations += t.violations(kin)
+    violations += joint_limit_violations(Q, ctx.panda.q_lower, ctx.panda.q_upper)
+    violations += velocity_violations(Q, v_step / s.velocity_limit_fraction, tol=1e-4)
+    T_obj = kin.T_world_tcp @ T_tcp_obj
+    tracking = phase_tracking(ctx.reference, ctx.schedule, T_obj)
+    for spec in ctx.reference.phases:
+        pt = tracking.get(spec.name)
+        if pt is None or spec.motion != MotionSource.retain_video:
+            continue
+        if pt.position_max_m > s.tracking_tol_pos_m:
+            violations.append(
+                f"E_pos[{spec.name}]: object position error up to "
+                f"{pt.position_max_m * 1000:.1f} mm > {s.tracking_tol_pos_m * 1000:.1f} mm"
+            )
+        if pt.orientation_max_deg is not None:
+            tol = (
+                s.tracking_tol_axis_deg
+                if pt.orientation_measure == "axis"
+                else s.tracking_tol_full_deg
+            )
+            if pt.orientation_max_deg > tol:
+                violations.append(
+                    f"E_ori[{spec.name}] ({spec.mode}): {pt.orientation_measure} error up to "
+                    f"{pt.orientation_max_deg:.1f} deg > {tol:.1f} deg"
+                )
+    if violations:
+        at_bound = _active_joint_bounds(Q, lo, hi)
+        if at_bound:
+            notes.append("joint bounds active: " + "; ".join(at_bound))
+    if not np.all(np.isfinite(Q)):
+        violations.append("numerical: non-finite joint values")
+    term_costs: dict[str, float] = {}
+    for r in ev.residuals:
+        if r.kind == "cost":
+            term_costs[r.name] = term_costs.get(r.name, 0.0) + r.cost()
+    term_costs["smoothness"] = ev.linear["smoothness"]
+    term_costs["acceleration"] = ev.linear["acceleration"]
+    selection_cost = float(sum(term_costs.values()))
+    return CandidateResult(
+        grasp_index=grasp_index,
+        status=status,
+        feasible=not violations,
+        violations=violations,
+        iterations=iterations,
+        time_per_iteration_s=loop_time / max(iterations, 1),
+        solve_time_s=time.perf_counter() - t_start,
+        term_costs=term_costs,
+        selection_cost=selection_cost,
+        phase_tracking=tracking,
+        q=Q.copy(),
+        knot_sample_index=ctx.schedule.sample_index.copy(),
+        knot_time_s=ctx.schedule.time_s.copy(),
+        T_tcp_obj=T_tcp_obj,
+        T_world_tcp_grasp=T_grasp,
+        time_scale=time_scale,
+        notes=notes,
+        qp_iterations=qp_iters,
+    )
+
+
+def _active_joint_bounds(
+    Q: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float = 1e-3
+) -> list[str]:
+    out = []
+    for j in range(7):
+        at_lo = np.nonzero(Q[:, j] <= lo[j] + tol)[0]
+        at_hi = np.nonzero(Q[:, j] >= hi[j] - tol)[0]
+        for name, idx in (("lower", at_lo), ("upper", at_hi)):
+            if idx.size:
+                out.append(
+                    f"panda_joint{j + 1} at its {name} limit at {idx.size} knots "
+                    f"({int(idx[0])}..{int(idx[-1])})"
+                )
+    return out
+
+
+__all__ = [
+    "OptimizerContext",
+    "initial_guess",
+    "optimize_candidate",
+    "phase_tracking",
+    "pose_errors",
+]

@@ -1,0 +1,393 @@
+"""Cost and constraint terms of the trajectory optimizer (paper Sec. III.E), one class each.
+
+Every nonlinear term maps the trajectory kinematics to residual rows attached to knots
+(:class:`Residual`): ``r`` (n, m), its Jacobian ``J`` (n, m, 7) with respect to the
+joints of each row's knot, and either cost weights (``kind == "cost"``: the term adds
+``sum w r^2``) or bounds (``kind == "constraint"``: the SQP keeps the linearisation
+``lower <= r + J dq <= upper``). Whether a term is a cost or a constraint is a field,
+as jaxls' ``kind``; :mod:`strep.optimize.qp` sums them. Linear terms on the joint
+trajectory itself (smoothness, acceleration, joint and velocity limits) live in
+:mod:`strep.optimize.linear_terms`.
+
+Frames: world = ``panda_link0``; ``T_tcp_obj`` is the rigid grasp (object in TCP frame);
+the object pose is ``T_world_obj(q) = T_world_tcp(q) @ T_tcp_obj``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from strep.optimize.collision import BASE_LINKS, GRIPPER_LINKS, SphereModel, sphere_centers_world
+from strep.optimize.kinematics import TrajectoryKinematics
+from strep.optimize.settings import TermKind
+from strep.vocab import Relation
+
+
+@dataclass(frozen=True)
+class Residual:
+    """Residual rows of one term at its knots.
+
+    ``knots`` (n,) int (may repeat for sparse hinge rows); ``r`` (n, m); ``J`` (n, m, 7)
+    or None when only values were asked for; ``weight`` (n, m) cost weights;
+    ``lower``/``upper`` (n, m) bounds on the residual for constraint terms.
+    """
+
+    name: str
+    kind: TermKind
+    knots: np.ndarray
+    r: np.ndarray
+    J: np.ndarray | None
+    weight: np.ndarray
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+
+    def cost(self) -> float:
+        """sum w r^2 (cost terms); constraint terms cost nothing."""
+        if self.kind != "cost":
+            return 0.0
+        return float(np.sum(self.weight * self.r**2))
+
+    def violation(self) -> float:
+        """l1 violation of the bounds (constraint terms), else 0."""
+        if self.kind != "constraint" or self.lower is None or self.upper is None:
+            return 0.0
+        return float(
+            np.sum(np.maximum(self.lower - self.r, 0.0) + np.maximum(self.r - self.upper, 0.0))
+        )
+
+
+def _cross_columns(Jw: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """(n, 3, 7): column-wise w_i x a for Jw (n, 3, 7) and vectors a (n, 3)."""
+    a = a[:, :, None]
+    return np.stack(
+        (
+            Jw[:, 1] * a[:, 2] - Jw[:, 2] * a[:, 1],
+            Jw[:, 2] * a[:, 0] - Jw[:, 0] * a[:, 2],
+            Jw[:, 0] * a[:, 1] - Jw[:, 1] * a[:, 0],
+        ),
+        axis=1,
+    )
+
+
+def object_poses(kin: TrajectoryKinematics, T_tcp_obj: np.ndarray) -> np.ndarray:
+    """(T, 4, 4) world-from-object poses through forward kinematics and the rigid grasp."""
+    return kin.T_world_tcp @ T_tcp_obj
+
+
+@dataclass(frozen=True)
+class PositionTracking:
+    """E_pos = sum_t lambda_p lambda_m ||p_O(q_t) - p_hat(t)||^2; weight [cost]/[m^2].
+
+    ``knots`` (n,), ``p_ref`` (n, 3) world m, ``weight`` (n,) = lambda_p * lambda_m.
+    """
+
+    knots: np.ndarray
+    p_ref: np.ndarray
+    weight: np.ndarray
+    T_tcp_obj: np.ndarray
+    name: str = "E_pos"
+    kind: TermKind = "cost"
+
+    def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
+        T = kin.T_world_tcp[self.knots] @ self.T_tcp_obj
+        p = T[:, :3, 3]
+        r = p - self.p_ref
+        J = None
+        if jacobian:
+            J = _rowwise_point_jacobian(kin, self.knots, p, np.full(p.shape[0], 7))
+        w = np.repeat(self.weight[:, None], 3, axis=1)
+        return Residual(self.name, self.kind, self.knots, r, J, w)
+
+
+@dataclass(frozen=True)
+class AxisAlignment:
+    """e_A = ||R_O e - v||^2 (aligned), ||R_O e + v||^2 (anti_aligned), ((R_O e).v)^2
+    (perpendicular); weight beta_A * lambda_o * lambda_m, [cost] per unit e_A.
+
+    ``axis_obj`` (3,) e in the object frame; ``axis_world`` (3,) v in the world.
+    Rotation about the aligned axis is left free.
+    """
+
+    knots: np.ndarray
+    axis_obj: np.ndarray
+    axis_world: np.ndarray
+    relation: Relation
+    weight: np.ndarray
+    T_tcp_obj: np.ndarray
+    name: str = "E_ori.e_A"
+    kind: TermKind = "cost"
+
+    def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
+        R_O = kin.T_world_tcp[self.knots, :3, :3] @ self.T_tcp_obj[:3, :3]
+        a = R_O @ self.axis_obj  # R_O e, (n, 3)
+        v = self.axis_world
+        J = None
+        if self.relation == Relation.perpendicular:
+            r = (a @ v)[:, None]  # (R_O e).v
+            if jacobian:
+                da = _cross_columns(kin.J[self.knots, 3:], a)  # (n,3,7)
+                J = np.einsum("i,nij->nj", v, da)[:, None, :]
+            w = self.weight[:, None]
+        else:
+            sign = 1.0 if self.relation == Relation.aligned else -1.0
+            r = a - sign * v  # e_A residual: R_O e - v (or + v)
+            if jacobian:
+                J = _cross_columns(kin.J[self.knots, 3:], a)
+            w = np.repeat(self.weight[:, None], 3, axis=1)
+        return Residual(self.name, self.kind, self.knots, r, J, w)
+
+
+@dataclass(frozen=True)
+class OrientationTracking:
+    """e_F = ||R_O - R_hat||_F^2 (full_tracking: beta_F; axis fixed_from_video: beta_R).
+
+    ``R_ref`` (n, 3, 3) the transferred orientation reference; ``weight`` (n,) [cost]
+    per unit e_F (e_F ~ 2 theta^2 for a small rotation angle theta).
+    """
+
+    knots: np.ndarray
+    R_ref: np.ndarray
+    weight: np.ndarray
+    T_tcp_obj: np.ndarray
+    name: str = "E_ori.e_F"
+    kind: TermKind = "cost"
+
+    def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
+        R_O = kin.T_world_tcp[self.knots, :3, :3] @ self.T_tcp_obj[:3, :3]
+        # residual ordered column by column: [c0 - c0_hat, c1 - c1_hat, c2 - c2_hat]
+        r = (R_O - self.R_ref).transpose(0, 2, 1).reshape(-1, 9)
+        J = None
+        if jacobian:
+            Jw = kin.J[self.knots, 3:]
+            J = np.concatenate([_cross_columns(Jw, R_O[:, :, k]) for k in range(3)], axis=1)
+        w = np.repeat(self.weight[:, None], 9, axis=1)
+        return Residual(self.name, self.kind, self.knots, r, J, w)
+
+
+@dataclass(frozen=True)
+class GraspPose:
+    """q(0) realises the grasp: TCP(q_0) == T_world_tcp_grasp.
+
+    Residual (6,): TCP position minus grasp position (m) and ``log3(R_grasp^T R_tcp)``
+    (rad). As a constraint it is an equality (bounds 0); as a cost, ``weight``
+    [cost]/[m^2] on both (rad^2 on the rotation rows).
+    """
+
+    T_world_tcp_grasp: np.ndarray
+    weight: float
+    kind: TermKind = "constraint"
+    tol_pos: float = 1e-4
+    tol_rot: float = 1e-3
+    name: str = "grasp"
+
+    def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
+        import pinocchio as pin
+
+        T = kin.T_world_tcp[0]
+        R_g = self.T_world_tcp_grasp[:3, :3]
+        R_err = R_g.T @ T[:3, :3]
+        e_rot = np.asarray(pin.log3(R_err))
+        r = np.concatenate([T[:3, 3] - self.T_world_tcp_grasp[:3, 3], e_rot])[None]
+        J = None
+        if jacobian:
+            J6 = np.empty((6, 7))
+            J6[:3] = _rowwise_point_jacobian(kin, np.array([0]), T[None, :3, 3], np.array([7]))[0]
+            # d log3(R_g^T R) = Jlog3 R^T dw_world
+            J6[3:] = np.asarray(pin.Jlog3(R_err)) @ T[:3, :3].T @ kin.J[0, 3:]
+            J = J6[None]
+        w = np.full((1, 6), self.weight)
+        zeros = np.zeros((1, 6))
+        return Residual(self.name, self.kind, np.array([0]), r, J, w, zeros, zeros)
+
+    def violations(self, kin: TrajectoryKinematics) -> list[str]:
+        res = self.evaluate(kin, jacobian=False)
+        dp = float(np.linalg.norm(res.r[0, :3]))
+        dr = float(np.linalg.norm(res.r[0, 3:]))
+        if dp > self.tol_pos or dr > self.tol_rot:
+            return [
+                f"grasp: q(0) misses the grasp pose by {dp * 1000:.2f} mm / "
+                f"{np.degrees(dr):.2f} deg (knot 0)"
+            ]
+        return []
+
+
+@dataclass(frozen=True)
+class SelfCollision:
+    """Self-collision penalty on the sphere model: w * max(0, d_safe - d)^2 per pair.
+
+    d = ||c_a - c_b|| - r_a - r_b for sphere pairs of links the SRDF does not exclude;
+    weight [cost]/[m^2]. Only pairs within d_safe of contact produce rows.
+    """
+
+    spheres: SphereModel
+    weight: float
+    d_safe: float
+    tol: float
+    name: str = "self_collision"
+    kind: TermKind = "cost"
+
+    def distances(self, kin: TrajectoryKinematics) -> tuple[np.ndarray, np.ndarray]:
+        """(T, P) signed clearances d, m, and the sphere centres (T, S, 3)."""
+        c = sphere_centers_world(self.spheres, kin.oMi)
+        a, b = self.spheres.pairs[:, 0], self.spheres.pairs[:, 1]
+        diff = c[:, a] - c[:, b]
+        d = np.linalg.norm(diff, axis=-1) - self.spheres.radius[a] - self.spheres.radius[b]
+        return d, c
+
+    def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
+        d, c = self.distances(kin)
+        t_idx, p_idx = np.nonzero(d < self.d_safe)
+        r = (self.d_safe - d[t_idx, p_idx])[:, None]
+        J = None
+        if jacobian:
+            a = self.spheres.pairs[p_idx, 0]
+            b = self.spheres.pairs[p_idx, 1]
+            ca, cb = c[t_idx, a], c[t_idx, b]
+            n = ca - cb
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+            Ja = _rowwise_point_jacobian(kin, t_idx, ca, self.spheres.joint[a])
+            Jb = _rowwise_point_jacobian(kin, t_idx, cb, self.spheres.joint[b])
+            J = -np.einsum("ni,nij->nj", n, Ja - Jb)[:, None, :]  # r = d_safe - d
+        w = np.full_like(r, self.weight)
+        return Residual(self.name, self.kind, t_idx, r, J, w)
+
+    def violations(self, kin: TrajectoryKinematics) -> list[str]:
+        d, _ = self.distances(kin)
+        bad_t, bad_p = np.nonzero(d < -self.tol)
+        worst: dict[str, float] = {}
+        knots: dict[str, list[int]] = {}
+        for t, p in zip(bad_t, bad_p, strict=True):
+            name = self.spheres.link_pair_name(int(p))
+            worst[name] = min(worst.get(name, 0.0), float(d[t, p]))
+            knots.setdefault(name, []).append(int(t))
+        return [
+            f"self_collision: {name} overlap {-worst[name] * 1000:.1f} mm at knots "
+            f"{_ranges(np.array(knots[name]))}"
+            for name in sorted(worst)
+        ]
+
+
+def _rowwise_point_jacobian(
+    kin: TrajectoryKinematics, t_idx: np.ndarray, p: np.ndarray, joint: np.ndarray
+) -> np.ndarray:
+    """(R, 3, 7) linear Jacobians of points p (R, 3) at knots t_idx carried by joints (R,)."""
+    Jk = kin.J[t_idx]  # (R, 6, 7)
+    out = Jk[:, :3] + _cross_columns(Jk[:, 3:], p)
+    mask = np.arange(1, 8)[None, :] <= joint[:, None]
+    return out * mask[:, None, :]
+
+
+@dataclass(frozen=True)
+class TableClearance:
+    """No link or held object through the table plane z = table_z (hinge penalty).
+
+    Link spheres (base links exempt) keep ``z - radius >= table_z + margin`` (gripper
+    links: margin 0); held-object points ``points_obj`` (K, 3, object frame) keep
+    ``z >= obj_bound[t]`` (table_z, or table_z - contact_allowance at knots where the
+    reference puts the object on the table). weight [cost]/[m^2].
+    """
+
+    spheres: SphereModel
+    table_z: float
+    margin: float
+    points_obj: np.ndarray
+    obj_bound: np.ndarray
+    T_tcp_obj: np.ndarray
+    weight: float
+    tol: float
+    name: str = "table"
+    kind: TermKind = "cost"
+
+    def _link_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        idx = np.array(
+            [i for i, link in enumerate(self.spheres.link) if link not in BASE_LINKS], dtype=int
+        )
+        margin = np.array(
+            [0.0 if self.spheres.link[i] in GRIPPER_LINKS else self.margin for i in idx]
+        )
+        return idx, self.table_z + margin + self.spheres.radius[idx]
+
+    def gaps(
+        self, kin: TrajectoryKinematics
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Link gaps (T, S') and object gaps (T, K) (positive = below the bound, m),
+        with the link sphere centres (T, S', 3) and object points (T, K, 3) in the world."""
+        idx, zmin = self._link_bounds()
+        c = sphere_centers_world(self.spheres, kin.oMi)[:, idx]
+        link_gap = zmin[None, :] - c[..., 2]
+        if self.points_obj.shape[0]:
+            T_obj = kin.T_world_tcp @ self.T_tcp_obj
+            pts = (
+                np.einsum("tij,kj->tki", T_obj[:, :3, :3], self.points_obj) + T_obj[:, None, :3, 3]
+            )
+            obj_gap = self.obj_bound[:, None] - pts[..., 2]
+        else:
+            pts = np.zeros((kin.n_knots, 0, 3))
+            obj_gap = np.zeros((kin.n_knots, 0))
+        return link_gap, obj_gap, c, pts
+
+    def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
+        idx, _ = self._link_bounds()
+        link_gap, obj_gap, c, pts = self.gaps(kin)
+        tl, sl = np.nonzero(link_gap > 0)
+        to, ko = np.nonzero(obj_gap > 0)
+        knots = np.concatenate([tl, to])
+        r = np.concatenate([link_gap[tl, sl], obj_gap[to, ko]])[:, None]
+        J = None
+        if jacobian:
+            Jl = _rowwise_point_jacobian(kin, tl, c[tl, sl], self.spheres.joint[idx[sl]])
+            Jo = _rowwise_point_jacobian(kin, to, pts[to, ko], np.full(to.shape, 7))
+            J = -np.concatenate([Jl[:, 2], Jo[:, 2]])[:, None, :]  # r = bound - z
+        w = np.full_like(r, self.weight)
+        return Residual(self.name, self.kind, knots, r, J, w)
+
+    def violations(self, kin: TrajectoryKinematics) -> list[str]:
+        idx, _ = self._link_bounds()
+        link_gap, obj_gap, _, _ = self.gaps(kin)
+        out: list[str] = []
+        for s in range(link_gap.shape[1]):
+            bad = np.nonzero(link_gap[:, s] > self.tol)[0]
+            if bad.size:
+                link = self.spheres.link[idx[s]]
+                if any(link in o for o in out):
+                    continue
+                out.append(
+                    f"table: {link} {link_gap[bad, s].max() * 1000:.1f} mm below the allowed "
+                    f"height above z={self.table_z:.3f} at knots {_ranges(bad)}"
+                )
+        if obj_gap.shape[1]:
+            worst = obj_gap.max(axis=1)
+            bad = np.nonzero(worst > self.tol)[0]
+            if bad.size:
+                out.append(
+                    f"table: held object {worst[bad].max() * 1000:.1f} mm through the table "
+                    f"plane z={self.table_z:.3f} at knots {_ranges(bad)}"
+                )
+        return out
+
+
+def _ranges(idx: np.ndarray) -> str:
+    """'3-7, 12' from sorted unique indices."""
+    idx = np.unique(idx)
+    parts: list[str] = []
+    start = prev = int(idx[0])
+    for i in idx[1:]:
+        i = int(i)
+        if i != prev + 1:
+            parts.append(f"{start}" if start == prev else f"{start}-{prev}")
+            start = i
+        prev = i
+    parts.append(f"{start}" if start == prev else f"{start}-{prev}")
+    return ", ".join(parts)
+
+
+NonlinearTerm = (
+    PositionTracking
+    | AxisAlignment
+    | OrientationTracking
+    | GraspPose
+    | SelfCollision
+    | TableClearance
+)
