@@ -254,12 +254,16 @@ def make_synthetic_flow(
         "kn,kj->nkj", drift, amp
     )
     del k
-    # Background: static table points around the object, outside its footprint.
+    # Background: static table points visible at frame 0 (not behind the object).
     bg = np.stack(
-        [rng.uniform(0.3, 0.75, n_bg), rng.uniform(-0.25, 0.35, n_bg), np.zeros(n_bg)], axis=1
+        [rng.uniform(0.3, 0.75, 4 * n_bg), rng.uniform(-0.25, 0.35, 4 * n_bg), np.zeros(4 * n_bg)],
+        axis=1,
     )
-    far = np.linalg.norm(bg[:, :2] - c0[:2], axis=1) > 0.12
-    bg[~far, 0] += 0.3
+    bg_px = cam.project_world(bg)
+    bc, br = np.rint(bg_px[:, 0]).astype(int), np.rint(bg_px[:, 1]).astype(int)
+    inside = (bc >= 0) & (bc < W) & (br >= 0) & (br < H)
+    shown = inside & ~mask[np.clip(br, 0, H - 1), np.clip(bc, 0, W - 1)]
+    bg = bg[shown][:n_bg]
     X[:, n_obj + n_hand :] = bg
     # Gross outliers: random tracks jump to random positions on random frames.
     n_gross = round(gross_outlier_fraction * n_tracks)
