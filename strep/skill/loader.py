@@ -201,6 +201,12 @@ def _resolve_skill_file(path: str | Path) -> Path:
     return p / SKILL_FILE if p.is_dir() else p
 
 
+def _skill_file_for_write(path: str | Path) -> Path:
+    """A skill directory (existing, or any path not ending in .yaml/.yml) or a file."""
+    p = Path(path)
+    return p / SKILL_FILE if p.is_dir() or p.suffix not in (".yaml", ".yml") else p
+
+
 def _read_limited(path: Path, origin: str) -> bytes:
     try:
         size = path.stat().st_size
@@ -439,7 +445,7 @@ def save_skill(obj: LoadedSkill | Skill, path: str | Path | None = None) -> str:
     leaves the old file untouched.
     """
     if isinstance(obj, LoadedSkill):
-        target = _resolve_skill_file(path) if path is not None else obj.path
+        target = _skill_file_for_write(path) if path is not None else obj.path
         skill = obj.skill
         issues = check_skill(skill, origin=str(target))
         if issues:
@@ -451,7 +457,7 @@ def save_skill(obj: LoadedSkill | Skill, path: str | Path | None = None) -> str:
     else:
         if path is None:
             raise TypeError("save_skill(skill, path): a fresh Skill needs a path")
-        target = _resolve_skill_file(path)
+        target = _skill_file_for_write(path)
         skill = obj
         issues = check_skill(skill, origin=str(target))
         if issues:

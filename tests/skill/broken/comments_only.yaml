@@ -1,0 +1,2 @@
+# yaml-language-server: $schema=../../schemas/skill.schema.json
+# nothing here yet

@@ -1,0 +1,2 @@
+- strep: 1
+- name: x
