@@ -1,9 +1,243 @@
-"""Command-line group placeholder: filled in by its module's owner."""
+"""``strep compile``, ``strep demo`` and ``strep view`` (SPEC section 8).
+
+``compile`` runs stage 3 (``strep.stages.compile.compile_skill``) with rich progress on
+stderr and a summary table at the end (``--json``: a JSON summary on stdout instead);
+``demo`` runs acquire + adapt + compile on the bundled bottle example; ``view`` replays
+a compiled plan on the robot in a browser (viser). Heavy libraries are imported inside
+the command bodies.
+"""
 
 from __future__ import annotations
 
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+from typing import Annotated, Any
+
 import typer
+
+from strep.errors import PlanInfeasible, StrepInputError
+
+
+def _console() -> Any:
+    from rich.console import Console
+
+    return Console(stderr=True)
+
+
+class _RichProgress:
+    """Maps compile progress callbacks onto a rich status line (stderr)."""
+
+    def __init__(self, console: Any) -> None:
+        self.console = console
+        self.status = console.status("compiling ...")
+        self.stage = ""
+
+    def __enter__(self) -> _RichProgress:
+        self.status.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.status.__exit__(*exc)
+
+    def __call__(self, kind: str, **info: Any) -> None:
+        if kind == "stage":
+            self.stage = str(info.get("name", ""))
+            self.status.update(f"[bold]{self.stage}[/bold] ...")
+            return
+        parts = [f"{k}={_short(v)}" for k, v in info.items() if _scalar(v)]
+        self.status.update(f"[bold]{self.stage}[/bold] {kind} " + " ".join(parts))
+
+
+def _scalar(v: Any) -> bool:
+    return isinstance(v, str | int | float | bool) or v is None
+
+
+def _short(v: Any) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def _summary_table(console: Any, report: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    table = Table(title=f"strep compile: {report['skill']} {report['skill_version']}")
+    for col in ("grasp", "feasible", "cost", "iterations", "violations"):
+        table.add_column(col, overflow="fold")
+    for c in report["candidates"]:
+        mark = "*" if c["index"] == report["chosen"] else ""
+        cost = c.get("selection_cost")
+        table.add_row(
+            f"{c['index']}{mark}",
+            "yes" if c["feasible"] else "no",
+            "" if cost is None else f"{cost:.4g}",
+            "" if c.get("iterations") is None else str(c["iterations"]),
+            "; ".join(c["violations"])[:300],
+        )
+    console.print(table)
+    lines = [f"status: {report['status']}   output: {report['out_dir']}"]
+    if report.get("duration_s") is not None:
+        lim = report["limits"] or {}
+        lines.append(
+            f"plan: {report['duration_s']:.2f} s, {report['samples']} samples; limits used: "
+            f"position {lim.get('position_ratio', 0):.0%}, velocity "
+            f"{lim.get('velocity_ratio', 0):.0%}, acceleration "
+            f"{lim.get('acceleration_ratio', 0):.0%}"
+        )
+    err = report.get("retain_position_error_max_m")
+    if err is not None:
+        lines.append(f"retain_video tracking: max position error {err * 1000:.2f} mm")
+    if report.get("timings"):
+        lines.append("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in report["timings"].items()))
+    for line in lines:
+        console.print(line)
+
+
+def compile_command(
+    skill_dir: Annotated[Path, typer.Argument(help="Skill directory (with skill.yaml).")],
+    scene_dir: Annotated[Path, typer.Argument(help="Deployment scene directory.")],
+    out_dir: Annotated[Path, typer.Option("-o", "--out", help="Output directory to write.")],
+    instruction: Annotated[
+        str | None,
+        typer.Option(
+            "-i", "--instruction", help="Deployment instruction (re-adapts when it differs)."
+        ),
+    ] = None,
+    rate: Annotated[float, typer.Option("--rate", help="Control rate of the plan, Hz.")] = 100.0,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress, no table.")] = False,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print a JSON summary on stdout.")
+    ] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force", help="Replace OUT_DIR even if it is not a strep output or holds a good plan."
+        ),
+    ] = False,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="Do not write plots/.")] = False,
+    no_timings: Annotated[
+        bool,
+        typer.Option(
+            "--no-timings", help="Leave wall-clock timings out of plan.json (bit-identical reruns)."
+        ),
+    ] = False,
+) -> None:
+    """Stage 3: compile a skill for a deployment scene into a Panda plan (runs adapt if needed)."""
+    from strep.plan.assemble import PlanSettings
+    from strep.stages.compile import CompileInfeasible, CompileSettings, compile_skill
+
+    if not (0.0 < rate <= 10000.0):
+        raise StrepInputError(f"--rate must be in (0, 10000] Hz, got {rate}")
+    settings = CompileSettings(
+        plan=PlanSettings(rate_hz=rate), plots=not no_plots, record_timings=not no_timings
+    )
+    console = _console()
+    report: dict[str, Any] | None = None
+    error: PlanInfeasible | None = None
+
+    def run(progress: Any) -> None:
+        nonlocal report, error
+        try:
+            report = compile_skill(
+                skill_dir,
+                scene_dir,
+                out_dir,
+                settings=settings,
+                instruction=instruction,
+                progress=progress,
+                force=force,
+            ).as_dict()
+        except CompileInfeasible as exc:
+            report = exc.report.as_dict()
+            error = exc
+
+    if quiet:
+        run(None)
+    else:
+        with _RichProgress(console) as progress:
+            run(progress)
+    assert report is not None
+    if as_json:
+        sys.stdout.write(json.dumps(report, indent=2) + "\n")
+    elif not quiet:
+        _summary_table(console, report)
+    if error is not None:
+        raise error
+
+
+def demo_command(
+    out_dir: Annotated[Path, typer.Option("-o", "--out", help="Directory to write.")] = Path(
+        "demo_out"
+    ),
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress, no table.")] = False,
+) -> None:
+    """Acquire, adapt and compile the bundled bottle example (no network)."""
+    from strep.stages.compile import compile_skill
+
+    console = _console()
+    example = Path(__file__).resolve().parents[2] / "examples" / "bottle_placement"
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="strep-demo-") as tmp:
+        if (example / "source").is_dir() and (example / "deploy").is_dir():
+            src_scene, dep_scene = example / "source", example / "deploy"
+        else:
+            from strep.world import generate_case
+
+            if not quiet:
+                console.print("examples/bottle_placement is absent: generating it with strep.world")
+            generate_case("bottle_placement", Path(tmp) / "case", variant=0, demo=0, seed=0)
+            src_scene, dep_scene = Path(tmp) / "case" / "source", Path(tmp) / "case" / "deploy"
+        # work on copies: adapt writes deployment.yaml into the scene directory
+        deploy = out_dir / "deploy"
+        if deploy.exists():
+            shutil.rmtree(deploy)
+        shutil.copytree(dep_scene, deploy)
+        (deploy / "deployment.yaml").unlink(missing_ok=True)
+        skill_dir = out_dir / "skill"
+        _acquire(src_scene, skill_dir)
+        if not quiet:
+            console.print(f"acquired skill -> {skill_dir}")
+        if quiet:
+            report = compile_skill(skill_dir, deploy, out_dir / "plan", force=True)
+        else:
+            with _RichProgress(console) as progress:
+                report = compile_skill(
+                    skill_dir, deploy, out_dir / "plan", progress=progress, force=True
+                )
+            _summary_table(console, report.as_dict())
+            console.print(f"replay it: strep view {out_dir / 'plan'}")
+
+
+def _acquire(source_scene: Path, skill_dir: Path) -> None:
+    import importlib
+
+    acquire_stage = importlib.import_module("strep.stages.acquire")
+    if skill_dir.exists():
+        shutil.rmtree(skill_dir)
+    acquire_stage.acquire(source_scene, skill_dir)
+
+
+def view_command(
+    out_dir: Annotated[Path, typer.Argument(help="A compile output directory.")],
+    host: Annotated[str, typer.Option("--host", help="Address to serve on.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option("--port", help="Port to serve on.")] = 8080,
+    speed: Annotated[float, typer.Option("--speed", help="Replay speed factor.")] = 1.0,
+) -> None:
+    """Replay a compiled plan on the Panda in the browser (viser; Ctrl-C to stop)."""
+    try:
+        from strep.plan.viewer import serve
+    except ImportError as exc:  # viser is an optional extra
+        raise StrepInputError(
+            f"strep view needs viser: pip install 'strep[view]' ({exc})"
+        ) from None
+    _console().print(f"serving the replay of {out_dir} on http://{host}:{port} (Ctrl-C to stop)")
+    serve(out_dir, host=host, port=port, speed=speed)
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to ``app``."""
+    """Add ``compile``, ``demo`` and ``view`` to ``app``."""
+    app.command("compile")(compile_command)
+    app.command("demo")(demo_command)
+    app.command("view")(view_command)
