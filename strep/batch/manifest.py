@@ -1,10 +1,10 @@
 """The batch manifest: which skills to compile in which deployment scenes, with which settings.
 
 A manifest is a YAML file validated into :class:`BatchManifest` (unknown keys are
-errors; ``schemas/batch.schema.json`` is generated from this model by ``strep
+errors; ``schemas/batch-manifest.schema.json`` is generated from this model by ``strep
 schema``). Paths and globs are relative to the manifest's folder::
 
-    # yaml-language-server: $schema=../schemas/batch.schema.json
+    # yaml-language-server: $schema=../schemas/batch-manifest.schema.json
     strep: 1
     skills: [skills/*]              # skill directories, or globs matching them
     scenes: [scenes/deploy_*]       # deployment scene directories, or globs

@@ -147,3 +147,21 @@ def test_schema_has_the_fields(workspace: Path) -> None:
         "instruction",
     }
     assert schema["additionalProperties"] is False
+
+
+def test_generated_schema_accepts_the_documented_manifests(workspace: Path) -> None:
+    import json
+
+    import jsonschema
+
+    schema_path = Path(__file__).resolve().parents[2] / "schemas" / "batch-manifest.schema.json"
+    schema = json.loads(schema_path.read_text(encoding="utf-8"))
+    validator = jsonschema.Draft7Validator(schema)
+    good = [
+        {"strep": 1, "skills": ["skills/*"], "scenes": ["scenes/*"], "settings": {"a": 1}},
+        {"pairing": "explicit", "pairs": [{"skill": "a", "scene": "b", "instruction": "Go."}]},
+    ]
+    for doc in good:
+        assert list(validator.iter_errors(doc)) == []
+        BatchManifest.model_validate(doc)
+    assert list(validator.iter_errors({"skills": [], "rate_hz": 1})) != []

@@ -1,0 +1,259 @@
+"""Benchmark of ``strep batch``: the same jobs sequentially, on a 2-worker pool and on Ray.
+
+Default workload (needs the synthetic world and the compiler): six tasks x ten
+deployment scenes = 60 compiles, generated with ``strep.world.generate_case``. With
+``--probe`` the jobs are the numpy probe (``strep.batch.probe.probe_pair_job``) on
+generated dummy folders instead, which measures the executors' own overhead.
+
+For every executor it runs the whole batch with ``force`` (nothing cached), then once
+more without (every job cached), and reports:
+
+- wall (s) and throughput (jobs/s) of the forced run;
+- busy (s): the sum of the jobs' in-worker wall times;
+- overhead per job (s) = (wall x workers - busy) / jobs: worker-seconds per job not spent
+  inside a job (process start, imports, pickling, scheduling, idle tails, hashing);
+- speed-up against sequential; rerun (s): the all-cached second run;
+- Ray's cluster start time, measured separately (it is paid once per session).
+
+    .venv/bin/python benchmarks/bench_batch.py [--probe] [--scenes 10] [--tasks a,b]
+        [--executors sequential,process,ray] [--workers 2] [--work DIR] [--repeat 1]
+
+Results go to stdout (a markdown table) and ``<work>/bench_batch.json``. Every
+executor runs its jobs with one BLAS/OpenMP thread (set here before numpy loads, as the
+pool workers do), so the sequential reference is not slowed or sped by threading.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+
+def _write_manifest(
+    path: Path,
+    skills: list[Path],
+    scenes_by_skill: dict[Path, list[Path]],
+    settings: dict[str, Any],
+) -> None:
+    lines = ["strep: 1", "pairing: explicit", "pairs:"]
+    for skill in skills:
+        for scene in scenes_by_skill[skill]:
+            lines.append(f"  - {{skill: '{skill}', scene: '{scene}'}}")
+    lines.append(f"settings: {json.dumps(settings)}")
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def make_probe_cases(root: Path, tasks: list[str], n_scenes: int) -> dict[Path, list[Path]]:
+    """Dummy skill and scene folders (a few bytes each) for the probe workload."""
+    out: dict[Path, list[Path]] = {}
+    for task in tasks:
+        skill = root / "skills" / task
+        skill.mkdir(parents=True, exist_ok=True)
+        (skill / "skill.yaml").write_text(f"name: {task}\n", encoding="utf-8")
+        scenes = []
+        for i in range(n_scenes):
+            scene = root / "scenes" / f"{task}_{i:02d}"
+            scene.mkdir(parents=True, exist_ok=True)
+            (scene / "camera.yaml").write_text(f"seed: {i}\n", encoding="utf-8")
+            scenes.append(scene)
+        out[skill] = scenes
+    return out
+
+
+def make_world_cases(root: Path, tasks: list[str], n_scenes: int) -> dict[Path, list[Path]]:
+    """One skill per task and ``n_scenes`` deployment scenes from the synthetic world.
+
+    ``generate_case(task, out_dir, *, variant, demo, seed)`` writes a case folder; the
+    skill is the first case's (``skill/``, acquired from its source scene) and every
+    case contributes its deployment scene (``deploy/``).
+    """
+    from strep.world import generate_case  # type: ignore[attr-defined]
+
+    out: dict[Path, list[Path]] = {}
+    for task in tasks:
+        scenes = []
+        skill: Path | None = None
+        for i in range(n_scenes):
+            case_dir = root / "cases" / f"{task}_{i:02d}"
+            if not case_dir.is_dir():
+                generate_case(task, case_dir, variant=i, demo=0, seed=i)
+            case = _case_layout(case_dir)
+            if skill is None:
+                skill = case["skill"]
+            scenes.append(case["deploy"])
+        assert skill is not None
+        out[skill] = scenes
+    return out
+
+
+def _case_layout(case_dir: Path) -> dict[str, Path]:
+    """Find the skill folder (holds skill.yaml) and the deployment scene of a case folder."""
+    skills = sorted(p.parent for p in case_dir.rglob("skill.yaml"))
+    scenes = sorted(
+        p.parent
+        for p in case_dir.rglob("camera.yaml")
+        if "source" not in p.parent.parts[len(case_dir.parts) :]
+    )
+    if len(skills) == 0 or len(scenes) == 0:
+        raise SystemExit(f"{case_dir}: no skill.yaml or no deployment scene found")
+    return {"skill": skills[0], "deploy": scenes[0]}
+
+
+def _executor(kind: str, workers: int) -> Any:
+    from strep.batch.executors import PoolExecutor, RayExecutor, SequentialExecutor
+
+    if kind == "sequential":
+        return SequentialExecutor(), 1
+    if kind == "process":
+        return PoolExecutor(workers), workers
+    if kind == "ray":
+        return RayExecutor(), workers
+    raise SystemExit(f"unknown executor {kind}")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    from strep.batch.runner import run_batch
+
+    work: Path = args.work
+    work.mkdir(parents=True, exist_ok=True)
+    tasks = args.tasks.split(",")
+    if args.probe:
+        from strep.batch.probe import probe_pair_job
+
+        job_fn: Any = probe_pair_job
+        cases = make_probe_cases(work / "inputs", tasks, args.scenes)
+        settings: dict[str, Any] = {"probe_size": args.probe_size}
+    else:
+        from strep.batch.compile_job import run_compile_job
+
+        job_fn = run_compile_job
+        t0 = time.perf_counter()
+        cases = make_world_cases(work / "inputs", tasks, args.scenes)
+        print(f"cases ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        settings = {"plots": False}
+    manifest = work / "batch.yaml"
+    _write_manifest(manifest, list(cases), cases, settings)
+
+    ray_start = None
+    rows = []
+    for kind in args.executors.split(","):
+        if kind == "ray":
+            import ray
+
+            t0 = time.perf_counter()
+            ray.init(num_cpus=args.workers, include_dashboard=False, log_to_driver=False)
+            ray_start = time.perf_counter() - t0
+        try:
+            executor, width = _executor(kind, args.workers)
+            walls, busys = [], []
+            report = None
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                report = run_batch(
+                    manifest, work / f"out_{kind}", executor=executor, job_fn=job_fn, force=True
+                )
+                walls.append(time.perf_counter() - t0)
+                busys.append(sum(r.seconds for r in report.results))
+            assert report is not None
+            t0 = time.perf_counter()
+            again = run_batch(manifest, work / f"out_{kind}", executor=executor, job_fn=job_fn)
+            rerun = time.perf_counter() - t0
+            assert again.ran == 0, "a rerun did work"
+        finally:
+            if kind == "ray":
+                ray.shutdown()
+        n = len(report.results)
+        wall, busy = statistics.median(walls), statistics.median(busys)
+        rows.append(
+            {
+                "executor": kind,
+                "workers": width,
+                "jobs": n,
+                "statuses": {
+                    s: report.count(s)
+                    for s in ("ok", "infeasible", "invalid", "error", "crashed")
+                    if report.count(s) > 0
+                },
+                "wall_s": wall,
+                "throughput_jobs_per_s": n / wall,
+                "busy_s": busy,
+                "mean_job_s": busy / n,
+                "overhead_per_job_s": (wall * width - busy) / n,
+                "rerun_s": rerun,
+                "walls": walls,
+            }
+        )
+    seq = next((r for r in rows if r["executor"] == "sequential"), None)
+    for r in rows:
+        r["speedup"] = seq["wall_s"] / r["wall_s"] if seq is not None else None
+    return {
+        "workload": "probe" if args.probe else "compile",
+        "tasks": tasks,
+        "scenes_per_task": args.scenes,
+        "ray_start_s": ray_start,
+        "rows": rows,
+    }
+
+
+def table(result: dict[str, Any]) -> str:
+    head = (
+        "executor",
+        "workers",
+        "jobs",
+        "wall s",
+        "jobs/s",
+        "mean job s",
+        "overhead/job s",
+        "speed-up",
+        "rerun s",
+        "statuses",
+    )
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in result["rows"]:
+        sp = f"{r['speedup']:.2f}" if r["speedup"] is not None else ""
+        lines.append(
+            f"| {r['executor']} | {r['workers']} | {r['jobs']} | {r['wall_s']:.2f} | "
+            f"{r['throughput_jobs_per_s']:.3f} | {r['mean_job_s']:.3f} | "
+            f"{r['overhead_per_job_s']:.3f} | {sp} | {r['rerun_s']:.2f} | {r['statuses']} |"
+        )
+    if result["ray_start_s"] is not None:
+        lines.append(f"\nRay local cluster start: {result['ray_start_s']:.2f} s (not in wall).")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--probe", action="store_true", help="numpy probe jobs instead of compiles")
+    p.add_argument("--probe-size", type=int, default=160, help="probe matrix size")
+    p.add_argument(
+        "--tasks",
+        default="apple_placement,bottle_placement,table_wiping,"
+        "bar_tapping,drawer_matching,microwave_opening",
+    )
+    p.add_argument("--scenes", type=int, default=10, help="deployment scenes per task")
+    p.add_argument("--executors", default="sequential,process,ray")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--repeat", type=int, default=1, help="forced runs per executor (median)")
+    p.add_argument("--work", type=Path, default=Path("bench_out/batch"))
+    args = p.parse_args()
+    result = run(args)
+    (args.work / "bench_batch.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(
+        f"workload: {result['workload']}, {len(result['tasks'])} tasks x "
+        f"{result['scenes_per_task']} scenes\n"
+    )
+    print(table(result))
+
+
+if __name__ == "__main__":
+    main()
