@@ -1,0 +1,297 @@
+"""Grasp candidates from the VLM grasp proposals (paper Sec. III.C, grasp grounding).
+
+For proposal i: the anchor pixel is back-projected to p_i (robust depth from the
+object's own readings); a plane fitted to the object points within 6 px of the anchor
+gives the local normal n_i, oriented toward the camera (outward). The pointing mode
+sets z_i = [0, 0, -1] (down) or z_i = -n_i (inward). The opening cue — the normal, or
+the difference of the two lifted pixels — projected perpendicular to z_i and
+normalised gives y_i; R_i = [y_i x z_i, y_i, z_i] (TCP frame: approach z, jaws open
+along y). Each pose also appears rotated 180 deg about z_i, so three proposals give
+up to six candidates.
+
+TCP position (the grasp centre, ``panda_hand_tcp`` sits between the fingertips):
+
+* down: p_i lowered along z_i by ``min(2 cm, half the anchor's height above the
+  table)`` so the fingers close around the top of the object;
+* inward: p_i moved along z_i by half the object's thickness (the larger of the
+  visible extent of the object cloud along z_i and the width across y_i), at most
+  4 cm — for a cylinder grasped from the side this is its axis;
+* both: shifted along y_i to the middle of the object's extent across the jaws.
+
+``width_m`` is that extent: the 2nd-98th percentile spread along y_i of the object
+points between the fingers (within 1.5 cm of the jaw plane along x_i and along the
+finger length on z_i).
+
+Rejected, with a reason (``feasible=False``): an anchor off the image, off the object
+segment, without depth, or on the table plane; an opening cue within 25 deg of z_i
+(or whose pixels have no depth); a width beyond the 0.08 m jaws.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from strep.geometry.target import matrix_to_pose
+from strep.grounding.errors import GroundingError
+from strep.grounding.fitting import fit_plane_ransac
+from strep.grounding.frames import object_cloud
+from strep.grounding.lift import camera_position, check_pixel, lift_pixel, pixel_depth, world_image
+from strep.grounding.table import TablePlane, table_plane
+from strep.scene import Scene
+from strep.skill.models import GraspCandidateRecord, GraspProposal, GraspReply, PixelsOpening
+from strep.vocab import Pointing
+
+#: Panda jaw opening [m].
+MAX_WIDTH_M = 0.08
+#: How far a down grasp goes below the anchor at most [m].
+DOWN_DEPTH_M = 0.02
+#: Deepest inward grasp centre [m].
+MAX_INWARD_DEPTH_M = 0.04
+#: Finger length along the approach [m], half-thickness of the finger pads across x [m].
+FINGER_LENGTH_M = 0.045
+PAD_HALF_M = 0.015
+#: Opening cues closer than this to the approach axis are degenerate [deg].
+MIN_OPENING_ANGLE_DEG = 25.0
+#: Anchors lower than this above the table are on the table [m].
+MIN_ANCHOR_HEIGHT_M = 0.008
+
+
+@dataclass(frozen=True)
+class GraspCandidate:
+    """One candidate TCP pose ``T_world_tcp`` (4, 4) or None when the proposal is unusable.
+
+    ``proposal``: index of the VLM proposal; ``flipped``: rotated 180 deg about z;
+    ``width_m``: object width across the jaws [m] (None if not measured);
+    ``anchor_world`` p_i and ``normal`` n_i (world) when the anchor lifted.
+    """
+
+    proposal: int
+    flipped: bool
+    T_world_tcp: np.ndarray | None
+    feasible: bool
+    reason: str | None
+    width_m: float | None
+    anchor_world: np.ndarray | None = None
+    normal: np.ndarray | None = None
+
+    def to_record(self) -> GraspCandidateRecord:
+        """The file form stored in ``deployment.yaml``."""
+        pose = None if self.T_world_tcp is None else matrix_to_pose(self.T_world_tcp)
+        return GraspCandidateRecord(
+            proposal=self.proposal,
+            flipped=self.flipped,
+            pose=pose,
+            feasible=self.feasible,
+            reason=self.reason,
+        )
+
+
+class _Reject(Exception):
+    def __init__(self, reason: str, **partial: object) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.partial = partial
+
+
+def grasp_candidates(
+    scene: Scene,
+    reply: GraspReply,
+    object_mask: np.ndarray,
+    *,
+    table_point: np.ndarray | None = None,
+    table_normal: np.ndarray | None = None,
+) -> list[GraspCandidate]:
+    """Two candidates (plain, flipped) per proposal, in proposal order."""
+    mask = np.asarray(object_mask, dtype=bool)
+    if mask.shape != scene.depth.shape:
+        raise GroundingError(
+            "object mask", f"shape {mask.shape} does not match the {scene.depth.shape} depth image"
+        )
+    if (table_point is None) != (table_normal is None):
+        raise GroundingError("table plane", "give both table_point and table_normal, or neither")
+    if table_point is not None and table_normal is not None:
+        n = np.asarray(table_normal, float)
+        n = n / np.linalg.norm(n)
+        plane = TablePlane(np.asarray(table_point, float), n if n[2] >= 0 else -n, 0.002)
+    else:
+        plane = table_plane(scene)
+    cloud = object_cloud(scene, mask, cue="object mask")
+    out: list[GraspCandidate] = []
+    for i, prop in enumerate(reply.proposals):
+        try:
+            T, width, p, n = _grasp(scene, prop, mask, cloud, plane, cue=f"grasps.proposals[{i}]")
+        except _Reject as rej:
+            for flipped in (False, True):
+                T_part = rej.partial.get("T")
+                if isinstance(T_part, np.ndarray) and flipped:
+                    T_part = _flip(T_part)
+                out.append(
+                    GraspCandidate(
+                        proposal=i,
+                        flipped=flipped,
+                        T_world_tcp=T_part if isinstance(T_part, np.ndarray) else None,
+                        feasible=False,
+                        reason=rej.reason,
+                        width_m=_opt_float(rej.partial.get("width")),
+                        anchor_world=_opt_arr(rej.partial.get("p")),
+                        normal=_opt_arr(rej.partial.get("n")),
+                    )
+                )
+            continue
+        for flipped in (False, True):
+            out.append(
+                GraspCandidate(
+                    proposal=i,
+                    flipped=flipped,
+                    T_world_tcp=_flip(T) if flipped else T,
+                    feasible=True,
+                    reason=None,
+                    width_m=width,
+                    anchor_world=p,
+                    normal=n,
+                )
+            )
+    return out
+
+
+def _opt_float(x: object) -> float | None:
+    return None if x is None else float(x)  # type: ignore[arg-type]
+
+
+def _opt_arr(x: object) -> np.ndarray | None:
+    return x if isinstance(x, np.ndarray) else None
+
+
+def _flip(T: np.ndarray) -> np.ndarray:
+    """Rotate 180 deg about the TCP z axis: [x, y, z] -> [-x, -y, z]."""
+    F = T.copy()
+    F[:3, 0] *= -1.0
+    F[:3, 1] *= -1.0
+    return F
+
+
+def _grasp(
+    scene: Scene,
+    prop: GraspProposal,
+    mask: np.ndarray,
+    cloud: np.ndarray,
+    plane: TablePlane,
+    *,
+    cue: str,
+) -> tuple[np.ndarray, float | None, np.ndarray, np.ndarray]:
+    try:
+        uv = check_pixel(scene, prop.anchor, cue=f"{cue}.anchor")
+    except GroundingError as exc:
+        raise _Reject(str(exc)) from None
+    uv = _snap_to_mask(uv, mask, cue=cue)
+    z_anchor = pixel_depth(scene, uv, radius_px=4, mask=mask)
+    if z_anchor is None:
+        raise _Reject(f"{cue}.anchor: no depth reading on the object near the anchor")
+    p = np.asarray(scene.camera.pixels_to_world(uv, np.asarray(z_anchor)), dtype=float)  # p_i
+    h = float(plane.height(p))
+    if h < max(MIN_ANCHOR_HEIGHT_M, 4 * plane.noise_m):
+        raise _Reject(
+            f"{cue}.anchor: lies on the table plane (height {h * 1000:.1f} mm), not on the object",
+            p=p,
+        )
+    n = _local_normal(scene, uv, mask, p)  # n_i, toward the camera
+    z = np.array([0.0, 0.0, -1.0]) if prop.pointing is Pointing.down else -n  # z_i
+    if isinstance(prop.opening, PixelsOpening):
+        try:
+            a = lift_pixel(scene, prop.opening.pixels[0], cue=f"{cue}.opening.pixels[0]")
+            b = lift_pixel(scene, prop.opening.pixels[1], cue=f"{cue}.opening.pixels[1]")
+        except GroundingError as exc:
+            raise _Reject(str(exc), p=p, n=n) from None
+        y_raw = b - a
+    else:
+        y_raw = n
+    if np.linalg.norm(y_raw) < 1e-6:
+        raise _Reject(f"{cue}.opening: the two pixels lift to the same point", p=p, n=n)
+    y_raw = y_raw / np.linalg.norm(y_raw)
+    y = y_raw - z * float(y_raw @ z)  # projected perpendicular to z_i
+    angle = float(np.degrees(np.arcsin(min(1.0, float(np.linalg.norm(y))))))
+    if angle < MIN_OPENING_ANGLE_DEG:
+        raise _Reject(
+            f"{cue}.opening: the opening direction is {angle:.0f} deg from the approach axis "
+            f"(needs >= {MIN_OPENING_ANGLE_DEG:.0f} deg)",
+            p=p,
+            n=n,
+        )
+    y = y / np.linalg.norm(y)
+    x = np.cross(y, z)
+    R = np.column_stack([x, y, z])  # R_i = [y x z, y, z]
+    rel = cloud - p
+    ax, ay, az = rel @ x, rel @ y, rel @ z
+    slab = np.abs(ax) < PAD_HALF_M
+    if prop.pointing is Pointing.down:
+        depth = min(DOWN_DEPTH_M, 0.5 * h)
+        width, mid = _extent(ay[slab & (az > depth - FINGER_LENGTH_M) & (az < depth + 0.005)])
+    else:
+        band = slab & (az > -0.005) & (az < FINGER_LENGTH_M + 0.015)
+        width, mid = _extent(ay[band])
+        seen = float(np.percentile(az[band], 98)) if band.sum() >= 10 else 0.0
+        thickness = max(seen, 0.0 if width is None else min(width, MAX_WIDTH_M))
+        depth = min(0.5 * thickness, MAX_INWARD_DEPTH_M)
+    centre = p + depth * z + mid * y
+    # keep the fingertips above the table
+    lift = 0.004 - float(plane.height(centre))
+    if lift > 0 and abs(float(z @ plane.normal)) > 1e-6:
+        centre = centre - z * lift / max(abs(float(z @ plane.normal)), 1e-6)
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = centre
+    if width is not None and width > MAX_WIDTH_M:
+        raise _Reject(
+            f"{cue}: the object is {width:.3f} m wide across the opening direction, beyond the "
+            f"{MAX_WIDTH_M:.2f} m jaws",
+            T=T,
+            width=width,
+            p=p,
+            n=n,
+        )
+    return T, width, p, n
+
+
+def _snap_to_mask(uv: np.ndarray, mask: np.ndarray, *, cue: str, radius_px: int = 3) -> np.ndarray:
+    u, v = (int(c) for c in np.rint(uv))
+    if mask[v, u]:
+        return uv
+    win = mask[max(v - radius_px, 0) : v + radius_px + 1, max(u - radius_px, 0) : u + radius_px + 1]
+    vv, uu = np.nonzero(win)
+    if vv.size == 0:
+        raise _Reject(
+            f"{cue}.anchor: pixel [{u}, {v}] is not on the object segment (nor within "
+            f"{radius_px} px of it)"
+        )
+    vv, uu = vv + max(v - radius_px, 0), uu + max(u - radius_px, 0)
+    i = int(np.argmin((uu - u) ** 2 + (vv - v) ** 2))
+    return np.array([uu[i], vv[i]], dtype=float)
+
+
+def _local_normal(scene: Scene, uv: np.ndarray, mask: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Normal of the object surface around the anchor, oriented toward the camera."""
+    u, v = (int(c) for c in np.rint(uv))
+    pts = np.zeros((0, 3))
+    for r in (6, 10, 16):
+        sl = (slice(max(v - r, 0), v + r + 1), slice(max(u - r, 0), u + r + 1))
+        ok = mask[sl] & (scene.depth[sl] > 0)
+        pts = world_image(scene)[sl][ok]
+        pts = pts[np.linalg.norm(pts - p, axis=1) < 0.03]
+        if len(pts) >= 15:
+            break
+    if len(pts) < 3:
+        n = camera_position(scene) - p
+        return n / np.linalg.norm(n)
+    fit = fit_plane_ransac(pts, threshold=0.003, iterations=100)
+    n = fit.normal
+    return n if float(n @ (camera_position(scene) - p)) > 0 else -n
+
+
+def _extent(values: np.ndarray) -> tuple[float | None, float]:
+    """(2-98 percentile spread, its midpoint) of 1D values; (None, 0) if fewer than 10."""
+    if values.size < 10:
+        return None, 0.0
+    lo, hi = np.percentile(values, [2.0, 98.0])
+    return float(hi - lo), float(0.5 * (lo + hi))

@@ -1,0 +1,141 @@
+"""2D correspondence seam between two images: ``Matcher`` protocol, registry, SIFT default.
+
+The paper matches source and deployment images with LoFTR (Sec. III.C). Here the
+matcher is a seam like the segmenter's: ``sift`` (OpenCV SIFT, Lowe ratio test 0.8,
+mutual check, then RANSAC on the fundamental matrix — a rigid object seen in two
+images obeys epipolar geometry relative to the object — or a homography when there
+are too few matches for F) is the default; ``loftr`` registers only where kornia
+imports. Matches are restricted to the two object masks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol, runtime_checkable
+
+import cv2
+import numpy as np
+
+from strep.grounding.errors import GroundingError
+
+
+@runtime_checkable
+class Matcher(Protocol):
+    """Correspondences between two RGB images inside their (H, W) bool masks."""
+
+    def __call__(
+        self, rgb0: np.ndarray, mask0: np.ndarray, rgb1: np.ndarray, mask1: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Matched pixels ``(uv0 (M, 2), uv1 (M, 2))`` float, [u, v] in each image."""
+        ...
+
+
+_REGISTRY: dict[str, Callable[[], Matcher]] = {}
+
+#: Backend used when none is named.
+DEFAULT_MATCHER = "sift"
+
+
+def register_matcher(name: str, factory: Callable[[], Matcher]) -> None:
+    """Register a matcher backend under ``name``."""
+    _REGISTRY[name] = factory
+
+
+def available_matchers() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def get_matcher(name: str) -> Matcher:
+    """A new instance of the backend ``name``."""
+    if name not in _REGISTRY:
+        hint = " (install 'kornia' and 'torch' to enable it)" if name == "loftr" else ""
+        raise GroundingError(
+            "matcher", f"unknown backend {name!r}{hint}; available: {available_matchers()}"
+        )
+    return _REGISTRY[name]()
+
+
+class SiftMatcher:
+    """OpenCV SIFT + ratio test + mutual nearest neighbour + epipolar RANSAC."""
+
+    def __init__(
+        self,
+        *,
+        ratio: float = 0.8,
+        ransac_px: float = 2.0,
+        dilate_px: int = 3,
+        upsample_to: int = 320,
+    ) -> None:
+        self.ratio = ratio
+        self.upsample_to = upsample_to
+        self.ransac_px = ransac_px
+        self.dilate_px = dilate_px
+        self._sift = cv2.SIFT_create(nfeatures=4000, contrastThreshold=0.02)  # type: ignore[attr-defined]
+
+    def __call__(
+        self, rgb0: np.ndarray, mask0: np.ndarray, rgb1: np.ndarray, mask1: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        kp0, des0 = self._detect(rgb0, mask0)
+        kp1, des1 = self._detect(rgb1, mask1)
+        empty = np.zeros((0, 2)), np.zeros((0, 2))
+        if des0 is None or des1 is None or len(kp0) < 2 or len(kp1) < 2:
+            return empty
+        bf = cv2.BFMatcher(cv2.NORM_L2)
+        fwd = bf.knnMatch(des0, des1, k=2)
+        bwd = {m[0].queryIdx: m[0].trainIdx for m in bf.knnMatch(des1, des0, k=1) if m}
+        pairs = [
+            (m.queryIdx, m.trainIdx)
+            for m, n in (p for p in fwd if len(p) == 2)
+            if m.distance < self.ratio * n.distance and bwd.get(m.trainIdx) == m.queryIdx
+        ]
+        if not pairs:
+            return empty
+        uv0 = kp0[[i for i, _ in pairs]]
+        uv1 = kp1[[j for _, j in pairs]]
+        keep = self._epipolar_inliers(uv0, uv1)
+        return uv0[keep], uv1[keep]
+
+    def _detect(self, rgb: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Keypoints [u, v] (N, 2) in full-image pixels and descriptors inside the mask.
+
+        Small objects are detected on a crop upsampled so its longer side is about
+        ``upsample_to`` px: SIFT finds several times more stable keypoints there.
+        """
+        vv, uu = np.nonzero(mask)
+        if vv.size == 0:
+            return np.zeros((0, 2)), None
+        pad = 8 + self.dilate_px
+        h, w = mask.shape
+        u0, v0 = max(int(uu.min()) - pad, 0), max(int(vv.min()) - pad, 0)
+        u1, v1 = min(int(uu.max()) + pad, w - 1), min(int(vv.max()) + pad, h - 1)
+        gray = cv2.cvtColor(np.ascontiguousarray(rgb[v0 : v1 + 1, u0 : u1 + 1]), cv2.COLOR_RGB2GRAY)
+        m: np.ndarray = mask[v0 : v1 + 1, u0 : u1 + 1].astype(np.uint8) * 255
+        if self.dilate_px > 0:
+            k = 2 * self.dilate_px + 1
+            m = cv2.dilate(m, np.ones((k, k), np.uint8))
+        scale = max(1.0, min(4.0, self.upsample_to / max(gray.shape)))
+        if scale > 1.0:
+            gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+            m = cv2.resize(m, (gray.shape[1], gray.shape[0]), interpolation=cv2.INTER_NEAREST)
+        kp, des = self._sift.detectAndCompute(gray, m)
+        # pixel centres: crop pixel c at scale s sits at (c + 0.5) * s - 0.5
+        uv = (np.array([k.pt for k in kp], dtype=float).reshape(-1, 2) + 0.5) / scale - 0.5
+        return uv + np.array([u0, v0], dtype=float), des
+
+    def _epipolar_inliers(self, uv0: np.ndarray, uv1: np.ndarray) -> np.ndarray:
+        n = len(uv0)
+        keep = np.ones(n, dtype=bool)
+        if n >= 12:
+            _, inl = cv2.findFundamentalMat(
+                uv0, uv1, cv2.FM_RANSAC, self.ransac_px, 0.999, maxIters=2000
+            )
+        elif n >= 6:
+            _, inl = cv2.findHomography(uv0, uv1, cv2.RANSAC, 4 * self.ransac_px)
+        else:
+            return keep
+        if inl is not None and int(inl.sum()) >= 6:
+            keep = inl.ravel().astype(bool)
+        return keep
+
+
+register_matcher("sift", SiftMatcher)

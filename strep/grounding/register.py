@@ -1,0 +1,286 @@
+"""Source -> deployment rigid registration of one object (paper Sec. III.C).
+
+Segment the object in both scenes, match pixels between the two images (matcher
+seam), lift the matches to 3D world points with each scene's depth, estimate the
+rigid transform by RANSAC over 3-point Kabsch hypotheses, refit Kabsch on the
+inliers, and refine with open3d point-to-plane ICP on the two segmented clouds.
+``T_dep_src`` maps source-world points to deployment-world points:
+``x_dep = T_dep_src @ x_src``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from strep._open3d import o3d
+from strep.grounding.errors import GroundingError
+from strep.grounding.lift import mask_points, pixel_depth
+from strep.grounding.match import DEFAULT_MATCHER, Matcher, get_matcher
+from strep.grounding.segment import DEFAULT_SEGMENTER, Segmenter, segment_object
+from strep.grounding.table import table_plane
+from strep.scene import Scene
+
+#: Minimum 2D correspondences and 3D RANSAC inliers for a registration.
+MIN_MATCHES = 8
+MIN_INLIERS = 6
+
+
+@dataclass(frozen=True)
+class Registration:
+    """``T_dep_src`` (4, 4); ``n_matches`` lifted 2D matches; ``n_inliers``; ``rmse_m``.
+
+    ``rmse_m`` is the RMS 3D distance of the inlier correspondences under the final
+    ``T_dep_src``; ``icp_fitness`` the open3d ICP overlap fraction (0 when ICP was not
+    used).
+    """
+
+    T_dep_src: np.ndarray
+    n_matches: int
+    n_inliers: int
+    rmse_m: float
+    icp_fitness: float = 0.0
+    icp_used: bool = False
+
+
+def kabsch(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Batched least-squares rotation and translation with ``Q ~ R P + t``.
+
+    ``P``, ``Q``: (..., N, 3). Returns (..., 4, 4) proper rigid transforms.
+    """
+    cp, cq = P.mean(axis=-2, keepdims=True), Q.mean(axis=-2, keepdims=True)
+    H = np.swapaxes(P - cp, -1, -2) @ (Q - cq)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(np.swapaxes(Vt, -1, -2) @ np.swapaxes(U, -1, -2)))
+    D = np.zeros(H.shape)
+    D[..., 0, 0] = 1.0
+    D[..., 1, 1] = 1.0
+    D[..., 2, 2] = np.where(d == 0, 1.0, d)
+    R = np.swapaxes(Vt, -1, -2) @ D @ np.swapaxes(U, -1, -2)
+    t = cq[..., 0, :] - np.einsum("...ij,...j->...i", R, cp[..., 0, :])
+    T = np.zeros((*H.shape[:-2], 4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = t
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def ransac_rigid(
+    P: np.ndarray,
+    Q: np.ndarray,
+    *,
+    threshold: float = 0.01,
+    iterations: int = 1000,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """RANSAC rigid fit ``Q ~ T P``: (T (4, 4), inlier mask (N,)); Kabsch refit on inliers."""
+    n = len(P)
+    rng = np.random.default_rng(seed)
+    idx = np.stack([rng.choice(n, 3, replace=False) for _ in range(iterations)])
+    Ts = kabsch(P[idx], Q[idx])
+    res = np.linalg.norm(
+        np.einsum("kij,nj->kni", Ts[:, :3, :3], P) + Ts[:, None, :3, 3] - Q[None], axis=2
+    )
+    score = (res < threshold).sum(axis=1)
+    best = int(np.argmax(score))
+    inl = res[best] < threshold
+    T = Ts[best]
+    thr = threshold
+    for _ in range(4):
+        if inl.sum() < 3:
+            break
+        T = kabsch(P[inl], Q[inl])
+        res = np.linalg.norm(P @ T[:3, :3].T + T[:3, 3] - Q, axis=1)
+        # tighten to the measured residual scale (3 x RMS of the inliers), never below 4 mm
+        thr = float(np.clip(3.0 * np.sqrt(np.mean(res[inl] ** 2)), 0.004, threshold))
+        inl = res < thr
+    return T, inl
+
+
+def register_object(
+    src_scene: Scene,
+    src_box: Sequence[int],
+    dep_scene: Scene,
+    dep_box: Sequence[int],
+    *,
+    src_point: Sequence[int] | None = None,
+    dep_point: Sequence[int] | None = None,
+    label: str = "object",
+    segmenter: str | Segmenter = DEFAULT_SEGMENTER,
+    matcher: str | Matcher = DEFAULT_MATCHER,
+) -> Registration:
+    """Register the object in ``src_box`` of the source scene to ``dep_box`` of the deployment."""
+    src_mask = segment_object(
+        src_scene, src_box, point=src_point, segmenter=segmenter, cue=f"source {label} box"
+    )
+    dep_mask = segment_object(
+        dep_scene, dep_box, point=dep_point, segmenter=segmenter, cue=f"deployment {label} box"
+    )
+    return register_masks(src_scene, src_mask, dep_scene, dep_mask, label=label, matcher=matcher)
+
+
+def register_masks(
+    src_scene: Scene,
+    src_mask: np.ndarray,
+    dep_scene: Scene,
+    dep_mask: np.ndarray,
+    *,
+    label: str = "object",
+    matcher: str | Matcher = DEFAULT_MATCHER,
+    threshold_m: float = 0.01,
+    refine: Literal["joint", "icp", "none"] = "joint",
+) -> Registration:
+    """Registration of two already segmented object masks (see :func:`register_object`)."""
+    m = get_matcher(matcher) if isinstance(matcher, str) else matcher
+    uv0, uv1 = m(src_scene.rgb, src_mask, dep_scene.rgb, dep_mask)
+    P, Q = _lift_matches(src_scene, uv0, dep_scene, uv1)
+    cue = f"registration of {label!r}"
+    if len(P) < MIN_MATCHES:
+        raise GroundingError(
+            cue,
+            f"too few correspondences between the source and deployment images: "
+            f"{len(P)} lifted matches (of {len(uv0)} 2D), need {MIN_MATCHES}",
+        )
+    T, inl = ransac_rigid(P, Q, threshold=threshold_m)
+    n_inl = int(inl.sum())
+    if n_inl < MIN_INLIERS:
+        raise GroundingError(
+            cue, f"too few rigid inliers: {n_inl} of {len(P)} correspondences, need {MIN_INLIERS}"
+        )
+    spread = np.linalg.svd(P[inl] - P[inl].mean(axis=0), compute_uv=False)
+    if spread[1] / np.sqrt(n_inl) < 0.003:
+        raise GroundingError(
+            cue, "the inlier correspondences are (nearly) collinear; the rotation is not determined"
+        )
+    rmse = _rmse(T, P[inl], Q[inl])
+    fitness, used = 0.0, False
+    src_pts, dep_pts = mask_points(src_scene, src_mask), mask_points(dep_scene, dep_mask)
+    if refine != "none" and len(src_pts) >= 50 and len(dep_pts) >= 50:
+        if refine == "joint":
+            noise = max(table_plane(src_scene).noise_m, table_plane(dep_scene).noise_m)
+            T_icp, fitness = joint_refine(
+                T,
+                P[inl],
+                Q[inl],
+                src_pts,
+                dep_pts,
+                sigma_match=max(rmse, 0.002),
+                sigma_surface=max(2 * noise, 0.002),
+            )
+        else:
+            T_icp, fitness = _icp(src_pts, dep_pts, T)
+        rmse_icp = _rmse(T_icp, P[inl], Q[inl])
+        # keep ICP only where it agrees with the correspondences (partial views can drag it)
+        if fitness > 0.3 and rmse_icp <= 1.1 * rmse + 0.0002:
+            T, rmse, used = T_icp, rmse_icp, True
+    return Registration(
+        T_dep_src=T,
+        n_matches=len(P),
+        n_inliers=n_inl,
+        rmse_m=rmse,
+        icp_fitness=fitness,
+        icp_used=used,
+    )
+
+
+def _lift_matches(
+    src: Scene, uv0: np.ndarray, dep: Scene, uv1: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    P, Q = [], []
+    for a, b in zip(uv0, uv1, strict=True):
+        za, zb = pixel_depth(src, a, radius_px=2), pixel_depth(dep, b, radius_px=2)
+        if za is not None and zb is not None:
+            P.append(src.camera.pixels_to_world(a, np.asarray(za)))
+            Q.append(dep.camera.pixels_to_world(b, np.asarray(zb)))
+    return np.reshape(P, (-1, 3)), np.reshape(Q, (-1, 3))
+
+
+def _rmse(T: np.ndarray, P: np.ndarray, Q: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((P @ T[:3, :3].T + T[:3, 3] - Q) ** 2, axis=1))))
+
+
+def joint_refine(
+    T0: np.ndarray,
+    P: np.ndarray,
+    Q: np.ndarray,
+    src_pts: np.ndarray,
+    dep_pts: np.ndarray,
+    *,
+    sigma_match: float,
+    sigma_surface: float,
+    max_dist: float = 0.006,
+    iterations: int = 15,
+) -> tuple[np.ndarray, float]:
+    """Gauss-Newton on correspondences + point-to-plane ICP together: (T, ICP overlap fraction).
+
+    Minimises ``sum ||T p_i - q_i||^2 / sigma_match^2 + sum (n_j . (T s_j - d_j))^2 /
+    sigma_surface^2`` over the nearest deployment points ``d_j`` (within ``max_dist``,
+    normals from open3d). The dense surface term fixes the directions the clouds
+    constrain (e.g. the tilt of a cylinder); the matches fix the rest (its spin), so a
+    symmetric object cannot slide along its symmetry as in plain ICP.
+    """
+    from scipy.spatial import cKDTree
+
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src_pts)).voxel_down_sample(0.003)
+    dep = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dep_pts)).voxel_down_sample(0.003)
+    dep.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.015, max_nn=30))
+    S, D, N = np.asarray(src.points), np.asarray(dep.points), np.asarray(dep.normals)
+    tree = cKDTree(D)
+    T = T0.copy()
+    fitness = 0.0
+    for _ in range(iterations):
+        R, t = T[:3, :3], T[:3, 3]
+        s = S @ R.T + t
+        dist, j = tree.query(s, distance_upper_bound=max_dist)
+        ok = np.isfinite(dist)
+        fitness = float(ok.mean())
+        s, d, n = s[ok], D[j[ok]], N[j[ok]]
+        # point-to-plane rows: n . (dw x s + dt) = -n . (s - d)
+        A_s = np.hstack([np.cross(s, n), n]) / sigma_surface
+        b_s = -np.sum(n * (s - d), axis=1) / sigma_surface
+        p = P @ R.T + t
+        # point-to-point rows: [-[p]x, I] [dw; dt] = q - p
+        A_p = np.zeros((3 * len(p), 6))
+        skew = np.zeros((len(p), 3, 3))
+        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -p[:, 2], p[:, 1], -p[:, 0]
+        skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = p[:, 2], -p[:, 1], p[:, 0]
+        A_p[:, :3] = -skew.reshape(-1, 3)
+        A_p[:, 3:] = np.tile(np.eye(3), (len(p), 1))
+        A = np.vstack([A_s, A_p / sigma_match])
+        b = np.concatenate([b_s, (Q - p).reshape(-1) / sigma_match])
+        x, *_ = np.linalg.lstsq(A, b, rcond=None)
+        dT = np.eye(4)
+        dT[:3, :3] = _rotvec_matrix(x[:3])
+        dT[:3, 3] = x[3:]
+        T = dT @ T
+        if np.linalg.norm(x[:3]) < 1e-5 and np.linalg.norm(x[3:]) < 1e-6:
+            break
+    return T, fitness
+
+
+def _rotvec_matrix(w: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(w).as_matrix()
+
+
+def _icp(src_pts: np.ndarray, dep_pts: np.ndarray, T0: np.ndarray) -> tuple[np.ndarray, float]:
+    """Point-to-plane ICP of the source cloud onto the deployment cloud from ``T0``."""
+    if len(src_pts) < 50 or len(dep_pts) < 50:
+        return T0, 0.0
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src_pts)).voxel_down_sample(0.003)
+    dep = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dep_pts)).voxel_down_sample(0.003)
+    dep.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.015, max_nn=30))
+    reg = o3d.pipelines.registration
+    result = reg.registration_icp(
+        src,
+        dep,
+        0.008,
+        T0,
+        reg.TransformationEstimationPointToPlane(),
+        reg.ICPConvergenceCriteria(max_iteration=30),
+    )
+    return np.asarray(result.transformation, dtype=float), float(result.fitness)

@@ -1,0 +1,201 @@
+"""Object segmentation seam: a ``Segmenter`` protocol, a registry, a classical default.
+
+The paper segments objects with SAM2 (Sec. III.C). Learned backends cannot always
+run, so segmentation is a seam shaped like qpsolvers' backends: every backend is a
+callable object with one signature, registered by name at import (optional ones
+inside ``try/except ImportError``). ``box_depth`` is the classical default:
+
+1. the VLM box, clipped to the image;
+2. remove the supporting table plane (scene RANSAC plane, :mod:`strep.grounding.table`):
+   keep pixels higher above it than ``max(6 mm, 4 sigma)`` of the measured depth noise;
+3. cut at depth discontinuities (neighbouring readings differing by more than
+   ``1.5 cm + 2 %`` of depth) and keep the 4-connected component at the cue point
+   (without a point, the largest component);
+4. grow it back over the cut edge pixels and fill enclosed depth holes;
+5. optionally refine with colour (OpenCV GrabCut), never adding pixels whose depth
+   lies on the table.
+
+The result is an (H, W) bool mask in the pixel grid of the scene.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Protocol, runtime_checkable
+
+import cv2
+import numpy as np
+
+from strep.grounding.errors import GroundingError
+from strep.grounding.lift import check_box, check_pixel, world_image
+from strep.grounding.table import table_plane
+from strep.scene import Scene
+
+
+@runtime_checkable
+class Segmenter(Protocol):
+    """Segments one object: ``box`` inclusive ``[u0, v0, u1, v1]``, optional ``point`` [u, v]."""
+
+    def __call__(
+        self, scene: Scene, box: Sequence[int], *, point: Sequence[int] | None = None, cue: str
+    ) -> np.ndarray:
+        """(H, W) bool mask of the object; raise GroundingError naming ``cue``."""
+        ...
+
+
+_REGISTRY: dict[str, Callable[[], Segmenter]] = {}
+
+#: Backend used when none is named.
+DEFAULT_SEGMENTER = "box_depth"
+
+
+def register_segmenter(name: str, factory: Callable[[], Segmenter]) -> None:
+    """Register a segmenter backend under ``name`` (a later registration replaces it)."""
+    _REGISTRY[name] = factory
+
+
+def available_segmenters() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def get_segmenter(name: str) -> Segmenter:
+    """A new instance of the backend ``name``; StrepInputError-style error if unknown."""
+    if name not in _REGISTRY:
+        hint = " (install the 'sam2' package to enable it)" if name == "sam2" else ""
+        raise GroundingError(
+            "segmenter", f"unknown backend {name!r}{hint}; available: {available_segmenters()}"
+        )
+    return _REGISTRY[name]()
+
+
+def segment_object(
+    scene: Scene,
+    box: Sequence[int],
+    *,
+    point: Sequence[int] | None = None,
+    segmenter: str | Segmenter = DEFAULT_SEGMENTER,
+    cue: str = "box",
+) -> np.ndarray:
+    """(H, W) bool mask of the object inside ``box`` (at ``point`` if given)."""
+    seg = get_segmenter(segmenter) if isinstance(segmenter, str) else segmenter
+    mask = np.asarray(seg(scene, box, point=point, cue=cue), dtype=bool)
+    if mask.shape != scene.depth.shape:
+        raise GroundingError(
+            cue, f"segmenter returned a {mask.shape} mask, expected {scene.depth.shape}"
+        )
+    if int((mask & (scene.depth > 0)).sum()) < 20:
+        raise GroundingError(
+            cue, "segmentation found fewer than 20 object pixels with depth inside the box"
+        )
+    return mask
+
+
+class BoxDepthSegmenter:
+    """Classical segmenter: box + table-plane removal + depth-connected component (+ GrabCut)."""
+
+    def __init__(self, *, grabcut: bool = False, min_height_m: float = 0.006) -> None:
+        self.grabcut = grabcut
+        self.min_height_m = min_height_m
+
+    def __call__(
+        self, scene: Scene, box: Sequence[int], *, point: Sequence[int] | None = None, cue: str
+    ) -> np.ndarray:
+        u0, v0, u1, v1 = check_box(scene, box, cue=cue)
+        pt = None if point is None else check_pixel(scene, point, cue=f"{cue} point")
+        depth = scene.depth[v0 : v1 + 1, u0 : u1 + 1]
+        valid = depth > 0
+        plane = table_plane(scene)
+        height = plane.height(world_image(scene)[v0 : v1 + 1, u0 : u1 + 1])
+        above = valid & (
+            np.nan_to_num(height, nan=-1.0) > max(self.min_height_m, 4 * plane.noise_m)
+        )
+        edge = _depth_edges(depth)
+        n, labels = cv2.connectedComponents((above & ~edge).astype(np.uint8), connectivity=4)
+        if n <= 1:
+            raise GroundingError(cue, "nothing above the table plane inside the box")
+        local_pt = None if pt is None else (np.rint(pt).astype(int) - [u0, v0])
+        keep = _pick_component(labels, n, local_pt)
+        if keep is None:
+            raise GroundingError(cue, "no object region above the table near the cue point")
+        comp = labels == keep
+        # grow back over the cut edge pixels that are above the table, twice
+        kernel = np.ones((3, 3), np.uint8)
+        for _ in range(2):
+            comp = comp | (cv2.dilate(comp.astype(np.uint8), kernel).astype(bool) & above)
+        comp = _fill_holes(comp, valid)
+        if self.grabcut:
+            comp = _grabcut(scene.rgb[v0 : v1 + 1, u0 : u1 + 1], comp, valid & ~above)
+        mask = np.zeros(scene.depth.shape, dtype=bool)
+        mask[v0 : v1 + 1, u0 : u1 + 1] = comp
+        return mask
+
+
+def _depth_edges(depth: np.ndarray) -> np.ndarray:
+    """Pixels whose depth differs from a 4-neighbour's by > 1.5 cm + 2 % of depth."""
+    d = depth.astype(np.float64)
+    edge = np.zeros(d.shape, dtype=bool)
+    thr = 0.015 + 0.02 * d
+    for axis in (0, 1):
+        a = np.swapaxes(d, 0, axis)
+        t = np.swapaxes(thr, 0, axis)
+        e = np.swapaxes(edge, 0, axis)
+        both = (a[1:] > 0) & (a[:-1] > 0)
+        jump = both & (np.abs(a[1:] - a[:-1]) > np.minimum(t[1:], t[:-1]))
+        e[1:] |= jump
+        e[:-1] |= jump
+    return edge
+
+
+def _pick_component(labels: np.ndarray, n: int, pt: np.ndarray | None) -> int | None:
+    counts = np.bincount(labels.ravel(), minlength=n)
+    counts[0] = 0
+    if pt is None:
+        return int(np.argmax(counts))
+    h, w = labels.shape
+    u, v = int(pt[0]), int(pt[1])
+    for r in (0, 3, 6, 12):
+        win = labels[max(v - r, 0) : v + r + 1, max(u - r, 0) : u + r + 1]
+        ids = win[win > 0]
+        if ids.size:
+            return int(np.bincount(ids).argmax())
+    # the point lies on a hole or the table: the nearest sizable component
+    vv, uu = np.nonzero((labels > 0) & (counts[labels] >= 20))
+    if vv.size == 0:
+        return None
+    i = int(np.argmin((uu - u) ** 2 + (vv - v) ** 2))
+    if (uu[i] - u) ** 2 + (vv[i] - v) ** 2 > (0.1 * max(h, w) + 10) ** 2:
+        return None
+    return int(labels[vv[i], uu[i]])
+
+
+def _fill_holes(comp: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Add depth-hole pixels (no reading) fully enclosed by the component."""
+    holes = ~comp & ~valid
+    n, lab = cv2.connectedComponents(holes.astype(np.uint8), connectivity=4)
+    if n <= 1:
+        return comp
+    border = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+    fill = holes & ~np.isin(lab, border)
+    # only holes touching the component (not enclosed by other surfaces)
+    touch = cv2.dilate(comp.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    ids = np.unique(lab[fill & touch])
+    return comp | (fill & np.isin(lab, ids[ids > 0]))
+
+
+def _grabcut(rgb: np.ndarray, comp: np.ndarray, on_table: np.ndarray) -> np.ndarray:
+    """Colour refinement of a depth mask; pixels on the table never become foreground."""
+    if comp.sum() < 20 or (~comp).sum() < 20:
+        return comp
+    gc = np.full(comp.shape, cv2.GC_PR_BGD, np.uint8)
+    gc[comp] = cv2.GC_PR_FGD
+    core = cv2.erode(comp.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    gc[core] = cv2.GC_FGD
+    gc[on_table] = cv2.GC_BGD
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    bgr = np.ascontiguousarray(rgb[..., ::-1])
+    cv2.grabCut(bgr, gc, None, bgd, fgd, 3, cv2.GC_INIT_WITH_MASK)  # type: ignore[call-overload]
+    return ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)) & ~on_table
+
+
+register_segmenter("box_depth", BoxDepthSegmenter)
+register_segmenter("box_depth_grabcut", lambda: BoxDepthSegmenter(grabcut=True))
