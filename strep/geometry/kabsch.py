@@ -42,3 +42,30 @@ def kabsch(
         R[empty] = np.eye(3)
         p[empty] = 0.0
     return R, p
+
+
+def _triad(P: np.ndarray) -> np.ndarray:
+    """Orthonormal frame (..., 3, 3) (columns e1, e2, e3) of triangles P (..., 3, 3)."""
+    e1 = P[..., 1, :] - P[..., 0, :]
+    e1 = e1 / np.maximum(np.linalg.norm(e1, axis=-1, keepdims=True), 1e-12)
+    e3 = np.cross(e1, P[..., 2, :] - P[..., 0, :])
+    e3 = e3 / np.maximum(np.linalg.norm(e3, axis=-1, keepdims=True), 1e-12)
+    e2 = np.cross(e3, e1)
+    return np.stack([e1, e2, e3], axis=-1)
+
+
+def triad(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form rigid transform from three point pairs (TRIAD), batched: RANSAC hypotheses.
+
+    ``src``, ``dst`` (..., 3, 3): three corresponding points per batch. With B(P) the
+    frame [e1, e2, e3] of a triangle (e1 along P1 - P0, e3 normal to its plane),
+    R = B(dst) B(src)^T and p = mean(dst) - R mean(src). Exact for noise-free,
+    non-collinear points (then equal to Kabsch); cheaper than an SVD per hypothesis.
+    Degenerate (collinear) triangles give an arbitrary rotation, which RANSAC scoring
+    rejects.
+    """
+    src = np.asarray(src, dtype=float)
+    dst = np.asarray(dst, dtype=float)
+    R = _triad(dst) @ np.swapaxes(_triad(src), -1, -2)
+    p = dst.mean(axis=-2) - (R @ src.mean(axis=-2)[..., None])[..., 0]
+    return R, p

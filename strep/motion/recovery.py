@@ -11,10 +11,11 @@ transfer rules re-instantiate. Steps:
    on all tracks with a measured frame-0 depth; every tracker point is moved along its
    own viewing ray to the aligned depth, p' = p (s z + b) / z.
 3. **Rigid registration** of each frame to frame 0 in the world frame:
-   X_t ~ A_t X_0 with A_t = T^s(t) T^s(0)^-1. RANSAC over 3-point Kabsch hypotheses
-   (vectorised across hypotheses and frames, MSAC scoring on a random subset of
-   tracks), then Kabsch refinement on the inliers (iterated). This rejects the
-   non-rigid hand tracks and outliers that start inside the mask.
+   X_t ~ A_t X_0 with A_t = T^s(t) T^s(0)^-1. RANSAC
+   (closed-form 3-point TRIAD hypotheses, vectorised across hypotheses and frames,
+   MSAC scoring on a random subset of tracks), then weighted Kabsch refinement on the
+   inliers (iterated). This rejects the non-rigid hand tracks and outliers that start
+   inside the mask.
 4. **Bridging.** Frames with fewer than ``min_inliers`` inliers get a pose interpolated
    on SE(3) (slerp + lerp) between the nearest good frames and are flagged.
 5. **Temporal smoothing.** Zero-phase (forward-backward) Butterworth low-pass, order 4,
@@ -32,7 +33,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from strep.errors import StrepInputError
-from strep.geometry.kabsch import kabsch
+from strep.geometry.kabsch import kabsch, triad
 from strep.geometry.se3 import interpolate_trajectory, is_rigid, make_pose
 from strep.motion.flow import Flow
 from strep.scene.camera import Camera
@@ -118,46 +119,63 @@ def _sample_visible(
 def _register_frames(
     X0: np.ndarray, Xt: np.ndarray, vis: np.ndarray, s: RecoverySettings, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """RANSAC + Kabsch of Xt (F, M, 3) onto ... from X0 (M, 3); returns R, p, inliers, rms."""
-    F, M, _ = Xt.shape
+    """RANSAC + Kabsch registration of frames Xt (F, M, 3) to the frame-0 points X0 (M, 3).
+
+    Returns R (F, 3, 3), p (F, 3) with Xt ~ R X0 + p, the inlier mask (F, M) and the
+    RMS inlier residual (F,) [m].
+    """
+    F = Xt.shape[0]
+    # Work about the frame-0 centroid c (small coordinates: no cancellation in d2 below);
+    # y - c = R (x - c) + p'  <=>  y = R x + (p' + c - R c).
+    c = X0.mean(axis=0)
+    X0 = X0 - c
+    Xt = Xt - c
     order = np.argsort(~vis, axis=1, kind="stable")  # visible tracks first
     n_vis = vis.sum(axis=1)
     H, S = s.n_hypotheses, s.n_score_points
     thr2 = s.inlier_threshold_m**2
-    # Hypotheses: 3-point Kabsch, batched over (F, H).
+    # Hypotheses: 3-point closed-form (TRIAD) transforms, batched over (F, H).
     tri = _sample_visible(order, n_vis, (H, 3), rng)  # (F, H, 3)
     fr = np.arange(F)[:, None, None]
-    R_h, p_h = kabsch(X0[tri], Xt[fr, tri])  # (F, H, 3, 3), (F, H, 3)
-    # MSAC score on a random subset of visible tracks.
+    R_h, p_h = triad(X0[tri], Xt[fr, tri])  # (F, H, 3, 3), (F, H, 3)
+    # MSAC score on a random subset of visible tracks. With x the frame-0 point and y
+    # the frame-t point, ||R x + p - y||^2 = |x|^2 + |y|^2 + |p|^2 + 2 (R^T p).x
+    # - 2 p.y - 2 vec(R).vec(y x^T): one batched (H, 15) @ (15, S) product per frame.
     sub = _sample_visible(order, n_vis, (S,), rng)  # (F, S)
-    src = X0[sub]  # (F, S, 3)
-    dst = Xt[np.arange(F)[:, None], sub]
-    # residual R x + p - y for every hypothesis and scoring point, as (F, H, 3, S)
-    diff = R_h @ np.swapaxes(src, 1, 2)[:, None] + (
-        p_h[..., None] - np.swapaxes(dst, 1, 2)[:, None]
-    )
-    d2 = np.einsum("fhis,fhis->fhs", diff, diff)  # (F, H, S)
+    x = X0[sub]  # (F, S, 3)
+    y = Xt[np.arange(F)[:, None], sub]
+    phi = np.concatenate([(y[..., :, None] * x[..., None, :]).reshape(F, S, 9), x, y], axis=-1)
+    q = np.einsum("fhji,fhj->fhi", R_h, p_h)  # R^T p
+    psi = np.concatenate([-2.0 * R_h.reshape(F, H, 9), 2.0 * q, -2.0 * p_h], axis=-1)
+    d2 = psi @ np.swapaxes(phi, 1, 2)  # (F, H, S)
+    d2 += (np.einsum("fsi,fsi->fs", x, x) + np.einsum("fsi,fsi->fs", y, y))[:, None, :]
+    d2 += np.einsum("fhi,fhi->fh", p_h, p_h)[:, :, None]
     cost = np.minimum(d2, thr2).sum(-1)
     best = np.argmin(cost, axis=1)
     R = R_h[np.arange(F), best]
     p = p_h[np.arange(F), best]
-    inl = np.zeros((F, M), dtype=bool)
     X0b = np.broadcast_to(X0, Xt.shape)
+    X0T, XtT = np.ascontiguousarray(X0.T), np.ascontiguousarray(np.swapaxes(Xt, 1, 2))
     for _ in range(max(s.refine_iterations, 1)):
-        res2 = _residual2(R, p, X0, Xt)
+        res2 = _residual2(R, p, X0T, XtT)
         inl = vis & (res2 < thr2)
         R, p = kabsch(X0b, Xt, inl.astype(float))
-    res2 = _residual2(R, p, X0, Xt)
+    res2 = _residual2(R, p, X0T, XtT)
     inl = vis & (res2 < thr2)
     cnt = inl.sum(axis=1)
     rms = np.sqrt((res2 * inl).sum(axis=1) / np.maximum(cnt, 1))
-    return R, p, inl, rms
+    return R, p + c - R @ c, inl, rms
 
 
-def _residual2(R: np.ndarray, p: np.ndarray, X0: np.ndarray, Xt: np.ndarray) -> np.ndarray:
-    """||R_f x_m + p_f - y_fm||^2 as (F, M) for R (F,3,3), p (F,3), X0 (M,3), Xt (F,M,3)."""
-    d = X0 @ np.swapaxes(R, 1, 2) + (p[:, None, :] - Xt)
-    return np.einsum("fmi,fmi->fm", d, d)
+def _residual2(R: np.ndarray, p: np.ndarray, X0T: np.ndarray, XtT: np.ndarray) -> np.ndarray:
+    """||R_f x_m + p_f - y_fm||^2 as (F, M); R (F,3,3), p (F,3), X0T (3,M), XtT (F,3,M).
+
+    One (3F, 3) @ (3, M) matrix product for all frames.
+    """
+    F = R.shape[0]
+    d = (R.reshape(F * 3, 3) @ X0T).reshape(F, 3, -1)
+    d += p[:, :, None] - XtT
+    return np.einsum("fim,fim->fm", d, d)
 
 
 def lowpass_poses(T: np.ndarray, fps: float, *, cutoff_hz: float, order: int = 4) -> np.ndarray:
@@ -231,12 +249,11 @@ def recover_object_motion(
         )
 
     # 2. Depth alignment z_meas = s z_trk + b.
-    pts = flow.points.astype(float)
     if flow.metric:
         scale, shift = 1.0, 0.0
     else:
         z_meas = depth[row, col]
-        z_trk = pts[0, :, 2]
+        z_trk = flow.points[0, :, 2].astype(float)
         fit = flow.visible[0] & inside & (z_meas > 0) & np.isfinite(z_meas) & (z_trk > 1e-6)
         if int(fit.sum()) < s.min_object_tracks:
             raise StrepInputError(
@@ -246,14 +263,14 @@ def recover_object_motion(
         scale, shift = fit_depth_alignment(z_trk[fit], z_meas[fit], f_scale_m=s.depth_fit_scale_m)
         if not (np.isfinite(scale) and scale > 0):
             raise StrepInputError(f"depth alignment failed (scale {scale}); check flow 'points'")
-    P = pts[:, sel]  # (N, M, 3) camera frame
+    P = flow.points[:, sel].astype(float)  # (N, M, 3) camera frame, object tracks only
     vis = flow.visible[:, sel].copy()
     if not flow.metric:
+        # p' = p (s z + b) / z: move each point along its own viewing ray
         z = P[..., 2]
         ok = z > 1e-6
         vis &= ok
-        ratio = np.where(ok, (scale * z + shift) / np.where(ok, z, 1.0), 0.0)
-        P = P * ratio[..., None]
+        P *= np.where(ok, (scale * z + shift) / np.where(ok, z, 1.0), 0.0)[..., None]
     Twc = camera.T_wc
     X = P @ Twc[:3, :3].T + Twc[:3, 3]  # world frame
 

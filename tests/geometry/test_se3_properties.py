@@ -173,7 +173,7 @@ def test_kabsch_recovers_a_rigid_transform_and_ignores_zero_weights(
     R, p = kabsch(src, dst, w)
     np.testing.assert_allclose(make_pose(R, p), T, atol=1e-8)
     # batched over a leading dimension
-    Rb, pb = kabsch(np.stack([src, src]), np.stack([dst, dst]), np.stack([w, w]))
+    Rb, _pb = kabsch(np.stack([src, src]), np.stack([dst, dst]), np.stack([w, w]))
     np.testing.assert_allclose(Rb[1], R, atol=1e-12)
     # all-zero weights give the identity
     R0, p0 = kabsch(src, dst, np.zeros(30))

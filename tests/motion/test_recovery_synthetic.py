@@ -44,7 +44,7 @@ def test_accuracy_under_outliers_noise_occlusion_and_depth_error(case) -> None: 
 
 
 def test_full_occlusion_is_bridged_and_flagged(case) -> None:  # type: ignore[no-untyped-def]
-    syn, rec = case
+    _syn, rec = case
     assert rec.bridged[120:124].all()
     assert rec.bridged.sum() == 4
     assert np.isnan(rec.residual_rms_m[120:124]).all()
@@ -53,7 +53,7 @@ def test_full_occlusion_is_bridged_and_flagged(case) -> None:  # type: ignore[no
 
 
 def test_depth_alignment_recovers_the_affine_depth(case) -> None:  # type: ignore[no-untyped-def]
-    syn, rec = case
+    _syn, rec = case
     # truth: z_trk = 1.07 z + 0.03, so z = (z_trk - 0.03) / 1.07; compare at the object's depth
     for z in (0.8, 1.0, 1.2):
         z_trk = 1.07 * z + 0.03
