@@ -1,0 +1,285 @@
+"""Task success checks on an executed plan (paper Sec. IV.A criteria).
+
+An :class:`Execution` is what the robot did: the plan's clock, joints and the object's
+world pose while it is held (rigid grasp from the gripper closing to it opening). After
+release, placement tasks settle the object with MuJoCo (:mod:`strep.bench.physics`).
+Each check returns a :class:`TaskOutcome` with the measured quantities and, when it
+fails, the reasons in words. Frames: world = Panda base, metres, radians.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from strep.bench.physics import settle
+from strep.geometry.target import pose_to_matrix
+from strep.world.truth import WorldTruth
+
+
+@dataclass(frozen=True)
+class Execution:
+    """An executed plan: ``t`` (M,), ``q`` (M, 7), ``T_world_obj`` (M, 4, 4) object poses
+    (held between ``grasp_index`` and ``release_index``), ``phase`` (M,) skill phase per
+    sample (-1 before, -2 after the task motion; baselines without phases use 0)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    T_world_obj: np.ndarray
+    grasp_index: int
+    release_index: int
+    phase: np.ndarray
+
+    @property
+    def held(self) -> slice:
+        return slice(self.grasp_index, self.release_index + 1)
+
+
+@dataclass
+class TaskOutcome:
+    success: bool
+    reasons: list[str] = field(default_factory=list)
+    metrics: dict[str, float] = field(default_factory=dict)
+
+
+def _body_from_obj(truth: WorldTruth) -> np.ndarray:
+    """T_obj_body in the deployment scene (the object frame relative to the body)."""
+    name = truth.deploy.manipulated
+    T_world_body = truth.pose(name, "deploy")
+    T_world_obj = truth.object_frame("deploy")
+    return np.linalg.inv(T_world_obj) @ T_world_body
+
+
+def _body_vertices(truth: WorldTruth, name: str) -> np.ndarray:
+    return np.concatenate([v for v, _ in truth.body_meshes(name)], axis=0)
+
+
+def _tilt(T_world_body: np.ndarray, axis_body: list[float]) -> float:
+    a = T_world_body[:3, :3] @ np.asarray(axis_body, float)
+    return float(np.arccos(np.clip(a[2] / np.linalg.norm(a), -1.0, 1.0)))
+
+
+def _settled(truth: WorldTruth, ex: Execution) -> tuple[np.ndarray, bool]:
+    name = truth.deploy.manipulated
+    T_release = ex.T_world_obj[ex.release_index] @ _body_from_obj(truth)
+    result = settle(truth, name, T_release)
+    return result.T_world_body, result.at_rest
+
+
+def _on_support(
+    truth: WorldTruth, T_world_body: np.ndarray, center: list[float], radius: float
+) -> tuple[bool, float, float]:
+    """Resting on a support of top height center[2] within radius: (ok, xy dist, gap)."""
+    verts = _body_vertices(truth, truth.deploy.manipulated)
+    world = verts @ T_world_body[:3, :3].T + T_world_body[:3, 3]
+    lowest = float(world[:, 2].min())
+    centroid = world.mean(0)
+    dist = float(np.linalg.norm(centroid[:2] - np.asarray(center[:2])))
+    gap = lowest - float(center[2])
+    return dist <= radius and abs(gap) <= 0.006, dist, gap
+
+
+def check_placement(truth: WorldTruth, ex: Execution) -> TaskOutcome:
+    """Apple / bottle: stays on the plate after release (bottle: upright when required)."""
+    s = truth.deploy.success
+    center = s.get("plate_center") or s["target_center"]
+    radius = float(s.get("plate_radius") or s["target_radius"])
+    T_final, at_rest = _settled(truth, ex)
+    on, dist, gap = _on_support(truth, T_final, center, radius)
+    out = TaskOutcome(success=True, metrics={"distance_to_center_m": dist, "support_gap_m": gap})
+    if not on:
+        out.success = False
+        out.reasons.append(
+            f"not resting on the {truth.deploy.target} after release "
+            f"({dist * 100:.1f} cm from its centre, {gap * 1000:.0f} mm above its top)"
+        )
+    if not at_rest:
+        out.success = False
+        out.reasons.append("still moving 1.5 s after release")
+    if "upright_axis_body" in s:
+        tilt = _tilt(T_final, s["upright_axis_body"])
+        out.metrics["final_tilt_deg"] = float(np.degrees(tilt))
+        if s.get("upright_required", True) and tilt > float(s["max_tilt_rad"]):
+            out.success = False
+            out.reasons.append(f"not upright after release (tilt {np.degrees(tilt):.0f} deg)")
+    return out
+
+
+def count_taps(height: np.ndarray, *, touch: float, rise: float = 0.01) -> int:
+    """Distinct dips of ``height`` to <= touch, each after rising above touch + rise."""
+    taps, armed = 0, True
+    for h in height:
+        if armed and h <= touch:
+            taps += 1
+            armed = False
+        elif not armed and h > touch + rise:
+            armed = True
+    return taps
+
+
+def check_tapping(truth: WorldTruth, ex: Execution) -> TaskOutcome:
+    """Bar: at least the demonstrated number of taps within 1 cm above the board, upright."""
+    s = truth.deploy.success
+    T_obj_body = _body_from_obj(truth)
+    tip_body = np.append(np.asarray(s["tip_body"], float), 1.0)
+    tips = np.einsum("nij,j->ni", ex.T_world_obj[ex.held] @ T_obj_body, tip_body)[:, :3]
+    board_top = float(s["board_center"][2])
+    height = tips[:, 2] - board_top
+    tol = float(s["tap_tolerance"])
+    required = int(truth.demo_params.get("n_taps", 1))
+    taps = count_taps(height, touch=tol)
+    out = TaskOutcome(
+        success=True,
+        metrics={"taps": float(taps), "required_taps": float(required)},
+    )
+    if taps < required:
+        out.success = False
+        out.reasons.append(f"{taps} distinct taps within {tol * 100:.0f} cm, {required} required")
+    penetration = float(-height.min())
+    out.metrics["max_penetration_m"] = max(penetration, 0.0)
+    if penetration > 0.005:
+        out.success = False
+        out.reasons.append(f"the bar tip goes {penetration * 1000:.0f} mm into the board")
+    T_final, _ = _settled(truth, ex)
+    tilt = _tilt(T_final, s["upright_axis_body"])
+    out.metrics["final_tilt_deg"] = float(np.degrees(tilt))
+    if tilt > float(s["max_tilt_rad"]):
+        out.success = False
+        out.reasons.append(f"the bar does not stay upright (tilt {np.degrees(tilt):.0f} deg)")
+    return out
+
+
+def check_drawer(truth: WorldTruth, ex: Execution) -> TaskOutcome:
+    """Upper drawer: extension > 2/3 of the lower one's, without leaving the slide axis."""
+    s = truth.deploy.success
+    axis = np.asarray(s["slide_axis"], float)
+    p = ex.T_world_obj[ex.held, :3, 3]
+    d = p - p[0]
+    along = d @ axis
+    lateral = np.linalg.norm(d - along[:, None] * axis, axis=1)
+    extension = float(along[-1])
+    need = float(s["required_fraction"]) * float(s["lower_extension"])
+    out = TaskOutcome(
+        success=True,
+        metrics={
+            "extension_m": extension,
+            "required_m": need,
+            "max_lateral_m": float(lateral.max()),
+        },
+    )
+    if extension < need:
+        out.success = False
+        out.reasons.append(f"extension {extension * 100:.1f} cm < required {need * 100:.1f} cm")
+    if lateral.max() > 0.01:
+        out.success = False
+        out.reasons.append(f"leaves the slide direction by {lateral.max() * 1000:.0f} mm")
+    return out
+
+
+def check_door(truth: WorldTruth, ex: Execution) -> TaskOutcome:
+    """Microwave: opening > 2/3 of the demonstrated angle, the handle kept on its circle."""
+    s = truth.deploy.success
+    o = np.asarray(s["hinge_origin"], float)
+    a = np.asarray(s["hinge_direction"], float)
+    a = a / np.linalg.norm(a)
+    p = ex.T_world_obj[ex.held, :3, 3] - o
+    axial = p @ a
+    radial = p - axial[:, None] * a
+    r = np.linalg.norm(radial, axis=1)
+    r0 = radial[0]
+    ang = np.arctan2(np.cross(r0, radial) @ a, radial @ r0) * float(s.get("opening_sign", 1.0))
+    opened = float(ang.max())
+    demonstrated = float(truth.demo_params.get("opening_angle_rad", 1.0))
+    need = float(s["required_fraction"]) * demonstrated
+    radius_dev = float(np.abs(r - r[0]).max())
+    axial_dev = float(np.abs(axial - axial[0]).max())
+    out = TaskOutcome(
+        success=True,
+        metrics={
+            "opening_deg": float(np.degrees(opened)),
+            "required_deg": float(np.degrees(need)),
+            "radius_deviation_m": radius_dev,
+            "axial_deviation_m": axial_dev,
+        },
+    )
+    if opened < need:
+        out.success = False
+        out.reasons.append(
+            f"door opened {np.degrees(opened):.0f} deg < required {np.degrees(need):.0f} deg"
+        )
+    if radius_dev > 0.015 or axial_dev > 0.015:
+        out.success = False
+        out.reasons.append(
+            f"handle leaves its circle (radius {radius_dev * 1000:.0f} mm, "
+            f"axial {axial_dev * 1000:.0f} mm)"
+        )
+    return out
+
+
+def check_wiping(truth: WorldTruth, ex: Execution) -> TaskOutcome:
+    """Sponge: in contact with the table while it sweeps part of the selected mark."""
+    s = truth.deploy.success
+    mark = s["marks"][int(s.get("selected_mark", 0))]
+    poly = np.asarray(mark["polyline"], float)
+    sx, sy = (float(v) for v in s["sponge_footprint"])
+    T_obj_body = _body_from_obj(truth)
+    T_body = ex.T_world_obj[ex.held] @ T_obj_body
+    verts = _body_vertices(truth, truth.deploy.manipulated)
+    lowest = np.array([float((verts @ T[:3, :3].T + T[:3, 3])[:, 2].min()) for T in T_body])
+    table_z = float(s.get("plane_point", [0, 0, 0])[2])
+    gap = lowest - table_z
+    contact = (gap <= 0.003) & (gap >= -0.012)
+    covered = np.zeros(len(poly), bool)
+    for T, c in zip(T_body, contact, strict=True):
+        if not c:
+            continue
+        local = (np.c_[poly, np.full(len(poly), table_z)] - T[:3, 3]) @ T[:3, :3]
+        covered |= (np.abs(local[:, 0]) <= sx / 2) & (np.abs(local[:, 1]) <= sy / 2)
+    fraction = float(covered.mean()) if len(poly) else 0.0
+    out = TaskOutcome(
+        success=True,
+        metrics={
+            "mark_covered_fraction": fraction,
+            "contact_fraction": float(contact.mean()),
+            "max_penetration_m": float(max(-gap.min(), 0.0)),
+        },
+    )
+    if fraction < 0.25:
+        out.success = False
+        out.reasons.append(
+            f"the sponge in contact sweeps only {fraction * 100:.0f}% of the mark (25% needed)"
+        )
+    return out
+
+
+TASK_CHECKS: dict[str, Callable[[WorldTruth, Execution], TaskOutcome]] = {
+    "apple_placement": check_placement,
+    "bottle_placement": check_placement,
+    "bar_tapping": check_tapping,
+    "drawer_matching": check_drawer,
+    "microwave_opening": check_door,
+    "table_wiping": check_wiping,
+}
+
+
+def check_task(truth: WorldTruth, ex: Execution) -> TaskOutcome:
+    """The success criterion of ``truth.task`` applied to an execution."""
+    return TASK_CHECKS[truth.task](truth, ex)
+
+
+def execution_from_npz(data: Any) -> Execution:
+    """An :class:`Execution` from a compile ``trajectory.npz`` (SPEC section 7)."""
+    return Execution(
+        t=np.asarray(data["t"], float),
+        q=np.asarray(data["q"], float),
+        T_world_obj=np.asarray(data["object_achieved"], float),
+        grasp_index=int(data["grasp_index"]),
+        release_index=int(data["release_index"]),
+        phase=np.asarray(data["phase"], int),
+    )
+
+
+__all__ = ["Execution", "TaskOutcome", "check_task", "execution_from_npz", "pose_to_matrix"]
