@@ -128,7 +128,13 @@ class OptimizerSettings(BaseModel):
         1e-5, gt=0, description="Stop when max |dq| of an accepted step is below, rad."
     )
     tol_cost_rel: float = Field(
-        1e-6, gt=0, description="Stop when the relative cost decrease is below this."
+        1e-4, gt=0, description="Stop when the relative merit decrease is below this."
+    )
+    tol_cost_abs: float = Field(
+        1e-5,
+        gt=0,
+        description="Stop when the merit decreases by less than this, [cost] (1e-5 ~ the "
+        "cost of 0.03 mm of retain_video position error).",
     )
     damping_init: float = Field(
         1e-2, ge=0, description="Initial Levenberg-Marquardt damping mu, [cost]/[rad^2]."

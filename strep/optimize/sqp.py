@@ -43,10 +43,17 @@ from strep.optimize.problem import (
 )
 from strep.optimize.qp import ConstraintBlock, QpPattern, QpSolver, build_qp
 from strep.optimize.result import CandidateResult, PhaseTracking, Status
-from strep.optimize.robot import PandaModel, load_panda
+from strep.optimize.robot import PandaModel, load_panda, tcp_pose
 from strep.optimize.settings import OptimizerSettings
-from strep.optimize.terms import GraspPose, NonlinearTerm, Residual, SelfCollision, TableClearance
-from strep.transfer.reference import ObjectReference
+from strep.optimize.terms import (
+    GraspPose,
+    NonlinearTerm,
+    Residual,
+    SelfCollision,
+    TableClearance,
+    _ranges,
+)
+from strep.transfer.reference import ObjectReference, PhaseSpec
 from strep.vocab import MotionSource, OrientationMode, Relation
 
 #: Time scaling is capped (beyond this the reference is treated as unusable as timed).
@@ -104,6 +111,10 @@ class OptimizerContext:
             data=panda.new_data(),
         )
 
+    def panda_tcp(self, q: np.ndarray) -> np.ndarray:
+        """(4, 4) world-from-TCP pose at q (uses the shared Pinocchio data)."""
+        return tcp_pose(self.panda, q, self.data)
+
     def smoothness(self, time_scale: float) -> sp.csr_matrix:
         if time_scale not in self._S_cache:
             s = self.settings
@@ -144,20 +155,71 @@ def _evaluate(
     return _Evaluation(kin, residuals, cost, viol, cost + s.merit_penalty * viol, lin)
 
 
+def _constrained_target(R_prev: np.ndarray, spec: PhaseSpec, R_ref: np.ndarray) -> np.ndarray:
+    """Object orientation target of one knot for the initial guess (uses the freedom).
+
+    full_tracking (and axis_constrained with fixed_from_video): the reference. free: hold
+    the previous orientation. axis_constrained: the smallest rotation of the previous
+    orientation that satisfies the axis relation (rotation about the axis stays put).
+    """
+    if spec.mode == OrientationMode.full_tracking or (
+        spec.mode == OrientationMode.axis_constrained and spec.fixed_residual
+    ):
+        return R_ref
+    if spec.mode == OrientationMode.free or spec.axis_object is None or spec.axis_world is None:
+        return R_prev
+    e = np.asarray(spec.axis_object, float)
+    v = np.asarray(spec.axis_world, float)
+    a = R_prev @ (e / np.linalg.norm(e))
+    v = v / np.linalg.norm(v)
+    if spec.relation == Relation.anti_aligned:
+        b = -v
+    elif spec.relation == Relation.perpendicular:
+        b = a - (a @ v) * v
+        nb = np.linalg.norm(b)
+        if nb < 1e-6:
+            b = np.cross(v, [1.0, 0.0, 0.0] if abs(v[0]) < 0.9 else [0.0, 1.0, 0.0])
+            nb = np.linalg.norm(b)
+        b = b / nb
+    else:
+        b = v
+    return np.asarray(_min_rotation(a, b) @ R_prev)
+
+
+def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector a to unit vector b."""
+    from scipy.spatial.transform import Rotation
+
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
+    if s < 1e-9:
+        if c > 0:
+            return np.eye(3)
+        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return np.asarray(Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp)).as_matrix())
+    return np.asarray(Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix())
+
+
 def initial_guess(
     ctx: OptimizerContext, q0: np.ndarray, T_tcp_obj: np.ndarray
-) -> tuple[np.ndarray, int]:
-    """Per-knot IK of the TCP targets T_hat_obj @ inv(T_tcp_obj), seeded from the previous
-    knot; knot 0 is ``q0``. Returns (Q (T, 7), number of knots whose IK failed)."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-knot IK of the TCP targets T_target_obj @ inv(T_tcp_obj), seeded from the
+    previous knot; knot 0 is ``q0``. The object target takes the reference position and
+    an orientation that uses the phase's rotational freedom (:func:`_constrained_target`).
+    Returns (Q (T, 7), ik_ok (T,) bool)."""
     T_obj_tcp = np.linalg.inv(T_tcp_obj)
     ref = ctx.reference.T_world_obj[ctx.schedule.sample_index]
     Q = np.empty((ctx.schedule.n_knots, 7))
+    ok = np.ones(ctx.schedule.n_knots, dtype=bool)
     Q[0] = q0
-    failed = 0
+    T_prev = ctx.panda_tcp(q0) @ T_tcp_obj
     for t in range(1, Q.shape[0]):
+        spec = ctx.reference.phases[int(ctx.schedule.phase[t])]
+        target = ref[t].copy()
+        target[:3, :3] = _constrained_target(T_prev[:3, :3], spec, ref[t, :3, :3])
         res = solve_ik(
             ctx.panda,
-            ref[t] @ T_obj_tcp,
+            target @ T_obj_tcp,
             Q[t - 1],
             max_iters=12,
             tol_pos=5e-4,
@@ -165,8 +227,9 @@ def initial_guess(
             data=ctx.data,
         )
         Q[t] = res.q
-        failed += int(not res.success)
-    return Q, failed
+        ok[t] = res.success
+        T_prev = ctx.panda_tcp(res.q) @ T_tcp_obj
+    return Q, ok
 
 
 def optimize_candidate(
@@ -176,8 +239,14 @@ def optimize_candidate(
     *,
     grasp_index: int = 0,
     q_init: np.ndarray | None = None,
+    trace: list[dict[str, Any]] | None = None,
 ) -> CandidateResult:
-    """Optimize the joint trajectory for one grasp candidate; never raises on infeasibility."""
+    """Optimize the joint trajectory for one grasp candidate; never raises on infeasibility.
+
+    ``q_init`` (T, 7): an initial guess replacing the per-knot IK (knot 0 is always the
+    grasp IK); ``trace``: if given, one dict per SQP iteration is appended (merit, cost,
+    violation, damping, step, accepted, OSQP status and iterations).
+    """
     s = ctx.settings
     t_start = time.perf_counter()
     T_grasp = np.asarray(T_world_tcp_grasp, dtype=float)
@@ -202,8 +271,10 @@ def optimize_candidate(
         )
         Q[0] = ik0.q
         n_failed = 0
+        ik_ok = np.ones(sched.n_knots, dtype=bool)
     else:
-        Q, n_failed = initial_guess(ctx, ik0.q, T_tcp_obj)
+        Q, ik_ok = initial_guess(ctx, ik0.q, T_tcp_obj)
+        n_failed = int(np.sum(~ik_ok))
     if n_failed:
         notes.append(
             f"initial guess: IK missed the tracking target at {n_failed} of {sched.n_knots} knots"
@@ -211,7 +282,10 @@ def optimize_candidate(
 
     v_max = ctx.panda.v_max
     time_scale = 1.0
-    demand = float(np.max(np.abs(np.diff(Q, axis=0)) / (sched.dt[:, None] * v_max[None])))
+    # velocity demand of the guess, over consecutive knots both reached by IK
+    both = ik_ok[1:] & ik_ok[:-1]
+    ratio_v = np.abs(np.diff(Q, axis=0)) / (sched.dt[:, None] * v_max[None])
+    demand = float(np.max(ratio_v[both])) if np.any(both) else 0.0
     if demand > s.velocity_limit_fraction:
         needed = demand / s.velocity_limit_fraction
         if s.auto_time_scale:
@@ -250,8 +324,13 @@ def optimize_candidate(
     y_warm: np.ndarray | None = None
     n = ctx.pattern.n_vars
     t_loop = time.perf_counter()
+    box_off = False
     while iterations < s.max_iterations:
         iterations += 1
+        # the trust box must not make the linear constraints infeasible: while the iterate
+        # violates them (e.g. an initial guess faster than the velocity limits), only the
+        # damping limits the step
+        max_step = 1e3 if (box_off or ev.violation > 1e-9) else s.max_step_rad
         problem = build_qp(
             ctx.pattern,
             ev.residuals,
@@ -261,18 +340,18 @@ def optimize_candidate(
             q_upper=hi,
             dq_velocity_max=v_step,
             damping=mu,
-            max_step=s.max_step_rad,
+            max_step=max_step,
         )
         warm = (np.zeros(n), y_warm) if y_warm is not None else None
         sol = ctx.solver.solve(problem, warm_start=warm)
         qp_iters.append(sol.iterations)
         if not sol.solved and sol.status not in ("maximum iterations reached",):
             notes.append(f"QP of iteration {iterations}: OSQP status {sol.status!r}")
-            if mu >= s.damping_max:
+            y_warm = None
+            if box_off:
                 status = "qp_failed"
                 break
-            mu = min(mu * 10.0, s.damping_max)
-            y_warm = None
+            box_off = True
             continue
         dx = sol.x
         y_warm = sol.y
@@ -285,14 +364,31 @@ def optimize_candidate(
         actual = ev.merit - ev_new.merit
         ratio = actual / pred if pred > 1e-16 else (1.0 if actual >= 0 else -1.0)
         step = float(np.max(np.abs(dQ)))
-        if actual > -1e-12 * abs(ev.merit):
+        accepted = actual > -1e-12 * abs(ev.merit)
+        if trace is not None:
+            trace.append(
+                dict(
+                    iteration=iterations,
+                    merit=ev.merit,
+                    merit_new=ev_new.merit,
+                    violation_new=ev_new.violation,
+                    ratio=ratio,
+                    damping=mu,
+                    step=step,
+                    accepted=accepted,
+                    qp_status=sol.status,
+                    qp_iterations=sol.iterations,
+                    costs={r.name: r.cost() for r in ev_new.residuals if r.kind == "cost"},
+                )
+            )
+        if accepted:
             rel = actual / max(abs(ev.merit), 1e-12)
             Q, ev = Q_new, ev_new
             if ratio > 0.75:
                 mu = max(mu / 3.0, s.damping_min)
             elif ratio < 0.25:
                 mu = min(mu * 2.0, s.damping_max)
-            if step < s.tol_step_rad or (0 <= rel < s.tol_cost_rel):
+            if step < s.tol_step_rad or 0 <= rel < s.tol_cost_rel or 0 <= actual < s.tol_cost_abs:
                 status = "converged"
                 break
         else:
@@ -448,6 +544,14 @@ def _finish(
                     f"{pt.orientation_max_deg:.1f} deg > {tol:.1f} deg"
                 )
     if violations:
+        for r in ev.residuals:
+            if r.name in ("table", "self_collision") and r.r.shape[0]:
+                pressed = r.knots[r.r[:, 0] > 1e-4]
+                if pressed.size:
+                    notes.append(
+                        f"{r.name} penalty active at knots {_ranges(pressed)}: it "
+                        f"holds the motion back from the reference there"
+                    )
         at_bound = _active_joint_bounds(Q, lo, hi)
         if at_bound:
             notes.append("joint bounds active: " + "; ".join(at_bound))

@@ -1,0 +1,150 @@
+"""Finite-difference checks of every optimizer term's Jacobian, and of the kinematics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from strep.optimize.collision import load_sphere_model
+from strep.optimize.kinematics import compute_kinematics
+from strep.optimize.linear_terms import difference_operators, linear_costs, smoothness_matrix
+from strep.optimize.robot import Q_READY, load_panda, tcp_pose
+from strep.optimize.terms import (
+    AxisAlignment,
+    GraspPose,
+    OrientationTracking,
+    PositionTracking,
+    SelfCollision,
+    TableClearance,
+)
+from strep.vocab import Relation
+
+H = 1e-6
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_panda()
+
+
+@pytest.fixture(scope="module")
+def Q():
+    rng = np.random.default_rng(3)
+    return Q_READY[None] + rng.normal(0.0, 0.25, (4, 7))
+
+
+def _T_tcp_obj() -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix()
+    T[:3, 3] = [0.01, -0.02, 0.05]
+    return T
+
+
+def check_fd(panda, term, Q, *, atol=1e-5):
+    kin = compute_kinematics(panda, Q)
+    res = term.evaluate(kin)
+    assert res.J is not None and res.r.shape[0] > 0, "term produced no rows to check"
+    for row_knot in np.unique(res.knots):
+        rows = np.nonzero(res.knots == row_knot)[0]
+        for j in range(7):
+            Qp, Qm = Q.copy(), Q.copy()
+            Qp[row_knot, j] += H
+            Qm[row_knot, j] -= H
+            rp = term.evaluate(compute_kinematics(panda, Qp), jacobian=False)
+            rm = term.evaluate(compute_kinematics(panda, Qm), jacobian=False)
+            assert rp.r.shape == res.r.shape and np.array_equal(rp.knots, res.knots)
+            fd = (rp.r[rows] - rm.r[rows]) / (2 * H)
+            np.testing.assert_allclose(res.J[rows, :, j], fd, atol=atol, rtol=1e-4)
+    return res
+
+
+def test_point_jacobian_matches_pinocchio_frame_jacobian(panda, Q) -> None:
+    import pinocchio as pin
+
+    kin = compute_kinematics(panda, Q)
+    p = kin.T_world_tcp[:, None, :3, 3]
+    J = kin.point_jacobian(p, 7)[:, 0]
+    d = panda.new_data()
+    for t in range(Q.shape[0]):
+        Jf = pin.computeFrameJacobian(
+            panda.model, d, Q[t], panda.tcp_frame_id, pin.LOCAL_WORLD_ALIGNED
+        )
+        np.testing.assert_allclose(J[t], Jf[:3], atol=1e-10)
+        np.testing.assert_allclose(kin.T_world_tcp[t], tcp_pose(panda, Q[t]), atol=1e-12)
+
+
+def test_position_tracking_jacobian(panda, Q) -> None:
+    knots = np.arange(4)
+    term = PositionTracking(
+        knots=knots, p_ref=np.full((4, 3), 0.3), weight=np.ones(4), T_tcp_obj=_T_tcp_obj()
+    )
+    check_fd(panda, term, Q)
+
+
+@pytest.mark.parametrize("relation", list(Relation))
+def test_axis_alignment_jacobian(panda, Q, relation) -> None:
+    term = AxisAlignment(
+        knots=np.array([1, 3]),
+        axis_obj=np.array([0.0, 0.6, 0.8]),
+        axis_world=np.array([0.0, 0.0, 1.0]),
+        relation=relation,
+        weight=np.ones(2),
+        T_tcp_obj=_T_tcp_obj(),
+    )
+    res = check_fd(panda, term, Q)
+    assert res.r.shape[1] == (1 if relation == Relation.perpendicular else 3)
+
+
+def test_orientation_tracking_jacobian(panda, Q) -> None:
+    from scipy.spatial.transform import Rotation
+
+    R_ref = Rotation.from_rotvec(np.random.default_rng(0).normal(size=(4, 3))).as_matrix()
+    term = OrientationTracking(
+        knots=np.arange(4), R_ref=R_ref, weight=np.ones(4), T_tcp_obj=_T_tcp_obj()
+    )
+    check_fd(panda, term, Q)
+
+
+@pytest.mark.parametrize("kind", ["cost", "constraint"])
+def test_grasp_pose_jacobian(panda, Q, kind) -> None:
+    T_g = tcp_pose(panda, Q[0] + 0.2)
+    check_fd(panda, GraspPose(T_world_tcp_grasp=T_g, weight=1.0, kind=kind), Q)
+
+
+def test_self_collision_jacobian(panda, Q) -> None:
+    # a large safety distance makes many pairs active (away from the hinge kink)
+    term = SelfCollision(spheres=load_sphere_model(panda), weight=1.0, d_safe=0.5, tol=0.0)
+    res = check_fd(panda, term, Q)
+    assert res.r.shape[0] > 10
+
+
+def test_table_clearance_jacobian(panda, Q) -> None:
+    pts = np.array([[0.02, 0.0, -0.05], [-0.03, 0.01, -0.04], [0.0, 0.0, 0.06]])
+    term = TableClearance(
+        spheres=load_sphere_model(panda),
+        table_z=0.75,  # above the arm: every non-base sphere and object point is "below"
+        margin=0.01,
+        points_obj=pts,
+        obj_bound=np.full(4, 0.75),
+        T_tcp_obj=_T_tcp_obj(),
+        weight=1.0,
+        tol=0.0,
+    )
+    res = check_fd(panda, term, Q)
+    assert res.r.shape[0] > 20
+
+
+def test_linear_terms_match_their_matrix() -> None:
+    rng = np.random.default_rng(5)
+    dt = rng.uniform(0.02, 0.05, 9)
+    Q = rng.normal(size=(10, 7))
+    S = smoothness_matrix(dt, w_velocity=0.3, w_acceleration=0.07)
+    c = linear_costs(Q, dt, w_velocity=0.3, w_acceleration=0.07)
+    assert np.trace(Q.T @ (S @ Q)) == pytest.approx(c["smoothness"] + c["acceleration"])
+    V, A = difference_operators(dt)
+    # a quadratic (constant acceleration) trajectory has A q = 2 a exactly
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    np.testing.assert_allclose(A @ (1.5 * t**2), 3.0, rtol=1e-9)
+    np.testing.assert_allclose(V @ t, 1.0, rtol=1e-9)
