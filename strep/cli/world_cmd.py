@@ -1,9 +1,62 @@
-"""Command-line group placeholder: filled in by its module's owner."""
+"""``strep world``: generate one synthetic-world case (source and deployment scenes, truth).
+
+A thin layer over :func:`strep.world.generate_case`; the world modules (open3d, scipy)
+are imported inside the command body so ``strep --help`` stays fast. Bad arguments
+(unknown task, reuse of another task, variant out of range) exit 2 with one message.
+"""
 
 from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to app."""
+    """Add ``world`` to ``app``."""
+    app.command("world")(world)
+
+
+def world(
+    task: Annotated[
+        str,
+        typer.Argument(
+            help="apple_placement | bottle_placement | bar_tapping | drawer_matching | "
+            "microwave_opening | table_wiping"
+        ),
+    ],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Case directory to write.")],
+    variant: Annotated[
+        int, typer.Option(help="0 = deployment reset to the source; 1..5 = moved and rotated.")
+    ] = 0,
+    demo: Annotated[int, typer.Option(help="Which of the five demonstrations (0..4).")] = 0,
+    seed: Annotated[
+        int, typer.Option(help="Seed of every noise draw (same seed, same bytes).")
+    ] = 0,
+    reuse: Annotated[
+        str | None,
+        typer.Option(help="Instruction-conditioned reuse: lemon | second_mark | relaxed."),
+    ] = None,
+    clean: Annotated[
+        bool, typer.Option("--clean", help="No sensor, tracker or cue noise (for debugging).")
+    ] = False,
+) -> None:
+    """Generate a synthetic case: OUTPUT/source, OUTPUT/deploy and OUTPUT/truth.json."""
+    from strep.world import WorldNoise, generate_case
+
+    case = generate_case(
+        task,
+        output,
+        variant=variant,
+        demo=demo,
+        seed=seed,
+        reuse=reuse,
+        noise=WorldNoise.clean() if clean else None,
+    )
+    t = case.truth
+    typer.echo(
+        f"{task}: {t.n_frames} frames at {t.fps:g} fps, phases "
+        + ", ".join(f"{p.name} {p.frames}" for p in t.phases)
+        + f"\n  source: {case.source}\n  deploy: {case.deploy}\n  truth:  {case.truth_path}"
+    )

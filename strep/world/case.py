@@ -1,0 +1,335 @@
+"""generate_case: one synthetic-world case (source scene, deployment scene, truth).
+
+Layout of ``out_dir``::
+
+    source/   rgb.png depth.png camera.yaml instruction.txt flow.npz frames/NNNNNN.png
+              vlm/source.json
+    deploy/   rgb.png depth.png camera.yaml instruction.txt vlm/deploy.json vlm/grasps.json
+    truth.json
+
+Determinism: the source scene depends on (seed, task, demo) only and the deployment
+scene on (seed, task, variant, reuse) only, so one acquired skill meets five
+deployments; the same arguments give byte-identical files (PNGs without timestamps,
+npz members with a fixed zip date).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from strep.errors import StrepInputError
+from strep.scene import Camera, write_scene
+from strep.world.bodies import Body
+from strep.world.flow import FlowNoise, synthesize_flow
+from strep.world.motion import min_jerk
+from strep.world.oracle import Pointer, deploy_reply, grasp_reply, source_reply
+from strep.world.render import Frame, default_camera, render, sensor_depth, to_uint8
+from strep.world.tasks import TASK_DEFS, Demo, Layout, Task
+from strep.world.tasks.base import hand_body
+from strep.world.truth import (
+    BodyTruth,
+    GraspTruth,
+    PhaseTruth,
+    PrimitiveTruth,
+    SceneTruth,
+    WorldTruth,
+    matrices,
+    pose,
+)
+
+#: The six task names, in the paper's order.
+TASKS: tuple[str, ...] = tuple(TASK_DEFS)
+REUSES: dict[str, str] = {
+    "lemon": "apple_placement",
+    "second_mark": "table_wiping",
+    "relaxed": "bottle_placement",
+}
+N_VARIANTS = 6
+N_DEMOS = 5
+N_KEYFRAMES = 10
+
+
+@dataclass(frozen=True)
+class WorldNoise:
+    """Every noise level of the world; ``WorldNoise.clean()`` switches all of them off."""
+
+    depth: bool = True
+    depth_sigma_at_1m: float = 0.0015
+    rgb_sigma: float = 0.008
+    cue_pixel_sigma: float = 1.5
+    tremor: float = 1.0
+    flow: FlowNoise = field(default_factory=FlowNoise)
+
+    @classmethod
+    def clean(cls) -> WorldNoise:
+        return cls(
+            depth=False,
+            depth_sigma_at_1m=0.0,
+            rgb_sigma=0.0,
+            cue_pixel_sigma=0.0,
+            tremor=0.0,
+            flow=FlowNoise.clean(),
+        )
+
+
+@dataclass(frozen=True)
+class WorldCase:
+    """Paths of a generated case and its ground truth."""
+
+    root: Path
+    source: Path
+    deploy: Path
+    truth_path: Path
+    truth: WorldTruth
+
+
+def _rng(*key: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([int(k) for k in key]))
+
+
+def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """np.savez_compressed with a fixed member date, so equal arrays give equal bytes."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, arr in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.asanyarray(arr), allow_pickle=False)
+            zf.writestr(info, member.getvalue())
+    path.write_bytes(buf.getvalue())
+
+
+def _write_json(path: Path, data: object) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+
+
+def _hand_track(demo: Demo, T_body_tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hand poses (N, 4, 4): reaching in along the approach, holding, withdrawing."""
+    N = demo.n_frames
+    g, r = demo.grasp_frame, demo.release_frame
+    T = np.stack([demo.T_world_body[t] @ T_body_tcp for t in range(N)])
+    back = np.zeros(N)
+    if g > 1:
+        s = min_jerk((np.arange(g + 1) - 1) / max(g - 1, 1))
+        back[: g + 1] = 0.32 * (1.0 - s)
+    if r < N - 1:
+        back[r:] = 0.28 * min_jerk((np.arange(r, N) - r) / max(N - 1 - r, 1))
+    up = np.array([0.0, 0.0, 1.0])
+    for t in range(N):
+        z = T[t, :3, 2]
+        T[t, :3, 3] += -z * back[t] + up * 0.5 * back[t]
+    present = np.ones(N, bool)
+    present[0] = False  # frame 0 is the real source image: no hand yet
+    return T, present
+
+
+def _render_scene(
+    camera: Camera, layout: Layout, rng: np.random.Generator, noise: WorldNoise
+) -> tuple[Frame, np.ndarray, np.ndarray]:
+    frame = render(camera, layout.bodies, layout.pose_list())
+    depth = sensor_depth(frame, rng, sigma_at_1m=noise.depth_sigma_at_1m, enabled=noise.depth)
+    rgb = to_uint8(frame.rgb, rng, sigma=noise.rgb_sigma)
+    return frame, rgb, depth
+
+
+def _visible_centroid(frame: Frame, index: int) -> tuple[np.ndarray, int]:
+    m = frame.label == index
+    if m.sum() == 0:
+        raise RuntimeError("the manipulated object is not visible")
+    return frame.points[m].mean(axis=0), int(m.sum())
+
+
+def _bodies_truth(bodies: list[Body]) -> dict[str, BodyTruth]:
+    return {
+        b.name: BodyTruth(
+            name=b.name,
+            label=b.label,
+            parts=[
+                PrimitiveTruth(
+                    name=p.name,
+                    shape=p.shape,
+                    size=[float(x) for x in p.size],
+                    pose=pose(p.T_body_part),
+                    rgb=[round(float(x), 4) for x in p.texture.mean_color],
+                )
+                for p in b.parts
+            ],
+        )
+        for b in bodies
+    }
+
+
+def _scene_truth(layout: Layout, frame: Frame, T_obj0: np.ndarray) -> SceneTruth:
+    c, n = _visible_centroid(frame, layout.index(layout.manipulated))
+    return SceneTruth(
+        instruction=layout.instruction,
+        manipulated=layout.manipulated,
+        target=layout.target,
+        distractors=list(layout.distractors),
+        poses={name: pose(T) for name, T in layout.poses.items()},
+        object_frame=pose(T_obj0),
+        visible_centroid=[round(float(x), 9) for x in c],
+        visible_pixels=n,
+        target_geometry=layout.target_geometry,
+        success=layout.success,
+    )
+
+
+def check_args(task: str, variant: int, demo: int, reuse: str | None) -> Task:
+    """The task definition, or a StrepInputError naming the bad argument."""
+    if task not in TASK_DEFS:
+        raise StrepInputError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
+    if not 0 <= variant < N_VARIANTS:
+        raise StrepInputError(f"variant must be 0..{N_VARIANTS - 1}, got {variant}")
+    if not 0 <= demo < N_DEMOS:
+        raise StrepInputError(f"demo must be 0..{N_DEMOS - 1}, got {demo}")
+    if reuse is not None:
+        if reuse not in REUSES:
+            raise StrepInputError(f"unknown reuse {reuse!r}; choose one of {', '.join(REUSES)}")
+        if REUSES[reuse] != task:
+            raise StrepInputError(f"reuse {reuse!r} belongs to task {REUSES[reuse]}, not {task}")
+    return TASK_DEFS[task]
+
+
+def generate_case(
+    task: str,
+    out_dir: Path,
+    *,
+    variant: int = 0,
+    demo: int = 0,
+    seed: int = 0,
+    reuse: str | None = None,
+    noise: WorldNoise | None = None,
+) -> WorldCase:
+    """Generate one case of ``task`` into ``out_dir`` (see the module docstring)."""
+    spec = check_args(task, variant, demo, reuse)
+    noise = noise if noise is not None else WorldNoise()
+    out = Path(out_dir)
+    tid = TASKS.index(task)
+    rid = 0 if reuse is None else 1 + list(REUSES).index(reuse)
+    camera = default_camera()
+
+    # ---------------------------------------------------------------- source scene
+    src = spec.layout(0)
+    mi = src.index(src.manipulated)
+    demo_run = spec.demo(src, demo, _rng(seed, tid, 1, demo), tremor=noise.tremor)
+    grasps_src = spec.grasps(src)
+    T_body_tcp = grasps_src[0].T_body_tcp
+    T_hand, present = _hand_track(demo_run, T_body_tcp)
+    demo_run.T_world_hand, demo_run.hand_present = T_hand, present
+    r_src = _rng(seed, tid, 2, demo)
+    frame0, rgb0, depth0 = _render_scene(camera, src, r_src, noise)
+    c0, _ = _visible_centroid(frame0, mi)
+    T_wb0 = demo_run.T_world_body[0]
+    T_body_obj = np.linalg.inv(T_wb0) @ np.block(
+        [[np.eye(3), c0[:, None]], [np.zeros((1, 3)), 1.0]]
+    )
+    traj = demo_run.T_world_body @ T_body_obj
+
+    sdir = out / "source"
+    write_scene(sdir, rgb0, depth0, camera, instruction=src.instruction)
+    hand = hand_body()
+    keys = np.unique(np.round(np.linspace(0, demo_run.n_frames - 1, N_KEYFRAMES)).astype(int))
+    (sdir / "frames").mkdir(parents=True, exist_ok=True)
+    for old in (sdir / "frames").glob("*.png"):
+        old.unlink()
+    from PIL import Image
+
+    for t in keys:
+        if t == 0:
+            img = rgb0
+        else:
+            poses = src.pose_list()
+            poses[mi] = demo_run.T_world_body[t]
+            static = tuple(i for i in range(len(poses)) if i != mi)
+            f = render(
+                camera, [*src.bodies, hand], [*poses, T_hand[t]], reuse=frame0, static=static
+            )
+            img = to_uint8(f.rgb)
+        Image.fromarray(img).save(sdir / "frames" / f"{t:06d}.png", optimize=False)
+    arrays, flow_info = synthesize_flow(
+        camera,
+        src.bodies,
+        src.pose_list(),
+        frame0,
+        mi,
+        demo_run.T_world_body,
+        T_hand,
+        present,
+        hand,
+        demo_run.grasp_frame,
+        spec.fps,
+        _rng(seed, tid, 3, demo),
+        noise.flow,
+    )
+    save_npz(sdir / "flow.npz", arrays)
+    pointer = Pointer(camera, frame0, _rng(seed, tid, 4, demo), noise.cue_pixel_sigma)
+    reply = source_reply(spec, src, demo_run, pointer)
+    _write_json(sdir / "vlm" / "source.json", reply.model_dump(mode="json", exclude_none=True))
+
+    # ---------------------------------------------------------------- deployment scene
+    dep = spec.layout(variant, reuse=reuse, deploy=True)
+    di = dep.index(dep.manipulated)
+    r_dep = _rng(seed, tid, 5, variant, rid)
+    frame_d, rgb_d, depth_d = _render_scene(camera, dep, r_dep, noise)
+    if dep.manipulated == src.manipulated:
+        T_obj_d = dep.poses[dep.manipulated] @ T_body_obj
+    else:  # another object: its own visible centroid, world axes
+        cd, _ = _visible_centroid(frame_d, di)
+        T_obj_d = np.eye(4)
+        T_obj_d[:3, 3] = cd
+    ddir = out / "deploy"
+    write_scene(ddir, rgb_d, depth_d, camera, instruction=dep.instruction)
+    pointer_d = Pointer(camera, frame_d, _rng(seed, tid, 6, variant, rid), noise.cue_pixel_sigma)
+    dreply = deploy_reply(spec, dep, pointer_d, reuse)
+    _write_json(ddir / "vlm" / "deploy.json", dreply.model_dump(mode="json", exclude_none=True))
+    specs_d = spec.grasps(dep)
+    greply = grasp_reply(dep, specs_d, pointer_d)
+    _write_json(ddir / "vlm" / "grasps.json", greply.model_dump(mode="json", exclude_none=True))
+
+    # ---------------------------------------------------------------- truth
+    Td = dep.poses[dep.manipulated]
+    all_bodies = {b.name: b for b in [*src.bodies, *dep.bodies, hand]}
+    truth = WorldTruth(
+        task=task,
+        geometry=spec.geometry.value,
+        variant=variant,
+        demo=demo,
+        seed=seed,
+        reuse=reuse,
+        fps=spec.fps,
+        n_frames=demo_run.n_frames,
+        phases=[PhaseTruth(name=n, frames=[a, b]) for n, a, b in demo_run.phases],
+        grasp_frame=demo_run.grasp_frame,
+        release_frame=demo_run.release_frame,
+        demo_params=demo_run.params,
+        T_body_obj=pose(T_body_obj),
+        trajectory=matrices(traj),
+        body_trajectory=matrices(demo_run.T_world_body),
+        flow=flow_info,
+        source=_scene_truth(src, frame0, traj[0]),
+        deploy=_scene_truth(dep, frame_d, T_obj_d),
+        grasps=[
+            GraspTruth(
+                index=i,
+                quality=s.quality,
+                anchor=[round(float(x), 9) for x in Td[:3, :3] @ s.anchor + Td[:3, 3]],
+                tcp=pose(Td @ s.T_body_tcp),
+                width=float(s.width),
+                note=s.note,
+            )
+            for i, s in enumerate(specs_d)
+        ],
+        bodies=_bodies_truth(list(all_bodies.values())),
+    )
+    truth_path = out / "truth.json"
+    _write_json(truth_path, truth.model_dump(mode="json"))
+    return WorldCase(root=out, source=sdir, deploy=ddir, truth_path=truth_path, truth=truth)

@@ -1,0 +1,256 @@
+"""Generated-video motion as a point tracker would report it (SPEC section 4, flow.npz).
+
+From the scripted demonstration this synthesises what CoTracker3 + a video depth model
+would output over the generated video: tracks on the manipulated object's visible
+surface at frame 0 (moved rigidly), background tracks, tracks on the moving non-rigid
+hand, and tracker failures (object tracks that stick to the background or get dragged
+onto the hand). Visibility comes from ray casting every frame (self-occlusion, the
+hand, other bodies), plus bursts of lost tracking and a few wrong flags. 2D tracks get
+pixel noise and slow drift; depth is non-metric (a scale error of 5-10 %, a shift, a
+slow drift over the video and per-frame jitter), so ``metric`` is false. ``points``
+are in the SOURCE CAMERA frame at the tracker's depth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.ndimage import binary_erosion, gaussian_filter1d
+
+from strep.scene import Camera
+from strep.world.bodies import Body
+from strep.world.render import Frame, build_raycaster
+
+ROLE_OBJECT, ROLE_STUCK, ROLE_DRAGGED, ROLE_BACKGROUND, ROLE_HAND = "o", "s", "d", "b", "h"
+
+
+@dataclass(frozen=True)
+class FlowNoise:
+    """Tracker error model. Pixel values in px, depth errors relative unless noted."""
+
+    object_tracks: int = 320
+    background_tracks: int = 160
+    hand_tracks: int = 50
+    uv_sigma: float = 0.4
+    uv_drift: float = 0.04
+    depth_sigma: float = 0.004
+    scale_error: tuple[float, float] = (0.05, 0.10)
+    shift: float = 0.04
+    depth_drift: float = 0.02
+    frame_jitter: float = 0.003
+    burst_fraction: float = 0.15
+    stuck_fraction: float = 0.04
+    dragged_fraction: float = 0.04
+    flag_errors: float = 0.01
+    hand_wiggle: float = 0.008
+    metric: bool = False
+
+    @classmethod
+    def clean(cls) -> FlowNoise:
+        """Exact, metric tracks of the object and background only (for tests)."""
+        return cls(
+            hand_tracks=0,
+            uv_sigma=0.0,
+            uv_drift=0.0,
+            depth_sigma=0.0,
+            scale_error=(0.0, 0.0),
+            shift=0.0,
+            depth_drift=0.0,
+            frame_jitter=0.0,
+            burst_fraction=0.0,
+            stuck_fraction=0.0,
+            dragged_fraction=0.0,
+            flag_errors=0.0,
+            hand_wiggle=0.0,
+            metric=True,
+        )
+
+
+def _visible(
+    camera: Camera,
+    bodies: list[Body],
+    poses: list[np.ndarray],
+    points_world: np.ndarray,
+    tol: float = 0.004,
+) -> np.ndarray:
+    """Which world points (P, 3) are the first surface hit from the camera centre."""
+    from strep._open3d import o3d
+
+    scene, _ = build_raycaster(bodies, poses)
+    o = camera.T_wc[:3, 3]
+    d = points_world - o
+    dist = np.linalg.norm(d, axis=1)
+    rays = np.concatenate([np.broadcast_to(o, d.shape), d], 1).astype(np.float32)
+    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
+    uv = camera.project_world(points_world)
+    in_front = camera.world_to_camera(points_world)[:, 2] > 0.05
+    return (t >= 1.0 - tol / np.maximum(dist, 1e-9)) & camera.in_image(uv) & in_front
+
+
+def synthesize_flow(
+    camera: Camera,
+    bodies: list[Body],
+    body_poses: list[np.ndarray],
+    frame0: Frame,
+    manipulated: int,
+    T_world_body: np.ndarray,
+    T_world_hand: np.ndarray,
+    hand_present: np.ndarray,
+    hand: Body,
+    grasp_frame: int,
+    fps: float,
+    rng: np.random.Generator,
+    noise: FlowNoise,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The arrays of flow.npz and a description of how they were made (for truth.json).
+
+    ``body_poses`` are the frame-0 poses; body ``manipulated`` follows ``T_world_body``
+    (N, 4, 4); the hand follows ``T_world_hand`` where ``hand_present``.
+    """
+    N = T_world_body.shape[0]
+    _H, _W = frame0.label.shape
+    obj_mask = binary_erosion(frame0.label == manipulated, iterations=1)
+    vs, us = np.nonzero(obj_mask)
+    n_obj = min(noise.object_tracks, len(vs))
+    pick = rng.choice(len(vs), n_obj, replace=False)
+    p_obj_w0 = frame0.points[vs[pick], us[pick]]
+    T0inv = np.linalg.inv(T_world_body[0])
+    p_obj_b = p_obj_w0 @ T0inv[:3, :3].T + T0inv[:3, 3]
+
+    bg_mask = (frame0.label >= 0) & (frame0.label != manipulated)
+    bv, bu = np.nonzero(bg_mask)
+    cu, cv = us.mean(), vs.mean()
+    near = np.hypot(bu - cu, bv - cv) < 140
+    n_bg = noise.background_tracks
+    n_near = min(n_bg // 2, int(near.sum()))
+    pick_bg = np.concatenate(
+        [
+            rng.choice(np.nonzero(near)[0], n_near, replace=False) if n_near else np.zeros(0, int),
+            rng.choice(len(bv), n_bg - n_near, replace=False),
+        ]
+    ).astype(int)
+    p_bg_w = frame0.points[bv[pick_bg], bu[pick_bg]]
+
+    n_hand = noise.hand_tracks
+    p_hand_h = (
+        hand.surface_samples(max(n_hand * 3, 1), rng)[:n_hand] if n_hand else np.zeros((0, 3))
+    )
+
+    # roles of object tracks: some stick to the background, some get dragged by the hand
+    roles = np.array([ROLE_OBJECT] * n_obj + [ROLE_BACKGROUND] * n_bg + [ROLE_HAND] * n_hand)
+    moving = np.nonzero(np.linalg.norm(np.diff(T_world_body[:, :3, 3], axis=0), axis=1) > 1e-4)[0]
+    first_move = int(moving[0]) if len(moving) else N // 2
+    last_move = int(moving[-1]) if len(moving) else N - 1
+    n_stuck = round(noise.stuck_fraction * n_obj)
+    n_drag = round(noise.dragged_fraction * n_obj)
+    idx = rng.permutation(n_obj)
+    stuck = idx[:n_stuck]
+    g_world = T_world_hand[min(grasp_frame, N - 1), :3, 3]
+    by_dist = np.argsort(np.linalg.norm(p_obj_w0 - g_world, axis=1))
+    dragged = np.array([i for i in by_dist if i not in set(stuck.tolist())][:n_drag], dtype=int)
+    roles[stuck] = ROLE_STUCK
+    roles[dragged] = ROLE_DRAGGED
+    stuck_at: Any = (
+        rng.integers(first_move, max(first_move + 1, last_move), size=n_stuck) if n_stuck else []
+    )
+    drag_at = max(grasp_frame - 2, 1)
+
+    P = n_obj + n_bg + n_hand
+    world = np.zeros((N, P, 3))
+    phase = rng.uniform(0, 2 * np.pi, (n_hand + n_drag, 3))
+    wig_freq = rng.uniform(0.5, 1.5, (n_hand + n_drag, 1))
+    t_s = np.arange(N) / fps
+    for t in range(N):
+        Tb, Th = T_world_body[t], T_world_hand[t]
+        world[t, :n_obj] = p_obj_b @ Tb[:3, :3].T + Tb[:3, 3]
+        world[t, n_obj : n_obj + n_bg] = p_bg_w
+        wig = noise.hand_wiggle * np.sin(2 * np.pi * wig_freq * t_s[t] + phase)
+        world[t, n_obj + n_bg :] = p_hand_h @ Th[:3, :3].T + Th[:3, 3] + wig[:n_hand]
+    for k, i in enumerate(stuck):
+        world[stuck_at[k] :, i] = world[stuck_at[k], i]
+    if n_drag:
+        Th0 = T_world_hand[drag_at]
+        p_h = (world[drag_at, dragged] - Th0[:3, 3]) @ Th0[:3, :3]
+        for t in range(drag_at, N):
+            Th = T_world_hand[t]
+            wig = (
+                noise.hand_wiggle
+                * 1.5
+                * np.sin(2 * np.pi * wig_freq[n_hand:] * t_s[t] + phase[n_hand:])
+            )
+            world[t, dragged] = p_h @ Th[:3, :3].T + Th[:3, 3] + wig
+
+    visible = np.zeros((N, P), bool)
+    all_bodies = [*bodies, hand]
+    for t in range(N):
+        poses = list(body_poses)
+        poses[manipulated] = T_world_body[t]
+        if hand_present[t]:
+            visible[t] = _visible(camera, all_bodies, [*poses, T_world_hand[t]], world[t])
+        else:
+            visible[t] = _visible(camera, bodies, poses, world[t])
+    # the tracker loses some tracks for a while
+    n_burst = round(noise.burst_fraction * n_obj)
+    for i in rng.choice(n_obj, n_burst, replace=False) if n_burst else []:
+        start = int(rng.integers(0, N))
+        visible[start : start + int(rng.integers(3, 13)), i] = False
+    if noise.flag_errors > 0:
+        flip = rng.random((N, P)) < noise.flag_errors
+        flip[0] = False
+        visible ^= flip
+    if n_hand:  # hand tracks are queried where the hand first shows; invisible before
+        hand_cols = np.arange(n_obj + n_bg, P)
+        for c in hand_cols:
+            seen = np.nonzero(visible[:, c])[0]
+            if len(seen):
+                world[: seen[0], c] = world[seen[0], c]
+
+    cam = np.stack([camera.world_to_camera(world[t]) for t in range(N)])
+    uv = np.stack([camera.project_camera(cam[t]) for t in range(N)])
+    if noise.uv_sigma > 0 or noise.uv_drift > 0:
+        drift = np.cumsum(rng.normal(0, noise.uv_drift, (N, P, 2)), axis=0)
+        jitter = rng.normal(0, noise.uv_sigma, (N, P, 2))
+        lost = ~visible
+        jitter[lost] *= 4.0  # the tracker guesses where it cannot see
+        uv = uv + drift + jitter
+    z = cam[..., 2]
+    sign = 1.0 if rng.random() < 0.5 else -1.0
+    scale = 1.0 + sign * rng.uniform(*noise.scale_error) if noise.scale_error[1] > 0 else 1.0
+    shift = rng.uniform(-noise.shift, noise.shift) if noise.shift > 0 else 0.0
+    drift_end = rng.uniform(-noise.depth_drift, noise.depth_drift) if noise.depth_drift > 0 else 0.0
+    g = 1.0 + drift_end * np.linspace(0, 1, N)[:, None]
+    g = g * (1.0 + rng.normal(0, noise.frame_jitter, (N, 1))) if noise.frame_jitter > 0 else g
+    zn = (
+        gaussian_filter1d(rng.normal(0, 1, (N, P)), 1.0, axis=0) * noise.depth_sigma
+        if noise.depth_sigma > 0
+        else 0.0
+    )
+    z_est = (scale * z + shift) * g * (1.0 + zn)
+    points = camera.pixels_to_camera(uv, z_est)
+
+    perm = rng.permutation(P)
+    arrays = {
+        "uv": uv[:, perm].astype(np.float32),
+        "points": points[:, perm].astype(np.float32),
+        "visible": visible[:, perm],
+        "fps": np.float64(fps),
+        "metric": np.bool_(noise.metric),
+    }
+    info = {
+        "roles": "".join(roles[perm].tolist()),
+        "role_codes": {
+            ROLE_OBJECT: "object",
+            ROLE_STUCK: "object track stuck to the background",
+            ROLE_DRAGGED: "object track dragged onto the hand",
+            ROLE_BACKGROUND: "background",
+            ROLE_HAND: "hand",
+        },
+        "depth_scale": float(scale),
+        "depth_shift": float(shift),
+        "depth_drift": float(drift_end),
+        "metric": bool(noise.metric),
+        "n_tracks": int(P),
+    }
+    return arrays, info

@@ -1,0 +1,145 @@
+"""generate_case end to end: files, replies, truth, determinism, bad arguments."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from strep.errors import StrepInputError
+from strep.scene import load_scene
+from strep.skill.models import DeployReply, GraspReply, SourceReply
+from strep.world import TASKS, WorldCase, generate_case, load_truth
+
+
+def test_tasks_are_the_papers_six() -> None:
+    assert TASKS == (
+        "apple_placement",
+        "bottle_placement",
+        "bar_tapping",
+        "drawer_matching",
+        "microwave_opening",
+        "table_wiping",
+    )
+
+
+def test_scene_files_follow_the_spec(bottle_case: WorldCase) -> None:
+    src, dep = bottle_case.source, bottle_case.deploy
+    for name in ("rgb.png", "depth.png", "camera.yaml", "instruction.txt", "flow.npz"):
+        assert (src / name).is_file(), name
+    for name in ("rgb.png", "depth.png", "camera.yaml", "instruction.txt"):
+        assert (dep / name).is_file(), name
+    assert not (src / "truth.json").exists() and not (dep / "truth.json").exists()
+    frames = sorted((src / "frames").glob("*.png"))
+    assert 8 <= len(frames) <= 12
+    assert frames[0].name == "000000.png"
+    assert (src / "frames" / "000000.png").read_bytes() == (src / "rgb.png").read_bytes()
+    scene = load_scene(src)
+    assert scene.rgb.shape == (480, 640, 3) and scene.camera.fx == pytest.approx(605, abs=5)
+    assert scene.instruction == "Place the bottle upright on the plate."
+    with np.load(src / "flow.npz") as f:
+        T, P = f["visible"].shape
+        assert f["uv"].shape == (T, P, 2) and f["uv"].dtype == np.float32
+        assert f["points"].shape == (T, P, 3) and f["points"].dtype == np.float32
+        assert f["visible"].dtype == bool
+        assert 15 <= float(f["fps"]) <= 30 and not bool(f["metric"])
+        assert 60 <= T <= 150
+    assert int(frames[-1].stem) == T - 1
+
+
+def test_replies_validate(bottle_case: WorldCase) -> None:
+    src = SourceReply.model_validate_json((bottle_case.source / "vlm/source.json").read_text())
+    dep = DeployReply.model_validate_json((bottle_case.deploy / "vlm/deploy.json").read_text())
+    grasps = GraspReply.model_validate_json((bottle_case.deploy / "vlm/grasps.json").read_text())
+    assert src.geometry.value == "point_normal" == dep.geometry.value
+    assert [p.name for p in src.phases] == ["approach", "place"] == [p.name for p in dep.phases]
+    place = src.phases[1]
+    assert place.motion.value == "retain_video" and place.reference is not None
+    assert place.orientation is not None and place.orientation.axis is not None
+    assert place.orientation.axis.object_axis == [0, 0, 1]
+    assert place.orientation.axis.relation.value == "aligned"
+    assert place.orientation.residual is not None and place.orientation.residual.value == "free"
+    assert src.grounding.target.surface is not None and len(src.grounding.target.surface) >= 6
+    assert len(grasps.proposals) == 3
+    truth = load_truth(bottle_case.root)
+    assert [p.frames for p in src.phases] == [p.frames for p in truth.phases]
+
+
+def test_truth_is_consistent(bottle_case: WorldCase) -> None:
+    truth = load_truth(bottle_case.root)
+    T = truth.trajectory_array()
+    assert T.shape == (truth.n_frames, 4, 4)
+    # SPEC object frame: origin at the visible centroid, world axes, at source frame 0
+    np.testing.assert_allclose(T[0, :3, 3], truth.source.visible_centroid, atol=1e-6)
+    np.testing.assert_allclose(T[0, :3, :3], np.eye(3), atol=1e-9)
+    # phases contiguous over the whole video
+    frames = [p.frames for p in truth.phases]
+    assert frames[0][0] == 0 and frames[-1][1] == truth.n_frames - 1
+    assert all(a[1] + 1 == b[0] for a, b in zip(frames, frames[1:], strict=False))
+    # the bottle ends upright on the plate, inside its rim
+    plate = np.asarray(truth.source.success["plate_center"])
+    body_end = truth.body_trajectory_array()[-1]
+    assert np.linalg.norm(body_end[:2, 3] - plate[:2]) < 0.03
+    assert body_end[2, 3] == pytest.approx(plate[2], abs=2e-3)
+    assert body_end[2, 2] > np.cos(np.deg2rad(2))
+    # deployment object frame is the source offset carried by the deployment body pose
+    Td = truth.pose("bottle", "deploy") @ np.asarray(_pose(truth.T_body_obj))
+    np.testing.assert_allclose(Td, truth.object_frame("deploy"), atol=1e-6)
+    assert {g.quality for g in truth.grasps} == {"good", "ok", "poor"}
+    meshes = truth.body_meshes("bottle")
+    assert len(meshes) == len(truth.bodies["bottle"].parts)
+
+
+def _pose(p: object) -> np.ndarray:
+    from strep.geometry.target import pose_to_matrix
+
+    return pose_to_matrix(p)  # type: ignore[arg-type]
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
+
+
+def test_same_seed_same_bytes(bottle_case: WorldCase, tmp_path: Path) -> None:
+    again = generate_case("bottle_placement", tmp_path / "again", variant=2)
+    a, b = _tree(bottle_case.root), _tree(again.root)
+    assert a.keys() == b.keys()
+    different = [k for k in a if a[k] != b[k]]
+    assert different == []
+
+
+def test_source_independent_of_variant_and_seed_changes_noise(
+    bottle_case: WorldCase, tmp_path: Path
+) -> None:
+    other = generate_case("bottle_placement", tmp_path / "v0", variant=0, seed=1)
+    assert (other.source / "rgb.png").read_bytes() != (bottle_case.source / "rgb.png").read_bytes()
+    t0, t1 = load_truth(bottle_case.root), load_truth(other.root)
+    # same demo index, different seed: a different human motion of the same task
+    assert t0.trajectory != t1.trajectory
+    assert t1.deploy.poses["bottle"] == t1.source.poses["bottle"]  # variant 0 = reset
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"task": "juggling"}, "unknown task"),
+        ({"task": "bottle_placement", "variant": 6}, "variant"),
+        ({"task": "bottle_placement", "demo": -1}, "demo"),
+        ({"task": "bottle_placement", "reuse": "lemon"}, "belongs to task apple_placement"),
+        ({"task": "table_wiping", "reuse": "third_mark"}, "unknown reuse"),
+    ],
+)
+def test_bad_arguments(kwargs: dict, match: str, tmp_path: Path) -> None:
+    task = kwargs.pop("task")
+    with pytest.raises(StrepInputError, match=match):
+        generate_case(task, tmp_path / "x", **kwargs)
+    assert not (tmp_path / "x").exists()
+
+
+def test_truth_json_is_plain_json(bottle_case: WorldCase) -> None:
+    data = json.loads(bottle_case.truth_path.read_text())
+    assert data["task"] == "bottle_placement" and data["variant"] == 2
