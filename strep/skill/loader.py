@@ -140,7 +140,7 @@ def _pydantic_items(exc: ValidationError) -> list[tuple[FieldPath, str, bool]]:
     for err in exc.errors(include_url=False):
         loc: FieldPath = tuple(err["loc"])
         kind = err["type"]
-        msg = str(err["msg"]).removeprefix("Value error, ")
+        msg = str(err["msg"]).removeprefix("Value error, ").replace("valid array", "valid list")
         if kind == "missing":
             out.append((loc, "required key is missing", False))
         elif kind == "extra_forbidden":
@@ -177,8 +177,10 @@ def _clean_path(doc: Any, loc: FieldPath) -> FieldPath:
 
 
 def _validate(model: type[M], plain: Any, doc: Any, origin: str) -> tuple[M | None, list[Issue]]:
+    # Strict JSON-mode validation: no "1" -> 1 or "0.5" -> 0.5 coercion, enums by value.
+    # It applies the same type rules as the JSON Schema, so file, schema and model agree.
     try:
-        return model.model_validate(plain), []
+        return model.model_validate_json(json.dumps(plain, allow_nan=True), strict=True), []
     except ValidationError as exc:
         issues = []
         for loc, message, at_key in _pydantic_items(exc):
@@ -575,8 +577,8 @@ def validate_reply(
         raise ValueError(f"unknown reply kind {kind!r}; expected one of {sorted(_REPLIES)}")
     model, rule = _REPLIES[kind]
     doc: Any = None
-    if isinstance(data, dict):
-        plain: Any = data
+    if not isinstance(data, str | bytes | bytearray):
+        plain: Any = data  # already parsed JSON
     else:
         raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
         try:

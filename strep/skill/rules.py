@@ -69,6 +69,10 @@ def _window(value: Any) -> tuple[int, int] | None:
     return None
 
 
+def _frames(first: int, last: int) -> str:
+    return f"frame {first} belongs to" if first == last else f"frames {first}..{last} belong to"
+
+
 def _geometry(value: Any) -> str | None:
     return value if isinstance(value, str) and value in TARGET_KEYS else None
 
@@ -163,9 +167,8 @@ def phase_rules(phases: Any, geometry: str | None, path: FieldPath) -> list[Rule
                     out.append(
                         (
                             (*here, "frames"),
-                            f"gap after phase '{prev_name}': frames {prev_last + 1}..{first - 1} "
-                            f"belong to no phase (phases must be contiguous; start at "
-                            f"{prev_last + 1})",
+                            f"gap after phase '{prev_name}': {_frames(prev_last + 1, first - 1)} "
+                            f"no phase (phases must be contiguous; start at {prev_last + 1})",
                         )
                     )
             if last >= first:

@@ -69,13 +69,12 @@ def _to_draft07(node: Any) -> Any:
     if isinstance(node, dict):
         out = {}
         for key, value in node.items():
-            if key == "$ref" and isinstance(value, str):
-                out[key] = value.replace("#/$defs/", "#/definitions/")
-            else:
-                out["definitions" if key == "$defs" else key] = _to_draft07(value)
+            out["definitions" if key == "$defs" else key] = _to_draft07(value)
         return out
     if isinstance(node, list):
         return [_to_draft07(v) for v in node]
+    if isinstance(node, str) and node.startswith("#/$defs/"):  # $ref and discriminator maps
+        return "#/definitions/" + node.removeprefix("#/$defs/")
     return node
 
 
