@@ -7,6 +7,7 @@ a model or raises the project's own validation error, never another exception.
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 
@@ -160,13 +161,11 @@ _DATA = st.recursive(
 def test_random_yaml_shaped_data(data: object) -> None:
     try:
         text = dump_yaml(to_node(data))
-    except Exception:  # noqa: BLE001 - some data ruamel cannot write; not under test
+    except Exception:
         return
     _load_quietly(text)
-    try:
+    with contextlib.suppress(SkillValidationError):
         load_binding_bytes(text, origin="fuzz-binding.yaml")
-    except SkillValidationError:
-        pass
 
 
 @st.composite
@@ -201,7 +200,5 @@ def test_skills_with_a_random_value(text: str) -> None:
 @given(st.sampled_from(["source", "deploy", "grasps"]), _DATA)
 def test_replies(kind: str, data: object) -> None:
     for payload in (data, json.dumps(data, allow_nan=True)):
-        try:
+        with contextlib.suppress(SkillValidationError):
             validate_reply(kind, payload, origin="reply.json")  # type: ignore[call-overload]
-        except SkillValidationError:
-            pass

@@ -106,7 +106,7 @@ def _corpus_plain() -> list[tuple[str, Any]]:
         try:
             doc = make_yaml().load(path.read_bytes().decode("utf-8"))
             plain = to_plain(doc, str(path))
-        except Exception:  # noqa: BLE001 - syntax-level cases have no data to compare
+        except Exception:
             continue
         if isinstance(plain, dict):
             out.append((path.name, plain))
