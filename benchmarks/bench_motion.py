@@ -60,6 +60,37 @@ def accuracy_table() -> None:
     )
 
 
+def ablation_table() -> None:
+    """What each step buys, on the box flow of seed 0 (2,000 tracks)."""
+    from dataclasses import replace
+
+    from strep.motion.recovery import RecoverySettings
+
+    syn = make_synthetic_flow(shape="box", n_tracks=2000, seed=0)
+    base = RecoverySettings()
+    variants = {
+        "full pipeline": (syn.flow, base),
+        "no outlier rejection (least squares on all tracks)": (
+            syn.flow,
+            replace(base, inlier_threshold_m=1e3),
+        ),
+        "no depth alignment (tracker depth used as metric)": (replace(syn.flow, metric=True), base),
+        "no temporal smoothing": (syn.flow, replace(base, smoothing_cutoff_hz=None)),
+    }
+    print("\n| variant | median pos [mm] | p95 pos [mm] | median rot [deg] | p95 rot [deg] |")
+    print("|---|---|---|---|---|")
+    for name, (flow, settings) in variants.items():
+        rec = recover_object_motion(
+            flow, syn.object_mask, syn.depth_m, syn.camera, syn.T_world_obj0, settings=settings
+        )
+        dp, dr = pose_errors(rec.T_world_obj, syn.T_world_obj_true)
+        dr = np.degrees(dr)
+        print(
+            f"| {name} | {np.median(dp) * 1e3:.2f} | {np.percentile(dp, 95) * 1e3:.2f} | "
+            f"{np.median(dr):.2f} | {np.percentile(dr, 95):.2f} |"
+        )
+
+
 def _median_time(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
     fn()  # warm-up (imports, caches)
     times = []
@@ -122,6 +153,7 @@ def main() -> None:
     args = ap.parse_args()
     if not args.skip_accuracy:
         accuracy_table()
+        ablation_table()
     timing(args.repeats)
 
 

@@ -122,7 +122,8 @@ def scripted_motion(n_frames: int, fps: float, *, tap_hz: float = 2.5) -> np.nda
     t1, t2, t3 = 0.08 * dur, 0.3 * dur, 0.75 * dur
     lift = _min_jerk((t - t1) / (t2 - t1))
     carry = _min_jerk((t - t3) / (dur - t3))
-    tapping = (t >= t2) & (t < t3)
+    t_tap_end = t2 + np.floor((t3 - t2) * tap_hz) / tap_hz  # whole tap cycles only
+    tapping = (t >= t2) & (t < t_tap_end)
     tap = np.where(tapping, 0.5 - 0.5 * np.cos(2 * np.pi * tap_hz * (t - t2)), 0.0)
     p = np.stack(
         [
