@@ -105,7 +105,7 @@ def scenario(g: Geometry) -> dict:  # type: ignore[type-arg]
         dep = Target(g, point=hinge_d, direction=Z)
         # the deployment door is turned by -60 deg about its hinge (radius 0.35 m as in source)
         phi = np.radians(-150)
-        p0d = hinge_d + [0.35 * np.cos(phi), 0.35 * np.sin(phi), 0.3]
+        p0d = hinge_d + np.array([0.35 * np.cos(phi), 0.35 * np.sin(phi), 0.3])
         T0d = _pose(p0d.tolist(), [0, 0, -60])
         return {"T": T, "src": src, "dep": dep, "T0d": T0d, "n_tr": 30}
     # full_6D_pose: drawer matching, insert into a target frame
