@@ -48,6 +48,9 @@ from strep.plan.timing import (
 )
 from strep.transfer.reference import ObjectReference
 
+#: Franka Emika Panda data sheet jerk limits, rad/s^3 (reported, not enforced).
+JERK_LIMITS = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
+
 #: Per-sample phase labels outside the task motion (SPEC section 7).
 PHASE_APPROACH = -1
 PHASE_RELEASE = -2
@@ -130,6 +133,8 @@ class LimitUsage:
     ``position`` is the largest |q - mid| / half-range; ``velocity`` and
     ``acceleration`` the largest |dq| / v_max and |ddq| / a_max (exact derivatives of
     the timed segments at the samples); ``*_joint`` the joint (1-based) where it occurs.
+    ``jerk`` is the largest |ddq(k+1) - ddq(k)| / dt over the control period divided by
+    the data-sheet jerk limit — reported only (``within`` does not include it).
     """
 
     position: float
@@ -139,6 +144,7 @@ class LimitUsage:
     velocity_joint: int
     acceleration_joint: int
     within: bool
+    jerk: float = 0.0
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -149,6 +155,7 @@ class LimitUsage:
             "velocity_joint": self.velocity_joint,
             "acceleration_joint": self.acceleration_joint,
             "within_limits": self.within,
+            "jerk_ratio": self.jerk,
         }
 
 
@@ -284,7 +291,9 @@ def _joint_move(name: str, q0: np.ndarray, q1: np.ndarray, panda: PandaModel, s:
     )
 
 
-def limit_usage(panda: PandaModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> LimitUsage:
+def limit_usage(
+    panda: PandaModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, *, dt: float | None = None
+) -> LimitUsage:
     """Largest fractions of the joint position, velocity and acceleration limits used."""
     mid = 0.5 * (panda.q_lower + panda.q_upper)
     half = 0.5 * (panda.q_upper - panda.q_lower)
@@ -301,6 +310,11 @@ def limit_usage(panda: PandaModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarra
         velocity_joint=vj + 1,
         acceleration_joint=aj + 1,
         within=bool(pm <= 1.0 and vm <= 1.0 + 1e-9 and am <= 1.0 + 1e-9),
+        jerk=(
+            float(np.max(np.abs(np.diff(qdd, axis=0)) / dt / JERK_LIMITS))
+            if dt is not None and q.shape[0] > 1
+            else 0.0
+        ),
     )
 
 
@@ -478,7 +492,7 @@ def assemble_plan(
         events=events,
         segments=seg_info,
         retiming=task.report,
-        limits=limit_usage(panda, q, qd, qdd),
+        limits=limit_usage(panda, q, qd, qdd, dt=dt),
         lines=lines,
     )
 

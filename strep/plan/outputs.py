@@ -219,9 +219,21 @@ def plan_section(plan: Plan) -> dict[str, Any]:
     }
 
 
-def write_trajectory_files(out: Path, plan: Plan, joint_names: tuple[str, ...]) -> dict[str, str]:
-    """trajectory.npz, trajectory.csv and joint_trajectory.json; returns name -> sha256."""
-    write_npz(out / "trajectory.npz", trajectory_arrays(plan))
+def write_trajectory_files(
+    out: Path,
+    plan: Plan,
+    joint_names: tuple[str, ...],
+    *,
+    extra: dict[str, np.ndarray] | None = None,
+) -> dict[str, str]:
+    """trajectory.npz (plus ``extra`` arrays), trajectory.csv and joint_trajectory.json.
+
+    Returns file name -> sha256.
+    """
+    arrays = trajectory_arrays(plan)
+    if extra is not None:
+        arrays.update(extra)
+    write_npz(out / "trajectory.npz", arrays)
     write_csv(out / "trajectory.csv", plan)
     write_json(out / "joint_trajectory.json", joint_trajectory_message(plan, joint_names))
     return {

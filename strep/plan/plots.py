@@ -82,38 +82,46 @@ def plot_object_path(path: Path, plan: Plan, target: Any | None, title: str) -> 
     ax.set_zlabel("z [m]")
     ax.set_title(title, fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.0, right=0.95, top=0.93, bottom=0.05)
     fig.savefig(path)
     plt.close(fig)
 
 
 def plot_joints(path: Path, plan: Plan, panda: Any) -> None:
-    """Each joint's position and velocity against its limits, events marked."""
+    """Joint positions, velocities and accelerations as fractions of their limits.
+
+    Position: (q - mid) / half-range, so the limits are at +-1; velocity dq / v_max and
+    acceleration ddq / a_max, limits at +-1 too. One line per joint; grasp and release
+    marked.
+    """
     plt = _plt()
-    fig, axes = plt.subplots(7, 2, figsize=(10, 11), dpi=80, sharex=True)
-    for j in range(7):
-        ax_q, ax_v = axes[j]
-        ax_q.plot(plan.t, plan.q[:, j], lw=1.2)
-        ax_q.axhline(panda.q_lower[j], color="r", lw=0.8, ls=":")
-        ax_q.axhline(panda.q_upper[j], color="r", lw=0.8, ls=":")
-        ax_q.set_ylabel(f"q{j + 1} [rad]", fontsize=8)
-        ax_v.plot(plan.t, plan.qd[:, j], lw=1.2, color="#DD8452")
-        ax_v.axhline(panda.v_max[j], color="r", lw=0.8, ls=":")
-        ax_v.axhline(-panda.v_max[j], color="r", lw=0.8, ls=":")
-        ax_v.set_ylabel(f"dq{j + 1} [rad/s]", fontsize=8)
-        for ax in (ax_q, ax_v):
-            ax.tick_params(labelsize=7)
-            for idx in (plan.grasp_index, plan.release_index):
-                ax.axvline(plan.t[idx], color="0.5", lw=0.6)
-    axes[-1][0].set_xlabel("t [s]")
-    axes[-1][1].set_xlabel("t [s]")
+    mid = 0.5 * (panda.q_lower + panda.q_upper)
+    half = 0.5 * (panda.q_upper - panda.q_lower)
+    rows = (
+        ("position / limit", (plan.q - mid) / half),
+        ("velocity / limit", plan.qd / panda.v_max),
+        ("acceleration / limit", plan.qdd / panda.a_max),
+    )
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), dpi=80, sharex=True)
+    for ax, (label, values) in zip(axes, rows, strict=True):
+        for j in range(values.shape[1]):
+            ax.plot(plan.t, values[:, j], lw=1.0, label=f"q{j + 1}")
+        ax.axhline(1.0, color="r", lw=0.8, ls=":")
+        ax.axhline(-1.0, color="r", lw=0.8, ls=":")
+        for idx in (plan.grasp_index, plan.release_index):
+            ax.axvline(plan.t[idx], color="0.5", lw=0.6)
+        ax.set_ylim(-1.1, 1.1)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(ncol=7, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, 1.25))
+    axes[-1].set_xlabel("t [s] (grey: grasp, release)")
     lim = plan.limits
     fig.suptitle(
         f"joint limits used: position {lim.position:.0%}, velocity {lim.velocity:.0%}, "
-        f"acceleration {lim.acceleration:.0%} (grey: grasp, release)",
+        f"acceleration {lim.acceleration:.0%}",
         fontsize=10,
     )
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.98, top=0.88, bottom=0.08, hspace=0.15)
     fig.savefig(path)
     plt.close(fig)
 
@@ -149,7 +157,7 @@ def plot_tracking(path: Path, plan: Plan, phases: Sequence[PhaseSpec]) -> None:
     ax_r.set_xlabel("t [s] (plan clock)")
     ax_p.legend(fontsize=8, loc="upper right")
     ax_p.set_title("object tracking: achieved vs reference (orientation: constrained part)")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.98, top=0.92, bottom=0.1, hspace=0.1)
     fig.savefig(path)
     plt.close(fig)
 

@@ -317,6 +317,17 @@ def compile_skill(
         if grasp_poses:
             from strep.optimize.select import select_grasp
 
+            def on_candidate(i: int, n: int, res: Any) -> None:
+                if progress is not None:
+                    progress(
+                        "candidate",
+                        done=i + 1,
+                        total=n,
+                        feasible=bool(res.feasible),
+                        iterations=int(res.iterations),
+                        cost=float(res.selection_cost),
+                    )
+
             selection = select_grasp(
                 reference,
                 grasp_poses,
@@ -324,7 +335,7 @@ def compile_skill(
                 object_points_obj=grounded.points_obj,
                 table_z=grounded.table_z,
                 settings=opt_settings,
-                progress=progress,
+                progress=on_candidate,
             )
 
     # complete plans, cheapest feasible candidate first; an approach failure -> the next
@@ -481,6 +492,7 @@ def compile_skill(
             s,
             clock,
             candidates,
+            grounded.points_obj,
             force=force,
         )
     report.out_dir = written
@@ -525,6 +537,7 @@ def _write(
     s: CompileSettings,
     clock: _Clock,
     candidates: list[dict[str, Any]],
+    object_points: np.ndarray,
     *,
     force: bool,
 ) -> Path:
@@ -545,7 +558,9 @@ def _write(
             record["tracking"] = phase_tracking(
                 plan.object_achieved, plan.object_reference, plan.phase, reference.phases
             )
-            record["files"] = write_trajectory_files(tmp, plan, panda.joint_names)
+            record["files"] = write_trajectory_files(
+                tmp, plan, panda.joint_names, extra={"object_points": object_points}
+            )
         else:
             record["plan"] = None
             record["tracking"] = None
