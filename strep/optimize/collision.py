@@ -152,4 +152,4 @@ def sphere_centers_world(model: SphereModel, oMi: np.ndarray) -> np.ndarray:
     """(T, S, 3) sphere centres in the world from joint poses ``oMi`` (T, 8, 4, 4)."""
     M = oMi[:, model.joint]  # (T, S, 4, 4)
     R, p = M[..., :3, :3], M[..., :3, 3]
-    return np.einsum("tsij,sj->tsi", R, model.center_joint) + p
+    return (R @ model.center_joint[:, :, None])[..., 0] + p

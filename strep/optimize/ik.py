@@ -13,6 +13,7 @@ the target origin (world), ``rotation_error_rad`` the angle of ``R_tcp^T R_targe
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -80,37 +81,43 @@ def solve_ik(
     if not np.all(np.isfinite(q)):
         q = Q_READY.copy()
 
+    p_target = T_target[:3, 3]
+
     def error(qq: np.ndarray) -> tuple[np.ndarray, Any]:
         pin.framesForwardKinematics(model, d, qq)
         iMd = d.oMf[fid].actInv(oMdes)
-        return np.asarray(pin.log6(iMd).vector), iMd
+        return pin.log6(iMd).vector, iMd
+
+    def pose_err(e: np.ndarray) -> tuple[float, float]:
+        # |log3| of the relative rotation is the rotation angle; distance from translations
+        dpos = d.oMf[fid].translation - p_target
+        return math.sqrt(float(dpos @ dpos)), math.sqrt(float(e[3:] @ e[3:]))
 
     err, iMd = error(q)
-    enorm = float(np.linalg.norm(err))
+    enorm = math.sqrt(float(err @ err))
     it = 0
+    eye6 = np.eye(6)
     for it in range(1, max_iters + 1):
-        dp, dr = pose_errors(np.asarray(d.oMf[fid].homogeneous), T_target)
+        dp, dr = pose_err(err)
         if dp < tol_pos and dr < tol_rot:
             it -= 1
             break
         J_local = pin.computeFrameJacobian(model, d, q, fid, pin.LOCAL)
-        J = (
-            pin.Jlog6(iMd.inverse()) @ J_local
-        )  # d e / d q  (e = log6(T^-1 T_des), minus sign below)
+        J = pin.Jlog6(iMd.inverse()) @ J_local  # d e / d q  (e = log6(T^-1 T_des))
         mu = damping + 1e-2 * enorm**2
         free = np.ones(7, dtype=bool)
-        dq = np.zeros(7)
+        dq = J.T @ np.linalg.solve(J @ J.T + mu * eye6, err)
         for _ in range(3):  # active set on the joint bounds
-            Jf = J[:, free]
-            dq_f = Jf.T @ np.linalg.solve(Jf @ Jf.T + mu * np.eye(6), err)
-            dq = np.zeros(7)
-            dq[free] = dq_f
             blocked = ((q <= lo + 1e-9) & (dq < 0)) | ((q >= hi - 1e-9) & (dq > 0))
             if not np.any(blocked & free):
                 break
             free &= ~blocked
             if not np.any(free):
+                dq = np.zeros(7)
                 break
+            Jf = J[:, free]
+            dq = np.zeros(7)
+            dq[free] = Jf.T @ np.linalg.solve(Jf @ Jf.T + mu * eye6, err)
         biggest = float(np.max(np.abs(dq)))
         if biggest > max_step:
             dq *= max_step / biggest
@@ -119,17 +126,16 @@ def solve_ik(
         for _ in range(6):
             q_new = np.clip(q + alpha * dq, lo, hi)
             err_new, iMd_new = error(q_new)
-            en = float(np.linalg.norm(err_new))
+            en = math.sqrt(float(err_new @ err_new))
             if en < enorm:
                 q, err, iMd, enorm = q_new, err_new, iMd_new, en
                 accepted = True
                 break
             alpha *= 0.5
         if not accepted:
-            error(q)  # restore the kinematics of the current iterate
+            err, iMd = error(q)  # restore the kinematics of the current iterate
             break
-    pin.framesForwardKinematics(model, d, q)
-    dp, dr = pose_errors(np.asarray(d.oMf[fid].homogeneous), T_target)
+    dp, dr = pose_err(err)
     return IkResult(
         q=q,
         success=bool(dp < tol_pos and dr < tol_rot),
@@ -161,24 +167,28 @@ def solve_ik_multistart(
     max_iters: int = 200,
     tol_pos: float = 1e-4,
     tol_rot: float = 1e-3,
+    first_success: bool = True,
 ) -> IkResult:
-    """IK from several seeds (default :func:`default_seeds`); the best result wins.
+    """IK from several seeds (default :func:`default_seeds`, the ready pose first).
 
-    Among successful solves the one closest to ``prefer`` (default: the ready pose,
-    weighted by distance to the joint-range centre as a tiebreak) is returned; if none
-    succeeds, the one with the smallest pose error.
+    With ``first_success`` the first seed that reaches the pose wins (seeds are in order
+    of preference). Otherwise, among successful solves the one closest to ``prefer``
+    (default: the ready pose, plus distance to the joint-range centre as a tiebreak) is
+    returned. If none succeeds, the one with the smallest pose error.
     """
     seeds = list(seeds) if seeds is not None else default_seeds(panda)
     ref = prefer if prefer is not None else Q_READY
     mid = 0.5 * (panda.q_lower + panda.q_upper)
     half = 0.5 * (panda.q_upper - panda.q_lower)
     d = panda.new_data()
-    results = [
-        solve_ik(
-            panda, T_world_tcp, s, max_iters=max_iters, tol_pos=tol_pos, tol_rot=tol_rot, data=d
+    results = []
+    for seed in seeds:
+        res = solve_ik(
+            panda, T_world_tcp, seed, max_iters=max_iters, tol_pos=tol_pos, tol_rot=tol_rot, data=d
         )
-        for s in seeds
-    ]
+        if res.success and first_success:
+            return res
+        results.append(res)
     ok = [r for r in results if r.success]
     if ok:
 

@@ -56,10 +56,18 @@ def smoothness_matrix(dt: np.ndarray, *, w_velocity: float, w_acceleration: floa
 
 
 def linear_costs(
-    Q: np.ndarray, dt: np.ndarray, *, w_velocity: float, w_acceleration: float
+    Q: np.ndarray,
+    dt: np.ndarray,
+    *,
+    w_velocity: float,
+    w_acceleration: float,
+    operators: tuple[sp.csr_matrix, sp.csr_matrix] | None = None,
 ) -> dict[str, float]:
-    """{"smoothness": E_vel, "acceleration": E_acc} of Q (T, 7)."""
-    V, A = difference_operators(dt)
+    """{"smoothness": E_vel, "acceleration": E_acc} of Q (T, 7).
+
+    ``operators``: precomputed :func:`difference_operators` of ``dt`` (optional).
+    """
+    V, A = operators if operators is not None else difference_operators(dt)
     vel = V @ Q
     out = {"smoothness": float(w_velocity * np.sum(np.asarray(dt)[:, None] * vel**2))}
     if A.shape[0]:

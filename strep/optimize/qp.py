@@ -192,8 +192,9 @@ def accumulate_residuals(
             continue
         assert res.J is not None
         WJ = res.weight[:, :, None] * res.J
-        h = np.einsum("nmi,nmj->nij", WJ, res.J)
-        gg = np.einsum("nmi,nm->ni", WJ, res.r)
+        WJt = WJ.transpose(0, 2, 1)
+        h = WJt @ res.J
+        gg = (WJt @ res.r[:, :, None])[:, :, 0]
         knots = res.knots
         if np.unique(knots).size == knots.size:
             H0[knots] += h

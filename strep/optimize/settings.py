@@ -122,13 +122,20 @@ class OptimizerSettings(BaseModel):
         48, ge=0, description="Held-object points kept (farthest-point subsample)."
     )
 
+    guess_stride: int = Field(
+        0,
+        ge=0,
+        description="Initial guess: IK at every k-th knot, joint-space interpolation "
+        "between (0 = automatic, about 34 IK solves per trajectory).",
+    )
+
     # --- SQP -------------------------------------------------------------------------------
     max_iterations: int = Field(30, ge=1, description="SQP iterations at most.")
     tol_step_rad: float = Field(
         1e-5, gt=0, description="Stop when max |dq| of an accepted step is below, rad."
     )
     tol_cost_rel: float = Field(
-        1e-4, gt=0, description="Stop when the relative merit decrease is below this."
+        1e-3, gt=0, description="Stop when the relative merit decrease is below this."
     )
     tol_cost_abs: float = Field(
         1e-5,
@@ -145,10 +152,13 @@ class OptimizerSettings(BaseModel):
         0.5, gt=0, description="Trust-region box |dq| <= this per joint and knot, rad."
     )
     merit_penalty: float = Field(
-        1e5, gt=0, description="l1 merit weight on hard-constraint violations, [cost]/[unit]."
+        1.0,
+        gt=0,
+        description="Initial l1 merit weight rho on hard-constraint violations, [cost]/[unit]; "
+        "raised to twice the largest constraint multiplier as the SQP runs.",
     )
-    osqp_eps_abs: float = Field(1e-7, gt=0, description="OSQP absolute tolerance.")
-    osqp_eps_rel: float = Field(1e-7, gt=0, description="OSQP relative tolerance.")
+    osqp_eps_abs: float = Field(1e-5, gt=0, description="OSQP absolute tolerance.")
+    osqp_eps_rel: float = Field(1e-5, gt=0, description="OSQP relative tolerance.")
     osqp_max_iter: int = Field(4000, ge=10, description="OSQP iterations per QP at most.")
 
     # --- feasibility / selection -----------------------------------------------------------

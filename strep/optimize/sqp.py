@@ -15,6 +15,7 @@ knots, QP sparsity pattern and OSQP instance, smoothness matrix).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -26,6 +27,7 @@ from strep.optimize.collision import SphereModel, load_sphere_model
 from strep.optimize.ik import IkResult, pose_errors, solve_ik, solve_ik_multistart
 from strep.optimize.kinematics import TrajectoryKinematics, compute_kinematics
 from strep.optimize.linear_terms import (
+    difference_operators,
     joint_limit_violations,
     linear_costs,
     smoothness_matrix,
@@ -41,7 +43,7 @@ from strep.optimize.problem import (
     rotation_angle_deg,
     subsample_points,
 )
-from strep.optimize.qp import ConstraintBlock, QpPattern, QpSolver, build_qp
+from strep.optimize.qp import ConstraintBlock, QpPattern, QpProblem, QpSolver, build_qp
 from strep.optimize.result import CandidateResult, PhaseTracking, Status
 from strep.optimize.robot import PandaModel, load_panda, tcp_pose
 from strep.optimize.settings import OptimizerSettings
@@ -75,6 +77,7 @@ class OptimizerContext:
     solver: QpSolver
     data: Any
     _S_cache: dict[float, sp.csr_matrix] = field(default_factory=dict)
+    _ops_cache: dict[float, tuple[sp.csr_matrix, sp.csr_matrix]] = field(default_factory=dict)
 
     @classmethod
     def create(
@@ -115,6 +118,12 @@ class OptimizerContext:
         """(4, 4) world-from-TCP pose at q (uses the shared Pinocchio data)."""
         return tcp_pose(self.panda, q, self.data)
 
+    def operators(self, time_scale: float) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """Velocity and acceleration difference operators at the scaled knot timing."""
+        if time_scale not in self._ops_cache:
+            self._ops_cache[time_scale] = difference_operators(self.schedule.dt * time_scale)
+        return self._ops_cache[time_scale]
+
     def smoothness(self, time_scale: float) -> sp.csr_matrix:
         if time_scale not in self._S_cache:
             s = self.settings
@@ -132,15 +141,18 @@ class _Evaluation:
     residuals: list[Residual]
     cost: float
     violation: float
-    merit: float
     linear: dict[str, float]
+
+    def merit(self, rho: float) -> float:
+        """l1 exact-penalty merit: cost + rho * (sum of constraint violations)."""
+        return self.cost + rho * self.violation
 
 
 def _evaluate(
     ctx: OptimizerContext,
     terms: list[NonlinearTerm],
     Q: np.ndarray,
-    dt: np.ndarray,
+    time_scale: float,
     v_step: np.ndarray,
     *,
     jacobian: bool = True,
@@ -148,11 +160,17 @@ def _evaluate(
     s = ctx.settings
     kin = compute_kinematics(ctx.panda, Q, ctx.data)
     residuals = [t.evaluate(kin, jacobian=jacobian) for t in terms]
-    lin = linear_costs(Q, dt, w_velocity=s.w_velocity, w_acceleration=s.w_acceleration)
+    lin = linear_costs(
+        Q,
+        ctx.schedule.dt * time_scale,
+        w_velocity=s.w_velocity,
+        w_acceleration=s.w_acceleration,
+        operators=ctx.operators(time_scale),
+    )
     cost = sum(r.cost() for r in residuals) + lin["smoothness"] + lin["acceleration"]
     viol = sum(r.violation() for r in residuals)
     viol += float(np.sum(np.maximum(np.abs(np.diff(Q, axis=0)) - v_step, 0.0)))
-    return _Evaluation(kin, residuals, cost, viol, cost + s.merit_penalty * viol, lin)
+    return _Evaluation(kin, residuals, cost, viol, lin)
 
 
 def _constrained_target(R_prev: np.ndarray, spec: PhaseSpec, R_ref: np.ndarray) -> np.ndarray:
@@ -186,49 +204,74 @@ def _constrained_target(R_prev: np.ndarray, spec: PhaseSpec, R_ref: np.ndarray) 
     return np.asarray(_min_rotation(a, b) @ R_prev)
 
 
-def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector a to unit vector b."""
-    from scipy.spatial.transform import Rotation
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
-    axis = np.cross(a, b)
-    s, c = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
+
+def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector a to unit vector b (Rodrigues)."""
+    axis = _cross(a, b)
+    s = math.sqrt(float(axis @ axis))
+    c = min(max(float(a @ b), -1.0), 1.0)
     if s < 1e-9:
         if c > 0:
             return np.eye(3)
-        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        return np.asarray(Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp)).as_matrix())
-    return np.asarray(Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix())
+        perp = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
+        k = perp / math.sqrt(float(perp @ perp))
+        return 2.0 * np.outer(k, k) - np.eye(3)  # rotation by pi about k
+    k = axis / s
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
 
 
 def initial_guess(
     ctx: OptimizerContext, q0: np.ndarray, T_tcp_obj: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per-knot IK of the TCP targets T_target_obj @ inv(T_tcp_obj), seeded from the
-    previous knot; knot 0 is ``q0``. The object target takes the reference position and
-    an orientation that uses the phase's rotational freedom (:func:`_constrained_target`).
-    Returns (Q (T, 7), ik_ok (T,) bool)."""
+    """IK of the TCP targets T_target_obj @ inv(T_tcp_obj) along the knots, each seeded
+    from the previous solved knot; knot 0 is ``q0``.
+
+    The object target takes the reference position and an orientation that uses the
+    phase's rotational freedom (:func:`_constrained_target`, chained from the previous
+    target). IK runs at every ``guess_stride``-th knot (and the last); the knots between
+    are interpolated linearly in joint space — the SQP refines them anyway.
+    Returns (Q (T, 7), ik_ok (T,) bool: IK reached the target at that knot or both
+    neighbouring solved knots did).
+    """
+    s = ctx.settings
     T_obj_tcp = np.linalg.inv(T_tcp_obj)
     ref = ctx.reference.T_world_obj[ctx.schedule.sample_index]
-    Q = np.empty((ctx.schedule.n_knots, 7))
-    ok = np.ones(ctx.schedule.n_knots, dtype=bool)
-    Q[0] = q0
-    T_prev = ctx.panda_tcp(q0) @ T_tcp_obj
-    for t in range(1, Q.shape[0]):
+    n = ctx.schedule.n_knots
+    stride = s.guess_stride if s.guess_stride > 0 else max(1, int(np.ceil(n / 34)))
+    solve_at = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
+    targets = np.empty((n, 4, 4))
+    R_prev = (ctx.panda_tcp(q0) @ T_tcp_obj)[:3, :3]
+    for t in range(n):
         spec = ctx.reference.phases[int(ctx.schedule.phase[t])]
-        target = ref[t].copy()
-        target[:3, :3] = _constrained_target(T_prev[:3, :3], spec, ref[t, :3, :3])
+        targets[t] = ref[t]
+        targets[t, :3, :3] = R_prev = _constrained_target(R_prev, spec, ref[t, :3, :3])
+    Q_solved = np.empty((solve_at.size, 7))
+    ok_solved = np.ones(solve_at.size, dtype=bool)
+    Q_solved[0] = q0
+    for i in range(1, solve_at.size):
         res = solve_ik(
             ctx.panda,
-            target @ T_obj_tcp,
-            Q[t - 1],
-            max_iters=12,
+            targets[solve_at[i]] @ T_obj_tcp,
+            Q_solved[i - 1],
+            max_iters=15,
             tol_pos=5e-4,
             tol_rot=5e-3,
             data=ctx.data,
         )
-        Q[t] = res.q
-        ok[t] = res.success
-        T_prev = ctx.panda_tcp(res.q) @ T_tcp_obj
+        Q_solved[i] = res.q
+        ok_solved[i] = res.success
+    knots = np.arange(n)
+    Q = np.stack([np.interp(knots, solve_at, Q_solved[:, j]) for j in range(7)], axis=1)
+    seg = np.searchsorted(solve_at, knots, side="right") - 1
+    seg_next = np.minimum(seg + 1, solve_at.size - 1)
+    ok = ok_solved[seg] & ok_solved[seg_next]
+    ok[solve_at] = ok_solved
     return Q, ok
 
 
@@ -316,7 +359,7 @@ def optimize_candidate(
         object_points_obj=ctx.object_points_obj,
         table_z=ctx.table_z,
     )
-    ev = _evaluate(ctx, terms, Q, dt, v_step)
+    ev = _evaluate(ctx, terms, Q, time_scale, v_step)
     mu = s.damping_init
     iterations = 0
     status: Status = "max_iterations"
@@ -325,6 +368,7 @@ def optimize_candidate(
     n = ctx.pattern.n_vars
     t_loop = time.perf_counter()
     box_off = False
+    rho = s.merit_penalty
     while iterations < s.max_iterations:
         iterations += 1
         # the trust box must not make the linear constraints infeasible: while the iterate
@@ -355,22 +399,37 @@ def optimize_candidate(
             continue
         dx = sol.x
         y_warm = sol.y
+        # exact-penalty weight: above the multipliers of the constraint rows (not the
+        # bounds, which clipping enforces exactly)
+        y_cons = sol.y[ctx.pattern.n_bound_rows :]
+        if y_cons.size:
+            rho = max(rho, 2.0 * float(np.max(np.abs(y_cons))))
         dQ = dx.reshape(-1, 7)
         Q_new = np.clip(Q + dQ, lo, hi)
-        ev_new = _evaluate(ctx, terms, Q_new, dt, v_step)
+        ev_new = _evaluate(ctx, terms, Q_new, time_scale, v_step)
+        if ev_new.merit(rho) > ev.merit(rho):
+            # second-order correction: the linear step leaves the curved tracking manifold
+            # by O(|dq|^2); a per-knot Gauss-Newton projection on the cost terms at the
+            # trial point pulls it back before the step is judged
+            Q_soc = _project(Q_new, ev_new, lo, hi, mu)
+            ev_soc = _evaluate(ctx, terms, Q_soc, time_scale, v_step)
+            if ev_soc.merit(rho) < ev_new.merit(rho):
+                Q_new, ev_new = Q_soc, ev_soc
         # predicted decrease of the Gauss-Newton model (without the damping term)
         pred = -(problem.objective(dx) - 0.5 * mu * float(dx @ dx))
-        pred += s.merit_penalty * ev.violation  # the linearised constraints are met
-        actual = ev.merit - ev_new.merit
+        pred += rho * ev.violation  # the linearised constraints are met
+        merit_old = ev.merit(rho)
+        actual = merit_old - ev_new.merit(rho)
         ratio = actual / pred if pred > 1e-16 else (1.0 if actual >= 0 else -1.0)
         step = float(np.max(np.abs(dQ)))
-        accepted = actual > -1e-12 * abs(ev.merit)
+        accepted = actual > -1e-12 * abs(merit_old)
         if trace is not None:
             trace.append(
                 dict(
                     iteration=iterations,
-                    merit=ev.merit,
-                    merit_new=ev_new.merit,
+                    merit=merit_old,
+                    merit_new=ev_new.merit(rho),
+                    rho=rho,
                     violation_new=ev_new.violation,
                     ratio=ratio,
                     damping=mu,
@@ -382,10 +441,10 @@ def optimize_candidate(
                 )
             )
         if accepted:
-            rel = actual / max(abs(ev.merit), 1e-12)
+            rel = actual / max(abs(merit_old), 1e-12)
             Q, ev = Q_new, ev_new
             if ratio > 0.75:
-                mu = max(mu / 3.0, s.damping_min)
+                mu = max(mu / 5.0, s.damping_min)
             elif ratio < 0.25:
                 mu = min(mu * 2.0, s.damping_max)
             if step < s.tol_step_rad or 0 <= rel < s.tol_cost_rel or 0 <= actual < s.tol_cost_abs:
@@ -420,6 +479,67 @@ def optimize_candidate(
         notes=notes,
         qp_iters=qp_iters,
     )
+
+
+def _project(
+    Q: np.ndarray, ev: _Evaluation, lo: np.ndarray, hi: np.ndarray, damping: float
+) -> np.ndarray:
+    """One block-diagonal Gauss-Newton step on the cost terms per knot (knot 0 fixed)."""
+    from strep.optimize.qp import accumulate_residuals
+
+    H, g, _ = accumulate_residuals(ev.residuals, Q.shape[0])
+    H = H + (damping + 1e-9) * np.eye(7)[None]
+    dQ = -np.linalg.solve(H, g[:, :, None])[:, :, 0]
+    dQ[0] = 0.0
+    return np.asarray(np.clip(Q + dQ, lo, hi))
+
+
+def candidate_problem(
+    ctx: OptimizerContext,
+    T_world_tcp_grasp: np.ndarray,
+    T_world_obj0: np.ndarray,
+    *,
+    Q: np.ndarray | None = None,
+    damping: float | None = None,
+) -> tuple[QpProblem, list[NonlinearTerm], np.ndarray]:
+    """The first SQP step's QP of a candidate, for inspection (dump) and tests.
+
+    Returns (problem, terms, Q) with Q the linearisation point (default: the IK initial
+    guess, unscaled knot timing). Raises ValueError if the grasp pose is unreachable.
+    """
+    s = ctx.settings
+    T_grasp = np.asarray(T_world_tcp_grasp, dtype=float)
+    T_tcp_obj = grasp_transform(T_grasp, np.asarray(T_world_obj0, dtype=float))
+    if Q is None:
+        ik0 = solve_ik_multistart(ctx.panda, T_grasp)
+        if not ik0.success:
+            raise ValueError("candidate_problem: grasp pose unreachable by IK")
+        Q, _ = initial_guess(ctx, ik0.q, T_tcp_obj)
+    terms = build_terms(
+        ctx.reference,
+        ctx.schedule,
+        T_tcp_obj=T_tcp_obj,
+        T_world_tcp_grasp=T_grasp,
+        settings=s,
+        spheres=ctx.spheres,
+        object_points_obj=ctx.object_points_obj,
+        table_z=ctx.table_z,
+    )
+    dt = ctx.schedule.dt
+    v_step = velocity_step_bounds(dt, ctx.panda.v_max, s.velocity_limit_fraction)
+    ev = _evaluate(ctx, terms, Q, 1.0, v_step)
+    problem = build_qp(
+        ctx.pattern,
+        ev.residuals,
+        Q,
+        S_lin=ctx.smoothness(1.0),
+        q_lower=ctx.panda.q_lower + s.joint_limit_margin_rad,
+        q_upper=ctx.panda.q_upper - s.joint_limit_margin_rad,
+        dq_velocity_max=v_step,
+        damping=s.damping_init if damping is None else damping,
+        max_step=s.max_step_rad,
+    )
+    return problem, terms, Q
 
 
 def _rejected(
@@ -604,6 +724,7 @@ def _active_joint_bounds(
 
 __all__ = [
     "OptimizerContext",
+    "candidate_problem",
     "initial_guess",
     "optimize_candidate",
     "phase_tracking",

@@ -249,7 +249,7 @@ class SelfCollision:
             n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
             Ja = _rowwise_point_jacobian(kin, t_idx, ca, self.spheres.joint[a])
             Jb = _rowwise_point_jacobian(kin, t_idx, cb, self.spheres.joint[b])
-            J = -np.einsum("ni,nij->nj", n, Ja - Jb)[:, None, :]  # r = d_safe - d
+            J = -(n[:, None, :] @ (Ja - Jb))  # r = d_safe - d; (R, 1, 7)
         w = np.full_like(r, self.weight)
         return Residual(self.name, self.kind, t_idx, r, J, w)
 
@@ -319,9 +319,7 @@ class TableClearance:
         link_gap = zmin[None, :] - c[..., 2]
         if self.points_obj.shape[0]:
             T_obj = kin.T_world_tcp @ self.T_tcp_obj
-            pts = (
-                np.einsum("tij,kj->tki", T_obj[:, :3, :3], self.points_obj) + T_obj[:, None, :3, 3]
-            )
+            pts = (T_obj[:, :3, :3] @ self.points_obj.T).transpose(0, 2, 1) + T_obj[:, None, :3, 3]
             obj_gap = self.obj_bound[:, None] - pts[..., 2]
         else:
             pts = np.zeros((kin.n_knots, 0, 3))

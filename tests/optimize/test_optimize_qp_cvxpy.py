@@ -1,0 +1,92 @@
+"""The OSQP assembly of one SQP step solves the same problem as an independent cvxpy
+formulation written directly from the terms (residuals, Jacobians, limits)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from strep.optimize.kinematics import compute_kinematics
+from strep.optimize.linear_terms import velocity_step_bounds
+from strep.optimize.qp import solve_qp
+from strep.optimize.settings import OptimizerSettings
+from strep.optimize.sqp import OptimizerContext, candidate_problem
+from strep.optimize.synthetic import box_points, placement_reference, top_grasps
+
+
+def cvxpy_step(ctx, terms, Q, *, damping, max_step):
+    """min sum_terms w ||r + J dq_t||^2 + sum_j (Q+dQ)_j' S (Q+dQ)_j + mu/2 ||dQ||^2
+    s.t. joint bounds & trust box, |dq_{t+1} - dq_t + q_{t+1} - q_t| <= v dt, grasp rows."""
+    import cvxpy as cp
+
+    s = ctx.settings
+    T = Q.shape[0]
+    kin = compute_kinematics(ctx.panda, Q)
+    dQ = cp.Variable((T, 7))
+    cost = 0
+    cons = []
+    for term in terms:
+        res = term.evaluate(kin)
+        for row in range(res.r.shape[0]):
+            t = int(res.knots[row])
+            lin = res.r[row] + res.J[row] @ dQ[t]
+            if res.kind == "cost":
+                cost += cp.sum(cp.multiply(res.weight[row], cp.square(lin)))
+            else:
+                cons += [lin >= res.lower[row], lin <= res.upper[row]]
+    S = ctx.smoothness(1.0).toarray()
+    L = np.linalg.cholesky(S + 1e-12 * np.eye(T))  # S = L L'
+    cost += cp.sum_squares(L.T @ (Q + dQ))
+    cost += 0.5 * damping * cp.sum_squares(dQ)
+    lo, hi = ctx.panda.q_lower, ctx.panda.q_upper
+    cons += [Q + dQ >= lo, Q + dQ <= hi, dQ <= max_step, dQ >= -max_step]
+    vb = velocity_step_bounds(ctx.schedule.dt, ctx.panda.v_max, s.velocity_limit_fraction)
+    diff = (Q[1:] - Q[:-1]) + (dQ[1:] - dQ[:-1])
+    cons += [diff <= vb, diff >= -vb]
+    prob = cp.Problem(cp.Minimize(cost), cons)
+    prob.solve(solver="CLARABEL")
+    return np.asarray(dQ.value), prob.value
+
+
+@pytest.mark.parametrize("damping", [1e-2, 1.0])
+def test_osqp_assembly_matches_cvxpy(damping) -> None:
+    T0 = np.eye(4)
+    T0[:3, 3] = [0.45, -0.15, 0.05]
+    ref = placement_reference(T0, n_samples=24)
+    settings = OptimizerSettings(osqp_eps_abs=1e-9, osqp_eps_rel=1e-9, osqp_max_iter=200000)
+    ctx = OptimizerContext.create(
+        ref, settings=settings, object_points_obj=box_points((0.03, 0.03, 0.05)), table_z=0.0
+    )
+    grasp = top_grasps(T0, 2)[1]
+    # a perturbed linearisation point so every term has non-zero residuals
+    _, _, Q_guess = candidate_problem(ctx, grasp, T0)
+    Q = Q_guess + np.random.default_rng(0).normal(0.0, 0.03, Q_guess.shape)
+    Q = np.clip(Q, ctx.panda.q_lower, ctx.panda.q_upper)
+    problem, terms, _ = candidate_problem(ctx, grasp, T0, Q=Q, damping=damping)
+    sol = solve_qp(problem, eps_abs=1e-9, eps_rel=1e-9, max_iter=200000)
+    assert sol.solved
+    dQ_ref, value = cvxpy_step(ctx, terms, Q, damping=damping, max_step=settings.max_step_rad)
+    np.testing.assert_allclose(sol.x.reshape(-1, 7), dQ_ref, atol=2e-5)
+    # the QP objective differs from the cvxpy cost only by the constant of the model at 0
+    const = sum(t.evaluate(compute_kinematics(ctx.panda, Q)).cost() for t in terms)
+    const += float(np.trace(Q.T @ (ctx.smoothness(1.0) @ Q)))
+    assert problem.objective(sol.x) + const == pytest.approx(value, rel=1e-5, abs=1e-7)
+
+
+def test_qp_dump_roundtrip(tmp_path) -> None:
+    import scipy.sparse as sp
+
+    T0 = np.eye(4)
+    T0[:3, 3] = [0.45, -0.15, 0.05]
+    ref = placement_reference(T0, n_samples=12)
+    ctx = OptimizerContext.create(
+        ref, settings=OptimizerSettings(), object_points_obj=None, table_z=0.0
+    )
+    problem, _, _ = candidate_problem(ctx, top_grasps(T0, 1)[0], T0)
+    path = tmp_path / "qp.npz"
+    problem.dump(str(path))
+    z = np.load(path)
+    P = sp.csc_matrix((z["P_data"], z["P_indices"], z["P_indptr"]), shape=tuple(z["P_shape"]))
+    assert (P != problem.P).nnz == 0
+    np.testing.assert_array_equal(z["l"], problem.l)
+    assert problem.meta["rows"]["grasp"] == (problem.A.shape[0] - 6, problem.A.shape[0])
