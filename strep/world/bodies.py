@@ -102,6 +102,8 @@ class Body:
     name: str
     label: str
     parts: tuple[Part, ...]
+    #: static scenery whose per-pixel shading inputs may be cached across renders
+    cacheable: bool = False
 
     @cached_property
     def meshes(self) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -52,7 +52,7 @@ REUSES: dict[str, str] = {
 }
 N_VARIANTS = 6
 N_DEMOS = 5
-N_KEYFRAMES = 10
+N_KEYFRAMES = 8
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ class WorldNoise:
 
     depth: bool = True
     depth_sigma_at_1m: float = 0.0015
-    rgb_sigma: float = 0.008
+    rgb_sigma: float = 0.004
     cue_pixel_sigma: float = 1.5
     tremor: float = 1.0
     flow: FlowNoise = field(default_factory=FlowNoise)

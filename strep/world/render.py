@@ -112,6 +112,30 @@ def build_raycaster(
     return scene, ids
 
 
+_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+_CACHE_SIZE = 12
+
+
+def _part_cache(
+    camera: Camera, body: Body, index: int, T: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Albedo and normal (H, W, 3) of one static part rendered alone over the whole image.
+
+    Wherever that part is the first hit of a pixel in any render with the same camera
+    and pose, the hit point is the same, so its shading inputs can be looked up.
+    """
+    part = body.parts[index]
+    key = (camera.model_dump_json(), body.name, index, part.texture, np.asarray(T).tobytes())
+    if key in _CACHE:
+        return _CACHE[key]
+    alone = Body(body.name, body.label, (part,))
+    f = render(camera, [alone], [T])
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = (f.albedo, f.normal)
+    return _CACHE[key]
+
+
 def render(
     camera: Camera,
     bodies: list[Body],
@@ -146,6 +170,12 @@ def render(
     for g, (bi, pi) in enumerate(ids):
         sel = gid_flat == g
         if not sel.any():
+            continue
+        if bodies[bi].cacheable:
+            c_albedo, c_normal = _part_cache(camera, bodies[bi], pi, poses[bi])
+            normal[sel] = c_normal[sel]
+            albedo[sel] = c_albedo[sel]
+            label[sel] = bi
             continue
         if reuse is not None and bi in static:
             same = sel & (reuse.geometry == g)

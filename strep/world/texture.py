@@ -11,6 +11,7 @@ texture's integer seed.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 
@@ -69,13 +70,19 @@ class Mark:
     def coverage(self, xy: np.ndarray, *, width: float = 0.012) -> np.ndarray:
         """Mask of part-frame ``xy`` (M, 2) points that lie on the mark's strokes."""
         poly = self.polyline()
-        a, b = poly[:-1], poly[1:]
-        d = np.full(xy.shape[0], np.inf)
-        for p, q in zip(a, b, strict=True):
+        out = np.zeros(xy.shape[0], bool)
+        reach = np.abs(poly - np.asarray(self.center)).max() + width
+        near = np.nonzero(np.abs(xy - np.asarray(self.center)).max(axis=1) < reach)[0]
+        if len(near) == 0:
+            return out
+        pts = xy[near]
+        d = np.full(len(near), np.inf)
+        for p, q in pairwise(poly):
             ab = q - p
-            t = np.clip(((xy - p) @ ab) / (ab @ ab), 0.0, 1.0)
-            d = np.minimum(d, np.linalg.norm(xy - (p + t[:, None] * ab), axis=1))
-        return d < width / 2
+            t = np.clip(((pts - p) @ ab) / (ab @ ab), 0.0, 1.0)
+            d = np.minimum(d, np.linalg.norm(pts - (p + t[:, None] * ab), axis=1))
+        out[near] = d < width / 2
+        return out
 
 
 @dataclass(frozen=True)

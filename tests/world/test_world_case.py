@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -77,7 +78,7 @@ def test_truth_is_consistent(bottle_case: WorldCase) -> None:
     # phases contiguous over the whole video
     frames = [p.frames for p in truth.phases]
     assert frames[0][0] == 0 and frames[-1][1] == truth.n_frames - 1
-    assert all(a[1] + 1 == b[0] for a, b in zip(frames, frames[1:], strict=False))
+    assert all(a[1] + 1 == b[0] for a, b in itertools.pairwise(frames))
     # the bottle ends upright on the plate, inside its rim
     plate = np.asarray(truth.source.success["plate_center"])
     body_end = truth.body_trajectory_array()[-1]

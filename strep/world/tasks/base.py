@@ -182,6 +182,7 @@ def table_body(marks: tuple = ()) -> Body:
                 make_T((0.0, 0.0, 0.08)),
             ),
         ),
+        cacheable=True,
     )
 
 
