@@ -216,7 +216,7 @@ def _acquire(source_scene: Path, skill_dir: Path) -> None:
     acquire_stage = importlib.import_module("strep.stages.acquire")
     if skill_dir.exists():
         shutil.rmtree(skill_dir)
-    acquire_stage.acquire(source_scene, skill_dir)
+    acquire_stage.acquire(source_scene, skill_dir, name="bottle_placement")
 
 
 def view_command(

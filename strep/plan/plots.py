@@ -164,75 +164,61 @@ def plot_tracking(path: Path, plan: Plan, phases: Sequence[PhaseSpec]) -> None:
 
 def plot_grasp_overlay(
     path: Path,
-    rgb: np.ndarray,
-    camera: Any,
+    scene: Any,
     grasps: Sequence[tuple[np.ndarray | None, bool]],
     chosen: int | None,
     *,
-    cues: dict[str, Any] | None = None,
-    base_image: np.ndarray | None = None,
+    grounding: Any | None = None,
+    target: Any | None = None,
+    object_pose: np.ndarray | None = None,
+    mask: np.ndarray | None = None,
 ) -> None:
-    """The deployment image with grounding cues and each grasp's projected TCP frame.
+    """The deployment image with the grounding cues and every grasp candidate (OpenCV).
 
-    ``grasps``: (T_world_tcp (4, 4) or None, feasible) per candidate; the chosen one is
-    drawn thick. ``cues``: the binding's grounding (``manipulated.box/point``,
-    ``target.box`` and its point / surface / axis pixels). ``base_image`` (H, W, 3), when
-    given (e.g. grounding's overlay), replaces ``rgb`` as the background.
+    The background is grounding's overlay (``strep.grounding.overlay``: the VLM cues,
+    the reconstructed target, the object frame, the object mask). ``grasps``: (T_world_tcp
+    (4, 4) or None, feasible) per candidate, drawn as the projected TCP frame (x red, y
+    green, approach z blue, reaching back 8 cm along -z); the chosen one thick and
+    labelled, infeasible ones thin and grey-labelled.
     """
-    plt = _plt()
-    img = base_image if base_image is not None else rgb
-    h, w = img.shape[:2]
-    fig = plt.figure(figsize=(w / 100.0, h / 100.0), dpi=100)
-    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
-    ax.imshow(img)
-    ax.set_xlim(-0.5, w - 0.5)
-    ax.set_ylim(h - 0.5, -0.5)
-    ax.axis("off")
-    if cues is not None and base_image is None:
-        _draw_cues(ax, cues)
+    import cv2
+
+    from strep.grounding.overlay import draw_overlay
+
+    draw_overlay(
+        scene,
+        grounding=grounding,
+        target=target,
+        object_pose=object_pose,
+        mask=mask,
+        path=path,
+    )
+    read = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    img: Any = read if read is not None else np.ascontiguousarray(scene.rgb[..., ::-1]).copy()
+    camera = scene.camera
     for i, (T, feasible) in enumerate(grasps):
         if T is None:
             continue
         p = T[:3, 3]
-        ends = np.stack([p, p + 0.05 * T[:3, 0], p + 0.05 * T[:3, 1], p - 0.08 * T[:3, 2]])
+        ends = np.stack([p, p + 0.04 * T[:3, 0], p + 0.04 * T[:3, 1], p - 0.08 * T[:3, 2]])
         cam = camera.world_to_camera(ends)
         if np.any(cam[:, 2] <= 1e-3):
             continue
-        uv = camera.project_camera(cam)
-        lw = 3.0 if i == chosen else 1.2
-        alpha = 1.0 if feasible else 0.45
-        for k, colour in ((1, "r"), (2, "g"), (3, "b")):
-            ax.plot(*np.stack([uv[0], uv[k]]).T, color=colour, lw=lw, alpha=alpha)
+        uv = np.round(camera.project_camera(cam)).astype(int)
+        thick = 3 if i == chosen else 1
+        for k, bgr in ((1, (0, 0, 255)), (2, (0, 200, 0)), (3, (255, 80, 0))):
+            cv2.line(img, tuple(uv[0]), tuple(uv[k]), bgr, thick, cv2.LINE_AA)
         label = f"g{i}" + (" chosen" if i == chosen else "") + ("" if feasible else " x")
-        ax.text(*uv[0] + 4, label, color="w" if feasible else "0.7", fontsize=8, weight="bold")
-    fig.savefig(path)
-    plt.close(fig)
-
-
-def _draw_cues(ax: Any, cues: dict[str, Any]) -> None:
-    man = cues.get("manipulated") or {}
-    tgt = cues.get("target") or {}
-    for box, colour in ((man.get("box"), "#FFD700"), (tgt.get("box"), "#00E5FF")):
-        if box is not None:
-            u0, v0, u1, v1 = box
-            ax.add_patch(
-                _rect(u0 - 0.5, v0 - 0.5, u1 - u0 + 1, v1 - v0 + 1, colour),
-            )
-    if man.get("point") is not None:
-        ax.plot(*man["point"], marker="o", color="#FFD700", ms=6)
-    if tgt.get("point") is not None:
-        ax.plot(*tgt["point"], marker="x", color="#00E5FF", ms=8, mew=2)
-    if tgt.get("surface") is not None:
-        s = np.asarray(tgt["surface"], dtype=float)
-        ax.plot(s[:, 0], s[:, 1], "o", color="#00E5FF", ms=3)
-    axis = tgt.get("axis")
-    if axis is not None:
-        a = np.asarray(axis["along"], dtype=float)
-        ax.plot(a[:, 0], a[:, 1], "-", color="#00E5FF", lw=2)
-        ax.plot(*axis["origin"], marker="s", color="#00E5FF", ms=5)
-
-
-def _rect(x: float, y: float, w: float, h: float, colour: str) -> Any:
-    from matplotlib.patches import Rectangle
-
-    return Rectangle((x, y), w, h, fill=False, edgecolor=colour, lw=1.5)
+        colour = (255, 255, 255) if feasible else (160, 160, 160)
+        cv2.putText(
+            img,
+            label,
+            (int(uv[0][0]) + 5, int(uv[0][1]) - 5),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.45,
+            colour,
+            2 if i == chosen else 1,
+            cv2.LINE_AA,
+        )
+    if not cv2.imwrite(str(path), img):
+        raise OSError(f"{path}: cannot write the grasp picture")

@@ -541,7 +541,7 @@ def _write(
     *,
     force: bool,
 ) -> Path:
-    from strep.geometry.target import Target
+    from strep.geometry.target import Target, pose_to_matrix
     from strep.plan import plots
     from strep.plan.outputs import (
         plan_section,
@@ -571,11 +571,12 @@ def _write(
             try:
                 plots.plot_grasp_overlay(
                     tmp / "plots" / "grasp.png",
-                    scene.rgb,
-                    scene.camera,
+                    scene,
                     grasps,
                     record["chosen"],
-                    cues=binding.grounding.model_dump(),
+                    grounding=binding.grounding,
+                    target=Target.from_model(binding.geometry, binding.target),
+                    object_pose=pose_to_matrix(binding.object_pose),
                 )
                 if plan is not None:
                     target = Target.from_model(binding.geometry, binding.target)
