@@ -75,16 +75,13 @@ def _check_phases(
 
 def _target_axis(geometry: Geometry, target_dep: Target, phase: str) -> np.ndarray:
     """v from the deployment target: n^d (point_normal, plane), a^d (axis), z of T_g^d (6D)."""
-    if geometry in (Geometry.point_normal, Geometry.plane) and target_dep.normal is not None:
-        return np.asarray(target_dep.normal, dtype=float)
-    if geometry is Geometry.axis and target_dep.direction is not None:
-        return np.asarray(target_dep.direction, dtype=float)
-    if geometry is Geometry.full_6D_pose and target_dep.pose is not None:
-        return np.asarray(target_dep.pose, dtype=float)[:3, 2]
-    raise StrepInputError(
-        f"phase '{phase}': axis reference 'target' needs a target with a direction, but the "
-        f"geometry is {geometry.value}"
-    )
+    v = target_dep.axis_vector if geometry is not Geometry.point else None
+    if v is None:
+        raise StrepInputError(
+            f"phase '{phase}': axis reference 'target' needs a target with a direction, but "
+            f"the geometry is {geometry.value}"
+        )
+    return np.asarray(v, dtype=float)
 
 
 def resolve_phase_spec(
