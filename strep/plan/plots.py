@@ -213,7 +213,7 @@ def plot_grasp_overlay(
         cv2.putText(
             img,
             label,
-            (int(uv[0][0]) + 5, int(uv[0][1]) - 5),
+            (int(uv[0][0]) + 5, int(uv[0][1]) - 5 - 14 * (i % 2)),
             cv2.FONT_HERSHEY_SIMPLEX,
             0.45,
             colour,
