@@ -127,11 +127,16 @@ def diff(
 ) -> None:
     """Semantic diff of two skills: exit 0 when equal, 1 when different."""
     from strep.skill.diff import diff_skills
+    from strep.skill.issues import SkillValidationError
     from strep.skill.loader import load_skill
 
-    changes = diff_skills(
-        load_skill(a, check_files=False).skill, load_skill(b, check_files=False).skill
-    )
+    try:
+        changes = diff_skills(
+            load_skill(a, check_files=False).skill, load_skill(b, check_files=False).skill
+        )
+    except SkillValidationError as exc:
+        typer.echo(str(exc), err=True)
+        raise typer.Exit(code=2) from None
     if as_json:
         typer.echo(json.dumps([c.as_dict() for c in changes], indent=2))
     elif not changes:
