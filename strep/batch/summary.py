@@ -3,7 +3,7 @@
 Columns: job, skill, scene, status, feasible, grasp (index of the chosen candidate),
 cost (its selection cost), position_error (m) and orientation_error (rad) (the worst
 per-phase tracking errors), seconds (compile wall time), attempts (worker processes
-used; 0 = taken from a previous run), cached, reason (why not ok). Values a job did not
+used; 0 = taken from a previous run), cached, reason (why not ok, on one line). Values a job did not
 report stay empty.
 """
 
@@ -55,8 +55,15 @@ def row(job: PairJob, result: JobResult) -> dict[str, Any]:
         "seconds": result.seconds,
         "attempts": result.attempts,
         "cached": result.cached,
-        "reason": result.reason,
+        "reason": one_line(result.reason),
     }
+
+
+def one_line(text: str | None) -> str | None:
+    """A multi-line message (a YAML error, a list of violations) as one line."""
+    if text is None:
+        return None
+    return " / ".join(line.strip() for line in text.splitlines() if line.strip() != "")
 
 
 def _fmt(value: Any, column: str) -> str:
