@@ -63,13 +63,13 @@ class SiftMatcher:
         *,
         ratio: float = 0.8,
         ransac_px: float = 2.0,
-        dilate_px: int = 3,
+        grow_px: int = -2,
         upsample_to: int = 320,
     ) -> None:
         self.ratio = ratio
         self.upsample_to = upsample_to
         self.ransac_px = ransac_px
-        self.dilate_px = dilate_px
+        self.grow_px = grow_px
         self._sift = cv2.SIFT_create(nfeatures=4000, contrastThreshold=0.02)  # type: ignore[attr-defined]
 
     def __call__(
@@ -104,15 +104,16 @@ class SiftMatcher:
         vv, uu = np.nonzero(mask)
         if vv.size == 0:
             return np.zeros((0, 2)), None
-        pad = 8 + self.dilate_px
+        pad = 8 + max(self.grow_px, 0)
         h, w = mask.shape
         u0, v0 = max(int(uu.min()) - pad, 0), max(int(vv.min()) - pad, 0)
         u1, v1 = min(int(uu.max()) + pad, w - 1), min(int(vv.max()) + pad, h - 1)
         gray = cv2.cvtColor(np.ascontiguousarray(rgb[v0 : v1 + 1, u0 : u1 + 1]), cv2.COLOR_RGB2GRAY)
         m: np.ndarray = mask[v0 : v1 + 1, u0 : u1 + 1].astype(np.uint8) * 255
-        if self.dilate_px > 0:
-            k = 2 * self.dilate_px + 1
-            m = cv2.dilate(m, np.ones((k, k), np.uint8))
+        if self.grow_px != 0:  # > 0 grows the mask, < 0 keeps keypoints off its border
+            k = 2 * abs(self.grow_px) + 1
+            op = cv2.dilate if self.grow_px > 0 else cv2.erode
+            m = op(m, np.ones((k, k), np.uint8))
         scale = max(1.0, min(4.0, self.upsample_to / max(gray.shape)))
         if scale > 1.0:
             gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)

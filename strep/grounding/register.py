@@ -34,8 +34,9 @@ class Registration:
     """``T_dep_src`` (4, 4); ``n_matches`` lifted 2D matches; ``n_inliers``; ``rmse_m``.
 
     ``rmse_m`` is the RMS 3D distance of the inlier correspondences under the final
-    ``T_dep_src``; ``icp_fitness`` the open3d ICP overlap fraction (0 when ICP was not
-    used).
+    ``T_dep_src``; ``icp_fitness`` the overlap fraction of the surface refinement (0
+    when it was not used); ``method`` "features" (matches + RANSAC) or "geometric"
+    (the shape + colour fallback for weakly textured objects).
     """
 
     T_dep_src: np.ndarray
@@ -44,6 +45,7 @@ class Registration:
     rmse_m: float
     icp_fitness: float = 0.0
     icp_used: bool = False
+    method: Literal["features", "geometric"] = "features"
 
 
 def kabsch(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -132,29 +134,27 @@ def register_masks(
     matcher: str | Matcher = DEFAULT_MATCHER,
     threshold_m: float = 0.01,
     refine: Literal["joint", "icp", "none"] = "joint",
+    fallback: bool = True,
 ) -> Registration:
-    """Registration of two already segmented object masks (see :func:`register_object`)."""
+    """Registration of two already segmented object masks (see :func:`register_object`).
+
+    With ``fallback`` (default), too few correspondences or inliers (a small or weakly
+    textured object) fall back to :func:`geometric_registration`; the error is raised
+    only when that fails too.
+    """
     m = get_matcher(matcher) if isinstance(matcher, str) else matcher
     uv0, uv1 = m(src_scene.rgb, src_mask, dep_scene.rgb, dep_mask)
-    P, Q = _lift_matches(src_scene, uv0, dep_scene, uv1)
+    P, Q = _lift_matches(src_scene, uv0, dep_scene, uv1, src_mask, dep_mask)
     cue = f"registration of {label!r}"
-    if len(P) < MIN_MATCHES:
-        raise GroundingError(
-            cue,
-            f"too few correspondences between the source and deployment images: "
-            f"{len(P)} lifted matches (of {len(uv0)} 2D), need {MIN_MATCHES}",
+    try:
+        T, inl = _feature_fit(P, Q, n_2d=len(uv0), threshold_m=threshold_m, cue=cue)
+    except GroundingError as exc:
+        if not fallback:
+            raise
+        return geometric_registration(
+            src_scene, src_mask, dep_scene, dep_mask, P, Q, cue=cue, why=str(exc)
         )
-    T, inl = ransac_rigid(P, Q, threshold=threshold_m)
     n_inl = int(inl.sum())
-    if n_inl < MIN_INLIERS:
-        raise GroundingError(
-            cue, f"too few rigid inliers: {n_inl} of {len(P)} correspondences, need {MIN_INLIERS}"
-        )
-    spread = np.linalg.svd(P[inl] - P[inl].mean(axis=0), compute_uv=False)
-    if spread[1] / np.sqrt(n_inl) < 0.003:
-        raise GroundingError(
-            cue, "the inlier correspondences are (nearly) collinear; the rotation is not determined"
-        )
     rmse = _rmse(T, P[inl], Q[inl])
     fitness, used = 0.0, False
     src_pts, dep_pts = mask_points(src_scene, src_mask), mask_points(dep_scene, dep_mask)
@@ -186,12 +186,158 @@ def register_masks(
     )
 
 
-def _lift_matches(
-    src: Scene, uv0: np.ndarray, dep: Scene, uv1: np.ndarray
+def _feature_fit(
+    P: np.ndarray, Q: np.ndarray, *, n_2d: int, threshold_m: float, cue: str
 ) -> tuple[np.ndarray, np.ndarray]:
+    if len(P) < MIN_MATCHES:
+        raise GroundingError(
+            cue,
+            f"too few correspondences between the source and deployment images: "
+            f"{len(P)} lifted matches (of {n_2d} 2D), need {MIN_MATCHES}",
+        )
+    T, inl = ransac_rigid(P, Q, threshold=threshold_m)
+    n_inl = int(inl.sum())
+    if n_inl < MIN_INLIERS:
+        raise GroundingError(
+            cue, f"too few rigid inliers: {n_inl} of {len(P)} correspondences, need {MIN_INLIERS}"
+        )
+    spread = np.linalg.svd(P[inl] - P[inl].mean(axis=0), compute_uv=False)
+    if spread[1] / np.sqrt(n_inl) < 0.003:
+        raise GroundingError(
+            cue, "the inlier correspondences are (nearly) collinear; the rotation is not determined"
+        )
+    return T, inl
+
+
+#: Yaw hypotheses of the geometric fallback [deg], and its acceptance overlap.
+FALLBACK_YAW_STEP_DEG = 15.0
+FALLBACK_MIN_FITNESS = 0.5
+FALLBACK_MIN_COVERAGE = 0.3
+
+
+def geometric_registration(
+    src_scene: Scene,
+    src_mask: np.ndarray,
+    dep_scene: Scene,
+    dep_mask: np.ndarray,
+    P: np.ndarray,
+    Q: np.ndarray,
+    *,
+    cue: str,
+    why: str,
+) -> Registration:
+    """Shape + colour registration for objects with too few feature matches.
+
+    Assumes what a table top gives: the object rests on the table in both scenes, so
+    the motion is a rotation about the table normal (world z) plus a translation.
+    Hypotheses: centroids aligned, yaw every 15 deg; each refined by coarse-to-fine
+    point-to-point ICP and scored by overlap (source points within 6 mm of the deployment cloud)
+    times colour agreement (chromaticity of the paired points), plus the few feature
+    matches it explains. The best is refined jointly with those matches. Raises
+    :class:`GroundingError` (with ``why``, the feature failure) when the best overlap
+    stays below 0.5.
+    """
+    from scipy.spatial import cKDTree
+
+    S, Sc = _cloud_colours(src_scene, src_mask)
+    D, Dc = _cloud_colours(dep_scene, dep_mask)
+    if len(S) < 50 or len(D) < 50:
+        raise GroundingError(cue, f"{why}; and too few depth points for shape registration")
+    src = _pcd(S, Sc, 0.004)
+    dep = _pcd(D, Dc, 0.004)
+    dep.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.015, max_nn=30))
+    Sd, Sdc = np.asarray(src.points), _chroma(np.asarray(src.colors))
+    Dd, Ddc = np.asarray(dep.points), _chroma(np.asarray(dep.colors))
+    tree = cKDTree(Dd)
+    cs, cd = Sd.mean(axis=0), Dd.mean(axis=0)
+    reg = o3d.pipelines.registration
+    best: tuple[float, np.ndarray, float, np.ndarray] | None = None
+    for yaw in np.arange(0.0, 360.0, FALLBACK_YAW_STEP_DEG):
+        T0 = np.eye(4)
+        c, s = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
+        T0[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        T0[:3, 3] = cd - T0[:3, :3] @ cs
+        T = T0
+        for dmax in (0.03, 0.015, 0.008):  # point-to-point: point-to-plane diverges on slabs
+            res = reg.registration_icp(
+                src,
+                dep,
+                dmax,
+                T,
+                reg.TransformationEstimationPointToPoint(),
+                reg.ICPConvergenceCriteria(max_iteration=30),
+            )
+            T = np.asarray(res.transformation, dtype=float)
+        dist, j = tree.query(Sd @ T[:3, :3].T + T[:3, 3], distance_upper_bound=0.006)
+        ok = np.isfinite(dist)
+        fitness = float(ok.mean())
+        colour = float(np.abs(Sdc[ok] - Ddc[j[ok]]).sum(axis=1).mean()) if ok.any() else 1.0
+        votes = (
+            np.linalg.norm(P @ T[:3, :3].T + T[:3, 3] - Q, axis=1) < 0.015
+            if len(P)
+            else np.zeros(0, bool)
+        )
+        score = fitness * max(0.0, 1.0 - colour / 0.3) + 0.05 * int(votes.sum())
+        if best is None or score > best[0]:
+            best = (score, T, fitness, votes)
+    assert best is not None
+    _, T, fitness, votes = best
+    # overlap both ways: a small object also "fits" on a face of a large one
+    back, _ = cKDTree(Sd @ T[:3, :3].T + T[:3, 3]).query(Dd, distance_upper_bound=0.006)
+    coverage = float(np.isfinite(back).mean())
+    if fitness < FALLBACK_MIN_FITNESS or coverage < FALLBACK_MIN_COVERAGE:
+        raise GroundingError(
+            cue,
+            f"{why}; and shape registration found no good overlap (source {fitness:.2f}, "
+            f"deployment {coverage:.2f}; need {FALLBACK_MIN_FITNESS} and {FALLBACK_MIN_COVERAGE})",
+        )
+    n_inl = int(votes.sum())
+    if n_inl >= 3:
+        noise = max(table_plane(src_scene).noise_m, table_plane(dep_scene).noise_m)
+        T, fitness = joint_refine(
+            T, P[votes], Q[votes], S, D, sigma_match=0.004, sigma_surface=max(2 * noise, 0.002)
+        )
+    rmse = _rmse(T, P[votes], Q[votes]) if n_inl else float("nan")
+    return Registration(
+        T_dep_src=T,
+        n_matches=len(P),
+        n_inliers=n_inl,
+        rmse_m=rmse,
+        icp_fitness=fitness,
+        icp_used=True,
+        method="geometric",
+    )
+
+
+def _cloud_colours(scene: Scene, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    valid = np.asarray(mask, bool) & (scene.depth > 0)
+    return mask_points(scene, mask), scene.rgb[valid].astype(float) / 255.0
+
+
+def _pcd(points: np.ndarray, colours: np.ndarray, voxel: float):
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pcd.colors = o3d.utility.Vector3dVector(colours)
+    return pcd.voxel_down_sample(voxel)
+
+
+def _chroma(colours: np.ndarray) -> np.ndarray:
+    """Colour without brightness (shading differs between scenes): rgb / (r + g + b)."""
+    return colours / np.maximum(colours.sum(axis=1, keepdims=True), 1e-6)
+
+
+def _lift_matches(
+    src: Scene,
+    uv0: np.ndarray,
+    dep: Scene,
+    uv1: np.ndarray,
+    src_mask: np.ndarray | None = None,
+    dep_mask: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """World points of matched pixels, depth from the object's own readings only."""
     P, Q = [], []
     for a, b in zip(uv0, uv1, strict=True):
-        za, zb = pixel_depth(src, a, radius_px=2), pixel_depth(dep, b, radius_px=2)
+        za = pixel_depth(src, a, radius_px=2, mask=src_mask)
+        zb = pixel_depth(dep, b, radius_px=2, mask=dep_mask)
         if za is not None and zb is not None:
             P.append(src.camera.pixels_to_world(a, np.asarray(za)))
             Q.append(dep.camera.pixels_to_world(b, np.asarray(zb)))

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from strep.grounding.errors import GroundingError
+from strep.grounding.fitting import fit_plane_ransac
 from strep.grounding.lift import check_box, check_pixel, world_image
 from strep.grounding.table import table_plane
 from strep.scene import Scene
@@ -93,8 +94,11 @@ def segment_object(
 class BoxDepthSegmenter:
     """Classical segmenter: box + table-plane removal + depth-connected component (+ GrabCut)."""
 
-    def __init__(self, *, grabcut: bool = False, min_height_m: float = 0.006) -> None:
+    def __init__(
+        self, *, grabcut: bool = False, min_height_m: float = 0.006, attached: str = "plane"
+    ) -> None:
         self.grabcut = grabcut
+        self.attached = attached
         self.min_height_m = min_height_m
 
     def __call__(
@@ -123,6 +127,16 @@ class BoxDepthSegmenter:
         for _ in range(2):
             comp = comp | (cv2.dilate(comp.astype(np.uint8), kernel).astype(bool) & above)
         comp = _fill_holes(comp, valid)
+        if local_pt is not None and _attached(comp):
+            if self.attached == "plane":
+                comp = _plane_part(
+                    world_image(scene)[v0 : v1 + 1, u0 : u1 + 1],
+                    comp,
+                    local_pt,
+                    camera=scene.camera.T_wc[:3, 3],
+                )
+            elif self.attached == "colour":
+                comp = _seeded_cut(scene.rgb[v0 : v1 + 1, u0 : u1 + 1], comp, local_pt)
         if self.grabcut:
             comp = _grabcut(scene.rgb[v0 : v1 + 1, u0 : u1 + 1], comp, valid & ~above)
         mask = np.zeros(scene.depth.shape, dtype=bool)
@@ -182,6 +196,88 @@ def _fill_holes(comp: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return comp | (fill & np.isin(lab, ids[ids > 0]))
 
 
+def _attached(comp: np.ndarray, *, frac: float = 0.08) -> bool:
+    """Does the component run out of the box (a part of a larger body, e.g. a drawer)?"""
+    border = np.concatenate([comp[0], comp[-1], comp[:, 0], comp[:, -1]])
+    return bool(border.mean() > frac)
+
+
+def _plane_part(
+    points: np.ndarray,
+    comp: np.ndarray,
+    pt: np.ndarray,
+    *,
+    camera: np.ndarray,
+    threshold: float = 0.01,
+) -> np.ndarray:
+    """The planar face through the cue point of a part attached to a larger body.
+
+    A door or drawer front is a slab standing proud of (or turned away from) the body
+    it belongs to: fit a plane (RANSAC) to the component's points within 12 px of the
+    point, keep the component pixels within ``threshold`` of it that connect to the
+    point, then add back what sticks out of that face and touches it (a handle).
+    """
+    h, w = comp.shape
+    u, v = int(np.clip(pt[0], 0, w - 1)), int(np.clip(pt[1], 0, h - 1))
+    r = 12
+    sl = (slice(max(v - r, 0), v + r + 1), slice(max(u - r, 0), u + r + 1))
+    local = points[sl][comp[sl] & np.isfinite(points[sl][..., 0])]
+    if len(local) < 20:
+        return comp
+    fit = fit_plane_ransac(local, threshold=0.004, iterations=200)
+    dist = (np.nan_to_num(points, nan=1e3) - fit.point) @ fit.normal
+    on = comp & (np.abs(dist) < threshold)
+    n, lab = cv2.connectedComponents(on.astype(np.uint8), connectivity=4)
+    near = lab[sl][lab[sl] > 0]
+    if near.size == 0:
+        return comp
+    face = lab == np.bincount(near).argmax()
+    # protrusions on the camera side of the face that touch it (handles, knobs)
+    side = np.sign(float(fit.normal @ (camera - fit.point)))
+    toward = comp & ~face & (dist * side > 0)
+    n2, lab2 = cv2.connectedComponents(toward.astype(np.uint8), connectivity=8)
+    ring = cv2.dilate(face.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    for k in np.unique(lab2[ring & toward]):
+        if k > 0 and (lab2 == k).sum() < 0.5 * face.sum():
+            face |= lab2 == k
+    if face.sum() < 0.1 * comp.sum():
+        return comp
+    return face
+
+
+def _seeded_cut(rgb: np.ndarray, comp: np.ndarray, pt: np.ndarray) -> np.ndarray:
+    """Cut an attached part out of its body by colour: GrabCut seeded at the cue point.
+
+    Inside the depth component only: a 5 px disc at the point is foreground, the
+    component pixels near the point probable foreground, the rest of the component
+    probable background (the body it is attached to), everything else background.
+    Kept only if the cut holds at least 20 % of the component and contains the point.
+    """
+    h, w = comp.shape
+    u, v = int(np.clip(pt[0], 0, w - 1)), int(np.clip(pt[1], 0, h - 1))
+    gc = np.full(comp.shape, cv2.GC_BGD, np.uint8)
+    gc[comp] = cv2.GC_PR_BGD
+    near = np.zeros(comp.shape, np.uint8)
+    r = max(6, round(0.2 * min(h, w)))
+    cv2.circle(near, (u, v), r, 1, -1)
+    gc[comp & near.astype(bool)] = cv2.GC_PR_FGD
+    seed = np.zeros(comp.shape, np.uint8)
+    cv2.circle(seed, (u, v), 5, 1, -1)
+    gc[comp & seed.astype(bool)] = cv2.GC_FGD
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    bgr = np.ascontiguousarray(rgb[..., ::-1])
+    cv2.setRNGSeed(0)  # GrabCut's k-means init draws from OpenCV's global RNG
+    cv2.grabCut(bgr, gc, None, bgd, fgd, 5, cv2.GC_INIT_WITH_MASK)  # type: ignore[call-overload]
+    cut = comp & ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD))
+    n, lab = cv2.connectedComponents(cut.astype(np.uint8), connectivity=4)
+    if n <= 1 or lab[v, u] == 0:
+        return comp
+    cut = lab == lab[v, u]
+    if cut.sum() < 0.2 * comp.sum():
+        return comp
+    return _fill_holes(cut, np.ones_like(cut)) | cut
+
+
 def _grabcut(rgb: np.ndarray, comp: np.ndarray, on_table: np.ndarray) -> np.ndarray:
     """Colour refinement of a depth mask; pixels on the table never become foreground."""
     if comp.sum() < 20 or (~comp).sum() < 20:
@@ -193,6 +289,7 @@ def _grabcut(rgb: np.ndarray, comp: np.ndarray, on_table: np.ndarray) -> np.ndar
     gc[on_table] = cv2.GC_BGD
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     bgr = np.ascontiguousarray(rgb[..., ::-1])
+    cv2.setRNGSeed(0)  # GrabCut's k-means init draws from OpenCV's global RNG
     cv2.grabCut(bgr, gc, None, bgd, fgd, 3, cv2.GC_INIT_WITH_MASK)  # type: ignore[call-overload]
     return ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)) & ~on_table
 

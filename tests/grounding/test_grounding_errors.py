@@ -130,11 +130,15 @@ def test_registration_without_texture_fails_naming_the_object(tabletop) -> None:
     flat = Scene(
         src.scene.path, np.full_like(src.scene.rgb, 128), src.scene.depth, src.scene.camera, None
     )
+    ms, md = src.mask("box"), dep.mask("box")
     with pytest.raises(GroundingError, match=r"registration of 'box': too few correspondences"):
-        register_object(flat, src.box_of("box"), dep.scene, dep.box_of("box"), label="box")
+        register_masks(flat, ms, dep.scene, md, label="box", fallback=False)
+    # by default the shape fallback takes over (and says so)
+    reg = register_masks(flat, ms, dep.scene, md, label="box")
+    assert reg.method == "geometric"
 
 
-def test_registration_of_different_objects_has_too_few_inliers(tabletop) -> None:
+def test_registration_of_different_objects_fails_naming_the_object(tabletop) -> None:
     src, dep = tabletop["source"], tabletop["deploy"]
 
     def scrambled(rgb0, mask0, rgb1, mask1):
@@ -145,13 +149,25 @@ def test_registration_of_different_objects_has_too_few_inliers(tabletop) -> None
         i, j = rng.choice(len(v0), 40), rng.choice(len(v1), 40)
         return np.c_[u0[i], v0[i]].astype(float), np.c_[u1[j], v1[j]].astype(float)
 
-    with pytest.raises(GroundingError, match=r"registration of 'cabinet': too few rigid inliers"):
+    with pytest.raises(GroundingError, match=r"registration of 'box': too few rigid inliers"):
         register_masks(
             src.scene,
-            src.mask("cabinet"),
+            src.mask("box"),
             dep.scene,
             dep.mask("cabinet"),
-            label="cabinet",
+            label="box",
+            matcher=scrambled,
+            fallback=False,
+        )
+    with pytest.raises(
+        GroundingError, match=r"registration of 'box': too few rigid inliers.*shape"
+    ):
+        register_masks(
+            src.scene,
+            src.mask("box"),
+            dep.scene,
+            dep.mask("cabinet"),
+            label="box",
             matcher=scrambled,
         )
 
