@@ -227,7 +227,7 @@ def _plane_part(
     fit = fit_plane_ransac(local, threshold=0.004, iterations=200)
     dist = (np.nan_to_num(points, nan=1e3) - fit.point) @ fit.normal
     on = comp & (np.abs(dist) < threshold)
-    n, lab = cv2.connectedComponents(on.astype(np.uint8), connectivity=4)
+    _, lab = cv2.connectedComponents(on.astype(np.uint8), connectivity=4)
     near = lab[sl][lab[sl] > 0]
     if near.size == 0:
         return comp
@@ -235,7 +235,7 @@ def _plane_part(
     # protrusions on the camera side of the face that touch it (handles, knobs)
     side = np.sign(float(fit.normal @ (camera - fit.point)))
     toward = comp & ~face & (dist * side > 0)
-    n2, lab2 = cv2.connectedComponents(toward.astype(np.uint8), connectivity=8)
+    _, lab2 = cv2.connectedComponents(toward.astype(np.uint8), connectivity=8)
     ring = cv2.dilate(face.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
     for k in np.unique(lab2[ring & toward]):
         if k > 0 and (lab2 == k).sum() < 0.5 * face.sum():

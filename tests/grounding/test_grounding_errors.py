@@ -15,7 +15,6 @@ from strep.grounding import (
     ground_target,
     lift_pixel,
     object_frame,
-    register_object,
     segment_object,
 )
 from strep.grounding.register import register_masks
