@@ -487,11 +487,13 @@ def load_binding_bytes(data: bytes | str, *, origin: str = "<deployment>") -> De
     doc, _ = _parse_document(raw, origin)
     issues: list[Issue] = []
     try:
-        migrations.upgrade(doc, current=BINDING_FORMAT_VERSION)
+        migrations.upgrade(
+            doc, current=BINDING_FORMAT_VERSION, oldest=BINDING_FORMAT_VERSION, steps={}
+        )
     except migrations.FormatProblem as problem:
         line, col = position_of(doc, ("strep",))
         issue = Issue(origin, "strep", str(problem), line, col)
-        if "newer" in str(problem):
+        if "newer" in str(problem) or "older than" in str(problem):
             raise SkillValidationError(origin, [issue]) from None
         issues.append(issue)
     plain = _to_plain(doc, origin)

@@ -68,12 +68,19 @@ class FormatProblem(Exception):
     """The ``strep:`` key is missing, not an integer, too old or too new."""
 
 
-def upgrade(doc: Any, *, current: int = FORMAT_VERSION) -> list[str]:
-    """Upgrade ``doc`` (a skill's round-trip document) to ``current`` in place.
+def upgrade(
+    doc: Any,
+    *,
+    current: int = FORMAT_VERSION,
+    oldest: int = OLDEST_FORMAT,
+    steps: dict[int, Migration] | None = None,
+) -> list[str]:
+    """Upgrade ``doc`` (a round-trip document; by default a skill's) to ``current`` in place.
 
     Returns one warning per applied migration; raises FormatProblem when the file's format
-    cannot be used.
+    cannot be used. Deployment bindings pass their own ``current``/``oldest``/``steps``.
     """
+    steps = MIGRATIONS if steps is None else steps
     if not isinstance(doc, CommentedMap):
         return []
     if "strep" not in doc:
@@ -87,15 +94,15 @@ def upgrade(doc: Any, *, current: int = FORMAT_VERSION) -> list[str]:
     if found > current:
         raise FormatProblem(
             f"file format {found} is newer than this strep understands (it reads formats "
-            f"{OLDEST_FORMAT}..{current}); upgrade strep to read this skill"
+            f"{oldest}..{current}); upgrade strep to read this file"
         )
-    if found < OLDEST_FORMAT:
+    if found < oldest:
         raise FormatProblem(
-            f"file format {found} is older than the oldest supported format {OLDEST_FORMAT}"
+            f"file format {found} is older than the oldest supported format {oldest}"
         )
     notes = []
     while found < current:
-        step = MIGRATIONS[found]
+        step = steps[found]
         step.apply(doc)
         notes.append(f"file format {found} upgraded to {found + 1}: {step.summary}")
         found += 1

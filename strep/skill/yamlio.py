@@ -275,6 +275,8 @@ def merge_value(old: Any, new: Any) -> Any:
 
 
 def merge_mapping(old: CommentedMap, new: dict[str, Any]) -> None:
+    # None means "absent", except that an explicit `key: null` already in the file stays
+    new = {k: v for k, v in new.items() if v is not None or (k in old and old[k] is None)}
     for key in list(old.keys()):
         if str(key) not in new and old[key] is not None:  # an explicit `key: null` stays
             del old[key]

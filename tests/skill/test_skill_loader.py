@@ -240,3 +240,15 @@ def test_npz_header_reader_agrees_with_numpy(tmp_path: Path) -> None:
     assert _npz_poses_shape(path) == np.load(path)["poses"].shape
     with zipfile.ZipFile(path) as zf:
         assert "poses.npy" in zf.namelist()
+
+
+def test_setting_a_field_to_none_removes_it(tmp_path: Path) -> None:
+    loaded = load_skill(SKILLS / "bottle_placement")
+    policy = loaded.skill.phases[1].orientation
+    assert policy is not None
+    policy.residual = None
+    out = tmp_path / "skill.yaml"
+    save_skill(loaded, out)
+    text = out.read_text()
+    assert "residual" not in text
+    assert "direction: null" in text  # an explicit null written by a person stays
