@@ -1,13 +1,23 @@
-"""Fixtures of the VLM tests: a scripted chat-completions server on 127.0.0.1 and replies."""
+"""Fixtures of the VLM tests: a scripted chat-completions server on 127.0.0.1, sample
+replies, and synthetic-world cases with the skills acquired from them.
+
+Rendering a world case takes seconds, so generated cases are cached across runs under
+``$STREP_TEST_CACHE`` (default ``~/.cache/strep-tests``), keyed by a hash of the world's
+source code: a change to ``strep/world`` regenerates them.
+"""
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
+import shutil
 import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
@@ -190,3 +200,64 @@ def vlm() -> SimpleNamespace:
         deploy_reply=deploy_reply,
         grasp_reply=grasp_reply,
     )
+
+
+# --------------------------------------------------------------------------- world cases
+
+WORLD_SRC = Path(__file__).resolve().parents[2] / "strep" / "world"
+
+
+def _world_hash() -> str:
+    h = hashlib.sha256()
+    for path in sorted(WORLD_SRC.rglob("*.py")):
+        h.update(path.relative_to(WORLD_SRC).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _cache_root() -> Path:
+    base = os.environ.get("STREP_TEST_CACHE")
+    return Path(base) if base else Path.home() / ".cache" / "strep-tests"
+
+
+@pytest.fixture(scope="session")
+def world_case():
+    """case(task, reuse=None) -> a directory holding source/, deploy/ and truth.json."""
+    root = _cache_root() / f"world-{_world_hash()}"
+    for stale in root.parent.glob("world-*"):  # cases of older world code
+        if stale != root:
+            shutil.rmtree(stale, ignore_errors=True)
+
+    def get(task: str, reuse: str | None = None) -> Path:
+        key = f"{task}-{reuse or 'plain'}"
+        path = root / key
+        if not (path / "truth.json").is_file():
+            root.mkdir(parents=True, exist_ok=True)
+            tmp = root / f".{key}.{os.getpid()}.tmp"
+            shutil.rmtree(tmp, ignore_errors=True)
+            from strep.world import generate_case
+
+            generate_case(task, tmp, reuse=reuse)
+            shutil.rmtree(path, ignore_errors=True)
+            os.replace(tmp, path)
+        return path
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def skills(world_case, tmp_path_factory):
+    """task -> a skill acquired (once per session) from the task's source scene."""
+    made: dict[str, Path] = {}
+    base = tmp_path_factory.mktemp("skills")
+
+    def get(task: str) -> Path:
+        if task not in made:
+            case = world_case(task)
+            made[task] = base / task
+            from strep.stages.acquire import acquire
+
+            acquire(case / "source", made[task])
+        return made[task]
+
+    return get

@@ -1,0 +1,257 @@
+"""Stage 1, ``strep acquire``: a source scene and its video -> a skill directory (SPEC 5).
+
+Pipeline: the source prompt (first image, labelled keyframes, instruction) -> a validated
+``SourceReply`` (phi^s and G^s) -> grounding of the manipulated object's frame T^s(0) and
+the target Gamma_g^s -> rigid motion recovery tau^s from ``flow.npz`` -> the skill
+directory: ``skill.yaml``, ``trajectory.npz`` (poses (N, 4, 4) world frame, fps and the
+recovery's diagnostics) and ``source/`` (a copy of the source scene, with the reply used
+in ``source/vlm/source.json``). The directory is built beside the target and renamed into
+place only once it validates, so a failed acquire never leaves a broken skill behind or
+destroys an existing one.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from strep.errors import StrepInputError
+from strep.scene import Scene
+from strep.skill.models import FORMAT_VERSION, Provenance, Skill, SourceRecord, SourceReply
+from strep.vlm.session import (
+    VLMOptions,
+    ask,
+    load_scene_input,
+    now_iso,
+    resolve_instruction,
+    scene_png,
+)
+
+#: Keyframes shown to the VLM besides the first image.
+DEFAULT_KEYFRAMES = 8
+#: Files of a scene directory that are not part of the scene (never copied into source/).
+_NOT_SCENE = ("deployment.yaml",)
+
+
+@dataclass(frozen=True)
+class AcquireResult:
+    """What ``acquire`` made: the skill directory, the skill, the reply and the motion."""
+
+    skill_dir: Path
+    skill: Skill
+    reply: SourceReply
+    vlm_origin: str
+    attempts: int
+    n_frames: int
+    mean_inliers: float
+    bridged_frames: int
+
+
+def skill_name(skill_dir: Path, name: str | None) -> str:
+    """``name`` or the directory name made into a valid skill name (lower case, [a-z0-9_-])."""
+    if name is not None:
+        if re.fullmatch(r"[a-z0-9][a-z0-9_\-]*", name) is None:
+            raise StrepInputError(
+                f"--name {name!r}: a skill name is lower case letters, digits, '_' and '-', "
+                "starting with a letter or digit"
+            )
+        return name
+    slug = re.sub(r"[^a-z0-9_\-]+", "_", skill_dir.name.lower()).strip("_-")
+    if not slug:
+        raise StrepInputError(f"{skill_dir}: cannot make a skill name from it; pass --name")
+    return slug
+
+
+def _check_target(skill_dir: Path, scene_dir: Path, *, force: bool) -> None:
+    out = skill_dir.resolve()
+    src = scene_dir.resolve()
+    if out == src or src in out.parents:
+        raise StrepInputError(f"{skill_dir}: the skill directory cannot be inside the source scene")
+    if out in src.parents:
+        raise StrepInputError(f"{skill_dir}: the skill directory cannot contain the source scene")
+    if skill_dir.exists():
+        if not skill_dir.is_dir():
+            raise StrepInputError(f"{skill_dir}: exists and is not a directory")
+        if not force and any(skill_dir.iterdir()):
+            raise StrepInputError(f"{skill_dir}: already exists; pass --force to replace it")
+
+
+def _video_name(scene_dir: Path) -> str | None:
+    if (scene_dir / "video.mp4").is_file():
+        return "video.mp4"
+    if (scene_dir / "frames").is_dir():
+        return "frames/"
+    return None
+
+
+def _copy_scene(scene_dir: Path, dest: Path) -> None:
+    shutil.copytree(
+        scene_dir,
+        dest,
+        ignore=lambda folder, names: [n for n in names if n in _NOT_SCENE or n.startswith(".")],
+    )
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _publish(tmp: Path, skill_dir: Path) -> None:
+    """Move the finished ``tmp`` to ``skill_dir``; an old skill there is replaced, not lost."""
+    if not skill_dir.exists():
+        os.replace(tmp, skill_dir)
+        return
+    backup = Path(tempfile.mkdtemp(prefix=f".{skill_dir.name}.old-", dir=skill_dir.parent))
+    backup.rmdir()
+    os.replace(skill_dir, backup)
+    try:
+        os.replace(tmp, skill_dir)
+    except BaseException:
+        os.replace(backup, skill_dir)
+        raise
+    shutil.rmtree(backup, ignore_errors=True)
+
+
+def acquire(
+    source_scene: str | Path,
+    skill_dir: str | Path,
+    *,
+    instruction: str | None = None,
+    vlm: VLMOptions | None = None,
+    name: str | None = None,
+    force: bool = False,
+    keyframes: int = DEFAULT_KEYFRAMES,
+) -> AcquireResult:
+    """Acquire a skill from ``source_scene`` into ``skill_dir`` (see the module docstring).
+
+    Raises ``StrepInputError`` (exit 2) for a missing or invalid input, reply or cue.
+    """
+    from strep.grounding import ground_target, object_frame
+    from strep.motion.flow import load_flow
+    from strep.motion.recovery import recover_object_motion
+    from strep.skill import load_skill, save_skill, skill_dir_files
+    from strep.vlm.clients import save_reply
+    from strep.vlm.keyframes import label_frame, load_keyframes, png_bytes, video_frame_count
+    from strep.vlm.prompts import render_source
+    from strep.vlm.validation import ReplyContext
+
+    options = vlm if vlm is not None else VLMOptions()
+    scene_dir = Path(source_scene)
+    out = Path(skill_dir)
+    _check_target(out, scene_dir, force=force)
+    scene: Scene = load_scene_input(scene_dir, role="source")
+    text = resolve_instruction(instruction, scene)
+    if not scene.flow_path.is_file():
+        raise StrepInputError(f"{scene.flow_path}: missing; a source scene needs the video's flow")
+    flow = load_flow(scene.flow_path)
+    n_frames = flow.n_frames
+    n_video = video_frame_count(scene_dir)
+    if n_video is not None and n_video != n_frames:
+        raise StrepInputError(
+            f"{scene_dir}: the video has {n_video} frames but flow.npz has {n_frames}; phase "
+            "windows would not match the trajectory"
+        )
+    frames = [f for f in load_keyframes(scene_dir, count=keyframes) if f.index < n_frames]
+    prompt = render_source(
+        instruction=text,
+        image_size=(scene.camera.width, scene.camera.height),
+        frame_count=n_frames,
+        keyframes=[f.index for f in frames],
+        fps=flow.fps,
+    )
+    images = [scene_png(scene)] + [png_bytes(label_frame(f.image, f.index)) for f in frames]
+    client = options.client(scene_dir)
+    ctx = ReplyContext(image_size=(scene.camera.width, scene.camera.height), frame_count=n_frames)
+    got = ask(client, prompt, images, ctx, options=options, scene_dir=scene_dir)
+    reply = got.model
+    assert isinstance(reply, SourceReply)
+
+    obj = object_frame(scene, reply.grounding.manipulated)
+    target = ground_target(scene, reply.geometry, reply.grounding.target)
+    motion = recover_object_motion(flow, obj.mask, scene.depth, scene.camera, obj.T_world_obj)
+
+    from strep.geometry.target import matrix_to_pose
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a skill is an ordinary folder
+        _copy_scene(scene_dir, tmp / "source")
+        save_reply(tmp / "source", "source", got.data)
+        np.savez(
+            tmp / "trajectory.npz",
+            poses=np.asarray(motion.T_world_obj, dtype=np.float64),
+            fps=np.float64(motion.fps),
+            inlier_count=np.asarray(motion.inlier_count),
+            residual_rms_m=np.asarray(motion.residual_rms_m, dtype=np.float64),
+            bridged=np.asarray(motion.bridged, dtype=bool),
+            depth_scale=np.float64(motion.depth_scale),
+            depth_shift_m=np.float64(motion.depth_shift_m),
+            n_object_tracks=np.int64(motion.n_object_tracks),
+            points_obj=np.asarray(obj.points_obj, dtype=np.float32),
+            contact_offset_m=np.float64(obj.contact_offset_m),
+        )
+        skill = Skill(
+            strep=FORMAT_VERSION,
+            name=skill_name(out, name),
+            version="1.0.0",
+            instruction=text,
+            objects={
+                "manipulated": reply.grounding.manipulated.label,
+                "target": reply.grounding.target.label,
+            },  # type: ignore[arg-type]
+            geometry=reply.geometry,
+            phases=reply.phases,
+            source=SourceRecord(
+                target=target.to_model(),
+                object_pose=matrix_to_pose(obj.T_world_obj),
+                files=skill_dir_files(tmp),
+            ),
+            provenance=Provenance(
+                created=now_iso(),
+                vlm=client.model,
+                prompts={prompt.template: prompt.sha256},
+                video=_video_name(scene_dir),
+            ),
+        )
+        save_skill(skill, tmp / "skill.yaml")
+        load_skill(tmp, strict=True)  # the whole directory, hashes included, before publishing
+        _check_target(out, scene_dir, force=force)
+        _publish(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return AcquireResult(
+        skill_dir=out,
+        skill=skill,
+        reply=reply,
+        vlm_origin=got.origin,
+        attempts=got.attempts,
+        n_frames=n_frames,
+        mean_inliers=float(np.mean(motion.inlier_count)),
+        bridged_frames=int(np.count_nonzero(motion.bridged)),
+    )
+
+
+def summary(result: AcquireResult) -> dict[str, Any]:
+    """A short, printable account of an acquisition."""
+    s = result.skill
+    return {
+        "skill": str(result.skill_dir),
+        "name": s.name,
+        "geometry": s.geometry.value,
+        "objects": f"{s.objects.manipulated} -> {s.objects.target}",
+        "phases": ", ".join(f"{p.name} {p.frames} {p.motion.value}" for p in s.phases),
+        "frames": result.n_frames,
+        "bridged frames": result.bridged_frames,
+        "vlm": f"{s.provenance.vlm} ({result.vlm_origin}, {result.attempts} attempt(s))",
+    }

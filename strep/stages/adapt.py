@@ -1,0 +1,221 @@
+"""Stage 2, ``strep adapt``: a skill + a deployment scene -> ``deployment.yaml`` (phi^d, G^d).
+
+Pipeline: the deployment prompt (deployment image, instruction, the skill's phi^s) -> a
+validated ``DeployReply`` compatible with the skill (same geometry type and phases; only
+orientation policies may change, paper Sec. III.B) -> the grasp prompt -> a validated
+``GraspReply`` -> deployment grounding: the target Gamma_g^d (for ``full_6D_pose`` by
+registration with the source target, whose cue is in the skill's
+``source/vlm/source.json``), the deployment object frame T^d(0) and the grasp candidates
+->
+``DEPLOY_SCENE/deployment.yaml`` written atomically. The instruction is ``-i`` if given,
+else the scene's ``instruction.txt``, else the skill's own instruction.
+
+T^d(0) is the source object frame carried over by the object's source->deployment
+registration, so object axes keep their meaning (SPEC section 2). When the deployment
+reply names another manipulated object than the skill's (manipulated-object selection,
+paper Sec. IV.D: "place the lemon" with an apple skill), there is nothing to register:
+T^d(0) is that object's own frame (cloud centroid, world-parallel axes), i.e. its
+"up" is the world's up at the start of the deployment.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from strep.errors import StrepInputError
+from strep.skill.models import (
+    BINDING_FORMAT_VERSION,
+    DeploymentBinding,
+    DeployPhase,
+    DeployReply,
+    GraspReply,
+    Provenance,
+    Skill,
+    SkillRef,
+    SourceReply,
+)
+from strep.vlm.session import (
+    VLMOptions,
+    ask,
+    load_scene_input,
+    now_iso,
+    resolve_instruction,
+    scene_png,
+)
+from strep.vocab import MotionSource
+
+BINDING_FILE = "deployment.yaml"
+
+
+@dataclass(frozen=True)
+class AdaptResult:
+    """What ``adapt`` made: the binding, where it was written, and how the replies came."""
+
+    path: Path
+    binding: DeploymentBinding
+    deploy_origin: str
+    grasps_origin: str
+    attempts: dict[str, int]
+
+
+def source_reply_of(skill_dir: Path) -> SourceReply:
+    """The source reply the skill was acquired with (``source/vlm/source.json``)."""
+    from strep.skill import SkillValidationError, validate_reply
+
+    path = skill_dir / "source" / "vlm" / "source.json"
+    if not path.is_file():
+        raise StrepInputError(
+            f"{path}: missing; the skill's source grounding is needed to register the "
+            "deployment scene (re-acquire the skill)"
+        )
+    try:
+        return validate_reply("source", path.read_bytes(), origin=str(path))
+    except SkillValidationError as exc:
+        raise StrepInputError(str(exc)) from None
+
+
+def same_object(source_label: str, deploy_label: str) -> bool:
+    """Whether the deployment reply names the skill's manipulated object (by label)."""
+    return " ".join(source_label.lower().split()) == " ".join(deploy_label.lower().split())
+
+
+def resolved_phases(skill: Skill, reply: DeployReply) -> list[DeployPhase]:
+    """phi^d's phases: every skill phase in order, retain_video ones with their policy c_k^d
+    (the reply's, or the skill's when the reply leaves it out)."""
+    given = {p.name: p.orientation for p in reply.phases}
+    out = []
+    for phase in skill.phases:
+        if phase.motion is MotionSource.retain_video:
+            policy = given.get(phase.name)
+            chosen = policy if policy is not None else phase.orientation
+            out.append(DeployPhase(name=phase.name, orientation=chosen))
+        else:
+            out.append(DeployPhase(name=phase.name))
+    return out
+
+
+def adapt(
+    skill_dir: str | Path,
+    deploy_scene: str | Path,
+    *,
+    instruction: str | None = None,
+    vlm: VLMOptions | None = None,
+) -> AdaptResult:
+    """Adapt the skill in ``skill_dir`` to ``deploy_scene``; writes ``deployment.yaml`` there."""
+    from strep.geometry.target import matrix_to_pose
+    from strep.grounding import (
+        deployment_object_frame,
+        grasp_candidates,
+        ground_target,
+        ground_target_pair,
+        object_frame,
+    )
+    from strep.skill import load_skill, save_binding
+    from strep.vlm.prompts import render_deploy, render_grasps
+    from strep.vlm.validation import ReplyContext
+    from strep.vocab import Geometry
+
+    options = vlm if vlm is not None else VLMOptions()
+    root = Path(skill_dir)
+    loaded = load_skill(root, strict=True)
+    skill = loaded.skill
+    src_reply = source_reply_of(root)
+    src_scene = load_scene_input(root / "source", role="skill source")
+    dep_dir = Path(deploy_scene)
+    scene = load_scene_input(dep_dir, role="deployment")
+    text = resolve_instruction(instruction, scene, fallback=skill.instruction)
+    size = (scene.camera.width, scene.camera.height)
+    client = options.client(dep_dir)
+    image = scene_png(scene)
+
+    deploy_prompt = render_deploy(instruction=text, image_size=size, skill=skill)
+    got_d = ask(
+        client,
+        deploy_prompt,
+        [image],
+        ReplyContext(image_size=size, skill=skill),
+        options=options,
+        scene_dir=dep_dir,
+    )
+    reply = got_d.model
+    assert isinstance(reply, DeployReply)
+    manipulated = reply.grounding.manipulated
+    grasp_prompt = render_grasps(
+        instruction=text,
+        image_size=size,
+        manipulated_label=manipulated.label,
+        manipulated_box=list(manipulated.box),
+    )
+    got_g = ask(
+        client,
+        grasp_prompt,
+        [image],
+        ReplyContext(image_size=size),
+        options=options,
+        scene_dir=dep_dir,
+    )
+    grasps = got_g.model
+    assert isinstance(grasps, GraspReply)
+
+    if skill.geometry is Geometry.full_6D_pose:
+        _, target = ground_target_pair(
+            src_scene, src_reply.grounding.target, scene, reply.grounding.target, skill.geometry
+        )
+    else:
+        target = ground_target(scene, skill.geometry, reply.grounding.target)
+    if same_object(src_reply.grounding.manipulated.label, manipulated.label):
+        obj = deployment_object_frame(
+            src_scene, src_reply.grounding.manipulated, scene, manipulated
+        )
+    else:  # another object (paper Sec. IV.D): no registration, its own frame at deployment
+        obj = object_frame(scene, manipulated)
+    candidates = grasp_candidates(scene, grasps, obj.mask)
+
+    binding = DeploymentBinding(
+        strep=BINDING_FORMAT_VERSION,
+        skill=SkillRef(name=skill.name, version=skill.version, sha256=loaded.sha256),
+        instruction=text,
+        geometry=skill.geometry,
+        phases=resolved_phases(skill, reply),
+        grounding=reply.grounding,
+        grasps=grasps,
+        target=target.to_model(),
+        object_pose=matrix_to_pose(obj.T_world_obj),
+        grasp_candidates=[c.to_record() for c in candidates],
+        provenance=Provenance(
+            created=now_iso(),
+            vlm=client.model,
+            prompts={
+                deploy_prompt.template: deploy_prompt.sha256,
+                grasp_prompt.template: grasp_prompt.sha256,
+            },
+        ),
+    )
+    path = dep_dir / BINDING_FILE
+    save_binding(binding, path)
+    return AdaptResult(
+        path=path,
+        binding=binding,
+        deploy_origin=got_d.origin,
+        grasps_origin=got_g.origin,
+        attempts={"deploy": got_d.attempts, "grasps": got_g.attempts},
+    )
+
+
+def summary(result: AdaptResult) -> dict[str, Any]:
+    """A short, printable account of an adaptation."""
+    b = result.binding
+    feasible = sum(1 for c in b.grasp_candidates if c.feasible)
+    policies = ", ".join(
+        f"{p.name}: {p.orientation.mode.value}" for p in b.phases if p.orientation is not None
+    )
+    return {
+        "binding": str(result.path),
+        "skill": f"{b.skill.name} {b.skill.version}",
+        "objects": f"{b.grounding.manipulated.label} -> {b.grounding.target.label}",
+        "orientation": policies,
+        "grasp candidates": f"{feasible} feasible of {len(b.grasp_candidates)}",
+        "vlm": f"{b.provenance.vlm} ({result.deploy_origin})",
+    }

@@ -1,0 +1,133 @@
+"""Stage behaviour through the real command line and a live (local HTTP) VLM.
+
+Overwrite protection, atomicity on failure, exit codes without tracebacks, record and
+replay of live replies, and the instruction precedence (-i over instruction.txt).
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from strep.skill import load_binding, load_skill
+from strep.stages.acquire import acquire
+from strep.stages.adapt import adapt
+from strep.vlm.errors import ReplyInvalid
+from strep.vlm.session import VLMOptions
+
+TASK = "bottle_placement"
+
+
+def strep(*args: str) -> subprocess.CompletedProcess[str]:
+    code = "import sys; from strep.cli import main; sys.argv = ['strep', *sys.argv[1:]]; main()"
+    return subprocess.run(
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def _scene_copy(case: Path, name: str, tmp_path: Path) -> Path:
+    dest = tmp_path / name
+    shutil.copytree(case / name, dest)
+    return dest
+
+
+def test_cli_acquire_overwrite_and_atomic_failure(world_case, tmp_path) -> None:
+    src = _scene_copy(world_case(TASK), "source", tmp_path)
+    out = tmp_path / "skills" / "bottle"
+    first = strep("acquire", str(src), "-o", str(out))
+    assert first.returncode == 0, first.stderr
+    assert "geometry:" in first.stdout and "point_normal" in first.stdout
+    good = (out / "skill.yaml").read_bytes()
+
+    again = strep("acquire", str(src), "-o", str(out))
+    assert again.returncode == 2
+    assert "already exists; pass --force" in again.stderr
+
+    reply = json.loads((src / "vlm" / "source.json").read_text())
+    reply["geometry"] = "cylinder"
+    reply["grounding"]["manipulated"]["point"] = [5000, 10]
+    (src / "vlm" / "source.json").write_text(json.dumps(reply, indent=2))
+    broken = strep("acquire", str(src), "-o", str(out), "--force")
+    assert broken.returncode == 2
+    assert "Traceback" not in broken.stderr
+    assert "vlm/source.json: invalid source reply" in broken.stderr
+    assert "geometry:" in broken.stderr and "(line " in broken.stderr
+    assert "grounding.manipulated.point: pixel [5000, 10] is outside the 640x480 image" in (
+        broken.stderr
+    )
+    assert (out / "skill.yaml").read_bytes() == good  # the old skill survives
+    assert sorted(p.name for p in out.parent.iterdir()) == ["bottle"]  # no temp dirs left
+
+    (src / "vlm" / "source.json").unlink()
+    missing = strep("acquire", str(src), "-o", str(tmp_path / "other"))
+    assert missing.returncode == 2
+    assert "vlm/source.json: no recorded source reply" in missing.stderr
+    assert not (tmp_path / "other").exists()
+
+
+def test_live_acquire_retries_records_and_replays(world_case, vlm_server, vlm, tmp_path) -> None:
+    src = _scene_copy(world_case(TASK), "source", tmp_path)
+    oracle = json.loads((src / "vlm" / "source.json").read_text())
+    (src / "vlm" / "source.json").unlink()
+    bad = json.loads(json.dumps(oracle))
+    bad["phases"][-1]["frames"][1] = 10_000
+    vlm_server.script = [vlm.chat(bad), vlm.chat(oracle)]
+    options = VLMOptions(
+        backend="live", record=True, base_url=vlm_server.base_url, model="test-vlm", retries=2
+    )
+    result = acquire(src, tmp_path / "live", vlm=options, keyframes=4)
+    assert result.attempts == 2
+    assert result.skill.provenance.vlm == "test-vlm"
+    first, second = vlm_server.requests
+    parts = first["messages"][0]["content"]
+    assert [p["type"] for p in parts] == ["text"] + ["image_url"] * 5  # rgb + 4 keyframes
+    png = base64.b64decode(parts[1]["image_url"]["url"].split(",", 1)[1])
+    assert png == (src / "rgb.png").read_bytes()
+    assert "beyond the video's last frame" in second["messages"][-1]["content"]
+    assert json.loads((src / "vlm" / "source.json").read_text()) == oracle  # recorded
+
+    replay = acquire(src, tmp_path / "replay")  # recorded backend, from the saved reply
+    a, b = result.skill, replay.skill
+    assert b.provenance.vlm == "recorded"
+    assert (a.phases, a.geometry, a.objects, a.source.target) == (
+        b.phases,
+        b.geometry,
+        b.objects,
+        b.source.target,
+    )
+    assert len(vlm_server.requests) == 2
+
+
+def test_record_needs_live(world_case, tmp_path) -> None:
+    src = _scene_copy(world_case(TASK), "source", tmp_path)
+    with pytest.raises(Exception, match="--record saves live replies"):
+        acquire(src, tmp_path / "x", vlm=VLMOptions(record=True))
+
+
+def test_adapt_instruction_flag_and_incompatible_reply(world_case, skills, tmp_path) -> None:
+    case = world_case(TASK)
+    skill_dir = skills(TASK)
+    deploy = _scene_copy(case, "deploy", tmp_path)
+    text = "Put the bottle on the plate, standing up."
+    binding = adapt(skill_dir, deploy, instruction=text).binding
+    assert binding.instruction == text
+    assert load_binding(deploy / "deployment.yaml").instruction == text
+    good = (deploy / "deployment.yaml").read_bytes()
+
+    reply = json.loads((deploy / "vlm" / "deploy.json").read_text())
+    reply["geometry"] = "plane"
+    reply["phases"] = list(reversed(reply["phases"]))
+    (deploy / "vlm" / "deploy.json").write_text(json.dumps(reply))
+    with pytest.raises(ReplyInvalid) as info:
+        adapt(skill_dir, deploy)
+    msg = str(info.value)
+    assert "must stay the skill's 'point_normal', got 'plane'" in msg
+    assert "in order by name" in msg
+    assert (deploy / "deployment.yaml").read_bytes() == good  # untouched
+    assert load_skill(skill_dir).skill.geometry.value == "point_normal"
