@@ -101,13 +101,15 @@ FrameWindow = Annotated[
 class StrictModel(BaseModel):
     """Base of every boundary model: unknown keys are errors."""
 
-    model_config = ConfigDict(extra="forbid", frozen=False, use_enum_values=False)
+    # defer_build: a model's validator is built on first use, so `strep validate` does not
+    # pay for the reply and binding models it never touches.
+    model_config = ConfigDict(extra="forbid", frozen=False, use_enum_values=False, defer_build=True)
 
 
 class Pose(StrictModel):
     """A rigid transform: position in metres, quaternion [x, y, z, w] (scalar last)."""
 
-    position: Vec3
+    position: Vec3 = Field(description="[x, y, z] in metres")
     quaternion: Quat
 
 
@@ -115,29 +117,49 @@ class AxisConstraint(StrictModel):
     """A_k: the controlled object axis e, its world reference direction v, and their relation."""
 
     object_axis: UnitVec3 = Field(description="e, a unit vector in the object frame")
-    reference: AxisReference
+    reference: AxisReference = Field(
+        description="where v comes from: target (normal or axis of the target geometry), "
+        "phase_entry (the object axis at phase entry) or world (the direction below)"
+    )
     direction: UnitVec3 | None = Field(
         default=None, description="v as a world vector; only for reference: world"
     )
-    relation: Relation = Relation.aligned
+    relation: Relation = Field(
+        default=Relation.aligned, description="required relation between R_O e and v"
+    )
 
 
 class OrientationPolicy(StrictModel):
     """c_k = (o_k, A_k, rho_k): the phase's orientation requirement."""
 
-    mode: OrientationMode
-    axis: AxisConstraint | None = None
-    residual: ResidualPolicy | None = None
+    mode: OrientationMode = Field(
+        description="o_k: free, axis_constrained (keep one object axis related to a "
+        "direction) or full_tracking (follow the video's rotation)"
+    )
+    axis: AxisConstraint | None = Field(default=None, description="A_k; only for axis_constrained")
+    residual: ResidualPolicy | None = Field(
+        default=None,
+        description="rho_k, the rotation about the constrained axis (axis_constrained "
+        "only; absent means free)",
+    )
 
 
 class Phase(StrictModel):
     """psi_k = (w_k, m_k, r_k) plus its orientation policy c_k."""
 
-    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_\-]+$")
+    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_\-]+$", description="unique phase name")
     frames: FrameWindow
-    motion: MotionSource
-    reference: Reference | None = None
-    orientation: OrientationPolicy | None = None
+    motion: MotionSource = Field(
+        description="m_k: retain_video (track the video's motion) or transition (free "
+        "motion to the next phase, weakly pulled towards the video)"
+    )
+    reference: Reference | None = Field(
+        default=None,
+        description="r_k, what the retained motion is relative to (retain_video only)",
+    )
+    orientation: OrientationPolicy | None = Field(
+        default=None, description="c_k, the orientation policy (retain_video only)"
+    )
 
 
 class TargetGeometry(StrictModel):
@@ -155,15 +177,15 @@ class TargetGeometry(StrictModel):
 
 
 class SkillObjects(StrictModel):
-    manipulated: str = Field(min_length=1)
-    target: str = Field(min_length=1)
+    manipulated: str = Field(min_length=1, description="label of the object the robot moves")
+    target: str = Field(min_length=1, description="label of the task target")
 
 
 class SourceRecord(StrictModel):
     """What acquisition reconstructed in the source scene (Gamma_g^s, T^s(0)) and file hashes."""
 
-    target: TargetGeometry
-    object_pose: Pose
+    target: TargetGeometry = Field(description="Gamma_g^s, keys by geometry type")
+    object_pose: Pose = Field(description="T^s(0), the object frame at source frame 0")
     files: dict[str, str] = Field(default_factory=dict, description="relative path -> sha256 hex")
 
 
@@ -180,12 +202,19 @@ class Skill(StrictModel):
     strep: int = Field(
         ge=FORMAT_VERSION, le=FORMAT_VERSION, description="file-format version (integer)"
     )
-    name: str = Field(min_length=1, pattern=r"^[a-z0-9][a-z0-9_\-]*$")
-    version: str = Field(pattern=r"^\d+\.\d+\.\d+(?:[-+][0-9A-Za-z.\-]+)?$")
-    instruction: str = Field(min_length=1)
+    name: str = Field(
+        min_length=1, pattern=r"^[a-z0-9][a-z0-9_\-]*$", description="skill name (lowercase)"
+    )
+    version: str = Field(
+        pattern=r"^\d+\.\d+\.\d+(?:[-+][0-9A-Za-z.\-]+)?$",
+        description="the skill's own semantic version",
+    )
+    instruction: str = Field(min_length=1, description="the task instruction")
     objects: SkillObjects
-    geometry: Geometry
-    phases: list[Phase] = Field(min_length=1)
+    geometry: Geometry = Field(description="g, the target geometry type shared by all phases")
+    phases: list[Phase] = Field(
+        min_length=1, description="psi_1..psi_K: ordered, contiguous source-frame windows"
+    )
     source: SourceRecord
     provenance: Provenance = Field(default_factory=Provenance)
 
