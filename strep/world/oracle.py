@@ -84,7 +84,9 @@ class Pointer:
         m = self.mask(index)
         cos = np.einsum("hwc,c->hw", np.nan_to_num(f.normal), normal)
         dist = np.linalg.norm(np.nan_to_num(f.points, nan=1e3) - center, axis=-1)
-        cand = m & (cos > 0.96) & (dist < radius)
+        # a VLM marks the bare surface, not a drawn mark on it
+        lum = f.albedo @ np.array([0.299, 0.587, 0.114])
+        cand = m & (cos > 0.96) & (dist < radius) & (lum > 0.15)
         vs, us = np.nonzero(cand)
         if len(vs) < n:
             raise ValueError("too few visible target-surface pixels")

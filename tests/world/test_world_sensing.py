@@ -115,7 +115,7 @@ def test_oracle_pixels_land_on_the_right_objects(task_name: str, reuse: str | No
         pointer = Pointer(cam, frame, np.random.default_rng(variant), 1.5)
         g = grounding(task, lay, pointer)
 
-        def on(px: list[int], body: str, frame=frame) -> bool:
+        def on(px: list[int], body: str, frame=frame, lay=lay) -> bool:
             return bool(frame.label[px[1], px[0]] == lay.index(body))
 
         m = g.manipulated
