@@ -63,7 +63,7 @@ def _mark_issue(origin: str, exc: MarkedYAMLError) -> Issue:
     mark = exc.problem_mark or exc.context_mark
     problem = exc.problem or exc.context or "invalid YAML"
     problem = " ".join(str(problem).split())
-    if "\t" in problem or "tab" in problem:
+    if "\t" in problem or "'\\t'" in problem or "tab" in problem:
         problem += " (YAML forbids tabs for indentation; use spaces)"
     if exc.context and exc.problem and exc.context not in problem:
         problem = f"{' '.join(str(exc.context).split())}: {problem}"
