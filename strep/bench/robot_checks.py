@@ -79,10 +79,10 @@ def check_robot(t: np.ndarray, q: np.ndarray, *, every: int = 5) -> RobotCheck:
         ratio = np.abs(v) / panda.v_max
         result.max_velocity_ratio = float(ratio.max())
         if result.max_velocity_ratio > LIMIT_TOLERANCE:
-            i, j = np.unravel_index(int(ratio.argmax()), ratio.shape)
+            vi, vj = (int(k) for k in np.unravel_index(int(ratio.argmax()), ratio.shape))
             result.violations.append(
-                f"joint {j + 1} velocity {v[i, j]:.2f} rad/s beyond {panda.v_max[j]:.2f} "
-                f"at t={t[i]:.2f} s"
+                f"joint {vj + 1} velocity {v[vi, vj]:.2f} rad/s beyond {panda.v_max[vj]:.2f} "
+                f"at t={t[vi]:.2f} s"
             )
     model, geom, names = _collision_setup()
     data = model.createData()

@@ -1,9 +1,81 @@
-"""Command-line group placeholder: filled in by its module's owner."""
+"""``strep bench``: the paper's evaluation in the synthetic world (see docs/benchmark.md)."""
 
 from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to ``app``."""
+    """Add ``strep bench`` to ``app``."""
+
+    @app.command("bench")
+    def bench(
+        out: Annotated[Path, typer.Option("-o", "--out", help="output directory")] = Path(
+            "bench_out"
+        ),
+        quick: Annotated[
+            bool, typer.Option("--quick", help="a subset: one demo and one deployment per task")
+        ] = False,
+        protocol: Annotated[
+            list[str] | None,
+            typer.Option("--protocol", "-p", help="protocols to run: I, II, III (default all)"),
+        ] = None,
+        task: Annotated[
+            list[str] | None, typer.Option("--task", "-t", help="limit to these tasks")
+        ] = None,
+        workers: Annotated[
+            int, typer.Option("--workers", "-w", min=1, help="local worker processes")
+        ] = 2,
+        ray: Annotated[
+            str | None, typer.Option("--ray", help="run on Ray: 'auto' or an address")
+        ] = None,
+    ) -> None:
+        """Run the simulated six-task benchmark against NovaFlow- and Dream2Flow-style
+        baselines and write tables, charts and failure reasons to OUT."""
+        from rich.console import Console
+
+        from strep.batch.executors import PoolExecutor, RayExecutor, SequentialExecutor
+        from strep.bench.report import write_report
+        from strep.bench.runner import TASKS, run_bench
+        from strep.errors import StrepInputError
+
+        protocol = protocol or ["I", "II", "III"]
+        task = task or []
+        bad = [p for p in protocol if p not in ("I", "II", "III")]
+        if bad:
+            raise StrepInputError(f"unknown protocol {bad[0]!r}: choose from I, II, III")
+        unknown = [t for t in task if t not in TASKS]
+        if unknown:
+            raise StrepInputError(f"unknown task {unknown[0]!r}: choose from {', '.join(TASKS)}")
+        console = Console(stderr=True)
+        executor: object
+        if ray is not None:
+            executor = RayExecutor(None if ray == "auto" else ray)
+        elif workers == 1:
+            executor = SequentialExecutor()
+        else:
+            executor = PoolExecutor(workers)
+        done = {"n": 0}
+
+        def progress(result: object) -> None:
+            done["n"] += 1
+            value = getattr(result, "value", None) or []
+            ok = ", ".join(f"{t['method']}: {'ok' if t['success'] else 'fail'}" for t in value)
+            console.print(f"[{done['n']}] {getattr(result, 'label', '')} {ok}")
+
+        trials = run_bench(
+            out,
+            quick=quick,
+            protocols=tuple(protocol),
+            executor=executor,
+            tasks=tuple(task) if task else TASKS,
+            progress=progress,
+        )
+        command = "strep bench " + " ".join(sys.argv[2:])
+        report = write_report(out, trials, command=command.strip())
+        ok = sum(bool(t["success"]) for t in trials)
+        console.print(f"{ok}/{len(trials)} trials succeeded; report: {report}")

@@ -1,0 +1,159 @@
+"""Benchmark tables, bar charts and failure lists, with the paper's numbers beside ours.
+
+The paper's figures are its real-robot results (Franka Panda, Wan 2.7 videos, GPT VLM);
+ours come from the synthetic world of this project. They are printed side by side for
+reference, never mixed.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from strep.bench.runner import TASKS
+
+SHORT = {
+    "apple_placement": "Apple",
+    "bottle_placement": "Bottle",
+    "bar_tapping": "Bar",
+    "drawer_matching": "Drawer",
+    "microwave_opening": "Micro",
+    "table_wiping": "Table",
+}
+METHOD_NAMES = {
+    "strep": "strep (ours)",
+    "novaflow": "NovaFlow-style (re-impl.)",
+    "dream2flow": "Dream2Flow-style (re-impl.)",
+}
+#: The paper's Table I and II (real robot, 5 trials per cell).
+PAPER_TABLE_I = {
+    "novaflow": [3, 3, 0, 0, 5, 1],
+    "dream2flow": [5, 2, 0, 1, 0, 0],
+    "strep": [5, 5, 2, 4, 5, 4],
+}
+PAPER_TABLE_II = [5, 5, 5, 5, 5, 4]
+
+
+def _cells(trials: Sequence[dict[str, Any]], method: str) -> tuple[list[str], int, int]:
+    cells, ok_all, n_all = [], 0, 0
+    for task in TASKS:
+        rows = [t for t in trials if t["task"] == task and t["method"] == method]
+        ok = sum(bool(t["success"]) for t in rows)
+        cells.append(f"{ok}/{len(rows)}" if rows else "–")
+        ok_all += ok
+        n_all += len(rows)
+    return cells, ok_all, n_all
+
+
+def table_markdown(
+    trials: Sequence[dict[str, Any]], methods: Sequence[str], paper: dict[str, list[int]] | None
+) -> str:
+    head = "| method | " + " | ".join(SHORT[t] for t in TASKS) + " | overall |"
+    sep = "|" + " --- |" * (len(TASKS) + 2)
+    lines = [head, sep]
+    for m in methods:
+        cells, ok, n = _cells(trials, m)
+        if n:
+            lines.append(f"| {METHOD_NAMES[m]} | " + " | ".join(cells) + f" | **{ok}/{n}** |")
+    if paper is not None:
+        for m in methods:
+            if m in paper:
+                vals = paper[m]
+                lines.append(
+                    f"| paper, real robot: {METHOD_NAMES[m].split(' ')[0]} | "
+                    + " | ".join(f"{v}/5" for v in vals)
+                    + f" | {sum(vals)}/30 |"
+                )
+    return "\n".join(lines)
+
+
+def bar_chart(
+    path: Path, trials: Sequence[dict[str, Any]], methods: Sequence[str], title: str
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(8, 3.2), dpi=110)
+    x = np.arange(len(TASKS))
+    width = 0.8 / max(len(methods), 1)
+    for k, m in enumerate(methods):
+        rates = []
+        for task in TASKS:
+            rows = [t for t in trials if t["task"] == task and t["method"] == m]
+            rates.append(sum(bool(t["success"]) for t in rows) / len(rows) if rows else 0.0)
+        ax.bar(x + (k - (len(methods) - 1) / 2) * width, rates, width, label=METHOD_NAMES[m])
+    ax.set_xticks(x, [SHORT[t] for t in TASKS])
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success rate")
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def failures_markdown(trials: Sequence[dict[str, Any]]) -> str:
+    lines = ["| protocol | task | demo | variant | reuse | method | reasons |", "|" + " --- |" * 7]
+    for t in trials:
+        if not t["success"]:
+            reasons = "; ".join(t["reasons"]).replace("|", "/")[:400]
+            lines.append(
+                f"| {t['protocol']} | {t['task']} | {t['demo']} | {t['variant']} | "
+                f"{t['reuse'] or ''} | {t['method']} | {reasons} |"
+            )
+    return "\n".join(lines)
+
+
+def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: str) -> Path:
+    """Write ``results.json``, ``report.md`` and the bar charts; returns the report path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "results.json").write_text(json.dumps(list(trials), indent=1) + "\n")
+    parts = [
+        "# strep bench",
+        "",
+        f"Command: `{command}`",
+        "",
+        "Synthetic-world results of this project. The rows marked *paper, real robot* are "
+        "the V2-STRep paper's published real-robot results, shown for reference only.",
+    ]
+    t1 = [t for t in trials if t["protocol"] == "I"]
+    if t1:
+        methods = ["novaflow", "dream2flow", "strep"]
+        bar_chart(out_dir / "table1.png", t1, methods, "Protocol I: baseline comparison")
+        parts += [
+            "",
+            "## Table I — baseline comparison (same demos, same grasp, reset scene)",
+            "",
+            table_markdown(t1, methods, PAPER_TABLE_I),
+            "",
+            "![Table I](table1.png)",
+        ]
+    t2 = [t for t in trials if t["protocol"] == "II"]
+    if t2:
+        bar_chart(out_dir / "table2.png", t2, ["strep"], "Protocol II: cross-scene transfer")
+        parts += [
+            "",
+            "## Table II — cross-scene transfer (one demo, five deployment configurations)",
+            "",
+            table_markdown(t2, ["strep"], {"strep": PAPER_TABLE_II}),
+            "",
+            "![Table II](table2.png)",
+        ]
+    t3 = [t for t in trials if t["protocol"] == "III"]
+    if t3:
+        parts += ["", "## Instruction-conditioned reuse", "", "| case | result | notes |"]
+        parts.append("| --- | --- | --- |")
+        for t in t3:
+            pic = f"reuse/{t['task']}_{t['reuse']}/"
+            result = "pass" if t["success"] else "fail"
+            notes = "; ".join(t["reasons"]).replace("|", "/")[:300]
+            parts.append(f"| {t['task']} / {t['reuse']} ([plots]({pic})) | {result} | {notes} |")
+    parts += ["", "## Failures", "", failures_markdown(trials), ""]
+    report = out_dir / "report.md"
+    report.write_text("\n".join(parts) + "\n", encoding="utf-8")
+    return report

@@ -1,0 +1,210 @@
+"""The benchmark's protocols, run as jobs through strep's batch executors.
+
+Protocol I (paper Table I): five generated demonstrations per task, deployment reset to
+the source configuration, the same grasp for all three methods. Protocol II (Table II):
+one demonstration per task, five deployment configurations, our grasp grounding and
+selection. Protocol III (Sec. IV.D): the three instruction-reuse cases.
+
+A job is one case (world case + acquired skill) and runs every method of its protocol on
+it, so the case is generated once. A trial succeeds when its task check passes and the
+executed plan respects the robot checks (limits, self-collision, table).
+"""
+
+from __future__ import annotations
+
+import shutil
+import traceback
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+TASKS = (
+    "apple_placement",
+    "bottle_placement",
+    "bar_tapping",
+    "drawer_matching",
+    "microwave_opening",
+    "table_wiping",
+)
+REUSE_CASES = (
+    ("apple_placement", "lemon"),
+    ("table_wiping", "second_mark"),
+    ("bottle_placement", "relaxed"),
+)
+
+
+@dataclass(frozen=True)
+class CaseJob:
+    """One case of one protocol and the methods to run on it."""
+
+    protocol: str
+    task: str
+    demo: int
+    variant: int
+    reuse: str | None
+    methods: tuple[str, ...]
+    shared_grasp: bool
+    work_dir: str
+    seed: int = 0
+    keep: bool = False
+
+    @property
+    def name(self) -> str:
+        extra = f"_{self.reuse}" if self.reuse else ""
+        return f"{self.protocol}_{self.task}_d{self.demo}_v{self.variant}{extra}"
+
+
+@dataclass
+class Trial:
+    """The outcome of one method on one case."""
+
+    protocol: str
+    task: str
+    demo: int
+    variant: int
+    reuse: str | None
+    method: str
+    success: bool
+    reasons: list[str] = field(default_factory=list)
+    metrics: dict[str, float] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def protocol_jobs(
+    protocols: tuple[str, ...], work_dir: Path, *, demos: int, variants: int, tasks: tuple[str, ...]
+) -> list[CaseJob]:
+    """The jobs of the chosen protocols."""
+    jobs: list[CaseJob] = []
+    w = str(work_dir)
+    if "I" in protocols:
+        for task in tasks:
+            for demo in range(demos):
+                jobs.append(
+                    CaseJob("I", task, demo, 0, None, ("strep", "novaflow", "dream2flow"), True, w)
+                )
+    if "II" in protocols:
+        for task in tasks:
+            for variant in range(1, variants + 1):
+                jobs.append(CaseJob("II", task, 0, variant, None, ("strep",), False, w))
+    if "III" in protocols:
+        for task, reuse in REUSE_CASES:
+            if task in tasks:
+                jobs.append(CaseJob("III", task, 0, 0, reuse, ("strep",), False, w, keep=True))
+    return jobs
+
+
+def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
+    """Prepare the case and run each method on it; JSON-safe trial records."""
+    import time
+
+    from strep.bench.checks import check_task
+    from strep.bench.methods import (
+        MethodFailed,
+        adapt_scene,
+        prepare_case,
+        run_method,
+        shared_grasp,
+    )
+    from strep.bench.robot_checks import check_robot
+    from strep.world import load_truth
+
+    root = Path(job.work_dir) / job.name
+    if root.exists():
+        shutil.rmtree(root)
+    trials: list[Trial] = []
+
+    def failed_all(reason: str) -> list[dict[str, Any]]:
+        return [
+            asdict(
+                Trial(job.protocol, job.task, job.demo, job.variant, job.reuse, m, False, [reason])
+            )
+            for m in job.methods
+        ]
+
+    try:
+        case = prepare_case(
+            root, job.task, variant=job.variant, demo=job.demo, seed=job.seed, reuse=job.reuse
+        )
+        truth = load_truth(root)
+        grasp = shared_grasp(adapt_scene(case, "shared")) if job.shared_grasp else None
+    except Exception as exc:  # a failed acquisition fails every method of the case
+        return failed_all(f"case preparation failed: {type(exc).__name__}: {exc}")
+    for method in job.methods:
+        start = time.perf_counter()
+        trial = Trial(job.protocol, job.task, job.demo, job.variant, job.reuse, method, False)
+        try:
+            ex = run_method(method, case, root / f"out_{method}", grasp=grasp, plots=job.keep)
+            outcome = check_task(truth, ex)
+            robot = check_robot(ex.t, ex.q)
+            trial.success = outcome.success and robot.ok
+            trial.reasons = outcome.reasons + robot.violations
+            trial.metrics = dict(outcome.metrics)
+            trial.metrics["max_velocity_ratio"] = robot.max_velocity_ratio
+        except MethodFailed as exc:
+            trial.reasons = [str(exc)]
+        except Exception as exc:
+            trial.reasons = [
+                f"error: {type(exc).__name__}: {exc}",
+                traceback.format_exc(limit=3).splitlines()[-1],
+            ]
+        trial.seconds = time.perf_counter() - start
+        trials.append(trial)
+    if job.keep:
+        plots = root / "out_strep" / "plots"
+        if plots.is_dir():
+            dest = Path(job.work_dir) / "reuse" / f"{job.task}_{job.reuse}"
+            shutil.rmtree(dest, ignore_errors=True)
+            shutil.copytree(plots, dest)
+    shutil.rmtree(root, ignore_errors=True)
+    return [asdict(t) for t in trials]
+
+
+def run_bench(
+    out_dir: Path,
+    *,
+    quick: bool = False,
+    protocols: tuple[str, ...] = ("I", "II", "III"),
+    executor: Any = "process",
+    tasks: tuple[str, ...] = TASKS,
+    progress: Any = None,
+) -> list[dict[str, Any]]:
+    """Run the protocols and return every trial record (see :func:`run_case_job`).
+
+    ``quick``: protocol I with one demonstration per task, protocol II with one
+    deployment configuration, protocol III as in the full run.
+    """
+    from strep.batch.executors import run_jobs
+
+    work = out_dir / "work"
+    work.mkdir(parents=True, exist_ok=True)
+    jobs = protocol_jobs(
+        protocols, out_dir, demos=1 if quick else 5, variants=1 if quick else 5, tasks=tasks
+    )
+    jobs = [CaseJob(**{**asdict(j), "work_dir": str(work)}) for j in jobs]
+    results = run_jobs(jobs, run_case_job, executor=executor, retries=1, progress=progress)
+    trials: list[dict[str, Any]] = []
+    for job, res in zip(jobs, results, strict=True):
+        if res.value is not None:
+            trials.extend(res.value)
+        else:
+            for m in job.methods:
+                trials.append(
+                    asdict(
+                        Trial(
+                            job.protocol,
+                            job.task,
+                            job.demo,
+                            job.variant,
+                            job.reuse,
+                            m,
+                            False,
+                            [f"job failed: {res.reason}"],
+                        )
+                    )
+                )
+    reuse = work / "reuse"
+    if reuse.is_dir():
+        shutil.rmtree(out_dir / "reuse", ignore_errors=True)
+        shutil.move(str(reuse), out_dir / "reuse")
+    shutil.rmtree(work, ignore_errors=True)
+    return trials
