@@ -323,8 +323,8 @@ def _file_checks(
     return issues, warnings
 
 
-def _parse_document(data: bytes, origin: str) -> tuple[Any, Any]:
-    """(round-trip doc, plain data) or SkillValidationError."""
+def _parse_document(data: bytes, origin: str) -> CommentedMap:
+    """The round-trip document (a mapping) of ``data``, or SkillValidationError."""
     try:
         doc = parse_yaml(data, origin)
     except ParseFailed as failed:
@@ -334,7 +334,7 @@ def _parse_document(data: bytes, origin: str) -> tuple[Any, Any]:
         raise SkillValidationError(
             origin, [Issue(origin, "<root>", f"expected a mapping at the top, got {kind}", 1, 1)]
         )
-    return doc, None
+    return doc
 
 
 def _to_plain(doc: Any, origin: str) -> Any:
@@ -354,7 +354,7 @@ def load_skill_bytes(
     """Validate a skill file's content. ``skill_dir`` (the directory holding trajectory.npz
     and source/) enables the file checks; ``strict`` turns missing files into errors."""
     raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
-    doc, _ = _parse_document(raw, origin)
+    doc = _parse_document(raw, origin)
     warnings: list[str] = []
     issues: list[Issue] = []
     try:
@@ -365,7 +365,7 @@ def load_skill_bytes(
     except migrations.FormatProblem as problem:
         line, col = position_of(doc, ("strep",))
         issue = Issue(origin, "strep", str(problem), line, col)
-        if "newer" in str(problem) or "older than" in str(problem):
+        if problem.fatal:
             raise SkillValidationError(origin, [issue]) from None
         issues.append(issue)
     plain = _to_plain(doc, origin)
@@ -484,7 +484,7 @@ def save_skill(obj: LoadedSkill | Skill, path: str | Path | None = None) -> str:
 def load_binding_bytes(data: bytes | str, *, origin: str = "<deployment>") -> DeploymentBinding:
     """Validate the content of a ``deployment.yaml``."""
     raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
-    doc, _ = _parse_document(raw, origin)
+    doc = _parse_document(raw, origin)
     issues: list[Issue] = []
     try:
         migrations.upgrade(
@@ -493,7 +493,7 @@ def load_binding_bytes(data: bytes | str, *, origin: str = "<deployment>") -> De
     except migrations.FormatProblem as problem:
         line, col = position_of(doc, ("strep",))
         issue = Issue(origin, "strep", str(problem), line, col)
-        if "newer" in str(problem) or "older than" in str(problem):
+        if problem.fatal:
             raise SkillValidationError(origin, [issue]) from None
         issues.append(issue)
     plain = _to_plain(doc, origin)

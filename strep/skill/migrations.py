@@ -65,7 +65,15 @@ MIGRATIONS: dict[int, Migration] = {
 
 
 class FormatProblem(Exception):
-    """The ``strep:`` key is missing, not an integer, too old or too new."""
+    """The ``strep:`` key is missing, not an integer, too old or too new.
+
+    ``fatal``: the file cannot be read as this format at all (too old or too new), so
+    further checks would only add noise; otherwise validation goes on as the current format.
+    """
+
+    def __init__(self, message: str, *, fatal: bool = False) -> None:
+        super().__init__(message)
+        self.fatal = fatal
 
 
 def upgrade(
@@ -94,11 +102,13 @@ def upgrade(
     if found > current:
         raise FormatProblem(
             f"file format {found} is newer than this strep understands (it reads formats "
-            f"{oldest}..{current}); upgrade strep to read this file"
+            f"{oldest}..{current}); upgrade strep to read this file",
+            fatal=True,
         )
     if found < oldest:
         raise FormatProblem(
-            f"file format {found} is older than the oldest supported format {oldest}"
+            f"file format {found} is older than the oldest supported format {oldest}",
+            fatal=True,
         )
     notes = []
     while found < current:
