@@ -32,6 +32,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import shutil  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -70,43 +71,66 @@ def make_probe_cases(root: Path, tasks: list[str], n_scenes: int) -> dict[Path, 
     return out
 
 
-def make_world_cases(root: Path, tasks: list[str], n_scenes: int) -> dict[Path, list[Path]]:
+def _generate(spec: tuple[str, str, int, int]) -> str:
+    """Pool job: one synthetic-world case (task, out_dir, variant, seed)."""
+    from strep.world import generate_case
+
+    task, out_dir, variant, seed = spec
+    if not (Path(out_dir) / "deploy" / "camera.yaml").is_file():
+        generate_case(task, Path(out_dir), variant=variant, demo=0, seed=seed)
+    return out_dir
+
+
+def _acquire(spec: tuple[str, str]) -> str:
+    """Pool job: acquire the skill of one task from its first case's source scene."""
+    from strep.stages.acquire import acquire
+
+    source, skill_dir = spec
+    if not (Path(skill_dir) / "skill.yaml").is_file():
+        acquire(Path(source), Path(skill_dir))
+    return skill_dir
+
+
+def make_world_cases(
+    root: Path, tasks: list[str], n_scenes: int, workers: int
+) -> dict[Path, list[Path]]:
     """One skill per task and ``n_scenes`` deployment scenes from the synthetic world.
 
-    ``generate_case(task, out_dir, *, variant, demo, seed)`` writes a case folder; the
-    skill is the first case's (``skill/``, acquired from its source scene) and every
-    case contributes its deployment scene (``deploy/``).
+    Scene i of a task is ``generate_case(task, ..., variant=i % N_VARIANTS, demo=0,
+    seed=i // N_VARIANTS)``'s ``deploy/`` (distinct for every i); the skill is acquired
+    from case 0's ``source/``. Generated on a process pool through ``run_jobs``.
     """
-    from strep.world import generate_case  # type: ignore[attr-defined]
+    from strep.batch.executors import PoolExecutor, run_jobs
+    from strep.world.case import N_VARIANTS
 
+    specs = [
+        (task, str(root / "cases" / f"{task}_{i:02d}"), i % N_VARIANTS, i // N_VARIANTS)
+        for task in tasks
+        for i in range(n_scenes)
+    ]
+    for r in run_jobs(specs, _generate, executor=PoolExecutor(workers), retries=1):
+        if r.status != "ok":
+            raise SystemExit(f"case {r.index}: {r.status}: {r.reason}")
+    acq = [(str(root / "cases" / f"{t}_00" / "source"), str(root / "skills" / t)) for t in tasks]
+    for r in run_jobs(acq, _acquire, executor=PoolExecutor(workers), retries=1):
+        if r.status != "ok":
+            raise SystemExit(f"acquire {tasks[r.index]}: {r.status}: {r.reason}")
     out: dict[Path, list[Path]] = {}
     for task in tasks:
         scenes = []
-        skill: Path | None = None
         for i in range(n_scenes):
-            case_dir = root / "cases" / f"{task}_{i:02d}"
-            if not case_dir.is_dir():
-                generate_case(task, case_dir, variant=i, demo=0, seed=i)
-            case = _case_layout(case_dir)
-            if skill is None:
-                skill = case["skill"]
-            scenes.append(case["deploy"])
-        assert skill is not None
-        out[skill] = scenes
+            scene = root / "scenes" / f"{task}_{i:02d}"
+            if not scene.is_dir():
+                shutil.copytree(root / "cases" / f"{task}_{i:02d}" / "deploy", scene)
+            scenes.append(scene)
+        out[root / "skills" / task] = scenes
     return out
 
 
-def _case_layout(case_dir: Path) -> dict[str, Path]:
-    """Find the skill folder (holds skill.yaml) and the deployment scene of a case folder."""
-    skills = sorted(p.parent for p in case_dir.rglob("skill.yaml"))
-    scenes = sorted(
-        p.parent
-        for p in case_dir.rglob("camera.yaml")
-        if "source" not in p.parent.parts[len(case_dir.parts) :]
-    )
-    if len(skills) == 0 or len(scenes) == 0:
-        raise SystemExit(f"{case_dir}: no skill.yaml or no deployment scene found")
-    return {"skill": skills[0], "deploy": scenes[0]}
+def _digest(path: Path) -> str | None:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 
 def _executor(kind: str, workers: int) -> Any:
@@ -138,7 +162,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
         job_fn = run_compile_job
         t0 = time.perf_counter()
-        cases = make_world_cases(work / "inputs", tasks, args.scenes)
+        cases = make_world_cases(work / "inputs", tasks, args.scenes, args.workers)
         print(f"cases ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
         settings = {"plots": False}
     manifest = work / "batch.yaml"
@@ -173,6 +197,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             if kind == "ray":
                 ray.shutdown()
         n = len(report.results)
+        digests = {
+            j.name: _digest(j.out_dir / ("probe.npz" if args.probe else "trajectory.npz"))
+            for j in report.jobs
+        }
         wall, busy = statistics.median(walls), statistics.median(busys)
         rows.append(
             {
@@ -191,11 +219,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "overhead_per_job_s": (wall * width - busy) / n,
                 "rerun_s": rerun,
                 "walls": walls,
+                "digests": digests,
             }
         )
     seq = next((r for r in rows if r["executor"] == "sequential"), None)
     for r in rows:
         r["speedup"] = seq["wall_s"] / r["wall_s"] if seq is not None else None
+        if seq is not None:
+            same = [k for k, d in r["digests"].items() if d is not None and d == seq["digests"][k]]
+            r["identical_to_sequential"] = f"{len(same)}/{len(r['digests'])}"
+        else:
+            r["identical_to_sequential"] = ""
     return {
         "workload": "probe" if args.probe else "compile",
         "tasks": tasks,
@@ -216,6 +250,7 @@ def table(result: dict[str, Any]) -> str:
         "overhead/job s",
         "speed-up",
         "rerun s",
+        "same bits",
         "statuses",
     )
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -224,7 +259,8 @@ def table(result: dict[str, Any]) -> str:
         lines.append(
             f"| {r['executor']} | {r['workers']} | {r['jobs']} | {r['wall_s']:.2f} | "
             f"{r['throughput_jobs_per_s']:.3f} | {r['mean_job_s']:.3f} | "
-            f"{r['overhead_per_job_s']:.3f} | {sp} | {r['rerun_s']:.2f} | {r['statuses']} |"
+            f"{r['overhead_per_job_s']:.3f} | {sp} | {r['rerun_s']:.2f} | "
+            f"{r['identical_to_sequential']} | {r['statuses']} |"
         )
     if result["ray_start_s"] is not None:
         lines.append(f"\nRay local cluster start: {result['ray_start_s']:.2f} s (not in wall).")

@@ -197,6 +197,14 @@ class PoolExecutor:
                     except BrokenProcessPool:
                         broken.append(i)
                         continue
+                    except Exception as exc:  # the job or its value did not pickle
+                        result = JobResult(
+                            status="error",
+                            reason=f"the pool could not run it: {type(exc).__name__}: {exc}",
+                            index=i,
+                            label=job_label(jobs[i], i),
+                            attempts=runs[i] + 1,
+                        )
                     results[i] = result
                     on_done(result)
         except BaseException:

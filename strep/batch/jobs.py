@@ -40,8 +40,9 @@ class JobResult:
 
     ``index`` is the job's position in the list given to ``run_jobs`` (results come back
     in that order); ``attempts`` counts the worker processes the job needed (1 unless
-    a worker died); ``seconds`` is the wall time of the last attempt inside the worker
-    (0 for a job served from a previous run, ``cached=True``); ``value`` is whatever
+    a worker died, 0 for a job served from a previous run: ``cached=True``);
+    ``seconds`` is the wall time of its last attempt inside the worker (for a cached
+    job, the time the run that made it took); ``value`` is whatever
     the job function produced (JSON-safe for the compile job, any picklable value
     otherwise).
     """

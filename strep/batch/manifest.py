@@ -9,7 +9,7 @@ schema``). Paths and globs are relative to the manifest's folder::
     skills: [skills/*]              # skill directories, or globs matching them
     scenes: [scenes/deploy_*]       # deployment scene directories, or globs
     pairing: product                # product | zip | explicit
-    settings: {rate_hz: 100}        # passed to the compiler unchanged
+    settings: {plan: {rate_hz: 100}} # CompileSettings, passed to the compiler unchanged
     instruction: null               # optional: overrides every scene's instruction.txt
 
 With ``pairing: zip`` the i-th skill goes with the i-th scene (both lists expanded and

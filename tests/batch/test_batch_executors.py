@@ -86,3 +86,10 @@ def test_run_jobs_edge_cases() -> None:
         make_executor("threads")
     with pytest.raises(ValueError, match="at least 1"):
         PoolExecutor(0)
+
+
+def test_a_value_that_cannot_come_back_is_an_error_of_that_job_only() -> None:
+    # memoryview(b"..") runs fine in the worker, but its value does not pickle
+    results = run_jobs([b"abc", b"de"], memoryview, executor=PoolExecutor(2))
+    assert [r.status for r in results] == ["error", "error"]
+    assert "pickle" in (results[0].reason or "").lower()
