@@ -80,6 +80,20 @@ class QpPattern:
         self.P_perm = (P.data - 1).astype(np.int64)
         P.data = np.zeros_like(P.data)
         self.P_template = P
+        # full symmetric P (both triangles) for the sparse LDL' of the direct path
+        U = P.copy()
+        U.data = np.arange(1, U.nnz + 1, dtype=float)
+        F = sp.csc_matrix(U + U.T - sp.diags(U.diagonal()))
+        F.sort_indices()
+        self.P_full_perm = (F.data - 1).astype(np.int64)
+        F.data = np.zeros_like(F.data)
+        self.P_full_template = F
+        # banded (upper) storage of P for the direct equality-QP path
+        coo_p = P.tocoo()
+        self.bandwidth = int(np.max(coo_p.col - coo_p.row)) if coo_p.nnz else 0
+        csc_rows = P.indices
+        csc_cols = np.repeat(np.arange(n), np.diff(P.indptr))
+        self._band_index = (self.bandwidth + csc_rows - csc_cols, csc_cols)
 
         # A: identity, velocity differences, constraint-term rows
         n_vel = 7 * max(T - 1, 0)
@@ -123,6 +137,18 @@ class QpPattern:
     @property
     def n_rows(self) -> int:
         return int(self.A_template.shape[0])
+
+    def P_full(self, P_data: np.ndarray) -> sp.csc_matrix:
+        """Both triangles of P (CSC, fixed pattern) from the upper-triangle CSC data."""
+        F = self.P_full_template.copy()
+        F.data = P_data[self.P_full_perm]
+        return F
+
+    def P_banded(self, P_data: np.ndarray) -> np.ndarray:
+        """P (given by its CSC data) in LAPACK upper banded storage (bandwidth+1, n)."""
+        ab = np.zeros((self.bandwidth + 1, self.n_vars))
+        ab[self._band_index] = P_data
+        return ab
 
     def P_data(self, H0: np.ndarray, H1: np.ndarray, H2: np.ndarray) -> np.ndarray:
         """P.data from block arrays H0 (T,7,7) sym, H1 (T-1,7,7), H2 (T-2,7,7)."""
@@ -277,13 +303,16 @@ def build_qp(
 
 @dataclass(frozen=True)
 class QpSolution:
-    """OSQP outcome: ``x`` primal (n,), ``y`` dual (m,), status string, iterations, seconds."""
+    """QP outcome: ``x`` primal (n,), ``y`` dual (m,) in OSQP's sign convention
+    (``P x + q + A' y = 0``), status, OSQP iterations, seconds, ``method`` ("osqp" or
+    "direct")."""
 
     x: np.ndarray
     y: np.ndarray
     status: str
     iterations: int
     solve_time_s: float
+    method: str = "osqp"
 
     @property
     def solved(self) -> bool:
@@ -297,8 +326,19 @@ class QpSolver:
     knot count, so OSQP's factorisation structure is built once.
     """
 
-    def __init__(self, pattern: QpPattern, *, eps_abs: float, eps_rel: float, max_iter: int):
+    def __init__(
+        self,
+        pattern: QpPattern,
+        *,
+        eps_abs: float,
+        eps_rel: float,
+        max_iter: int,
+        direct_first: bool = True,
+    ):
         self.pattern = pattern
+        self.direct_first = direct_first
+        self.n_direct = 0
+        self.n_osqp = 0
         self.settings = dict(
             eps_abs=eps_abs,
             eps_rel=eps_rel,
@@ -307,9 +347,10 @@ class QpSolver:
             polishing=False,
             warm_starting=True,
             adaptive_rho=True,
-            check_termination=10,
+            check_termination=5,
         )
         self._solver: Any = None
+        self._spd: _SpdSolver | None = None
         self.n_setups = 0
 
     def solve(
@@ -318,6 +359,21 @@ class QpSolver:
         import osqp
 
         t0 = time.perf_counter()
+        if self.direct_first and self.pattern is not None:
+            if self._spd is None:
+                self._spd = _SpdSolver(self.pattern)
+            direct = solve_equality_qp(problem, self.pattern, spd=self._spd)
+            if direct is not None:
+                self.n_direct += 1
+                return QpSolution(
+                    x=direct[0],
+                    y=direct[1],
+                    status="solved",
+                    iterations=0,
+                    solve_time_s=time.perf_counter() - t0,
+                    method="direct",
+                )
+        self.n_osqp += 1
         if self._solver is None:
             self._solver = osqp.OSQP()
             self._solver.setup(
@@ -344,6 +400,90 @@ class QpSolver:
             iterations=int(res.info.iter),
             solve_time_s=time.perf_counter() - t0,
         )
+
+
+class _SpdSolver:
+    """Factorise-and-solve of the SPD matrix P with a fixed pattern.
+
+    Uses QDLDL (sparse LDL', no BLAS threads; the symbolic factorisation is kept and only
+    the numeric one redone per iteration). Without the ``qdldl`` package it falls back to
+    LAPACK's banded Cholesky (fast single-threaded, but multi-threaded OpenBLAS makes it
+    very slow on a loaded machine).
+    """
+
+    def __init__(self, pattern: QpPattern):
+        self.pattern = pattern
+        self._ldl: Any = None
+        try:
+            import qdldl
+
+            self._qdldl: Any = qdldl
+        except ImportError:  # pragma: no cover - qdldl ships with cvxpy here
+            self._qdldl = None
+        self._cho: np.ndarray | None = None
+
+    def factor(self, P_data: np.ndarray) -> None:
+        if self._qdldl is not None:
+            F = self.pattern.P_full(P_data)
+            if self._ldl is None:
+                self._ldl = self._qdldl.Solver(F)
+            else:
+                self._ldl.update(F)
+        else:
+            import scipy.linalg as sla
+
+            self._cho = sla.cholesky_banded(self.pattern.P_banded(P_data), check_finite=False)
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self._qdldl is not None:
+            if b.ndim == 1:
+                return np.asarray(self._ldl.solve(b))
+            return np.stack([np.asarray(self._ldl.solve(b[:, k])) for k in range(b.shape[1])], 1)
+        import scipy.linalg as sla
+
+        assert self._cho is not None
+        return np.asarray(sla.cho_solve_banded((self._cho, False), b, check_finite=False))
+
+
+def solve_equality_qp(
+    problem: QpProblem,
+    pattern: QpPattern,
+    *,
+    tol: float = 1e-9,
+    spd: _SpdSolver | None = None,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Exact solution when no inequality row is active, else None.
+
+    Solves ``min 1/2 x'Px + q'x  s.t.  G x = b`` (G: the rows with l == u, the grasp) by
+    a sparse factorisation of P and the Schur complement ``G P^-1 G'``; if that x
+    satisfies every other row of ``l <= A x <= u`` within ``tol``, it is the QP's
+    solution (the KKT conditions hold with zero multipliers on the inequalities). Costs
+    a fraction of a millisecond for T = 100; OSQP handles the iterations where a limit
+    is active.
+    """
+    spd = spd if spd is not None else _SpdSolver(pattern)
+    eq = np.nonzero(problem.l == problem.u)[0]
+    try:
+        spd.factor(problem.P.data)
+        x0 = -spd.solve(problem.q)
+        lam = np.zeros(0)
+        x = x0
+        if eq.size:
+            G = problem.A[eq].toarray()
+            Y = spd.solve(np.ascontiguousarray(G.T))
+            lam = np.linalg.solve(G @ Y, G @ x0 - problem.l[eq])
+            x = x0 - Y @ lam
+    except (np.linalg.LinAlgError, ValueError, RuntimeError):
+        return None
+    if not np.all(np.isfinite(x)):
+        return None
+    Ax = problem.A @ x
+    ineq = problem.l != problem.u
+    if np.any(((Ax < problem.l - tol) | (Ax > problem.u + tol)) & ineq):
+        return None
+    y = np.zeros(problem.l.shape)
+    y[eq] = lam
+    return x, y
 
 
 def solve_qp(

@@ -79,6 +79,12 @@ class OptimizerSettings(BaseModel):
         description="If the IK initial guess needs more than the velocity limits, slow the "
         "knot timing by the needed factor (reported as time_scale in the result).",
     )
+    time_scale_margin: float = Field(
+        1.25,
+        ge=1.0,
+        description="Automatic time scaling slows the knots by this factor beyond the "
+        "minimum the guess needs, so the optimizer keeps headroom under the limits.",
+    )
     joint_limit_margin_rad: float = Field(
         0.0, ge=0, description="Hard joint bounds shrunk by this margin, rad."
     )

@@ -332,7 +332,7 @@ def optimize_candidate(
     if demand > s.velocity_limit_fraction:
         needed = demand / s.velocity_limit_fraction
         if s.auto_time_scale:
-            time_scale = float(min(needed * 1.02, MAX_TIME_SCALE))
+            time_scale = float(min(needed * s.time_scale_margin, MAX_TIME_SCALE))
             notes.append(
                 f"time_scale: the reference at its own timing needs {demand:.2f}x the Panda's "
                 f"joint velocity limits; knots are spaced {time_scale:.2f}x slower"

@@ -230,7 +230,7 @@ class SelfCollision:
 
     def distances(self, kin: TrajectoryKinematics) -> tuple[np.ndarray, np.ndarray]:
         """(T, P) signed clearances d, m, and the sphere centres (T, S, 3)."""
-        c = sphere_centers_world(self.spheres, kin.oMi)
+        c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))
         a, b = self.spheres.pairs[:, 0], self.spheres.pairs[:, 1]
         diff = c[:, a] - c[:, b]
         d = np.linalg.norm(diff, axis=-1) - self.spheres.radius[a] - self.spheres.radius[b]
@@ -315,7 +315,9 @@ class TableClearance:
         """Link gaps (T, S') and object gaps (T, K) (positive = below the bound, m),
         with the link sphere centres (T, S', 3) and object points (T, K, 3) in the world."""
         idx, zmin = self._link_bounds()
-        c = sphere_centers_world(self.spheres, kin.oMi)[:, idx]
+        c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))[
+            :, idx
+        ]
         link_gap = zmin[None, :] - c[..., 2]
         if self.points_obj.shape[0]:
             T_obj = kin.T_world_tcp @ self.T_tcp_obj

@@ -90,3 +90,37 @@ def test_qp_dump_roundtrip(tmp_path) -> None:
     assert (P != problem.P).nnz == 0
     np.testing.assert_array_equal(z["l"], problem.l)
     assert problem.meta["rows"]["grasp"] == (problem.A.shape[0] - 6, problem.A.shape[0])
+
+
+def test_direct_equality_path_agrees_with_osqp() -> None:
+    """When no inequality is active the banded-Cholesky KKT solve replaces OSQP; both
+    must return the same step (and the direct path must decline when a row is active)."""
+    from strep.optimize.qp import QpSolver, solve_equality_qp
+
+    T0 = np.eye(4)
+    T0[:3, 3] = [0.45, -0.15, 0.05]
+    ref = placement_reference(T0, n_samples=40, fps=10.0)  # slow enough for the limits
+    ctx = OptimizerContext.create(
+        ref, settings=OptimizerSettings(), object_points_obj=None, table_z=0.0
+    )
+    problem, _, _ = candidate_problem(ctx, top_grasps(T0, 1)[0], T0, damping=1e-3)
+    direct = solve_equality_qp(problem, ctx.pattern)
+    assert direct is not None
+    osqp_only = QpSolver(
+        ctx.pattern, eps_abs=1e-10, eps_rel=1e-10, max_iter=100000, direct_first=False
+    )
+    sol = osqp_only.solve(problem, warm_start=None)
+    assert sol.method == "osqp" and sol.solved
+    np.testing.assert_allclose(direct[0], sol.x, atol=1e-6)
+    np.testing.assert_allclose(direct[1][-6:], sol.y[-6:], rtol=1e-3, atol=1e-6)
+    # tighten the trust box below the step: the direct path must hand over to OSQP
+    step = float(np.max(np.abs(direct[0])))
+    n = ctx.pattern.n_vars
+    l, u = problem.l.copy(), problem.u.copy()
+    l[:n] = np.maximum(l[:n], -0.5 * step)
+    u[:n] = np.minimum(u[:n], 0.5 * step)
+    boxed = type(problem)(P=problem.P, q=problem.q, A=problem.A, l=l, u=u, meta=problem.meta)
+    assert solve_equality_qp(boxed, ctx.pattern) is None
+    solver = QpSolver(ctx.pattern, eps_abs=1e-8, eps_rel=1e-8, max_iter=100000)
+    sol_boxed = solver.solve(boxed, warm_start=None)
+    assert sol_boxed.method == "osqp" and np.max(np.abs(sol_boxed.x)) <= 0.5 * step + 1e-6
