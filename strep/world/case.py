@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import io
 import json
+import shutil
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -244,8 +245,9 @@ def generate_case(
     from PIL import Image
 
     for t in keys:
-        if t == 0:
-            img = rgb0
+        if t == 0:  # the video's first frame is the source image itself
+            shutil.copyfile(sdir / "rgb.png", sdir / "frames" / f"{t:06d}.png")
+            continue
         else:
             poses = src.pose_list()
             poses[mi] = demo_run.T_world_body[t]
@@ -254,7 +256,7 @@ def generate_case(
                 camera, [*src.bodies, hand], [*poses, T_hand[t]], reuse=frame0, static=static
             )
             img = to_uint8(f.rgb)
-        Image.fromarray(img).save(sdir / "frames" / f"{t:06d}.png", optimize=False)
+        Image.fromarray(img).save(sdir / "frames" / f"{t:06d}.png", compress_level=3)
     arrays, flow_info = synthesize_flow(
         camera,
         src.bodies,

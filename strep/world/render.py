@@ -10,7 +10,7 @@ with distance squared, dropouts at depth edges, grazing angles and dark surfaces
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -119,12 +119,13 @@ _CACHE_SIZE = 12
 def _part_cache(
     camera: Camera, body: Body, index: int, T: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Albedo and normal (H, W, 3) of one static part rendered alone over the whole image.
+    """Albedo (without drawn marks) and normal (H, W, 3) of one static part rendered alone.
 
     Wherever that part is the first hit of a pixel in any render with the same camera
     and pose, the hit point is the same, so its shading inputs can be looked up.
     """
     part = body.parts[index]
+    part = replace(part, texture=replace(part.texture, marks=()))  # marks are painted after
     key = (camera.model_dump_json(), body.name, index, part.texture, np.asarray(T).tobytes())
     if key in _CACHE:
         return _CACHE[key]
@@ -174,7 +175,13 @@ def render(
         if bodies[bi].cacheable:
             c_albedo, c_normal = _part_cache(camera, bodies[bi], pi, poses[bi])
             normal[sel] = c_normal[sel]
-            albedo[sel] = c_albedo[sel]
+            part = bodies[bi].parts[pi]
+            if part.texture.marks:
+                T = poses[bi]
+                pb = (points[sel] - T[:3, 3]) @ T[:3, :3]
+                albedo[sel] = part.texture.apply_marks(pb, c_albedo[sel].copy())
+            else:
+                albedo[sel] = c_albedo[sel]
             label[sel] = bi
             continue
         if reuse is not None and bi in static:

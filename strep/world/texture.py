@@ -116,6 +116,10 @@ class Texture:
         if self.speckle > 0:
             sp = value_noise(points, 0.0025, self.seed * 31 + 17) > 1.0 - self.speckle
             rgb[sp] *= 0.35
+        return self.apply_marks(points, rgb)
+
+    def apply_marks(self, points: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+        """Paint the drawn marks over albedo ``rgb`` (M, 3) at part-frame ``points`` (M, 3)."""
         for mark in self.marks:
             on = mark.coverage(points[:, :2])
             rgb[on] = np.asarray(mark.color)

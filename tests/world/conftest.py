@@ -17,6 +17,6 @@ def bottle_case(tmp_path_factory: pytest.TempPathFactory) -> WorldCase:
 
 @pytest.fixture(scope="session")
 def clean_case(tmp_path_factory: pytest.TempPathFactory) -> WorldCase:
-    """bar_tapping without any noise: exact metric tracks, exact depth."""
-    out: Path = tmp_path_factory.mktemp("w") / "bar_clean"
-    return generate_case("bar_tapping", out, demo=1, noise=WorldNoise.clean())
+    """microwave_opening without any noise: exact metric tracks, exact depth."""
+    out: Path = tmp_path_factory.mktemp("w") / "door_clean"
+    return generate_case("microwave_opening", out, demo=1, noise=WorldNoise.clean())

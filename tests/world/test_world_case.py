@@ -113,15 +113,20 @@ def test_same_seed_same_bytes(bottle_case: WorldCase, tmp_path: Path) -> None:
     assert different == []
 
 
-def test_source_independent_of_variant_and_seed_changes_noise(
-    bottle_case: WorldCase, tmp_path: Path
-) -> None:
-    other = generate_case("bottle_placement", tmp_path / "v0", variant=0, seed=1)
-    assert (other.source / "rgb.png").read_bytes() != (bottle_case.source / "rgb.png").read_bytes()
-    t0, t1 = load_truth(bottle_case.root), load_truth(other.root)
-    # same demo index, different seed: a different human motion of the same task
-    assert t0.trajectory != t1.trajectory
-    assert t1.deploy.poses["bottle"] == t1.source.poses["bottle"]  # variant 0 = reset
+def test_variant_zero_resets_and_seeds_change_the_demo() -> None:
+    from strep.world.tasks import TASK_DEFS
+
+    for name, task in TASK_DEFS.items():
+        src, dep = task.layout(0), task.layout(0, deploy=True)
+        assert src.poses.keys() == dep.poses.keys()
+        assert all(np.array_equal(src.poses[k], dep.poses[k]) for k in src.poses), name
+        moved = task.layout(1, deploy=True)
+        assert not np.allclose(moved.poses[src.manipulated], src.poses[src.manipulated]), name
+        a = task.demo(src, 0, np.random.default_rng(0)).T_world_body
+        b = task.demo(src, 0, np.random.default_rng(1)).T_world_body
+        assert a.shape != b.shape or not np.allclose(a, b), name  # another human motion
+        c = task.demo(src, 0, np.random.default_rng(0)).T_world_body
+        np.testing.assert_array_equal(a, c)
 
 
 @pytest.mark.parametrize(

@@ -59,8 +59,11 @@ def test_clean_tracks_follow_the_scripted_trajectory(clean_case: WorldCase) -> N
         wb = cam.camera_to_world(points[t, bg].astype(float))
         np.testing.assert_allclose(wb, cam.camera_to_world(points[0, bg].astype(float)), atol=2e-4)
     assert visible[0, obj].all()
-    # the object is carried, so its tracks move: the tap phase ends on the board
-    assert np.linalg.norm(Tb[-1, :3, 3] - Tb[0, :3, 3]) > 0.2
+    # the door really swings: by the demonstrated angle about the vertical hinge
+    R = Tb[-1, :3, :3] @ Tb[0, :3, :3].T
+    angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))
+    assert angle == pytest.approx(truth.demo_params["opening_angle_rad"], abs=1e-6)
+    assert angle > np.deg2rad(60)
 
 
 def test_noisy_tracks_are_near_truth_with_outliers(bottle_case: WorldCase) -> None:
