@@ -57,7 +57,7 @@ def resolve_instruction(flag: str | None, scene: Scene, *, fallback: str | None 
     """The -i flag wins over the scene's instruction.txt, which wins over ``fallback``."""
     for text in (flag, scene.instruction, fallback):
         if text is not None and text.strip():
-            return " ".join(text.split())
+            return text.strip()
     raise StrepInputError(
         f"{scene.path}: no instruction: pass -i TEXT or write {scene.path / 'instruction.txt'}"
     )
