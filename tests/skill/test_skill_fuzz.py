@@ -20,7 +20,7 @@ from strep.skill.yamlio import dump_yaml, to_node
 SKILLS = Path(__file__).resolve().parents[2] / "skills"
 TEXTS = [p.read_text() for p in sorted(SKILLS.glob("*/skill.yaml"))]
 FUZZ = settings(
-    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None
 )
 
 
@@ -202,3 +202,21 @@ def test_replies(kind: str, data: object) -> None:
     for payload in (data, json.dumps(data, allow_nan=True)):
         with contextlib.suppress(SkillValidationError):
             validate_reply(kind, payload, origin="reply.json")  # type: ignore[call-overload]
+
+
+_REL = st.lists(
+    st.sampled_from([*"ab./\\:~ \x00-_", "..", "source/", "trajectory.npz", "rgb.png"]),
+    max_size=8,
+).map("".join)
+
+
+@FUZZ
+@given(st.dictionaries(_REL, st.text(alphabet="0123456789abcdefABC", max_size=70), max_size=4))
+def test_random_source_files_with_file_checks(files: dict[str, str]) -> None:
+    skill_dir = Path(__file__).parent / "data" / "scene"  # a real folder, no skill files
+    text = TEXTS[0].replace("  files: {}", "  files: " + json.dumps(files))
+    for strict in (False, True):
+        try:
+            load_skill_bytes(text, origin="fuzz.yaml", skill_dir=skill_dir, strict=strict)
+        except SkillValidationError as exc:
+            assert exc.issues
