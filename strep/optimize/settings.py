@@ -163,6 +163,11 @@ class OptimizerSettings(BaseModel):
         description="Initial l1 merit weight rho on hard-constraint violations, [cost]/[unit]; "
         "raised to twice the largest constraint multiplier as the SQP runs.",
     )
+    qp_direct_first: bool = Field(
+        True,
+        description="Try the exact equality-constrained solve (sparse LDL') before OSQP; "
+        "OSQP runs only when a bound, velocity limit or trust box would be violated.",
+    )
     osqp_eps_abs: float = Field(1e-5, gt=0, description="OSQP absolute tolerance.")
     osqp_eps_rel: float = Field(1e-5, gt=0, description="OSQP relative tolerance.")
     osqp_max_iter: int = Field(4000, ge=10, description="OSQP iterations per QP at most.")

@@ -100,6 +100,7 @@ class OptimizerContext:
             eps_abs=settings.osqp_eps_abs,
             eps_rel=settings.osqp_eps_rel,
             max_iter=settings.osqp_max_iter,
+            direct_first=settings.qp_direct_first,
         )
         return cls(
             panda=panda,

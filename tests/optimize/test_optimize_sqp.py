@@ -181,12 +181,16 @@ def test_select_grasp_rejects_bad_candidate_lists() -> None:
         select_grasp(ref, [np.eye(3)], T0)
 
 
-def test_one_osqp_setup_serves_all_candidates() -> None:
+@pytest.mark.parametrize("direct_first", [True, False])
+def test_one_osqp_setup_serves_all_candidates(direct_first) -> None:
     T0 = _T0(0.45, -0.15)
-    ref = placement_reference(T0, n_samples=80)
-    ctx = OptimizerContext.create(
-        ref, settings=OptimizerSettings(), object_points_obj=POINTS, table_z=0.0
-    )
-    for g in top_grasps(T0, 2):
-        optimize_candidate(ctx, g, T0)
-    assert ctx.solver.n_setups == 1
+    ref = placement_reference(T0, n_samples=80, fps=15.0)
+    settings = OptimizerSettings(qp_direct_first=direct_first)
+    ctx = OptimizerContext.create(ref, settings=settings, object_points_obj=POINTS, table_z=0.0)
+    results = [optimize_candidate(ctx, g, T0) for g in top_grasps(T0, 2)]
+    assert all(r.feasible for r in results)
+    if direct_first:  # nothing active: every step is the exact equality-QP solve
+        assert ctx.solver.n_direct > 0 and ctx.solver.n_setups == 0
+    else:  # OSQP set up once, then only updated across iterations and candidates
+        assert ctx.solver.n_osqp == sum(r.iterations for r in results)
+        assert ctx.solver.n_setups == 1
