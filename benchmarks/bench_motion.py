@@ -111,7 +111,7 @@ def timing(repeats: int) -> None:
     print(f"\n| task | median [s] |\n|---|---|\n| recovery, 200 frames x 2000 tracks | {t:.3f} |")
 
     T0 = make_pose(np.eye(3), [0.5, 0.05, 0.06])
-    T_src = scripted_motion(300, 30.0) @ T0
+    T_src = T0 @ scripted_motion(300, 30.0)
     phases = [
         Phase(name="approach", frames=[0, 59], motion=MotionSource.transition),
         Phase(

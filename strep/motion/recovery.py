@@ -8,26 +8,33 @@ transfer rules re-instantiate. Steps:
    object mask are the object's (SPEC section 4).
 2. **Depth alignment** (skipped when the flow is ``metric``). The tracker's depth is
    affine in the measured depth: z_meas = s z_trk + b, fitted robustly (soft-L1 loss)
-   on all tracks with a measured frame-0 depth; every tracker point is moved along its
-   own viewing ray to the aligned depth, p' = p (s z + b) / z.
+   on all tracks with a measured frame-0 depth. Video depth also drifts in scale from
+   frame to frame: a per-frame gain g_t (``depth_gain``) is measured on static
+   background tracks and removed first. Every tracker point is moved along its own
+   viewing ray to the aligned depth, p' = p (s z / g_t + b) / z.
 3. **Rigid registration** of each frame to frame 0 in the world frame:
    X_t ~ A_t X_0 with A_t = T^s(t) T^s(0)^-1. RANSAC
    (closed-form 3-point TRIAD hypotheses, vectorised across hypotheses and frames,
    MSAC scoring on a random subset of tracks), then weighted Kabsch refinement on the
    inliers (iterated). This rejects the non-rigid hand tracks and outliers that start
-   inside the mask.
-4. **Bridging.** Frames with fewer than ``min_inliers`` inliers get a pose interpolated
-   on SE(3) (slerp + lerp) between the nearest good frames and are flagged.
-5. **Temporal smoothing.** Zero-phase (forward-backward) Butterworth low-pass, order 4,
-   cutoff ``smoothing_cutoff_hz`` (6 Hz) on the position and on the sign-continuous
-   unit quaternion (renormalised). Gain at 3 Hz is 0.996, so tapping at 2-3 Hz
-   survives; sharper corners (impacts) are rounded at the ~6 Hz scale.
-6. T^s(t) = A_t T^s(0), re-anchored so T^s(0) equals the given object frame exactly.
+   inside the mask. Frames short of visible inliers are registered on the tracker's predictions
+   for occluded tracks when enough of them (``occluded_min_fraction``) agree.
+4. **Bridging.** T^s(t) = A_t T^s(0). Frames with fewer than ``min_inliers`` inliers get
+   a pose interpolated on SE(3) (slerp + lerp) between the nearest good frames and are
+   flagged.
+5. **Temporal smoothing** of the centroid path and the sign-continuous unit quaternion
+   (renormalised): by default a discrete cubic smoothing spline per channel whose
+   strength is chosen by generalised cross-validation, capped at a 6 Hz half-power
+   cutoff (``smooth_poses``: gain 0.94 at 3 Hz at the cap, so tapping survives);
+   or a zero-phase Butterworth low-pass (``smoothing="butterworth"``, ``lowpass_poses``).
+6. The trajectory is re-anchored (in the object frame) so T^s(0) equals the given
+   object frame exactly.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -49,9 +56,16 @@ class RecoverySettings:
     inlier_threshold_m: float = 0.01
     refine_iterations: int = 3
     min_inliers: int = 8
+    use_occluded_tracks: bool = True
+    occluded_min_fraction: float = 0.2
+    smoothing: Literal["gcv_spline", "butterworth"] = "gcv_spline"
     smoothing_cutoff_hz: float | None = 6.0
     smoothing_order: int = 4
     depth_fit_scale_m: float = 0.005
+    per_frame_depth_gain: bool = True
+    static_px: float = 2.0
+    min_background_tracks: int = 20
+    mask_margin_px: int = 5
     frame_chunk: int = 32
     seed: int = 0
 
@@ -65,7 +79,11 @@ class MotionRecovery:
     residual of the registration [m] (NaN where the frame was bridged); ``bridged``
     (N,) frames whose pose was interpolated; ``depth_scale``, ``depth_shift_m``: the
     alignment z_meas = s z_trk + b (1, 0 for metric flows); ``n_object_tracks``:
-    tracks selected by the mask; ``fps``: frames per second.
+    tracks selected by the mask; ``fps``: frames per second; ``depth_gain`` (N,): the
+    per-frame tracker depth gain g_t removed before the alignment (ones when off, None
+    for metric flows); ``from_occluded`` (N,): frames registered on the tracker's
+    predictions for occluded tracks (too few visible inliers, but those predictions
+    agree on one rigid motion).
     """
 
     T_world_obj: np.ndarray
@@ -76,6 +94,8 @@ class MotionRecovery:
     depth_shift_m: float
     n_object_tracks: int
     fps: float
+    depth_gain: np.ndarray | None = None
+    from_occluded: np.ndarray | None = None
 
 
 def _pixel_index(
@@ -104,6 +124,50 @@ def fit_depth_alignment(
     # Start from the pure-scale fit, then free the shift.
     sol = least_squares(residual, x0=[s0, 0.0], loss="soft_l1", f_scale=f_scale_m)
     return float(sol.x[0]), float(sol.x[1])
+
+
+def _dilate(mask: np.ndarray, px: int) -> np.ndarray:
+    if px <= 0:
+        return mask
+    from scipy.ndimage import binary_dilation
+
+    return np.asarray(binary_dilation(mask, iterations=px))
+
+
+def depth_gain(
+    uv: np.ndarray,
+    z: np.ndarray,
+    visible: np.ndarray,
+    *,
+    static_px: float = 2.0,
+    min_tracks: int = 20,
+) -> np.ndarray:
+    """Per-frame multiplicative gain g_t of the tracker's depth, from static background tracks.
+
+    Video depth models drift in scale from frame to frame. Background tracks (outside the
+    object mask) that stay within ``static_px`` of their frame-0 pixel are static in the
+    world (the generated video's camera does not move), so their depth ratio
+    z_t / z_0 measures the frame's gain: g_t = median_j z_tj / z_0j, g_0 = 1. ``uv``
+    (N, B, 2), ``z`` (N, B), ``visible`` (N, B) of the background tracks. Frames with
+    fewer than ``min_tracks`` usable tracks are interpolated from the others (1 when
+    no frame has enough).
+    """
+    N = z.shape[0]
+    g = np.ones(N)
+    if z.shape[1] == 0:
+        return g
+    z0 = z[0].astype(float)
+    moved = np.linalg.norm(uv - uv[:1], axis=-1) > static_px
+    ok = visible & visible[:1] & ~moved & (z > 1e-6) & (z0 > 1e-6)
+    count = ok.sum(axis=1)
+    good = count >= min_tracks
+    good[0] = True
+    ratio = np.where(ok, z / np.where(z0 > 1e-6, z0, 1.0), np.nan)
+    rows = np.flatnonzero(good[1:]) + 1
+    if rows.size:
+        g[rows] = np.nanmedian(ratio[rows], axis=1)
+    known = np.flatnonzero(good)
+    return np.interp(np.arange(N), known, g[known])
 
 
 def _sample_visible(
@@ -178,6 +242,59 @@ def _residual2(R: np.ndarray, p: np.ndarray, X0T: np.ndarray, XtT: np.ndarray) -
     return np.einsum("fim,fim->fm", d, d)
 
 
+def _quat_channels(T: np.ndarray) -> np.ndarray:
+    """(N, 7): positions and sign-continuous unit quaternions (scipy, scalar last)."""
+    q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
+    flip = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0))
+    q[1:] *= flip[:, None]
+    return np.concatenate([T[:, :3, 3], q], axis=1)
+
+
+def _from_channels(Y: np.ndarray) -> np.ndarray:
+    q = Y[:, 3:] / np.linalg.norm(Y[:, 3:], axis=1, keepdims=True)
+    return make_pose(Rotation.from_quat(q).as_matrix(), Y[:, :3])
+
+
+def smooth_poses(
+    T: np.ndarray,
+    fps: float,
+    *,
+    min_cutoff_hz: float = 6.0,
+    n_lambda: int = 48,
+) -> np.ndarray:
+    """Penalised least-squares smoothing of a pose trajectory (N, 4, 4), strength by GCV.
+
+    Each channel y (centroid position, sign-continuous unit quaternion; renormalised
+    after) is replaced by z minimising ||y - z||^2 + lambda ||D2 z||^2 (D2: second
+    differences, reflective ends: the discrete cubic smoothing spline). The DCT-II
+    diagonalises the problem (Garcia 2010): z = IDCT(h * DCT(y)),
+    h_k = 1 / (1 + lambda mu_k), mu_k = (2 - 2 cos(pi k / N))^2, so lambda is chosen per
+    channel by generalised cross-validation, GCV = N RSS / (N - sum h)^2, over a log grid:
+    precise registrations are barely touched, noisy ones smoothed. The grid stops at
+    the lambda whose half-power frequency is ``min_cutoff_hz``: the smoother is never
+    stronger than that (gain 1 / (1 + (f / f_c)^4) roughly: 0.94 at 3 Hz, 0.99 at 2 Hz for
+    f_c = 6 Hz), so tapping survives. Zero phase, O(N log N).
+    """
+    from scipy.fft import dct, idct
+
+    T = np.asarray(T, dtype=float)
+    N = T.shape[0]
+    if N < 5:
+        return T.copy()
+    Y = _quat_channels(T)
+    Yd = dct(Y, type=2, norm="ortho", axis=0)
+    mu = (2.0 - 2.0 * np.cos(np.pi * np.arange(N) / N)) ** 2
+    omega = 2 * np.pi * min(min_cutoff_hz, 0.45 * fps) / fps
+    lam_max = 1.0 / (2.0 - 2.0 * np.cos(omega)) ** 2  # h = 1/2 at the cutoff
+    lams = np.geomspace(lam_max * 1e-6, lam_max, n_lambda)
+    h = 1.0 / (1.0 + lams[:, None] * mu[None, :])  # (L, N)
+    rss = ((1.0 - h) ** 2) @ (Yd**2)  # (L, C)
+    gcv = N * rss / (N - h.sum(axis=1))[:, None] ** 2
+    best = np.argmin(gcv, axis=0)  # (C,)
+    Z = idct(h[best].T * Yd, type=2, norm="ortho", axis=0)
+    return _from_channels(Z)
+
+
 def lowpass_poses(T: np.ndarray, fps: float, *, cutoff_hz: float, order: int = 4) -> np.ndarray:
     """Zero-phase Butterworth low-pass of a pose trajectory (N, 4, 4) at ``cutoff_hz``.
 
@@ -193,14 +310,8 @@ def lowpass_poses(T: np.ndarray, fps: float, *, cutoff_hz: float, order: int = 4
     if cutoff_hz >= nyq or N < 4:
         return T.copy()
     b, a = butter(order, cutoff_hz / nyq)
-    q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
-    flip = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0))
-    q[1:] *= flip[:, None]
     padlen = min(3 * max(len(a), len(b)), N - 1)
-    p_f = filtfilt(b, a, T[:, :3, 3], axis=0, padlen=padlen)
-    q_f = filtfilt(b, a, q, axis=0, padlen=padlen)
-    q_f /= np.linalg.norm(q_f, axis=1, keepdims=True)
-    return make_pose(Rotation.from_quat(q_f).as_matrix(), p_f)
+    return _from_channels(filtfilt(b, a, _quat_channels(T), axis=0, padlen=padlen))
 
 
 def recover_object_motion(
@@ -265,12 +376,25 @@ def recover_object_motion(
             raise StrepInputError(f"depth alignment failed (scale {scale}); check flow 'points'")
     P = flow.points[:, sel].astype(float)  # (N, M, 3) camera frame, object tracks only
     vis = flow.visible[:, sel].copy()
+    gain: np.ndarray | None = None
     if not flow.metric:
-        # p' = p (s z + b) / z: move each point along its own viewing ray
+        gain = np.ones(flow.n_frames)
+        if s.per_frame_depth_gain:
+            bg = flow.visible[0] & inside & ~_dilate(mask, s.mask_margin_px)[row, col]
+            gain = depth_gain(
+                flow.uv[:, bg],
+                flow.points[:, bg, 2],
+                flow.visible[:, bg],
+                static_px=s.static_px,
+                min_tracks=s.min_background_tracks,
+            )
+        # p' = p (s z / g_t + b) / z: remove the frame's gain, align, move along the ray
         z = P[..., 2]
         ok = z > 1e-6
-        vis &= ok
-        P *= np.where(ok, (scale * z + shift) / np.where(ok, z, 1.0), 0.0)[..., None]
+        z_al = scale * z / gain[:, None] + shift
+        P *= np.where(ok, z_al / np.where(ok, z, 1.0), 0.0)[..., None]
+    has_pos = np.isfinite(P).all(axis=-1) & (P[..., 2] > 1e-6)  # invisible ones: predictions
+    vis &= has_pos
     Twc = camera.T_wc
     X = P @ Twc[:3, :3].T + Twc[:3, 3]  # world frame
 
@@ -289,26 +413,43 @@ def recover_object_motion(
         R[a:b], p[a:b], inl, rms[a:b] = _register_frames(X0, X[a:b], vis[a:b], s, rng)
         counts[a:b] = inl.sum(axis=1)
 
-    # 4. Bridge frames without enough inliers.
-    bridged = counts < s.min_inliers
+    # 3b. Frames with too few visible inliers: try the tracker's predictions for the
+    # occluded tracks; accept when enough of them agree on one rigid motion.
+    occl = np.zeros(N, dtype=bool)
+    low = np.flatnonzero(counts < s.min_inliers)
+    low = low[low > 0]
+    if s.use_occluded_tracks and low.size:
+        need = max(s.min_inliers, int(np.ceil(s.occluded_min_fraction * n_obj)))
+        for a in range(0, low.size, s.frame_chunk):
+            idx = low[a : a + s.frame_chunk]
+            R_o, p_o, inl_o, rms_o = _register_frames(X0, X[idx], has_pos[idx], s, rng)
+            okf = inl_o.sum(axis=1) >= need
+            sel_f = idx[okf]
+            R[sel_f], p[sel_f], rms[sel_f] = R_o[okf], p_o[okf], rms_o[okf]
+            counts[sel_f] = inl_o.sum(axis=1)[okf]
+            occl[sel_f] = True
+
+    # 4. T^s(t) = A_t T^s(0); bridge the frames still without enough inliers.
+    bridged = (counts < s.min_inliers) & ~occl
     bridged[0] = False
-    A = make_pose(R, p)
+    T = make_pose(R, p) @ T0
     good = np.flatnonzero(~bridged)
     if bridged.any():
         frames = np.arange(N, dtype=float)
-        A[bridged] = interpolate_trajectory(frames[good], A[good], frames[bridged])
+        T[bridged] = interpolate_trajectory(frames[good], T[good], frames[bridged])
         rms[bridged] = np.nan
 
-    # 5. Temporal smoothing on SE(3).
+    # 5. Temporal smoothing of the object's trajectory (its centroid path and rotation).
     if s.smoothing_cutoff_hz is not None:
-        A = lowpass_poses(A, flow.fps, cutoff_hz=s.smoothing_cutoff_hz, order=s.smoothing_order)
-        A = np.linalg.inv(A[0]) @ A  # re-anchor: A_0 = I exactly
-
-    # 6. T^s(t) = A_t T^s(0).
-    T_world_obj = A @ T0
-    T_world_obj[0] = T0
+        if s.smoothing == "butterworth":
+            T = lowpass_poses(T, flow.fps, cutoff_hz=s.smoothing_cutoff_hz, order=s.smoothing_order)
+        else:
+            T = smooth_poses(T, flow.fps, min_cutoff_hz=s.smoothing_cutoff_hz)
+        # re-anchor in the object frame (no lever arm): T^s(0) = T_world_obj0 exactly
+        T = T @ (np.linalg.inv(T[0]) @ T0)
+    T[0] = T0
     return MotionRecovery(
-        T_world_obj=T_world_obj,
+        T_world_obj=T,
         inlier_count=counts,
         residual_rms_m=rms,
         bridged=bridged,
@@ -316,4 +457,6 @@ def recover_object_motion(
         depth_shift_m=float(shift),
         n_object_tracks=n_obj,
         fps=float(flow.fps),
+        depth_gain=gain,
+        from_occluded=occl,
     )

@@ -39,6 +39,7 @@ class SyntheticFlow:
     points_obj: np.ndarray
     is_object_track: np.ndarray
     is_hand_track: np.ndarray
+    depth_gain_true: np.ndarray | None = None
 
 
 def look_at_camera(
@@ -112,7 +113,10 @@ def _min_jerk(s: np.ndarray) -> np.ndarray:
 
 
 def scripted_motion(n_frames: int, fps: float, *, tap_hz: float = 2.5) -> np.ndarray:
-    """Object displacement A(t) (N, 4, 4) in the world frame, A(0) = I.
+    """Object motion A(t) (N, 4, 4) in the object frame, A(0) = I: T(t) = T(0) A(t).
+
+    With T(0) world-parallel, A's rotation turns the object about its centroid and
+    A's translation moves the centroid in world axes.
 
     Rest, a lift and tilt (min-jerk), taps of 2 cm at ``tap_hz`` with a 6 deg wobble,
     then a carry with a 40 deg turn about z.
@@ -169,6 +173,9 @@ def make_synthetic_flow(
     full_occlusion: tuple[int, int] | None = (120, 123),
     depth_scale: float = 1.07,
     depth_shift_m: float = 0.03,
+    depth_drift: float = 0.0,
+    depth_jitter: float = 0.0,
+    occluded_noise_m: float = 0.01,
     metric: bool = False,
     seed: int = 0,
 ) -> SyntheticFlow:
@@ -176,9 +183,11 @@ def make_synthetic_flow(
 
     Of the object-mask tracks, ``hand_fraction`` belong to the hand (they start on the
     object surface, then drift non-rigidly by up to ~5 cm). Tracker depth is
-    z_trk = ``depth_scale`` z_true + ``depth_shift_m`` (unless ``metric``), points moved
-    along their rays. ``full_occlusion`` hides every object track over those frames
-    (inclusive) to exercise bridging.
+    z_trk = g_t (``depth_scale`` z_true + ``depth_shift_m``) (unless ``metric``), points
+    moved along their rays, with a per-frame gain g_t = 1 + ``depth_drift`` t/T + jitter
+    (sigma ``depth_jitter``), g_0 = 1. ``full_occlusion`` hides every object track over
+    those frames (inclusive) to exercise bridging. Occluded tracks carry the tracker's
+    guess: the truth plus noise ``occluded_noise_m`` and a random-walk drift.
     """
     rng = np.random.default_rng(seed)
     cam = look_at_camera([1.25, -0.35, 0.55], [0.5, 0.05, 0.05])
@@ -196,7 +205,7 @@ def make_synthetic_flow(
     nrm_obj = body_n @ yaw.T
     T0 = make_pose(np.eye(3), c0)
     A = scripted_motion(n_frames, fps)
-    T_true = A @ T0
+    T_true = T0 @ A  # A is the motion of the object frame, about its centroid
 
     # Depth image and mask at frame 0: table plane z = 0, object splatted with a z-buffer.
     H, W = cam.height, cam.width
@@ -273,17 +282,25 @@ def make_synthetic_flow(
         frames = rng.choice(np.arange(1, N), size=max(N // 5, 1), replace=False)
         X[frames, j] += rng.normal(0, 0.05, size=(frames.size, 3))
 
-    X += rng.normal(0, noise_m, size=X.shape)
-    Pc = cam.world_to_camera(X)
-    uv = cam.project_camera(Pc)
-    if not metric:
-        z = Pc[..., 2]
-        Pc = Pc * ((depth_scale * z + depth_shift_m) / z)[..., None]
-
     visible = ~_bursts(N, n_tracks, occlusion_fraction, rng)
     visible[0] = True
     if full_occlusion is not None:
         visible[full_occlusion[0] : full_occlusion[1] + 1, :n_mask] = False
+
+    X += rng.normal(0, noise_m, size=X.shape)
+    # The tracker still reports a guess for occluded tracks: noisier, and drifting.
+    guess = rng.normal(0, occluded_noise_m, size=X.shape)
+    guess += np.cumsum(rng.normal(0, occluded_noise_m / 4, size=X.shape), axis=0)
+    X += np.where(visible[..., None], 0.0, guess)
+    Pc = cam.world_to_camera(X)
+    uv = cam.project_camera(Pc)
+    gain = None
+    if not metric:
+        z = Pc[..., 2]
+        gain = 1.0 + depth_drift * np.linspace(0.0, 1.0, N) + rng.normal(0, depth_jitter, N)
+        gain[0] = 1.0
+        Pc = Pc * ((depth_scale * z + depth_shift_m) * gain[:, None] / z)[..., None]
+
     is_obj = np.zeros(n_tracks, dtype=bool)
     is_obj[:n_obj] = True
     is_hand = np.zeros(n_tracks, dtype=bool)
@@ -305,4 +322,5 @@ def make_synthetic_flow(
         points_obj=pts_obj,
         is_object_track=is_obj,
         is_hand_track=is_hand,
+        depth_gain_true=gain,
     )

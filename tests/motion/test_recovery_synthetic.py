@@ -44,8 +44,12 @@ def test_accuracy_under_outliers_noise_occlusion_and_depth_error(case) -> None: 
 
 
 def test_full_occlusion_is_bridged_and_flagged(case) -> None:  # type: ignore[no-untyped-def]
+    # the tracker's guesses for the occluded tracks are poor here (1 cm noise + drift)
+    # the tracker's guesses for the occluded tracks are poor here (1 cm noise + drift)
     _syn, rec = case
     assert rec.bridged[120:124].all()
+    assert rec.from_occluded is not None and not rec.from_occluded.any()
+    assert rec.from_occluded is not None and not rec.from_occluded.any()
     assert rec.bridged.sum() == 4
     assert np.isnan(rec.residual_rms_m[120:124]).all()
     assert (rec.inlier_count[~rec.bridged] >= 8).all()
@@ -68,11 +72,48 @@ def test_fast_taps_survive_the_smoothing() -> None:
     z = _recover(syn).T_world_obj[tap, 2, 3]
     assert abs(np.ptp(z) - ptp_true) < 0.1 * ptp_true
     assert np.max(np.abs(z - z_true)) < 0.004
-    # A 1 Hz cutoff would flatten them: the check above can tell.
-    flat = _recover(syn, replace(RecoverySettings(), smoothing_cutoff_hz=1.0)).T_world_obj[
-        tap, 2, 3
-    ]
+    # A 1 Hz low-pass would flatten them: the check above can tell.
+    low = replace(RecoverySettings(), smoothing="butterworth", smoothing_cutoff_hz=1.0)
+    flat = _recover(syn, low).T_world_obj[tap, 2, 3]
     assert np.ptp(flat) < 0.5 * ptp_true
+    both = replace(RecoverySettings(), smoothing="butterworth")  # the 6 Hz Butterworth keeps them
+    z_bw = _recover(syn, both).T_world_obj[tap, 2, 3]
+    assert abs(np.ptp(z_bw) - ptp_true) < 0.1 * ptp_true
+
+
+def test_smoothing_reduces_noise_of_a_poorly_tracked_object() -> None:
+    syn = make_synthetic_flow(n_tracks=150, noise_m=0.004, seed=3)
+    off = _recover(syn, replace(RecoverySettings(), smoothing_cutoff_hz=None))
+    on = _recover(syn)
+    dp_off, dr_off = pose_errors(off.T_world_obj, syn.T_world_obj_true)
+    dp_on, dr_on = pose_errors(on.T_world_obj, syn.T_world_obj_true)
+    assert np.median(dp_on) < 0.85 * np.median(dp_off)
+    assert np.median(dr_on) < 0.8 * np.median(dr_off)
+
+
+def test_per_frame_depth_drift_is_measured_on_the_background_and_removed() -> None:
+    syn = make_synthetic_flow(n_tracks=800, seed=7, depth_drift=0.025, depth_jitter=0.003)
+    rec = _recover(syn)
+    assert rec.depth_gain is not None and syn.depth_gain_true is not None
+    err = np.abs(rec.depth_gain - syn.depth_gain_true)  # median of ~100 noisy depth ratios
+    assert err.max() < 3e-3 and np.median(err) < 1e-3
+    dp, _ = pose_errors(rec.T_world_obj, syn.T_world_obj_true)
+    assert np.median(dp) < 0.003
+    # Without the correction the drift shows up as centimetres of error.
+    off = _recover(syn, replace(RecoverySettings(), per_frame_depth_gain=False))
+    dp_off, _ = pose_errors(off.T_world_obj, syn.T_world_obj_true)
+    assert np.median(dp_off) > 3 * np.median(dp)
+
+
+def test_occluded_track_predictions_fill_a_full_occlusion_when_they_agree() -> None:
+    syn = make_synthetic_flow(n_tracks=800, seed=8, occluded_noise_m=0.002)
+    rec = _recover(syn)
+    assert rec.from_occluded is not None and rec.from_occluded[120:124].all()
+    assert not rec.bridged.any()
+    dp, _ = pose_errors(rec.T_world_obj[120:124], syn.T_world_obj_true[120:124])
+    assert dp.max() < 0.004
+    off = _recover(syn, replace(RecoverySettings(), use_occluded_tracks=False))
+    assert off.bridged[120:124].all()
 
 
 def test_clean_flow_is_recovered_exactly() -> None:

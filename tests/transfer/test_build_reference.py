@@ -19,7 +19,7 @@ from strep.vocab import Geometry, MotionSource, OrientationMode, Reference, Rela
 
 FPS = 30.0
 T0_SRC = make_pose(np.eye(3), [0.5, 0.05, 0.06])
-T_SRC = scripted_motion(90, FPS) @ T0_SRC
+T_SRC = T0_SRC @ scripted_motion(90, FPS)
 
 
 def _phase(name: str, a: int, b: int, motion: str, reference: str | None = None) -> Phase:
