@@ -80,14 +80,6 @@ class QpPattern:
         self.P_perm = (P.data - 1).astype(np.int64)
         P.data = np.zeros_like(P.data)
         self.P_template = P
-        # full symmetric P (both triangles) for the sparse LDL' of the direct path
-        U = P.copy()
-        U.data = np.arange(1, U.nnz + 1, dtype=float)
-        F = sp.csc_matrix(U + U.T - sp.diags(U.diagonal()))
-        F.sort_indices()
-        self.P_full_perm = (F.data - 1).astype(np.int64)
-        F.data = np.zeros_like(F.data)
-        self.P_full_template = F
         # banded (upper) storage of P for the direct equality-QP path
         coo_p = P.tocoo()
         self.bandwidth = int(np.max(coo_p.col - coo_p.row)) if coo_p.nnz else 0
@@ -137,12 +129,6 @@ class QpPattern:
     @property
     def n_rows(self) -> int:
         return int(self.A_template.shape[0])
-
-    def P_full(self, P_data: np.ndarray) -> sp.csc_matrix:
-        """Both triangles of P (CSC, fixed pattern) from the upper-triangle CSC data."""
-        F = self.P_full_template.copy()
-        F.data = P_data[self.P_full_perm]
-        return F
 
     def P_banded(self, P_data: np.ndarray) -> np.ndarray:
         """P (given by its CSC data) in LAPACK upper banded storage (bandwidth+1, n)."""
@@ -424,11 +410,12 @@ class _SpdSolver:
 
     def factor(self, P_data: np.ndarray) -> None:
         if self._qdldl is not None:
-            F = self.pattern.P_full(P_data)
+            U = self.pattern.P_template.copy()  # upper triangle, fixed pattern
+            U.data = P_data
             if self._ldl is None:
-                self._ldl = self._qdldl.Solver(F)
+                self._ldl = self._qdldl.Solver(U, upper=True)
             else:
-                self._ldl.update(F)
+                self._ldl.update(U, upper=True)
         else:
             import scipy.linalg as sla
 
