@@ -126,8 +126,14 @@ def check_tapping(truth: WorldTruth, ex: Execution) -> TaskOutcome:
     T_obj_body = _body_from_obj(truth)
     tip_body = np.append(np.asarray(s["tip_body"], float), 1.0)
     tips = np.einsum("nij,j->ni", ex.T_world_obj[ex.held] @ T_obj_body, tip_body)[:, :3]
-    board_top = float(s["board_center"][2])
-    height = tips[:, 2] - board_top
+    center = np.asarray(s["board_center"], float)
+    board_top = float(center[2])
+    c, si = np.cos(float(s["board_yaw"])), np.sin(float(s["board_yaw"]))
+    rel = tips[:, :2] - center[:2]
+    local = np.c_[c * rel[:, 0] + si * rel[:, 1], -si * rel[:, 0] + c * rel[:, 1]]
+    over = (np.abs(local) <= np.asarray(s["board_size"], float) / 2).all(axis=1)
+    # over the board: height above its top; elsewhere the board is not under the tip
+    height = np.where(over, tips[:, 2] - board_top, np.inf)
     tol = float(s["tap_tolerance"])
     required = int(truth.demo_params.get("n_taps", 1))
     taps = count_taps(height, touch=tol)
@@ -138,7 +144,7 @@ def check_tapping(truth: WorldTruth, ex: Execution) -> TaskOutcome:
     if taps < required:
         out.success = False
         out.reasons.append(f"{taps} distinct taps within {tol * 100:.0f} cm, {required} required")
-    penetration = float(-height.min())
+    penetration = float(-height[over].min()) if over.any() else 0.0
     out.metrics["max_penetration_m"] = max(penetration, 0.0)
     if penetration > 0.005:
         out.success = False

@@ -27,6 +27,7 @@ METHOD_NAMES = {
     "novaflow": "NovaFlow-style (re-impl.)",
     "dream2flow": "Dream2Flow-style (re-impl.)",
 }
+PAPER_NAMES = {"strep": "V2-STRep", "novaflow": "NovaFlow", "dream2flow": "Dream2Flow"}
 #: The paper's Table I and II (real robot, 5 trials per cell).
 PAPER_TABLE_I = {
     "novaflow": [3, 3, 0, 0, 5, 1],
@@ -62,7 +63,7 @@ def table_markdown(
             if m in paper:
                 vals = paper[m]
                 lines.append(
-                    f"| paper, real robot: {METHOD_NAMES[m].split(' ')[0]} | "
+                    f"| {PAPER_NAMES[m]} (paper, real robot) | "
                     + " | ".join(f"{v}/5" for v in vals)
                     + f" | {sum(vals)}/30 |"
                 )
