@@ -1,12 +1,14 @@
 """Benchmark: motion recovery accuracy and speed, and transfer speed (run on demand).
 
-    .venv/bin/python benchmarks/bench_motion.py [--repeats 7]
+    .venv/bin/python benchmarks/bench_motion.py [--repeats 7] [--world /tmp/strep_world]
 
 Prints markdown tables: recovery accuracy on synthetic flows (box and cylinder, three
 seeds each: 30 % hand tracks, 3 % gross outliers, 2 mm noise, 20 % burst occlusion
 plus a 4-frame full occlusion, tracker depth 7 % off plus 3 cm); median run time of
 recovery for 200 frames x 2,000 tracks; median run time of ``build_reference`` for a
-300-frame trajectory per geometry. BLAS is pinned to one thread (one core).
+300-frame trajectory per geometry; with ``--world``, recovery on one source case of
+every task of the synthetic world (``strep.world``, cases generated on first use).
+BLAS is pinned to one thread (one core).
 """
 
 from __future__ import annotations
@@ -67,27 +69,105 @@ def ablation_table() -> None:
     from strep.motion.recovery import RecoverySettings
 
     syn = make_synthetic_flow(shape="box", n_tracks=2000, seed=0)
+    drift = make_synthetic_flow(
+        shape="box", n_tracks=2000, seed=0, depth_drift=0.025, depth_jitter=0.003
+    )
+    good_guess = make_synthetic_flow(shape="box", n_tracks=2000, seed=0, occluded_noise_m=0.002)
+    noisy = make_synthetic_flow(shape="box", n_tracks=150, seed=3, noise_m=0.004)
     base = RecoverySettings()
-    variants = {
-        "full pipeline": (syn.flow, base),
-        "no outlier rejection (least squares on all tracks)": (
+    variants = [
+        ("standard flow: full pipeline", syn, syn.flow, base),
+        (
+            "standard flow: no outlier rejection (least squares on all tracks)",
+            syn,
             syn.flow,
             replace(base, inlier_threshold_m=1e3),
         ),
-        "no depth alignment (tracker depth used as metric)": (replace(syn.flow, metric=True), base),
-        "no temporal smoothing": (syn.flow, replace(base, smoothing_cutoff_hz=None)),
-    }
+        (
+            "standard flow: no depth alignment (tracker depth used as metric)",
+            syn,
+            replace(syn.flow, metric=True),
+            base,
+        ),
+        ("+ depth drift 2.5 %, jitter 0.3 %: full pipeline", drift, drift.flow, base),
+        (
+            "+ depth drift 2.5 %, jitter 0.3 %: no per-frame depth gain",
+            drift,
+            drift.flow,
+            replace(base, per_frame_depth_gain=False),
+        ),
+        ("good occluded guesses (2 mm): full pipeline", good_guess, good_guess.flow, base),
+        (
+            "good occluded guesses (2 mm): no occluded-track fallback",
+            good_guess,
+            good_guess.flow,
+            replace(base, use_occluded_tracks=False),
+        ),
+        ("150 tracks, 4 mm noise: GCV smoothing (default)", noisy, noisy.flow, base),
+        (
+            "150 tracks, 4 mm noise: 6 Hz Butterworth",
+            noisy,
+            noisy.flow,
+            replace(base, smoothing="butterworth"),
+        ),
+        (
+            "150 tracks, 4 mm noise: no smoothing",
+            noisy,
+            noisy.flow,
+            replace(base, smoothing_cutoff_hz=None),
+        ),
+    ]
     print("\n| variant | median pos [mm] | p95 pos [mm] | median rot [deg] | p95 rot [deg] |")
     print("|---|---|---|---|---|")
-    for name, (flow, settings) in variants.items():
+    for name, case, flow, settings in variants:
         rec = recover_object_motion(
-            flow, syn.object_mask, syn.depth_m, syn.camera, syn.T_world_obj0, settings=settings
+            flow, case.object_mask, case.depth_m, case.camera, case.T_world_obj0, settings=settings
         )
-        dp, dr = pose_errors(rec.T_world_obj, syn.T_world_obj_true)
+        dp, dr = pose_errors(rec.T_world_obj, case.T_world_obj_true)
         dr = np.degrees(dr)
         print(
             f"| {name} | {np.median(dp) * 1e3:.2f} | {np.percentile(dp, 95) * 1e3:.2f} | "
             f"{np.median(dr):.2f} | {np.percentile(dr, 95):.2f} |"
+        )
+
+
+def world_table(root: str) -> None:
+    """Recovery on the synthetic world's source cases (strep.world), one per task."""
+    import json
+    from pathlib import Path
+
+    from strep.grounding import object_frame
+    from strep.motion.flow import load_flow
+    from strep.scene import load_scene
+    from strep.skill.models import SourceReply
+    from strep.world.case import TASKS, generate_case
+
+    print(
+        "\n| world task | frames | fps | tracks | median pos [mm] | p95 pos [mm] | "
+        "median rot [deg] | p95 rot [deg] | occluded-fit frames | bridged |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for task in TASKS:
+        case_dir = Path(root) / task
+        if not (case_dir / "truth.json").is_file():
+            generate_case(task, case_dir)
+        truth = json.loads((case_dir / "truth.json").read_text())
+        scene = load_scene(case_dir / "source")
+        flow = load_flow(case_dir / "source" / "flow.npz")
+        reply = SourceReply.model_validate_json((case_dir / "source/vlm/source.json").read_text())
+        obj = object_frame(scene, reply.grounding.manipulated)
+        rec = recover_object_motion(flow, obj.mask, scene.depth, scene.camera, obj.T_world_obj)
+        T_true = np.asarray(truth["trajectory"], dtype=float)
+        # compare motions: the grounded frame-0 object frame differs from the truth's by mm
+        T_cmp = rec.T_world_obj @ np.linalg.inv(obj.T_world_obj) @ T_true[0]
+        dp, dr = pose_errors(T_cmp, T_true)
+        dr = np.degrees(dr)
+        occl = 0 if rec.from_occluded is None else int(rec.from_occluded.sum())
+        print(
+            f"| {task} | {flow.n_frames} | {flow.fps:g} | {rec.n_object_tracks} | "
+            f"{np.median(dp) * 1e3:.2f} | {np.percentile(dp, 95) * 1e3:.2f} | "
+            f"{np.median(dr):.2f} | {np.percentile(dr, 95):.2f} | {occl} | "
+            f"{int(rec.bridged.sum())} |"
         )
 
 
@@ -150,10 +230,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-accuracy", action="store_true")
+    ap.add_argument(
+        "--world", metavar="DIR", help="also run on strep.world source cases (generated into DIR)"
+    )
     args = ap.parse_args()
     if not args.skip_accuracy:
         accuracy_table()
         ablation_table()
+    if args.world is not None:
+        world_table(args.world)
     timing(args.repeats)
 
 
