@@ -349,7 +349,7 @@ def recover_object_motion(
     mask = mask.astype(bool)
 
     # 1. Object tracks: visible at frame 0, frame-0 pixel inside the mask.
-    row, col, inside = _pixel_index(flow.uv[0].astype(float), Ww, Hh)
+    row, col, inside = _pixel_index(np.nan_to_num(flow.uv[0].astype(float), nan=-1.0), Ww, Hh)
     sel = flow.visible[0] & inside & mask[row, col]
     n_obj = int(sel.sum())
     if n_obj < s.min_object_tracks:
