@@ -148,3 +148,27 @@ def test_linear_terms_match_their_matrix() -> None:
     t = np.concatenate([[0.0], np.cumsum(dt)])
     np.testing.assert_allclose(A @ (1.5 * t**2), 3.0, rtol=1e-9)
     np.testing.assert_allclose(V @ t, 1.0, rtol=1e-9)
+
+
+def test_self_collision_violation_names_the_link_pair(panda) -> None:
+    """Arm folded back onto its base: the report names the SRDF-enabled pairs that overlap;
+    the ready pose is collision-free and disabled (adjacent) pairs are never checked."""
+    model = load_sphere_model(panda)
+    term = SelfCollision(spheres=model, weight=1.0, d_safe=0.01, tol=0.005)
+    folded = np.array([[-0.88, 1.19, -0.17, -2.74, -2.7, 1.97, -1.46]])
+    msgs = term.violations(compute_kinematics(panda, folded))
+    assert any(m.startswith("self_collision: panda_link0/panda_link6 overlap") for m in msgs)
+    assert term.violations(compute_kinematics(panda, Q_READY[None])) == []
+    pairs = {model.link_pair_name(i) for i in range(model.pairs.shape[0])}
+    assert "panda_link0/panda_link1" not in pairs and "panda_link6/panda_link7" not in pairs
+    assert "panda_link1/panda_link5" in pairs
+
+
+def test_kinematics_backends_agree(panda) -> None:
+    rng = np.random.default_rng(11)
+    Q = rng.uniform(panda.q_lower, panda.q_upper, (25, 7))
+    a = compute_kinematics(panda, Q)
+    b = compute_kinematics(panda, Q, backend="pinocchio")
+    np.testing.assert_allclose(a.oMi, b.oMi, atol=1e-12)
+    np.testing.assert_allclose(a.J, b.J, atol=1e-12)
+    np.testing.assert_allclose(a.T_world_tcp, b.T_world_tcp, atol=1e-12)
