@@ -25,10 +25,26 @@ TASK = "bottle_placement"
 
 
 def strep(*args: str) -> subprocess.CompletedProcess[str]:
+    """``strep ARGS`` in a real subprocess (exit code and stderr as a user sees them)."""
     code = "import sys; from strep.cli import main; sys.argv = ['strep', *sys.argv[1:]]; main()"
     return subprocess.run(
         [sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=300
     )
+
+
+def strep_here(capsys, monkeypatch, *args: str) -> subprocess.CompletedProcess[str]:
+    """``strep ARGS`` through the same entry point (``strep.cli.main``), in this process."""
+    from strep.cli import main
+
+    monkeypatch.setattr(sys, "argv", ["strep", *args])
+    capsys.readouterr()
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out = capsys.readouterr()
+    return subprocess.CompletedProcess(list(args), code, out.out, out.err)
 
 
 def _scene_copy(case: Path, name: str, tmp_path: Path) -> Path:
@@ -37,15 +53,15 @@ def _scene_copy(case: Path, name: str, tmp_path: Path) -> Path:
     return dest
 
 
-def test_cli_acquire_overwrite_and_atomic_failure(world_case, tmp_path) -> None:
+def test_cli_acquire_overwrite_and_atomic_failure(world_case, tmp_path, capsys, monkeypatch):
     src = _scene_copy(world_case(TASK), "source", tmp_path)
     out = tmp_path / "skills" / "bottle"
-    first = strep("acquire", str(src), "-o", str(out))
+    first = strep_here(capsys, monkeypatch, "acquire", str(src), "-o", str(out))
     assert first.returncode == 0, first.stderr
     assert "geometry:" in first.stdout and "point_normal" in first.stdout
     good = (out / "skill.yaml").read_bytes()
 
-    again = strep("acquire", str(src), "-o", str(out))
+    again = strep_here(capsys, monkeypatch, "acquire", str(src), "-o", str(out))
     assert again.returncode == 2
     assert "already exists; pass --force" in again.stderr
 
@@ -65,7 +81,7 @@ def test_cli_acquire_overwrite_and_atomic_failure(world_case, tmp_path) -> None:
     assert sorted(p.name for p in out.parent.iterdir()) == ["bottle"]  # no temp dirs left
 
     (src / "vlm" / "source.json").unlink()
-    missing = strep("acquire", str(src), "-o", str(tmp_path / "other"))
+    missing = strep_here(capsys, monkeypatch, "acquire", str(src), "-o", str(tmp_path / "other"))
     assert missing.returncode == 2
     assert "vlm/source.json: no recorded source reply" in missing.stderr
     assert not (tmp_path / "other").exists()
@@ -131,3 +147,29 @@ def test_adapt_instruction_flag_and_incompatible_reply(world_case, skills, tmp_p
     assert "in order by name" in msg
     assert (deploy / "deployment.yaml").read_bytes() == good  # untouched
     assert load_skill(skill_dir).skill.geometry.value == "point_normal"
+
+
+def test_live_adapt_fixes_an_incompatible_reply_and_records(
+    world_case, skills, vlm_server, vlm, tmp_path
+) -> None:
+    deploy = _scene_copy(world_case(TASK), "deploy", tmp_path)
+    good_d = json.loads((deploy / "vlm" / "deploy.json").read_text())
+    good_g = json.loads((deploy / "vlm" / "grasps.json").read_text())
+    shutil.rmtree(deploy / "vlm")
+    bad_d = json.loads(json.dumps(good_d))
+    bad_d["geometry"] = "point"
+    vlm_server.script = [vlm.chat(bad_d), vlm.chat(good_d), vlm.chat(good_g)]
+    options = VLMOptions(
+        backend="live", record=True, base_url=vlm_server.base_url, model="test-vlm"
+    )
+    result = adapt(skills(TASK), deploy, vlm=options)
+    assert result.attempts == {"deploy": 2, "grasps": 1}
+    assert result.binding.provenance.vlm == "test-vlm"
+    assert (
+        "must stay the skill's 'point_normal'"
+        in (vlm_server.requests[1]["messages"][-1]["content"])
+    )
+    grasp_prompt = vlm_server.requests[2]["messages"][0]["content"][0]["text"]
+    assert f"`{good_d['grounding']['manipulated']['label']}`" in grasp_prompt
+    assert json.loads((deploy / "vlm" / "deploy.json").read_text()) == good_d
+    assert json.loads((deploy / "vlm" / "grasps.json").read_text()) == good_g
