@@ -205,3 +205,29 @@ def test_plane_reference_keeps_the_contact_face_on_the_plane() -> None:
     )
     wipe = ref.T_world_obj[ref.phase_slice(1)]
     np.testing.assert_allclose((wipe[:, :3, 3] - dep.point) @ dep.normal, 0.057, atol=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.integers(min_value=1, max_value=25), st.sampled_from(list(Reference))),
+        min_size=1,
+        max_size=5,
+    ),
+    st.sampled_from([PN, SIX]),
+)
+def test_any_retain_video_phase_split_gives_back_the_source(
+    split: list[tuple[int, Reference]], tgt: Target
+) -> None:
+    phases, a = [], 0
+    for k, (length, ref) in enumerate(split):
+        b = min(a + length - 1, 89)
+        phases.append(_phase(f"p{k}", a, b, "retain_video", ref.value))
+        a = b + 1
+        if a > 89:
+            break
+    ref_ = build_reference(
+        T_SRC, phases, [None] * len(phases), tgt.kind, tgt, tgt, T_SRC[0], fps=FPS
+    )
+    np.testing.assert_allclose(ref_.T_world_obj, T_SRC[: phases[-1].frames[1] + 1], atol=1e-9)
+    assert ref_.n_samples == phases[-1].frames[1] + 1
