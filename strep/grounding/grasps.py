@@ -49,9 +49,9 @@ MAX_WIDTH_M = 0.08
 DOWN_DEPTH_M = 0.02
 #: Deepest inward grasp centre [m].
 MAX_INWARD_DEPTH_M = 0.04
-#: Finger length along the approach [m], half-thickness of the finger pads across x [m].
-FINGER_LENGTH_M = 0.045
-PAD_HALF_M = 0.015
+#: Finger pad length along the approach [m], half-width of the pads across x [m].
+PAD_LENGTH_M = 0.015
+PAD_HALF_M = 0.012
 #: Opening cues closer than this to the approach axis are degenerate [deg].
 MIN_OPENING_ANGLE_DEG = 25.0
 #: Anchors lower than this above the table are on the table [m].
@@ -200,11 +200,9 @@ def _grasp(
     z = np.array([0.0, 0.0, -1.0]) if prop.pointing is Pointing.down else -n  # z_i
     if isinstance(prop.opening, PixelsOpening):
         try:
-            a = lift_pixel(scene, prop.opening.pixels[0], cue=f"{cue}.opening.pixels[0]")
-            b = lift_pixel(scene, prop.opening.pixels[1], cue=f"{cue}.opening.pixels[1]")
+            y_raw = _opening_direction(scene, prop.opening.pixels, p, z, cue=f"{cue}.opening")
         except GroundingError as exc:
             raise _Reject(str(exc), p=p, n=n) from None
-        y_raw = b - a
     else:
         y_raw = n
     if np.linalg.norm(y_raw) < 1e-6:
@@ -225,15 +223,24 @@ def _grasp(
     rel = cloud - p
     ax, ay, az = rel @ x, rel @ y, rel @ z
     slab = np.abs(ax) < PAD_HALF_M
+
+    def jaw_extent(depth: float) -> tuple[float | None, float]:
+        # the object between the finger pads: pads 2.5 cm long along z around the centre
+        return _extent(ay[slab & (az > depth - PAD_LENGTH_M) & (az < depth + 0.01)])
+
     if prop.pointing is Pointing.down:
         depth = min(DOWN_DEPTH_M, 0.5 * h)
-        width, mid = _extent(ay[slab & (az > depth - FINGER_LENGTH_M) & (az < depth + 0.005)])
+        # from the anchor's surface down to the pads: the top face shows the full width
+        width, mid = _extent(ay[slab & (az > -0.005) & (az < depth + 0.01)])
     else:
-        band = slab & (az > -0.005) & (az < FINGER_LENGTH_M + 0.015)
-        width, mid = _extent(ay[band])
-        seen = float(np.percentile(az[band], 98)) if band.sum() >= 10 else 0.0
-        thickness = max(seen, 0.0 if width is None else min(width, MAX_WIDTH_M))
-        depth = min(0.5 * thickness, MAX_INWARD_DEPTH_M)
+        # the visible cloud has no back side: take the depth from the width, as for a
+        # cylinder or handle, whose axis lies half its width behind the anchor
+        depth, (width, mid) = 0.0, jaw_extent(0.005)
+        for _ in range(2):
+            if width is None:
+                break
+            depth = min(0.5 * min(width, MAX_WIDTH_M), MAX_INWARD_DEPTH_M)
+            width, mid = jaw_extent(depth)
     centre = p + depth * z + mid * y
     # keep the fingertips above the table
     lift = 0.004 - float(plane.height(centre))
@@ -252,6 +259,45 @@ def _grasp(
             n=n,
         )
     return T, width, p, n
+
+
+def _opening_direction(
+    scene: Scene, pixels: list[list[int]], p: np.ndarray, z: np.ndarray, *, cue: str
+) -> np.ndarray:
+    """The opening direction y_i (unit, perpendicular to z_i) from the two cue pixels.
+
+    The pixels mark the object's extent, so they often sit on its silhouette or just
+    off it, where their depth reading is the table behind. So y_i is the direction in
+    the jaw plane (through p_i, normal z_i) whose image at p_i runs along the two pixels
+    (``uv_1 - uv_0``); it needs no depth at the pixels. When that plane is seen nearly
+    edge-on (the images of two in-plane directions within 17 deg of each other), the
+    image direction cannot pick y_i and the lifted pixels' difference is used instead.
+    """
+    a = check_pixel(scene, pixels[0], cue=f"{cue}.pixels[0]")
+    b = check_pixel(scene, pixels[1], cue=f"{cue}.pixels[1]")
+    d = b - a
+    if np.linalg.norm(d) < 1.0:
+        raise GroundingError(cue, "the two opening pixels coincide")
+    e1 = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(z, e1)
+    uv0 = scene.camera.project_world(p)
+    j1 = scene.camera.project_world(p + 0.01 * e1) - uv0  # image of e1 at p_i
+    j2 = scene.camera.project_world(p + 0.01 * e2) - uv0
+    cross = float(j1[0] * j2[1] - j1[1] * j2[0])
+    if abs(cross) < 0.3 * np.linalg.norm(j1) * np.linalg.norm(j2):
+        y = lift_pixel(scene, pixels[1], cue=f"{cue}.pixels[1]") - lift_pixel(
+            scene, pixels[0], cue=f"{cue}.pixels[0]"
+        )
+        return y - z * float(y @ z)
+    # J y || d with y = cos(phi) e1 + sin(phi) e2:  cos (j1 x d) + sin (j2 x d) = 0
+    c1 = float(j1[0] * d[1] - j1[1] * d[0])
+    c2 = float(j2[0] * d[1] - j2[1] * d[0])
+    phi = np.arctan2(-c1, c2)
+    y = np.cos(phi) * e1 + np.sin(phi) * e2
+    if float((np.cos(phi) * j1 + np.sin(phi) * j2) @ d) < 0:  # sign: pixel 0 -> pixel 1
+        y = -y
+    return y
 
 
 def _snap_to_mask(uv: np.ndarray, mask: np.ndarray, *, cue: str, radius_px: int = 3) -> np.ndarray:
@@ -286,7 +332,29 @@ def _local_normal(scene: Scene, uv: np.ndarray, mask: np.ndarray, p: np.ndarray)
         return n / np.linalg.norm(n)
     fit = fit_plane_ransac(pts, threshold=0.003, iterations=100)
     n = fit.normal
-    return n if float(n @ (camera_position(scene) - p)) > 0 else -n
+    n = n if float(n @ (camera_position(scene) - p)) > 0 else -n
+    face = _face_behind(scene, mask, p)
+    return n if face is None else face
+
+
+def _face_behind(scene: Scene, mask: np.ndarray, p: np.ndarray) -> np.ndarray | None:
+    """Normal of the larger face a protruding anchor stands on (a handle on a door), or None.
+
+    The dominant plane (RANSAC, 4 mm) of the object points within 5 cm of p_i; when
+    p_i lies more than 1 cm in front of it (toward the camera), the anchor is on a
+    protrusion and "inward" means into that face, not into the protrusion's own
+    curved surface. A convex body never lies in front of its own planes this way.
+    """
+    pts = world_image(scene)[mask & (scene.depth > 0)]
+    pts = pts[np.linalg.norm(pts - p, axis=1) < 0.05]
+    if len(pts) < 50:
+        return None
+    fit = fit_plane_ransac(pts, threshold=0.004, iterations=200, seed=1)
+    if fit.inliers.mean() < 0.3:
+        return None
+    n = fit.normal
+    n = n if float(n @ (camera_position(scene) - fit.point)) > 0 else -n
+    return n if float(n @ (p - fit.point)) > 0.01 else None
 
 
 def _extent(values: np.ndarray) -> tuple[float | None, float]:

@@ -5,9 +5,10 @@
   neighbourhood of the surface pixels — their convex hull grown by 3 px — gives the
   normal, oriented toward the camera (for a table-top target: up, away from the
   table); the position is the lifted ``point`` cue if given, else the centroid of
-  the lifted surface pixels, projected onto that plane.
+  the surface region the lifted pixels outline (area centroid of their hull in the
+  plane, :func:`region_centroid`), on that plane.
 * ``plane``: the same robust fit over the surface region; the reference point is the
-  plane point nearest the centroid of the lifted surface pixels.
+  plane point nearest the centroid of that region.
 * ``axis``: a RANSAC/PCA line through the lifted ``along`` pixels, its sign from the
   first to the last along pixel; the origin is the lifted origin pixel projected
   onto the line.
@@ -157,10 +158,37 @@ def _surface_target(scene: Scene, kind: Geometry, cue: TargetCue) -> Target:
     if kind is Geometry.point_normal and cue.point is not None:
         anchor = lift_pixel(scene, cue.point, cue=f"target.point ({cue.label!r})")
     else:
-        anchor = lifted.mean(axis=0)
+        anchor = region_centroid(lifted, point, normal)
     # the plane point nearest the anchor: p = a - n n^T (a - p0)
     p = anchor - normal * float(normal @ (anchor - point))
     return Target(kind, point=p, normal=normal)
+
+
+def region_centroid(lifted: np.ndarray, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Centroid of the surface region the lifted pixels outline, in the fitted plane.
+
+    The area centroid of their convex hull (projected into the plane), not the mean of
+    the pixels: a VLM spreads surface pixels over the region, often toward its rim, and
+    their mean moves with that choice while the region's centre does not. Three pixels
+    (a triangle) or a degenerate hull give the mean.
+    """
+    a = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(normal, a)
+    rel = lifted - point
+    xy = np.stack([rel @ a, rel @ b], axis=1)
+    mean = point + a * xy[:, 0].mean() + b * xy[:, 1].mean()
+    if len(xy) < 4:
+        return mean
+    hull = cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(float)
+    x, y = hull[:, 0], hull[:, 1]
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    area = 0.5 * cross.sum()
+    if abs(area) < 1e-8:
+        return mean
+    cx = float(((x + np.roll(x, -1)) * cross).sum() / (6 * area))
+    cy = float(((y + np.roll(y, -1)) * cross).sum() / (6 * area))
+    return point + a * cx + b * cy
 
 
 def _axis_target(scene: Scene, cue: TargetCue) -> Target:

@@ -115,12 +115,13 @@ def evaluate_case(case: Path) -> dict[str, float | str]:
     anchors, tcps = [], []
     for g in gs:
         gt = truth["grasps"][g.proposal]
-        if g.anchor_world is not None and not g.flipped:
+        if g.feasible and g.anchor_world is not None and not g.flipped:
             anchors.append(float(np.linalg.norm(g.anchor_world - np.asarray(gt["anchor"]))))
         if g.feasible and not g.flipped:
             tcps.append(
                 float(np.linalg.norm(g.T_world_tcp[:3, 3] - np.asarray(gt["tcp"]["position"])))
             )
+    # over the feasible candidates: p_i vs the oracle's surface point; TCP vs its TCP
     row["grasp_anchor_max_m"] = max(anchors) if anchors else float("nan")
     row["grasp_tcp_max_m"] = max(tcps) if tcps else float("nan")
     row["grasp_feasible"] = "".join("y" if g.feasible else "n" for g in gs if not g.flipped)
