@@ -103,9 +103,9 @@ def R_min(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def signed_angle(a: np.ndarray, b: np.ndarray, axis: np.ndarray) -> float:
     """theta = atan2(axis . (a x b), a . b): signed angle from a to b about unit ``axis``.
 
-    Exact when a and b are perpendicular to ``axis`` (the paper's radial vectors);
-    otherwise it is the angle between their projections only up to scale of the
-    cosine term, so callers project first. Returns 0 when either vector is zero.
+    This is the rotation angle about ``axis`` taking a to b when both are
+    perpendicular to it (the paper's radial vectors r^s, r^d); callers project onto
+    the plane normal to ``axis`` first. Returns 0 when either vector is zero.
     """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
