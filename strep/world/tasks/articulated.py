@@ -230,6 +230,8 @@ class DrawerMatching(Task):
 MW_DEPTH, MW_WIDTH, MW_HEIGHT = 0.34, 0.46, 0.28
 DOOR_W, DOOR_H, DOOR_T = 0.38, 0.26, 0.025
 HINGE_Y = -MW_WIDTH / 2
+#: door front to handle axis: 3.4 cm of clearance behind the 1.1 cm handle for the fingers
+HANDLE_STANDOFF = 0.045
 
 
 def microwave_body() -> Body:
@@ -289,21 +291,21 @@ def door_body() -> Body:
                 "cylinder",
                 (0.011, 0.17),
                 metal,
-                make_T((DOOR_T + 0.03, DOOR_W - 0.04, DOOR_H / 2)),
+                make_T((DOOR_T + HANDLE_STANDOFF, DOOR_W - 0.04, DOOR_H / 2)),
             ),
             Part(
                 "post_t",
                 "box",
-                (0.03, 0.012, 0.012),
+                (HANDLE_STANDOFF, 0.012, 0.012),
                 metal,
-                make_T((DOOR_T + 0.015, DOOR_W - 0.04, DOOR_H / 2 + 0.07)),
+                make_T((DOOR_T + HANDLE_STANDOFF / 2, DOOR_W - 0.04, DOOR_H / 2 + 0.07)),
             ),
             Part(
                 "post_b",
                 "box",
-                (0.03, 0.012, 0.012),
+                (HANDLE_STANDOFF, 0.012, 0.012),
                 metal,
-                make_T((DOOR_T + 0.015, DOOR_W - 0.04, DOOR_H / 2 - 0.07)),
+                make_T((DOOR_T + HANDLE_STANDOFF / 2, DOOR_W - 0.04, DOOR_H / 2 - 0.07)),
             ),
         ),
     )
@@ -336,7 +338,7 @@ class MicrowaveOpening(Task):
         direction = T_f[:3, 2]
         # a VLM draws the hinge line on the door's front face next to the hinge edge
         along = np.array(
-            [T_door[:3, :3] @ [DOOR_T, 0.012, z] + origin for z in (0.03, 0.09, 0.15, 0.21, 0.24)]
+            [T_door[:3, :3] @ [DOOR_T, 0.007, z] + origin for z in (0.03, 0.09, 0.15, 0.21, 0.24)]
         )
         return Layout(
             bodies=[table_body(), microwave_body(), door_body()],
@@ -391,7 +393,7 @@ class MicrowaveOpening(Task):
         return [PhasePolicy("open", MotionSource.retain_video, Reference.target, full_tracking())]
 
     def grasps(self, layout: Layout) -> list[GraspSpec]:
-        hx, hy, hz = DOOR_T + 0.03, DOOR_W - 0.04, DOOR_H / 2
+        hx, hy, hz = DOOR_T + HANDLE_STANDOFF, DOOR_W - 0.04, DOOR_H / 2
         out = np.array([1.0, 0, 0])
         return [
             GraspSpec(
