@@ -40,7 +40,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from strep.errors import StrepInputError
-from strep.geometry.kabsch import kabsch, triad
+from strep.geometry.kabsch import triad
 from strep.geometry.se3 import interpolate_trajectory, is_rigid, make_pose
 from strep.motion.flow import Flow
 from strep.scene.camera import Camera
@@ -218,17 +218,42 @@ def _register_frames(
     best = np.argmin(cost, axis=1)
     R = R_h[np.arange(F), best]
     p = p_h[np.arange(F), best]
-    X0b = np.broadcast_to(X0, Xt.shape)
     X0T, XtT = np.ascontiguousarray(X0.T), np.ascontiguousarray(np.swapaxes(Xt, 1, 2))
     for _ in range(max(s.refine_iterations, 1)):
         res2 = _residual2(R, p, X0T, XtT)
         inl = vis & (res2 < thr2)
-        R, p = kabsch(X0b, Xt, inl.astype(float))
+        R, p = _kabsch_common_source(X0, Xt, inl.astype(float))
     res2 = _residual2(R, p, X0T, XtT)
     inl = vis & (res2 < thr2)
     cnt = inl.sum(axis=1)
     rms = np.sqrt((res2 * inl).sum(axis=1) / np.maximum(cnt, 1))
     return R, p + c - R @ c, inl, rms
+
+
+def _kabsch_common_source(
+    X0: np.ndarray, Xt: np.ndarray, w: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted Kabsch of one source set X0 (M, 3) onto every frame Xt (F, M, 3), weights (F, M).
+
+    Same result as ``kabsch(broadcast(X0), Xt, w)``, with the sums written as matrix
+    products on the shared source: H_f = X0^T diag(w_f) Y_f - c_s c_d^T.
+    """
+    wsum = w.sum(axis=1, keepdims=True)
+    wn = w / np.where(wsum > 0, wsum, 1.0)  # (F, M)
+    c_s = wn @ X0  # (F, 3)
+    wY = wn[:, :, None] * Xt  # (F, M, 3)
+    c_d = wY.sum(axis=1)
+    H = X0.T @ wY - c_s[:, :, None] * c_d[:, None, :]  # (F, 3, 3)
+    U, _, Vt = np.linalg.svd(H)
+    V = np.swapaxes(Vt, -1, -2)
+    d = np.sign(np.linalg.det(V @ np.swapaxes(U, -1, -2)))
+    V[:, :, 2] *= np.where(d == 0, 1.0, d)[:, None]
+    R = V @ np.swapaxes(U, -1, -2)
+    p = c_d - (R @ c_s[:, :, None])[:, :, 0]
+    empty = wsum[:, 0] <= 0
+    R[empty] = np.eye(3)
+    p[empty] = 0.0
+    return R, p
 
 
 def _residual2(R: np.ndarray, p: np.ndarray, X0T: np.ndarray, XtT: np.ndarray) -> np.ndarray:
