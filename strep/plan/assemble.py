@@ -361,6 +361,8 @@ def assemble_plan(
         panda.a_max,
         velocity_scale=s.velocity_scale,
         acceleration_scale=s.acceleration_scale,
+        q_lower=panda.q_lower,
+        q_upper=panda.q_upper,
     )
     plan_segments: list[tuple[Segment, int, float]] = [  # (segment, phase label, gripper)
         (_joint_move("to_pregrasp", q_start, q_pre, panda, s), PHASE_APPROACH, s.gripper_open_m),

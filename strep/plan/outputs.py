@@ -158,7 +158,8 @@ def publish_dir(
 
     ``good`` says whether the content is a successful plan. A failed result never
     replaces an existing good output (status ``ok``) unless ``force``: it is published
-    beside it as ``<OUT_DIR>.infeasible`` instead. Returns the directory written. If
+    beside it as ``<OUT_DIR>.infeasible`` instead (removed again by the next good plan).
+    Returns the directory written. If
     ``fill`` raises, the temporary directory is removed and nothing is replaced.
     """
     out_dir = Path(out_dir).absolute()
@@ -188,6 +189,9 @@ def publish_dir(
         raise
     if old.exists():
         shutil.rmtree(old, ignore_errors=True)
+    stale = out_dir.with_name(out_dir.name + ".infeasible")
+    if good and read_plan_status(stale) == "infeasible":  # superseded by this good plan
+        shutil.rmtree(stale, ignore_errors=True)
     return target
 
 

@@ -17,7 +17,9 @@ any time in ``[0, duration]``:
   spline with zero end velocities, re-timed uniformly by s, is the same path with
   velocity / s and acceleration / s^2, so the result is within the limits by
   construction (the peaks are computed exactly from the spline's coefficients, not
-  sampled).
+  sampled). A C2 spline can overshoot between knots; where that would cross a joint
+  position limit (knots at a limit), the shape-preserving C1 cubic Hermite with PCHIP
+  slopes and zero end slopes is used instead (same procedure, same exact peaks).
 * :func:`rest_to_rest` — the approach, retreat and transfer moves. A joint path
   ``q(s)``, s in [0, 1] (a line in joint space, or a cubic spline through IK
   waypoints of a Cartesian line), is timed with the minimum-jerk profile
@@ -37,7 +39,23 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicHermiteSpline, CubicSpline, PchipInterpolator, PPoly
+
+#: Interpolants of the task motion: C2 clamped cubic spline, or (when the spline would
+#: overshoot a joint position limit between knots) a C1 shape-preserving cubic Hermite
+#: (PCHIP slopes, zero end slopes), which never leaves the range of neighbouring knots.
+TASK_INTERPOLANTS = ("cubic_spline", "pchip")
+
+
+def interpolate_knots(t: np.ndarray, q: np.ndarray, kind: str) -> PPoly:
+    """Piecewise cubic through knots (t, q) with zero velocity at both ends."""
+    if kind == "cubic_spline":
+        return CubicSpline(t, q, bc_type="clamped", axis=0)
+    slopes = PchipInterpolator(t, q, axis=0).derivative()(t)
+    slopes[0] = 0.0
+    slopes[-1] = 0.0
+    return CubicHermiteSpline(t, q, slopes, axis=0)
+
 
 #: Peak of ds/dtau and |d2s/dtau2| of the minimum-jerk profile on tau in [0, 1].
 MINJERK_PEAK_VEL = 1.875
@@ -98,7 +116,7 @@ class RestToRest(Segment):
     """q(s(t / duration)) with s the minimum-jerk profile and q(s) a path on s in [0, 1]."""
 
     name: str
-    path: CubicSpline
+    path: PPoly
     duration: float
     waypoints: np.ndarray = field(repr=False)
 
@@ -132,10 +150,11 @@ class TaskSpline(Segment):
     """
 
     name: str
-    spline: CubicSpline
+    spline: PPoly
     knot_times: np.ndarray
     demo_times: np.ndarray
     report: RetimingReport
+    kind: str = "cubic_spline"
 
     @property
     def duration(self) -> float:  # type: ignore[override]
@@ -152,8 +171,8 @@ class TaskSpline(Segment):
     def stretched(self, duration: float) -> TaskSpline:
         s = float(duration) / self.duration
         knots = self.knot_times * s
-        spline = CubicSpline(knots, self.spline(self.knot_times), bc_type="clamped", axis=0)
-        return TaskSpline(self.name, spline, knots, self.demo_times, self.report)
+        spline = interpolate_knots(knots, self.spline(self.knot_times), self.kind)
+        return TaskSpline(self.name, spline, knots, self.demo_times, self.report, self.kind)
 
 
 @dataclass(frozen=True)
@@ -171,10 +190,12 @@ class RetimingReport:
     uniform_scale: float
     demonstrated_duration_s: float
     duration_s: float
+    interpolant: str = "cubic_spline"
 
     def as_dict(self) -> dict[str, object]:
         return {
-            "method": "clamped cubic spline; local interval stretching, then uniform",
+            "method": "local interval stretching, then uniform",
+            "interpolant": self.interpolant,
             "demonstrated_duration_s": self.demonstrated_duration_s,
             "duration_s": self.duration_s,
             "local_iterations": self.iterations,
@@ -198,8 +219,10 @@ class SplinePeaks:
     a_abs: np.ndarray
 
 
-def spline_peaks(spline: CubicSpline) -> SplinePeaks:
+def spline_peaks(spline: PPoly) -> SplinePeaks:
     """Exact extremes of position, |velocity|, |acceleration| on every interval.
+
+    For any piecewise cubic (``CubicSpline``, ``CubicHermiteSpline``: a ``PPoly`` of order 4).
 
     On an interval of length h with local time x, q = c0 x^3 + c1 x^2 + c2 x + c3, so
     v = 3 c0 x^2 + 2 c1 x + c2 (extreme at x = 0, h or x* = -c1 / (3 c0)) and
@@ -255,13 +278,17 @@ def retime_knots(
     *,
     velocity_scale: float = 1.0,
     acceleration_scale: float = 1.0,
+    q_lower: np.ndarray | None = None,
+    q_upper: np.ndarray | None = None,
     max_local_iterations: int = 30,
     name: str = "task",
 ) -> TaskSpline:
     """Time the task motion through ``q_knots`` (T, 7), keeping ``demo_times`` (T,) where
     the limits allow (module docstring). Limits used: ``velocity_scale * v_max`` rad/s,
     ``acceleration_scale * a_max`` rad/s^2. Returns a :class:`TaskSpline` whose exact
-    velocity and acceleration peaks are within those limits.
+    velocity and acceleration peaks are within those limits. With ``q_lower`` /
+    ``q_upper`` given, a C2 spline that would leave the position limits between knots is
+    replaced by the shape-preserving C1 interpolant (``TASK_INTERPOLANTS``).
     """
     q = np.asarray(q_knots, dtype=float)
     t_demo = np.asarray(demo_times, dtype=float)
@@ -273,10 +300,32 @@ def retime_knots(
         raise ValueError("retime_knots: knot times must be strictly increasing")
     v_lim = velocity_scale * np.asarray(v_max, dtype=float)
     a_lim = acceleration_scale * np.asarray(a_max, dtype=float)
+    seg = _retime(q, t_demo, h_demo, v_lim, a_lim, "cubic_spline", max_local_iterations, name)
+    if q_lower is not None and q_upper is not None:
+        peaks = spline_peaks(seg.spline)
+        lo = np.minimum(np.asarray(q_lower, dtype=float), q.min(axis=0))
+        hi = np.maximum(np.asarray(q_upper, dtype=float), q.max(axis=0))
+        if np.any(peaks.q_min < lo - 1e-12) or np.any(peaks.q_max > hi + 1e-12):
+            seg = _retime(q, t_demo, h_demo, v_lim, a_lim, "pchip", max_local_iterations, name)
+    return seg
+
+
+def _retime(
+    q: np.ndarray,
+    t_demo: np.ndarray,
+    h_demo: np.ndarray,
+    v_lim: np.ndarray,
+    a_lim: np.ndarray,
+    kind: str,
+    max_local_iterations: int,
+    name: str,
+) -> TaskSpline:
+    def fit(h: np.ndarray) -> PPoly:
+        return interpolate_knots(np.concatenate([[0.0], np.cumsum(h)]), q, kind)
 
     h = h_demo.copy()
     iterations = 0
-    spline = CubicSpline(np.concatenate([[0.0], np.cumsum(h)]), q, bc_type="clamped", axis=0)
+    spline = fit(h)
     for iterations in range(max_local_iterations + 1):
         r = _interval_ratio(spline_peaks(spline), v_lim, a_lim)
         if float(r.max()) <= 1.0:
@@ -286,14 +335,15 @@ def retime_knots(
         # Stretch only the violating intervals, a little beyond their ratio so the
         # coupling of the spline does not need many rounds to settle.
         h = np.where(r > 1.0, h * r * 1.02, h)
-        spline = CubicSpline(np.concatenate([[0.0], np.cumsum(h)]), q, bc_type="clamped", axis=0)
+        spline = fit(h)
     r_max = float(_interval_ratio(spline_peaks(spline), v_lim, a_lim).max())
     uniform = 1.0
     if r_max > 1.0:
-        # Exact: clamped, zero end velocity -> uniform stretch s scales v by 1/s, a by 1/s^2.
+        # Exact: zero end velocity -> a uniform stretch s scales v by 1/s and a by 1/s^2
+        # (both interpolants are covariant under a uniform time scaling).
         uniform = r_max * (1.0 + 1e-9)
         h = h * uniform
-        spline = CubicSpline(np.concatenate([[0.0], np.cumsum(h)]), q, bc_type="clamped", axis=0)
+        spline = fit(h)
     knots = np.concatenate([[0.0], np.cumsum(h)])
     report = RetimingReport(
         interval_scale=h / h_demo,
@@ -301,8 +351,9 @@ def retime_knots(
         uniform_scale=float(uniform),
         demonstrated_duration_s=float(t_demo[-1]),
         duration_s=float(knots[-1]),
+        interpolant=kind,
     )
-    return TaskSpline(name, spline, knots, t_demo, report)
+    return TaskSpline(name, spline, knots, t_demo, report, kind)
 
 
 # --------------------------------------------------------------------------- rest to rest
@@ -320,17 +371,22 @@ def rest_to_rest(
 ) -> RestToRest:
     """Shortest minimum-jerk timing of the joint path through ``waypoints`` (W>=2, J).
 
-    The path q(s) is linear for two waypoints, otherwise a cubic spline over uniformly
-    spaced s in [0, 1] (``not-a-knot``). The duration is the smallest T satisfying the
-    bound of the module docstring, then lengthened by 2 % steps until a dense check
-    (400 samples) of the exact derivatives is within the limits.
+    The path q(s) is linear for two waypoints, otherwise the shape-preserving PCHIP
+    interpolant over uniformly spaced s in [0, 1] (it never leaves the range of
+    neighbouring waypoints, so waypoints within the joint limits give a path within them).
+    The duration is the smallest T satisfying the bound of the module docstring, then
+    lengthened by 2 % steps until a dense check (400 samples) of the exact derivatives is
+    within the limits.
     """
     W = np.asarray(waypoints, dtype=float)
     if W.ndim != 2 or W.shape[0] < 2:
         raise ValueError("rest_to_rest: need waypoints (W>=2, J)")
     s_knots = np.linspace(0.0, 1.0, W.shape[0])
-    bc = "not-a-knot" if W.shape[0] >= 4 else "natural"
-    path = CubicSpline(s_knots, W, bc_type=bc, axis=0)
+    path: PPoly = (
+        PchipInterpolator(s_knots, W, axis=0)
+        if W.shape[0] >= 3
+        else CubicSpline(s_knots, W, bc_type="natural", axis=0)
+    )
     v_lim = velocity_scale * np.asarray(v_max, dtype=float)
     a_lim = acceleration_scale * np.asarray(a_max, dtype=float)
     s = np.linspace(0.0, 1.0, 401)

@@ -121,6 +121,9 @@ def test_publish_replaces_good_with_good_and_keeps_good_when_infeasible(tmp_path
     assert where.name == "out.infeasible"
     assert json.loads((out / "plan.json").read_text())["marker"] == "2"
     assert read_plan_status(where) == "infeasible"
+    publish_dir(out, _fill("ok", "2b"), good=True)  # a later good plan clears the note
+    assert not where.exists()
+    publish_dir(out, _fill("infeasible", "3b"), good=False)
     # an infeasible result may replace an infeasible one, and --force replaces a good one
     empty = tmp_path / "fresh"
     assert publish_dir(empty, _fill("infeasible", "4"), good=False) == empty.absolute()

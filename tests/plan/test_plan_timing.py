@@ -109,3 +109,25 @@ def test_round_up_only_lengthens() -> None:
     assert round_up(0.0, 0.01) == 0.0
     assert np.isclose(round_up(0.123, 0.01), 0.13)
     assert np.isclose(round_up(0.12, 0.01), 0.12)
+
+
+def test_knots_at_a_position_limit_never_overshoot_it() -> None:
+    # a joint that rises to its upper limit, dwells there and comes back: a C2 spline
+    # overshoots the plateau, the shape-preserving fallback does not
+    t = np.arange(40) / 30.0
+    q = np.zeros((40, 7))
+    up = PANDA.q_upper[6]
+    q[:, 6] = np.clip(up - 0.5 + 0.08 * np.arange(40) - 0.004 * np.arange(40) ** 2 + 0.3, None, up)
+    q[10:20, 6] = up
+    free = retime_knots(q, t, PANDA.v_max, PANDA.a_max)
+    assert spline_peaks(free.spline).q_max[:, 6].max() > up  # the C2 spline overshoots
+    seg = retime_knots(q, t, PANDA.v_max, PANDA.a_max, q_lower=PANDA.q_lower, q_upper=PANDA.q_upper)
+    assert seg.kind == "pchip" and seg.report.interpolant == "pchip"
+    peaks = spline_peaks(seg.spline)
+    assert peaks.q_max[:, 6].max() <= up + 1e-12
+    qq, v, _ = seg.evaluate(np.linspace(0.0, seg.duration, 5001))
+    assert qq[:, 6].max() <= up + 1e-12
+    assert np.max(np.abs(v) / PANDA.v_max) <= 1.0 + 1e-9
+    assert np.allclose(seg.spline(seg.knot_times), q) and np.allclose(v[[0, -1]], 0.0)
+    slow = seg.stretched(seg.duration * 1.5)
+    assert slow.kind == "pchip" and np.allclose(slow.evaluate(np.array([0.0]))[0], q[0])

@@ -1,0 +1,98 @@
+"""``strep compile`` end to end, as a subprocess, on the six synthetic-world tasks.
+
+Each task is acquired from its source scene, then compiled (adapt runs first, since the
+deployment scene has no binding) at the source configuration (variant 0) and at one
+moved configuration (variant 1). A plan must exist (exit 0), respect the Panda's joint
+position / velocity / acceleration limits, and carry the object within 5 mm of the
+reference through every retain_video phase.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from compile_support import VARIANTS, Compiled
+
+from strep.optimize.robot import load_panda
+from strep.world import TASKS
+
+CASES = [(t, v) for t in TASKS for v in VARIANTS]
+RETAIN_TOL_M = 0.005
+
+
+@pytest.mark.parametrize(("task", "variant"), CASES, ids=[f"{t}-v{v}" for t, v in CASES])
+def test_compile_gives_a_plan_within_limits_that_tracks_the_reference(
+    compiled: dict[tuple[str, int], Compiled], task: str, variant: int
+) -> None:
+    c = compiled[(task, variant)]
+    assert c.proc.returncode == 0, f"exit {c.proc.returncode}: {c.proc.stderr[-2000:]}"
+    summary = json.loads(c.proc.stdout)
+    assert summary["status"] == "ok" and summary["chosen"] is not None
+    plan = c.plan
+    assert plan["status"] == "ok" and plan["skill"]["name"] == task
+    assert plan["scene"]["adapted"] is True  # no binding in the fresh scene copy
+    assert plan["plan"]["limits"]["within_limits"] is True
+
+    z = np.load(c.out / "trajectory.npz")
+    panda = load_panda()
+    t, q = z["t"], z["q"]
+    dt = float(t[1] - t[0])
+    assert np.isclose(dt, 0.01)
+    assert np.all(q >= panda.q_lower - 1e-9) and np.all(q <= panda.q_upper + 1e-9)
+    # independent of the plan's own bookkeeping: finite differences of the samples
+    v_fd = np.diff(q, axis=0) / dt
+    a_fd = np.diff(q, n=2, axis=0) / dt**2
+    assert np.max(np.abs(v_fd) / panda.v_max) <= 1.0
+    assert np.max(np.abs(a_fd) / panda.a_max) <= 1.05  # second differences round corners
+    assert np.max(np.abs(z["qd"]) / panda.v_max) <= 1.0 + 1e-9
+    assert np.max(np.abs(z["qdd"]) / panda.a_max) <= 1.0 + 1e-9
+
+    # the plan is complete: open -> close at grasp_index -> open at release_index
+    g, r = int(z["grasp_index"]), int(z["release_index"])
+    grip = z["gripper"]
+    assert 0 < g < r < t.shape[0] - 1
+    assert np.all(grip[:g] == 0.08) and np.all(grip[g:r] < 0.08) and np.all(grip[r:] == 0.08)
+    phase = z["phase"]
+    assert np.all(phase[:g] == -1) and np.all(phase[r:] == -2)
+    assert set(np.unique(phase[g:r])) <= {-1, *range(len(plan["reference"]["phases"]))}
+
+    # retain_video phases: achieved object within 5 mm of the reference at every sample
+    for k, spec in enumerate(plan["reference"]["phases"]):
+        if spec["motion"] != "retain_video":
+            continue
+        sel = phase == k
+        assert np.any(sel), f"phase {spec['name']} has no samples"
+        err = np.linalg.norm(
+            z["object_achieved"][sel, :3, 3] - z["object_reference"][sel, :3, 3], axis=1
+        )
+        assert err.max() <= RETAIN_TOL_M, f"{spec['name']}: {err.max() * 1000:.2f} mm"
+    # forward kinematics of q composed with the grasp is the achieved object while grasped
+    from strep.optimize.robot import tcp_pose
+
+    k = (g + r) // 2
+    T_tcp_obj = np.linalg.inv(z["tcp"][g]) @ z["object_achieved"][g]
+    assert np.allclose(tcp_pose(panda, q[k]) @ T_tcp_obj, z["object_achieved"][k], atol=1e-6)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_source_configuration_output_is_complete(
+    compiled: dict[tuple[str, int], Compiled], task: str
+) -> None:
+    c = compiled[(task, 0)]
+    if c.proc.returncode != 0:
+        pytest.fail(f"compile failed: {c.proc.stderr[-1000:]}")
+    names = {p.name for p in c.out.iterdir()}
+    assert {"plan.json", "trajectory.npz", "trajectory.csv", "joint_trajectory.json"} <= names
+    pngs = {p.name for p in (c.out / "plots").iterdir()}
+    assert pngs == {"grasp.png", "object_path.png", "joints.png", "tracking.png"}
+    header = (c.out / "trajectory.csv").read_text().splitlines()[0]
+    assert header == "t,q1,q2,q3,q4,q5,q6,q7,gripper"
+    plan = c.plan
+    events = [e["name"] for e in plan["plan"]["events"]]
+    assert events[:3] == ["start", "pregrasp_reached", "grasp"] and events[-1] == "end"
+    assert "release" in events
+    assert plan["candidates"][plan["chosen"]]["feasible"] is True
+    assert all("violations" in cand for cand in plan["candidates"])
+    assert plan["timings"] is not None and plan["files"]["trajectory.npz"]
