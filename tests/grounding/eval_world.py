@@ -72,8 +72,8 @@ def target_errors(t: Target, truth: dict) -> dict[str, float]:
     return out
 
 
-def evaluate_case(case: Path) -> dict[str, float | str]:
-    """All error numbers of one case directory."""
+def evaluate_case(case: Path, *, image: Path | None = None) -> dict[str, float | str]:
+    """All error numbers of one case directory (and its deployment overlay at ``image``)."""
     truth = json.loads((case / "truth.json").read_text())
     src, dep = load_scene(case / "source"), load_scene(case / "deploy")
     sr = SourceReply.model_validate_json((case / "source/vlm/source.json").read_text())
@@ -127,6 +127,18 @@ def evaluate_case(case: Path) -> dict[str, float | str]:
     row["grasp_feasible"] = "".join("y" if g.feasible else "n" for g in gs if not g.flipped)
     row["grasp_truth"] = "".join(g["quality"][0] for g in truth["grasps"])
     row["seconds"] = time.perf_counter() - t0
+    if image is not None:
+        from strep.grounding import draw_overlay
+
+        draw_overlay(
+            dep,
+            grounding=dr.grounding,
+            target=td,
+            grasps=gs,
+            object_pose=fd.T_world_obj,
+            mask=mask,
+            path=image,
+        )
     return row
 
 
@@ -148,6 +160,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=Path, required=True)
     ap.add_argument("--generate", action="store_true")
+    ap.add_argument("--images", type=Path, default=None, help="write grounding_<task>.png here")
     args = ap.parse_args()
     if args.generate:
         generate(args.cases)
@@ -172,7 +185,8 @@ def main() -> None:
         case = args.cases / task
         if not (case / "truth.json").is_file():
             continue
-        row = evaluate_case(case)
+        image = None if args.images is None else args.images / f"grounding_{task}.png"
+        row = evaluate_case(case, image=image)
         print("| " + " | ".join(f.format(row[c]) if c in row else "-" for c, f in cols) + " |")
 
 
