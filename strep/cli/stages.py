@@ -111,6 +111,12 @@ def acquire(
     keyframes: Annotated[
         int, typer.Option("--keyframes", min=0, max=32, help="Video keyframes shown to the VLM.")
     ] = 8,
+    contact_sheet: Annotated[
+        bool,
+        typer.Option(
+            "--contact-sheet", help="Send the keyframes tiled into one image (few-image servers)."
+        ),
+    ] = False,
     retries: RetriesOpt = 2,
     vlm_url: UrlOpt = None,
     vlm_model: ModelOpt = None,
@@ -130,6 +136,7 @@ def acquire(
         name=name,
         force=force,
         keyframes=keyframes,
+        contact=contact_sheet,
     )
     _print(summary(result))
 

@@ -130,8 +130,13 @@ def acquire(
     name: str | None = None,
     force: bool = False,
     keyframes: int = DEFAULT_KEYFRAMES,
+    contact: bool = False,
 ) -> AcquireResult:
     """Acquire a skill from ``source_scene`` into ``skill_dir`` (see the module docstring).
+
+    ``keyframes`` video frames go to the VLM after the scene image, labelled with their
+    frame index: one image each, or tiled into one contact sheet with ``contact`` (for
+    servers that take few images per request).
 
     Raises ``StrepInputError`` (exit 2) for a missing or invalid input, reply or cue.
     """
@@ -140,7 +145,13 @@ def acquire(
     from strep.motion.recovery import recover_object_motion
     from strep.skill import load_skill, save_skill, skill_dir_files
     from strep.vlm.clients import save_reply
-    from strep.vlm.keyframes import label_frame, load_keyframes, png_bytes, video_frame_count
+    from strep.vlm.keyframes import (
+        contact_sheet,
+        label_frame,
+        load_keyframes,
+        png_bytes,
+        video_frame_count,
+    )
     from strep.vlm.prompts import render_source
     from strep.vlm.validation import ReplyContext
 
@@ -160,15 +171,21 @@ def acquire(
             f"{scene_dir}: the video has {n_video} frames but flow.npz has {n_frames}; phase "
             "windows would not match the trajectory"
         )
-    frames = [f for f in load_keyframes(scene_dir, count=keyframes) if f.index < n_frames]
+    # frame 0 is image 1 itself (rgb.png), so keyframes start after it
+    frames = [f for f in load_keyframes(scene_dir, count=keyframes) if 0 < f.index < n_frames]
     prompt = render_source(
         instruction=text,
         image_size=(scene.camera.width, scene.camera.height),
         frame_count=n_frames,
         keyframes=[f.index for f in frames],
         fps=flow.fps,
+        sheet=contact and bool(frames),
     )
-    images = [scene_png(scene)] + [png_bytes(label_frame(f.image, f.index)) for f in frames]
+    images = [scene_png(scene)]
+    if contact and frames:
+        images.append(png_bytes(contact_sheet(frames)))
+    else:
+        images += [png_bytes(label_frame(f.image, f.index)) for f in frames]
     client = options.client(scene_dir)
     ctx = ReplyContext(image_size=(scene.camera.width, scene.camera.height), frame_count=n_frames)
     got = ask(client, prompt, images, ctx, options=options, scene_dir=scene_dir)

@@ -10,7 +10,8 @@ of what either returns lives in :mod:`strep.vlm.validation`.
 
 Configuration (flags win): ``STREP_VLM_BASE_URL`` (default ``https://api.openai.com/v1``),
 ``STREP_VLM_MODEL``, ``STREP_VLM_API_KEY`` or ``OPENAI_API_KEY`` (optional for local
-servers), ``STREP_VLM_TIMEOUT`` seconds.
+servers), ``STREP_VLM_TIMEOUT`` seconds. A server that rejects ``response_format`` (HTTP
+400 naming it) is asked again without it.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import time
 import urllib.error
 import urllib.request
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal, Protocol, runtime_checkable
@@ -235,6 +236,10 @@ class OpenAIClient:
             except urllib.error.HTTPError as exc:
                 detail = _error_detail(exc)
                 last = f"HTTP {exc.code} {exc.reason}{detail}"
+                if exc.code == 400 and self.json_mode and "response_format" in detail:
+                    # a server without JSON mode (some vLLM/Ollama builds): ask without it;
+                    # the validation loop parses and checks the reply either way
+                    return replace(self, json_mode=False).complete(kind, messages)
                 if exc.code not in RETRY_STATUS:
                     raise VLMError(f"{self.url}: {kind} request failed: {last}") from None
                 wait = _retry_after(exc.headers.get("Retry-After") if exc.headers else None)

@@ -213,8 +213,11 @@ def render_source(
     frame_count: int,
     keyframes: list[int],
     fps: float | None = None,
+    sheet: bool = False,
 ) -> RenderedPrompt:
-    """The source prompt. ``image_size`` is (width, height) of rgb.png in pixels."""
+    """The source prompt. ``image_size`` is (width, height) of rgb.png in pixels;
+    ``keyframes`` the frame indices of the attached keyframes, as one contact sheet
+    (``sheet``) or one image each."""
     width, height = image_size
     return render(
         "source",
@@ -225,6 +228,7 @@ def render_source(
                 "frame_count": int(frame_count),
                 "fps": None if fps is None else round(float(fps), 3),
                 "keyframes": [int(i) for i in keyframes],
+                "sheet": bool(sheet),
             },
         },
     )

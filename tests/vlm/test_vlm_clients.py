@@ -148,6 +148,17 @@ def test_client_error_is_not_retried(vlm_server, vlm) -> None:
     assert len(vlm_server.requests) == 1
 
 
+def test_server_without_json_mode_is_asked_without_it(vlm_server, vlm) -> None:
+    vlm_server.script = [
+        vlm.Scripted(status=400, body={"error": {"message": "response_format is not supported"}}),
+        vlm.chat(vlm.source_reply()),
+    ]
+    got = obtain_reply(client_for(vlm_server), "source", PROMPT, ctx(vlm))
+    assert got.attempts == 1
+    first, second = vlm_server.requests
+    assert "response_format" in first and "response_format" not in second
+
+
 def test_non_chat_response_is_a_clear_error(vlm_server, vlm) -> None:
     vlm_server.script = [vlm.Scripted(body="<html>proxy</html>")]
     with pytest.raises(VLMError, match="not a chat-completions response"):

@@ -62,7 +62,7 @@ def rendered() -> dict[str, prompts.RenderedPrompt]:
             instruction="<instruction>",
             image_size=(640, 480),
             frame_count=96,
-            keyframes=[0, 14, 27, 41, 54, 68, 81, 95],
+            keyframes=[14, 27, 41, 54, 68, 81, 95],
             fps=24.0,
         ),
         "deploy": prompts.render_deploy(

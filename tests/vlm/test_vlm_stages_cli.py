@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -97,11 +98,15 @@ def test_live_acquire_retries_records_and_replays(world_case, vlm_server, vlm, t
     options = VLMOptions(
         backend="live", record=True, base_url=vlm_server.base_url, model="test-vlm", retries=2
     )
-    result = acquire(src, tmp_path / "live", vlm=options, keyframes=4)
+    result = acquire(src, tmp_path / "live", vlm=options, keyframes=5)
     assert result.attempts == 2
     assert result.skill.provenance.vlm == "test-vlm"
     first, second = vlm_server.requests
     parts = first["messages"][0]["content"]
+    listed = re.search(r"\(frames: ([0-9, ]+)\)", parts[0]["text"].replace("\n  ", " "))
+    assert listed is not None
+    frames = [int(i) for i in listed.group(1).split(",")]
+    assert len(frames) == 4 and 0 not in frames  # 5 spread keyframes, frame 0 is image 1
     assert [p["type"] for p in parts] == ["text"] + ["image_url"] * 5  # rgb + 4 keyframes
     png = base64.b64decode(parts[1]["image_url"]["url"].split(",", 1)[1])
     assert png == (src / "rgb.png").read_bytes()
@@ -118,6 +123,17 @@ def test_live_acquire_retries_records_and_replays(world_case, vlm_server, vlm, t
         b.source.target,
     )
     assert len(vlm_server.requests) == 2
+
+
+def test_contact_sheet_sends_two_images(world_case, vlm_server, vlm, tmp_path) -> None:
+    src = _scene_copy(world_case(TASK), "source", tmp_path)
+    vlm_server.script = [vlm.chat(json.loads((src / "vlm" / "source.json").read_text()))]
+    options = VLMOptions(backend="live", base_url=vlm_server.base_url, model="m")
+    acquire(src, tmp_path / "sheet", vlm=options, contact=True)
+    (request,) = vlm_server.requests
+    parts = request["messages"][0]["content"]
+    assert [p["type"] for p in parts] == ["text", "image_url", "image_url"]
+    assert "Image 2 is a contact sheet" in parts[0]["text"]
 
 
 def test_record_needs_live(world_case, tmp_path) -> None:
