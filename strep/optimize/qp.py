@@ -320,9 +320,11 @@ class QpSolver:
         eps_rel: float,
         max_iter: int,
         direct_first: bool = True,
+        active_set_rounds: int = 0,
     ):
         self.pattern = pattern
         self.direct_first = direct_first
+        self.active_set_rounds = active_set_rounds
         self.n_direct = 0
         self.n_osqp = 0
         self.settings = dict(
@@ -348,7 +350,9 @@ class QpSolver:
         if self.direct_first and self.pattern is not None:
             if self._spd is None:
                 self._spd = _SpdSolver(self.pattern)
-            direct = solve_equality_qp(problem, self.pattern, spd=self._spd)
+            direct = solve_active_set_qp(
+                problem, self.pattern, max_rounds=self.active_set_rounds, spd=self._spd
+            )
             if direct is not None:
                 self.n_direct += 1
                 return QpSolution(
@@ -444,33 +448,83 @@ def solve_equality_qp(
     Solves ``min 1/2 x'Px + q'x  s.t.  G x = b`` (G: the rows with l == u, the grasp) by
     a sparse factorisation of P and the Schur complement ``G P^-1 G'``; if that x
     satisfies every other row of ``l <= A x <= u`` within ``tol``, it is the QP's
-    solution (the KKT conditions hold with zero multipliers on the inequalities). Costs
-    a fraction of a millisecond for T = 100; OSQP handles the iterations where a limit
-    is active.
+    solution (the KKT conditions hold with zero multipliers on the inequalities).
+    """
+    return solve_active_set_qp(problem, pattern, max_rounds=0, tol=tol, spd=spd)
+
+
+def solve_active_set_qp(
+    problem: QpProblem,
+    pattern: QpPattern,
+    *,
+    max_rounds: int = 10,
+    max_active: int = 400,
+    tol: float = 1e-9,
+    spd: _SpdSolver | None = None,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The QP's exact solution by a few rounds of a primal-dual active-set method, or None.
+
+    Round 0 is the equality-constrained solve (only the l == u rows). Each further round
+    adds the violated inequality rows as equalities at the violated side and drops the
+    active rows whose multiplier has the wrong sign, then re-solves
+    ``x = x0 - Y lam`` with ``Y = P^-1 A_W'`` (one factorisation of P, cached solves)
+    and ``(A_W Y) lam = A_W x0 - b_W``. Returns (x, y) only when the KKT conditions are
+    verified (primal feasible within ``tol``, multipliers of the right sign; y in OSQP's
+    convention: positive at an upper bound); None after ``max_rounds`` or beyond
+    ``max_active`` active rows, so the caller falls back to OSQP.
     """
     spd = spd if spd is not None else _SpdSolver(pattern)
-    eq = np.nonzero(problem.l == problem.u)[0]
+    l, u = problem.l, problem.u
+    A = problem.A.tocsr()
     try:
         spd.factor(problem.P.data)
         x0 = -spd.solve(problem.q)
-        lam = np.zeros(0)
-        x = x0
-        if eq.size:
-            G = problem.A[eq].toarray()
-            Y = spd.solve(np.ascontiguousarray(G.T))
-            lam = np.linalg.solve(G @ Y, G @ x0 - problem.l[eq])
-            x = x0 - Y @ lam
     except (np.linalg.LinAlgError, ValueError, RuntimeError):
         return None
-    if not np.all(np.isfinite(x)):
-        return None
-    Ax = problem.A @ x
-    ineq = problem.l != problem.u
-    if np.any(((Ax < problem.l - tol) | (Ax > problem.u + tol)) & ineq):
-        return None
-    y = np.zeros(problem.l.shape)
-    y[eq] = lam
-    return x, y
+    side = np.zeros(l.size, dtype=np.int8)  # 0 free, +1 upper, -1 lower, 2 equality
+    side[l == u] = 2
+    cache: dict[int, np.ndarray] = {}
+    for round_ in range(max_rounds + 1):
+        W = np.nonzero(side != 0)[0]
+        lam = np.zeros(0)
+        x = x0
+        if W.size > max_active:
+            return None
+        if W.size:
+            new = [int(i) for i in W if int(i) not in cache]
+            if new:
+                cols = spd.solve(np.ascontiguousarray(A[new].toarray().T))
+                cols = cols.reshape(-1, len(new))
+                for k, i in enumerate(new):
+                    cache[i] = cols[:, k]
+            Y = np.stack([cache[int(i)] for i in W], axis=1)
+            AW = A[W]
+            S = np.asarray(AW @ Y)
+            b = np.where(side[W] == -1, l[W], u[W])
+            reg = 1e-12 * max(float(np.trace(S)) / W.size, 1.0)
+            try:
+                lam = np.linalg.solve(S + reg * np.eye(W.size), AW @ x0 - b)
+            except np.linalg.LinAlgError:
+                return None
+            x = x0 - Y @ lam
+        if not np.all(np.isfinite(x)):
+            return None
+        Ax = A @ x
+        free = side == 0
+        low = free & (Ax < l - tol)
+        high = free & (Ax > u + tol)
+        dual_tol = 1e-9 * max(1.0, float(np.max(np.abs(lam))) if lam.size else 1.0)
+        wrong = W[((side[W] == 1) & (lam < -dual_tol)) | ((side[W] == -1) & (lam > dual_tol))]
+        if not low.any() and not high.any() and wrong.size == 0:
+            y = np.zeros(l.shape)
+            y[W] = lam
+            return x, y
+        if round_ == max_rounds:
+            return None
+        side[low] = -1
+        side[high] = 1
+        side[wrong] = 0
+    return None
 
 
 def solve_qp(

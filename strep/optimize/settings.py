@@ -2,7 +2,7 @@
 
 Every weight multiplies a squared residual, so its unit is ``[cost] / [residual unit]^2``.
 The cost itself is dimensionless. The defaults are chosen so that 1 mm of position error
-in a ``retain_video`` phase costs about as much as 0.2 deg of axis misalignment, and so
+in a ``retain_video`` phase costs about as much as 0.3 deg of axis misalignment, and so
 that the smoothness regularisers move a feasible tracking solution by well under 0.1 mm.
 """
 
@@ -167,6 +167,13 @@ class OptimizerSettings(BaseModel):
         True,
         description="Try the exact equality-constrained solve (sparse LDL') before OSQP; "
         "OSQP runs only when a bound, velocity limit or trust box would be violated.",
+    )
+    qp_active_set_rounds: int = Field(
+        0,
+        ge=0,
+        description="Active-set rounds of the direct solve before falling back to OSQP "
+        "(0 = equality-only check). Measured: when many velocity rows are active the "
+        "rounds cycle and cost more than they save, hence off by default.",
     )
     osqp_eps_abs: float = Field(1e-5, gt=0, description="OSQP absolute tolerance.")
     osqp_eps_rel: float = Field(1e-5, gt=0, description="OSQP relative tolerance.")

@@ -101,6 +101,7 @@ class OptimizerContext:
             eps_rel=settings.osqp_eps_rel,
             max_iter=settings.osqp_max_iter,
             direct_first=settings.qp_direct_first,
+            active_set_rounds=settings.qp_active_set_rounds,
         )
         return cls(
             panda=panda,

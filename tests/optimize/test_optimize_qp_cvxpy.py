@@ -121,6 +121,12 @@ def test_direct_equality_path_agrees_with_osqp() -> None:
     u[:n] = np.minimum(u[:n], 0.5 * step)
     boxed = type(problem)(P=problem.P, q=problem.q, A=problem.A, l=l, u=u, meta=problem.meta)
     assert solve_equality_qp(boxed, ctx.pattern) is None
-    solver = QpSolver(ctx.pattern, eps_abs=1e-8, eps_rel=1e-8, max_iter=100000)
+    solver = QpSolver(ctx.pattern, eps_abs=1e-9, eps_rel=1e-9, max_iter=200000)
     sol_boxed = solver.solve(boxed, warm_start=None)
     assert sol_boxed.method == "osqp" and np.max(np.abs(sol_boxed.x)) <= 0.5 * step + 1e-6
+    # the active-set rounds of the direct path find the same solution
+    from strep.optimize.qp import solve_active_set_qp
+
+    active = solve_active_set_qp(boxed, ctx.pattern, max_rounds=20, max_active=2000)
+    assert active is not None
+    np.testing.assert_allclose(active[0], sol_boxed.x, atol=1e-5)
