@@ -29,7 +29,7 @@ import numpy as np
 from strep.grounding.errors import GroundingError
 from strep.grounding.fitting import fit_plane_ransac
 from strep.grounding.lift import check_box, check_pixel, world_image
-from strep.grounding.table import table_plane
+from strep.grounding.table import TablePlane, table_plane
 from strep.scene import Scene
 
 
@@ -127,7 +127,9 @@ class BoxDepthSegmenter:
         for _ in range(2):
             comp = comp | (cv2.dilate(comp.astype(np.uint8), kernel).astype(bool) & above)
         comp = _fill_holes(comp, valid)
-        if local_pt is not None and _attached(comp):
+        if local_pt is not None and _attached(
+            comp, scene, (u0, v0, u1, v1), plane, self.min_height_m
+        ):
             if self.attached == "plane":
                 comp = _plane_part(
                     world_image(scene)[v0 : v1 + 1, u0 : u1 + 1],
@@ -196,10 +198,51 @@ def _fill_holes(comp: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return comp | (fill & np.isin(lab, ids[ids > 0]))
 
 
-def _attached(comp: np.ndarray, *, frac: float = 0.08) -> bool:
-    """Does the component run out of the box (a part of a larger body, e.g. a drawer)?"""
-    border = np.concatenate([comp[0], comp[-1], comp[:, 0], comp[:, -1]])
-    return bool(border.mean() > frac)
+def _attached(
+    comp: np.ndarray,
+    scene: Scene,
+    box: tuple[int, int, int, int],
+    plane: TablePlane,
+    min_height_m: float,
+    *,
+    frac: float = 0.08,
+    gap_px: int = 4,
+) -> bool:
+    """Does the component run on out of the box (a part of a larger body, e.g. a drawer)?
+
+    True when more than ``frac`` of the box border is component pixels whose surface
+    continues ``gap_px`` outside the box: a reading there, above the table and within
+    1.5 cm + 2 % of the depth of the border pixel. A tight box around a free-standing
+    object touches it, but just outside lies the table.
+    """
+    u0, v0, u1, v1 = box
+    depth = scene.depth
+    h, w = depth.shape
+    height = plane.height(world_image(scene))
+    hits, total = 0, 0
+    sides = (
+        (comp[0], v0, slice(u0, u1 + 1), -gap_px, 0),
+        (comp[-1], v1, slice(u0, u1 + 1), gap_px, 0),
+        (comp[:, 0], u0, slice(v0, v1 + 1), -gap_px, 1),
+        (comp[:, -1], u1, slice(v0, v1 + 1), gap_px, 1),
+    )
+    for on, line, span, step, axis in sides:
+        total += on.size
+        out = line + step
+        if not on.any() or not (0 <= out < (h if axis == 0 else w)):
+            continue
+        if axis == 0:
+            d_in, d_out, h_out = depth[line, span], depth[out, span], height[out, span]
+        else:
+            d_in, d_out, h_out = depth[span, line], depth[span, out], height[span, out]
+        cont = (
+            on
+            & (d_out > 0)
+            & (np.nan_to_num(h_out, nan=-1.0) > min_height_m)
+            & (np.abs(d_out - d_in) < 0.015 + 0.02 * d_in)
+        )
+        hits += int(cont.sum())
+    return total > 0 and hits > frac * total
 
 
 def _plane_part(

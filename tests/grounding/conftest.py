@@ -236,3 +236,21 @@ def tabletop(tmp_path_factory) -> dict[str, Rendered]:
         tabletop_bodies(DEP_BOX, DEP_BOTTLE), look_at(DEP_EYE, LOOK), root / "deploy", seed=2
     )
     return {"source": src, "deploy": dep}
+
+
+@pytest.fixture(scope="session")
+def cabinet_door(tmp_path_factory) -> Rendered:
+    """A cabinet with a door slab standing 2 cm proud of its front and a handle on it."""
+    root = tmp_path_factory.mktemp("grounding_door")
+    T_cab = pose((0.45, 0.0, 0.12), (0, 0, 15.0))
+    R = T_cab[:3, :3]
+    front = T_cab[:3, 3] + R @ [0.13, 0.0, 0.0]  # cabinet front face centre (x = +0.13)
+    door = pose(front + R @ [0.01, 0.0, 0.0], (0, 0, 15.0))
+    handle = pose(front + R @ [0.035, 0.06, 0.0], (0, 0, 15.0))
+    bodies = [
+        table_body(),
+        Body("cabinet", box_mesh(0.26, 0.34, 0.24), T_cab, seed=21),
+        Body("door", box_mesh(0.02, 0.24, 0.18), door, seed=22),
+        Body("handle", box_mesh(0.03, 0.015, 0.10), handle, seed=23),
+    ]
+    return render(bodies, look_at(SRC_EYE, LOOK), root / "scene", seed=5)

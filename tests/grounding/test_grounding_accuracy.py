@@ -303,3 +303,27 @@ def test_too_wide_object_and_table_anchor_are_rejected(tabletop) -> None:
     assert gs[0].width_m is not None and abs(gs[0].width_m - 0.12) < 0.015
     assert gs[0].T_world_tcp is not None
     assert not gs[2].feasible and "table plane" in gs[2].reason
+
+
+def test_attached_door_is_cut_out_of_its_cabinet(cabinet_door) -> None:
+    r = cabinet_door
+    door = r.mask("door") | r.mask("handle")
+    vv, uu = np.nonzero(door)
+    box = [int(uu.min()) - 2, int(vv.min()) - 2, int(uu.max()) + 2, int(vv.max()) + 2]
+    centre = r.pixel_of(r.body_by_name("door").T_world_body[:3, 3] + [0.0, -0.04, 0.03])
+    m = segment_object(r.scene, box, point=centre)
+    iou = (m & door).sum() / (m | door).sum()
+    assert iou > 0.8
+    assert (m & r.mask("cabinet")).sum() < 0.05 * m.sum()
+
+
+@pytest.mark.parametrize("name", ["bottle", "box"])
+def test_tight_box_around_a_free_object_is_not_treated_as_attached(tabletop, name) -> None:
+    r = tabletop["source"]
+    tight = r.box_of(name, pad=0)
+    cue = ManipulatedCue(
+        label=name, point=r.pixel_of(r.body_by_name(name).T_world_body[:3, 3]), box=tight
+    )
+    f = object_frame(r.scene, cue)
+    iou = (f.mask & r.mask(name)).sum() / (f.mask | r.mask(name)).sum()
+    assert iou > 0.85

@@ -181,3 +181,19 @@ def test_unknown_and_absent_backends() -> None:
     with pytest.raises(GroundingError, match=r"unknown backend 'loftr'.*kornia"):
         get_matcher("loftr")
     assert callable(get_segmenter("box_depth")) and callable(get_matcher("sift"))
+
+
+def test_grasp_proposal_off_the_image_is_an_infeasible_candidate(tabletop) -> None:
+    from strep.grounding import grasp_candidates
+    from strep.skill.models import GraspReply
+
+    r = tabletop["source"]
+    reply = GraspReply.model_validate(
+        {"proposals": [{"anchor": [700, 20], "pointing": "down", "opening": {"cue": "normal"}}]}
+    )
+    gs = grasp_candidates(r.scene, reply, r.mask("box"))
+    assert len(gs) == 2 and not any(g.feasible for g in gs)
+    assert gs[0].reason.startswith("grasps.proposals[0].anchor: pixel [700, 20] is off")
+    assert gs[0].T_world_tcp is None
+    with pytest.raises(GroundingError, match="object mask: shape"):
+        grasp_candidates(r.scene, reply, r.mask("box")[:-1])
