@@ -175,9 +175,9 @@ class OptimizerSettings(BaseModel):
         "(0 = equality-only check). Measured: when many velocity rows are active the "
         "rounds cycle and cost more than they save, hence off by default.",
     )
-    osqp_eps_abs: float = Field(1e-5, gt=0, description="OSQP absolute tolerance.")
-    osqp_eps_rel: float = Field(1e-5, gt=0, description="OSQP relative tolerance.")
-    osqp_max_iter: int = Field(4000, ge=10, description="OSQP iterations per QP at most.")
+    osqp_eps_abs: float = Field(1e-4, gt=0, description="OSQP absolute tolerance.")
+    osqp_eps_rel: float = Field(1e-4, gt=0, description="OSQP relative tolerance.")
+    osqp_max_iter: int = Field(2000, ge=10, description="OSQP iterations per QP at most.")
 
     # --- feasibility / selection -----------------------------------------------------------
     tracking_tol_pos_m: float = Field(
