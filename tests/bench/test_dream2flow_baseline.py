@@ -49,3 +49,17 @@ def test_subsampling_keeps_ends() -> None:
     idx = subsample_indices(120, 50)
     assert len(idx) == 50 and idx[0] == 0 and idx[-1] == 119
     assert list(subsample_indices(10, 50)) == list(range(10))
+
+
+def test_sparse_lm_step_equals_the_dense_solve() -> None:
+    from strep.bench.baselines.dream2flow import _lm_step
+
+    panda = load_panda()
+    particles, valid = _flow(6, 40)
+    problem = _Problem(panda, particles, valid, Q_READY)
+    Q = np.tile(Q_READY, (6, 1)) + np.random.default_rng(2).normal(0, 0.05, (6, 7))
+    r, J = problem.residuals(Q, jacobian=True)
+    assert J is not None
+    H, g = J.T @ J, J.T @ r
+    dense = np.linalg.solve(H + 10.0 * np.diag(np.diag(H) + 1e-9), -g)
+    assert np.allclose(_lm_step(J, g, 10.0), dense, rtol=1e-7, atol=1e-10)

@@ -140,6 +140,27 @@ class _Problem:
         return r, J
 
 
+def _lm_step(J: np.ndarray, g: np.ndarray, lam: float) -> np.ndarray:
+    """Solve (J^T J + lam diag(J^T J)) dx = -g exactly and fast.
+
+    J^T J is banded (start, smoothness, limits) plus the rank-one outer product of the
+    single dense tracking row w = J[7]; Sherman-Morrison on a sparse LU of the banded
+    part avoids a dense solve: (A + w w^T)^-1 b = A^-1 b - A^-1 w (w^T A^-1 b) / (1 + w^T A^-1 w).
+    """
+    from scipy.sparse import csc_matrix, diags
+    from scipy.sparse.linalg import splu
+
+    w = J[7]
+    rest = csc_matrix(np.delete(J, 7, axis=0))
+    B = (rest.T @ rest).tocsc()
+    d = np.asarray(B.diagonal()) + w * w
+    A = (B + diags(lam * (d + 1e-9))).tocsc()
+    lu = splu(A)
+    Ab = lu.solve(-g)
+    Aw = lu.solve(w)
+    return Ab - Aw * (w @ Ab) / (1.0 + w @ Aw)
+
+
 def plan_dream2flow(
     panda: PandaModel,
     particles_world: np.ndarray,
@@ -167,9 +188,8 @@ def plan_dream2flow(
     done = 0
     for done in range(1, iterations + 1):  # noqa: B007 - the count is reported
         assert J is not None
-        H = J.T @ J
         g = J.T @ r
-        step = np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-9), -g)
+        step = _lm_step(J, g, lam)
         Q_new = Q + step.reshape(T, 7)
         r_new, J_new = problem.residuals(Q_new, jacobian=True)
         cost_new = 0.5 * float(r_new @ r_new)
