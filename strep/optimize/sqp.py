@@ -90,6 +90,12 @@ class OptimizerContext:
         panda: PandaModel | None = None,
     ) -> OptimizerContext:
         panda = panda if panda is not None else load_panda()
+        bad = np.nonzero(~np.all(np.isfinite(reference.T_world_obj), axis=(1, 2)))[0]
+        if bad.size:
+            raise ValueError(
+                f"object reference: non-finite poses at samples {_ranges(bad)} "
+                f"(of {reference.n_samples})"
+            )
         schedule = knot_schedule(reference, settings.max_knots)
         blocks: tuple[ConstraintBlock, ...] = ()
         if settings.grasp_kind == "constraint":

@@ -172,6 +172,16 @@ def test_select_grasp_picks_the_cheapest_feasible_and_shares_the_solver() -> Non
     assert d["chosen"] == sel.chosen and len(d["candidates"]) == 4
 
 
+def test_non_finite_reference_is_a_clear_error() -> None:
+    T0 = _T0()
+    ref = placement_reference(T0, n_samples=30)
+    poses = ref.T_world_obj.copy()
+    poses[7:9, 0, 3] = np.nan
+    broken = type(ref)(T_world_obj=poses, phase=ref.phase, phases=ref.phases, fps=ref.fps)
+    with pytest.raises(ValueError, match="non-finite poses at samples 7-8"):
+        select_grasp(broken, top_grasps(T0, 1), T0)
+
+
 def test_select_grasp_rejects_bad_candidate_lists() -> None:
     T0 = _T0()
     ref = placement_reference(T0, n_samples=30)
