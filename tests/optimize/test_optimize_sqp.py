@@ -204,3 +204,14 @@ def test_one_osqp_setup_serves_all_candidates(direct_first) -> None:
     else:  # OSQP set up once, then only updated across iterations and candidates
         assert ctx.solver.n_osqp == sum(r.iterations for r in results)
         assert ctx.solver.n_setups == 1
+
+
+def test_grasp_through_the_table_names_the_fingers() -> None:
+    """A grasp with the TCP at table height puts the fingers into the table at knot 0,
+    which the hard grasp constraint cannot avoid: reported per link, not hidden."""
+    T0 = _T0()
+    low = top_grasps(T0, 1)[0].copy()
+    low[2, 3] = 0.0
+    res, _ = _solve(placement_reference(T0, n_samples=60), low, T0)
+    assert not res.feasible
+    assert any(v.startswith("table: panda_leftfinger") and "knots 0" in v for v in res.violations)
