@@ -376,7 +376,7 @@ class QpSolver:
             )
         if warm_start is not None:
             self._solver.warm_start(x=warm_start[0], y=warm_start[1])
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         status = str(res.info.status)
         x = np.asarray(res.x, dtype=float)
         y = np.asarray(res.y, dtype=float)
