@@ -58,6 +58,7 @@ class AdaptResult:
     deploy_origin: str
     grasps_origin: str
     attempts: dict[str, int]
+    object_frame: str
 
 
 def source_reply_of(skill_dir: Path) -> SourceReply:
@@ -169,8 +170,11 @@ def adapt(
         obj = deployment_object_frame(
             src_scene, src_reply.grounding.manipulated, scene, manipulated
         )
+        how = "source frame carried over by registration"
     else:  # another object (paper Sec. IV.D): no registration, its own frame at deployment
         obj = object_frame(scene, manipulated)
+        skill_object = src_reply.grounding.manipulated.label
+        how = f"own frame of the {manipulated.label} (the skill moved the {skill_object})"
     candidates = grasp_candidates(scene, grasps, obj.mask)
 
     binding = DeploymentBinding(
@@ -201,6 +205,7 @@ def adapt(
         deploy_origin=got_d.origin,
         grasps_origin=got_g.origin,
         attempts={"deploy": got_d.attempts, "grasps": got_g.attempts},
+        object_frame=how,
     )
 
 
@@ -215,6 +220,7 @@ def summary(result: AdaptResult) -> dict[str, Any]:
         "binding": str(result.path),
         "skill": f"{b.skill.name} {b.skill.version}",
         "objects": f"{b.grounding.manipulated.label} -> {b.grounding.target.label}",
+        "object frame": result.object_frame,
         "orientation": policies,
         "grasp candidates": f"{feasible} feasible of {len(b.grasp_candidates)}",
         "vlm": f"{b.provenance.vlm} ({result.deploy_origin})",
