@@ -1,7 +1,8 @@
 """2D correspondence seam between two images: ``Matcher`` protocol, registry, SIFT default.
 
 The paper matches source and deployment images with LoFTR (Sec. III.C). Here the
-matcher is a seam like the segmenter's: ``sift`` (OpenCV SIFT, Lowe ratio test 0.8,
+matcher is a seam like the segmenter's: ``sift`` (OpenCV SIFT with a low contrast
+threshold, 0.005, for weakly textured objects; Lowe ratio test 0.85,
 mutual check, then RANSAC on the fundamental matrix — a rigid object seen in two
 images obeys epipolar geometry relative to the object — or a homography when there
 are too few matches for F) is the default; ``loftr`` registers only where kornia
@@ -61,16 +62,17 @@ class SiftMatcher:
     def __init__(
         self,
         *,
-        ratio: float = 0.8,
+        ratio: float = 0.85,
         ransac_px: float = 2.0,
         grow_px: int = -2,
-        upsample_to: int = 320,
+        upsample_to: int = 480,
+        contrast: float = 0.005,
     ) -> None:
         self.ratio = ratio
         self.upsample_to = upsample_to
         self.ransac_px = ransac_px
         self.grow_px = grow_px
-        self._sift = cv2.SIFT_create(nfeatures=4000, contrastThreshold=0.02)  # type: ignore[attr-defined]
+        self._sift = cv2.SIFT_create(nfeatures=4000, contrastThreshold=contrast)  # type: ignore[attr-defined]
 
     def __call__(
         self, rgb0: np.ndarray, mask0: np.ndarray, rgb1: np.ndarray, mask1: np.ndarray

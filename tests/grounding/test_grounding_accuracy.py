@@ -138,8 +138,8 @@ def test_deployment_object_frame_is_the_carried_source_frame(tabletop, name) -> 
 
 
 def test_symmetric_bottle_registration_keeps_position_and_tilt(tabletop) -> None:
-    """A cylinder's spin about its axis is only seen through texture (measured ~3 deg);
-    its position and axis (tilt) must still be accurate."""
+    """A cylinder's spin about its axis is only seen through texture (measured <= 1.2 deg
+    over 5 noise seeds with the joint refinement; plain ICP spins it by ~10 deg)."""
     src, dep = tabletop["source"], tabletop["deploy"]
     fs = object_frame(src.scene, manip_cue(src, "bottle"))
     fd = deployment_object_frame(
@@ -148,7 +148,7 @@ def test_symmetric_bottle_registration_keeps_position_and_tilt(tabletop) -> None
     truth = motion(src, dep, "bottle") @ fs.T_world_obj
     assert np.linalg.norm(fd.origin - truth[:3, 3]) < 0.01
     assert angle_deg(fd.T_world_obj[:3, 2], truth[:3, 2]) < 3.0
-    assert rot_err_deg(fd.T_world_obj, truth) < 6.0
+    assert rot_err_deg(fd.T_world_obj, truth) < 3.0
 
 
 def test_register_object_maps_source_points(tabletop) -> None:

@@ -4,13 +4,13 @@ Generating a case renders a video and its flow (~30 s each on this machine), so 
 tests run only with ``STREP_WORLD_TESTS=1`` (cases go to ``STREP_WORLD_CASES`` or a
 temporary folder); ``tests/grounding/eval_world.py`` prints the same numbers as a table.
 
-Bounds: object frames < 1 cm (deployment frame: < 3 deg, except the yaw of a
-rotationally symmetric body — apple, bottle, square bar — which only texture shows);
+Bounds: object frames < 1 cm, deployment frame < 3 deg (< 6 deg for a rotationally
+symmetric body — apple, bottle, square bar — whose spin only texture shows);
 target directions < 3 deg, target positions < 1 cm where the cues determine them (not
 the microwave hinge, which lies behind the door face the cues are drawn on, nor the
 bar's plate, whose centre the surface pixels only sample: ~1 cm); grasp anchors of
 feasible candidates < 1 cm from the oracle's surface point; the oracle's "poor"
-proposal is rejected. The bar's deployment frame is a known failure (xfail).
+proposal is rejected.
 """
 
 from __future__ import annotations
@@ -55,12 +55,6 @@ def test_world_case(cases: Path, task: str) -> None:
     # the oracle's proposals are good, ok, poor: the poor one must be rejected
     assert row["grasp_feasible"][0] == "y" and row["grasp_feasible"][2] == "n"
     assert np.isfinite(row["grasp_tcp_max_m"])
-    if task == "bar_tapping" and row["obj_dep_pos_m"] >= 0.01:
-        # too few SIFT matches on the thin, weakly textured bar: the shape fallback
-        # cannot tell its four 90-deg-symmetric yaws apart (docs/grounding.md)
-        pytest.xfail(
-            f"square bar: yaw ambiguous, deployment frame {row['obj_dep_pos_m']:.3f} m off"
-        )
     assert row["obj_dep_pos_m"] < 0.01
-    if task not in SYMMETRIC:
-        assert row["obj_dep_rot_deg"] < 3.0
+    # a rotationally symmetric body's spin is seen only through its texture
+    assert row["obj_dep_rot_deg"] < (6.0 if task in SYMMETRIC else 3.0)
