@@ -79,8 +79,14 @@ def _check_target(skill_dir: Path, scene_dir: Path, *, force: bool) -> None:
     if skill_dir.exists():
         if not skill_dir.is_dir():
             raise StrepInputError(f"{skill_dir}: exists and is not a directory")
-        if not force and any(skill_dir.iterdir()):
-            raise StrepInputError(f"{skill_dir}: already exists; pass --force to replace it")
+        if any(skill_dir.iterdir()):
+            if not (skill_dir / "skill.yaml").is_file():
+                raise StrepInputError(
+                    f"{skill_dir}: exists and is not a skill directory (no skill.yaml); "
+                    "refusing to replace it, even with --force"
+                )
+            if not force:
+                raise StrepInputError(f"{skill_dir}: already exists; pass --force to replace it")
 
 
 def _video_name(scene_dir: Path) -> str | None:

@@ -136,6 +136,20 @@ def test_contact_sheet_sends_two_images(world_case, vlm_server, vlm, tmp_path) -
     assert "Image 2 is a contact sheet" in parts[0]["text"]
 
 
+def test_force_never_replaces_a_folder_that_is_not_a_skill(world_case, tmp_path) -> None:
+    from strep.errors import StrepInputError
+
+    src = _scene_copy(world_case(TASK), "source", tmp_path)
+    precious = tmp_path / "documents"
+    precious.mkdir()
+    (precious / "thesis.tex").write_text("keep me")
+    with pytest.raises(StrepInputError, match="not a skill directory"):
+        acquire(src, precious, force=True)
+    assert (precious / "thesis.tex").read_text() == "keep me"
+    with pytest.raises(StrepInputError, match="cannot be inside the source scene"):
+        acquire(src, src / "skill")
+
+
 def test_record_needs_live(world_case, tmp_path) -> None:
     src = _scene_copy(world_case(TASK), "source", tmp_path)
     with pytest.raises(Exception, match="--record saves live replies"):
