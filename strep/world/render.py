@@ -58,8 +58,9 @@ def look_at_camera(
 
 
 def default_camera() -> Camera:
-    """The world's fixed camera: ~(1.12, 0, 0.66) looking at the workspace centre."""
-    return look_at_camera((1.12, 0.02, 0.66), (0.52, 0.04, 0.06))
+    """The world's fixed camera: at (1.05, -0.38, 0.66), across the table from the robot and
+    to its right, looking at the workspace centre (fixture fronts face -y, towards it)."""
+    return look_at_camera((1.05, -0.38, 0.66), (0.50, 0.04, 0.06))
 
 
 @dataclass(frozen=True)

@@ -95,6 +95,7 @@ class Texture:
     scales: tuple[float, ...] = (0.03, 0.008, 0.003)
     contrast: float = 1.0
     speckle: float = 0.0
+    spots: float = 0.2
     marks: tuple[Mark, ...] = field(default_factory=tuple)
 
     @property
@@ -116,6 +117,12 @@ class Texture:
         if self.speckle > 0:
             sp = value_noise(points, 0.0025, self.seed * 31 + 17) > 1.0 - self.speckle
             rgb[sp] *= 0.35
+        if self.spots > 0:  # blob-like marks of ~1 cm: what keypoint detectors lock onto
+            a = value_noise(points, 0.009, self.seed * 31 + 23)
+            b = value_noise(points, 0.009, self.seed * 31 + 29)
+            rgb[a > 1.0 - self.spots] *= 0.3
+            bright = (b > 1.0 - self.spots) & (a <= 1.0 - self.spots)
+            rgb[bright] = 1.0 - 0.4 * (1.0 - rgb[bright])
         return self.apply_marks(points, rgb)
 
     def apply_marks(self, points: np.ndarray, rgb: np.ndarray) -> np.ndarray:

@@ -173,3 +173,24 @@ def test_relaxed_reuse_frees_the_upright_axis(tmp_path) -> None:
     place = reply.phases[1]
     assert place.orientation is not None and place.orientation.mode.value == "free"
     assert "does not need to stay upright" in lay.instruction
+
+
+@pytest.mark.parametrize("task_name", ["bottle_placement", "drawer_matching"])
+def test_texture_is_dense_enough_for_sift(task_name: str) -> None:
+    import cv2
+
+    from strep.world.render import to_uint8
+
+    task = TASK_DEFS[task_name]
+    cam = default_camera()
+    sift = cv2.SIFT_create()
+    descriptors = []
+    for lay in (task.layout(0), task.layout(2, deploy=True)):
+        f = render(cam, lay.bodies, lay.pose_list())
+        gray = cv2.cvtColor(to_uint8(f.rgb), cv2.COLOR_RGB2GRAY)
+        mask = (f.label == lay.index(lay.manipulated)).astype(np.uint8) * 255
+        _, d = sift.detectAndCompute(gray, mask)
+        descriptors.append(d)
+    pairs = cv2.BFMatcher().knnMatch(descriptors[0], descriptors[1], k=2)
+    good = [a for a, b in pairs if a.distance < 0.8 * b.distance]
+    assert len(good) >= 15

@@ -66,7 +66,9 @@ def drawer_body(name: str, label: str, seed: int) -> Body:
         speckle=0.03,
     )
     tray = Texture((0.70, 0.62, 0.50), (0.85, 0.78, 0.65), seed=seed + 1, scales=(0.03, 0.008))
-    metal = Texture((0.45, 0.45, 0.48), (0.70, 0.70, 0.72), seed=seed + 2, scales=(0.01, 0.003))
+    metal = Texture(
+        (0.45, 0.45, 0.48), (0.70, 0.70, 0.72), seed=seed + 2, scales=(0.01, 0.003), spots=0.0
+    )
     rot = make_T(R=np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]))  # part z along body y
     handle = rot.copy()
     handle[:3, 3] = [HANDLE_X, 0, 0]
@@ -117,12 +119,12 @@ class DrawerMatching(Task):
     )
     #: (fixture x, y, yaw, lower drawer extension [m])
     configs: ClassVar = [
-        (0.56, 0.10, -1.05, 0.13),
-        (0.54, 0.06, -0.85, 0.11),
-        (0.60, 0.14, -1.25, 0.15),
-        (0.52, 0.16, -1.15, 0.12),
-        (0.62, 0.04, -0.95, 0.14),
-        (0.56, -0.10, 1.05, 0.12),
+        (0.60, 0.24, -1.45, 0.13),
+        (0.57, 0.22, -1.30, 0.11),
+        (0.63, 0.27, -1.60, 0.15),
+        (0.54, 0.26, -1.40, 0.12),
+        (0.66, 0.22, -1.50, 0.14),
+        (0.60, 0.25, -1.20, 0.12),
     ]
 
     def layout(self, variant: int, *, reuse: str | None = None, deploy: bool = False) -> Layout:
@@ -238,7 +240,9 @@ def microwave_body() -> Body:
     shell = Texture(
         (0.62, 0.63, 0.66), (0.80, 0.81, 0.83), seed=51, scales=(0.04, 0.01, 0.003), speckle=0.02
     )
-    panel = Texture((0.18, 0.20, 0.22), (0.55, 0.60, 0.62), seed=52, scales=(0.012, 0.004))
+    panel = Texture(
+        (0.18, 0.20, 0.22), (0.55, 0.60, 0.62), seed=52, scales=(0.012, 0.004), spots=0.0
+    )
     return Body(
         "microwave",
         "microwave",
@@ -266,8 +270,12 @@ def door_body() -> Body:
     frame = Texture(
         (0.70, 0.71, 0.74), (0.88, 0.88, 0.90), seed=53, scales=(0.03, 0.008, 0.003), speckle=0.03
     )
-    window = Texture((0.22, 0.26, 0.28), (0.40, 0.46, 0.48), seed=54, scales=(0.02, 0.006, 0.002))
-    metal = Texture((0.25, 0.25, 0.28), (0.50, 0.50, 0.54), seed=55, scales=(0.01, 0.003))
+    window = Texture(
+        (0.22, 0.26, 0.28), (0.40, 0.46, 0.48), seed=54, scales=(0.02, 0.006, 0.002), spots=0.0
+    )
+    metal = Texture(
+        (0.25, 0.25, 0.28), (0.50, 0.50, 0.54), seed=55, scales=(0.01, 0.003), spots=0.0
+    )
     return Body(
         "door",
         "microwave door",
@@ -322,12 +330,12 @@ class MicrowaveOpening(Task):
     )
     #: (fixture x, y, yaw)
     configs: ClassVar = [
-        (0.50, 0.10, -1.05),
-        (0.48, 0.06, -0.85),
-        (0.53, 0.13, -1.20),
-        (0.46, 0.15, -0.95),
-        (0.55, 0.04, -1.10),
-        (0.51, 0.09, -0.75),
+        (0.52, 0.24, -1.45),
+        (0.50, 0.22, -1.30),
+        (0.55, 0.27, -1.60),
+        (0.47, 0.26, -1.40),
+        (0.58, 0.22, -1.50),
+        (0.53, 0.25, -1.20),
     ]
 
     def layout(self, variant: int, *, reuse: str | None = None, deploy: bool = False) -> Layout:

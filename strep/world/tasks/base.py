@@ -162,6 +162,7 @@ def table_body(marks: tuple = ()) -> Body:
                     (0.83, 0.80, 0.74),
                     seed=3,
                     scales=(0.06, 0.015, 0.005),
+                    spots=0.0,
                     speckle=0.02,
                     marks=tuple(marks),
                 ),
@@ -171,14 +172,22 @@ def table_body(marks: tuple = ()) -> Body:
                 "wall",
                 "box",
                 (0.05, 2.4, 1.6),
-                Texture((0.50, 0.55, 0.60), (0.66, 0.70, 0.74), seed=5, scales=(0.2, 0.05, 0.01)),
+                Texture(
+                    (0.50, 0.55, 0.60),
+                    (0.66, 0.70, 0.74),
+                    seed=5,
+                    scales=(0.2, 0.05, 0.01),
+                    spots=0.0,
+                ),
                 make_T((-0.40, 0.0, 0.6)),
             ),
             Part(
                 "robot_base",
                 "cylinder",
                 (0.09, 0.16),
-                Texture((0.85, 0.85, 0.86), (0.93, 0.93, 0.94), seed=7, scales=(0.05, 0.01)),
+                Texture(
+                    (0.85, 0.85, 0.86), (0.93, 0.93, 0.94), seed=7, scales=(0.05, 0.01), spots=0.0
+                ),
                 make_T((0.0, 0.0, 0.08)),
             ),
         ),
@@ -189,8 +198,10 @@ def table_body(marks: tuple = ()) -> Body:
 def hand_body() -> Body:
     """A coarse human hand in the grasp frame (z = approach, y = opening): palm behind the
     grasp point, fingers reaching to it."""
-    skin = Texture((0.80, 0.60, 0.48), (0.90, 0.72, 0.60), seed=13, scales=(0.03, 0.008))
-    sleeve = Texture((0.20, 0.25, 0.45), (0.28, 0.34, 0.58), seed=14, scales=(0.04, 0.01))
+    skin = Texture((0.80, 0.60, 0.48), (0.90, 0.72, 0.60), seed=13, scales=(0.03, 0.008), spots=0.0)
+    sleeve = Texture(
+        (0.20, 0.25, 0.45), (0.28, 0.34, 0.58), seed=14, scales=(0.04, 0.01), spots=0.0
+    )
     parts = [
         Part("palm", "box", (0.085, 0.03, 0.09), skin, make_T((0.0, 0.045, -0.06))),
         Part("thumb", "box", (0.022, 0.02, 0.06), skin, make_T((0.0, -0.03, -0.02))),

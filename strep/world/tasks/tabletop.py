@@ -42,7 +42,7 @@ def apple_body() -> Body:
     skin = Texture(
         (0.62, 0.06, 0.05), (0.90, 0.55, 0.18), seed=21, scales=(0.02, 0.006, 0.002), speckle=0.03
     )
-    stem = Texture((0.25, 0.16, 0.08), (0.35, 0.24, 0.12), seed=22)
+    stem = Texture((0.25, 0.16, 0.08), (0.35, 0.24, 0.12), seed=22, spots=0.0)
     return Body(
         "apple",
         "apple",
