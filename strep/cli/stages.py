@@ -44,21 +44,21 @@ RecordOpt = Annotated[
 ]
 UrlOpt = Annotated[
     str | None,
-    typer.Option("--vlm-url", help="Base URL of the server [env STREP_VLM_BASE_URL]."),
+    typer.Option("--vlm-url", help="Base URL of the server (env STREP_VLM_BASE_URL)."),
 ]
 ModelOpt = Annotated[
-    str | None, typer.Option("--vlm-model", help="Model name [env STREP_VLM_MODEL].")
+    str | None, typer.Option("--vlm-model", help="Model name (env STREP_VLM_MODEL).")
 ]
 KeyOpt = Annotated[
     str | None,
     typer.Option(
         "--vlm-key",
-        help="API key [env STREP_VLM_API_KEY or OPENAI_API_KEY; prefer the environment].",
+        help="API key (env STREP_VLM_API_KEY or OPENAI_API_KEY; prefer the environment).",
     ),
 ]
 TimeoutOpt = Annotated[
     float | None,
-    typer.Option("--vlm-timeout", help="Seconds per request [env STREP_VLM_TIMEOUT]."),
+    typer.Option("--vlm-timeout", help="Seconds per request (env STREP_VLM_TIMEOUT)."),
 ]
 RetriesOpt = Annotated[
     int,

@@ -125,12 +125,20 @@ def test_live_acquire_retries_records_and_replays(world_case, vlm_server, vlm, t
     assert len(vlm_server.requests) == 2
 
 
-def test_contact_sheet_sends_two_images(world_case, vlm_server, vlm, tmp_path) -> None:
+def test_cli_live_flags_and_contact_sheet(
+    world_case, vlm_server, vlm, tmp_path, capsys, monkeypatch
+) -> None:
     src = _scene_copy(world_case(TASK), "source", tmp_path)
     vlm_server.script = [vlm.chat(json.loads((src / "vlm" / "source.json").read_text()))]
-    options = VLMOptions(backend="live", base_url=vlm_server.base_url, model="m")
-    acquire(src, tmp_path / "sheet", vlm=options, contact=True)
+    monkeypatch.setenv("STREP_VLM_API_KEY", "sk-from-env")
+    args = ["acquire", str(src), "-o", str(tmp_path / "sheet"), "--vlm", "live"]
+    args += ["--vlm-url", vlm_server.base_url, "--vlm-model", "flag-model", "--contact-sheet"]
+    run = strep_here(capsys, monkeypatch, *args)
+    assert run.returncode == 0, run.stderr
+    assert "flag-model" in run.stdout
     (request,) = vlm_server.requests
+    assert request["model"] == "flag-model"
+    assert vlm_server.headers[0]["Authorization"] == "Bearer sk-from-env"
     parts = request["messages"][0]["content"]
     assert [p["type"] for p in parts] == ["text", "image_url", "image_url"]
     assert "Image 2 is a contact sheet" in parts[0]["text"]
