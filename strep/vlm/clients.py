@@ -166,6 +166,13 @@ class OpenAIClient:
     sleep: Callable[[float], None] = field(default=time.sleep, repr=False)
     live: bool = True
 
+    def __post_init__(self) -> None:
+        if not self.base_url.startswith(("http://", "https://")):
+            raise VLMError(
+                f"VLM base URL {self.base_url!r} must start with http:// or https:// "
+                "(e.g. http://localhost:8000/v1)"
+            )
+
     @classmethod
     def from_env(
         cls,

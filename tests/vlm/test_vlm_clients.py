@@ -192,6 +192,11 @@ def test_from_env(monkeypatch) -> None:
         OpenAIClient.from_env()
 
 
+def test_base_url_needs_a_scheme() -> None:
+    with pytest.raises(VLMError, match="must start with http"):
+        OpenAIClient(model="m", base_url="localhost:8000/v1")
+
+
 def test_retry_after_forms() -> None:
     assert _retry_after("2.5") == 2.5
     assert _retry_after(None) is None
