@@ -81,6 +81,14 @@ class PlanSettings(BaseModel):
     max_waypoint_jump_rad: float = Field(
         0.25, gt=0.0, description="largest joint change between line IK waypoints"
     )
+    line_fallback_fractions: list[float] = Field(
+        default_factory=lambda: [1.0, 0.5, 0.2],
+        min_length=1,
+        description="approach/retreat lengths tried, as fractions of the offset, in order",
+    )
+    retreat_fallback_world_up: bool = Field(
+        True, description="if no TCP -z retreat is reachable, retreat straight up instead"
+    )
 
 
 class ApproachInfeasible(StrepError):
@@ -189,7 +197,7 @@ class Plan:
     segments: list[dict[str, object]]
     retiming: RetimingReport
     limits: LimitUsage
-    lines: dict[str, dict[str, float]] = field(default_factory=dict)
+    lines: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def duration(self) -> float:
@@ -219,10 +227,10 @@ def sample_poses(T: np.ndarray, query: np.ndarray) -> np.ndarray:
     return out
 
 
-def _offset_along_z(T_world_tcp: np.ndarray, distance: float) -> np.ndarray:
-    """The TCP pose moved ``distance`` metres along its own -z axis."""
+def _offset(T_world_tcp: np.ndarray, direction: np.ndarray, distance: float) -> np.ndarray:
+    """The TCP pose translated ``distance`` metres along the world unit vector ``direction``."""
     T = np.array(T_world_tcp, dtype=float)
-    T[:3, 3] = T[:3, 3] - distance * T[:3, 2]
+    T[:3, 3] = T[:3, 3] + distance * np.asarray(direction, dtype=float)
     return T
 
 
@@ -230,12 +238,13 @@ def _line_waypoints(
     panda: PandaModel,
     T_fixed: np.ndarray,
     q_fixed: np.ndarray,
+    direction: np.ndarray,
     distance: float,
     n: int,
     settings: PlanSettings,
     what: str,
 ) -> tuple[np.ndarray, float]:
-    """IK along the TCP -z line from ``T_fixed`` (solved at ``q_fixed``) out to ``distance``.
+    """IK along the line from ``T_fixed`` (at ``q_fixed``) ``distance`` m along ``direction``.
 
     Returns the joint waypoints (n, 7) ordered from the fixed end outwards and the
     largest TCP position error of the waypoints (m). Each IK is seeded by its
@@ -246,11 +255,11 @@ def _line_waypoints(
     qs = [np.asarray(q_fixed, dtype=float)]
     worst = 0.0
     for k in range(1, n):
-        T_k = _offset_along_z(T_fixed, distance * k / (n - 1))
+        T_k = _offset(T_fixed, direction, distance * k / (n - 1))
         res = solve_ik(panda, T_k, qs[-1], data=data)
         if not res.success:
             raise ApproachInfeasible(
-                f"{what}: no IK solution {distance * k / (n - 1):.3f} m along the TCP -z axis "
+                f"{what}: no IK solution {distance * k / (n - 1):.3f} m along the line "
                 f"(position error {res.position_error_m * 1000:.1f} mm)"
             )
         jump = float(np.max(np.abs(res.q - qs[-1])))
@@ -261,6 +270,45 @@ def _line_waypoints(
         worst = max(worst, res.position_error_m)
         qs.append(res.q)
     return np.stack(qs), worst
+
+
+@dataclass(frozen=True)
+class _Line:
+    waypoints: np.ndarray
+    ik_error_m: float
+    direction: str
+    length_m: float
+    tried: list[str]
+
+
+def _find_line(
+    panda: PandaModel,
+    T_fixed: np.ndarray,
+    q_fixed: np.ndarray,
+    directions: list[tuple[str, np.ndarray]],
+    length: float,
+    settings: PlanSettings,
+    what: str,
+) -> _Line:
+    """The first feasible straight TCP line: each direction at each fraction of ``length``.
+
+    ``directions``: (label, world unit vector), in order of preference. Raises
+    :class:`ApproachInfeasible` listing every attempt when none is feasible.
+    """
+    tried: list[str] = []
+    n = settings.approach_waypoints
+    for label, direction in directions:
+        for frac in settings.line_fallback_fractions:
+            L = length * frac
+            try:
+                W, err = _line_waypoints(panda, T_fixed, q_fixed, direction, L, n, settings, what)
+            except ApproachInfeasible as exc:
+                tried.append(f"{label} {L:.3f} m: {str(exc).split(': ', 1)[-1]}")
+                continue
+            return _Line(W, err, label, L, tried)
+    raise ApproachInfeasible(
+        f"{what}: no straight TCP line is reachable (" + "; ".join(tried) + ")"
+    )
 
 
 def _line_segment(
@@ -345,13 +393,21 @@ def assemble_plan(
     T_release = tcp_pose(panda, q_knots[-1], data)
 
     # approach: waypoints solved outward from the grasp, then reversed (pre-grasp first)
-    W_app, app_err = _line_waypoints(
-        panda, T_grasp, q_knots[0], s.pregrasp_offset_m, s.approach_waypoints, s, "approach"
+    app = _find_line(
+        panda,
+        T_grasp,
+        q_knots[0],
+        [("tcp_-z", -T_grasp[:3, 2])],
+        s.pregrasp_offset_m,
+        s,
+        "approach",
     )
-    W_app = W_app[::-1]
-    W_ret, ret_err = _line_waypoints(
-        panda, T_release, q_knots[-1], s.retreat_offset_m, s.approach_waypoints, s, "retreat"
-    )
+    ret_dirs = [("tcp_-z", -T_release[:3, 2])]
+    if s.retreat_fallback_world_up:
+        ret_dirs.append(("world_+z", np.array([0.0, 0.0, 1.0])))
+    ret = _find_line(panda, T_release, q_knots[-1], ret_dirs, s.retreat_offset_m, s, "retreat")
+    W_app = app.waypoints[::-1]
+    W_ret = ret.waypoints
     q_pre, q_after = W_app[0], W_ret[-1]
 
     task = retime_knots(
@@ -367,7 +423,7 @@ def assemble_plan(
     plan_segments: list[tuple[Segment, int, float]] = [  # (segment, phase label, gripper)
         (_joint_move("to_pregrasp", q_start, q_pre, panda, s), PHASE_APPROACH, s.gripper_open_m),
         (
-            _line_segment("approach", W_app, s.pregrasp_offset_m, panda, s),
+            _line_segment("approach", W_app, app.length_m, panda, s),
             PHASE_APPROACH,
             s.gripper_open_m,
         ),
@@ -375,7 +431,7 @@ def assemble_plan(
         (task, 0, s.grasp_command_m),
         (Hold("release", q_knots[-1], s.release_dwell_s), PHASE_RELEASE, s.gripper_open_m),
         (
-            _line_segment("retreat", W_ret, s.retreat_offset_m, panda, s),
+            _line_segment("retreat", W_ret, ret.length_m, panda, s),
             PHASE_RELEASE,
             s.gripper_open_m,
         ),
@@ -475,8 +531,13 @@ def assemble_plan(
             tcp[starts["retreat"] : starts.get("to_ready", M - 1) + 1], s.retreat_offset_m
         ),
     }
-    lines["approach"]["waypoint_ik_error_m"] = app_err
-    lines["retreat"]["waypoint_ik_error_m"] = ret_err
+    for key, line in (("approach", app), ("retreat", ret)):
+        lines[key].update(
+            waypoint_ik_error_m=line.ik_error_m,
+            direction=line.direction,
+            fallback=bool(line.tried),
+            not_reachable=line.tried,
+        )
     return Plan(
         t=t,
         q=q,
@@ -499,7 +560,7 @@ def assemble_plan(
     )
 
 
-def _line_report(tcp: np.ndarray, length: float) -> dict[str, float]:
+def _line_report(tcp: np.ndarray, length: float) -> dict[str, Any]:
     """How straight a sampled TCP line is: the largest distance from the chord (m)."""
     p = tcp[:, :3, 3]
     a, b = p[0], p[-1]

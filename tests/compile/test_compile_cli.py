@@ -109,3 +109,29 @@ def test_bad_input_exits_2_without_traceback_and_writes_nothing(bottle, tmp_path
     p = run_strep("compile", str(skill), str(broken), "-o", str(out), "-q")
     assert p.returncode == 2 and "deployment.yaml" in p.stderr and "Traceback" not in p.stderr
     assert not out.exists()
+
+
+def test_view_builds_the_replay_of_a_compiled_plan(bottle, tmp_path) -> None:
+    pytest.importorskip("viser")
+    import socket
+
+    from strep.plan.viewer import build_viewer
+
+    skill, scene = bottle
+    out = tmp_path / "out"
+    assert (
+        run_strep("compile", str(skill), str(scene), "-o", str(out), "-q", "--no-plots").returncode
+        == 0
+    )
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    viewer = build_viewer(out, host="127.0.0.1", port=port)
+    try:
+        z = np.load(out / "trajectory.npz")
+        assert z["object_points"].shape[1] == 3 and z["object_points"].shape[0] > 50
+        k = int(z["release_index"]) - 1
+        viewer.show(k)
+        assert np.allclose(viewer._object.position, z["object_achieved"][k][:3, 3])
+    finally:
+        viewer.stop()

@@ -117,7 +117,23 @@ def test_fast_demonstration_is_slowed_into_the_limits() -> None:
 def test_unreachable_approach_is_reported() -> None:
     motion, reference, T0 = synthetic_motion()
     with pytest.raises(ApproachInfeasible, match="approach"):
-        assemble_plan(PANDA, motion, reference, T0, settings=PlanSettings(pregrasp_offset_m=1.5))
+        assemble_plan(
+            PANDA,
+            motion,
+            reference,
+            T0,
+            settings=PlanSettings(pregrasp_offset_m=1.5, line_fallback_fractions=[1.0]),
+        )
+
+
+def test_a_shorter_approach_is_used_when_the_full_one_is_out_of_reach() -> None:
+    motion, reference, T0 = synthetic_motion()
+    plan = assemble_plan(PANDA, motion, reference, T0, settings=PlanSettings(pregrasp_offset_m=1.5))
+    line = plan.lines["approach"]
+    assert line["fallback"] is True and line["not_reachable"]
+    assert line["direction"] == "tcp_-z"
+    assert 0.1 < line["length_m"] < 1.5 and line["max_deviation_m"] < 1e-3
+    assert plan.limits.within
 
 
 def test_deterministic(slow_case) -> None:
