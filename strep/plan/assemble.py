@@ -17,6 +17,9 @@ object transform of the grasp, :func:`assemble_plan` builds, in order:
 6. ``retreat`` — a straight TCP line ``retreat_offset_m`` back along TCP -z;
 7. ``to_ready`` — optionally back to the start configuration.
 
+When a full-length line (2 or 6) is out of reach, shorter ones are tried, and for the
+retreat finally a lift along world +z; ``Plan.lines`` records what was used.
+
 Every segment is sampled at the control rate; segment durations are rounded up to whole
 control periods so each event falls on a sample. Per-sample labels follow SPEC section
 7: ``phase`` is the skill phase index during the task motion, -1 during approach and
