@@ -1,9 +1,12 @@
 """Source -> deployment rigid registration of one object (paper Sec. III.C).
 
 Segment the object in both scenes, match pixels between the two images (matcher
-seam), lift the matches to 3D world points with each scene's depth, estimate the
-rigid transform by RANSAC over 3-point Kabsch hypotheses, refit Kabsch on the
-inliers, and refine with open3d point-to-plane ICP on the two segmented clouds.
+seam), lift the matches to 3D world points with each scene's object-only depth,
+estimate the rigid transform by RANSAC over 3-point Kabsch hypotheses, refit Kabsch on
+the inliers, and refine jointly with point-to-plane ICP on the two segmented clouds
+(:func:`joint_refine`; plain open3d ICP, ``refine="icp"``, slides along symmetries).
+Too few matches or inliers fall back to :func:`geometric_registration` (shape +
+colour, rotation about the table normal), or raise GroundingError naming the object.
 ``T_dep_src`` maps source-world points to deployment-world points:
 ``x_dep = T_dep_src @ x_src``.
 """
@@ -231,11 +234,13 @@ def geometric_registration(
     Assumes what a table top gives: the object rests on the table in both scenes, so
     the motion is a rotation about the table normal (world z) plus a translation.
     Hypotheses: centroids aligned, yaw every 15 deg; each refined by coarse-to-fine
-    point-to-point ICP and scored by overlap (source points within 6 mm of the deployment cloud)
-    times colour agreement (chromaticity of the paired points), plus the few feature
-    matches it explains. The best is refined jointly with those matches. Raises
-    :class:`GroundingError` (with ``why``, the feature failure) when the best overlap
-    stays below 0.5.
+    point-to-point ICP and scored by overlap (source points within 6 mm of the deployment
+    cloud). Among those within 90 % of the best overlap (the shape's symmetries): the
+    one explaining >= 3 feature matches, else a clearly best colour agreement
+    (chromaticity of paired points, 20 % below the median), else the one carrying the
+    source's visible centroid closest to the deployment's. The chosen one is refined
+    jointly with its matches. Raises :class:`GroundingError` (with ``why``, the feature
+    failure) when its overlap stays below 0.5 (source) or 0.3 (deployment).
     """
     from scipy.spatial import cKDTree
 
@@ -251,7 +256,7 @@ def geometric_registration(
     tree = cKDTree(Dd)
     cs, cd = Sd.mean(axis=0), Dd.mean(axis=0)
     reg = o3d.pipelines.registration
-    best: tuple[float, np.ndarray, float, np.ndarray] | None = None
+    hyps: list[tuple[float, float, int, float, np.ndarray, np.ndarray]] = []
     for yaw in np.arange(0.0, 360.0, FALLBACK_YAW_STEP_DEG):
         T0 = np.eye(4)
         c, s = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
@@ -270,18 +275,27 @@ def geometric_registration(
             T = np.asarray(res.transformation, dtype=float)
         dist, j = tree.query(Sd @ T[:3, :3].T + T[:3, 3], distance_upper_bound=0.006)
         ok = np.isfinite(dist)
-        fitness = float(ok.mean())
         colour = float(np.abs(Sdc[ok] - Ddc[j[ok]]).sum(axis=1).mean()) if ok.any() else 1.0
         votes = (
             np.linalg.norm(P @ T[:3, :3].T + T[:3, 3] - Q, axis=1) < 0.015
             if len(P)
             else np.zeros(0, bool)
         )
-        score = fitness * max(0.0, 1.0 - colour / 0.3) + 0.05 * int(votes.sum())
-        if best is None or score > best[0]:
-            best = (score, T, fitness, votes)
-    assert best is not None
-    _, T, fitness, votes = best
+        shift = float(np.linalg.norm(T[:3, :3] @ cs + T[:3, 3] - cd))
+        hyps.append((float(ok.mean()), colour, int(votes.sum()), shift, T, votes))
+    # Hypotheses that fit the shape about equally well are its symmetries; texture (a
+    # few matches, then colour) picks among them; when neither does, the one carrying
+    # the source's visible centroid onto the deployment's: the spin a symmetric shape
+    # does not show is then chosen so that the object frame lands where it is seen.
+    top = max(h[0] for h in hyps)
+    tied = [h for h in hyps if h[0] >= 0.9 * top]
+    if max(h[2] for h in tied) >= 3:
+        chosen = max(tied, key=lambda h: (h[2], h[0]))
+    else:
+        colours = np.array([h[1] for h in tied])
+        clear = colours.min() < 0.8 * np.median(colours)
+        chosen = tied[int(np.argmin(colours))] if clear else min(tied, key=lambda h: h[3])
+    fitness, _, _, _, T, votes = chosen
     # overlap both ways: a small object also "fits" on a face of a large one
     back, _ = cKDTree(Sd @ T[:3, :3].T + T[:3, 3]).query(Dd, distance_upper_bound=0.006)
     coverage = float(np.isfinite(back).mean())
