@@ -112,6 +112,12 @@ def _write_json(path: Path, data: object) -> None:
     path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
 
 
+def _toward(camera: Camera, layout: Layout) -> np.ndarray:
+    """World unit vector from the manipulated body's origin to the camera centre."""
+    d = camera.T_wc[:3, 3] - layout.poses[layout.manipulated][:3, 3]
+    return d / np.linalg.norm(d)
+
+
 def _hand_track(demo: Demo, T_body_tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hand poses (N, 4, 4): reaching in along the approach, holding, withdrawing."""
     N = demo.n_frames
@@ -222,7 +228,7 @@ def generate_case(
     src = spec.layout(0)
     mi = src.index(src.manipulated)
     demo_run = spec.demo(src, demo, _rng(seed, tid, 1, demo), tremor=noise.tremor)
-    grasps_src = spec.grasps(src)
+    grasps_src = spec.grasps(src, _toward(camera, src))
     T_body_tcp = grasps_src[0].T_body_tcp
     T_hand, present = _hand_track(demo_run, T_body_tcp)
     demo_run.T_world_hand, demo_run.hand_present = T_hand, present
@@ -293,7 +299,7 @@ def generate_case(
     pointer_d = Pointer(camera, frame_d, _rng(seed, tid, 6, variant, rid), noise.cue_pixel_sigma)
     dreply = deploy_reply(spec, dep, pointer_d, reuse)
     _write_json(ddir / "vlm" / "deploy.json", dreply.model_dump(mode="json", exclude_none=True))
-    specs_d = spec.grasps(dep)
+    specs_d = spec.grasps(dep, _toward(camera, dep))
     greply = grasp_reply(dep, specs_d, pointer_d)
     _write_json(ddir / "vlm" / "grasps.json", greply.model_dump(mode="json", exclude_none=True))
 

@@ -150,7 +150,9 @@ def test_oracle_pixels_land_on_the_right_objects(task_name: str, reuse: str | No
             u0, v0, u1, v1 = tc.box
             assert ((us >= u0) & (us <= u1) & (vs >= v0) & (vs <= v1)).mean() > 0.98
         if deploy:
-            reply = grasp_reply(lay, task.grasps(lay), pointer)
+            toward = cam.T_wc[:3, 3] - lay.poses[lay.manipulated][:3, 3]
+            specs = task.grasps(lay, toward / np.linalg.norm(toward))
+            reply = grasp_reply(lay, specs, pointer)
             assert len(reply.proposals) == 3
             for p in reply.proposals:
                 assert on(p.anchor, lay.manipulated), p

@@ -193,7 +193,7 @@ class DrawerMatching(Task):
     def phase_policies(self) -> list[PhasePolicy]:
         return [PhasePolicy("pull", MotionSource.retain_video, Reference.target, full_tracking())]
 
-    def grasps(self, layout: Layout) -> list[GraspSpec]:
+    def grasps(self, layout: Layout, toward_camera: np.ndarray) -> list[GraspSpec]:
         out = np.array([1.0, 0, 0])
         hx = HANDLE_X
         return [
@@ -400,7 +400,7 @@ class MicrowaveOpening(Task):
     def phase_policies(self) -> list[PhasePolicy]:
         return [PhasePolicy("open", MotionSource.retain_video, Reference.target, full_tracking())]
 
-    def grasps(self, layout: Layout) -> list[GraspSpec]:
+    def grasps(self, layout: Layout, toward_camera: np.ndarray) -> list[GraspSpec]:
         hx, hy, hz = DOOR_T + HANDLE_STANDOFF, DOOR_W - 0.04, DOOR_H / 2
         out = np.array([1.0, 0, 0])
         return [

@@ -211,6 +211,16 @@ def hand_body() -> Body:
     return Body(name="hand", label="hand", parts=tuple(parts))
 
 
+def facing(layout: Layout, toward_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal unit vectors in the manipulated body's frame: ``c`` towards the camera and
+    ``side`` = z x c, across the object as the camera sees it."""
+    R = layout.poses[layout.manipulated][:3, :3]
+    c = R.T @ np.asarray(toward_camera, float)
+    c[2] = 0.0
+    c /= np.linalg.norm(c)
+    return c, np.array([-c[1], c[0], 0.0])
+
+
 def T_tcp(position: ArrayLike, z: ArrayLike, y: ArrayLike) -> np.ndarray:
     """Grasp frame [y x z, y, z] at ``position`` (paper eq. R_i), y made orthogonal to z."""
     zz = np.asarray(z, float)
@@ -246,5 +256,7 @@ class Task:
     def deploy_policies(self, reuse: str | None) -> list[PhasePolicy]:
         return self.phase_policies()
 
-    def grasps(self, layout: Layout) -> list[GraspSpec]:
+    def grasps(self, layout: Layout, toward_camera: np.ndarray) -> list[GraspSpec]:
+        """Three proposals (good, ok, poor); ``toward_camera`` is the world unit vector from
+        the manipulated object to the camera, so side grasps sit on the side in view."""
         raise NotImplementedError

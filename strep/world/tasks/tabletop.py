@@ -26,6 +26,7 @@ from strep.world.tasks.base import (
     T_tcp,
     TargetCues,
     Task,
+    facing,
     free,
     table_body,
     upright,
@@ -349,9 +350,11 @@ class ApplePlacement(TabletopTask):
             PhasePolicy("place", MotionSource.retain_video, Reference.target, free()),
         ]
 
-    def grasps(self, layout: Layout) -> list[GraspSpec]:
+    def grasps(self, layout: Layout, toward_camera: np.ndarray) -> list[GraspSpec]:
         r = 0.038 if layout.manipulated == "apple" else 0.03
+        c, side = facing(layout, toward_camera)
         top = np.array([0, 0, r])
+        low = r * (0.7 * c + np.array([0, 0, -0.7]))
         return [
             GraspSpec(
                 "good",
@@ -373,10 +376,10 @@ class ApplePlacement(TabletopTask):
             ),
             GraspSpec(
                 "poor",
-                np.array([r * 0.7, 0, -r * 0.7]),
+                low,
                 Pointing.inward,
                 "normal",
-                T_tcp(np.array([0, 0, -r * 0.7]), [-1, 0, 1], [0, 1, 0]),
+                T_tcp(np.array([0, 0, -r * 0.7]), -low, side),
                 2 * r,
                 "low on the side near the table; opening along the approach",
             ),
@@ -447,8 +450,10 @@ class BottlePlacement(TabletopTask):
             ]
         return self.phase_policies()
 
-    def grasps(self, layout: Layout) -> list[GraspSpec]:
-        h = BOTTLE_HEIGHT
+    def grasps(self, layout: Layout, toward_camera: np.ndarray) -> list[GraspSpec]:
+        h, r, z = BOTTLE_HEIGHT, 0.0335, 0.11
+        c, side = facing(layout, toward_camera)
+        centre = np.array([0, 0, z])
         return [
             GraspSpec(
                 "good",
@@ -461,12 +466,12 @@ class BottlePlacement(TabletopTask):
             ),
             GraspSpec(
                 "ok",
-                np.array([0.0233, 0.0233, 0.11]),
+                centre + r * c,
                 Pointing.inward,
-                np.array([[0.0233, -0.0233, 0.11], [-0.0233, 0.0233, 0.11]]),
-                T_tcp(np.array([0, 0, 0.11]), [-1, -1, 0], [1, -1, 0]),
+                np.array([centre + 0.95 * r * side, centre - 0.95 * r * side]),
+                T_tcp(centre, -c, side),
                 0.066,
-                "from the side around the label",
+                "from the side around the label, across its silhouette",
             ),
             GraspSpec(
                 "poor",
@@ -548,8 +553,16 @@ class BarTapping(TabletopTask):
         params.update(n_taps=n_taps, tap_hz=float(freq), tap_frames=taps)
         return k
 
-    def grasps(self, layout: Layout) -> list[GraspSpec]:
+    def grasps(self, layout: Layout, toward_camera: np.ndarray) -> list[GraspSpec]:
         h, w = BAR_HEIGHT, BAR_WIDTH / 2
+        c, _ = facing(layout, toward_camera)
+        faces = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0]])
+        n = faces[int(np.argmax(faces @ c))]  # the side face the camera sees best
+        across = np.cross([0.0, 0.0, 1.0], n)
+
+        def side(height: float) -> np.ndarray:
+            return np.array([0, 0, height]) + w * n
+
         return [
             GraspSpec(
                 "good",
@@ -562,19 +575,19 @@ class BarTapping(TabletopTask):
             ),
             GraspSpec(
                 "ok",
-                np.array([w, 0, 0.14]),
+                side(0.14),
                 Pointing.inward,
-                np.array([[w, -w, 0.14], [w, w, 0.14]]),
-                T_tcp(np.array([0, 0, 0.14]), [-1, 0, 0], [0, 1, 0]),
+                np.array([side(0.14) - 0.9 * w * across, side(0.14) + 0.9 * w * across]),
+                T_tcp(np.array([0, 0, 0.14]), -n, across),
                 BAR_WIDTH,
                 "from the side, high",
             ),
             GraspSpec(
                 "poor",
-                np.array([w, 0, 0.04]),
+                side(0.04),
                 Pointing.inward,
                 "normal",
-                T_tcp(np.array([0, 0, 0.04]), [-1, 0, 0], [0, 1, 0]),
+                T_tcp(np.array([0, 0, 0.04]), -n, across),
                 BAR_WIDTH,
                 "low on the side; the opening cue is parallel to the approach",
             ),
@@ -701,7 +714,7 @@ class TableWiping(TabletopTask):
             PhasePolicy("wipe", MotionSource.retain_video, Reference.target, upright("target")),
         ]
 
-    def grasps(self, layout: Layout) -> list[GraspSpec]:
+    def grasps(self, layout: Layout, toward_camera: np.ndarray) -> list[GraspSpec]:
         sx, sy, sz = SPONGE
         return [
             GraspSpec(
