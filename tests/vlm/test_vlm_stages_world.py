@@ -33,25 +33,9 @@ PAPER_GEOMETRY = {
     "table_wiping": "plane",
 }
 
-#: Tolerance [m] on the grounded object frame origin vs the world's visible centroid, for
-#: the tasks whose object segment is accurate today. Not listed (known grounding issue,
-#: reported to strep.grounding): the upper drawer's and the microwave door's box-depth
-#: segments leak onto the top of their cabinet, moving the centroid by 4-7 cm. For every
-#: task the origin must at least project into the object's grounding box.
-FRAME_TOL = {
-    "apple_placement": 0.01,
-    "bottle_placement": 0.01,
-    "bar_tapping": 0.01,
-    "table_wiping": 0.01,
-}
-
-#: Tasks whose deployment grasps all come out infeasible today (an upstream issue, reported).
-NO_FEASIBLE_GRASP = {
-    # the drawer handle's width is measured on the drawer segment, which leaks onto the
-    # cabinet (0.15 m "wide"); the oracle's third proposal uses the normal cue inward
-    "drawer_matching",
-    "microwave_opening",  # the same for the door handle (0.166 m "wide")
-}
+#: Tolerance [m] on the grounded object frame origin vs the world's visible centroid. For
+#: every task the origin must also project into the object's grounding box.
+FRAME_TOL = 0.01
 
 
 def _assert_in_box(scene_dir: Path, point_world: np.ndarray, reply: Path) -> None:
@@ -100,8 +84,7 @@ def test_acquire_and_adapt_every_task(task, world_case, skills, tmp_path) -> Non
     T0 = pose_to_matrix(skill.source.object_pose)
     T0_true = pose_to_matrix(truth.source.object_frame)
     _assert_in_box(case / "source", T0[:3, 3], skill_dir / "source" / "vlm" / "source.json")
-    if task in FRAME_TOL:
-        assert np.linalg.norm(T0[:3, 3] - T0_true[:3, 3]) < FRAME_TOL[task]
+    assert np.linalg.norm(T0[:3, 3] - T0_true[:3, 3]) < FRAME_TOL
     with np.load(skill_dir / "trajectory.npz") as npz:
         poses = npz["poses"]
         assert float(npz["fps"]) == pytest.approx(truth.fps)
@@ -130,14 +113,12 @@ def test_acquire_and_adapt_every_task(task, world_case, skills, tmp_path) -> Non
     Td = pose_to_matrix(binding.object_pose)
     Td_true = pose_to_matrix(truth.deploy.object_frame)
     _assert_in_box(deploy, Td[:3, 3], deploy / "vlm" / "deploy.json")
-    if task in FRAME_TOL:
-        assert np.linalg.norm(Td[:3, 3] - Td_true[:3, 3]) < FRAME_TOL[task] + 0.005
+    assert np.linalg.norm(Td[:3, 3] - Td_true[:3, 3]) < FRAME_TOL + 0.005
     assert len(binding.grasp_candidates) == 2 * len(binding.grasps.proposals)
     for c in binding.grasp_candidates:  # every candidate is either a pose or a reason
         assert (c.pose is not None) if c.feasible else (c.reason is not None)
     feasible = [c for c in binding.grasp_candidates if c.feasible]
-    if task not in NO_FEASIBLE_GRASP:
-        assert feasible, [c.reason for c in binding.grasp_candidates]
+    assert feasible, [c.reason for c in binding.grasp_candidates]
 
 
 def _target_point(target) -> np.ndarray:
