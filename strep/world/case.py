@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import shutil
+import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -216,10 +218,50 @@ def generate_case(
     reuse: str | None = None,
     noise: WorldNoise | None = None,
 ) -> WorldCase:
-    """Generate one case of ``task`` into ``out_dir`` (see the module docstring)."""
+    """Generate one case of ``task`` into ``out_dir`` (see the module docstring).
+
+    The case is built in a temporary sibling directory and moved into place when complete,
+    replacing an existing ``out_dir`` (a failure leaves the old one untouched).
+    """
     spec = check_args(task, variant, demo, reuse)
     noise = noise if noise is not None else WorldNoise()
-    out = Path(out_dir)
+    final = Path(out_dir)
+    if final.exists() and not final.is_dir():
+        raise StrepInputError(f"{final}: exists and is not a directory")
+    final.parent.mkdir(parents=True, exist_ok=True)
+    out = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    try:
+        truth = _generate(
+            spec, task, out, variant=variant, demo=demo, seed=seed, reuse=reuse, noise=noise
+        )
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    os.chmod(out, 0o755)  # mkdtemp makes it private
+    if final.exists():  # replace the old case only once the new one is complete
+        shutil.rmtree(final)
+    os.replace(out, final)
+    return WorldCase(
+        root=final,
+        source=final / "source",
+        deploy=final / "deploy",
+        truth_path=final / "truth.json",
+        truth=truth,
+    )
+
+
+def _generate(
+    spec: Task,
+    task: str,
+    out: Path,
+    *,
+    variant: int,
+    demo: int,
+    seed: int,
+    reuse: str | None,
+    noise: WorldNoise,
+) -> WorldTruth:
+    """Write source/, deploy/ and truth.json into ``out``; return the truth."""
     tid = TASKS.index(task)
     rid = 0 if reuse is None else 1 + list(REUSES).index(reuse)
     camera = default_camera()
@@ -246,8 +288,6 @@ def generate_case(
     hand = hand_body()
     keys = np.unique(np.round(np.linspace(0, demo_run.n_frames - 1, N_KEYFRAMES)).astype(int))
     (sdir / "frames").mkdir(parents=True, exist_ok=True)
-    for old in (sdir / "frames").glob("*.png"):
-        old.unlink()
     from PIL import Image
 
     for t in keys:
@@ -338,6 +378,5 @@ def generate_case(
         ],
         bodies=_bodies_truth(list(all_bodies.values())),
     )
-    truth_path = out / "truth.json"
-    _write_json(truth_path, truth.model_dump(mode="json"))
-    return WorldCase(root=out, source=sdir, deploy=ddir, truth_path=truth_path, truth=truth)
+    _write_json(out / "truth.json", truth.model_dump(mode="json"))
+    return truth

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from strep.errors import StrepInputError
 from strep.geometry.target import matrix_to_pose, pose_to_matrix
@@ -157,4 +157,11 @@ def load_truth(case_dir: str | Path) -> WorldTruth:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
         raise StrepInputError(f"{path}: cannot read truth file: {exc}") from None
-    return WorldTruth.model_validate(data)
+    try:
+        return WorldTruth.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(x) for x in first["loc"]) or "<root>"
+        raise StrepInputError(
+            f"{path}: not a world truth file ({exc.error_count()} errors; {where}: {first['msg']})"
+        ) from None

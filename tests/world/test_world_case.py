@@ -149,3 +149,23 @@ def test_bad_arguments(kwargs: dict, match: str, tmp_path: Path) -> None:
 def test_truth_json_is_plain_json(bottle_case: WorldCase) -> None:
     data = json.loads(bottle_case.truth_path.read_text())
     assert data["task"] == "bottle_placement" and data["variant"] == 2
+
+
+def test_load_truth_rejects_bad_files(tmp_path: Path) -> None:
+    with pytest.raises(StrepInputError, match="cannot read truth file"):
+        load_truth(tmp_path)
+    (tmp_path / "truth.json").write_text('{"task": "bottle_placement"}')
+    with pytest.raises(StrepInputError, match="not a world truth file"):
+        load_truth(tmp_path)
+
+
+def test_regenerating_replaces_the_case_whole(tmp_path: Path) -> None:
+    from strep.world import WorldNoise
+
+    out = tmp_path / "case"
+    (out / "source" / "frames").mkdir(parents=True)
+    (out / "source" / "frames" / "999999.png").write_bytes(b"stale")
+    case = generate_case("drawer_matching", out, noise=WorldNoise.clean())
+    assert not (out / "source" / "frames" / "999999.png").exists()
+    assert case.source == out / "source" and (out / "truth.json").is_file()
+    assert [p.name for p in tmp_path.iterdir()] == ["case"]  # no temporary left behind
