@@ -35,6 +35,7 @@ import json  # noqa: E402
 import shutil  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
@@ -280,7 +281,12 @@ def main() -> None:
     p.add_argument("--executors", default="sequential,process,ray")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--repeat", type=int, default=1, help="forced runs per executor (median)")
-    p.add_argument("--work", type=Path, default=Path("bench_out/batch"))
+    p.add_argument(
+        "--work",
+        type=Path,
+        default=Path(tempfile.gettempdir()) / "strep-bench-batch",
+        help="inputs and outputs (cases are reused from an earlier run)",
+    )
     args = p.parse_args()
     result = run(args)
     (args.work / "bench_batch.json").write_text(json.dumps(result, indent=2) + "\n")
