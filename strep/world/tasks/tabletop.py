@@ -594,6 +594,42 @@ class BarTapping(TabletopTask):
         ]
 
 
+#: the second mark lies this far from the board centre: about 5 cm clear of its edge
+MARK_BESIDE_BOARD = 0.20
+
+
+def _board_spot(sponge: np.ndarray, mark: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Board centre and second-mark centre (xy) for the second_mark reuse: both clear of the
+    sponge and the first mark, which stays clearly farther from the board (best of a grid;
+    the second mark reachable at x 0.38..0.66, |y| < 0.26)."""
+    from strep.world.render import default_camera
+
+    camera = default_camera()
+    corners = np.array([[sx_, sy_] for sx_ in (-0.13, 0.13) for sy_ in (-0.13, 0.13)])
+    best = (np.zeros(2), np.zeros(2))
+    best_score = -float("inf")
+    for x in np.linspace(0.36, 0.84, 13):
+        for y in np.linspace(-0.36, 0.36, 19):
+            board = np.array([x, y])
+            uv = camera.project_world(np.c_[board + corners, np.full(4, 0.02)])
+            if not (uv.min(0) > 10).all() or not (uv.max(0) < [630, 470]).all():
+                continue  # the board in full view
+            for phi in np.linspace(0, 2 * np.pi, 12, endpoint=False):
+                m2 = board + MARK_BESIDE_BOARD * np.array([np.cos(phi), np.sin(phi)])
+                if not (0.38 <= m2[0] <= 0.66 and abs(m2[1]) < 0.26):
+                    continue
+                score = min(
+                    float(np.linalg.norm(m2 - sponge)) - 0.12,
+                    np.linalg.norm(m2 - mark) - 0.12,
+                    # unambiguous: the first mark is clearly farther from the board
+                    np.linalg.norm(board - mark) - (MARK_BESIDE_BOARD + 0.10),
+                    np.linalg.norm(board - sponge) - 0.20,
+                )
+                if score > best_score:
+                    best, best_score = (board, m2), score
+    return best
+
+
 class TableWiping(TabletopTask):
     name = "table_wiping"
     geometry = Geometry.plane
@@ -632,11 +668,11 @@ class TableWiping(TabletopTask):
         selected = 0
         if reuse == "second_mark" and deploy:
             # a second mark next to a wooden board; the instruction selects that one
-            bx, by = (0.66, -0.02) if my > 0.05 else (0.66, 0.20)
-            marks.append(Mark((bx - 0.13, by + 0.01), 0.035, seed=int(mseed) + 11))
+            (bx, by), m2 = _board_spot(np.array([sx, sy]), np.array([mx, my]))
+            marks.append(Mark((float(m2[0]), float(m2[1])), 0.035, seed=int(mseed) + 11))
             board = board_body()
             bodies_extra.append(board)
-            poses["board"] = make_T((bx, by, 0.02), yaw=0.3)
+            poses["board"] = make_T((float(bx), float(by), 0.02), yaw=0.3)
             instruction = "Wipe the mark next to the wooden plate with the sponge."
             selected = 1
         table = table_body(tuple(marks))
