@@ -1,10 +1,22 @@
-"""Fixtures of the batch tests: small skill and scene folders and a manifest writer."""
+"""Fixtures of the batch tests: small skill and scene folders, a manifest, a Ray cluster."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+
+@pytest.fixture(scope="session")
+def ray_cluster() -> Iterator[None]:
+    """A real local Ray cluster (2 CPUs, no dashboard) for the session, shut down after."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        yield
+    finally:
+        ray.shutdown()
 
 
 def make_skill(root: Path, name: str) -> Path:

@@ -1,8 +1,8 @@
 """End to end with the real compiler: a synthetic-world skill in two scenes and a broken one.
 
 One generated case (``strep.world``), one acquired skill, then ``strep batch`` on the
-process pool against the sequential reference, byte for byte (timings off), with a job
-whose scene is broken (bad input) beside them.
+process pool and on a local Ray cluster against the sequential reference, byte for byte
+(timings off), with a job whose scene is broken (bad input) beside them.
 """
 
 from __future__ import annotations
@@ -102,3 +102,26 @@ def test_pool_compiles_match_sequential_and_a_bad_scene_loses_nothing(inputs: Pa
     assert len(summary) == 4
     assert summary[1].startswith("bottle_placement__broken,bottle_placement,broken,invalid,,")
     assert summary[2].startswith("bottle_placement__plate_a,bottle_placement,plate_a,ok,True,")
+
+
+def test_ray_compiles_match_sequential_and_a_rerun_does_no_work(
+    inputs: Path, ray_cluster: None
+) -> None:
+    from strep.batch.executors import RayExecutor
+
+    manifest = inputs / "ray.yaml"
+    manifest.write_text(
+        "skills: [skills/*]\nscenes: [scenes/plate_a]\n"
+        "settings: {plots: false, record_timings: false}\n",
+        encoding="utf-8",
+    )
+    (ref_job,) = plan_batch(manifest, inputs / "seq_ray")
+    (ref,) = run_jobs([ref_job], run_compile_job, executor=SequentialExecutor())
+    report = run_batch(manifest, inputs / "ray", executor=RayExecutor())
+    assert [r.status for r in report.results] == ["ok"] == [ref.status]
+    got = report.jobs[0].out_dir
+    assert got.name == "bottle_placement__plate_a"
+    for name in ("trajectory.npz", "trajectory.csv", "joint_trajectory.json"):
+        assert (got / name).read_bytes() == (ref_job.out_dir / name).read_bytes(), name
+    assert without_stamps(got) == without_stamps(ref_job.out_dir)
+    assert run_batch(manifest, inputs / "ray", executor=RayExecutor()).ran == 0

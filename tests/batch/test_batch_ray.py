@@ -1,8 +1,7 @@
-"""The Ray executor on a real local Ray cluster started (and stopped) by this module."""
+"""The Ray executor on a real local Ray cluster started (and stopped) by the tests."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -13,13 +12,9 @@ from strep.batch.probe import ProbeJob, numpy_job
 ray = pytest.importorskip("ray")
 
 
-@pytest.fixture(scope="module")
-def cluster() -> Iterator[None]:
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        yield
-    finally:
-        ray.shutdown()
+@pytest.fixture
+def cluster(ray_cluster: None) -> None:
+    """The session's local Ray cluster (``conftest.ray_cluster``)."""
 
 
 def probes(out: Path, n: int = 6) -> list[ProbeJob]:
