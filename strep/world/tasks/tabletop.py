@@ -618,13 +618,14 @@ def _board_spot(sponge: np.ndarray, mark: np.ndarray) -> tuple[np.ndarray, np.nd
                 m2 = board + MARK_BESIDE_BOARD * np.array([np.cos(phi), np.sin(phi)])
                 if not (0.38 <= m2[0] <= 0.66 and abs(m2[1]) < 0.26):
                     continue
-                score = min(
-                    float(np.linalg.norm(m2 - sponge)) - 0.12,
+                terms = [
+                    np.linalg.norm(m2 - sponge) - 0.12,
                     np.linalg.norm(m2 - mark) - 0.12,
                     # unambiguous: the first mark is clearly farther from the board
                     np.linalg.norm(board - mark) - (MARK_BESIDE_BOARD + 0.10),
                     np.linalg.norm(board - sponge) - 0.20,
-                )
+                ]
+                score = float(np.min(terms))
                 if score > best_score:
                     best, best_score = (board, m2), score
     return best
