@@ -442,6 +442,11 @@ def compile_skill(
             "samples": reference.n_samples,
             "fps": reference.fps,
             "duration_s": reference.duration,
+            # how far the reference's first sample is from the object's initial pose (a
+            # target-relative first phase may start elsewhere; the plan cannot jump there)
+            "start_offset_m": float(
+                np.linalg.norm(reference.T_world_obj[0, :3, 3] - T_obj0[:3, 3])
+            ),
             "phases": [
                 {
                     "name": p.name,

@@ -73,6 +73,14 @@ def test_compile_gives_a_plan_within_limits_that_tracks_the_reference(
         err = np.linalg.norm(
             z["object_achieved"][idx, :3, 3] - z["object_reference"][idx, :3, 3], axis=1
         )
+        if k == 0 and err[0] > RETAIN_TOL_M:
+            # The reference starts away from the object's actual initial pose (a
+            # target-relative first phase): the grasped object cannot jump there, so the
+            # samples until the plan first catches up are not reachable by continuity.
+            assert plan["reference"]["start_offset_m"] > RETAIN_TOL_M
+            caught = np.flatnonzero(err <= RETAIN_TOL_M)
+            assert caught.size, f"{spec['name']}: never within 5 mm of the reference"
+            idx, err = idx[caught[0] :], err[caught[0] :]
         if err.max() <= RETAIN_TOL_M:
             continue
         reachable = []
