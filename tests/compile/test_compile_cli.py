@@ -50,10 +50,14 @@ def test_rate_option_sets_the_control_period(bottle, tmp_path) -> None:
     assert not (out / "plots").exists()
 
 
-def test_infeasible_exits_1_explains_why_and_keeps_the_good_plan(bottle, tmp_path) -> None:
+def test_infeasible_exits_1_explains_why_and_keeps_the_good_plan(
+    bottle, compiled, tmp_path
+) -> None:
     skill, scene = bottle
     out = tmp_path / "out"
-    assert run_strep("compile", str(skill), str(scene), "-o", str(out), "-q").returncode == 0
+    good_run = compiled[("bottle_placement", 1)]
+    assert good_run.proc.returncode == 0
+    shutil.copytree(good_run.out, out)  # an existing good plan
     good = (out / "trajectory.npz").read_bytes()
 
     # the same scene, but every grasp candidate moved out of the Panda's reach
@@ -111,18 +115,15 @@ def test_bad_input_exits_2_without_traceback_and_writes_nothing(bottle, tmp_path
     assert not out.exists()
 
 
-def test_view_builds_the_replay_of_a_compiled_plan(bottle, tmp_path) -> None:
+def test_view_builds_the_replay_of_a_compiled_plan(compiled) -> None:
     pytest.importorskip("viser")
     import socket
 
     from strep.plan.viewer import build_viewer
 
-    skill, scene = bottle
-    out = tmp_path / "out"
-    assert (
-        run_strep("compile", str(skill), str(scene), "-o", str(out), "-q", "--no-plots").returncode
-        == 0
-    )
+    run = compiled[("bottle_placement", 1)]
+    assert run.proc.returncode == 0
+    out = run.out
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = int(s.getsockname()[1])
