@@ -83,7 +83,9 @@ class Script:
     def result(self, *, tremor_m: float = 0.0015, tremor_rad: float = 0.006) -> np.ndarray:
         """The trajectory (N, 4, 4) with band-limited tremor added where its weight is > 0."""
         T = np.stack(self.poses)
-        w = gaussian_filter1d(np.asarray(self.tremor, float), 1.0)
+        raw = np.asarray(self.tremor, float)
+        # smooth where it trembles; exactly still where it rests or touches something
+        w = gaussian_filter1d(raw, 1.0) * (raw > 0)
         if tremor_m <= 0 and tremor_rad <= 0:
             return T
         n = len(T)

@@ -169,3 +169,21 @@ def test_regenerating_replaces_the_case_whole(tmp_path: Path) -> None:
     assert not (out / "source" / "frames" / "999999.png").exists()
     assert case.source == out / "source" and (out / "truth.json").is_file()
     assert [p.name for p in tmp_path.iterdir()] == ["case"]  # no temporary left behind
+
+
+def test_every_demonstration_has_the_papers_phase_structure() -> None:
+    from strep.world.case import _rng
+    from strep.world.tasks import TASK_DEFS
+
+    for name, task in TASK_DEFS.items():
+        lay = task.layout(0)
+        policies = task.phase_policies()
+        for demo in range(5):
+            d = task.demo(lay, demo, _rng(0, TASKS.index(name), 1, demo))
+            assert 15 <= d.fps <= 30 and 60 <= d.n_frames <= 150, (name, demo, d.n_frames)
+            assert [p[0] for p in d.phases] == [p.name for p in policies]
+            assert d.phases[0][1] == 0 and d.phases[-1][2] == d.n_frames - 1
+            assert all(a[2] + 1 == b[1] for a, b in itertools.pairwise(d.phases))
+            assert 0 < d.grasp_frame < d.release_frame < d.n_frames - 1
+            # the object rests until the hand has it
+            assert np.allclose(d.T_world_body[: d.grasp_frame + 1], d.T_world_body[0])

@@ -110,7 +110,7 @@ def fixture_pose(x: float, y: float, yaw: float) -> np.ndarray:
 class DrawerMatching(Task):
     name = "drawer_matching"
     geometry = Geometry.full_6D_pose
-    fps = 15.0
+    fps = 20.0
     instruction = "Open the upper drawer to match the lower drawer."
     rationale = (
         "The upper drawer must end up aligned with the lower drawer: the lower drawer's "
@@ -322,7 +322,7 @@ def door_body() -> Body:
 class MicrowaveOpening(Task):
     name = "microwave_opening"
     geometry = Geometry.axis
-    fps = 15.0
+    fps = 20.0
     instruction = "Open the microwave door."
     rationale = (
         "The door swings about its hinge: the hinge axis is the target; the opening "

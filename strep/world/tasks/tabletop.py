@@ -634,7 +634,7 @@ def _board_spot(sponge: np.ndarray, mark: np.ndarray) -> tuple[np.ndarray, np.nd
 class TableWiping(TabletopTask):
     name = "table_wiping"
     geometry = Geometry.plane
-    fps = 20.0
+    fps = 15.0
     instruction = "Wipe the mark off the table with the sponge."
     reuses = ("second_mark",)
     object_name = "sponge"
