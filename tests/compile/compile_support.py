@@ -53,7 +53,12 @@ def _world_key() -> str:
 
 @pytest.fixture(scope="session")
 def world_dir(request: pytest.FixtureRequest) -> Path:
-    return Path(request.config.cache.mkdir(f"strep-world-{_world_key()}"))
+    """The cache of the current world version; caches of older versions are removed."""
+    here = Path(request.config.cache.mkdir(f"strep-world-{_world_key()}"))
+    for old in here.parent.glob("strep-world-*"):
+        if old != here and old.is_dir():
+            shutil.rmtree(old, ignore_errors=True)
+    return here
 
 
 def world_case(world_dir: Path, task: str, variant: int) -> Path:
