@@ -280,7 +280,7 @@ def compile_skill(
             binding = load_binding(binding_path)
             again = _binding_is_current(binding, loaded.sha256, instruction)
             if again is not None:
-                raise StrepInputError(f"{binding_path}: adapt wrote a binding that {again[18:]}")
+                raise StrepInputError(f"{binding_path}: still stale after adapt: {again}")
     if binding.geometry is not skill.geometry:
         raise StrepInputError(
             f"{binding_path}: geometry {binding.geometry.value} differs from the skill's "
