@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from strep.geometry.se3 import make_pose, transform_points
 from strep.motion.flow import Flow
-from strep.scene.camera import Camera
+from strep.scene.camera import Camera, look_at
 
 
 @dataclass(frozen=True)
@@ -51,13 +51,7 @@ def look_at_camera(
     f: float = 600.0,
 ) -> Camera:
     """A pinhole camera at ``eye`` looking at ``target`` (world z up; camera x right, y down)."""
-    eye = np.asarray(eye, dtype=float)
-    z = np.asarray(target, dtype=float) - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = make_pose(np.stack([x, y, z], axis=1), eye)
+    T = look_at(eye, target)
     return Camera(
         width=width,
         height=height,

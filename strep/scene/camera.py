@@ -11,6 +11,28 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 
+def look_at(
+    eye: np.ndarray | list[float] | tuple[float, float, float],
+    target: np.ndarray | list[float] | tuple[float, float, float],
+) -> np.ndarray:
+    """``T_world_camera`` (4, 4) of a camera at ``eye`` looking at ``target`` (world, metres).
+
+    Camera frame as above: z along the line of sight (``target - eye``), x level
+    (perpendicular to world z, x = z x e_z), y = z x x pointing down in the image.
+    The line of sight must not be vertical.
+    """
+    eye_a = np.asarray(eye, dtype=float)
+    z = np.asarray(target, dtype=float) - eye_a
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, y, z], axis=1)
+    T[:3, 3] = eye_a
+    return T
+
+
 class Camera(BaseModel):
     """Intrinsics and extrinsics of one RGB-D camera."""
 

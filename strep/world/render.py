@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from strep.scene import Camera
+from strep.scene.camera import look_at
 from strep.world.bodies import Body
 
 #: Key light direction (world, towards the light) and ambient share of the shading.
@@ -36,15 +37,7 @@ def look_at_camera(
     depth_scale: float = 0.001,
 ) -> Camera:
     """A D435-like camera at ``eye`` looking at ``target`` (world, metres), image x level."""
-    eye_a, tgt = np.asarray(eye, float), np.asarray(target, float)
-    z = tgt - eye_a
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, y, z], axis=1)
-    T[:3, 3] = eye_a
+    T = look_at(eye, target)
     return Camera(
         width=width,
         height=height,

@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from strep._open3d import o3d
 from strep.scene import Camera, Scene, load_scene, write_scene
+from strep.scene.camera import look_at as camera_look_at
 
 
 @dataclass(frozen=True)
@@ -94,15 +95,7 @@ def cylinder_mesh(r: float, h: float):
 
 
 def look_at(eye, target, *, width=640, height=480, f=560.0) -> Camera:
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, z])
-    T[:3, 3] = eye
+    T = camera_look_at(eye, target)
     return Camera(
         width=width,
         height=height,
