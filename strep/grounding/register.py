@@ -20,6 +20,8 @@ from typing import Literal
 import numpy as np
 
 from strep._open3d import o3d
+from strep.geometry.kabsch import kabsch as _kabsch
+from strep.geometry.se3 import make_pose
 from strep.grounding.errors import GroundingError
 from strep.grounding.lift import mask_points, pixel_depth
 from strep.grounding.match import DEFAULT_MATCHER, Matcher, get_matcher
@@ -52,25 +54,13 @@ class Registration:
 
 
 def kabsch(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """Batched least-squares rotation and translation with ``Q ~ R P + t``.
+    """Batched least-squares rigid transform with ``Q ~ R P + t`` (metres, any common frame).
 
-    ``P``, ``Q``: (..., N, 3). Returns (..., 4, 4) proper rigid transforms.
+    ``P``, ``Q``: (..., N, 3) corresponding points. Returns (..., 4, 4) proper rigid
+    transforms (:func:`strep.geometry.kabsch.kabsch` with equal weights).
     """
-    cp, cq = P.mean(axis=-2, keepdims=True), Q.mean(axis=-2, keepdims=True)
-    H = np.swapaxes(P - cp, -1, -2) @ (Q - cq)
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(np.swapaxes(Vt, -1, -2) @ np.swapaxes(U, -1, -2)))
-    D = np.zeros(H.shape)
-    D[..., 0, 0] = 1.0
-    D[..., 1, 1] = 1.0
-    D[..., 2, 2] = np.where(d == 0, 1.0, d)
-    R = np.swapaxes(Vt, -1, -2) @ D @ np.swapaxes(U, -1, -2)
-    t = cq[..., 0, :] - np.einsum("...ij,...j->...i", R, cp[..., 0, :])
-    T = np.zeros((*H.shape[:-2], 4, 4))
-    T[..., :3, :3] = R
-    T[..., :3, 3] = t
-    T[..., 3, 3] = 1.0
-    return T
+    R, t = _kabsch(P, Q)
+    return make_pose(R, t)
 
 
 def ransac_rigid(
