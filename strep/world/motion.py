@@ -3,30 +3,23 @@
 A :class:`Script` strings together pose segments of a rigid body (``T_world_body``,
 (4, 4), metres) at a fixed frame rate: minimum-jerk moves with a slightly skewed
 velocity profile (people accelerate and brake unevenly), holds, and an optional
-tremor weight per frame. Rotations are interpolated with scipy's Slerp.
+tremor weight per frame. Rotations are interpolated with scipy's Slerp
+(:func:`strep.geometry.se3.interpolate_poses`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
+
+from strep.geometry.se3 import interpolate_poses
 
 
 def min_jerk(s: np.ndarray) -> np.ndarray:
     """Minimum-jerk profile 10 s^3 - 15 s^4 + 6 s^5 on s in [0, 1]."""
     s = np.clip(s, 0.0, 1.0)
     return s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
-
-
-def interpolate_pose(T0: np.ndarray, T1: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Poses (len(s), 4, 4) between T0 (s=0) and T1 (s=1): linear position, slerp rotation."""
-    s = np.asarray(s, float)
-    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
-    out = np.tile(np.eye(4), (len(s), 1, 1))
-    out[:, :3, :3] = slerp(np.clip(s, 0.0, 1.0)).as_matrix()
-    out[:, :3, 3] = T0[:3, 3] + s[:, None] * (T1[:3, 3] - T0[:3, 3])
-    return out
 
 
 class Script:
@@ -67,7 +60,7 @@ class Script:
         gamma = 1.0 + self.rng.uniform(-skew, skew)  # uneven acceleration / braking
         s = min_jerk(u**gamma)
         start = self.frame + 1
-        for T in interpolate_pose(self.current, np.asarray(T_end, float), s):
+        for T in interpolate_poses(self.current, np.asarray(T_end, float), s):
             self.poses.append(T)
             self.tremor.append(tremor)
         return range(start, self.frame + 1)
