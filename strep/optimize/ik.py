@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from strep.geometry.se3 import pose_errors as se3_pose_errors
 from strep.optimize.robot import Q_READY, PandaModel
 
 
@@ -39,11 +40,12 @@ class IkResult:
 
 
 def pose_errors(T_world_a: np.ndarray, T_world_b: np.ndarray) -> tuple[float, float]:
-    """(position distance m, rotation angle rad) between two (4, 4) poses."""
-    dp = float(np.linalg.norm(T_world_a[:3, 3] - T_world_b[:3, 3]))
-    R = T_world_a[:3, :3].T @ T_world_b[:3, :3]
-    c = float(np.clip((np.trace(R) - 1.0) * 0.5, -1.0, 1.0))
-    return dp, float(np.arccos(c))
+    """(position distance m, rotation angle rad) between two (4, 4) world poses.
+
+    The scalar form of :func:`strep.geometry.se3.pose_errors`.
+    """
+    dp, dr = se3_pose_errors(T_world_a, T_world_b)
+    return float(dp), float(dr)
 
 
 def solve_ik(

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from strep.geometry.se3 import rotation_angle
 from strep.optimize.collision import SphereModel
 from strep.optimize.settings import OptimizerSettings
 from strep.optimize.terms import (
@@ -202,9 +203,8 @@ def subsample_points(points: np.ndarray | None, k: int) -> np.ndarray:
 
 
 def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
-    """(n,) rotation angles of R_a^T R_b, degrees."""
-    tr = np.einsum("nij,nij->n", R_a, R_b)
-    return np.degrees(np.arccos(np.clip((tr - 1.0) * 0.5, -1.0, 1.0)))
+    """(n,) geodesic angles of R_a^T R_b for rotations (n, 3, 3), degrees."""
+    return rotation_angle(R_a, R_b, degrees=True)
 
 
 def axis_error_deg(a: np.ndarray, v: np.ndarray, relation: Relation) -> np.ndarray:

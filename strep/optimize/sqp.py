@@ -15,7 +15,6 @@ knots, QP sparsity pattern and OSQP instance, smoothness matrix).
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,6 +22,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from strep.geometry.se3 import R_min
 from strep.optimize.collision import SphereModel, load_sphere_model
 from strep.optimize.ik import IkResult, pose_errors, solve_ik, solve_ik_multistart
 from strep.optimize.kinematics import TrajectoryKinematics, compute_kinematics
@@ -209,29 +209,7 @@ def _constrained_target(R_prev: np.ndarray, spec: PhaseSpec, R_ref: np.ndarray) 
         b = b / nb
     else:
         b = v
-    return np.asarray(_min_rotation(a, b) @ R_prev)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
-def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector a to unit vector b (Rodrigues)."""
-    axis = _cross(a, b)
-    s = math.sqrt(float(axis @ axis))
-    c = min(max(float(a @ b), -1.0), 1.0)
-    if s < 1e-9:
-        if c > 0:
-            return np.eye(3)
-        perp = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
-        k = perp / math.sqrt(float(perp @ perp))
-        return 2.0 * np.outer(k, k) - np.eye(3)  # rotation by pi about k
-    k = axis / s
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+    return np.asarray(R_min(a, b) @ R_prev)
 
 
 def initial_guess(
