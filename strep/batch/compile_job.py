@@ -31,6 +31,7 @@ from typing import Any
 from strep.batch.jobs import JobResult
 from strep.batch.outputs import run_in_output_dir
 from strep.batch.plan import PairJob
+from strep.fileio import atomic_write_text
 
 
 def run_compile_job(job: PairJob) -> JobResult:
@@ -80,9 +81,7 @@ def _restore_scene_path(plan_path: Path, copy: Path, original: Path) -> None:
     scene = record.get("scene") if isinstance(record, dict) else None
     if isinstance(scene, dict) and scene.get("path") == str(copy):
         scene["path"] = str(original)
-        tmp = plan_path.with_name(f".{plan_path.name}.tmp")
-        tmp.write_text(json.dumps(record, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-        os.replace(tmp, plan_path)
+        atomic_write_text(plan_path, json.dumps(record, indent=2, allow_nan=False) + "\n")
 
 
 def _max_of(phases: list[dict[str, Any]], key: str, *, constrained_only: bool) -> float | None:

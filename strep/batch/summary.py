@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from strep.batch.jobs import JobResult
 from strep.batch.plan import PairJob
+from strep.fileio import atomic_write_text
 
 COLUMNS = (
     "job",
@@ -96,18 +96,12 @@ def to_markdown(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
-
 def write_summary(
     out_root: Path, jobs: Sequence[PairJob], results: Sequence[JobResult]
 ) -> tuple[Path, Path]:
     """Write ``summary.csv`` and ``summary.md`` into ``out_root``; return their paths."""
     rows = [row(j, r) for j, r in zip(jobs, results, strict=True)]
     csv_path, md_path = out_root / "summary.csv", out_root / "summary.md"
-    _write_atomic(csv_path, to_csv(rows))
-    _write_atomic(md_path, to_markdown(rows))
+    atomic_write_text(csv_path, to_csv(rows))
+    atomic_write_text(md_path, to_markdown(rows))
     return csv_path, md_path

@@ -28,6 +28,7 @@ from typing import Any, Literal, TypeVar, overload
 from pydantic import BaseModel, ValidationError
 from ruamel.yaml.comments import CommentedMap
 
+from strep.fileio import atomic_write_text
 from strep.skill import migrations, models, rules
 from strep.skill.issues import FieldPath, Issue, SkillValidationError, format_path
 from strep.skill.models import (
@@ -42,7 +43,6 @@ from strep.skill.yamlio import (
     MAX_FILE_BYTES,
     SKILL_MODELINE,
     ParseFailed,
-    atomic_write_text,
     dump_yaml,
     merge_value,
     parse_yaml,

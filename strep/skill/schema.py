@@ -108,7 +108,7 @@ def write_schemas(directory: Path) -> list[Path]:
     """Write every schema into ``directory``; returns the files written or changed."""
     directory.mkdir(parents=True, exist_ok=True)
     changed = []
-    from strep.skill.yamlio import atomic_write_text
+    from strep.fileio import atomic_write_text
 
     for name, text in generated().items():
         path = directory / name

@@ -29,6 +29,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal, Protocol, runtime_checkable
 
+from strep.fileio import atomic_write_text
 from strep.vlm.errors import ReplyMissing, VLMError, VLMUnavailable
 from strep.vlm.keyframes import data_url
 
@@ -104,12 +105,8 @@ class RecordedClient:
 
 def save_reply(scene_dir: str | Path, kind: str, data: Any) -> Path:
     """Write a validated reply to ``<scene_dir>/vlm/<kind>.json`` atomically (for replay)."""
-    folder = Path(scene_dir) / "vlm"
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{kind}.json"
-    tmp = folder / f".{kind}.json.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(data, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    path = Path(scene_dir) / "vlm" / f"{kind}.json"
+    atomic_write_text(path, json.dumps(data, indent=2, ensure_ascii=False) + "\n")
     return path
 
 
