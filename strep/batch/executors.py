@@ -337,7 +337,12 @@ def run_jobs(
     ex = make_executor(executor) if isinstance(executor, str) else executor
     if len(jobs) == 0:
         return []
-    results = ex.run(jobs, job_fn, retries=retries, on_done=progress or (lambda _r: None))
+    results = ex.run(
+        jobs,
+        job_fn,
+        retries=retries,
+        on_done=progress if progress is not None else (lambda _r: None),
+    )
     if len(results) != len(jobs):
         raise RuntimeError(f"{ex.name} executor returned {len(results)} results for {len(jobs)}")
     return results

@@ -46,7 +46,7 @@ def draw_overlay(
         _draw_target(img, scene, target)
     if object_pose is not None:
         _triad(img, scene, object_pose, 0.06, thickness=2)
-    for g in grasps or ():
+    for g in grasps if grasps is not None else ():
         _draw_grasp(img, scene, g)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
