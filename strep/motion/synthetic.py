@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 from strep.geometry.se3 import make_pose, transform_points
 from strep.motion.flow import Flow
 from strep.scene.camera import Camera, look_at
+from strep.transfer.transition import min_jerk
 
 
 @dataclass(frozen=True)
@@ -101,11 +102,6 @@ def _cylinder_surface(
     return pts, normals
 
 
-def _min_jerk(s: np.ndarray) -> np.ndarray:
-    s = np.clip(s, 0.0, 1.0)
-    return 10 * s**3 - 15 * s**4 + 6 * s**5
-
-
 def scripted_motion(n_frames: int, fps: float, *, tap_hz: float = 2.5) -> np.ndarray:
     """Object motion A(t) (N, 4, 4) in the object frame, A(0) = I: T(t) = T(0) A(t).
 
@@ -118,8 +114,8 @@ def scripted_motion(n_frames: int, fps: float, *, tap_hz: float = 2.5) -> np.nda
     t = np.arange(n_frames) / fps
     dur = t[-1] if n_frames > 1 else 1.0
     t1, t2, t3 = 0.08 * dur, 0.3 * dur, 0.75 * dur
-    lift = _min_jerk((t - t1) / (t2 - t1))
-    carry = _min_jerk((t - t3) / (dur - t3))
+    lift = min_jerk((t - t1) / (t2 - t1))
+    carry = min_jerk((t - t3) / (dur - t3))
     t_tap_end = t2 + np.floor((t3 - t2) * tap_hz) / tap_hz  # whole tap cycles only
     tapping = (t >= t2) & (t < t_tap_end)
     tap = np.where(tapping, 0.5 - 0.5 * np.cos(2 * np.pi * tap_hz * (t - t2)), 0.0)

@@ -14,12 +14,9 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
 from strep.geometry.se3 import interpolate_poses
+from strep.transfer.transition import min_jerk
 
-
-def min_jerk(s: np.ndarray) -> np.ndarray:
-    """Minimum-jerk profile 10 s^3 - 15 s^4 + 6 s^5 on s in [0, 1]."""
-    s = np.clip(s, 0.0, 1.0)
-    return s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+__all__ = ["Script", "min_jerk"]
 
 
 class Script:
