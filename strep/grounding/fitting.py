@@ -94,7 +94,12 @@ def _plane_dist(ev: np.ndarray, a: np.ndarray, normals: np.ndarray) -> np.ndarra
 def fit_line_ransac(
     points: np.ndarray, *, threshold: float, iterations: int = 200, seed: int = 0
 ) -> LineFit:
-    """RANSAC line (2-point hypotheses) + PCA refit on the inliers; 2 points give their line."""
+    """RANSAC line (2-point hypotheses) + PCA refit on the inliers; 2 points give their line.
+
+    ``points`` (N, 3) in any one frame (world, metres, in grounding); ``threshold`` is the
+    inlier distance to the line in the same unit. The fit's point, unit direction and
+    ``rms_m`` are in that frame and unit.
+    """
     pts = np.asarray(points, dtype=float)
     n = len(pts)
     if n < 2:
@@ -132,7 +137,11 @@ def _line_dist(points: np.ndarray, point: np.ndarray, direction: np.ndarray) -> 
 
 
 def robust_noise_m(residuals: np.ndarray) -> float:
-    """Standard deviation estimate from residuals: 1.4826 * median absolute deviation."""
+    """Standard deviation estimate from residuals (N,): 1.4826 * median absolute deviation.
+
+    The result is in the residuals' unit (metres for the point-to-plane and point-to-line
+    distances of grounding); 0 for no residuals.
+    """
     r = np.asarray(residuals, dtype=float)
     if r.size == 0:
         return 0.0

@@ -111,7 +111,12 @@ def _pixel_index(
 def fit_depth_alignment(
     z_tracker: np.ndarray, z_measured: np.ndarray, *, f_scale_m: float = 0.005
 ) -> tuple[float, float]:
-    """Robust fit of z_meas = s z_trk + b (soft-L1 loss, scale ``f_scale_m``); returns (s, b)."""
+    """Robust fit of z_meas = s z_trk + b (soft-L1 loss, scale ``f_scale_m``); returns (s, b).
+
+    ``z_tracker`` (K,) the tracker's depths and ``z_measured`` (K,) the measured frame-0
+    depths [m] of the same tracks, both along the source camera's optical axis. ``s`` is
+    unitless, the shift ``b`` in metres.
+    """
     from scipy.optimize import least_squares
 
     zt = np.asarray(z_tracker, dtype=float)

@@ -41,6 +41,7 @@ class Scene:
 
 
 def load_camera(path: Path) -> Camera:
+    """Read ``camera.yaml`` (SPEC section 3); raise :class:`SceneError` naming the file."""
     from ruamel.yaml import YAML, YAMLError
 
     try:

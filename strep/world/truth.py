@@ -141,10 +141,12 @@ class WorldTruth(_M):
 
 
 def pose(T: np.ndarray) -> Pose:
+    """A (4, 4) pose as the file form ``{position [m], quaternion [x, y, z, w]}``."""
     return matrix_to_pose(np.asarray(T, float))
 
 
 def matrices(T: np.ndarray) -> list[list[list[float]]]:
+    """Poses (N, 4, 4) as nested lists for JSON, rounded to 1e-9 (metres for positions)."""
     return [[[round(float(x), 9) for x in row] for row in M] for M in np.asarray(T)]
 
 

@@ -104,6 +104,7 @@ def drawer_body(name: str, label: str, seed: int) -> Body:
 
 
 def fixture_pose(x: float, y: float, yaw: float) -> np.ndarray:
+    """``T_world_fixture`` (4, 4): origin at world (x, y, 0) [m], yaw [rad] about z."""
     return make_T((x, y, 0.0), yaw=yaw)
 
 
