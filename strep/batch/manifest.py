@@ -97,24 +97,11 @@ class BatchManifest(StrictModel):
 
 def _line_of(data: Any, loc: tuple[Any, ...]) -> int | None:
     """1-based line of the deepest key or item of ``loc`` found in a ruamel tree."""
-    line = None
-    node = data
-    for part in loc:
-        lc = getattr(node, "lc", None)
-        try:
-            if isinstance(node, dict) and part in node:
-                if lc is not None:
-                    line = lc.key(part)[0] + 1
-                node = node[part]
-            elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
-                if lc is not None:
-                    line = lc.item(part)[0] + 1
-                node = node[part]
-            else:
-                break
-        except (KeyError, IndexError, TypeError, AttributeError):
-            break
-    return line
+    from strep.skill.yamlio import position_of
+
+    if len(loc) == 0:
+        return None
+    return position_of(data, loc, at_key=True)[0]
 
 
 def load_manifest(path: str | Path) -> BatchManifest:
