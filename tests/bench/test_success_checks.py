@@ -11,16 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from strep.bench.checks import Execution, check_task, count_taps
-from strep.world import WorldTruth, load_truth
-
-TASKS = (
-    "apple_placement",
-    "bottle_placement",
-    "bar_tapping",
-    "drawer_matching",
-    "microwave_opening",
-    "table_wiping",
-)
+from strep.world import TASKS, WorldTruth, load_truth
 
 
 def demonstrated(truth: WorldTruth) -> Execution:

@@ -31,15 +31,7 @@ from strep.grounding import (
 from strep.scene import load_scene
 from strep.skill.models import DeployReply, GraspReply, SourceReply
 from strep.vocab import Geometry
-
-TASKS = (
-    "apple_placement",
-    "bottle_placement",
-    "bar_tapping",
-    "drawer_matching",
-    "microwave_opening",
-    "table_wiping",
-)
+from strep.world import TASKS
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
