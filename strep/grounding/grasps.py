@@ -103,7 +103,13 @@ def grasp_candidates(
     table_point: np.ndarray | None = None,
     table_normal: np.ndarray | None = None,
 ) -> list[GraspCandidate]:
-    """Two candidates (plain, flipped) per proposal, in proposal order."""
+    """Two candidates (plain, flipped) per proposal, in proposal order.
+
+    ``object_mask`` (H, W) bool: the manipulated object's segment in ``scene``;
+    ``table_point`` (3,) [m] and ``table_normal`` (3,), world frame, give the supporting
+    plane (estimated from the depth when both are None). Each candidate's ``T_world_tcp``
+    is a ``panda_hand_tcp`` pose (4, 4) in the world frame, metres.
+    """
     mask = np.asarray(object_mask, dtype=bool)
     if mask.shape != scene.depth.shape:
         raise GroundingError(
