@@ -76,7 +76,7 @@ def _draw_grounding(img: np.ndarray, g: Grounding) -> None:
     cv2.putText(img, t.label, _pt((t.box[0], t.box[1] - 4)), cv2.FONT_HERSHEY_SIMPLEX, 0.4, _CUE, 1)
     if t.point is not None:
         cv2.drawMarker(img, _pt(t.point), _CUE, cv2.MARKER_CROSS, 10, 2)
-    for uv in t.surface or ():
+    for uv in t.surface if t.surface is not None else ():
         cv2.circle(img, _pt(uv), 3, _CUE, -1)
     if t.axis is not None:
         for a, b in zip(t.axis.along[:-1], t.axis.along[1:], strict=True):
