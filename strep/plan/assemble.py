@@ -213,9 +213,15 @@ class Plan:
 def sample_poses(T: np.ndarray, query: np.ndarray) -> np.ndarray:
     """Poses T (N, 4, 4) given at samples 0..N-1, at fractional samples ``query`` (M,).
 
-    Slerp of the rotation and linear interpolation of the position between the
-    bracketing samples; queries outside [0, N-1] are clamped to the end poses.
+    A smooth interpolant through the samples: a C2 cubic spline of the position
+    (``not-a-knot``) and a C2 rotation spline (scipy ``RotationSpline``), so a fast
+    reversal (a wipe, a tap) is not cut into straight chords with velocity jumps at every
+    video frame, which would read as mm-level tracking error against the robot's smooth
+    motion. Queries outside [0, N-1] are clamped to the end poses.
     """
+    from scipy.interpolate import CubicSpline
+    from scipy.spatial.transform import RotationSpline
+
     T = np.asarray(T, dtype=float)
     n = T.shape[0]
     x = np.clip(np.asarray(query, dtype=float), 0.0, n - 1)
@@ -224,9 +230,17 @@ def sample_poses(T: np.ndarray, query: np.ndarray) -> np.ndarray:
         out[:] = T[0]
         return out
     grid = np.arange(n, dtype=float)
-    out[:, :3, :3] = Slerp(grid, Rotation.from_matrix(T[:, :3, :3]))(x).as_matrix()
-    for i in range(3):
-        out[:, i, 3] = np.interp(x, grid, T[:, i, 3])
+    rotations = Rotation.from_matrix(T[:, :3, :3])
+    if n >= 4:
+        out[:, :3, :3] = RotationSpline(grid, rotations)(x).as_matrix()
+        out[:, :3, 3] = CubicSpline(grid, T[:, :3, 3], axis=0)(x)
+    else:
+        out[:, :3, :3] = Slerp(grid, rotations)(x).as_matrix()
+        for i in range(3):
+            out[:, i, 3] = np.interp(x, grid, T[:, i, 3])
+    # exactly the samples at integer queries (the splines interpolate them to round-off)
+    at = np.isclose(x, np.round(x), atol=1e-12)
+    out[at] = T[np.round(x[at]).astype(int)]
     return out
 
 

@@ -165,8 +165,15 @@ class TaskSpline(Segment):
         return self.spline(tt), self.spline(tt, 1), self.spline(tt, 2)
 
     def demo_time(self, t: np.ndarray) -> np.ndarray:
-        """Demonstrated (source video) time of plan-local time t, piecewise linear."""
-        return np.interp(np.asarray(t, dtype=float), self.knot_times, self.demo_times)
+        """Demonstrated (source video) time of plan-local time t.
+
+        A monotone C1 interpolation (PCHIP) of the knots' (plan time, demonstrated time):
+        the rate of progress through the demonstration changes smoothly across knots, as
+        the joint spline's velocity does (a piecewise-linear map would jump in rate where
+        a slowed interval meets a kept one).
+        """
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        return np.asarray(PchipInterpolator(self.knot_times, self.demo_times)(tt))
 
     def stretched(self, duration: float) -> TaskSpline:
         s = float(duration) / self.duration

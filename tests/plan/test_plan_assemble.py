@@ -140,3 +140,19 @@ def test_deterministic(slow_case) -> None:
     motion, reference, T0, plan = slow_case
     again = assemble_plan(PANDA, motion, reference, T0)
     assert np.array_equal(plan.q, again.q) and np.array_equal(plan.tcp, again.tcp)
+
+
+def test_reference_is_interpolated_smoothly_between_video_frames() -> None:
+    from strep.plan.assemble import sample_poses
+
+    # a fast wipe: 0.1 m amplitude, 2 Hz, filmed at 30 fps
+    fps, n = 30.0, 61
+    t = np.arange(n) / fps
+    T = np.repeat(np.eye(4)[None], n, axis=0)
+    T[:, 0, 3] = 0.1 * np.sin(2 * np.pi * 2.0 * t)
+    x = np.linspace(0.0, n - 1, 1201)
+    got = sample_poses(T, x)
+    truth = 0.1 * np.sin(2 * np.pi * 2.0 * x / fps)
+    assert np.max(np.abs(got[:, 0, 3] - truth)) < 5e-4  # linear chords are off by 2.2 mm
+    assert np.allclose(sample_poses(T, np.arange(n, dtype=float)), T)  # exact at frames
+    assert np.allclose(got[:, :3, :3], np.eye(3))
