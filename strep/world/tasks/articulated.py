@@ -108,6 +108,30 @@ def fixture_pose(x: float, y: float, yaw: float) -> np.ndarray:
     return make_T((x, y, 0.0), yaw=yaw)
 
 
+def fixture_demo(
+    S: Script, fps: float, phase: str, grasp: int, params: dict[str, float | int]
+) -> Demo:
+    """End a fixture demonstration (drawer, door) and package it as one ``phase``.
+
+    The hand holds 0.4 s, releases, holds 0.6 s more; the body moves on its rails or
+    hinge, so there is no tremor and no free hand in the flow.
+    """
+    S.hold(0.4)
+    release = S.frame
+    S.hold(0.6)
+    T = S.result(tremor_m=0.0, tremor_rad=0.0)
+    return Demo(
+        fps=fps,
+        T_world_body=T,
+        T_world_hand=np.zeros_like(T),
+        hand_present=np.zeros(len(T), bool),
+        phases=[(phase, 0, len(T) - 1)],
+        grasp_frame=grasp,
+        release_frame=release,
+        params=params,
+    )
+
+
 class DrawerMatching(Task):
     name = "drawer_matching"
     geometry = Geometry.full_6D_pose
@@ -176,19 +200,8 @@ class DrawerMatching(Task):
         end = T0.copy()
         end[:3, 3] += axis * ext
         S.move(end, 1.1, tremor=0.0)
-        S.hold(0.4)
-        release = S.frame
-        S.hold(0.6)
-        T = S.result(tremor_m=0.0, tremor_rad=0.0)
-        return Demo(
-            fps=self.fps,
-            T_world_body=T,
-            T_world_hand=np.zeros_like(T),
-            hand_present=np.zeros(len(T), bool),
-            phases=[("pull", 0, len(T) - 1)],
-            grasp_frame=grasp,
-            release_frame=release,
-            params={"index": index, "pulled_extension": float(ext)},
+        return fixture_demo(
+            S, self.fps, "pull", grasp, {"index": index, "pulled_extension": float(ext)}
         )
 
     def phase_policies(self) -> list[PhasePolicy]:
@@ -383,19 +396,8 @@ class MicrowaveOpening(Task):
         for th in theta:  # opening swings the free edge outwards: -theta about the hinge z
             S.poses.append(T0 @ make_T(yaw=-th))
             S.tremor.append(0.0)
-        S.hold(0.4)
-        release = S.frame
-        S.hold(0.6)
-        T = S.result(tremor_m=0.0, tremor_rad=0.0)
-        return Demo(
-            fps=self.fps,
-            T_world_body=T,
-            T_world_hand=np.zeros_like(T),
-            hand_present=np.zeros(len(T), bool),
-            phases=[("open", 0, len(T) - 1)],
-            grasp_frame=grasp,
-            release_frame=release,
-            params={"index": index, "opening_angle_rad": float(angle)},
+        return fixture_demo(
+            S, self.fps, "open", grasp, {"index": index, "opening_angle_rad": float(angle)}
         )
 
     def phase_policies(self) -> list[PhasePolicy]:
