@@ -31,17 +31,26 @@ def kabsch(
     c_d = (wn[..., None, :] @ dst)[..., 0, :]
     # H = sum_k w_k (src_k - c_s)(dst_k - c_d)^T = sum_k w_k src_k dst_k^T - c_s c_d^T
     H = np.swapaxes(src * wn[..., None], -1, -2) @ dst - c_s[..., :, None] * c_d[..., None, :]
-    U, _, Vt = np.linalg.svd(H)
-    V = np.swapaxes(Vt, -1, -2)
-    d = np.sign(np.linalg.det(V @ np.swapaxes(U, -1, -2)))
-    d = np.where(d == 0, 1.0, d)
-    V[..., :, 2] *= d[..., None]
-    R = V @ np.swapaxes(U, -1, -2)
+    R = rotation_from_covariance(H)
     p = c_d - (R @ c_s[..., :, None])[..., 0]
     if np.any(empty):
         R[empty] = np.eye(3)
         p[empty] = 0.0
     return R, p
+
+
+def rotation_from_covariance(H: np.ndarray) -> np.ndarray:
+    """The Kabsch rotation of cross-covariances H (..., 3, 3) = sum w (src - c_s)(dst - c_d)^T.
+
+    With H = U S V^T: R = V diag(1, 1, det(V U^T)) U^T, a proper rotation (..., 3, 3)
+    maximising trace(R H) (the reflection case is flipped; det 0 counts as +1).
+    """
+    U, _, Vt = np.linalg.svd(H)
+    V = np.swapaxes(Vt, -1, -2)
+    d = np.sign(np.linalg.det(V @ np.swapaxes(U, -1, -2)))
+    d = np.where(d == 0, 1.0, d)
+    V[..., :, 2] *= d[..., None]
+    return np.asarray(V @ np.swapaxes(U, -1, -2))
 
 
 def _triad(P: np.ndarray) -> np.ndarray:

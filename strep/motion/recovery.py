@@ -40,7 +40,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from strep.errors import StrepInputError
-from strep.geometry.kabsch import triad
+from strep.geometry.kabsch import rotation_from_covariance, triad
 from strep.geometry.se3 import interpolate_trajectory, is_rigid, make_pose
 from strep.motion.flow import Flow
 from strep.scene.camera import Camera
@@ -249,11 +249,7 @@ def _kabsch_common_source(
     wY = wn[:, :, None] * Xt  # (F, M, 3)
     c_d = wY.sum(axis=1)
     H = X0.T @ wY - c_s[:, :, None] * c_d[:, None, :]  # (F, 3, 3)
-    U, _, Vt = np.linalg.svd(H)
-    V = np.swapaxes(Vt, -1, -2)
-    d = np.sign(np.linalg.det(V @ np.swapaxes(U, -1, -2)))
-    V[:, :, 2] *= np.where(d == 0, 1.0, d)[:, None]
-    R = V @ np.swapaxes(U, -1, -2)
+    R = rotation_from_covariance(H)
     p = c_d - (R @ c_s[:, :, None])[:, :, 0]
     empty = wsum[:, 0] <= 0
     R[empty] = np.eye(3)

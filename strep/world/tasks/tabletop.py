@@ -12,6 +12,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from strep.geometry.se3 import project_to_SO3
 from strep.skill.models import TargetGeometry
 from strep.vocab import Geometry, MotionSource, Pointing, Reference
 from strep.world.bodies import Body, Part, make_T
@@ -239,8 +240,7 @@ class TabletopTask(Task):
 
         R_tilt = Rotation.from_rotvec(np.array([ax[0], ax[1], 0.0]) * tilt).as_matrix()
         T_mid[:3, :3] = R_tilt @ (0.5 * (T_lift[:3, :3] + T_above[:3, :3]))
-        U, _, Vt = np.linalg.svd(T_mid[:3, :3])
-        T_mid[:3, :3] = U @ Vt
+        T_mid[:3, :3] = project_to_SO3(T_mid[:3, :3])
         S.move(T_mid, 0.7, tremor=1.0)
         S.move(T_above, 0.7, tremor=1.0)
 
