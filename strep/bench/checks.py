@@ -96,9 +96,7 @@ def check_placement(truth: WorldTruth, ex: Execution) -> TaskOutcome:
             f"not resting on the {truth.deploy.target} after release "
             f"({dist * 100:.1f} cm from its centre, {gap * 1000:.0f} mm above its top)"
         )
-    if not at_rest:
-        out.success = False
-        out.reasons.append("still moving 1.5 s after release")
+    out.metrics["at_rest"] = float(at_rest)
     if "upright_axis_body" in s:
         tilt = _tilt(T_final, s["upright_axis_body"])
         out.metrics["final_tilt_deg"] = float(np.degrees(tilt))

@@ -54,10 +54,16 @@ def _geoms(body: BodyTruth, *, dynamic: bool) -> str:
         else:
             size = " ".join(f"{v:.9f}" for v in part.size)
             kind = "ellipsoid"
-        density = f' density="{DENSITY}"' if dynamic else ""
+        # the released body gets rolling friction (condim 6): fruit and bottles are not
+        # ideal rigid spheres and cylinders that roll forever on a flat plate
+        extra = (
+            f' density="{DENSITY}" condim="6" friction="0.9 0.01 0.004"'
+            if dynamic
+            else (' condim="4" friction="0.9 0.01 0.001"')
+        )
         out.append(
             f'<geom name="{body.name}_{part.name}" type="{kind}" size="{size}" pos="{pos}" '
-            f'quat="{quat}" friction="0.9 0.01 0.001" condim="4"{density}/>'
+            f'quat="{quat}"{extra}/>'
         )
     return "\n".join(out)
 
@@ -93,7 +99,7 @@ def settle(
     body_name: str,
     T_world_body_release: np.ndarray,
     *,
-    duration_s: float = 1.5,
+    duration_s: float = 2.5,
     linear_velocity: np.ndarray | None = None,
 ) -> SettleResult:
     """Simulate the released body for ``duration_s`` and return where it rests."""
@@ -111,11 +117,16 @@ def settle(
             poses.append(_pose_of(data))
     final = _pose_of(data)
     speed = float(np.linalg.norm(data.qvel[:3]))
+    # at rest: it has not travelled more than 5 mm over the last 0.5 s (a rounded body may
+    # keep rocking in place, which is not leaving the support)
+    history = np.stack(poses) if poses else final[None]
+    back = max(1, round(0.5 / (25 * model.opt.timestep)))
+    drift = float(np.linalg.norm(final[:3, 3] - history[-min(back, len(history))][:3, 3]))
     return SettleResult(
         T_world_body=final,
-        at_rest=speed < 0.02,
+        at_rest=drift < 0.005,
         max_speed_end=speed,
-        trajectory=np.stack(poses) if poses else final[None],
+        trajectory=history,
     )
 
 
