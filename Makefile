@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test check bench clean
+.PHONY: setup demo test check bench bench-quick benchmarks clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,8 +28,16 @@ check: $(STAMP)
 	$(BIN)/strep validate skills/
 	$(BIN)/check-jsonschema --schemafile schemas/skill.schema.json skills/*/skill.yaml
 
+# the paper's evaluation in the synthetic world (docs/benchmark.md)
 bench: $(STAMP)
-	$(BIN)/python -m benchmarks
+	$(BIN)/strep bench -o bench_out
+
+bench-quick: $(STAMP)
+	$(BIN)/strep bench --quick -o bench_out_quick
+
+# speed benchmarks of the stages (medians; run on demand, never in CI)
+benchmarks: $(STAMP)
+	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) demo_out
+	rm -rf $(VENV) demo_out bench_out bench_out_quick
