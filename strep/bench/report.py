@@ -79,7 +79,7 @@ def bar_chart(
     import matplotlib.pyplot as plt
     import numpy as np
 
-    fig, ax = plt.subplots(figsize=(8, 3.2), dpi=110)
+    fig, ax = plt.subplots(figsize=(9.5, 3.2), dpi=110)
     x = np.arange(len(TASKS))
     width = 0.8 / max(len(methods), 1)
     for k, m in enumerate(methods):
@@ -92,7 +92,7 @@ def bar_chart(
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success rate")
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
