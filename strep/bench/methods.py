@@ -97,11 +97,24 @@ def keep_only_grasp(scene: Path, index: int) -> None:
     save_binding(binding, scene)
 
 
+#: In the benchmark a plan is executed whenever it respects the robot's hard limits (joint
+#: limits, velocities, collisions, table); whether it did the task is for the task check
+#: to say. The compiler's tracking-error acceptance thresholds are therefore lifted for
+#: every method, so no method is failed by our own acceptance test (the Dream2Flow-style
+#: planner has none).
+EXECUTE_ANYWAY = {
+    "tracking_tol_pos_m": 10.0,
+    "tracking_tol_axis_deg": 180.0,
+    "tracking_tol_full_deg": 180.0,
+}
+
+
 def _compile(skill: Path, scene: Path, out: Path, *, plots: bool = False) -> Execution:
     from strep.stages.compile import compile_skill
 
+    settings = {"plots": plots, "optimizer": dict(EXECUTE_ANYWAY)}
     try:
-        compile_skill(skill, scene, out, settings={"plots": plots}, force=True)
+        compile_skill(skill, scene, out, settings=settings, force=True)
     except PlanInfeasible as exc:
         raise MethodFailed(f"no feasible plan: {exc}") from None
     except StrepError as exc:
