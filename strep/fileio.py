@@ -2,14 +2,17 @@
 
 A file is written to a temporary file in its own directory, flushed to disk and moved
 into place with ``os.replace``, so a reader (or a crash) sees the old file or the new
-one, never half of one. Directory outputs (a skill, a compile output) use the same idea
-with a temporary directory in their own modules.
+one, never half of one. A directory output (a skill, a batch job's output, a world case)
+is built in a temporary directory beside its target and published with
+:func:`replace_dir`, which keeps the old directory until the new one is in place.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
+import uuid
 from pathlib import Path
 
 
@@ -33,3 +36,24 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def replace_dir(tmp: str | os.PathLike[str], final: str | os.PathLike[str]) -> None:
+    """Move the finished directory ``tmp`` to ``final`` (same filesystem, usually siblings).
+
+    An existing ``final`` is first moved aside to ``.<name>.old-<random>`` beside it, and
+    deleted only once ``tmp`` is in place; if that move fails, it is put back. So ``final``
+    is always the old directory or the new one, and a failure never loses the old one.
+    """
+    tmp, final = Path(tmp), Path(final)
+    if not final.exists():
+        os.replace(tmp, final)
+        return
+    old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex[:8]}")
+    os.replace(final, old)
+    try:
+        os.replace(tmp, final)
+    except BaseException:
+        os.replace(old, final)
+        raise
+    shutil.rmtree(old, ignore_errors=True)

@@ -24,6 +24,7 @@ from typing import Any
 from strep.batch.jobs import DONE_STATUSES, JobResult
 from strep.batch.plan import PairJob
 from strep.errors import StrepInputError
+from strep.fileio import replace_dir
 
 MARKER = ".strep-job.json"
 LOCK = ".strep-batch.lock"
@@ -56,16 +57,6 @@ def cached_result(job: PairJob, index: int = -1) -> JobResult | None:
     )
 
 
-def _swap_into_place(tmp: Path, final: Path) -> None:
-    if final.exists():
-        old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex[:8]}")
-        os.replace(final, old)
-        os.replace(tmp, final)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, final)
-
-
 def run_in_output_dir(job: PairJob, work: Callable[[PairJob, Path], JobResult]) -> JobResult:
     """Run ``work(job, tmp_dir)`` and publish ``tmp_dir`` as ``job.out_dir`` if it finished.
 
@@ -96,7 +87,7 @@ def run_in_output_dir(job: PairJob, work: Callable[[PairJob, Path], JobResult]) 
                 "finished": datetime.now(UTC).isoformat(timespec="seconds"),
             }
             (tmp / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
-            _swap_into_place(tmp, final)
+            replace_dir(tmp, final)
         return result
     finally:
         if tmp.exists():

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from strep.errors import StrepInputError
+from strep.fileio import replace_dir
 from strep.scene import Scene
 from strep.skill.models import FORMAT_VERSION, Provenance, Skill, SourceRecord, SourceReply
 from strep.vlm.session import (
@@ -109,22 +110,6 @@ def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
-
-
-def _publish(tmp: Path, skill_dir: Path) -> None:
-    """Move the finished ``tmp`` to ``skill_dir``; an old skill there is replaced, not lost."""
-    if not skill_dir.exists():
-        os.replace(tmp, skill_dir)
-        return
-    backup = Path(tempfile.mkdtemp(prefix=f".{skill_dir.name}.old-", dir=skill_dir.parent))
-    backup.rmdir()
-    os.replace(skill_dir, backup)
-    try:
-        os.replace(tmp, skill_dir)
-    except BaseException:
-        os.replace(backup, skill_dir)
-        raise
-    shutil.rmtree(backup, ignore_errors=True)
 
 
 def acquire(
@@ -249,7 +234,7 @@ def acquire(
         save_skill(skill, tmp / "skill.yaml")
         load_skill(tmp, strict=True)  # the whole directory, hashes included, before publishing
         _check_target(out, scene_dir, force=force)
-        _publish(tmp, out)
+        replace_dir(tmp, out)  # an old skill there is replaced, not lost
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

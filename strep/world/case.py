@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from strep.errors import StrepInputError
+from strep.fileio import replace_dir
 from strep.scene import Camera, write_scene
 from strep.world.bodies import Body
 from strep.world.flow import FlowNoise, synthesize_flow
@@ -238,9 +239,7 @@ def generate_case(
         shutil.rmtree(out, ignore_errors=True)
         raise
     os.chmod(out, 0o755)  # mkdtemp makes it private
-    if final.exists():  # replace the old case only once the new one is complete
-        shutil.rmtree(final)
-    os.replace(out, final)
+    replace_dir(out, final)  # the old case goes only once the new one is complete
     return WorldCase(
         root=final,
         source=final / "source",
