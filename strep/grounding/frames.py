@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from strep._open3d import o3d
 from strep.grounding.errors import GroundingError
 from strep.grounding.lift import mask_points
 from strep.grounding.match import DEFAULT_MATCHER, Matcher
@@ -58,6 +57,8 @@ class ObjectFrame:
 
 def object_cloud(scene: Scene, mask: np.ndarray, *, cue: str) -> np.ndarray:
     """World points (N, 3) of a mask with statistical outliers (flying pixels) removed."""
+    from strep._open3d import o3d
+
     pts = mask_points(scene, mask)
     if len(pts) < 20:
         raise GroundingError(cue, f"only {len(pts)} depth points in the object segment")

@@ -19,7 +19,6 @@ from typing import Literal
 
 import numpy as np
 
-from strep._open3d import o3d
 from strep.geometry.kabsch import kabsch as _kabsch
 from strep.geometry.se3 import make_pose
 from strep.grounding.errors import GroundingError
@@ -234,6 +233,8 @@ def geometric_registration(
     """
     from scipy.spatial import cKDTree
 
+    from strep._open3d import o3d
+
     S, Sc = _cloud_colours(src_scene, src_mask)
     D, Dc = _cloud_colours(dep_scene, dep_mask)
     if len(S) < 50 or len(D) < 50:
@@ -319,6 +320,8 @@ def _cloud_colours(scene: Scene, mask: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def _pcd(points: np.ndarray, colours: np.ndarray, voxel: float):
+    from strep._open3d import o3d
+
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     pcd.colors = o3d.utility.Vector3dVector(colours)
     return pcd.voxel_down_sample(voxel)
@@ -374,6 +377,8 @@ def joint_refine(
     """
     from scipy.spatial import cKDTree
 
+    from strep._open3d import o3d
+
     src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src_pts)).voxel_down_sample(0.003)
     dep = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dep_pts)).voxel_down_sample(0.003)
     dep.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.015, max_nn=30))
@@ -419,6 +424,8 @@ def _rotvec_matrix(w: np.ndarray) -> np.ndarray:
 
 def _icp(src_pts: np.ndarray, dep_pts: np.ndarray, T0: np.ndarray) -> tuple[np.ndarray, float]:
     """Point-to-plane ICP of the source cloud onto the deployment cloud from ``T0``."""
+    from strep._open3d import o3d
+
     if len(src_pts) < 50 or len(dep_pts) < 50:
         return T0, 0.0
     src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src_pts)).voxel_down_sample(0.003)
