@@ -18,14 +18,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-TASKS = (
-    "apple_placement",
-    "bottle_placement",
-    "bar_tapping",
-    "drawer_matching",
-    "microwave_opening",
-    "table_wiping",
-)
+from strep.world import TASKS
+
 REUSE_CASES = (
     ("apple_placement", "lemon"),
     ("table_wiping", "second_mark"),
