@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from strep.geometry.se3 import make_pose, transform_points
 from strep.motion.flow import Flow
-from strep.scene.camera import Camera, look_at
+from strep.scene.camera import Camera
 from strep.transfer.transition import min_jerk
 
 
@@ -52,17 +52,7 @@ def look_at_camera(
     f: float = 600.0,
 ) -> Camera:
     """A pinhole camera at ``eye`` looking at ``target`` (world z up; camera x right, y down)."""
-    T = look_at(eye, target)
-    return Camera(
-        width=width,
-        height=height,
-        fx=f,
-        fy=f,
-        cx=(width - 1) / 2,
-        cy=(height - 1) / 2,
-        depth_scale=0.001,
-        T_world_camera=T.tolist(),
-    )
+    return Camera.looking_at(eye, target, width=width, height=height, fx=f)
 
 
 def _box_surface(

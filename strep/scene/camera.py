@@ -60,6 +60,39 @@ class Camera(BaseModel):
             raise ValueError("T_world_camera last row must be [0, 0, 0, 1]")
         return value
 
+    @classmethod
+    def looking_at(
+        cls,
+        eye: np.ndarray | list[float] | tuple[float, float, float],
+        target: np.ndarray | list[float] | tuple[float, float, float],
+        *,
+        width: int = 640,
+        height: int = 480,
+        fx: float = 600.0,
+        fy: float | None = None,
+        cx: float | None = None,
+        cy: float | None = None,
+        depth_scale: float = 0.001,
+        decimals: int | None = None,
+    ) -> Camera:
+        """A pinhole camera at ``eye`` looking at ``target`` (world, metres; see :func:`look_at`).
+
+        ``fy`` defaults to ``fx`` and the principal point to the image centre;
+        ``decimals`` rounds ``T_world_camera`` for stable files.
+        """
+        T = look_at(eye, target)
+        rows = [[float(a) if decimals is None else round(float(a), decimals) for a in r] for r in T]
+        return cls(
+            width=width,
+            height=height,
+            fx=fx,
+            fy=fx if fy is None else fy,
+            cx=(width - 1) / 2 if cx is None else cx,
+            cy=(height - 1) / 2 if cy is None else cy,
+            depth_scale=depth_scale,
+            T_world_camera=rows,
+        )
+
     @property
     def K(self) -> np.ndarray:
         """3x3 intrinsic matrix."""

@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 
 from strep.scene import Camera
-from strep.scene.camera import look_at
 from strep.world.bodies import Body
 
 #: Key light direction (world, towards the light) and ambient share of the shading.
@@ -37,8 +36,9 @@ def look_at_camera(
     depth_scale: float = 0.001,
 ) -> Camera:
     """A D435-like camera at ``eye`` looking at ``target`` (world, metres), image x level."""
-    T = look_at(eye, target)
-    return Camera(
+    return Camera.looking_at(
+        eye,
+        target,
         width=width,
         height=height,
         fx=fx,
@@ -46,7 +46,7 @@ def look_at_camera(
         cx=cx,
         cy=cy,
         depth_scale=depth_scale,
-        T_world_camera=[[round(float(a), 12) for a in row] for row in T],
+        decimals=12,
     )
 
 

@@ -19,7 +19,6 @@ from scipy.spatial.transform import Rotation
 
 from strep._open3d import o3d
 from strep.scene import Camera, Scene, load_scene, write_scene
-from strep.scene.camera import look_at as camera_look_at
 
 
 @dataclass(frozen=True)
@@ -95,17 +94,7 @@ def cylinder_mesh(r: float, h: float):
 
 
 def look_at(eye, target, *, width=640, height=480, f=560.0) -> Camera:
-    T = camera_look_at(eye, target)
-    return Camera(
-        width=width,
-        height=height,
-        fx=f,
-        fy=f,
-        cx=(width - 1) / 2,
-        cy=(height - 1) / 2,
-        depth_scale=0.001,
-        T_world_camera=T.tolist(),
-    )
+    return Camera.looking_at(eye, target, width=width, height=height, fx=f)
 
 
 def table_body() -> Body:
