@@ -187,7 +187,7 @@ def demo_command(
 
             if not quiet:
                 console.print("examples/bottle_placement is absent: generating it with strep.world")
-            generate_case("bottle_placement", Path(tmp) / "case", variant=0, demo=0, seed=0)
+            generate_case("bottle_placement", Path(tmp) / "case", variant=1, demo=0, seed=0)
             src_scene, dep_scene = Path(tmp) / "case" / "source", Path(tmp) / "case" / "deploy"
         # work on copies: adapt writes deployment.yaml into the scene directory
         deploy = out_dir / "deploy"
