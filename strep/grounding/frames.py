@@ -56,15 +56,20 @@ class ObjectFrame:
 
 
 def object_cloud(scene: Scene, mask: np.ndarray, *, cue: str) -> np.ndarray:
-    """World points (N, 3) of a mask with statistical outliers (flying pixels) removed."""
-    from strep._open3d import o3d
+    """World points (N, 3) of a mask with statistical outliers (flying pixels) removed.
+
+    Statistical outlier removal (as PCL / open3d): a point goes when its mean distance to
+    its 16 nearest neighbours exceeds the cloud's mean of that by 2.5 standard deviations.
+    scipy's KD-tree does it without loading open3d on the compile path.
+    """
+    from scipy.spatial import cKDTree
 
     pts = mask_points(scene, mask)
     if len(pts) < 20:
         raise GroundingError(cue, f"only {len(pts)} depth points in the object segment")
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-    _, keep = pcd.remove_statistical_outlier(nb_neighbors=16, std_ratio=2.5)
-    keep = np.asarray(keep, dtype=int)
+    dist, _ = cKDTree(pts).query(pts, k=17)  # the point itself and 16 neighbours
+    mean_d = dist[:, 1:].mean(axis=1)
+    keep = np.flatnonzero(mean_d <= mean_d.mean() + 2.5 * mean_d.std())
     return pts[keep] if len(keep) >= 20 else pts
 
 
