@@ -36,13 +36,15 @@ def select_grasp(
     table_z: float = 0.0,
     settings: OptimizerSettings | None = None,
     progress: Callable[[int, int, CandidateResult], None] | None = None,
+    on_iteration: Callable[[int, int, float, bool], None] | None = None,
 ) -> Selection:
     """Optimize one trajectory per grasp candidate and choose the feasible cheapest.
 
     ``grasp_poses``: (4, 4) world-from-TCP poses at grasp (up to 6); ``T_world_obj0``
     (4, 4) the object at the start; ``object_points_obj`` (K, 3) the object's points in
     its frame (table clearance); ``table_z`` the table plane height, m. ``progress`` is
-    called as ``progress(i, n, result)`` after each candidate.
+    called as ``progress(i, n, result)`` after each candidate; ``on_iteration`` as
+    ``on_iteration(i, iteration, merit, accepted)`` after each SQP iteration of candidate i.
     """
     settings = settings if settings is not None else OptimizerSettings()
     poses = [np.asarray(p, dtype=float) for p in grasp_poses]
@@ -61,7 +63,13 @@ def select_grasp(
     )
     results: list[CandidateResult] = []
     for i, pose in enumerate(poses):
-        res = optimize_candidate(ctx, pose, T0, grasp_index=i)
+        step = None
+        if on_iteration is not None:
+
+            def step(k: int, merit: float, accepted: bool, i: int = i) -> None:
+                on_iteration(i, k, merit, accepted)
+
+        res = optimize_candidate(ctx, pose, T0, grasp_index=i, on_iteration=step)
         results.append(res)
         if progress is not None:
             progress(i, len(poses), res)

@@ -16,6 +16,7 @@ knots, QP sparsity pattern and OSQP instance, smoothness matrix).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -269,12 +270,15 @@ def optimize_candidate(
     grasp_index: int = 0,
     q_init: np.ndarray | None = None,
     trace: list[dict[str, Any]] | None = None,
+    on_iteration: Callable[[int, float, bool], None] | None = None,
 ) -> CandidateResult:
     """Optimize the joint trajectory for one grasp candidate; never raises on infeasibility.
 
     ``q_init`` (T, 7): an initial guess replacing the per-knot IK (knot 0 is always the
     grasp IK); ``trace``: if given, one dict per SQP iteration is appended (merit, cost,
-    violation, damping, step, accepted, OSQP status and iterations).
+    violation, damping, step, accepted, OSQP status and iterations); ``on_iteration``:
+    called as ``on_iteration(iteration, merit, accepted)`` after each SQP iteration (for
+    progress displays; it must not raise).
     """
     s = ctx.settings
     t_start = time.perf_counter()
@@ -409,6 +413,8 @@ def optimize_candidate(
         ratio = actual / pred if pred > 1e-16 else (1.0 if actual >= 0 else -1.0)
         step = float(np.max(np.abs(dQ)))
         accepted = actual > -1e-12 * abs(merit_old)
+        if on_iteration is not None:
+            on_iteration(iterations, float(ev_new.merit(rho)), bool(accepted))
         if trace is not None:
             trace.append(
                 dict(

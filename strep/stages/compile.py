@@ -328,6 +328,17 @@ def compile_skill(
                         cost=float(res.selection_cost),
                     )
 
+            def on_iteration(i: int, k: int, merit: float, accepted: bool) -> None:
+                if progress is not None:
+                    progress(
+                        "sqp",
+                        candidate=i + 1,
+                        of=len(grasp_poses),
+                        iteration=k,
+                        merit=merit,
+                        accepted=accepted,
+                    )
+
             selection = select_grasp(
                 reference,
                 grasp_poses,
@@ -336,6 +347,7 @@ def compile_skill(
                 table_z=grounded.table_z,
                 settings=opt_settings,
                 progress=on_candidate,
+                on_iteration=on_iteration,
             )
 
     # complete plans, cheapest feasible candidate first; an approach failure -> the next

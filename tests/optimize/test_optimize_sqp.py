@@ -154,6 +154,7 @@ def test_select_grasp_picks_the_cheapest_feasible_and_shares_the_solver() -> Non
     unreachable[:3, 3] = [2.0, 0.0, 0.5]
     grasps.append(unreachable)
     seen = []
+    steps: list[tuple[int, int]] = []
     sel = select_grasp(
         ref,
         grasps,
@@ -161,8 +162,13 @@ def test_select_grasp_picks_the_cheapest_feasible_and_shares_the_solver() -> Non
         object_points_obj=POINTS,
         table_z=0.0,
         progress=lambda i, n, r: seen.append((i, n, r.feasible)),
+        on_iteration=lambda i, k, merit, accepted: steps.append((i, k)),
     )
     assert [s[:2] for s in seen] == [(0, 4), (1, 4), (2, 4), (3, 4)]
+    # every SQP iteration of every optimized candidate is reported, none of the unreachable
+    for i in range(3):
+        assert len([k for c, k in steps if c == i]) == sel.candidates[i].iterations
+    assert not [k for c, k in steps if c == 3]
     assert sel.chosen is not None and sel.candidates[sel.chosen].feasible
     feasible = [c for c in sel.candidates if c.feasible]
     assert len(feasible) >= 2
