@@ -32,6 +32,8 @@ class Execution:
     grasp_index: int
     release_index: int
     phase: np.ndarray
+    #: what the method chose (grasp candidate, 180-deg twin, its criterion's values)
+    info: dict[str, Any] = field(default_factory=dict)
 
     @property
     def held(self) -> slice:
@@ -106,15 +108,24 @@ def check_placement(truth: WorldTruth, ex: Execution) -> TaskOutcome:
     return out
 
 
+#: How far the sponge's foam gives: pressed deeper into the table than this, the scrub
+#: layer is pushed through the foam (the contact window's lower bound), metres.
+SPONGE_COMPLIANCE_M = 0.012
+#: A drawer slides without turning: its handle may rotate at most this much, radians.
+MAX_HANDLE_ROTATION_RAD = np.radians(5.0)
+
+
 def count_taps(height: np.ndarray, *, touch: float, rise: float = 0.01) -> int:
-    """Distinct dips of ``height`` to <= touch, each after rising above touch + rise."""
-    taps, armed = 0, True
+    """Distinct taps in ``height``: dips to <= touch, each followed by rising above
+    touch + rise again. A last dip that never rises (setting the bar down at the end,
+    the final placement) is not a tap."""
+    taps, down = 0, False
     for h in height:
-        if armed and h <= touch:
+        if not down and h <= touch:
+            down = True
+        elif down and h > touch + rise:
             taps += 1
-            armed = False
-        elif not armed and h > touch + rise:
-            armed = True
+            down = False
     return taps
 
 
@@ -160,6 +171,10 @@ def check_drawer(truth: WorldTruth, ex: Execution) -> TaskOutcome:
     """Upper drawer: extension > 2/3 of the lower one's, without leaving the slide axis."""
     s = truth.deploy.success
     axis = np.asarray(s["slide_axis"], float)
+    R = ex.T_world_obj[ex.held, :3, :3]
+    # the handle's rotation relative to its grasped orientation (a drawer does not turn)
+    cos = (np.einsum("ij,nij->n", R[0], R) - 1.0) / 2.0
+    turned = float(np.arccos(np.clip(cos, -1.0, 1.0)).max())
     p = ex.T_world_obj[ex.held, :3, 3]
     d = p - p[0]
     along = d @ axis
@@ -172,6 +187,7 @@ def check_drawer(truth: WorldTruth, ex: Execution) -> TaskOutcome:
             "extension_m": extension,
             "required_m": need,
             "max_lateral_m": float(lateral.max()),
+            "max_handle_rotation_deg": float(np.degrees(turned)),
         },
     )
     if extension < need:
@@ -180,11 +196,18 @@ def check_drawer(truth: WorldTruth, ex: Execution) -> TaskOutcome:
     if lateral.max() > 0.01:
         out.success = False
         out.reasons.append(f"leaves the slide direction by {lateral.max() * 1000:.0f} mm")
+    if turned > MAX_HANDLE_ROTATION_RAD:
+        out.success = False
+        out.reasons.append(
+            f"the handle turns {np.degrees(turned):.1f} deg "
+            f"(a sliding drawer allows {np.degrees(MAX_HANDLE_ROTATION_RAD):.0f})"
+        )
     return out
 
 
 def check_door(truth: WorldTruth, ex: Execution) -> TaskOutcome:
-    """Microwave: opening > 2/3 of the demonstrated angle, the handle kept on its circle."""
+    """Microwave: opening at release > 2/3 of the demonstrated angle (a door pulled open
+    and pushed back before release has not been opened), the handle kept on its circle."""
     s = truth.deploy.success
     o = np.asarray(s["hinge_origin"], float)
     a = np.asarray(s["hinge_direction"], float)
@@ -195,7 +218,7 @@ def check_door(truth: WorldTruth, ex: Execution) -> TaskOutcome:
     r = np.linalg.norm(radial, axis=1)
     r0 = radial[0]
     ang = np.arctan2(np.cross(r0, radial) @ a, radial @ r0) * float(s.get("opening_sign", 1.0))
-    opened = float(ang.max())
+    opened = float(ang[-1])  # at release (the held slice ends at the release sample)
     demonstrated = float(truth.demo_params.get("opening_angle_rad", 1.0))
     need = float(s["required_fraction"]) * demonstrated
     radius_dev = float(np.abs(r - r[0]).max())
@@ -204,6 +227,7 @@ def check_door(truth: WorldTruth, ex: Execution) -> TaskOutcome:
         success=True,
         metrics={
             "opening_deg": float(np.degrees(opened)),
+            "max_opening_deg": float(np.degrees(ang.max())),
             "required_deg": float(np.degrees(need)),
             "radius_deviation_m": radius_dev,
             "axial_deviation_m": axial_dev,
@@ -212,7 +236,8 @@ def check_door(truth: WorldTruth, ex: Execution) -> TaskOutcome:
     if opened < need:
         out.success = False
         out.reasons.append(
-            f"door opened {np.degrees(opened):.0f} deg < required {np.degrees(need):.0f} deg"
+            f"door open {np.degrees(opened):.0f} deg at release < required "
+            f"{np.degrees(need):.0f} deg"
         )
     if radius_dev > 0.015 or axial_dev > 0.015:
         out.success = False
@@ -235,7 +260,7 @@ def check_wiping(truth: WorldTruth, ex: Execution) -> TaskOutcome:
     lowest = np.array([float((verts @ T[:3, :3].T + T[:3, 3])[:, 2].min()) for T in T_body])
     table_z = float(s.get("plane_point", [0, 0, 0])[2])
     gap = lowest - table_z
-    contact = (gap <= 0.003) & (gap >= -0.012)
+    contact = (gap <= 0.003) & (gap >= -SPONGE_COMPLIANCE_M)
     covered = np.zeros(len(poly), bool)
     for T, c in zip(T_body, contact, strict=True):
         if not c:
@@ -255,6 +280,13 @@ def check_wiping(truth: WorldTruth, ex: Execution) -> TaskOutcome:
         out.success = False
         out.reasons.append(
             f"the sponge in contact sweeps only {fraction * 100:.0f}% of the mark (25% needed)"
+        )
+    depth = float(max(-gap.min(), 0.0))
+    if depth > SPONGE_COMPLIANCE_M:
+        out.success = False
+        out.reasons.append(
+            f"the sponge is pressed {depth * 1000:.0f} mm into the table, deeper than its "
+            f"{SPONGE_COMPLIANCE_M * 1000:.0f} mm compliance"
         )
     return out
 

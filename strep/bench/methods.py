@@ -30,7 +30,18 @@ METHODS = ("strep", "novaflow", "dream2flow")
 
 
 class MethodFailed(Exception):
-    """A method produced no executable plan; the message says why."""
+    """A method produced no executable plan; the message says why.
+
+    ``failure``: ``planning`` (no task motion), ``approach`` or ``retreat`` (a task motion
+    was found, the line into or out of the grasp was not); ``info`` what the method chose.
+    """
+
+    def __init__(
+        self, message: str, *, failure: str | None = None, info: dict | None = None
+    ) -> None:
+        super().__init__(message)
+        self.failure = failure if failure is not None else classify_failure(message)
+        self.info = dict(info or {})
 
 
 @dataclass(frozen=True)
@@ -74,27 +85,95 @@ def adapt_scene(case: CaseDirs, method: str) -> Path:
     return scene
 
 
-def shared_grasp(scene: Path) -> int:
-    """The grasp every method gets in protocol I: the first feasible candidate."""
+#: Protocol I twin policies: ``select`` offers both 180-deg twins of the shared proposal
+#: and each method picks by its own criterion; ``plain`` / ``flipped`` offer only one (the
+#: ablation that isolates the twin choice).
+TWIN_POLICIES = ("select", "plain", "flipped")
+
+
+def shared_grasp(scene: Path, twin: str = "select") -> tuple[int, ...]:
+    """The grasp every method gets in protocol I: the first grounded proposal with a
+    feasible candidate, as the indices of its feasible candidates (the plain pose and
+    its twin turned 180 deg about the approach axis: physically the same parallel-jaw
+    grasp). ``twin`` filters them (:data:`TWIN_POLICIES`)."""
     from strep.skill import load_binding
 
-    binding = load_binding(scene)
-    for i, c in enumerate(binding.grasp_candidates):
-        if c.feasible and c.pose is not None:
-            return i
-    raise MethodFailed("grounding found no feasible grasp candidate")
+    if twin not in TWIN_POLICIES:
+        raise ValueError(f"twin policy {twin!r} is not one of {TWIN_POLICIES}")
+    cands = load_binding(scene).grasp_candidates
+    usable = [i for i, c in enumerate(cands) if c.feasible and c.pose is not None]
+    if not usable:
+        raise MethodFailed("grounding found no feasible grasp candidate")
+    proposal = cands[usable[0]].proposal
+    twins = [i for i in usable if cands[i].proposal == proposal]
+    if twin != "select":
+        twins = [i for i in twins if cands[i].flipped == (twin == "flipped")]
+        if not twins:
+            raise MethodFailed(f"the {twin} twin of proposal {proposal} is not feasible")
+    return tuple(twins)
 
 
-def keep_only_grasp(scene: Path, index: int) -> None:
-    """Bypass grasp selection: every candidate but ``index`` is marked as not offered."""
+def keep_only_grasp(scene: Path, index: int | tuple[int, ...]) -> None:
+    """Bypass grasp selection: every candidate not in ``index`` is marked as not offered."""
     from strep.skill import load_binding, save_binding
 
+    keep = {index} if isinstance(index, int) else set(index)
     binding = load_binding(scene)
     for i, c in enumerate(binding.grasp_candidates):
-        if i != index:
+        if i not in keep:
             c.feasible = False
             c.reason = "not offered: the protocol gives every method the same grasp"
     save_binding(binding, scene)
+
+
+def classify_failure(message: str) -> str:
+    """``retreat`` / ``approach`` when a method's line out of or into the grasp failed
+    (its task motion was found), ``planning`` otherwise."""
+    if "retreat:" in message:
+        return "retreat"
+    if "approach:" in message:
+        return "approach"
+    return "planning"
+
+
+def _compile_choice(out: Path) -> dict[str, object]:
+    """What compile chose among the offered candidates (from ``plan.json``)."""
+    import json
+
+    try:
+        record = json.loads((out / "plan.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    offered = [c for c in record.get("candidates", []) if c.get("optimized")]
+    chosen = record.get("chosen")
+    info: dict[str, object] = {
+        "candidate": chosen,
+        "criterion": "optimizer selection cost",
+        "twin_costs": {
+            ("flipped" if c["flipped"] else "plain"): c.get("selection_cost") for c in offered
+        },
+        "twin_violations": {
+            ("flipped" if c["flipped"] else "plain"): list(c.get("violations", [])) for c in offered
+        },
+    }
+    for c in record.get("candidates", []):
+        if c["index"] == chosen:
+            info["twin"] = "flipped" if c["flipped"] else "plain"
+    # a task motion was found when some optimized candidate failed only on its lines
+    motion_ok = [
+        c
+        for c in offered
+        if c.get("violations")
+        and all(str(v).startswith(("approach:", "retreat:")) for v in c["violations"])
+    ]
+    if chosen is None:
+        if any(str(v).startswith("retreat:") for c in motion_ok for v in c["violations"]):
+            info["failure"] = "retreat"
+        elif motion_ok:
+            info["failure"] = "approach"
+        else:
+            info["failure"] = "planning"
+    return info
 
 
 #: In the benchmark a plan is executed whenever it respects the robot's hard limits (joint
@@ -109,25 +188,42 @@ EXECUTE_ANYWAY = {
 }
 
 
-def _compile(skill: Path, scene: Path, out: Path, *, plots: bool = False) -> Execution:
+def _compile(
+    skill: Path, scene: Path, out: Path, *, plots: bool = False, plan: dict | None = None
+) -> Execution:
     from strep.stages.compile import compile_skill
 
-    settings = {"plots": plots, "optimizer": dict(EXECUTE_ANYWAY)}
+    settings: dict = {"plots": plots, "optimizer": dict(EXECUTE_ANYWAY)}
+    if plan:
+        settings["plan"] = dict(plan)
     try:
         compile_skill(skill, scene, out, settings=settings, force=True)
     except PlanInfeasible as exc:
-        raise MethodFailed(f"no feasible plan: {exc}") from None
+        info = _compile_choice(out)
+        raise MethodFailed(
+            f"no feasible plan: {exc}", failure=str(info.get("failure", "planning")), info=info
+        ) from None
     except StrepError as exc:
         raise MethodFailed(str(exc)) from None
-    return execution_from_npz(np.load(out / "trajectory.npz"))
+    ex = execution_from_npz(np.load(out / "trajectory.npz"))
+    ex.info.update(_compile_choice(out))
+    return ex
 
 
-def run_strep(case: CaseDirs, out: Path, *, grasp: int | None, plots: bool = False) -> Execution:
-    """Ours: compile the acquired skill (grasp selection unless ``grasp`` is given)."""
+def run_strep(
+    case: CaseDirs,
+    out: Path,
+    *,
+    grasp: tuple[int, ...] | None,
+    plots: bool = False,
+    plan: dict | None = None,
+) -> Execution:
+    """Ours: compile the acquired skill; with ``grasp`` only those candidates are offered
+    (protocol I: the shared proposal's twins, chosen between by the optimizer's cost)."""
     scene = adapt_scene(case, "strep")
     if grasp is not None:
         keep_only_grasp(scene, grasp)
-    return _compile(case.skill, scene, out, plots=plots)
+    return _compile(case.skill, scene, out, plots=plots, plan=plan)
 
 
 def novaflow_skill(case: CaseDirs) -> Path:
@@ -158,7 +254,9 @@ def novaflow_skill(case: CaseDirs) -> Path:
     return dest
 
 
-def run_novaflow(case: CaseDirs, out: Path, *, grasp: int | None) -> Execution:
+def run_novaflow(
+    case: CaseDirs, out: Path, *, grasp: tuple[int, ...] | None, plan: dict | None = None
+) -> Execution:
     """NovaFlow-style: full 6D tracking of the recovered trajectory, same optimizer."""
     from strep.skill import load_binding, load_skill, save_binding
     from strep.skill.models import DeployPhase, OrientationPolicy, SkillRef
@@ -177,7 +275,7 @@ def run_novaflow(case: CaseDirs, out: Path, *, grasp: int | None) -> Execution:
     save_binding(binding, scene)
     if grasp is not None:
         keep_only_grasp(scene, grasp)
-    return _compile(skill_dir, scene, out)
+    return _compile(skill_dir, scene, out, plan=plan)
 
 
 def dream2flow_particles(case: CaseDirs) -> tuple[np.ndarray, np.ndarray, float, list[int]]:
@@ -217,13 +315,20 @@ def dream2flow_particles(case: CaseDirs) -> tuple[np.ndarray, np.ndarray, float,
     return X[sl], flow.visible[sl, :][:, sel], float(flow.fps), window
 
 
-def run_dream2flow(case: CaseDirs, out: Path, *, grasp: int) -> Execution:
-    """Dream2Flow-style: LM over joints tracking the particles, from the shared grasp."""
-    from strep.bench.baselines.dream2flow import plan_dream2flow
+def run_dream2flow(
+    case: CaseDirs, out: Path, *, grasp: tuple[int, ...], plan: dict | None = None
+) -> Execution:
+    """Dream2Flow-style: LM over joints tracking the particles, from the shared grasp.
+
+    Each offered twin is planned; the lowest final LM cost (its own objective) is used,
+    the other only when the lines into or out of the first cannot be assembled (the same
+    rule as compile's).
+    """
+    from strep.bench.baselines.dream2flow import Dream2FlowResult, plan_dream2flow
     from strep.geometry.target import pose_to_matrix
     from strep.optimize.ik import solve_ik_multistart
     from strep.optimize.robot import load_panda, tcp_pose
-    from strep.plan.assemble import ApproachInfeasible, TaskMotion, assemble_plan
+    from strep.plan.assemble import ApproachInfeasible, PlanSettings, TaskMotion, assemble_plan
     from strep.skill import load_binding
     from strep.transfer.reference import ObjectReference, PhaseSpec
     from strep.vocab import MotionSource, OrientationMode
@@ -231,68 +336,94 @@ def run_dream2flow(case: CaseDirs, out: Path, *, grasp: int) -> Execution:
     panda = load_panda()
     scene = adapt_scene(case, "dream2flow")
     binding = load_binding(scene)
-    record = binding.grasp_candidates[grasp]
-    assert record.pose is not None
-    T_grasp = pose_to_matrix(record.pose)
-    ik = solve_ik_multistart(panda, T_grasp)
-    if not ik.success:
-        raise MethodFailed("the shared grasp pose has no IK solution")
     particles, valid, fps, _window = dream2flow_particles(case)
-    result = plan_dream2flow(panda, particles, valid, ik.q)
     T_obj0 = pose_to_matrix(binding.object_pose)
-    T_tcp_obj = np.linalg.inv(tcp_pose(panda, result.q[0])) @ T_obj0
-    motion = TaskMotion(
-        q=result.q,
-        knot_time_s=result.sample_index / fps,
-        knot_sample_index=result.sample_index,
-        T_tcp_obj=T_tcp_obj,
-    )
-    achieved = np.stack([tcp_pose(panda, q) @ T_tcp_obj for q in result.q])
-    n = particles.shape[0]
-    full = np.repeat(achieved[:1], n, axis=0)
-    full[result.sample_index] = achieved
-    reference = ObjectReference(
-        T_world_obj=full,
-        phase=np.zeros(n, dtype=int),
-        phases=(PhaseSpec("track", MotionSource.retain_video, OrientationMode.free),),
-        fps=fps,
-    )
-    try:
-        plan = assemble_plan(panda, motion, reference, T_obj0)
-    except ApproachInfeasible as exc:
-        raise MethodFailed(str(exc)) from None
-    out.mkdir(parents=True, exist_ok=True)
-    ex = Execution(
-        t=plan.t,
-        q=plan.q,
-        T_world_obj=plan.object_achieved,
-        grasp_index=plan.grasp_index,
-        release_index=plan.release_index,
-        phase=plan.phase,
-    )
-    np.savez(
-        out / "trajectory.npz",
-        t=plan.t,
-        q=plan.q,
-        object_achieved=plan.object_achieved,
-        grasp_index=plan.grasp_index,
-        release_index=plan.release_index,
-        phase=plan.phase,
-        particle_error_m=result.mean_particle_error_m,
-    )
-    return ex
+    tried: list[tuple[float, int, str, Dream2FlowResult]] = []
+    info: dict = {"criterion": "final LM cost", "twin_costs": {}, "twin_violations": {}}
+    for index in grasp:
+        record = binding.grasp_candidates[index]
+        assert record.pose is not None
+        name = "flipped" if record.flipped else "plain"
+        ik = solve_ik_multistart(panda, pose_to_matrix(record.pose))
+        if not ik.success:
+            info["twin_violations"][name] = ["the grasp pose has no IK solution"]
+            continue
+        result = plan_dream2flow(panda, particles, valid, ik.q)
+        info["twin_costs"][name] = float(result.final_cost)
+        tried.append((float(result.final_cost), index, name, result))
+    if not tried:
+        raise MethodFailed("the shared grasp pose has no IK solution", info=info)
+    settings = PlanSettings(**plan) if plan else None
+    failures: list[str] = []
+    for _cost, index, name, result in sorted(tried, key=lambda x: x[0]):
+        T_tcp_obj = np.linalg.inv(tcp_pose(panda, result.q[0])) @ T_obj0
+        motion = TaskMotion(
+            q=result.q,
+            knot_time_s=result.sample_index / fps,
+            knot_sample_index=result.sample_index,
+            T_tcp_obj=T_tcp_obj,
+        )
+        achieved = np.stack([tcp_pose(panda, q) @ T_tcp_obj for q in result.q])
+        n = particles.shape[0]
+        full = np.repeat(achieved[:1], n, axis=0)
+        full[result.sample_index] = achieved
+        reference = ObjectReference(
+            T_world_obj=full,
+            phase=np.zeros(n, dtype=int),
+            phases=(PhaseSpec("track", MotionSource.retain_video, OrientationMode.free),),
+            fps=fps,
+        )
+        try:
+            plan_ = assemble_plan(panda, motion, reference, T_obj0, settings=settings)
+        except ApproachInfeasible as exc:
+            info["twin_violations"][name] = [str(exc)]
+            failures.append(str(exc))
+            continue
+        info.update(candidate=index, twin=name)
+        out.mkdir(parents=True, exist_ok=True)
+        np.savez(
+            out / "trajectory.npz",
+            t=plan_.t,
+            q=plan_.q,
+            object_achieved=plan_.object_achieved,
+            grasp_index=plan_.grasp_index,
+            release_index=plan_.release_index,
+            phase=plan_.phase,
+            particle_error_m=result.mean_particle_error_m,
+        )
+        return Execution(
+            t=plan_.t,
+            q=plan_.q,
+            T_world_obj=plan_.object_achieved,
+            grasp_index=plan_.grasp_index,
+            release_index=plan_.release_index,
+            phase=plan_.phase,
+            info=info,
+        )
+    raise MethodFailed("; ".join(failures), info=info)
 
 
 def run_method(
-    method: str, case: CaseDirs, out: Path, *, grasp: int | None, plots: bool = False
+    method: str,
+    case: CaseDirs,
+    out: Path,
+    *,
+    grasp: tuple[int, ...] | None,
+    plots: bool = False,
+    plan: dict | None = None,
 ) -> Execution:
-    """Run one method on a prepared case; raises :class:`MethodFailed` without a plan."""
+    """Run one method on a prepared case; raises :class:`MethodFailed` without a plan.
+
+    ``grasp``: the candidates offered (protocol I's shared proposal), ``None`` for our
+    grasp selection; ``plan``: :class:`~strep.plan.assemble.PlanSettings` overrides
+    (the retreat ablation).
+    """
     if method == "strep":
-        return run_strep(case, out, grasp=grasp, plots=plots)
+        return run_strep(case, out, grasp=grasp, plots=plots, plan=plan)
     if method == "novaflow":
-        return run_novaflow(case, out, grasp=grasp)
+        return run_novaflow(case, out, grasp=grasp, plan=plan)
     if method == "dream2flow":
         if grasp is None:
             raise MethodFailed("the Dream2Flow-style baseline has no grasp selection")
-        return run_dream2flow(case, out, grasp=grasp)
+        return run_dream2flow(case, out, grasp=grasp, plan=plan)
     raise ValueError(f"unknown method {method!r}")

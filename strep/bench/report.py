@@ -98,14 +98,82 @@ def bar_chart(
     plt.close(fig)
 
 
+FAILURE_KINDS = ("task", "collision", "robot", "retreat", "approach", "planning", "error")
+
+
+def breakdown_markdown(trials: Sequence[dict[str, Any]], methods: Sequence[str]) -> str:
+    """Per method: successes and the failures by kind (a retreat failure is not a task
+    failure), the scene-collision count and the 180-deg twin each method used."""
+    head = "| method | success | " + " | ".join(FAILURE_KINDS) + " | twin plain / flipped |"
+    lines = [head, "|" + " --- |" * (len(FAILURE_KINDS) + 3)]
+    for m in methods:
+        rows = [t for t in trials if t["method"] == m]
+        if not rows:
+            continue
+        ok = sum(bool(t["success"]) for t in rows)
+        kinds = [
+            sum(1 for t in rows if not t["success"] and t.get("failure") == k)
+            for k in FAILURE_KINDS
+        ]
+        twins = [
+            sum(1 for t in rows if (t.get("info") or {}).get("twin") == w)
+            for w in ("plain", "flipped")
+        ]
+        lines.append(
+            f"| {METHOD_NAMES[m]} | {ok}/{len(rows)} | "
+            + " | ".join(str(k) for k in kinds)
+            + f" | {twins[0]} / {twins[1]} |"
+        )
+    return "\n".join(lines)
+
+
+def collisions_markdown(trials: Sequence[dict[str, Any]], methods: Sequence[str]) -> str:
+    """Per method: executed plans with a link or the held object in a static body."""
+    lines = [
+        "| method | executed plans | link in a static body | held object in a static body "
+        "| deepest (mm) |",
+        "|" + " --- |" * 5,
+    ]
+    for m in methods:
+        rows = [t for t in trials if t["method"] == m and "scene_robot_samples" in t["metrics"]]
+        if not rows:
+            continue
+        robot = sum(1 for t in rows if t["metrics"]["scene_robot_samples"] > 0)
+        obj = sum(1 for t in rows if t["metrics"]["scene_object_samples"] > 0)
+        deep = max(t["metrics"]["scene_max_penetration_m"] for t in rows) * 1000
+        lines.append(f"| {METHOD_NAMES[m]} | {len(rows)} | {robot} | {obj} | {deep:.0f} |")
+    return "\n".join(lines)
+
+
+def ablations_markdown(trials: Sequence[dict[str, Any]], methods: Sequence[str]) -> str:
+    """Protocol I per ablation (None = the protocol's own run), one row per method."""
+    names = sorted({t.get("ablation") or "" for t in trials if t["protocol"] == "I"})
+    head = "| run | method | " + " | ".join(SHORT[t] for t in TASKS) + " | overall |"
+    lines = [head, "|" + " --- |" * (len(TASKS) + 3)]
+    for name in names:
+        rows = [t for t in trials if t["protocol"] == "I" and (t.get("ablation") or "") == name]
+        for m in methods:
+            cells, ok, n = _cells(rows, m)
+            if n:
+                label = name or "Protocol I"
+                lines.append(
+                    f"| {label} | {METHOD_NAMES[m]} | " + " | ".join(cells) + f" | {ok}/{n} |"
+                )
+    return "\n".join(lines)
+
+
 def failures_markdown(trials: Sequence[dict[str, Any]]) -> str:
-    lines = ["| protocol | task | demo | variant | reuse | method | reasons |", "|" + " --- |" * 7]
+    lines = [
+        "| protocol | task | demo | variant | reuse | method | kind | reasons |",
+        "|" + " --- |" * 8,
+    ]
     for t in trials:
         if not t["success"]:
             reasons = "; ".join(t["reasons"]).replace("|", "/")[:400]
+            proto = t["protocol"] + (f" ({t['ablation']})" if t.get("ablation") else "")
             lines.append(
-                f"| {t['protocol']} | {t['task']} | {t['demo']} | {t['variant']} | "
-                f"{t['reuse'] or ''} | {t['method']} | {reasons} |"
+                f"| {proto} | {t['task']} | {t['demo']} | {t['variant']} | "
+                f"{t['reuse'] or ''} | {t['method']} | {t.get('failure') or ''} | {reasons} |"
             )
     return "\n".join(lines)
 
@@ -122,7 +190,7 @@ def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: st
         "Synthetic-world results of this project. The rows marked *paper, real robot* are "
         "the V2-STRep paper's published real-robot results, shown for reference only.",
     ]
-    t1 = [t for t in trials if t["protocol"] == "I"]
+    t1 = [t for t in trials if t["protocol"] == "I" and not t.get("ablation")]
     if t1:
         methods = ["novaflow", "dream2flow", "strep"]
         bar_chart(out_dir / "table1.png", t1, methods, "Protocol I: baseline comparison")
@@ -133,6 +201,22 @@ def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: st
             table_markdown(t1, methods, PAPER_TABLE_I),
             "",
             "![Table I](table1.png)",
+            "",
+            "Failures by kind (a *retreat* failure: the task motion was found, no retreat "
+            "clears it) and the 180-deg twin each method chose:",
+            "",
+            breakdown_markdown(t1, methods),
+            "",
+            "Scene collisions of the executed plans:",
+            "",
+            collisions_markdown(t1, methods),
+        ]
+    if any(t.get("ablation") for t in trials):
+        parts += [
+            "",
+            "## Ablations (protocol I with one thing changed)",
+            "",
+            ablations_markdown(trials, ["novaflow", "dream2flow", "strep"]),
         ]
     t2 = [t for t in trials if t["protocol"] == "II"]
     if t2:
@@ -144,6 +228,10 @@ def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: st
             table_markdown(t2, ["strep"], {"strep": PAPER_TABLE_II}),
             "",
             "![Table II](table2.png)",
+            "",
+            breakdown_markdown(t2, ["strep"]),
+            "",
+            collisions_markdown(t2, ["strep"]),
         ]
     t3 = [t for t in trials if t["protocol"] == "III"]
     if t3:

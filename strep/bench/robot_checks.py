@@ -58,6 +58,29 @@ def _collision_setup() -> tuple[Any, Any, list[str]]:
     return model, geom, names
 
 
+def joint_margins(q: np.ndarray) -> np.ndarray:
+    """Distance of each joint to its nearer position limit, rad: (..., 7) -> (..., 7)."""
+    panda = load_panda()
+    return np.minimum(q - panda.q_lower, panda.q_upper - q)
+
+
+def joint_margin_metrics(q: np.ndarray, grasp_index: int, release_index: int) -> dict[str, float]:
+    """Joint margins where they matter: at the grasp, at the release, and the smallest
+    over the held motion; ``joint7`` separately (the wrist roll that the 180-deg twin of a
+    grasp changes by pi). Radians."""
+    at_grasp = joint_margins(q[grasp_index])
+    at_release = joint_margins(q[release_index])
+    held = joint_margins(q[grasp_index : release_index + 1]).min(axis=0)
+    return {
+        "joint7_margin_at_grasp_rad": float(at_grasp[6]),
+        "joint7_margin_at_release_rad": float(at_release[6]),
+        "min_joint_margin_at_grasp_rad": float(at_grasp.min()),
+        "min_joint_margin_at_grasp_joint": float(int(at_grasp.argmin()) + 1),
+        "min_joint_margin_held_rad": float(held.min()),
+        "min_joint_margin_held_joint": float(int(held.argmin()) + 1),
+    }
+
+
 def check_robot(t: np.ndarray, q: np.ndarray, *, every: int = 5) -> RobotCheck:
     """Check limits on all samples and collisions on every ``every``-th sample."""
     import pinocchio as pin

@@ -1,13 +1,15 @@
 """The benchmark's protocols, run as jobs through strep's batch executors.
 
 Protocol I (paper Table I): five generated demonstrations per task, deployment reset to
-the source configuration, the same grasp for all three methods. Protocol II (Table II):
-one demonstration per task, five deployment configurations, our grasp grounding and
+the source configuration, the same grasp proposal for all three methods (each picks
+between its two 180-deg twins by its own criterion). Protocol II (Table II): one
+demonstration per task, five deployment configurations, our grasp grounding and
 selection. Protocol III (Sec. IV.D): the three instruction-reuse cases.
 
 A job is one case (world case + acquired skill) and runs every method of its protocol on
 it, so the case is generated once. A trial succeeds when its task check passes and the
-executed plan respects the robot checks (limits, self-collision, table).
+executed plan respects the robot checks (limits, self-collision, table) and collides with
+no static body of the scene (:mod:`strep.bench.scene_collisions`).
 """
 
 from __future__ import annotations
@@ -41,11 +43,19 @@ class CaseJob:
     work_dir: str
     seed: int = 0
     keep: bool = False
+    #: protocol I: which 180-deg twins of the shared proposal are offered (``select``:
+    #: both, each method picks by its own criterion; ``plain`` / ``flipped``: one)
+    twin: str = "select"
+    #: the joint-space retreat fallback of plan assembly (off: the retreat ablation)
+    joint_space_retreat: bool = True
+    #: the ablation this job belongs to (None: the protocol's own run)
+    ablation: str | None = None
 
     @property
     def name(self) -> str:
         extra = f"_{self.reuse}" if self.reuse else ""
-        return f"{self.protocol}_{self.task}_d{self.demo}_v{self.variant}{extra}"
+        abl = f"_{self.ablation}" if self.ablation else ""
+        return f"{self.protocol}_{self.task}_d{self.demo}_v{self.variant}{extra}{abl}"
 
 
 @dataclass
@@ -62,6 +72,22 @@ class Trial:
     reasons: list[str] = field(default_factory=list)
     metrics: dict[str, float] = field(default_factory=dict)
     seconds: float = 0.0
+    #: why it failed: ``task`` (check failed), ``robot`` (limits, self-collision, table),
+    #: ``collision`` (with the scene's static bodies), ``planning``
+    #: (no task motion), ``approach`` / ``retreat`` (task motion found, its line not)
+    failure: str | None = None
+    #: what the method chose: grasp candidate, twin, the criterion's value per twin
+    info: dict[str, Any] = field(default_factory=dict)
+    ablation: str | None = None
+
+
+#: Ablations of protocol I (each a full protocol I run with one thing changed):
+#: the twin fixed to the plain or the flipped candidate, and no joint-space retreat.
+ABLATIONS: dict[str, dict[str, Any]] = {
+    "twin-plain": {"twin": "plain"},
+    "twin-flipped": {"twin": "flipped"},
+    "no-joint-retreat": {"joint_space_retreat": False},
+}
 
 
 def protocol_jobs(
@@ -87,6 +113,19 @@ def protocol_jobs(
     return jobs
 
 
+def ablation_jobs(
+    names: tuple[str, ...], work_dir: Path, *, demos: int, tasks: tuple[str, ...]
+) -> list[CaseJob]:
+    """Protocol I jobs of the named :data:`ABLATIONS` (all three methods)."""
+    jobs: list[CaseJob] = []
+    for name in names:
+        if name not in ABLATIONS:
+            raise ValueError(f"unknown ablation {name!r}; known: {', '.join(ABLATIONS)}")
+        for job in protocol_jobs(("I",), work_dir, demos=demos, variants=0, tasks=tasks):
+            jobs.append(CaseJob(**{**asdict(job), **ABLATIONS[name], "ablation": name}))
+    return jobs
+
+
 def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
     """Prepare the case and run each method on it; JSON-safe trial records."""
     import time
@@ -99,7 +138,8 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
         run_method,
         shared_grasp,
     )
-    from strep.bench.robot_checks import check_robot
+    from strep.bench.robot_checks import check_robot, joint_margin_metrics
+    from strep.bench.scene_collisions import check_scene_collisions
     from strep.world import load_truth
 
     root = Path(job.work_dir) / job.name
@@ -107,40 +147,75 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
         shutil.rmtree(root)
     trials: list[Trial] = []
 
+    def new_trial(method: str, reasons: list[str] | None = None) -> Trial:
+        return Trial(
+            job.protocol,
+            job.task,
+            job.demo,
+            job.variant,
+            job.reuse,
+            method,
+            False,
+            list(reasons or []),
+            ablation=job.ablation,
+        )
+
     def failed_all(reason: str) -> list[dict[str, Any]]:
-        return [
-            asdict(
-                Trial(job.protocol, job.task, job.demo, job.variant, job.reuse, m, False, [reason])
-            )
-            for m in job.methods
-        ]
+        out = []
+        for m in job.methods:
+            trial = new_trial(m, [reason])
+            trial.failure = "planning"
+            out.append(asdict(trial))
+        return out
 
     try:
         case = prepare_case(
             root, job.task, variant=job.variant, demo=job.demo, seed=job.seed, reuse=job.reuse
         )
         truth = load_truth(root)
-        grasp = shared_grasp(adapt_scene(case, "shared")) if job.shared_grasp else None
+        grasp = shared_grasp(adapt_scene(case, "shared"), job.twin) if job.shared_grasp else None
     except Exception as exc:  # a failed acquisition fails every method of the case
         return failed_all(f"case preparation failed: {type(exc).__name__}: {exc}")
+    plan = None if job.joint_space_retreat else {"retreat_fallback_joint_space": False}
     for method in job.methods:
         start = time.perf_counter()
-        trial = Trial(job.protocol, job.task, job.demo, job.variant, job.reuse, method, False)
+        trial = new_trial(method)
         try:
-            ex = run_method(method, case, root / f"out_{method}", grasp=grasp, plots=job.keep)
+            ex = run_method(
+                method, case, root / f"out_{method}", grasp=grasp, plots=job.keep, plan=plan
+            )
+            trial.info = dict(ex.info)
             outcome = check_task(truth, ex)
             robot = check_robot(ex.t, ex.q)
-            trial.success = outcome.success and robot.ok
-            trial.reasons = outcome.reasons + robot.violations
+            scene = check_scene_collisions(
+                truth, ex.t, ex.q, ex.T_world_obj, ex.grasp_index, ex.release_index
+            )
+            trial.success = outcome.success and robot.ok and scene.ok
+            trial.reasons = outcome.reasons + robot.violations + scene.violations
             trial.metrics = dict(outcome.metrics)
             trial.metrics["max_velocity_ratio"] = robot.max_velocity_ratio
+            trial.metrics.update(
+                scene_robot_samples=float(scene.robot_samples),
+                scene_object_samples=float(scene.object_samples),
+                scene_max_penetration_m=scene.max_penetration_m,
+            )
+            trial.metrics.update(joint_margin_metrics(ex.q, ex.grasp_index, ex.release_index))
+            if not outcome.success:
+                trial.failure = "task"
+            elif not robot.ok:
+                trial.failure = "robot"
+            elif not scene.ok:
+                trial.failure = "collision"
         except MethodFailed as exc:
             trial.reasons = [str(exc)]
+            trial.failure = exc.failure
+            trial.info = dict(exc.info)
         except Exception as exc:
             trial.reasons = [
                 f"error: {type(exc).__name__}: {exc}",
                 traceback.format_exc(limit=3).splitlines()[-1],
             ]
+            trial.failure = "error"
         trial.seconds = time.perf_counter() - start
         trials.append(trial)
     if job.keep:
@@ -161,11 +236,13 @@ def run_bench(
     executor: Any = "process",
     tasks: tuple[str, ...] = TASKS,
     progress: Any = None,
+    ablations: tuple[str, ...] = (),
 ) -> list[dict[str, Any]]:
     """Run the protocols and return every trial record (see :func:`run_case_job`).
 
     ``quick``: protocol I with one demonstration per task, protocol II with one
-    deployment configuration, protocol III as in the full run.
+    deployment configuration, protocol III as in the full run. ``ablations``: names of
+    :data:`ABLATIONS`, each a protocol I run with one thing changed.
     """
     from strep.batch.executors import run_jobs
 
@@ -174,6 +251,7 @@ def run_bench(
     jobs = protocol_jobs(
         protocols, out_dir, demos=1 if quick else 5, variants=1 if quick else 5, tasks=tasks
     )
+    jobs += ablation_jobs(ablations, out_dir, demos=1 if quick else 5, tasks=tasks)
     jobs = [CaseJob(**{**asdict(j), "work_dir": str(work)}) for j in jobs]
     results = run_jobs(jobs, run_case_job, executor=executor, retries=1, progress=progress)
     trials: list[dict[str, Any]] = []
@@ -193,6 +271,8 @@ def run_bench(
                             m,
                             False,
                             [f"job failed: {res.reason}"],
+                            failure="error",
+                            ablation=job.ablation,
                         )
                     )
                 )

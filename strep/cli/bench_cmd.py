@@ -33,6 +33,14 @@ def register(app: typer.Typer) -> None:
         ray: Annotated[
             str | None, typer.Option("--ray", help="run on Ray: 'auto' or an address")
         ] = None,
+        ablation: Annotated[
+            list[str] | None,
+            typer.Option(
+                "--ablation",
+                "-a",
+                help="protocol I ablations to add: twin-plain, twin-flipped, no-joint-retreat",
+            ),
+        ] = None,
     ) -> None:
         """Run the simulated six-task benchmark against NovaFlow- and Dream2Flow-style
         baselines and write tables, charts and failure reasons to OUT."""
@@ -40,7 +48,7 @@ def register(app: typer.Typer) -> None:
 
         from strep.batch.executors import PoolExecutor, RayExecutor, SequentialExecutor
         from strep.bench.report import write_report
-        from strep.bench.runner import TASKS, run_bench
+        from strep.bench.runner import ABLATIONS, TASKS, run_bench
         from strep.errors import StrepInputError
 
         protocol = protocol or ["I", "II", "III"]
@@ -51,6 +59,12 @@ def register(app: typer.Typer) -> None:
         unknown = [t for t in task if t not in TASKS]
         if unknown:
             raise StrepInputError(f"unknown task {unknown[0]!r}: choose from {', '.join(TASKS)}")
+        ablation = ablation or []
+        bad_ab = [a for a in ablation if a not in ABLATIONS]
+        if bad_ab:
+            raise StrepInputError(
+                f"unknown ablation {bad_ab[0]!r}: choose from {', '.join(ABLATIONS)}"
+            )
         console = Console(stderr=True)
         executor: object
         if ray is not None:
@@ -74,6 +88,7 @@ def register(app: typer.Typer) -> None:
             executor=executor,
             tasks=tuple(task) if task else TASKS,
             progress=progress,
+            ablations=tuple(ablation),
         )
         command = "strep bench " + " ".join(sys.argv[2:])
         report = write_report(out, trials, command=command.strip())

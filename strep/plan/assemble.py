@@ -18,7 +18,12 @@ object transform of the grasp, :func:`assemble_plan` builds, in order:
 7. ``to_ready`` — optionally back to the start configuration.
 
 When a full-length line (2 or 6) is out of reach, shorter ones are tried, and for the
-retreat finally a lift along world +z; ``Plan.lines`` records what was used.
+retreat a lift along world +z; when no straight retreat line is reachable at all (a wrist
+joint at its limit at release makes every fixed-orientation line infeasible), the retreat
+falls back to a joint-space move that clears the scene (:func:`joint_space_retreat`):
+the TCP rises by the retreat offset, free to turn about its approach axis and to tilt a
+little, and the move is accepted only if it only rises and stays inside a 45 deg cone
+above the release point. ``Plan.lines`` records what was used.
 
 Every segment is sampled at the control rate; segment durations are rounded up to whole
 control periods so each event falls on a sample. Per-sample labels follow SPEC section
@@ -92,12 +97,21 @@ class PlanSettings(BaseModel):
     retreat_fallback_world_up: bool = Field(
         True, description="if no TCP -z retreat is reachable, retreat straight up instead"
     )
+    retreat_fallback_joint_space: bool = Field(
+        True,
+        description="if no straight retreat line is reachable, a joint-space retreat "
+        "that rises by the retreat offset inside a 45 deg cone (the task is complete)",
+    )
 
 
 class ApproachInfeasible(StrepError):
     """The approach or retreat line of a candidate has no continuous IK solution."""
 
     exit_code = 1
+
+
+class RetreatInfeasible(ApproachInfeasible):
+    """The task motion is complete, but no retreat (straight or joint-space) clears it."""
 
 
 @dataclass(frozen=True)
@@ -383,6 +397,67 @@ def limit_usage(
     )
 
 
+#: Yaw angles about the TCP approach axis tried by the joint-space retreat, rad (the
+#: parallel-jaw gripper is open: its orientation about z no longer matters).
+RETREAT_YAWS = np.radians([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0, 120.0, -120.0, 180.0])
+#: Tilts of the approach axis tried with each yaw, rad.
+RETREAT_TILTS = np.radians([0.0, 15.0, 30.0])
+
+
+def retreat_clears(tcp: np.ndarray, *, cone_deg: float = 45.0, sag_m: float = 1e-3) -> bool:
+    """Whether a sampled TCP path (S, 4, 4) leaves its start upward, inside a cone.
+
+    Every sample is no lower than the previous one (``sag_m`` slack) and within
+    ``cone_deg`` of the vertical above the first sample (2 mm slack near the start): the
+    gripper withdraws from the released object without sweeping sideways through the
+    scene around it. World frame, metres.
+    """
+    p = tcp[:, :3, 3] - tcp[0, :3, 3]
+    rise = p[:, 2]
+    side = np.linalg.norm(p[:, :2], axis=1)
+    monotone = bool(np.all(np.diff(rise) >= -sag_m))
+    cone = bool(np.all(side <= np.tan(np.radians(cone_deg)) * np.maximum(rise, 0.0) + 0.002))
+    return monotone and cone
+
+
+def joint_space_retreat(
+    panda: PandaModel, q_release: np.ndarray, distance: float, *, samples: int = 21
+) -> tuple[np.ndarray, str]:
+    """A joint-space retreat from ``q_release``: (waypoints (2, 7), description).
+
+    Targets: the release TCP pose raised ``distance`` m along world +z, turned about the
+    TCP z axis by each of :data:`RETREAT_YAWS` and tilted by :data:`RETREAT_TILTS`; the
+    first whose IK succeeds (seeded from ``q_release``) and whose joint-space
+    minimum-jerk path :func:`retreat_clears` is used. Raises :class:`RetreatInfeasible`.
+    """
+    data = panda.new_data()
+    q0 = np.asarray(q_release, dtype=float)
+    T0 = tcp_pose(panda, q0, data)
+    s = np.linspace(0.0, 1.0, samples)
+    blend = 10 * s**3 - 15 * s**4 + 6 * s**5  # minimum-jerk profile of a rest-to-rest move
+    for tilt in RETREAT_TILTS:
+        for yaw in RETREAT_YAWS:
+            T = T0.copy()
+            T[:3, :3] = (
+                T0[:3, :3]
+                @ Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix()
+                @ Rotation.from_rotvec([tilt, 0.0, 0.0]).as_matrix()
+            )
+            T[2, 3] += distance
+            res = solve_ik(panda, T, q0, data=data)
+            if not res.success:
+                continue
+            path = q0 + blend[:, None] * (res.q - q0)
+            tcp = np.stack([tcp_pose(panda, qq, data) for qq in path])
+            if retreat_clears(tcp):
+                yaw_d, tilt_d = np.degrees(yaw), np.degrees(tilt)
+                what = f"joint_space (yaw {yaw_d:.0f} deg, tilt {tilt_d:.0f} deg)"
+                return np.stack([q0, res.q]), what
+    raise RetreatInfeasible(
+        f"retreat: no joint-space retreat rises {distance:.3f} m inside the clearance cone"
+    )
+
+
 # --------------------------------------------------------------------------- assembly
 
 
@@ -422,7 +497,16 @@ def assemble_plan(
     ret_dirs = [("tcp_-z", -T_release[:3, 2])]
     if s.retreat_fallback_world_up:
         ret_dirs.append(("world_+z", np.array([0.0, 0.0, 1.0])))
-    ret = _find_line(panda, T_release, q_knots[-1], ret_dirs, s.retreat_offset_m, s, "retreat")
+    try:
+        ret = _find_line(panda, T_release, q_knots[-1], ret_dirs, s.retreat_offset_m, s, "retreat")
+    except ApproachInfeasible as exc:
+        if not s.retreat_fallback_joint_space:
+            raise RetreatInfeasible(str(exc)) from None
+        try:
+            W, how = joint_space_retreat(panda, q_knots[-1], s.retreat_offset_m)
+        except RetreatInfeasible as exc2:
+            raise RetreatInfeasible(f"{exc}; {exc2}") from None
+        ret = _Line(W, 0.0, how, s.retreat_offset_m, [str(exc).split(": ", 1)[-1]])
     W_app = app.waypoints[::-1]
     W_ret = ret.waypoints
     q_pre, q_after = W_app[0], W_ret[-1]

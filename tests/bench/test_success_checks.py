@@ -8,28 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bench_support import demonstrated, edited
 from scipy.spatial.transform import Rotation
 
 from strep.bench.checks import Execution, check_task, count_taps
 from strep.world import TASKS, WorldTruth, load_truth
-
-
-def demonstrated(truth: WorldTruth) -> Execution:
-    """The demonstration itself as an execution (deployment = source configuration)."""
-    T = truth.trajectory_array()
-    n = len(T)
-    return Execution(
-        t=np.arange(n) / truth.fps,
-        q=np.zeros((n, 7)),
-        T_world_obj=T,
-        grasp_index=truth.grasp_frame,
-        release_index=truth.release_frame,
-        phase=np.zeros(n, dtype=int),
-    )
-
-
-def edited(ex: Execution, T_world_obj: np.ndarray) -> Execution:
-    return Execution(ex.t, ex.q, T_world_obj, ex.grasp_index, ex.release_index, ex.phase)
 
 
 @pytest.fixture(scope="module")
@@ -82,9 +65,10 @@ def test_bar_that_hovers_makes_no_taps(truths: dict[str, WorldTruth]) -> None:
     assert not outcome.success and "taps" in outcome.reasons[0]
 
 
-def test_count_taps_needs_distinct_dips() -> None:
+def test_count_taps_needs_distinct_dips_and_ignores_the_final_placement() -> None:
     h = np.array([0.05, 0.005, 0.006, 0.004, 0.05, 0.002, 0.03, 0.001, 0.001])
-    assert count_taps(h, touch=0.01) == 3
+    assert count_taps(h, touch=0.01) == 2  # the last dip never rises: the placement
+    assert count_taps(np.r_[h, 0.05], touch=0.01) == 3
     assert count_taps(np.full(5, 0.02), touch=0.01) == 0
 
 
@@ -111,7 +95,7 @@ def test_door_opened_too_little_fails(truths: dict[str, WorldTruth]) -> None:
     T = ex.T_world_obj.copy()
     T[ex.grasp_index :] = T[ex.grasp_index]
     outcome = check_task(truth, edited(ex, T))
-    assert not outcome.success and "opened" in outcome.reasons[0]
+    assert not outcome.success and "at release" in outcome.reasons[0]
 
 
 def test_sponge_above_the_table_wipes_nothing(truths: dict[str, WorldTruth]) -> None:

@@ -1,0 +1,201 @@
+"""Collisions of an executed plan with the scene, the same check for every method.
+
+The robot's links (the exact collision meshes of example-robot-data) and the held object
+(its exact primitives) against every static body of the deployment scene, which the world builds
+from exact primitives (box, cylinder, sphere, ellipsoid): plate, board, drawer cabinet
+and the other drawer, microwave body, shelf, distractors, the table's wall. Coal (hpp-fcl):
+a link's convex hull first (GJK/EPA signed distance, a cheap conservative test); where the
+hull penetrates, the exact mesh's triangles against the primitive give the depth.
+
+Not checked here: the table top (the link-height check of :mod:`strep.bench.robot_checks`
+and the task checks' contact rules handle it), the robot's base against the table's
+robot mount, the fingers against the manipulated body (they grasp it), and, for
+articulated tasks, the held body against its own fixture (the drawer slides inside its
+cabinet; the task check judges that motion). Frames: world = Panda base, metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from strep.geometry.target import pose_to_matrix
+from strep.world.truth import PrimitiveTruth, WorldTruth
+
+#: Penetration tolerated before a contact counts as a collision, metres (the same 5 mm as
+#: the table check: resampling, mesh tessellation, a finger brushing a surface).
+SCENE_TOLERANCE_M = 0.005
+#: Scene parts never checked (see the module docstring): (body, part).
+SKIPPED_PARTS = (("table", "top"), ("table", "robot_base"))
+#: Links that stand on the table's robot mount.
+BASE_LINKS = ("panda_link0", "panda_link1")
+
+
+@dataclass
+class SceneCollisions:
+    """Collisions found: readable ``violations``, the number of checked samples in
+    collision per kind, and the deepest penetration (m, positive = into the body)."""
+
+    violations: list[str] = field(default_factory=list)
+    robot_samples: int = 0
+    object_samples: int = 0
+    max_penetration_m: float = 0.0
+    checked_samples: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+
+def primitive_shape(part: PrimitiveTruth) -> Any:
+    """The coal shape of a world primitive (sizes as in :mod:`strep.world.bodies`)."""
+    import coal
+
+    size = [float(v) for v in part.size]
+    if part.shape == "box":
+        return coal.Box(*size)
+    if part.shape == "cylinder":
+        return coal.Cylinder(size[0], size[1])
+    if part.shape == "sphere":
+        return coal.Sphere(size[0])
+    return coal.Ellipsoid(*size)
+
+
+def static_parts(truth: WorldTruth) -> list[tuple[str, Any, np.ndarray]]:
+    """(``body/part``, shape, T_world_part) of every static scene part that is checked."""
+    out = []
+    for name, pose in truth.deploy.poses.items():
+        if name == truth.deploy.manipulated or name not in truth.bodies:
+            continue
+        T_body = pose_to_matrix(pose)
+        for part in truth.bodies[name].parts:
+            if (name, part.name) in SKIPPED_PARTS:
+                continue
+            out.append(
+                (f"{name}/{part.name}", primitive_shape(part), T_body @ pose_to_matrix(part.pose))
+            )
+    return out
+
+
+@lru_cache(maxsize=1)
+def _robot_hulls() -> tuple[Any, Any, list[tuple[int, str, Any, Any]]]:
+    """Reduced model, geometry model and (index, name, convex hull, exact mesh or None)
+    of every link."""
+    from strep.bench.robot_checks import _collision_setup
+
+    model, geom, names = _collision_setup()
+    hulls = []
+    for g, obj in enumerate(geom.geometryObjects):
+        if any(obj.name.startswith(b) for b in BASE_LINKS):
+            continue
+        shape, mesh = obj.geometry, None
+        if hasattr(shape, "buildConvexRepresentation"):
+            mesh = shape
+            shape.buildConvexRepresentation(False)
+            shape = shape.convex
+        hulls.append((g, names[g].rsplit("_", 1)[0], shape, mesh))
+    return model, geom, hulls
+
+
+def _tf(T: np.ndarray) -> Any:
+    import coal
+
+    return coal.Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
+
+
+def _signed_distance(a: Any, Ta: Any, b: Any, Tb: Any) -> float:
+    import coal
+
+    return float(coal.distance(a, Ta, b, Tb, coal.DistanceRequest(), coal.DistanceResult()))
+
+
+def _mesh_depth(mesh: Any, Tm: Any, b: Any, Tb: Any) -> float:
+    """Deepest penetration of the exact mesh's triangles into the primitive, m (0: none)."""
+    import coal
+
+    req = coal.CollisionRequest()
+    req.num_max_contacts = 1000
+    req.enable_contact = True
+    res = coal.CollisionResult()
+    if not coal.collide(mesh, Tm, b, Tb, req, res):
+        return 0.0
+    return float(max(-c.penetration_depth for c in res.getContacts()))
+
+
+def check_scene_collisions(
+    truth: WorldTruth,
+    t: np.ndarray,
+    q: np.ndarray,
+    T_world_obj: np.ndarray,
+    grasp_index: int,
+    release_index: int,
+    *,
+    every: int = 5,
+) -> SceneCollisions:
+    """Robot links and the held object against the static scene on every ``every``-th
+    sample (and the last). ``T_world_obj`` (M, 4, 4) the object frame per sample; the
+    object is checked while held (``grasp_index`` to ``release_index``)."""
+    import pinocchio as pin
+
+    out = SceneCollisions()
+    scene = [(n, s, _tf(T)) for n, s, T in static_parts(truth)]
+    if not scene:
+        return out
+    model, geom, hulls = _robot_hulls()
+    data = model.createData()
+    gdata = pin.GeometryData(geom)
+    articulated = "T_world_fixture" in truth.deploy.success
+    held_parts: list[tuple[Any, np.ndarray]] = []
+    if not articulated:
+        name = truth.deploy.manipulated
+        T_obj_body = np.linalg.inv(truth.object_frame("deploy")) @ truth.pose(name, "deploy")
+        held_parts = [
+            (primitive_shape(p), T_obj_body @ pose_to_matrix(p.pose))
+            for p in truth.bodies[name].parts
+        ]
+    first: dict[str, str] = {}
+    samples = sorted({*range(0, len(q), every), len(q) - 1})
+    out.checked_samples = len(samples)
+    for i in samples:
+        pin.updateGeometryPlacements(model, data, geom, gdata, q[i])
+        hit_robot = hit_object = False
+        for g, link, shape, mesh in hulls:
+            Tl = gdata.oMg[g]
+            T_link = _tf(np.asarray(Tl.homogeneous))
+            for part_name, sshape, Ts in scene:
+                d = _signed_distance(shape, T_link, sshape, Ts)
+                if d < -SCENE_TOLERANCE_M and mesh is not None:
+                    d = -_mesh_depth(mesh, T_link, sshape, Ts)
+                if d < -SCENE_TOLERANCE_M:
+                    hit_robot = True
+                    out.max_penetration_m = max(out.max_penetration_m, -d)
+                    first.setdefault(
+                        "robot", f"{link} / {part_name} ({-d * 1000:.0f} mm) at t={t[i]:.2f} s"
+                    )
+        if held_parts and grasp_index <= i <= release_index:
+            for oshape, T_obj_part in held_parts:
+                T_o = _tf(T_world_obj[i] @ T_obj_part)
+                for part_name, sshape, Ts in scene:
+                    d = _signed_distance(oshape, T_o, sshape, Ts)
+                    if d < -SCENE_TOLERANCE_M:
+                        hit_object = True
+                        out.max_penetration_m = max(out.max_penetration_m, -d)
+                        first.setdefault(
+                            "object",
+                            f"held {truth.deploy.manipulated} / {part_name} "
+                            f"({-d * 1000:.0f} mm) at t={t[i]:.2f} s",
+                        )
+        out.robot_samples += int(hit_robot)
+        out.object_samples += int(hit_object)
+    if "robot" in first:
+        out.violations.append(
+            f"scene collision: {first['robot']} ({out.robot_samples} checked samples)"
+        )
+    if "object" in first:
+        out.violations.append(
+            f"scene collision: {first['object']} ({out.object_samples} checked samples)"
+        )
+    return out

@@ -1,0 +1,117 @@
+"""The benchmark's methods and runner, each seen failing where they must: a method given
+an unreachable grasp produces no plan (and says so), a case that cannot be prepared fails
+every method of its job, unknown ablations and twin policies are refused."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from strep.bench import methods
+from strep.bench.methods import MethodFailed, classify_failure, prepare_case, run_method
+from strep.bench.runner import ABLATIONS, CaseJob, ablation_jobs, protocol_jobs, run_case_job
+
+
+@pytest.fixture(scope="module")
+def apple_case(tmp_path_factory: pytest.TempPathFactory) -> methods.CaseDirs:
+    root = tmp_path_factory.mktemp("bench") / "apple"
+    return prepare_case(root, "apple_placement", variant=0, demo=0, seed=0, reuse=None)
+
+
+def _unreachable(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every grounded grasp candidate moved 3 m away from the robot."""
+    from strep.skill import load_binding, save_binding
+
+    original = methods.adapt_scene
+
+    def adapt_far(case: methods.CaseDirs, method: str) -> Path:
+        scene = original(case, method)
+        binding = load_binding(scene)
+        for c in binding.grasp_candidates:
+            if c.pose is not None:
+                c.pose.position = [3.0, 3.0, 1.0]
+        save_binding(binding, scene)
+        return scene
+
+    monkeypatch.setattr(methods, "adapt_scene", adapt_far)
+
+
+def test_shared_grasp_offers_both_twins_of_one_proposal(apple_case: methods.CaseDirs) -> None:
+    from strep.skill import load_binding
+
+    scene = methods.adapt_scene(apple_case, "shared_test")
+    cands = load_binding(scene).grasp_candidates
+    twins = methods.shared_grasp(scene)
+    assert len({cands[i].proposal for i in twins}) == 1
+    assert sorted(cands[i].flipped for i in twins) == [False, True]
+    (plain,) = methods.shared_grasp(scene, "plain")
+    assert not cands[plain].flipped
+    with pytest.raises(ValueError, match="twin policy"):
+        methods.shared_grasp(scene, "both")
+
+
+@pytest.mark.parametrize("method", ["dream2flow", "strep"])
+def test_a_method_given_an_unreachable_grasp_fails(
+    apple_case: methods.CaseDirs,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    method: str,
+) -> None:
+    twins = methods.shared_grasp(methods.adapt_scene(apple_case, "shared_test"))
+    _unreachable(monkeypatch)
+    with pytest.raises(MethodFailed) as err:
+        run_method(method, apple_case, tmp_path / method, grasp=twins)
+    assert err.value.failure == "planning"
+    if method == "dream2flow":
+        assert "no IK solution" in str(err.value)
+    else:
+        assert "no feasible plan" in str(err.value)
+        assert set(err.value.info["twin_violations"]) == {"plain", "flipped"}
+
+
+def test_dream2flow_picks_the_twin_with_the_lower_lm_cost(
+    apple_case: methods.CaseDirs, tmp_path: Path
+) -> None:
+    twins = methods.shared_grasp(methods.adapt_scene(apple_case, "shared_test"))
+    ex = run_method("dream2flow", apple_case, tmp_path / "d2f", grasp=twins)
+    costs = ex.info["twin_costs"]
+    assert ex.info["twin"] == min(costs, key=costs.get)
+    assert ex.q.shape[1] == 7 and np.all(np.isfinite(ex.q))
+
+
+def test_classify_failure() -> None:
+    assert classify_failure("retreat: no straight TCP line is reachable") == "retreat"
+    assert classify_failure("approach: no straight TCP line is reachable") == "approach"
+    assert classify_failure("candidate 0: joint limits") == "planning"
+
+
+def test_a_case_that_cannot_be_prepared_fails_every_method(tmp_path: Path) -> None:
+    job = CaseJob("I", "no_such_task", 0, 0, None, ("strep", "dream2flow"), True, str(tmp_path))
+    trials = run_case_job(job)
+    assert [t["method"] for t in trials] == ["strep", "dream2flow"]
+    assert all(not t["success"] and t["failure"] == "planning" for t in trials)
+    assert "case preparation failed" in trials[0]["reasons"][0]
+    json.dumps(trials)
+
+
+def test_a_runner_trial_records_the_twin_and_the_joint_margins(tmp_path: Path) -> None:
+    job = CaseJob("I", "apple_placement", 0, 0, None, ("dream2flow",), True, str(tmp_path))
+    (trial,) = run_case_job(CaseJob(**{**job.__dict__, "twin": "plain"}))
+    assert trial["info"]["twin"] == "plain", trial["reasons"]
+    assert set(trial["info"]["twin_costs"]) == {"plain"}
+    assert 0.0 <= trial["metrics"]["joint7_margin_at_grasp_rad"] <= 2 * 2.9
+    assert "scene_robot_samples" in trial["metrics"]
+    json.dumps(trial)
+
+
+def test_ablation_jobs() -> None:
+    base = protocol_jobs(("I",), Path("w"), demos=2, variants=0, tasks=("bar_tapping",))
+    jobs = ablation_jobs(tuple(ABLATIONS), Path("w"), demos=2, tasks=("bar_tapping",))
+    assert len(jobs) == len(ABLATIONS) * len(base)
+    assert len({j.name for j in jobs + base}) == len(jobs) + len(base)
+    assert {j.twin for j in jobs} == {"select", "plain", "flipped"}
+    with pytest.raises(ValueError, match="unknown ablation"):
+        ablation_jobs(("phases-off",), Path("w"), demos=1, tasks=("bar_tapping",))

@@ -1,0 +1,124 @@
+"""The robot checks, the same for every method, each seen failing: a joint beyond its
+limit, a joint too fast, a link through the table, a link through a fixture (the drawer
+cabinet), the held object through a static body (the plate)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from strep.bench.robot_checks import check_robot, joint_margin_metrics, joint_margins
+from strep.bench.scene_collisions import check_scene_collisions, static_parts
+from strep.optimize.ik import solve_ik_multistart
+from strep.optimize.robot import Q_READY, load_panda
+from strep.world import WorldTruth, load_truth
+
+DOWN = np.diag([1.0, -1.0, -1.0])  # TCP z pointing down, world frame
+
+
+def _still(q: np.ndarray, n: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    return np.arange(n) * 0.01, np.repeat(np.asarray(q, float)[None], n, axis=0)
+
+
+def _reach(T: np.ndarray) -> np.ndarray:
+    res = solve_ik_multistart(load_panda(), T)
+    assert res.success
+    return res.q
+
+
+def test_ready_pose_passes() -> None:
+    t, q = _still(Q_READY)
+    assert check_robot(t, q).ok
+
+
+def test_joint_beyond_its_limit_fails() -> None:
+    panda = load_panda()
+    q0 = Q_READY.copy()
+    q0[6] = panda.q_upper[6] + 0.05
+    t, q = _still(q0)
+    res = check_robot(t, q)
+    assert not res.ok and "joint 7 position" in res.violations[0]
+
+
+def test_joint_too_fast_fails() -> None:
+    t, q = _still(Q_READY)
+    q[10:, 0] += 0.1  # 0.1 rad in 10 ms = 10 rad/s
+    res = check_robot(t, q)
+    assert not res.ok and any("velocity" in v for v in res.violations)
+
+
+def test_link_through_the_table_fails() -> None:
+    T = np.eye(4)
+    T[:3, :3] = DOWN
+    T[:3, 3] = [0.5, 0.0, -0.03]
+    t, q = _still(_reach(T))
+    res = check_robot(t, q)
+    assert not res.ok and "through the table" in res.violations[-1]
+
+
+def test_joint_margins() -> None:
+    panda = load_panda()
+    q = np.repeat(Q_READY[None], 3, axis=0)
+    q[1, 6] = panda.q_upper[6] - 0.01
+    m = joint_margin_metrics(q, 1, 2)
+    assert m["joint7_margin_at_grasp_rad"] == pytest.approx(0.01)
+    assert m["min_joint_margin_held_joint"] == 7
+    assert np.all(joint_margins(Q_READY) > 0)
+
+
+@pytest.fixture(scope="module")
+def drawer(world_case_cached: Callable[..., Path]) -> WorldTruth:
+    return load_truth(world_case_cached("drawer_matching"))
+
+
+@pytest.fixture(scope="module")
+def apple(world_case_cached: Callable[..., Path]) -> WorldTruth:
+    return load_truth(world_case_cached("apple_placement"))
+
+
+def test_static_parts_leave_out_the_manipulated_body_and_the_table_top(
+    drawer: WorldTruth,
+) -> None:
+    names = [n for n, _, _ in static_parts(drawer)]
+    assert "cabinet/carcass" in names and "lower_drawer/front" in names
+    assert not any(n.startswith(("upper_drawer/", "table/top", "hand/")) for n in names)
+
+
+def test_a_plan_through_the_cabinet_fails(drawer: WorldTruth) -> None:
+    """The hand reaches 3 cm down into the cabinet's top: a link inside a fixture."""
+    from strep.geometry.target import pose_to_matrix
+
+    carcass = drawer.bodies["cabinet"].parts[0]
+    T_part = drawer.pose("cabinet", "deploy") @ pose_to_matrix(carcass.pose)
+    top = T_part[:3, 3] + np.array([0.0, 0.0, carcass.size[2] / 2])
+    T = np.eye(4)
+    T[:3, :3] = DOWN
+    T[:3, 3] = top - [0.0, 0.0, 0.03]
+    q_in = _reach(T)
+    t, q = _still(q_in)
+    obj = np.repeat(drawer.object_frame("deploy")[None], len(t), axis=0)
+    res = check_scene_collisions(drawer, t, q, obj, 0, len(t) - 1)
+    assert not res.ok and "cabinet/carcass" in res.violations[0]
+    assert res.max_penetration_m > 0.02
+    # the same hand 10 cm above the cabinet is clear
+    T[2, 3] = top[2] + 0.10
+    t, q = _still(_reach(T))
+    assert check_scene_collisions(drawer, t, q, obj, 0, len(t) - 1).ok
+
+
+def test_held_object_through_the_plate_fails(apple: WorldTruth) -> None:
+    """The robot far away, the apple carried 3 cm down into the plate."""
+    s = apple.deploy.success
+    center = np.asarray(s.get("plate_center") or s["target_center"], float)
+    T_obj = apple.object_frame("deploy").copy()
+    T_obj[:3, 3] = center
+    t, q = _still(Q_READY)
+    obj = np.repeat(T_obj[None], len(t), axis=0)
+    res = check_scene_collisions(apple, t, q, obj, 0, len(t) - 1)
+    assert not res.ok and "held apple / plate" in res.violations[0]
+    lifted = obj.copy()
+    lifted[:, 2, 3] += 0.15
+    assert check_scene_collisions(apple, t, q, lifted, 0, len(t) - 1).ok
