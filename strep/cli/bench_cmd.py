@@ -22,7 +22,11 @@ def register(app: typer.Typer) -> None:
         ] = False,
         protocol: Annotated[
             list[str] | None,
-            typer.Option("--protocol", "-p", help="protocols to run: I, II, III (default all)"),
+            typer.Option(
+                "--protocol",
+                "-p",
+                help="protocols to run: I, II, III (default all; none with --ablation)",
+            ),
         ] = None,
         task: Annotated[
             list[str] | None, typer.Option("--task", "-t", help="limit to these tasks")
@@ -51,7 +55,7 @@ def register(app: typer.Typer) -> None:
         from strep.bench.runner import ABLATIONS, TASKS, run_bench
         from strep.errors import StrepInputError
 
-        protocol = protocol or ["I", "II", "III"]
+        protocol = protocol if protocol is not None else ([] if ablation else ["I", "II", "III"])
         task = task or []
         bad = [p for p in protocol if p not in ("I", "II", "III")]
         if bad:
