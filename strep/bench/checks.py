@@ -32,6 +32,9 @@ class Execution:
     grasp_index: int
     release_index: int
     phase: np.ndarray
+    #: where a physics simulation of the whole execution left the manipulated body
+    #: (T_world_body (4, 4), at rest); None: settle it from the release pose
+    rest: tuple[np.ndarray, bool] | None = None
 
     @property
     def held(self) -> slice:
@@ -63,6 +66,8 @@ def _tilt(T_world_body: np.ndarray, axis_body: list[float]) -> float:
 
 
 def _settled(truth: WorldTruth, ex: Execution) -> tuple[np.ndarray, bool]:
+    if ex.rest is not None:
+        return ex.rest
     name = truth.deploy.manipulated
     T_release = ex.T_world_obj[ex.release_index] @ _body_from_obj(truth)
     result = settle(truth, name, T_release)
