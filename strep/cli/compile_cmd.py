@@ -63,17 +63,27 @@ def _summary_table(console: Any, report: dict[str, Any]) -> None:
     from rich.table import Table
 
     table = Table(title=f"strep compile: {report['skill']} {report['skill_version']}")
-    for col in ("grasp", "feasible", "cost", "iterations", "violations"):
+    for col in ("grasp", "feasible", "cost", "iterations", "posedness", "why"):
         table.add_column(col, overflow="fold")
     for c in report["candidates"]:
         mark = "*" if c["index"] == report["chosen"] else ""
         cost = c.get("selection_cost")
+        twin = f" p{c['proposal']}{'~' if c.get('flipped') else ''}" if "proposal" in c else ""
+        why: list[str] = []
+        sel = c.get("selection")
+        if c["feasible"] and sel is not None:
+            why.append(str(sel.get("verdict")))
+        why += c["violations"]
+        variant = c.get("variant")
+        if variant is not None and variant.get("description"):
+            why.append(f"variant: {variant['description']}")
         table.add_row(
-            f"{c['index']}{mark}",
+            f"{c['index']}{mark}{twin}",
             "yes" if c["feasible"] else "no",
-            "" if cost is None else f"{cost:.4g}",
+            "" if cost is None or cost == float("inf") else f"{cost:.4g}",
             "" if c.get("iterations") is None else str(c["iterations"]),
-            "; ".join(c["violations"])[:300],
+            _posedness(c.get("uncertainty"), sel),
+            "; ".join(why)[:300],
         )
     console.print(table)
     lines = [f"status: {report['status']}   output: {report['out_dir']}"]
@@ -164,6 +174,20 @@ def compile_command(
         _summary_table(console, report)
     if error is not None:
         raise error
+
+
+def _posedness(unc: dict[str, Any] | None, sel: dict[str, Any] | None) -> str:
+    """Opening / approach 1-sigma [deg], jaw margin [mm], risk, for the summary table."""
+    if unc is None:
+        return ""
+    s = f"open {unc['opening_sigma_deg']:.0f} appr {unc['approach_sigma_deg']:.0f} deg"
+    if unc.get("jaw_margin_m") is not None:
+        s += f", jaws {unc['jaw_margin_m'] * 1000:.0f} mm"
+    if sel is not None:
+        s += f", risk {sel['risk']:.2f}"
+    if unc.get("ill_posed"):
+        s += ", ILL-POSED"
+    return s
 
 
 def demo_command(

@@ -25,6 +25,29 @@ finger length on z_i).
 Rejected, with a reason (``feasible=False``): an anchor off the image, off the object
 segment, without depth, or on the table plane; an opening cue within 25 deg of z_i
 (or whose pixels have no depth); a width beyond the 0.08 m jaws.
+
+Every candidate that lifts carries a :class:`GraspUncertainty` (1 sigma, TCP axes):
+
+* ``opening_sigma_deg`` — the opening direction's angle about z_i. Pixel cue: the
+  chain pixels -> y_i is differentiated numerically, each of the four pixel coordinates
+  moved by +-``CUE_NOISE_PX`` (2 px), the angle changes added in quadrature (two
+  pixels 4 px apart give ~40 deg, 40 px apart ~4 deg); when the lifted pixels decide
+  (jaw plane seen edge-on) the depth noise at both pixels over their 3D distance is
+  added. Normal cue: the normal's tilt over sin(angle between n_i and z_i). In both,
+  the approach's own tilt enters through the projection.
+* ``approach_sigma_deg`` — 0 for ``down`` (a fixed direction); for ``inward`` the tilt
+  sigma of the fitted normal, ``atan(s / sqrt(N lambda_min))`` for N points with
+  residual spread s (at least the scene's depth noise) and smallest in-plane variance
+  lambda_min; 30 deg when too few points fitted (the camera direction stands in).
+* ``position_sigma_m`` — the anchor: depth noise along the ray, the pointing noise
+  ``CUE_NOISE_PX z / f`` across it.
+* ``width_worst_m`` / ``jaw_margin_m`` — the width across the jaws with y_i turned by
+  up to 2 sigma (capped at 45 deg) about z_i, and the 0.08 m jaw range minus it.
+* ``along_m`` — how far the TCP can slide along x_i and keep both finger pads on the
+  object (the 2-98 percentile extent of the object between the jaws, at most 3 cm).
+
+It is ``ill_posed`` when a direction's sigma exceeds ``ILL_POSED_SIGMA_DEG`` (15 deg)
+or the jaws may not fit (``jaw_margin_m < 0``); ``why`` says which, in words.
 """
 
 from __future__ import annotations
@@ -40,7 +63,13 @@ from strep.grounding.frames import object_cloud
 from strep.grounding.lift import camera_position, check_pixel, lift_pixel, pixel_depth, world_image
 from strep.grounding.table import TablePlane, table_plane
 from strep.scene import Scene
-from strep.skill.models import GraspCandidateRecord, GraspProposal, GraspReply, PixelsOpening
+from strep.skill.models import (
+    GraspCandidateRecord,
+    GraspProposal,
+    GraspReply,
+    GraspUncertainty,
+    PixelsOpening,
+)
 from strep.vocab import Pointing
 
 #: Panda jaw opening [m].
@@ -56,6 +85,17 @@ PAD_HALF_M = 0.012
 MIN_OPENING_ANGLE_DEG = 25.0
 #: Anchors lower than this above the table are on the table [m].
 MIN_ANCHOR_HEIGHT_M = 0.008
+#: Pointing noise of a VLM's pixel cues, 1 sigma per coordinate [px] (the world's oracle
+#: draws 1.5 px and rounds; a real VLM points worse).
+CUE_NOISE_PX = 2.0
+#: A direction less certain than this (1 sigma) makes a grasp ill-posed [deg].
+ILL_POSED_SIGMA_DEG = 15.0
+#: The sigma given to a direction the cues do not determine at all [deg].
+MAX_SIGMA_DEG = 90.0
+#: Normal of a patch too small to fit (the camera direction stands in) [deg].
+UNFITTED_NORMAL_SIGMA_DEG = 30.0
+#: Slide along the gripped part considered at most [m].
+MAX_ALONG_M = 0.03
 
 
 @dataclass(frozen=True)
@@ -64,7 +104,8 @@ class GraspCandidate:
 
     ``proposal``: index of the VLM proposal; ``flipped``: rotated 180 deg about z;
     ``width_m``: object width across the jaws [m] (None if not measured);
-    ``anchor_world`` p_i and ``normal`` n_i (world) when the anchor lifted.
+    ``anchor_world`` p_i and ``normal`` n_i (world) when the anchor lifted;
+    ``uncertainty`` how well the cues determine it (None when it did not lift).
     """
 
     proposal: int
@@ -75,6 +116,7 @@ class GraspCandidate:
     width_m: float | None
     anchor_world: np.ndarray | None = None
     normal: np.ndarray | None = None
+    uncertainty: GraspUncertainty | None = None
 
     def to_record(self) -> GraspCandidateRecord:
         """The file form stored in ``deployment.yaml``."""
@@ -85,6 +127,7 @@ class GraspCandidate:
             pose=pose,
             feasible=self.feasible,
             reason=self.reason,
+            uncertainty=self.uncertainty,
         )
 
 
@@ -127,7 +170,9 @@ def grasp_candidates(
     out: list[GraspCandidate] = []
     for i, prop in enumerate(reply.proposals):
         try:
-            T, width, p, n = _grasp(scene, prop, mask, cloud, plane, cue=f"grasps.proposals[{i}]")
+            T, width, p, n, unc = _grasp(
+                scene, prop, mask, cloud, plane, cue=f"grasps.proposals[{i}]"
+            )
         except _Reject as rej:
             for flipped in (False, True):
                 T_part = rej.partial.get("T")
@@ -143,6 +188,7 @@ def grasp_candidates(
                         width_m=_opt_float(rej.partial.get("width")),
                         anchor_world=_opt_arr(rej.partial.get("p")),
                         normal=_opt_arr(rej.partial.get("n")),
+                        uncertainty=_opt_unc(rej.partial.get("unc")),
                     )
                 )
             continue
@@ -157,6 +203,7 @@ def grasp_candidates(
                     width_m=width,
                     anchor_world=p,
                     normal=n,
+                    uncertainty=unc,
                 )
             )
     return out
@@ -168,6 +215,10 @@ def _opt_float(x: object) -> float | None:
 
 def _opt_arr(x: object) -> np.ndarray | None:
     return x if isinstance(x, np.ndarray) else None
+
+
+def _opt_unc(x: object) -> GraspUncertainty | None:
+    return x if isinstance(x, GraspUncertainty) else None
 
 
 def _flip(T: np.ndarray) -> np.ndarray:
@@ -186,7 +237,7 @@ def _grasp(
     plane: TablePlane,
     *,
     cue: str,
-) -> tuple[np.ndarray, float | None, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, float | None, np.ndarray, np.ndarray, GraspUncertainty]:
     try:
         uv = check_pixel(scene, prop.anchor, cue=f"{cue}.anchor")
     except GroundingError as exc:
@@ -202,11 +253,93 @@ def _grasp(
             f"{cue}.anchor: lies on the table plane (height {h * 1000:.1f} mm), not on the object",
             p=p,
         )
-    n = _local_normal(scene, uv, mask, p)  # n_i, toward the camera
-    z = np.array([0.0, 0.0, -1.0]) if prop.pointing is Pointing.down else -n  # z_i
+    noise = max(float(plane.noise_m), 1e-4)  # the scene's depth noise [m]
+    n, n_sigma = _local_normal(scene, uv, mask, p, noise)  # n_i, toward the camera
+    down = prop.pointing is Pointing.down
+    z = np.array([0.0, 0.0, -1.0]) if down else -n  # z_i
+    y = _jaw_axis(scene, prop, p, z, n, cue=cue)
+    x = np.cross(y, z)
+    R = np.column_stack([x, y, z])  # R_i = [y x z, y, z]
+    rel = cloud - p
+    az = rel @ z
+
+    def extent_across(
+        xx: np.ndarray, yy: np.ndarray, band: np.ndarray
+    ) -> tuple[float | None, float]:
+        # the object between the finger pads (slab of +-PAD_HALF_M along x)
+        return _extent((rel @ yy)[(np.abs(rel @ xx) < PAD_HALF_M) & band])
+
+    if down:
+        depth = min(DOWN_DEPTH_M, 0.5 * h)
+        # from the anchor's surface down to the pads: the top face shows the full width
+        band = (az > -0.005) & (az < depth + 0.01)
+        width, mid = extent_across(x, y, band)
+    else:
+        # the visible cloud has no back side: take the depth from the width, as for a
+        # cylinder or handle, whose axis lies half its width behind the anchor
+        depth = 0.0
+        band = (az > 0.005 - PAD_LENGTH_M) & (az < 0.015)
+        width, mid = extent_across(x, y, band)
+        for _ in range(2):
+            if width is None:
+                break
+            depth = min(0.5 * min(width, MAX_WIDTH_M), MAX_INWARD_DEPTH_M)
+            band = (az > depth - PAD_LENGTH_M) & (az < depth + 0.01)
+            width, mid = extent_across(x, y, band)
+    centre = p + depth * z + mid * y
+    # keep the fingertips above the table
+    lift = 0.004 - float(plane.height(centre))
+    if lift > 0 and abs(float(z @ plane.normal)) > 1e-6:
+        centre = centre - z * lift / max(abs(float(z @ plane.normal)), 1e-6)
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = centre
+
+    # --- how well the cues determine this grasp
+    opening_sigma, sep_px = _opening_sigma(scene, prop, p, z, n, y, n_sigma, noise, cue=cue)
+    approach_sigma = 0.0 if down else n_sigma
+    f = 0.5 * (scene.camera.fx + scene.camera.fy)
+    position_sigma = float(np.hypot(noise, CUE_NOISE_PX * float(z_anchor) / f))
+    width_worst = width
+    if width is not None:
+        turn = min(2.0 * opening_sigma, 45.0)
+        for a in np.radians(np.linspace(-turn, turn, 5)):
+            xr = np.cos(a) * x + np.sin(a) * y  # R_i rotated by a about z_i
+            yr = -np.sin(a) * x + np.cos(a) * y
+            w, _ = extent_across(xr, yr, band)
+            if w is not None and width_worst is not None:
+                width_worst = max(width_worst, w)
+    along = _along_range(rel - mid * y, x, y, band, width)
+    unc = _uncertainty(
+        opening_sigma=opening_sigma,
+        approach_sigma=approach_sigma,
+        position_sigma=position_sigma,
+        sep_px=sep_px,
+        noise=noise,
+        width=width,
+        width_worst=width_worst,
+        along=along,
+    )
+    if width is not None and width > MAX_WIDTH_M:
+        raise _Reject(
+            f"{cue}: the object is {width:.3f} m wide across the opening direction, beyond the "
+            f"{MAX_WIDTH_M:.2f} m jaws",
+            T=T,
+            width=width,
+            p=p,
+            n=n,
+            unc=unc,
+        )
+    return T, width, p, n, unc
+
+
+def _jaw_axis(
+    scene: Scene, prop: GraspProposal, p: np.ndarray, z: np.ndarray, n: np.ndarray, *, cue: str
+) -> np.ndarray:
+    """y_i: the opening cue projected perpendicular to z_i, unit; rejects degenerate cues."""
     if isinstance(prop.opening, PixelsOpening):
         try:
-            y_raw = _opening_direction(scene, prop.opening.pixels, p, z, cue=f"{cue}.opening")
+            y_raw, _ = _opening_direction(scene, prop.opening.pixels, p, z, cue=f"{cue}.opening")
         except GroundingError as exc:
             raise _Reject(str(exc), p=p, n=n) from None
     else:
@@ -223,54 +356,141 @@ def _grasp(
             p=p,
             n=n,
         )
-    y = y / np.linalg.norm(y)
-    x = np.cross(y, z)
-    R = np.column_stack([x, y, z])  # R_i = [y x z, y, z]
-    rel = cloud - p
-    ax, ay, az = rel @ x, rel @ y, rel @ z
-    slab = np.abs(ax) < PAD_HALF_M
+    return y / np.linalg.norm(y)
 
-    def jaw_extent(depth: float) -> tuple[float | None, float]:
-        # the object between the finger pads: pads 2.5 cm long along z around the centre
-        return _extent(ay[slab & (az > depth - PAD_LENGTH_M) & (az < depth + 0.01)])
 
-    if prop.pointing is Pointing.down:
-        depth = min(DOWN_DEPTH_M, 0.5 * h)
-        # from the anchor's surface down to the pads: the top face shows the full width
-        width, mid = _extent(ay[slab & (az > -0.005) & (az < depth + 0.01)])
-    else:
-        # the visible cloud has no back side: take the depth from the width, as for a
-        # cylinder or handle, whose axis lies half its width behind the anchor
-        depth, (width, mid) = 0.0, jaw_extent(0.005)
-        for _ in range(2):
-            if width is None:
-                break
-            depth = min(0.5 * min(width, MAX_WIDTH_M), MAX_INWARD_DEPTH_M)
-            width, mid = jaw_extent(depth)
-    centre = p + depth * z + mid * y
-    # keep the fingertips above the table
-    lift = 0.004 - float(plane.height(centre))
-    if lift > 0 and abs(float(z @ plane.normal)) > 1e-6:
-        centre = centre - z * lift / max(abs(float(z @ plane.normal)), 1e-6)
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = centre
-    if width is not None and width > MAX_WIDTH_M:
-        raise _Reject(
-            f"{cue}: the object is {width:.3f} m wide across the opening direction, beyond the "
-            f"{MAX_WIDTH_M:.2f} m jaws",
-            T=T,
-            width=width,
-            p=p,
-            n=n,
+def _turn_deg(y: np.ndarray, y2: np.ndarray, z: np.ndarray) -> float:
+    """Angle from y to y2 about z [deg], folded into [-90, 90] (jaws are symmetric)."""
+    a = float(np.degrees(np.arctan2(float(np.cross(y, y2) @ z), float(y @ y2))))
+    if a > 90.0:
+        a -= 180.0
+    elif a < -90.0:
+        a += 180.0
+    return a
+
+
+def _opening_sigma(
+    scene: Scene,
+    prop: GraspProposal,
+    p: np.ndarray,
+    z: np.ndarray,
+    n: np.ndarray,
+    y: np.ndarray,
+    n_sigma: float,
+    noise: float,
+    *,
+    cue: str,
+) -> tuple[float, float | None]:
+    """(1-sigma angle of y_i about z_i [deg], pixel separation of the cue or None)."""
+    if not isinstance(prop.opening, PixelsOpening):
+        # y_i is n_i projected: its tilt shows in the plane amplified by 1 / sin(n, z)
+        sin_nz = float(np.linalg.norm(n - z * float(n @ z)))
+        if sin_nz < 1e-3:
+            return MAX_SIGMA_DEG, None
+        return min(MAX_SIGMA_DEG, n_sigma / sin_nz), None
+    px = np.asarray(prop.opening.pixels, dtype=float)
+    sep = float(np.linalg.norm(px[1] - px[0]))
+    var = 0.0
+    lifted_dist: float | None = None
+    for k in range(4):
+        turns = []
+        for sign in (1.0, -1.0):
+            q = px.copy()
+            q.flat[k] += sign * CUE_NOISE_PX
+            try:
+                y_k, dist = _opening_direction(scene, q.tolist(), p, z, cue=cue)
+            except GroundingError:
+                turns.append(sign * MAX_SIGMA_DEG)
+                continue
+            lifted_dist = dist if dist is not None else lifted_dist
+            y_k = y_k - z * float(y_k @ z)
+            if np.linalg.norm(y_k) < 1e-6:
+                turns.append(sign * MAX_SIGMA_DEG)
+                continue
+            turns.append(_turn_deg(y, y_k / np.linalg.norm(y_k), z))
+        var += (0.5 * (turns[0] - turns[1])) ** 2
+    try:
+        _, dist0 = _opening_direction(scene, prop.opening.pixels, p, z, cue=cue)
+    except GroundingError:
+        dist0 = lifted_dist
+    if dist0 is not None:
+        # the lifted pixels decide: their depth noise over their distance
+        var += float(np.degrees(np.arctan2(np.sqrt(2.0) * noise, max(dist0, 1e-6)))) ** 2
+    return float(min(MAX_SIGMA_DEG, np.sqrt(var))), sep
+
+
+def _along_range(
+    rel: np.ndarray, x: np.ndarray, y: np.ndarray, band: np.ndarray, width: float | None
+) -> list[float]:
+    """[lo, hi] slide of the grasp centre along x_i keeping both pads on the object [m].
+
+    ``rel``: object points relative to the grasp centre's (x, y) position.
+    """
+    if width is None:
+        return [0.0, 0.0]
+    ay, ax = rel @ y, rel @ x
+    sel = band & (np.abs(ay) < 0.5 * width + 0.005) & (np.abs(ax) < MAX_ALONG_M + 0.03)
+    if int(sel.sum()) < 10:
+        return [0.0, 0.0]
+    lo, hi = np.percentile(ax[sel], [2.0, 98.0])
+    return [
+        float(np.clip(lo + PAD_HALF_M, -MAX_ALONG_M, 0.0)),
+        float(np.clip(hi - PAD_HALF_M, 0.0, MAX_ALONG_M)),
+    ]
+
+
+def _uncertainty(
+    *,
+    opening_sigma: float,
+    approach_sigma: float,
+    position_sigma: float,
+    sep_px: float | None,
+    noise: float,
+    width: float | None,
+    width_worst: float | None,
+    along: list[float],
+) -> GraspUncertainty:
+    why: list[str] = []
+    if opening_sigma > ILL_POSED_SIGMA_DEG:
+        by = (
+            f" (the two cue pixels are {sep_px:.0f} px apart under {CUE_NOISE_PX:.0f} px "
+            "pointing noise)"
+            if sep_px is not None
+            else ""
         )
-    return T, width, p, n
+        why.append(f"opening direction uncertain by {opening_sigma:.0f} deg{by}")
+    if approach_sigma > ILL_POSED_SIGMA_DEG:
+        why.append(f"approach direction uncertain by {approach_sigma:.0f} deg")
+    margin = None if width_worst is None else MAX_WIDTH_M - width_worst
+    if margin is not None and margin < 0:
+        why.append(
+            f"with the opening turned by 2 sigma the object is {width_worst * 1000:.0f} mm "  # type: ignore[operator]
+            f"across the jaws, beyond their {MAX_WIDTH_M * 1000:.0f} mm"
+        )
+    return GraspUncertainty(
+        opening_sigma_deg=round(opening_sigma, 3),
+        approach_sigma_deg=round(approach_sigma, 3),
+        position_sigma_m=round(position_sigma, 5),
+        cue_separation_px=None if sep_px is None else round(sep_px, 2),
+        depth_noise_m=round(noise, 5),
+        width_m=None if width is None else round(width, 4),
+        width_worst_m=None if width_worst is None else round(width_worst, 4),
+        jaw_margin_m=None if margin is None else round(margin, 4),
+        along_m=[round(a, 4) for a in along],
+        ill_posed=bool(why),
+        why=why,
+    )
 
 
 def _opening_direction(
-    scene: Scene, pixels: list[list[int]], p: np.ndarray, z: np.ndarray, *, cue: str
-) -> np.ndarray:
-    """The opening direction y_i (unit, perpendicular to z_i) from the two cue pixels.
+    scene: Scene,
+    pixels: list[list[int]] | list[list[float]],
+    p: np.ndarray,
+    z: np.ndarray,
+    *,
+    cue: str,
+) -> tuple[np.ndarray, float | None]:
+    """The opening direction y_i (perpendicular to z_i) from the two cue pixels.
 
     The pixels mark the object's extent, so they often sit on its silhouette or just
     off it, where their depth reading is the table behind. So y_i is the direction in
@@ -278,6 +498,7 @@ def _opening_direction(
     (``uv_1 - uv_0``); it needs no depth at the pixels. When that plane is seen nearly
     edge-on (the images of two in-plane directions within 17 deg of each other), the
     image direction cannot pick y_i and the lifted pixels' difference is used instead.
+    Returns (y_i, the lifted pixels' 3D distance [m] when they decided, else None).
     """
     a = check_pixel(scene, pixels[0], cue=f"{cue}.pixels[0]")
     b = check_pixel(scene, pixels[1], cue=f"{cue}.pixels[1]")
@@ -295,7 +516,7 @@ def _opening_direction(
         y = lift_pixel(scene, pixels[1], cue=f"{cue}.pixels[1]") - lift_pixel(
             scene, pixels[0], cue=f"{cue}.pixels[0]"
         )
-        return y - z * float(y @ z)
+        return y - z * float(y @ z), float(np.linalg.norm(y))
     # J y || d with y = cos(phi) e1 + sin(phi) e2:  cos (j1 x d) + sin (j2 x d) = 0
     c1 = float(j1[0] * d[1] - j1[1] * d[0])
     c2 = float(j2[0] * d[1] - j2[1] * d[0])
@@ -303,7 +524,7 @@ def _opening_direction(
     y = np.cos(phi) * e1 + np.sin(phi) * e2
     if float((np.cos(phi) * j1 + np.sin(phi) * j2) @ d) < 0:  # sign: pixel 0 -> pixel 1
         y = -y
-    return y
+    return y, None
 
 
 def _snap_to_mask(uv: np.ndarray, mask: np.ndarray, *, cue: str, radius_px: int = 3) -> np.ndarray:
@@ -322,8 +543,11 @@ def _snap_to_mask(uv: np.ndarray, mask: np.ndarray, *, cue: str, radius_px: int 
     return np.array([uu[i], vv[i]], dtype=float)
 
 
-def _local_normal(scene: Scene, uv: np.ndarray, mask: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Normal of the object surface around the anchor, oriented toward the camera."""
+def _local_normal(
+    scene: Scene, uv: np.ndarray, mask: np.ndarray, p: np.ndarray, noise: float
+) -> tuple[np.ndarray, float]:
+    """Normal of the object surface around the anchor, toward the camera, and its tilt
+    sigma [deg]."""
     u, v = (int(c) for c in np.rint(uv))
     pts = np.zeros((0, 3))
     for r in (6, 10, 16):
@@ -335,16 +559,37 @@ def _local_normal(scene: Scene, uv: np.ndarray, mask: np.ndarray, p: np.ndarray)
             break
     if len(pts) < 3:
         n = camera_position(scene) - p
-        return n / np.linalg.norm(n)
+        return n / np.linalg.norm(n), UNFITTED_NORMAL_SIGMA_DEG
     fit = fit_plane_ransac(pts, threshold=0.003, iterations=100)
     n = fit.normal
     n = n if float(n @ (camera_position(scene) - p)) > 0 else -n
-    face = _face_behind(scene, mask, p)
-    return n if face is None else face
+    face = _face_behind(scene, mask, p, noise)
+    if face is not None:
+        return face
+    return n, _normal_sigma_deg(pts[fit.inliers], noise)
 
 
-def _face_behind(scene: Scene, mask: np.ndarray, p: np.ndarray) -> np.ndarray | None:
-    """Normal of the larger face a protruding anchor stands on (a handle on a door), or None.
+def _normal_sigma_deg(pts: np.ndarray, noise: float) -> float:
+    """Tilt sigma of a least-squares plane normal [deg]: atan(s / sqrt(N lambda_min)).
+
+    ``s`` the points' spread about the plane (at least the depth noise), lambda_min the
+    smaller in-plane variance of the N points (the slope of a line fit has variance
+    s^2 / sum x^2).
+    """
+    if len(pts) < 3:
+        return UNFITTED_NORMAL_SIGMA_DEG
+    c = pts - pts.mean(axis=0)
+    ev = np.linalg.eigvalsh(c.T @ c / len(pts))  # ascending
+    s = max(float(np.sqrt(max(ev[0], 0.0))), noise)
+    spread = float(np.sqrt(len(pts) * max(ev[1], 1e-12)))
+    return float(min(MAX_SIGMA_DEG, np.degrees(np.arctan2(s, spread))))
+
+
+def _face_behind(
+    scene: Scene, mask: np.ndarray, p: np.ndarray, noise: float
+) -> tuple[np.ndarray, float] | None:
+    """Normal of the larger face a protruding anchor stands on (a handle on a door) and its
+    tilt sigma [deg], or None.
 
     The dominant plane (RANSAC, 4 mm) of the object points within 5 cm of p_i; when
     p_i lies more than 1 cm in front of it (toward the camera), the anchor is on a
@@ -360,7 +605,9 @@ def _face_behind(scene: Scene, mask: np.ndarray, p: np.ndarray) -> np.ndarray | 
         return None
     n = fit.normal
     n = n if float(n @ (camera_position(scene) - fit.point)) > 0 else -n
-    return n if float(n @ (p - fit.point)) > 0.01 else None
+    if float(n @ (p - fit.point)) <= 0.01:
+        return None
+    return n, _normal_sigma_deg(pts[fit.inliers], noise)
 
 
 def _extent(values: np.ndarray) -> tuple[float | None, float]:

@@ -69,6 +69,9 @@ class CandidateResult:
     time_scale: float = 1.0
     notes: list[str] = field(default_factory=list)
     qp_iterations: list[int] = field(default_factory=list)
+    #: the variant search (strep.optimize.variants) when the nominal grasp pose was not
+    #: reachable with joint margin: the offset used (None: the nominal), what was screened
+    variant: dict[str, Any] | None = None
 
     @property
     def n_knots(self) -> int:
@@ -92,6 +95,7 @@ class CandidateResult:
             "n_knots": self.n_knots,
             "T_tcp_obj": self.T_tcp_obj.tolist(),
             "T_world_tcp_grasp": self.T_world_tcp_grasp.tolist(),
+            "variant": self.variant,
         }
         if include_q:
             out["q"] = self.q.tolist()
@@ -102,10 +106,19 @@ class CandidateResult:
 
 @dataclass(frozen=True)
 class Selection:
-    """All candidates (in input order) and the index of the chosen one (None: none feasible)."""
+    """All candidates (in input order) and the index of the chosen one (None: none feasible).
+
+    ``order``: the feasible candidates, best first (``order[0] == chosen``); ``ranking``:
+    per candidate (input order) its ``risk``, ``ill_posed``, ``in_tie_band``, ``rank``
+    (position in ``order``, None if infeasible) and a ``verdict`` in words (why it won or
+    lost); ``tie_band_rel`` the relative cost band of near-ties (strep.optimize.select).
+    """
 
     candidates: list[CandidateResult]
     chosen: int | None
+    order: list[int] = field(default_factory=list)
+    ranking: list[dict[str, Any]] = field(default_factory=list)
+    tie_band_rel: float = 0.0
 
     @property
     def best(self) -> CandidateResult | None:
@@ -114,5 +127,8 @@ class Selection:
     def to_dict(self) -> dict[str, Any]:
         return {
             "chosen": self.chosen,
+            "order": list(self.order),
+            "tie_band_rel": self.tie_band_rel,
+            "ranking": [dict(r) for r in self.ranking],
             "candidates": [c.to_dict() for c in self.candidates],
         }

@@ -2,29 +2,169 @@
 
 For each grasp candidate i (a TCP pose at the initial object pose) the complete joint
 trajectory Q_i* is optimized under a rigid no-slip grasp; infeasible candidates are
-rejected with reasons; among the feasible ones the lowest *selection cost* wins. The
-selection cost is the optimized objective itself,
-``lambda_p E_pos + lambda_o E_ori + E_robot`` (penalties included), so a candidate that
-tracks the task equally well but needs a smoother, collision-free motion wins.
+rejected with reasons. The *selection cost* c_i is the optimized objective itself,
+``lambda_p E_pos + lambda_o E_ori + E_robot`` (penalties included).
+
+**Reach within the cues' uncertainty.** Before any QP is built, a candidate whose pose
+has no IK solution, or only one with a joint within 0.05 rad of its limit, is searched
+within its own uncertainty (approach tilt, roll about the approach, slide along the
+gripped part; ``strep.optimize.variants``, IK-only screening of at most 32 variants).
+The first variant reachable with margin is optimized in its place
+(``CandidateResult.variant`` says which); with none reachable the candidate is rejected
+with the nominal IK miss and the region searched.
+
+**Ranking the feasible candidates** (``rank_candidates``, pure; uses the candidates'
+``GraspUncertainty`` from grounding). Risk of a candidate, from its 1-sigma opening and
+approach angles and its jaw margin m (worst case over the opening's uncertainty):
+
+    r_i = (sigma_open / 15 deg)^2 + (sigma_approach / 15 deg)^2 + (max(0, 10 mm - m) / 10 mm)^2
+
+1. *Ill-posed last.* A candidate grounding marked ``ill_posed`` (a direction sigma over
+   15 deg, or jaws that may not fit) is ranked after every well-posed feasible one,
+   whatever its cost: its cost was evaluated at a direction its cue does not determine,
+   so a lower cost there is not evidence that the grasp is better. It is used only when
+   no well-posed candidate is feasible.
+2. *Near-ties go to the better-posed.* Within the better tier, with c_min the lowest
+   cost, the candidates with ``c_i <= c_min (1 + TIE_BAND_REL)`` (5 %) are near-ties;
+   among them the lowest ``(c_i - c_min) / (TIE_BAND_REL c_min) + r_i`` wins: a cost
+   difference across the whole band weighs as much as one unit of risk (one sigma at
+   the ill-posed threshold).
+3. *Outside the band cost decides.* Candidates costlier than the band follow, by cost.
+
+Both 180-deg twins of a proposal share its uncertainty, so between twins cost decides.
+A candidate without an uncertainty record (a binding from before it was recorded) has
+risk 0 and counts as well posed.
 
 Shared across candidates: the Panda and sphere models, the knot schedule, the QP
-sparsity pattern and one OSQP instance (set up once, then only updated). A candidate
-whose grasp pose is unreachable by IK is rejected before any QP is built.
+sparsity pattern and one OSQP instance (set up once, then only updated).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
+from strep.optimize.problem import grasp_transform
 from strep.optimize.result import CandidateResult, Selection
 from strep.optimize.settings import OptimizerSettings
 from strep.optimize.sqp import OptimizerContext, optimize_candidate
+from strep.optimize.variants import search_variant
+from strep.skill.models import GraspUncertainty
 from strep.transfer.reference import ObjectReference
 
 #: The paper proposes three grasps per object; more than six is almost surely a mistake.
 MAX_CANDIDATES = 6
+#: Relative cost band of near-ties (see the module docstring).
+TIE_BAND_REL = 0.05
+#: The angle sigma that counts as one unit of risk [deg] (= grounding's ill-posed threshold).
+RISK_SIGMA_DEG = 15.0
+#: Jaw margin below which risk grows [m].
+RISK_JAW_MARGIN_M = 0.01
+
+
+def grasp_risk(unc: GraspUncertainty | None) -> float:
+    """r_i of the module docstring (0 for an unknown uncertainty)."""
+    if unc is None:
+        return 0.0
+    r = (unc.opening_sigma_deg / RISK_SIGMA_DEG) ** 2 + (
+        unc.approach_sigma_deg / RISK_SIGMA_DEG
+    ) ** 2
+    if unc.jaw_margin_m is not None:
+        r += (max(0.0, RISK_JAW_MARGIN_M - unc.jaw_margin_m) / RISK_JAW_MARGIN_M) ** 2
+    return float(r)
+
+
+def _posed(unc: GraspUncertainty | None) -> str:
+    if unc is None:
+        return "uncertainty unknown"
+    return f"opening +-{unc.opening_sigma_deg:.0f} deg, approach +-{unc.approach_sigma_deg:.0f} deg"
+
+
+def rank_candidates(
+    costs: Sequence[float],
+    feasible: Sequence[bool],
+    uncertainties: Sequence[GraspUncertainty | None],
+    *,
+    tie_band_rel: float = TIE_BAND_REL,
+) -> tuple[list[int], list[dict[str, Any]]]:
+    """(feasible candidates best first, one ranking entry per candidate); see the module
+    docstring for the rule. Pure: no optimization."""
+    n = len(costs)
+    if not (len(feasible) == len(uncertainties) == n):
+        raise ValueError("rank_candidates: costs, feasible and uncertainties differ in length")
+    risk = [grasp_risk(u) for u in uncertainties]
+    ill = [bool(u is not None and u.ill_posed) for u in uncertainties]
+    ok = [i for i in range(n) if feasible[i] and np.isfinite(costs[i])]
+    well = [i for i in ok if not ill[i]]
+    tiers = [well, [i for i in ok if ill[i]]] if well else [ok]
+    order: list[int] = []
+    in_band = [False] * n
+    score = [float("nan")] * n
+    for tier in tiers:
+        if not tier:
+            continue
+        c_min = min(costs[i] for i in tier)
+        width = tie_band_rel * abs(c_min) + 1e-12
+        band = [i for i in tier if costs[i] <= c_min + width]
+        for i in band:
+            in_band[i] = True
+            score[i] = (costs[i] - c_min) / width + risk[i]
+        rest = sorted((i for i in tier if i not in band), key=lambda i: (costs[i], i))
+        order += sorted(band, key=lambda i: (score[i], costs[i], i)) + rest
+    ranking: list[dict[str, Any]] = []
+    best = order[0] if order else None
+    for i in range(n):
+        entry: dict[str, Any] = {
+            "risk": round(risk[i], 4),
+            "ill_posed": ill[i],
+            "in_tie_band": in_band[i],
+            "rank": order.index(i) if i in order else None,
+        }
+        entry["verdict"] = _verdict(
+            i, best, order, costs, risk, ill, in_band, uncertainties, tie_band_rel
+        )
+        ranking.append(entry)
+    return order, ranking
+
+
+def _verdict(
+    i: int,
+    best: int | None,
+    order: list[int],
+    costs: Sequence[float],
+    risk: list[float],
+    ill: list[bool],
+    in_band: list[bool],
+    unc: Sequence[GraspUncertainty | None],
+    band: float,
+) -> str:
+    """Why candidate i won or lost, in a few words (the compile summary's last column)."""
+    if i not in order:
+        return "infeasible"
+    assert best is not None
+    rel = (costs[i] - costs[best]) / max(abs(costs[best]), 1e-12)
+    if i == best:
+        if ill[i]:
+            return "chosen although ill-posed: no well-posed candidate is feasible"
+        cheaper = [k for k in order if in_band[k] and costs[k] < costs[i] and ill[k] == ill[i]]
+        if cheaper:
+            return (
+                f"chosen: best-posed in the {band:.0%} tie band (risk {risk[i]:.2f}; cheaper "
+                + ", ".join(f"{k}: {risk[k]:.2f}" for k in cheaper)
+                + ")"
+            )
+        return "chosen: the cheapest"
+    if ill[i] and not ill[best]:
+        return f"ill-posed: ranked after every well-posed candidate (cost {rel:+.1%})"
+    if in_band[i]:
+        if risk[i] > risk[best] + 1e-9:
+            return f"near-tie ({rel:+.1%}) but riskier: {risk[i]:.2f} vs {risk[best]:.2f}"
+        return f"near-tie, as well posed, costlier ({rel:+.1%})"
+    return f"cost {rel:+.1%}: outside the {band:.0%} tie band"
 
 
 def select_grasp(
@@ -35,16 +175,22 @@ def select_grasp(
     object_points_obj: np.ndarray | None = None,
     table_z: float = 0.0,
     settings: OptimizerSettings | None = None,
+    uncertainties: Sequence[GraspUncertainty | None] | None = None,
+    tie_band_rel: float = TIE_BAND_REL,
+    search_variants: bool = True,
     progress: Callable[[int, int, CandidateResult], None] | None = None,
     on_iteration: Callable[[int, int, float, bool], None] | None = None,
 ) -> Selection:
-    """Optimize one trajectory per grasp candidate and choose the feasible cheapest.
+    """Optimize one trajectory per grasp candidate and rank the feasible ones.
 
     ``grasp_poses``: (4, 4) world-from-TCP poses at grasp (up to 6); ``T_world_obj0``
     (4, 4) the object at the start; ``object_points_obj`` (K, 3) the object's points in
-    its frame (table clearance); ``table_z`` the table plane height, m. ``progress`` is
-    called as ``progress(i, n, result)`` after each candidate; ``on_iteration`` as
-    ``on_iteration(i, iteration, merit, accepted)`` after each SQP iteration of candidate i.
+    its frame (table clearance); ``table_z`` the table plane height, m; ``uncertainties``
+    one ``GraspUncertainty`` (or None) per pose, from grounding. ``search_variants``
+    False keeps the old behaviour of rejecting an unreachable pose outright.
+    ``progress`` is called as ``progress(i, n, result)`` after each candidate;
+    ``on_iteration`` as ``on_iteration(i, iteration, merit, accepted)`` after each SQP
+    iteration of candidate i.
     """
     settings = settings if settings is not None else OptimizerSettings()
     poses = [np.asarray(p, dtype=float) for p in grasp_poses]
@@ -55,6 +201,13 @@ def select_grasp(
     for i, p in enumerate(poses):
         if p.shape != (4, 4) or not np.all(np.isfinite(p)):
             raise ValueError(f"select_grasp: grasp candidate {i} is not a finite (4, 4) pose")
+    uncs: list[GraspUncertainty | None] = (
+        list(uncertainties) if uncertainties is not None else [None] * len(poses)
+    )
+    if len(uncs) != len(poses):
+        raise ValueError(
+            f"select_grasp: {len(uncs)} uncertainties for {len(poses)} grasp candidates"
+        )
     T0 = np.asarray(T_world_obj0, dtype=float)
     if T0.shape != (4, 4) or not np.all(np.isfinite(T0)):
         raise ValueError("select_grasp: T_world_obj0 is not a finite (4, 4) pose")
@@ -69,10 +222,82 @@ def select_grasp(
             def step(k: int, merit: float, accepted: bool, i: int = i) -> None:
                 on_iteration(i, k, merit, accepted)
 
-        res = optimize_candidate(ctx, pose, T0, grasp_index=i, on_iteration=step)
+        if not search_variants:
+            res = optimize_candidate(ctx, pose, T0, grasp_index=i, on_iteration=step)
+        else:
+            res = _optimize_reachable(ctx, pose, T0, uncs[i], i, step)
         results.append(res)
         if progress is not None:
             progress(i, len(poses), res)
-    feasible = [r for r in results if r.feasible]
-    chosen = min(feasible, key=lambda r: r.selection_cost).grasp_index if feasible else None
-    return Selection(candidates=results, chosen=chosen)
+    order, ranking = rank_candidates(
+        [r.selection_cost for r in results],
+        [r.feasible for r in results],
+        uncs,
+        tie_band_rel=tie_band_rel,
+    )
+    return Selection(
+        candidates=results,
+        chosen=order[0] if order else None,
+        order=order,
+        ranking=ranking,
+        tie_band_rel=tie_band_rel,
+    )
+
+
+def _optimize_reachable(
+    ctx: OptimizerContext,
+    pose: np.ndarray,
+    T0: np.ndarray,
+    unc: GraspUncertainty | None,
+    index: int,
+    step: Callable[[int, float, bool], None] | None,
+) -> CandidateResult:
+    t_start = time.perf_counter()
+    found = search_variant(ctx.panda, pose, unc)
+    info = found.as_dict()
+    if found.pose is None:
+        return CandidateResult(
+            grasp_index=index,
+            status="grasp_unreachable",
+            feasible=False,
+            violations=[str(found.reason)],
+            iterations=0,
+            time_per_iteration_s=0.0,
+            solve_time_s=time.perf_counter() - t_start,
+            term_costs={},
+            selection_cost=float("inf"),
+            phase_tracking={},
+            q=np.zeros((0, 7)),
+            knot_sample_index=ctx.schedule.sample_index.copy(),
+            knot_time_s=ctx.schedule.time_s.copy(),
+            T_tcp_obj=grasp_transform(pose, T0),
+            T_world_tcp_grasp=pose,
+            notes=list(found.notes),
+            variant=info,
+        )
+    res = optimize_candidate(
+        ctx, found.pose, T0, grasp_index=index, on_iteration=step, q_grasp=found.q
+    )
+    if found.offset is None and not found.notes:
+        return res
+    if found.offset is not None and found.nominal.reachable and not res.feasible:
+        # the nominal was reachable (without margin): it may still do better
+        nominal = optimize_candidate(
+            ctx, pose, T0, grasp_index=index, on_iteration=step, q_grasp=found.nominal.ik.q
+        )
+        if nominal.feasible:
+            note = (
+                f"a variant with joint margin ({found.offset.describe()}) was infeasible; "
+                "the nominal pose (no joint margin) is used"
+            )
+            return dataclasses.replace(nominal, notes=[note, *nominal.notes], variant=info)
+    notes = list(found.notes)
+    if found.offset is not None:
+        notes.insert(
+            0,
+            f"grasp varied within its uncertainty: {found.offset.describe()} (nominal IK "
+            f"{info['nominal_ik_error_mm']:.1f} mm / {info['nominal_ik_error_deg']:.1f} deg off, "
+            f"joint margin {info['nominal_joint_margin_rad']:.3f} rad; variant {found.screened} "
+            "screened)",
+        )
+    return dataclasses.replace(res, notes=notes + list(res.notes), variant=info)

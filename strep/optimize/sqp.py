@@ -271,8 +271,12 @@ def optimize_candidate(
     q_init: np.ndarray | None = None,
     trace: list[dict[str, Any]] | None = None,
     on_iteration: Callable[[int, float, bool], None] | None = None,
+    q_grasp: np.ndarray | None = None,
 ) -> CandidateResult:
     """Optimize the joint trajectory for one grasp candidate; never raises on infeasibility.
+
+    ``q_grasp`` (7,): an IK solution of the grasp pose already found (e.g. by the variant
+    search, with joint margin); it seeds the grasp IK instead of the multi-start.
 
     ``q_init`` (T, 7): an initial guess replacing the per-knot IK (knot 0 is always the
     grasp IK); ``trace``: if given, one dict per SQP iteration is appended (merit, cost,
@@ -287,7 +291,11 @@ def optimize_candidate(
     sched = ctx.schedule
     notes: list[str] = []
 
-    ik0: IkResult = solve_ik_multistart(ctx.panda, T_grasp)
+    ik0: IkResult = (
+        solve_ik(ctx.panda, T_grasp, np.asarray(q_grasp, dtype=float), data=ctx.data)
+        if q_grasp is not None
+        else solve_ik_multistart(ctx.panda, T_grasp)
+    )
     if not ik0.success:
         msg = (
             f"grasp: pose unreachable by IK (closest {ik0.position_error_m * 1000:.1f} mm / "

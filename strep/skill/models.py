@@ -305,6 +305,39 @@ class SkillRef(StrictModel):
     sha256: str = Field(description="hash of the skill.yaml the binding was made for")
 
 
+class GraspUncertainty(StrictModel):
+    """How well the cues pin a grasp down (``strep.grounding.grasps``; 1-sigma values).
+
+    Angles in degrees, lengths in metres, TCP frame axes (x along the gripped part,
+    y the jaws' opening direction, z the approach).
+    """
+
+    opening_sigma_deg: float = Field(
+        ge=0, description="the opening direction's angle about the approach axis"
+    )
+    approach_sigma_deg: float = Field(ge=0, description="tilt of the approach axis")
+    position_sigma_m: float = Field(ge=0, description="the anchor point's position")
+    cue_separation_px: float | None = Field(
+        None, ge=0, description="distance of the two opening pixels (None: normal cue)"
+    )
+    depth_noise_m: float = Field(ge=0, description="the scene's depth noise at the cue pixels")
+    width_m: float | None = Field(None, description="object width across the jaws")
+    width_worst_m: float | None = Field(
+        None, description="largest width with the opening turned by up to 2 sigma"
+    )
+    jaw_margin_m: float | None = Field(
+        None, description="jaw range minus width_worst_m (negative: may not fit)"
+    )
+    along_m: list[float] = Field(
+        default_factory=lambda: [0.0, 0.0],
+        min_length=2,
+        max_length=2,
+        description="how far the TCP can slide along x and stay on the gripped part [lo, hi]",
+    )
+    ill_posed: bool = False
+    why: list[str] = Field(default_factory=list, description="what makes it ill-posed")
+
+
 class GraspCandidateRecord(StrictModel):
     """One grasp candidate reconstructed in the deployment scene (TCP pose, world frame)."""
 
@@ -313,6 +346,7 @@ class GraspCandidateRecord(StrictModel):
     pose: Pose | None = None
     feasible: bool = True
     reason: str | None = None
+    uncertainty: GraspUncertainty | None = None
 
 
 class DeploymentBinding(StrictModel):

@@ -346,6 +346,7 @@ def compile_skill(
                 object_points_obj=grounded.points_obj,
                 table_z=grounded.table_z,
                 settings=opt_settings,
+                uncertainties=[records[i].uncertainty for i in usable],
                 progress=on_candidate,
                 on_iteration=on_iteration,
             )
@@ -358,15 +359,7 @@ def compile_skill(
     plan_failures: dict[int, str] = {}
     with clock.stage("assemble"):
         if selection is not None:
-            order = [
-                k
-                for k in sorted(
-                    range(len(selection.candidates)),
-                    key=lambda k: (k != selection.chosen, selection.candidates[k].selection_cost),
-                )
-                if selection.candidates[k].feasible
-            ]
-            for k in order:
+            for k in selection.order:  # feasible candidates, best first
                 try:
                     plan = assemble_plan(
                         panda,
@@ -389,6 +382,7 @@ def compile_skill(
             "proposal": rec.proposal,
             "flipped": rec.flipped,
             "pose": rec.pose.model_dump() if rec.pose is not None else None,
+            "uncertainty": rec.uncertainty.model_dump() if rec.uncertainty is not None else None,
         }
         k_opt = opt_pos.get(i)
         if k_opt is None or selection is None:
@@ -407,11 +401,20 @@ def compile_skill(
             entry.update(optimized=True, **d)
             entry["feasible"] = bool(res.feasible and k_opt not in plan_failures)
             entry["violations"] = violations
+            entry["selection"] = dict(selection.ranking[k_opt]) if selection.ranking else None
             if not s.record_timings:
                 for key in ("time_per_iteration_s", "solve_time_s"):
                     entry[key] = None
         candidates.append(entry)
     chosen_index = usable[chosen_pos] if chosen_pos is not None else None
+    if selection is not None and chosen_pos is not None and chosen_pos != selection.chosen:
+        used = candidates[usable[chosen_pos]].get("selection")
+        if used is not None:
+            used["verdict"] = (
+                "used: the candidates ranked before it have no complete plan (ranked: "
+                + str(used["verdict"])
+                + ")"
+            )
 
     reasons: list[str] = []
     if plan is None:
@@ -489,6 +492,11 @@ def compile_skill(
                 "selection_cost": c.get("selection_cost"),
                 "iterations": c.get("iterations"),
                 "violations": c["violations"],
+                "proposal": c["proposal"],
+                "flipped": c["flipped"],
+                "uncertainty": c.get("uncertainty"),
+                "selection": c.get("selection"),
+                "variant": c.get("variant"),
             }
             for c in candidates
         ],
