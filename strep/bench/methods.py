@@ -159,6 +159,9 @@ def _compile_choice(out: Path) -> dict[str, object]:
     for c in record.get("candidates", []):
         if c["index"] == chosen:
             info["twin"] = "flipped" if c["flipped"] else "plain"
+    lines = (record.get("plan") or {}).get("lines") or {}
+    if "retreat" in lines:
+        info["retreat"] = lines["retreat"].get("direction")
     # a task motion was found when some optimized candidate failed only on its lines
     motion_ok = [
         c
@@ -379,7 +382,7 @@ def run_dream2flow(
             info["twin_violations"][name] = [str(exc)]
             failures.append(str(exc))
             continue
-        info.update(candidate=index, twin=name)
+        info.update(candidate=index, twin=name, retreat=plan_.lines["retreat"]["direction"])
         out.mkdir(parents=True, exist_ok=True)
         np.savez(
             out / "trajectory.npz",
