@@ -1,11 +1,14 @@
 """Draw the synthetic world's pictures for docs/world.md (docs/img/world_*.png).
 
-For each of the six tasks: the source scene with the oracle VLM's cues (manipulated
-object box and point, target cues by geometry), a video keyframe with flow tracks
+For each task (the paper's six and the new ones): the source scene with the oracle VLM's
+cues (manipulated object box and point, target cues by geometry), a video keyframe with flow tracks
 coloured by what they really are (object, tracker failures, background, hand), and the
-deployment scene with the three grasp proposals. Run from the repository root:
+deployment scene with the three grasp proposals; and ``world_cameras.png``: source
+images of one case from cameras sampled by seed (``--camera random``) with the mounts
+seen from above. Run from the repository root:
 
-    .venv/bin/python docs/make_world_figures.py [--out docs/img] [--variant 1]
+    .venv/bin/python docs/make_world_figures.py [--out docs/img] [--variant 1] [TASK ...]
+    .venv/bin/python docs/make_world_figures.py --cameras-only
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from PIL import Image
 
-from strep.world import TASKS, generate_case
+from strep.world import ALL_TASKS, generate_case
 
 ROLE_STYLE = {
     "o": ("tab:green", "object"),
@@ -124,15 +127,67 @@ def draw(task: str, out: Path, variant: int) -> Path:
     return path
 
 
+def draw_cameras(out: Path, cases: list[tuple[str, int]]) -> Path:
+    """Source images of (task, seed) cases filmed from sampled mounts, and a top view."""
+    from strep.world import load_truth
+    from strep.world.cameras import Mount
+
+    fig = plt.figure(figsize=(13, 5.6), dpi=90)
+    grid = fig.add_gridspec(2, 4)
+    top = fig.add_subplot(grid[:, 3])
+    top.add_patch(plt.Circle((0, 0), 0.09, color="0.6"))
+    top.add_patch(plt.Rectangle((-0.25, -0.8), 1.4, 1.6, fill=False, ec="0.4"))
+    top.axvline(-0.375, color="0.3", lw=3)
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, (task, seed) in enumerate(cases):
+            case = generate_case(task, Path(tmp) / f"{task}_{seed}", seed=seed, camera="random")
+            m = load_truth(case.root).axes["source_mount"]
+            mount = Mount(m["azimuth_deg"], m["elevation_deg"], m["distance_m"], tuple(m["aim"]))
+            ax = fig.add_subplot(grid[k // 3, k % 3])
+            ax.imshow(Image.open(case.source / "rgb.png"))
+            ax.set_title(
+                f"{task} seed {seed}: az {m['azimuth_deg']:.0f}, el {m['elevation_deg']:.0f} deg,"
+                f" {m['distance_m']:.2f} m",
+                fontsize=7,
+            )
+            ax.axis("off")
+            e, a = mount.eye, np.asarray(m["aim"])
+            top.plot([e[0], a[0]], [e[1], a[1]], "-", lw=1)
+            top.plot(e[0], e[1], "o")
+            top.text(e[0], e[1], str(k + 1), fontsize=8)
+    top.set_aspect("equal")
+    top.set_title("mounts from above (robot base grey, wall dark)", fontsize=8)
+    top.set_xlabel("x [m]")
+    top.set_ylabel("y [m]")
+    fig.tight_layout()
+    path = out / "world_cameras.png"
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+CAMERA_CASES = [
+    ("bottle_placement", 1),
+    ("bottle_placement", 2),
+    ("drawer_matching", 3),
+    ("lid_opening", 4),
+    ("board_wiping", 5),
+    ("box_stacking", 6),
+]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("docs/img"))
     ap.add_argument("--variant", type=int, default=1)
-    ap.add_argument("tasks", nargs="*", default=list(TASKS))
+    ap.add_argument("--cameras-only", action="store_true", help="only world_cameras.png")
+    ap.add_argument("tasks", nargs="*", default=list(ALL_TASKS))
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    for task in args.tasks:
-        print(draw(task, args.out, args.variant))
+    if not args.cameras_only:
+        for task in args.tasks:
+            print(draw(task, args.out, args.variant))
+    print(draw_cameras(args.out, CAMERA_CASES))
 
 
 if __name__ == "__main__":

@@ -271,6 +271,10 @@ TASK_CHECKS: dict[str, Callable[[WorldTruth, Execution], TaskOutcome]] = {
 
 def check_task(truth: WorldTruth, ex: Execution) -> TaskOutcome:
     """The success criterion of ``truth.task`` applied to an execution."""
+    if truth.task not in TASK_CHECKS:  # the world's new tasks: strep/bench/new_task_checks.py
+        from strep.bench.new_task_checks import NEW_TASK_CHECKS
+
+        return NEW_TASK_CHECKS[truth.task](truth, ex)
     return TASK_CHECKS[truth.task](truth, ex)
 
 

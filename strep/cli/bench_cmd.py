@@ -33,6 +33,18 @@ def register(app: typer.Typer) -> None:
         ray: Annotated[
             str | None, typer.Option("--ray", help="run on Ray: 'auto' or an address")
         ] = None,
+        generalization: Annotated[
+            bool,
+            typer.Option(
+                "--generalization",
+                help="the generalization protocol instead: sampled cameras, layouts, tracker "
+                "profiles, depth models and the new tasks (docs/benchmark.md)",
+            ),
+        ] = False,
+        n_trials: Annotated[
+            int, typer.Option("--trials", min=1, help="generalization: number of trials")
+        ] = 44,
+        seed: Annotated[int, typer.Option("--seed", help="generalization: base seed")] = 1000,
     ) -> None:
         """Run the simulated six-task benchmark against NovaFlow- and Dream2Flow-style
         baselines and write tables, charts and failure reasons to OUT."""
@@ -48,9 +60,12 @@ def register(app: typer.Typer) -> None:
         bad = [p for p in protocol if p not in ("I", "II", "III")]
         if bad:
             raise StrepInputError(f"unknown protocol {bad[0]!r}: choose from I, II, III")
-        unknown = [t for t in task if t not in TASKS]
+        known = TASKS
+        if generalization:  # the protocol also samples the world's new tasks
+            from strep.world import ALL_TASKS as known
+        unknown = [t for t in task if t not in known]
         if unknown:
-            raise StrepInputError(f"unknown task {unknown[0]!r}: choose from {', '.join(TASKS)}")
+            raise StrepInputError(f"unknown task {unknown[0]!r}: choose from {', '.join(known)}")
         console = Console(stderr=True)
         executor: object
         if ray is not None:
@@ -67,6 +82,22 @@ def register(app: typer.Typer) -> None:
             ok = ", ".join(f"{t['method']}: {'ok' if t['success'] else 'fail'}" for t in value)
             console.print(f"[{done['n']}] {getattr(result, 'label', '')} {ok}")
 
+        if generalization:
+            from strep.bench.generalization import run_generalization, write_generalization
+
+            records = run_generalization(
+                out,
+                n=n_trials,
+                seed=seed,
+                tasks=tuple(task) or None,
+                executor=executor,
+                progress=progress,
+            )
+            command = "strep bench " + " ".join(sys.argv[2:])
+            report = write_generalization(out, records, command=command.strip())
+            ok = sum(bool(t["success"]) for t in records)
+            console.print(f"{ok}/{len(records)} trials succeeded; report: {report}")
+            return
         trials = run_bench(
             out,
             quick=quick,

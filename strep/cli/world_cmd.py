@@ -23,7 +23,7 @@ def world(
         str,
         typer.Argument(
             help="apple_placement | bottle_placement | bar_tapping | drawer_matching | "
-            "microwave_opening | table_wiping"
+            "microwave_opening | table_wiping, or a new task (docs/world.md)"
         ),
     ],
     output: Annotated[Path, typer.Option("-o", "--output", help="Case directory to write.")],
@@ -41,6 +41,20 @@ def world(
     clean: Annotated[
         bool, typer.Option("--clean", help="No sensor, tracker or cue noise (for debugging).")
     ] = False,
+    camera: Annotated[
+        str,
+        typer.Option(
+            help="default = the fixed mount; random = a mount per scene sampled by seed "
+            "(azimuth, elevation, distance; checked to see the objects)."
+        ),
+    ] = "default",
+    poses: Annotated[
+        str,
+        typer.Option(
+            help="fixed = the task's variants; random = source and deployment layouts "
+            "drawn by seed from the task's whole range."
+        ),
+    ] = "fixed",
 ) -> None:
     """Generate a synthetic case: OUTPUT/source, OUTPUT/deploy and OUTPUT/truth.json."""
     from strep.world import WorldNoise, generate_case
@@ -53,6 +67,8 @@ def world(
         seed=seed,
         reuse=reuse,
         noise=WorldNoise.clean() if clean else None,
+        camera=camera,
+        poses=poses,
     )
     t = case.truth
     typer.echo(

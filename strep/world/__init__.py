@@ -7,11 +7,21 @@ keyframes and ``vlm/source.json``), a deployment scene (with ``vlm/deploy.json``
 as typed models. Everything downstream (acquire, adapt, compile, bench) runs on it.
 """
 
-from strep.world.case import REUSES, TASKS, WorldCase, WorldNoise, generate_case
+from strep.world.case import (
+    ALL_TASKS,
+    NEW_TASKS,
+    REUSES,
+    TASKS,
+    WorldCase,
+    WorldNoise,
+    generate_case,
+)
 from strep.world.flow import FlowNoise
 from strep.world.truth import WorldTruth, load_truth
 
 __all__ = [
+    "ALL_TASKS",
+    "NEW_TASKS",
     "REUSES",
     "TASKS",
     "FlowNoise",

@@ -21,7 +21,7 @@ import os
 import shutil
 import tempfile
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +34,7 @@ from strep.world.flow import FlowNoise, synthesize_flow
 from strep.world.motion import min_jerk
 from strep.world.oracle import Pointer, deploy_reply, grasp_reply, source_reply
 from strep.world.render import Frame, default_camera, render, sensor_depth, to_uint8
-from strep.world.tasks import TASK_DEFS, Demo, Layout, Task
+from strep.world.tasks import ALL_TASK_DEFS, NEW_TASK_DEFS, TASK_DEFS, Demo, Layout, Task
 from strep.world.tasks.base import hand_body
 from strep.world.truth import (
     BodyTruth,
@@ -49,6 +49,10 @@ from strep.world.truth import (
 
 #: The six task names, in the paper's order.
 TASKS: tuple[str, ...] = tuple(TASK_DEFS)
+#: The tasks beyond the paper's (docs/world.md "New tasks").
+NEW_TASKS: tuple[str, ...] = tuple(NEW_TASK_DEFS)
+#: Every task ``generate_case`` accepts (the order fixes each task's seed stream).
+ALL_TASKS: tuple[str, ...] = TASKS + NEW_TASKS
 REUSES: dict[str, str] = {
     "lemon": "apple_placement",
     "second_mark": "table_wiping",
@@ -57,6 +61,10 @@ REUSES: dict[str, str] = {
 N_VARIANTS = 6
 N_DEMOS = 5
 N_KEYFRAMES = 8
+#: ``camera``: the fixed default mount, or one sampled per scene (strep.world.cameras)
+CAMERAS = ("default", "random")
+#: ``poses``: the task's fixed variants, or layouts sampled from its whole range
+POSES = ("fixed", "random")
 
 
 @dataclass(frozen=True)
@@ -115,7 +123,7 @@ def _write_json(path: Path, data: object) -> None:
     path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
 
 
-def _toward(camera: Camera, layout: Layout) -> np.ndarray:
+def toward_camera(camera: Camera, layout: Layout) -> np.ndarray:
     """World unit vector from the manipulated body's origin to the camera centre."""
     d = camera.T_wc[:3, 3] - layout.poses[layout.manipulated][:3, 3]
     return d / np.linalg.norm(d)
@@ -193,10 +201,34 @@ def _scene_truth(layout: Layout, frame: Frame, T_obj0: np.ndarray) -> SceneTruth
     )
 
 
-def check_args(task: str, variant: int, demo: int, reuse: str | None) -> Task:
+def _camera(
+    spec: Task, layout: Layout, mode: str, rng: np.random.Generator, axes: dict, key: str
+) -> Camera:
+    """The default camera, or a sampled one that sees ``layout`` (recorded in ``axes``)."""
+    if mode != "random":
+        return default_camera()
+    from strep.world.cameras import sample_camera
+
+    camera, mount, tries = sample_camera(spec, layout, rng)
+    axes[key] = {**asdict(mount), "tries": tries}
+    return camera
+
+
+def check_args(
+    task: str,
+    variant: int,
+    demo: int,
+    reuse: str | None,
+    camera: str = "default",
+    poses: str = "fixed",
+) -> Task:
     """The task definition, or a StrepInputError naming the bad argument."""
-    if task not in TASK_DEFS:
-        raise StrepInputError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
+    if camera not in CAMERAS:
+        raise StrepInputError(f"unknown camera {camera!r}; choose one of {', '.join(CAMERAS)}")
+    if poses not in POSES:
+        raise StrepInputError(f"unknown poses {poses!r}; choose one of {', '.join(POSES)}")
+    if task not in ALL_TASK_DEFS:
+        raise StrepInputError(f"unknown task {task!r}; choose one of {', '.join(ALL_TASKS)}")
     if not 0 <= variant < N_VARIANTS:
         raise StrepInputError(f"variant must be 0..{N_VARIANTS - 1}, got {variant}")
     if not 0 <= demo < N_DEMOS:
@@ -206,7 +238,7 @@ def check_args(task: str, variant: int, demo: int, reuse: str | None) -> Task:
             raise StrepInputError(f"unknown reuse {reuse!r}; choose one of {', '.join(REUSES)}")
         if REUSES[reuse] != task:
             raise StrepInputError(f"reuse {reuse!r} belongs to task {REUSES[reuse]}, not {task}")
-    return TASK_DEFS[task]
+    return ALL_TASK_DEFS[task]
 
 
 def generate_case(
@@ -218,13 +250,22 @@ def generate_case(
     seed: int = 0,
     reuse: str | None = None,
     noise: WorldNoise | None = None,
+    camera: str = "default",
+    poses: str = "fixed",
 ) -> WorldCase:
     """Generate one case of ``task`` into ``out_dir`` (see the module docstring).
+
+    ``camera="random"``: the source and the deployment scene are each filmed from a mount
+    sampled by seed (:func:`strep.world.cameras.sample_camera`), the source's from
+    (seed, task), the deployment's from (seed, task, variant, reuse). ``poses="random"``:
+    the source layout is drawn from the task's whole range by (seed, task) and deployment
+    variants 1..5 by (seed, task, variant) instead of the fixed variants (variant 0 still
+    resets to the source layout).
 
     The case is built in a temporary sibling directory and moved into place when complete,
     replacing an existing ``out_dir`` (a failure leaves the old one untouched).
     """
-    spec = check_args(task, variant, demo, reuse)
+    spec = check_args(task, variant, demo, reuse, camera, poses)
     noise = noise if noise is not None else WorldNoise()
     final = Path(out_dir)
     if final.exists() and not final.is_dir():
@@ -233,7 +274,16 @@ def generate_case(
     out = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
     try:
         truth = _generate(
-            spec, task, out, variant=variant, demo=demo, seed=seed, reuse=reuse, noise=noise
+            spec,
+            task,
+            out,
+            variant=variant,
+            demo=demo,
+            seed=seed,
+            reuse=reuse,
+            noise=noise,
+            camera_mode=camera,
+            poses=poses,
         )
     except BaseException:
         shutil.rmtree(out, ignore_errors=True)
@@ -259,17 +309,25 @@ def _generate(
     seed: int,
     reuse: str | None,
     noise: WorldNoise,
+    camera_mode: str = "default",
+    poses: str = "fixed",
 ) -> WorldTruth:
     """Write source/, deploy/ and truth.json into ``out``; return the truth."""
-    tid = TASKS.index(task)
+    tid = ALL_TASKS.index(task)
     rid = 0 if reuse is None else 1 + list(REUSES).index(reuse)
-    camera = default_camera()
+    axes: dict = {"camera": camera_mode, "poses": poses}
+    if poses == "random":
+        cfg_src = spec.sample_config(_rng(seed, tid, 10))
+        cfg_dep = cfg_src if variant == 0 else spec.sample_config(_rng(seed, tid, 11, variant))
+        spec = spec.with_configs({0: cfg_src, variant: cfg_dep})
+        axes["configs"] = {"source": list(cfg_src), "deploy": list(cfg_dep)}
 
     # ---------------------------------------------------------------- source scene
     src = spec.layout(0)
+    camera = _camera(spec, src, camera_mode, _rng(seed, tid, 7), axes, "source_mount")
     mi = src.index(src.manipulated)
     demo_run = spec.demo(src, demo, _rng(seed, tid, 1, demo), tremor=noise.tremor)
-    grasps_src = spec.grasps(src, _toward(camera, src))
+    grasps_src = spec.grasps(src, toward_camera(camera, src))
     T_body_tcp = grasps_src[0].T_body_tcp
     T_hand, present = _hand_track(demo_run, T_body_tcp)
     demo_run.T_world_hand, demo_run.hand_present = T_hand, present
@@ -294,11 +352,11 @@ def _generate(
             shutil.copyfile(sdir / "rgb.png", sdir / "frames" / f"{t:06d}.png")
             continue
         else:
-            poses = src.pose_list()
-            poses[mi] = demo_run.T_world_body[t]
-            static = tuple(i for i in range(len(poses)) if i != mi)
+            key_poses = src.pose_list()
+            key_poses[mi] = demo_run.T_world_body[t]
+            static = tuple(i for i in range(len(key_poses)) if i != mi)
             f = render(
-                camera, [*src.bodies, hand], [*poses, T_hand[t]], reuse=frame0, static=static
+                camera, [*src.bodies, hand], [*key_poses, T_hand[t]], reuse=frame0, static=static
             )
             img = to_uint8(f.rgb)
         Image.fromarray(img).save(sdir / "frames" / f"{t:06d}.png", compress_level=3)
@@ -325,8 +383,10 @@ def _generate(
     # ---------------------------------------------------------------- deployment scene
     dep = spec.layout(variant, reuse=reuse, deploy=True)
     di = dep.index(dep.manipulated)
+    r_cam = _rng(seed, tid, 8, variant, rid)
+    camera_d = _camera(spec, dep, camera_mode, r_cam, axes, "deploy_mount")
     r_dep = _rng(seed, tid, 5, variant, rid)
-    frame_d, rgb_d, depth_d = _render_scene(camera, dep, r_dep, noise)
+    frame_d, rgb_d, depth_d = _render_scene(camera_d, dep, r_dep, noise)
     if dep.manipulated == src.manipulated:
         T_obj_d = dep.poses[dep.manipulated] @ T_body_obj
     else:  # another object: its own visible centroid, world axes
@@ -334,11 +394,11 @@ def _generate(
         T_obj_d = np.eye(4)
         T_obj_d[:3, 3] = cd
     ddir = out / "deploy"
-    write_scene(ddir, rgb_d, depth_d, camera, instruction=dep.instruction)
-    pointer_d = Pointer(camera, frame_d, _rng(seed, tid, 6, variant, rid), noise.cue_pixel_sigma)
+    write_scene(ddir, rgb_d, depth_d, camera_d, instruction=dep.instruction)
+    pointer_d = Pointer(camera_d, frame_d, _rng(seed, tid, 6, variant, rid), noise.cue_pixel_sigma)
     dreply = deploy_reply(spec, dep, pointer_d, reuse)
     _write_json(ddir / "vlm" / "deploy.json", dreply.model_dump(mode="json", exclude_none=True))
-    specs_d = spec.grasps(dep, _toward(camera, dep))
+    specs_d = spec.grasps(dep, toward_camera(camera_d, dep))
     greply = grasp_reply(dep, specs_d, pointer_d)
     _write_json(ddir / "vlm" / "grasps.json", greply.model_dump(mode="json", exclude_none=True))
 
@@ -376,6 +436,7 @@ def _generate(
             for i, s in enumerate(specs_d)
         ],
         bodies=_bodies_truth(list(all_bodies.values())),
+        axes=axes,
     )
     _write_json(out / "truth.json", truth.model_dump(mode="json"))
     return truth

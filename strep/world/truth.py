@@ -103,6 +103,10 @@ class WorldTruth(_M):
     deploy: SceneTruth
     grasps: list[GraspTruth]
     bodies: dict[str, BodyTruth]
+    axes: dict[str, Any] = Field(
+        default_factory=dict,
+        description="the world's sampled axes: camera mounts and layout configs per scene",
+    )
 
     # -------------------------------------------------------------- numpy accessors
 

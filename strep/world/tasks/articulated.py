@@ -152,6 +152,12 @@ class DrawerMatching(Task):
         (0.60, 0.25, -1.20, 0.12),
     ]
 
+    def sample_config(self, rng: np.random.Generator) -> tuple[float, ...]:
+        """Cabinet at x 0.54..0.64, y 0.20..0.27, front yaw -1.60..-1.20 rad (facing -y,
+        towards the robot's side), the lower drawer out 0.11..0.15 m."""
+        lo, hi = [0.54, 0.20, -1.60, 0.11], [0.64, 0.27, -1.20, 0.15]
+        return tuple(round(float(x), 4) for x in rng.uniform(lo, hi))
+
     def layout(self, variant: int, *, reuse: str | None = None, deploy: bool = False) -> Layout:
         fx, fy, fyaw, ext = self.configs[variant]
         T_f = fixture_pose(fx, fy, fyaw)
@@ -338,6 +344,8 @@ class MicrowaveOpening(Task):
     geometry = Geometry.axis
     fps = 20.0
     instruction = "Open the microwave door."
+    #: demonstrated opening angle range [deg]
+    opening_deg: ClassVar[tuple[float, float]] = (70.0, 95.0)
     rationale = (
         "The door swings about its hinge: the hinge axis is the target; the opening "
         "follows the video relative to the axis with the door's orientation tracked."
@@ -351,6 +359,11 @@ class MicrowaveOpening(Task):
         (0.58, 0.22, -1.50),
         (0.53, 0.25, -1.20),
     ]
+
+    def sample_config(self, rng: np.random.Generator) -> tuple[float, ...]:
+        """Microwave at x 0.47..0.58, y 0.22..0.27, front yaw -1.60..-1.20 rad."""
+        lo, hi = [0.47, 0.22, -1.60], [0.58, 0.27, -1.20]
+        return tuple(round(float(x), 4) for x in rng.uniform(lo, hi))
 
     def layout(self, variant: int, *, reuse: str | None = None, deploy: bool = False) -> Layout:
         fx, fy, fyaw = self.configs[variant]
@@ -385,8 +398,8 @@ class MicrowaveOpening(Task):
     def demo(
         self, layout: Layout, index: int, rng: np.random.Generator, *, tremor: float = 1.0
     ) -> Demo:
-        T0 = layout.poses["door"]
-        angle = np.deg2rad(rng.uniform(70.0, 95.0))
+        T0 = layout.poses[layout.manipulated]
+        angle = np.deg2rad(rng.uniform(*self.opening_deg))
         S = Script(T0, self.fps, rng)
         S.hold(1.0 + 0.1 * index)
         grasp = S.frame

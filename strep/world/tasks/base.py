@@ -10,6 +10,7 @@ frame = Panda base, table top z = 0, metres.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
@@ -240,6 +241,22 @@ class Task:
     instruction: ClassVar[str]
     reuses: ClassVar[tuple[str, ...]] = ()
     rationale: ClassVar[str] = ""
+    #: per variant (0 = source, 1..5 = deployment) the layout parameters of the task
+    configs: ClassVar[list[tuple[float, ...]]]
+
+    def sample_config(self, rng: np.random.Generator) -> tuple[float, ...]:
+        """Layout parameters drawn from the task's whole reachable range (not one of the
+        five fixed variants); same meaning as an entry of ``configs``."""
+        raise NotImplementedError
+
+    def with_configs(self, updates: dict[int, tuple[float, ...]]) -> Task:
+        """A copy of this task whose ``configs[k]`` are replaced by ``updates[k]``."""
+        out = copy.copy(self)
+        configs = list(self.configs)
+        for k, cfg in updates.items():
+            configs[k] = tuple(float(x) for x in cfg)
+        out.configs = configs  # type: ignore[misc]  # an instance attribute shadowing the class's
+        return out
 
     def layout(self, variant: int, *, reuse: str | None = None, deploy: bool = False) -> Layout:
         """Scene layout: variant 0 is the source configuration; 1..5 deployment ones."""

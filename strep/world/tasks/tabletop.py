@@ -151,17 +151,31 @@ class TabletopTask(Task):
     object_name: ClassVar[str]
     target_name: ClassVar[str]
     #: (object x, y, yaw, target x, y, yaw) for variant 0 (source) and 1..5 (deployment)
-    configs: ClassVar[list[tuple[float, float, float, float, float, float]]]
+    configs: ClassVar[list[tuple[float, ...]]]
     #: height of the object frame origin above its contact face
     rest_height: ClassVar[float] = 0.0
     target_height: ClassVar[float] = 0.0
     target_radius: ClassVar[float] = 0.08
+
+    #: sampled layouts: object and target centres this far apart at least [m]
+    min_separation: ClassVar[float] = 0.22
 
     def object_body(self) -> Body:
         raise NotImplementedError
 
     def target_body(self) -> Body:
         raise NotImplementedError
+
+    def sample_config(self, rng: np.random.Generator) -> tuple[float, ...]:
+        """Object at x 0.38..0.62, |y| <= 0.26, the target at x 0.40..0.64, |y| <= 0.22
+        (the Panda's comfortable reach), any yaws, ``min_separation`` apart."""
+        for _ in range(1000):
+            o = rng.uniform([0.38, -0.26], [0.62, 0.26])
+            t = rng.uniform([0.40, -0.22], [0.64, 0.22])
+            if np.linalg.norm(o - t) >= self.min_separation:
+                break
+        yaw_o, yaw_t = rng.uniform(-np.pi, np.pi, 2)
+        return tuple(round(float(x), 4) for x in (o[0], o[1], yaw_o, t[0], t[1], yaw_t))
 
     def check_config(self, variant: int) -> tuple[float, ...]:
         return self.configs[variant]
@@ -636,7 +650,7 @@ class TableWiping(TabletopTask):
     geometry = Geometry.plane
     fps = 15.0
     instruction = "Wipe the mark off the table with the sponge."
-    reuses = ("second_mark",)
+    reuses: ClassVar[tuple[str, ...]] = ("second_mark",)
     object_name = "sponge"
     target_name = "table"
     rest_height = 0.0
@@ -659,6 +673,10 @@ class TableWiping(TabletopTask):
 
     def object_body(self) -> Body:
         return sponge_body()
+
+    def sample_config(self, rng: np.random.Generator) -> tuple[float, ...]:
+        sx, sy, syaw, mx, my, _ = super().sample_config(rng)
+        return (sx, sy, syaw, mx, my, float(rng.integers(0, 50)))
 
     def layout(self, variant: int, *, reuse: str | None = None, deploy: bool = False) -> Layout:
         sx, sy, syaw, mx, my, mseed = self.configs[variant]
@@ -712,36 +730,47 @@ class TableWiping(TabletopTask):
         )
         return lay
 
+    def plane_frame(self, layout: Layout) -> np.ndarray:
+        """``T_world_plane`` of the wiped surface: origin at the target point, z its normal
+        (the table: world axes)."""
+        T = np.eye(4)
+        T[:3, 3] = np.asarray(layout.target_geometry.point, float)
+        return T
+
     def place_pose(
         self, layout: Layout, T0: np.ndarray, rng: np.random.Generator, yaw: float
     ) -> np.ndarray:
-        p = np.asarray(layout.target_geometry.point)
+        P = self.plane_frame(layout)
         T = _rz(make_T((0, 0, 0), R=T0[:3, :3]), 0.5 * yaw)
-        T[:3, 3] = [p[0] + rng.uniform(-0.03, 0.0), p[1] + rng.uniform(-0.03, 0.0), 0.0]
+        T[:3, :3] = P[:3, :3] @ T[:3, :3]
+        local = np.array([rng.uniform(-0.03, 0.0), rng.uniform(-0.03, 0.0), 0.0])
+        T[:3, 3] = P[:3, :3] @ local + P[:3, 3]
         return T
 
     def task_motion(
         self, S: Script, layout: Layout, T_place: np.ndarray, rng: np.random.Generator, params: dict
     ) -> int:
+        """Strokes in the plane (its frame from :meth:`plane_frame`), in contact."""
+        P = self.plane_frame(layout)
         S.move(T_place, 0.7, tremor=0.3)
         k = S.frame  # contact: the approach ends, the wiping starts
         angle = rng.uniform(0, np.pi)
         d = np.array([np.cos(angle), np.sin(angle), 0.0])
-        centre = np.asarray(layout.target_geometry.point)
         amp = rng.uniform(0.045, 0.065)
         n = int(rng.integers(2, 4))
         for i in range(2 * n):
             T = S.current.copy()
             side = 1.0 if i % 2 == 0 else -1.0
             lateral = np.array([-d[1], d[0], 0.0]) * rng.uniform(-0.012, 0.012)
-            T[:3, 3] = centre + side * amp * d + lateral
-            T[2, 3] = 0.0
+            T[:3, 3] = P[:3, :3] @ (side * amp * d + lateral) + P[:3, 3]
             S.move(T, 0.38, tremor=0.0, jitter=0.2)
         T = S.current.copy()
-        T[:3, 3] = centre + rng.uniform(-0.01, 0.01, 3) * [1, 1, 0]
+        T[:3, 3] = P[:3, :3] @ (rng.uniform(-0.01, 0.01, 3) * [1, 1, 0]) + P[:3, 3]
         S.move(T, 0.4, tremor=0.0)
         params.update(
-            strokes=n, stroke_direction=[float(x) for x in d], stroke_amplitude=float(amp)
+            strokes=n,
+            stroke_direction=[float(x) for x in P[:3, :3] @ d],
+            stroke_amplitude=float(amp),
         )
         return k
 
