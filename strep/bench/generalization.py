@@ -139,8 +139,9 @@ def _generate(job: GenJob, root: Path) -> None:
     )
 
 
-def run_generalization_job(job: GenJob) -> dict[str, Any]:
-    """Generate the case, run strep on it, check it; a JSON-safe :class:`GenTrial`."""
+def run_generalization_job(job: GenJob) -> list[dict[str, Any]]:
+    """Generate the case, run strep on it, check it: ``[record]``, a JSON-safe
+    :class:`GenTrial` (a list, like the other protocols' jobs, one per method)."""
     from strep.bench.checks import check_task
     from strep.bench.methods import CaseDirs, MethodFailed, run_method
     from strep.bench.robot_checks import check_robot
@@ -176,7 +177,7 @@ def run_generalization_job(job: GenJob) -> dict[str, Any]:
         trial.reasons = [f"case preparation failed: {type(exc).__name__}: {exc}"]
         trial.seconds = time.perf_counter() - start
         shutil.rmtree(root, ignore_errors=True)
-        return asdict(trial)
+        return [asdict(trial)]
     try:
         ex = run_method("strep", case, root / "out_strep", grasp=None)
         outcome = check_task(truth, ex)
@@ -194,7 +195,7 @@ def run_generalization_job(job: GenJob) -> dict[str, Any]:
         ]
     trial.seconds = time.perf_counter() - start
     shutil.rmtree(root, ignore_errors=True)
-    return asdict(trial)
+    return [asdict(trial)]
 
 
 def run_generalization(
@@ -218,7 +219,7 @@ def run_generalization(
     trials = []
     for job, res in zip(jobs, results, strict=True):
         if res.value is not None:
-            trials.append(res.value)
+            trials.extend(res.value)
         else:
             trial = GenTrial(
                 "G",
