@@ -8,8 +8,9 @@ Every trial samples, with a fixed seed, one point of each axis of the generator:
 - poses: the source layout and the deployment layout drawn from the task's whole range;
 - demonstration: one of the five, and the deployment variant's seed stream;
 - tracker profile and depth error model, when the flow generator offers them
-  (``strep.world.flow`` ``TRACKER_PROFILES`` / ``DEPTH_MODELS``); otherwise the
-  world's default flow (recorded as ``dense`` / ``default``).
+  (``strep.world.flow`` ``TRACKER_PROFILES`` / ``DEPTH_MODELS``, made into the world's
+  noise by ``strep.world.case.world_noise``; the ``metric`` profile has no depth model);
+  otherwise the world's default flow (recorded as ``dense`` / ``default``).
 
 A trial runs the whole pipeline (acquire, adapt with grasp selection, compile) and
 succeeds when the task check (:mod:`strep.bench.checks`, the new tasks' checks in
@@ -37,8 +38,10 @@ BASE_SEED = 1000
 
 def flow_axes() -> tuple[tuple[str, ...], tuple[str, ...]]:
     """(tracker profiles, depth error models) the flow generator offers, if any."""
-    from strep.world import flow
+    from strep.world import case, flow
 
+    if not hasattr(case, "world_noise"):
+        return (), ()
     profiles = tuple(getattr(flow, "TRACKER_PROFILES", ()) or ())
     models = tuple(getattr(flow, "DEPTH_MODELS", ()) or ())
     return profiles, models
@@ -103,7 +106,8 @@ def generalization_jobs(
     for i in range(n):
         task = tasks[i % len(tasks)]
         tracker = str(rng.choice(profiles)) if profiles else None
-        depth_model = str(rng.choice(models)) if models else None
+        # metric tracks have metric depth: no depth error model to sample
+        depth_model = str(rng.choice(models)) if models and tracker != "metric" else None
         jobs.append(
             GenJob(
                 index=i,
@@ -120,13 +124,12 @@ def generalization_jobs(
 
 
 def _generate(job: GenJob, root: Path) -> None:
+    from strep.world import case as world_case
     from strep.world import generate_case
 
-    extra: dict[str, Any] = {}
-    if job.tracker is not None:
-        extra["tracker"] = job.tracker
-    if job.depth_model is not None:
-        extra["depth_model"] = job.depth_model
+    noise = None
+    if job.tracker is not None:  # the flow generator's axes (strep.world.case.world_noise)
+        noise = world_case.world_noise(job.tracker, job.depth_model)  # type: ignore[attr-defined]
     generate_case(
         job.task,
         root,
@@ -135,7 +138,7 @@ def _generate(job: GenJob, root: Path) -> None:
         seed=job.seed,
         camera=job.camera,
         poses=job.poses,
-        **extra,
+        noise=noise,
     )
 
 
