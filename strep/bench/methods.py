@@ -55,13 +55,23 @@ class CaseDirs:
 
 
 def prepare_case(
-    root: Path, task: str, *, variant: int, demo: int, seed: int, reuse: str | None
+    root: Path,
+    task: str,
+    *,
+    variant: int,
+    demo: int,
+    seed: int,
+    reuse: str | None,
+    vlm_level: str = "exact",
 ) -> CaseDirs:
-    """Generate the world case and acquire its skill (recorded oracle replies)."""
+    """Generate the world case and acquire its skill (recorded oracle replies, with the
+    errors of ``vlm_level``, :data:`strep.world.vlm_errors.VLM_LEVELS`)."""
     from strep.stages.acquire import acquire
     from strep.world import generate_case
+    from strep.world.case import WorldNoise
 
-    generate_case(task, root, variant=variant, demo=demo, seed=seed, reuse=reuse)
+    noise = WorldNoise(vlm=vlm_level) if vlm_level != "exact" else None
+    generate_case(task, root, variant=variant, demo=demo, seed=seed, reuse=reuse, noise=noise)
     skill = root / "skill"
     acquire(root / "source", skill, force=True)
     return CaseDirs(root=root, source=root / "source", deploy=root / "deploy", skill=skill)

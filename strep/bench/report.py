@@ -190,7 +190,8 @@ def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: st
         "Synthetic-world results of this project. The rows marked *paper, real robot* are "
         "the V2-STRep paper's published real-robot results, shown for reference only.",
     ]
-    t1 = [t for t in trials if t["protocol"] == "I" and not t.get("ablation")]
+    exact = [t for t in trials if t.get("vlm_level", "exact") == "exact"]
+    t1 = [t for t in exact if t["protocol"] == "I" and not t.get("ablation")]
     if t1:
         methods = ["novaflow", "dream2flow", "strep"]
         bar_chart(out_dir / "table1.png", t1, methods, "Protocol I: baseline comparison")
@@ -211,14 +212,14 @@ def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: st
             "",
             collisions_markdown(t1, methods),
         ]
-    if any(t.get("ablation") for t in trials):
+    if any(t.get("ablation") for t in exact):
         parts += [
             "",
             "## Ablations (protocol I with one thing changed)",
             "",
-            ablations_markdown(trials, ["novaflow", "dream2flow", "strep"]),
+            ablations_markdown(exact, ["novaflow", "dream2flow", "strep"]),
         ]
-    t2 = [t for t in trials if t["protocol"] == "II"]
+    t2 = [t for t in exact if t["protocol"] == "II"]
     if t2:
         bar_chart(out_dir / "table2.png", t2, ["strep"], "Protocol II: cross-scene transfer")
         parts += [
@@ -233,7 +234,16 @@ def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: st
             "",
             collisions_markdown(t2, ["strep"]),
         ]
-    t3 = [t for t in trials if t["protocol"] == "III"]
+    levels = sorted({t.get("vlm_level", "exact") for t in trials} - {"exact"})
+    for level in levels:
+        at = [t for t in trials if t.get("vlm_level") == level]
+        parts += ["", f"## Imperfect VLM: level `{level}`", ""]
+        for proto, methods_ in (("I", ["novaflow", "dream2flow", "strep"]), ("II", ["strep"])):
+            rows = [t for t in at if t["protocol"] == proto]
+            if rows:
+                parts += [f"Protocol {proto}:", "", table_markdown(rows, methods_, None), ""]
+                parts += [breakdown_markdown(rows, methods_), ""]
+    t3 = [t for t in exact if t["protocol"] == "III"]
     if t3:
         parts += ["", "## Instruction-conditioned reuse", "", "| case | result | notes |"]
         parts.append("| --- | --- | --- |")

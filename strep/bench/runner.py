@@ -50,12 +50,15 @@ class CaseJob:
     joint_space_retreat: bool = True
     #: the ablation this job belongs to (None: the protocol's own run)
     ablation: str | None = None
+    #: the oracle VLM's error level (:data:`strep.world.vlm_errors.VLM_LEVELS`)
+    vlm_level: str = "exact"
 
     @property
     def name(self) -> str:
         extra = f"_{self.reuse}" if self.reuse else ""
         abl = f"_{self.ablation}" if self.ablation else ""
-        return f"{self.protocol}_{self.task}_d{self.demo}_v{self.variant}{extra}{abl}"
+        vlm = f"_vlm-{self.vlm_level}" if self.vlm_level != "exact" else ""
+        return f"{self.protocol}_{self.task}_d{self.demo}_v{self.variant}{extra}{abl}{vlm}"
 
 
 @dataclass
@@ -79,6 +82,7 @@ class Trial:
     #: what the method chose: grasp candidate, twin, the criterion's value per twin
     info: dict[str, Any] = field(default_factory=dict)
     ablation: str | None = None
+    vlm_level: str = "exact"
 
 
 #: Ablations of protocol I (each a full protocol I run with one thing changed):
@@ -158,6 +162,7 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
             False,
             list(reasons or []),
             ablation=job.ablation,
+            vlm_level=job.vlm_level,
         )
 
     def failed_all(reason: str) -> list[dict[str, Any]]:
@@ -170,7 +175,13 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
 
     try:
         case = prepare_case(
-            root, job.task, variant=job.variant, demo=job.demo, seed=job.seed, reuse=job.reuse
+            root,
+            job.task,
+            variant=job.variant,
+            demo=job.demo,
+            seed=job.seed,
+            reuse=job.reuse,
+            vlm_level=job.vlm_level,
         )
         truth = load_truth(root)
         grasp = shared_grasp(adapt_scene(case, "shared"), job.twin) if job.shared_grasp else None
@@ -237,12 +248,15 @@ def run_bench(
     tasks: tuple[str, ...] = TASKS,
     progress: Any = None,
     ablations: tuple[str, ...] = (),
+    vlm_levels: tuple[str, ...] = (),
 ) -> list[dict[str, Any]]:
     """Run the protocols and return every trial record (see :func:`run_case_job`).
 
     ``quick``: protocol I with one demonstration per task, protocol II with one
     deployment configuration, protocol III as in the full run. ``ablations``: names of
-    :data:`ABLATIONS`, each a protocol I run with one thing changed.
+    :data:`ABLATIONS`, each a protocol I run with one thing changed. ``vlm_levels``:
+    protocols I and II again with each named imperfect-VLM level (``exact`` is the run
+    itself).
     """
     from strep.batch.executors import run_jobs
 
@@ -252,6 +266,17 @@ def run_bench(
         protocols, out_dir, demos=1 if quick else 5, variants=1 if quick else 5, tasks=tasks
     )
     jobs += ablation_jobs(ablations, out_dir, demos=1 if quick else 5, tasks=tasks)
+    for level in vlm_levels:
+        if level == "exact":
+            continue
+        for job in protocol_jobs(
+            tuple(p for p in protocols if p in ("I", "II")),
+            out_dir,
+            demos=1 if quick else 5,
+            variants=1 if quick else 5,
+            tasks=tasks,
+        ):
+            jobs.append(CaseJob(**{**asdict(job), "vlm_level": level}))
     jobs = [CaseJob(**{**asdict(j), "work_dir": str(work)}) for j in jobs]
     results = run_jobs(jobs, run_case_job, executor=executor, retries=1, progress=progress)
     trials: list[dict[str, Any]] = []
@@ -273,6 +298,7 @@ def run_bench(
                             [f"job failed: {res.reason}"],
                             failure="error",
                             ablation=job.ablation,
+                            vlm_level=job.vlm_level,
                         )
                     )
                 )

@@ -45,6 +45,13 @@ def register(app: typer.Typer) -> None:
                 help="protocol I ablations to add: twin-plain, twin-flipped, no-joint-retreat",
             ),
         ] = None,
+        vlm_level: Annotated[
+            list[str] | None,
+            typer.Option(
+                "--vlm-level",
+                help="protocols I and II again with an imperfect VLM: mild, moderate, severe",
+            ),
+        ] = None,
         generalization: Annotated[
             bool,
             typer.Option(
@@ -83,6 +90,14 @@ def register(app: typer.Typer) -> None:
         if bad_ab:
             raise StrepInputError(
                 f"unknown ablation {bad_ab[0]!r}: choose from {', '.join(ABLATIONS)}"
+            )
+        from strep.world.vlm_errors import VLM_LEVELS
+
+        vlm_level = vlm_level or []
+        bad_vlm = [v for v in vlm_level if v not in VLM_LEVELS]
+        if bad_vlm:
+            raise StrepInputError(
+                f"unknown VLM error level {bad_vlm[0]!r}: choose from {', '.join(VLM_LEVELS)}"
             )
         console = Console(stderr=True)
         executor: object
@@ -124,6 +139,7 @@ def register(app: typer.Typer) -> None:
             tasks=tuple(task) if task else TASKS,
             progress=progress,
             ablations=tuple(ablation),
+            vlm_levels=tuple(vlm_level),
         )
         command = "strep bench " + " ".join(sys.argv[2:])
         report = write_report(out, trials, command=command.strip())

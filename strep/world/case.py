@@ -77,6 +77,8 @@ class WorldNoise:
     cue_pixel_sigma: float = 1.5
     tremor: float = 1.0
     flow: FlowNoise = field(default_factory=FlowNoise)
+    #: the oracle VLM's error level, a name of :data:`strep.world.vlm_errors.VLM_LEVELS`
+    vlm: str = "exact"
 
     @classmethod
     def clean(cls) -> WorldNoise:
@@ -401,6 +403,30 @@ def _generate(
     specs_d = spec.grasps(dep, toward_camera(camera_d, dep))
     greply = grasp_reply(dep, specs_d, pointer_d)
     _write_json(ddir / "vlm" / "grasps.json", greply.model_dump(mode="json", exclude_none=True))
+    vlm_log: list[str] = []
+    if noise.vlm != "exact":  # an imperfect VLM: the replies as it would give them
+        from strep.world.vlm_errors import VLM_LEVELS, perturb
+
+        if noise.vlm not in VLM_LEVELS:
+            raise StrepInputError(
+                f"unknown VLM error level {noise.vlm!r}; choose one of {', '.join(VLM_LEVELS)}"
+            )
+        reply, dreply, greply, vlm_log = perturb(
+            reply,
+            dreply,
+            greply,
+            VLM_LEVELS[noise.vlm],
+            _rng(seed, tid, 12, demo, variant, rid),
+            n_frames=demo_run.n_frames,
+            image_size=(camera_d.width, camera_d.height),
+            source_size=(camera.width, camera.height),
+        )
+        for path, r in (
+            (sdir / "vlm" / "source.json", reply),
+            (ddir / "vlm" / "deploy.json", dreply),
+            (ddir / "vlm" / "grasps.json", greply),
+        ):
+            _write_json(path, r.model_dump(mode="json", exclude_none=True))
 
     # ---------------------------------------------------------------- truth
     Td = dep.poses[dep.manipulated]
@@ -417,7 +443,11 @@ def _generate(
         phases=[PhaseTruth(name=n, frames=[a, b]) for n, a, b in demo_run.phases],
         grasp_frame=demo_run.grasp_frame,
         release_frame=demo_run.release_frame,
-        demo_params=demo_run.params,
+        demo_params=(
+            {**demo_run.params, "vlm_level": noise.vlm, "vlm_errors": vlm_log}
+            if noise.vlm != "exact"
+            else demo_run.params
+        ),
         T_body_obj=pose(T_body_obj),
         trajectory=matrices(traj),
         body_trajectory=matrices(demo_run.T_world_body),

@@ -6,6 +6,10 @@ pixels and words, as a real VLM's reply would be; 3D truth is only used to decid
 where to point (projected with the scene camera, perturbed by a seeded pixel noise,
 and kept on the visible object by the rendered mask — what a VLM sees in the image).
 The representation is the paper's for each task (geometry, phases, orientation).
+
+The deploy reply reads the deployment instruction (:mod:`strep.world.instruction`): the
+object to move, the mark to wipe and whether the upright requirement holds are decided
+from the text, never from the generator's ``reuse`` argument.
 """
 
 from __future__ import annotations
@@ -171,21 +175,80 @@ def source_reply(task: Task, layout: Layout, demo: Demo, pointer: Pointer) -> So
     )
 
 
+def resolve_instruction(task: Task, layout: Layout) -> tuple[Layout, str | None, str]:
+    """What the deploy reply acts on, read from ``layout.instruction``: the layout with the
+    object to move and the target cue the text names, the deploy-policy key of
+    ``task.deploy_policies`` (``"relaxed"`` when the text drops the upright requirement)
+    and the reply's rationale in words."""
+    from dataclasses import replace
+
+    from strep.world.instruction import read_instruction
+    from strep.world.tasks.base import SurfaceCue, TargetCues
+
+    labels = [b.label for b in layout.bodies]
+    movable = [layout.body(n).label for n in (layout.manipulated, *layout.distractors)]
+    reading = read_instruction(layout.instruction, labels, movable=movable)
+    why: list[str] = []
+    chosen = layout
+    by_label = {b.label: b.name for b in layout.bodies}
+    if reading.object is not None and by_label.get(reading.object) not in (
+        None,
+        layout.manipulated,
+    ):
+        name = by_label[reading.object]
+        others = [n for n in (layout.manipulated, *layout.distractors) if n != name]
+        chosen = replace(chosen, manipulated=name, distractors=others)
+    if reading.object is not None:
+        why.append(f"The instruction names the {reading.object}: it is the object to move.")
+    else:
+        why.append("The instruction names no object I see; the demonstrated one is moved.")
+    why += [n[0].upper() + n[1:] + "." for n in reading.notes if n.startswith("left")]
+    marks = layout.success.get("marks") or []
+    if task.geometry is Geometry.plane and len(marks) > 1:
+        pick = 0
+        if reading.near is not None and reading.near in by_label:
+            at = layout.poses[by_label[reading.near]][:2, 3]
+            pick = int(np.argmin([np.linalg.norm(np.asarray(m["center"][:2]) - at) for m in marks]))
+            why.append(
+                f"Several marks; the instruction selects the one next to the {reading.near}."
+            )
+        else:
+            why.append("Several marks and the instruction does not say which: the first.")
+        p = np.asarray(marks[pick]["center"], float)
+        cues = layout.cues
+        chosen = replace(
+            chosen,
+            cues=TargetCues(
+                body=cues.body,
+                label=cues.label,
+                point=p,
+                surface=SurfaceCue(cues.body, p, np.array([0.0, 0.0, 1.0]), cues.surface.radius)
+                if cues.surface is not None
+                else None,
+            ),
+        )
+    key = None
+    if "relaxed" in getattr(task, "reuses", ()) and reading.upright is False:
+        key = "relaxed"
+        why.append("The instruction drops the upright requirement: the orientation is free.")
+    if len(movable) == 1 and chosen is layout and key is None:
+        why = ["Same task in a new configuration: the source policies carry over."]
+    return chosen, key, " ".join(why)
+
+
 def deploy_reply(task: Task, layout: Layout, pointer: Pointer, reuse: str | None) -> DeployReply:
+    """The deploy reply, decided from the instruction's text (``reuse`` is not read: it is
+    kept for the callers' signature)."""
+    del reuse
+    chosen, key, why = resolve_instruction(task, layout)
     phases = [
         DeployPhase(name=p.name, orientation=p.orientation if p.reference is not None else None)
-        for p in task.deploy_policies(reuse)
+        for p in task.deploy_policies(key)
     ]
-    why = {
-        None: "Same task in a new configuration: the source policies carry over.",
-        "lemon": "The instruction names the lemon: it is the object to move; the apple stays.",
-        "second_mark": "Two marks; the instruction selects the one next to the wooden plate.",
-        "relaxed": "The instruction drops the upright requirement: the orientation is free.",
-    }[reuse]
     return DeployReply(
         geometry=task.geometry,
         phases=phases,
-        grounding=grounding(task, layout, pointer),
+        grounding=grounding(task, chosen, pointer),
         rationale=why,
     )
 
