@@ -44,13 +44,26 @@ class CaseDirs:
 
 
 def prepare_case(
-    root: Path, task: str, *, variant: int, demo: int, seed: int, reuse: str | None
+    root: Path,
+    task: str,
+    *,
+    variant: int,
+    demo: int,
+    seed: int,
+    reuse: str | None,
+    tracker: str = "dense",
+    depth_model: str | None = None,
 ) -> CaseDirs:
-    """Generate the world case and acquire its skill (recorded oracle replies)."""
-    from strep.stages.acquire import acquire
-    from strep.world import generate_case
+    """Generate the world case and acquire its skill (recorded oracle replies).
 
-    generate_case(task, root, variant=variant, demo=demo, seed=seed, reuse=reuse)
+    ``tracker`` / ``depth_model``: the flow's tracker profile and depth error model
+    (``strep.world.flow``).
+    """
+    from strep.stages.acquire import acquire
+    from strep.world import generate_case, world_noise
+
+    noise = world_noise(tracker, depth_model)
+    generate_case(task, root, variant=variant, demo=demo, seed=seed, reuse=reuse, noise=noise)
     skill = root / "skill"
     acquire(root / "source", skill, force=True)
     return CaseDirs(root=root, source=root / "source", deploy=root / "deploy", skill=skill)

@@ -41,6 +41,8 @@ class CaseJob:
     work_dir: str
     seed: int = 0
     keep: bool = False
+    tracker: str = "dense"
+    depth_model: str | None = None
 
     @property
     def name(self) -> str:
@@ -117,7 +119,14 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
 
     try:
         case = prepare_case(
-            root, job.task, variant=job.variant, demo=job.demo, seed=job.seed, reuse=job.reuse
+            root,
+            job.task,
+            variant=job.variant,
+            demo=job.demo,
+            seed=job.seed,
+            reuse=job.reuse,
+            tracker=job.tracker,
+            depth_model=job.depth_model,
         )
         truth = load_truth(root)
         grasp = shared_grasp(adapt_scene(case, "shared")) if job.shared_grasp else None
@@ -161,8 +170,13 @@ def run_bench(
     executor: Any = "process",
     tasks: tuple[str, ...] = TASKS,
     progress: Any = None,
+    tracker: str = "dense",
+    depth_model: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run the protocols and return every trial record (see :func:`run_case_job`).
+
+    ``tracker`` / ``depth_model``: the source flows' tracker profile and depth error
+    model (``strep.world.flow``), for every case.
 
     ``quick``: protocol I with one demonstration per task, protocol II with one
     deployment configuration, protocol III as in the full run.
@@ -174,7 +188,12 @@ def run_bench(
     jobs = protocol_jobs(
         protocols, out_dir, demos=1 if quick else 5, variants=1 if quick else 5, tasks=tasks
     )
-    jobs = [CaseJob(**{**asdict(j), "work_dir": str(work)}) for j in jobs]
+    jobs = [
+        CaseJob(
+            **{**asdict(j), "work_dir": str(work), "tracker": tracker, "depth_model": depth_model}
+        )
+        for j in jobs
+    ]
     results = run_jobs(jobs, run_case_job, executor=executor, retries=1, progress=progress)
     trials: list[dict[str, Any]] = []
     for job, res in zip(jobs, results, strict=True):

@@ -33,6 +33,19 @@ def register(app: typer.Typer) -> None:
         ray: Annotated[
             str | None, typer.Option("--ray", help="run on Ray: 'auto' or an address")
         ] = None,
+        tracker: Annotated[
+            str,
+            typer.Option(
+                "--tracker", help="source flows' tracker profile: dense | object-only | metric"
+            ),
+        ] = "dense",
+        depth_model: Annotated[
+            str | None,
+            typer.Option(
+                "--depth-model",
+                help="source flows' depth error: scale | affine | inverse-affine | drift",
+            ),
+        ] = None,
     ) -> None:
         """Run the simulated six-task benchmark against NovaFlow- and Dream2Flow-style
         baselines and write tables, charts and failure reasons to OUT."""
@@ -51,6 +64,9 @@ def register(app: typer.Typer) -> None:
         unknown = [t for t in task if t not in TASKS]
         if unknown:
             raise StrepInputError(f"unknown task {unknown[0]!r}: choose from {', '.join(TASKS)}")
+        from strep.world import world_noise
+
+        world_noise(tracker, depth_model)  # a bad name is an input error before any work
         console = Console(stderr=True)
         executor: object
         if ray is not None:
@@ -74,6 +90,8 @@ def register(app: typer.Typer) -> None:
             executor=executor,
             tasks=tuple(task) if task else TASKS,
             progress=progress,
+            tracker=tracker,
+            depth_model=depth_model,
         )
         command = "strep bench " + " ".join(sys.argv[2:])
         report = write_report(out, trials, command=command.strip())

@@ -41,9 +41,25 @@ def world(
     clean: Annotated[
         bool, typer.Option("--clean", help="No sensor, tracker or cue noise (for debugging).")
     ] = False,
+    tracker: Annotated[
+        str,
+        typer.Option(
+            "--tracker",
+            help="Tracker profile: dense (object, background, hand tracks) | object-only "
+            "(queries in the object mask only) | metric (metric depth, small noise).",
+        ),
+    ] = "dense",
+    depth_model: Annotated[
+        str | None,
+        typer.Option(
+            "--depth-model",
+            help="Tracker depth error: scale | affine | inverse-affine | drift (randomised "
+            "magnitude; default: the original 5-10 % scale, shift and drift).",
+        ),
+    ] = None,
 ) -> None:
     """Generate a synthetic case: OUTPUT/source, OUTPUT/deploy and OUTPUT/truth.json."""
-    from strep.world import WorldNoise, generate_case
+    from strep.world import WorldNoise, generate_case, world_noise
 
     case = generate_case(
         task,
@@ -52,7 +68,7 @@ def world(
         demo=demo,
         seed=seed,
         reuse=reuse,
-        noise=WorldNoise.clean() if clean else None,
+        noise=WorldNoise.clean() if clean else world_noise(tracker, depth_model),
     )
     t = case.truth
     typer.echo(

@@ -78,3 +78,25 @@ def triad(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     R = _triad(dst) @ np.swapaxes(_triad(src), -1, -2)
     p = dst.mean(axis=-2) - (R @ src.mean(axis=-2)[..., None])[..., 0]
     return R, p
+
+
+def kabsch_common_source(
+    X0: np.ndarray, Xt: np.ndarray, w: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted Kabsch of one source set X0 (M, 3) onto every frame Xt (F, M, 3), weights (F, M).
+
+    Same result as ``kabsch(broadcast(X0), Xt, w)``, with the sums written as matrix
+    products on the shared source: H_f = X0^T diag(w_f) Y_f - c_s c_d^T.
+    """
+    wsum = w.sum(axis=1, keepdims=True)
+    wn = w / np.where(wsum > 0, wsum, 1.0)  # (F, M)
+    c_s = wn @ X0  # (F, 3)
+    wY = wn[:, :, None] * Xt  # (F, M, 3)
+    c_d = wY.sum(axis=1)
+    H = X0.T @ wY - c_s[:, :, None] * c_d[:, None, :]  # (F, 3, 3)
+    R = rotation_from_covariance(H)
+    p = c_d - (R @ c_s[:, :, None])[:, :, 0]
+    empty = wsum[:, 0] <= 0
+    R[empty] = np.eye(3)
+    p[empty] = 0.0
+    return R, p

@@ -40,9 +40,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from strep.errors import StrepInputError
-from strep.geometry.kabsch import rotation_from_covariance, triad
 from strep.geometry.se3 import interpolate_trajectory, is_rigid, make_pose
+from strep.motion.alignment import DepthAlignment
+from strep.motion.diagnosis import K_SIGMA, MotionDiagnosis, error_bound
 from strep.motion.flow import Flow
+from strep.motion.register import register_frames
 from strep.scene.camera import Camera
 
 
@@ -96,6 +98,7 @@ class MotionRecovery:
     fps: float
     depth_gain: np.ndarray | None = None
     from_occluded: np.ndarray | None = None
+    diagnosis: MotionDiagnosis | None = None
 
 
 def _pixel_index(
@@ -137,135 +140,6 @@ def _dilate(mask: np.ndarray, px: int) -> np.ndarray:
     from scipy.ndimage import binary_dilation
 
     return np.asarray(binary_dilation(mask, iterations=px))
-
-
-def depth_gain(
-    uv: np.ndarray,
-    z: np.ndarray,
-    visible: np.ndarray,
-    *,
-    static_px: float = 2.0,
-    min_tracks: int = 20,
-) -> np.ndarray:
-    """Per-frame multiplicative gain g_t of the tracker's depth, from static background tracks.
-
-    Video depth models drift in scale from frame to frame. Background tracks (outside the
-    object mask) that stay within ``static_px`` of their frame-0 pixel are static in the
-    world (the generated video's camera does not move), so their depth ratio
-    z_t / z_0 measures the frame's gain: g_t = median_j z_tj / z_0j, g_0 = 1. ``uv``
-    (N, B, 2), ``z`` (N, B), ``visible`` (N, B) of the background tracks. Frames with
-    fewer than ``min_tracks`` usable tracks are interpolated from the others (1 when
-    no frame has enough).
-    """
-    N = z.shape[0]
-    g = np.ones(N)
-    if z.shape[1] == 0:
-        return g
-    z0 = z[0].astype(float)
-    moved = np.linalg.norm(uv - uv[:1], axis=-1) > static_px
-    ok = visible & visible[:1] & ~moved & (z > 1e-6) & (z0 > 1e-6)
-    count = ok.sum(axis=1)
-    good = count >= min_tracks
-    good[0] = True
-    ratio = np.where(ok, z / np.where(z0 > 1e-6, z0, 1.0), np.nan)
-    rows = np.flatnonzero(good[1:]) + 1
-    if rows.size:
-        g[rows] = np.nanmedian(ratio[rows], axis=1)
-    known = np.flatnonzero(good)
-    return np.interp(np.arange(N), known, g[known])
-
-
-def _sample_visible(
-    order: np.ndarray, n_vis: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator
-) -> np.ndarray:
-    """Random indices (F, *shape) of visible tracks per frame (with replacement)."""
-    r = rng.random((order.shape[0], *shape))
-    k = np.floor(r * n_vis.reshape((-1,) + (1,) * len(shape))).astype(np.int64)
-    k = np.minimum(k, np.maximum(n_vis.reshape((-1,) + (1,) * len(shape)) - 1, 0))
-    return np.take_along_axis(order, k.reshape(order.shape[0], -1), axis=1).reshape(k.shape)
-
-
-def _register_frames(
-    X0: np.ndarray, Xt: np.ndarray, vis: np.ndarray, s: RecoverySettings, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """RANSAC + Kabsch registration of frames Xt (F, M, 3) to the frame-0 points X0 (M, 3).
-
-    Returns R (F, 3, 3), p (F, 3) with Xt ~ R X0 + p, the inlier mask (F, M) and the
-    RMS inlier residual (F,) [m].
-    """
-    F = Xt.shape[0]
-    # Work about the frame-0 centroid c (small coordinates: no cancellation in d2 below);
-    # y - c = R (x - c) + p'  <=>  y = R x + (p' + c - R c).
-    c = X0.mean(axis=0)
-    X0 = X0 - c
-    Xt = Xt - c
-    order = np.argsort(~vis, axis=1, kind="stable")  # visible tracks first
-    n_vis = vis.sum(axis=1)
-    H, S = s.n_hypotheses, s.n_score_points
-    thr2 = s.inlier_threshold_m**2
-    # Hypotheses: 3-point closed-form (TRIAD) transforms, batched over (F, H).
-    tri = _sample_visible(order, n_vis, (H, 3), rng)  # (F, H, 3)
-    fr = np.arange(F)[:, None, None]
-    R_h, p_h = triad(X0[tri], Xt[fr, tri])  # (F, H, 3, 3), (F, H, 3)
-    # MSAC score on a random subset of visible tracks. With x the frame-0 point and y
-    # the frame-t point, ||R x + p - y||^2 = |x|^2 + |y|^2 + |p|^2 + 2 (R^T p).x
-    # - 2 p.y - 2 vec(R).vec(y x^T): one batched (H, 15) @ (15, S) product per frame.
-    sub = _sample_visible(order, n_vis, (S,), rng)  # (F, S)
-    x = X0[sub]  # (F, S, 3)
-    y = Xt[np.arange(F)[:, None], sub]
-    phi = np.concatenate([(y[..., :, None] * x[..., None, :]).reshape(F, S, 9), x, y], axis=-1)
-    q = np.einsum("fhji,fhj->fhi", R_h, p_h)  # R^T p
-    psi = np.concatenate([-2.0 * R_h.reshape(F, H, 9), 2.0 * q, -2.0 * p_h], axis=-1)
-    d2 = psi @ np.swapaxes(phi, 1, 2)  # (F, H, S)
-    d2 += (np.einsum("fsi,fsi->fs", x, x) + np.einsum("fsi,fsi->fs", y, y))[:, None, :]
-    d2 += np.einsum("fhi,fhi->fh", p_h, p_h)[:, :, None]
-    cost = np.minimum(d2, thr2).sum(-1)
-    best = np.argmin(cost, axis=1)
-    R = R_h[np.arange(F), best]
-    p = p_h[np.arange(F), best]
-    X0T, XtT = np.ascontiguousarray(X0.T), np.ascontiguousarray(np.swapaxes(Xt, 1, 2))
-    for _ in range(max(s.refine_iterations, 1)):
-        res2 = _residual2(R, p, X0T, XtT)
-        inl = vis & (res2 < thr2)
-        R, p = _kabsch_common_source(X0, Xt, inl.astype(float))
-    res2 = _residual2(R, p, X0T, XtT)
-    inl = vis & (res2 < thr2)
-    cnt = inl.sum(axis=1)
-    rms = np.sqrt((res2 * inl).sum(axis=1) / np.maximum(cnt, 1))
-    return R, p + c - R @ c, inl, rms
-
-
-def _kabsch_common_source(
-    X0: np.ndarray, Xt: np.ndarray, w: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted Kabsch of one source set X0 (M, 3) onto every frame Xt (F, M, 3), weights (F, M).
-
-    Same result as ``kabsch(broadcast(X0), Xt, w)``, with the sums written as matrix
-    products on the shared source: H_f = X0^T diag(w_f) Y_f - c_s c_d^T.
-    """
-    wsum = w.sum(axis=1, keepdims=True)
-    wn = w / np.where(wsum > 0, wsum, 1.0)  # (F, M)
-    c_s = wn @ X0  # (F, 3)
-    wY = wn[:, :, None] * Xt  # (F, M, 3)
-    c_d = wY.sum(axis=1)
-    H = X0.T @ wY - c_s[:, :, None] * c_d[:, None, :]  # (F, 3, 3)
-    R = rotation_from_covariance(H)
-    p = c_d - (R @ c_s[:, :, None])[:, :, 0]
-    empty = wsum[:, 0] <= 0
-    R[empty] = np.eye(3)
-    p[empty] = 0.0
-    return R, p
-
-
-def _residual2(R: np.ndarray, p: np.ndarray, X0T: np.ndarray, XtT: np.ndarray) -> np.ndarray:
-    """||R_f x_m + p_f - y_fm||^2 as (F, M); R (F,3,3), p (F,3), X0T (3,M), XtT (F,3,M).
-
-    One (3F, 3) @ (3, M) matrix product for all frames.
-    """
-    F = R.shape[0]
-    d = (R.reshape(F * 3, 3) @ X0T).reshape(F, 3, -1)
-    d += p[:, :, None] - XtT
-    return np.einsum("fim,fim->fm", d, d)
 
 
 def _quat_channels(T: np.ndarray) -> np.ndarray:
@@ -385,48 +259,61 @@ def recover_object_motion(
             "Check that the mask is the manipulated object's segment in the video's first frame."
         )
 
-    # 2. Depth alignment z_meas = s z_trk + b.
-    if flow.metric:
-        scale, shift = 1.0, 0.0
-    else:
-        z_meas = depth[row, col]
+    # 2. Depth alignment: the depth model chosen by evidence (strep.motion.alignment).
+    P = flow.points[:, sel].astype(float)  # (N, M, 3) camera frame, object tracks only
+    vis = flow.visible[:, sel].copy()
+    gain: np.ndarray | None = None
+    alignment = None
+    scale, shift = 1.0, 0.0
+    Twc = camera.T_wc
+    Tcw = np.linalg.inv(Twc)
+    centroid_cam = Tcw[:3, :3] @ T0[:3, 3] + Tcw[:3, 3]
+    rng = np.random.default_rng(s.seed)
+    if not flow.metric:
+        from strep.motion.alignment import align_depth
+
+        z_meas = np.where(np.isfinite(depth[row, col]) & inside, depth[row, col], 0.0)
         z_trk = flow.points[0, :, 2].astype(float)
-        fit = flow.visible[0] & inside & (z_meas > 0) & np.isfinite(z_meas) & (z_trk > 1e-6)
+        fit = flow.visible[0] & inside & (z_meas > 0) & (z_trk > 1e-6)
         if int(fit.sum()) < s.min_object_tracks:
             raise StrepInputError(
                 f"only {int(fit.sum())} tracks have a measured frame-0 depth; cannot align "
                 "the tracker's depth to depth.png (is the depth image empty?)"
             )
-        scale, shift = fit_depth_alignment(z_trk[fit], z_meas[fit], f_scale_m=s.depth_fit_scale_m)
-        if not (np.isfinite(scale) and scale > 0):
-            raise StrepInputError(f"depth alignment failed (scale {scale}); check flow 'points'")
-    P = flow.points[:, sel].astype(float)  # (N, M, 3) camera frame, object tracks only
-    vis = flow.visible[:, sel].copy()
-    gain: np.ndarray | None = None
-    if not flow.metric:
-        gain = np.ones(flow.n_frames)
-        if s.per_frame_depth_gain:
-            bg = flow.visible[0] & inside & ~_dilate(mask, s.mask_margin_px)[row, col]
-            gain = depth_gain(
-                flow.uv[:, bg],
-                flow.points[:, bg, 2],
-                flow.visible[:, bg],
+        bg = flow.visible[0] & inside & ~_dilate(mask, s.mask_margin_px)[row, col]
+        try:
+            alignment = align_depth(
+                P,
+                vis,
+                z_meas[sel],
+                (flow.uv[:, bg], flow.points[:, bg, 2], flow.visible[:, bg], z_meas[bg]),
+                centroid_cam,
+                s,
+                rng,
+                measure_gain=s.per_frame_depth_gain,
                 static_px=s.static_px,
-                min_tracks=s.min_background_tracks,
+                min_background_tracks=s.min_background_tracks,
             )
-        # p' = p (s z / g_t + b) / z: remove the frame's gain, align, move along the ray
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise StrepInputError(
+                f"cannot recover the object's motion: the depth alignment has nothing to "
+                f"fit on ({exc}); check flow 'points' and 'visible'"
+            ) from None
+        if not np.all(np.isfinite(alignment.fit.theta)):
+            raise StrepInputError("cannot recover the object's motion: the depth fit diverged")
+        gain = alignment.gain
+        scale, shift = alignment.fit.scale_shift(float(np.median(z_trk[fit])))
+        # every tracker point moves along its own viewing ray to the aligned depth
         z = P[..., 2]
-        ok = z > 1e-6
-        z_al = scale * z / gain[:, None] + shift
+        ok = np.isfinite(z) & (z > 1e-6)
+        z_al = alignment.metric_depth(np.where(ok, z, 1.0))
         P *= np.where(ok, z_al / np.where(ok, z, 1.0), 0.0)[..., None]
     has_pos = np.isfinite(P).all(axis=-1) & (P[..., 2] > 1e-6)  # invisible ones: predictions
     vis &= has_pos
-    Twc = camera.T_wc
     X = P @ Twc[:3, :3].T + Twc[:3, 3]  # world frame
 
     # 3. Register every frame t >= 1 to frame 0.
     N = flow.n_frames
-    rng = np.random.default_rng(s.seed)
     R = np.tile(np.eye(3), (N, 1, 1))
     p = np.zeros((N, 3))
     counts = np.zeros(N, dtype=np.int64)
@@ -436,7 +323,7 @@ def recover_object_motion(
     X0 = X[0]
     for a in range(1, N, s.frame_chunk):
         b = min(a + s.frame_chunk, N)
-        R[a:b], p[a:b], inl, rms[a:b] = _register_frames(X0, X[a:b], vis[a:b], s, rng)
+        R[a:b], p[a:b], inl, rms[a:b] = register_frames(X0, X[a:b], vis[a:b], s, rng)
         counts[a:b] = inl.sum(axis=1)
 
     # 3b. Frames with too few visible inliers: try the tracker's predictions for the
@@ -448,7 +335,7 @@ def recover_object_motion(
         need = max(s.min_inliers, int(np.ceil(s.occluded_min_fraction * n_obj)))
         for a in range(0, low.size, s.frame_chunk):
             idx = low[a : a + s.frame_chunk]
-            R_o, p_o, inl_o, rms_o = _register_frames(X0, X[idx], has_pos[idx], s, rng)
+            R_o, p_o, inl_o, rms_o = register_frames(X0, X[idx], has_pos[idx], s, rng)
             okf = inl_o.sum(axis=1) >= need
             sel_f = idx[okf]
             R[sel_f], p[sel_f], rms[sel_f] = R_o[okf], p_o[okf], rms_o[okf]
@@ -474,6 +361,13 @@ def recover_object_motion(
         # re-anchor in the object frame (no lever arm): T^s(0) = T_world_obj0 exactly
         T = T @ (np.linalg.inv(T[0]) @ T0)
     T[0] = T0
+    diagnosis = _diagnose(alignment, T @ np.linalg.inv(T0), X0, vis, counts, rms, bridged)
+    if bool(np.all(bridged[1:])) and N > 1:
+        raise StrepInputError(
+            "cannot recover the object's motion: no video frame after the first has "
+            f"{s.min_inliers} tracks moving rigidly with frame 0 (is the mask on the "
+            "manipulated object, and does flow.npz track it?)"
+        )
     return MotionRecovery(
         T_world_obj=T,
         inlier_count=counts,
@@ -485,4 +379,102 @@ def recover_object_motion(
         fps=float(flow.fps),
         depth_gain=gain,
         from_occluded=occl,
+        diagnosis=diagnosis,
+    )
+
+
+def _diagnose(
+    alignment: DepthAlignment | None,
+    T_rel: np.ndarray,
+    X0: np.ndarray,
+    vis: np.ndarray,
+    counts: np.ndarray,
+    rms: np.ndarray,
+    bridged: np.ndarray,
+) -> MotionDiagnosis:
+    """The recovery's self-diagnosis: the depth model, its uncertainty and the error bound."""
+    N = T_rel.shape[0]
+    zeros = np.zeros(N)
+    ok0 = vis[0]
+    radius = float(np.sqrt(np.mean(np.sum((X0[ok0] - X0[ok0].mean(0)) ** 2, axis=1))))
+    a = alignment
+    bp, br = error_bound(
+        a.spread_pos_m if a else zeros,
+        a.spread_rot_rad if a else zeros,
+        a.ambiguity_pos_m if a else zeros,
+        a.ambiguity_rot_rad if a else zeros,
+        rms,
+        counts,
+        radius,
+        bridged,
+        T_rel,
+    )
+    n_vis = np.maximum(vis.sum(axis=1), 1)
+    rigid_frac = float(np.mean(np.minimum(counts[1:] / n_vis[1:], 1.0))) if N > 1 else 1.0
+    good = ~bridged
+    good[0] = False
+    rig_rms = float(np.sqrt(np.nanmean(rms[good] ** 2))) if good.any() else float("nan")
+    causes: list[str] = []
+    if a is not None:
+        f = a.fit
+        amb = float(a.ambiguity_pos_m.max())
+        spread = float(K_SIGMA * a.spread_pos_m.max())
+        if amb > 0.5 * max(spread, 1e-9) and amb > 0.002:
+            rivals = [c.spec.name for c in a.fits if c is not f and c.bic - f.bic < 6.0]
+            causes.append(
+                f"depth models {f.spec.name} and {', '.join(rivals)} explain the flow about "
+                f"equally well but move the object differently (up to {amb * 1000:.0f} mm)"
+            )
+        if spread > 0.002:
+            what = (
+                "only the object's own tracks constrain it (no static background)"
+                if a.gain_source != "background"
+                else "the tracks constrain it weakly"
+            )
+            std = ", ".join(
+                f"{k} {v:.4g} +- {e:.2g}"
+                for (k, v), e in zip(f.params().items(), f.std, strict=True)
+            )
+            causes.append(f"the depth model {f.spec.name} ({std}) is uncertain: {what}")
+    nb = int(bridged.sum())
+    if nb:
+        causes.append(f"{nb} frame(s) bridged by interpolation (too few rigid inliers)")
+    if a is None:
+        return MotionDiagnosis(
+            model="metric",
+            params={},
+            param_std={},
+            candidates=[],
+            gain_source="none",
+            rigidity_rms_m=rig_rms,
+            depth_rms_m=float("nan"),
+            depth_inlier_fraction=float("nan"),
+            rigid_inlier_fraction=rigid_frac,
+            bridged_frames=nb,
+            bound_pos_m=bp,
+            bound_rot_deg=br,
+            causes=causes,
+        )
+    f = a.fit
+    return MotionDiagnosis(
+        model=f.spec.name,
+        params=f.params(),
+        param_std=f.param_std(),
+        candidates=[
+            {
+                "model": c.spec.name,
+                "bic": round(float(c.bic), 3),
+                "params": {k: round(v, 8) for k, v in c.params().items()},
+            }
+            for c in a.fits
+        ],
+        gain_source=a.gain_source,
+        rigidity_rms_m=rig_rms,
+        depth_rms_m=f.depth_rms_m,
+        depth_inlier_fraction=f.depth_inlier_fraction,
+        rigid_inlier_fraction=rigid_frac,
+        bridged_frames=nb,
+        bound_pos_m=bp,
+        bound_rot_deg=br,
+        causes=causes,
     )

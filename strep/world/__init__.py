@@ -7,7 +7,7 @@ keyframes and ``vlm/source.json``), a deployment scene (with ``vlm/deploy.json``
 as typed models. Everything downstream (acquire, adapt, compile, bench) runs on it.
 """
 
-from strep.world.case import REUSES, TASKS, WorldCase, WorldNoise, generate_case
+from strep.world.case import REUSES, TASKS, WorldCase, WorldNoise, generate_case, world_noise
 from strep.world.flow import FlowNoise
 from strep.world.truth import WorldTruth, load_truth
 
@@ -20,4 +20,5 @@ __all__ = [
     "WorldTruth",
     "generate_case",
     "load_truth",
+    "world_noise",
 ]

@@ -30,7 +30,7 @@ from strep.errors import StrepInputError
 from strep.fileio import replace_dir
 from strep.scene import Camera, write_scene
 from strep.world.bodies import Body
-from strep.world.flow import FlowNoise, synthesize_flow
+from strep.world.flow import FlowNoise, synthesize_flow, tracker_noise
 from strep.world.motion import min_jerk
 from strep.world.oracle import Pointer, deploy_reply, grasp_reply, source_reply
 from strep.world.render import Frame, default_camera, render, sensor_depth, to_uint8
@@ -80,6 +80,17 @@ class WorldNoise:
             tremor=0.0,
             flow=FlowNoise.clean(),
         )
+
+
+def world_noise(tracker: str = "dense", depth_model: str | None = None) -> WorldNoise:
+    """The default world noise with a tracker profile and depth error model (strep.world.flow).
+
+    Raises ``StrepInputError`` naming the bad option.
+    """
+    try:
+        return WorldNoise(flow=tracker_noise(tracker, depth_model))
+    except ValueError as exc:
+        raise StrepInputError(f"--tracker/--depth-model: {exc}") from None
 
 
 @dataclass(frozen=True)

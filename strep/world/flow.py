@@ -9,12 +9,25 @@ hand, other bodies), plus bursts of lost tracking and a few wrong flags. 2D trac
 pixel noise and slow drift; depth is non-metric (a scale error of 5-10 %, a shift, a
 slow drift over the video and per-frame jitter), so ``metric`` is false. ``points``
 are in the SOURCE CAMERA frame at the tracker's depth.
+
+Two axes of the generator (``FlowNoise.profile`` / ``FlowNoise.depth_model``, see
+:func:`tracker_noise`):
+
+- tracker profiles: ``dense`` (object, background and hand tracks), ``object-only``
+  (queries seeded in the object mask only: no background or hand tracks, the same
+  failure modes: stuck and dragged tracks, bursts, wrong flags), ``metric`` (dense
+  tracks, metric depth aligned to the sensor, small noise);
+- depth error models, each with a randomised magnitude (:func:`draw_depth_error`):
+  ``scale`` z_trk = k z; ``affine`` z_trk = k z + c; ``inverse-affine`` (what
+  monocular video-depth models output: affine in disparity) 1/z_trk = a/z + c;
+  ``drift``: affine times a slow per-frame gain g_t. ``None`` keeps the original draw
+  (5-10 % scale, shift, drift, jitter: byte-identical cases).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import Any, Literal
 
 import numpy as np
 from scipy.ndimage import binary_erosion, gaussian_filter1d
@@ -24,6 +37,11 @@ from strep.world.bodies import Body
 from strep.world.render import Frame, build_raycaster
 
 ROLE_OBJECT, ROLE_STUCK, ROLE_DRAGGED, ROLE_BACKGROUND, ROLE_HAND = "o", "s", "d", "b", "h"
+
+TrackerProfile = Literal["dense", "object-only", "metric"]
+DepthModel = Literal["scale", "affine", "inverse-affine", "drift"]
+TRACKER_PROFILES: tuple[str, ...] = ("dense", "object-only", "metric")
+DEPTH_MODELS: tuple[str, ...] = ("scale", "affine", "inverse-affine", "drift")
 
 
 @dataclass(frozen=True)
@@ -46,6 +64,8 @@ class FlowNoise:
     flag_errors: float = 0.01
     hand_wiggle: float = 0.008
     metric: bool = False
+    profile: TrackerProfile = "dense"
+    depth_model: DepthModel | None = None
 
     @classmethod
     def clean(cls) -> FlowNoise:
@@ -66,6 +86,105 @@ class FlowNoise:
             hand_wiggle=0.0,
             metric=True,
         )
+
+
+def tracker_noise(profile: str = "dense", depth_model: str | None = None) -> FlowNoise:
+    """The tracker error model of a profile and depth error model (see the module docstring).
+
+    Raises ``ValueError`` for an unknown name or a depth model on the ``metric`` profile.
+    """
+    if profile not in TRACKER_PROFILES:
+        raise ValueError(
+            f"unknown tracker profile {profile!r}; choose {', '.join(TRACKER_PROFILES)}"
+        )
+    if depth_model is not None and depth_model not in DEPTH_MODELS:
+        raise ValueError(f"unknown depth model {depth_model!r}; choose {', '.join(DEPTH_MODELS)}")
+    base = FlowNoise()
+    if profile == "metric":
+        if depth_model is not None:
+            raise ValueError("the metric tracker profile has metric depth: no depth model")
+        return replace(
+            base,
+            profile="metric",
+            metric=True,
+            depth_sigma=0.001,
+            uv_sigma=0.3,
+            scale_error=(0.0, 0.0),
+            shift=0.0,
+            depth_drift=0.0,
+            frame_jitter=0.0,
+        )
+    noise = replace(base, depth_model=depth_model)  # type: ignore[arg-type]
+    if profile == "object-only":
+        noise = replace(
+            noise, profile="object-only", object_tracks=400, background_tracks=0, hand_tracks=0
+        )
+    return noise
+
+
+@dataclass(frozen=True)
+class DepthError:
+    """A drawn depth error: z_trk(t) = g_t h(z), h by ``model`` (metres, camera z axis).
+
+    ``scale`` k, ``shift`` c (m, affine) or disparity shift (1/m, inverse-affine), ``gain``
+    (N,) the per-frame gain g_t (drift and jitter).
+    """
+
+    model: str
+    scale: float
+    shift: float
+    gain: np.ndarray
+
+    def apply(self, z: np.ndarray) -> np.ndarray:
+        """Tracker depth (N, P) of true camera-frame depths z (N, P)."""
+        if self.model == "inverse-affine":
+            h = 1.0 / (self.scale / z + self.shift)
+        else:
+            h = self.scale * z + self.shift
+        return h * self.gain[:, None]
+
+
+def draw_depth_error(noise: FlowNoise, n_frames: int, rng: np.random.Generator) -> DepthError:
+    """Draw the depth error of ``noise`` (randomised magnitudes; the legacy draw for None)."""
+    N = n_frames
+    if noise.depth_model is None:  # the original draw, in its original order
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        scale = 1.0 + sign * rng.uniform(*noise.scale_error) if noise.scale_error[1] > 0 else 1.0
+        shift = rng.uniform(-noise.shift, noise.shift) if noise.shift > 0 else 0.0
+        drift_end = (
+            rng.uniform(-noise.depth_drift, noise.depth_drift) if noise.depth_drift > 0 else 0.0
+        )
+        g = 1.0 + drift_end * np.linspace(0, 1, N)[:, None]
+        if noise.frame_jitter > 0:
+            g = g * (1.0 + rng.normal(0, noise.frame_jitter, (N, 1)))
+        return DepthError("affine", float(scale), float(shift), np.asarray(g)[:, 0])
+
+    def signed(lo: float, hi: float) -> float:
+        return float((1.0 if rng.random() < 0.5 else -1.0) * rng.uniform(lo, hi))
+
+    m = noise.depth_model
+    scale = 1.0 + signed(0.05, 0.20)
+    g = np.ones(N)
+    if m == "scale":
+        shift = 0.0
+    elif m == "inverse-affine":
+        shift = signed(0.05, 0.25)  # 1/m, positive disparity kept for z up to 2.5 m
+        scale = max(scale, 0.75)
+    else:
+        shift = signed(0.03, 0.30)
+    if m == "drift":
+        s = np.linspace(0.0, 1.0, N)
+        g = (
+            1.0
+            + signed(0.01, 0.05) * s
+            + rng.uniform(0.0, 0.01)
+            * np.sin(np.pi * rng.uniform(0.5, 1.5) * s + rng.uniform(0, 2 * np.pi))
+        )
+        g = g / g[0]
+        g = g * (1.0 + rng.normal(0, 0.001, N))
+        g[0] = 1.0
+        m = "affine"
+    return DepthError(m, float(scale), float(shift), g)
 
 
 def _visible(
@@ -216,18 +335,13 @@ def synthesize_flow(
         jitter[lost] *= 4.0  # the tracker guesses where it cannot see
         uv = uv + drift + jitter
     z = cam[..., 2]
-    sign = 1.0 if rng.random() < 0.5 else -1.0
-    scale = 1.0 + sign * rng.uniform(*noise.scale_error) if noise.scale_error[1] > 0 else 1.0
-    shift = rng.uniform(-noise.shift, noise.shift) if noise.shift > 0 else 0.0
-    drift_end = rng.uniform(-noise.depth_drift, noise.depth_drift) if noise.depth_drift > 0 else 0.0
-    g = 1.0 + drift_end * np.linspace(0, 1, N)[:, None]
-    g = g * (1.0 + rng.normal(0, noise.frame_jitter, (N, 1))) if noise.frame_jitter > 0 else g
+    err = draw_depth_error(noise, N, rng)
     zn = (
         gaussian_filter1d(rng.normal(0, 1, (N, P)), 1.0, axis=0) * noise.depth_sigma
         if noise.depth_sigma > 0
         else 0.0
     )
-    z_est = (scale * z + shift) * g * (1.0 + zn)
+    z_est = err.apply(z) * (1.0 + zn)
     points = camera.pixels_to_camera(uv, z_est)
 
     perm = rng.permutation(P)
@@ -247,9 +361,13 @@ def synthesize_flow(
             ROLE_BACKGROUND: "background",
             ROLE_HAND: "hand",
         },
-        "depth_scale": float(scale),
-        "depth_shift": float(shift),
-        "depth_drift": float(drift_end),
+        "depth_scale": err.scale,
+        "depth_shift": err.shift,
+        "depth_drift": float(err.gain[-1] - 1.0),
+        "depth_model": noise.depth_model or "default",
+        "depth_error": err.model,
+        "depth_gain_range": [float(err.gain.min()), float(err.gain.max())],
+        "tracker": noise.profile,
         "metric": bool(noise.metric),
         "n_tracks": int(P),
     }
