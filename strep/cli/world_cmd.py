@@ -23,7 +23,7 @@ def world(
         str,
         typer.Argument(
             help="apple_placement | bottle_placement | bar_tapping | drawer_matching | "
-            "microwave_opening | table_wiping"
+            "microwave_opening | table_wiping, or a new task (docs/world.md)"
         ),
     ],
     output: Annotated[Path, typer.Option("-o", "--output", help="Case directory to write.")],
@@ -57,6 +57,20 @@ def world(
             "magnitude; default: the original 5-10 % scale, shift and drift).",
         ),
     ] = None,
+    camera: Annotated[
+        str,
+        typer.Option(
+            help="default = the fixed mount; random = a mount per scene sampled by seed "
+            "(azimuth, elevation, distance; checked to see the objects)."
+        ),
+    ] = "default",
+    poses: Annotated[
+        str,
+        typer.Option(
+            help="fixed = the task's variants; random = source and deployment layouts "
+            "drawn by seed from the task's whole range."
+        ),
+    ] = "fixed",
 ) -> None:
     """Generate a synthetic case: OUTPUT/source, OUTPUT/deploy and OUTPUT/truth.json."""
     from strep.world import WorldNoise, generate_case, world_noise
@@ -69,6 +83,8 @@ def world(
         seed=seed,
         reuse=reuse,
         noise=WorldNoise.clean() if clean else world_noise(tracker, depth_model),
+        camera=camera,
+        poses=poses,
     )
     t = case.truth
     typer.echo(
