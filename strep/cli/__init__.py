@@ -43,9 +43,17 @@ def _root(
 
 
 def _register_all() -> None:
-    from strep.cli import batch_cmd, bench_cmd, compile_cmd, skill_cmds, stages, world_cmd
+    from strep.cli import (
+        batch_cmd,
+        bench_cmd,
+        compile_cmd,
+        skill_cmds,
+        stages,
+        track_cmd,
+        world_cmd,
+    )
 
-    for module in (skill_cmds, world_cmd, stages, compile_cmd, bench_cmd, batch_cmd):
+    for module in (skill_cmds, world_cmd, track_cmd, stages, compile_cmd, bench_cmd, batch_cmd):
         module.register(app)
 
 

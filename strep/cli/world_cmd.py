@@ -41,6 +41,21 @@ def world(
     clean: Annotated[
         bool, typer.Option("--clean", help="No sensor, tracker or cue noise (for debugging).")
     ] = False,
+    video: Annotated[
+        bool,
+        typer.Option(
+            "--video",
+            help="Also render the whole demonstration video: source/frames (every frame), "
+            "source/depth_frames, source/video.mp4 (about 0.2 s CPU per frame).",
+        ),
+    ] = False,
+    flow: Annotated[
+        str,
+        typer.Option(
+            help="synthetic: flow.npz from the scripted tracker error model; tracked: from "
+            "the classical tracker run on the rendered video (implies --video)."
+        ),
+    ] = "synthetic",
 ) -> None:
     """Generate a synthetic case: OUTPUT/source, OUTPUT/deploy and OUTPUT/truth.json."""
     from strep.world import WorldNoise, generate_case
@@ -53,10 +68,13 @@ def world(
         seed=seed,
         reuse=reuse,
         noise=WorldNoise.clean() if clean else None,
+        video=video,
+        flow=flow,
     )
     t = case.truth
     typer.echo(
         f"{task}: {t.n_frames} frames at {t.fps:g} fps, phases "
         + ", ".join(f"{p.name} {p.frames}" for p in t.phases)
+        + (f", flow tracked ({t.flow['n_tracks']} tracks)" if flow == "tracked" else "")
         + f"\n  source: {case.source}\n  deploy: {case.deploy}\n  truth:  {case.truth_path}"
     )

@@ -23,6 +23,7 @@ import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,6 +58,8 @@ REUSES: dict[str, str] = {
 N_VARIANTS = 6
 N_DEMOS = 5
 N_KEYFRAMES = 8
+#: Where a case's flow.npz comes from (``generate_case(flow=...)``).
+FLOW_SOURCES = ("synthetic", "tracked")
 
 
 @dataclass(frozen=True)
@@ -193,6 +196,39 @@ def _scene_truth(layout: Layout, frame: Frame, T_obj0: np.ndarray) -> SceneTruth
     )
 
 
+def _tracked_flow(sdir: Path, video: Any, reply: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+    """flow.npz arrays from the classical tracker on the rendered video (seeded in the
+    segment of the oracle reply's manipulated box, as ``strep track`` does) and its info."""
+    from strep.scene import load_scene
+    from strep.track.io import DepthSequence
+    from strep.track.pipeline import object_mask, report, track_frames
+
+    scene = load_scene(sdir)
+    cue = reply.grounding.manipulated
+    mask = object_mask(scene, cue.box, cue.point)
+    depth = DepthSequence(len(video.depth), lambda t: video.depth[t], True, "depth_frames")
+    flow, tracks = track_frames(video.rgb, mask, depth, scene.camera, video.fps)
+    rep = report(flow, tracks, "frames", "depth_frames")
+    arrays = {
+        "uv": flow.uv,
+        "points": flow.points,
+        "visible": flow.visible,
+        "fps": np.float64(flow.fps),
+        "metric": np.bool_(flow.metric),
+    }
+    info = {
+        "source": "tracked",
+        "tracker": "lk",
+        "metric": True,
+        "n_tracks": int(flow.n_tracks),
+        "object_seeds": int(tracks.on_object.sum()),
+        "on_object": "".join("o" if o else "b" for o in tracks.on_object),
+        "object_visible_fraction": round(rep.object_visible_fraction, 6),
+        "object_kept_fraction": round(rep.object_kept_fraction, 6),
+    }
+    return arrays, info
+
+
 def check_args(task: str, variant: int, demo: int, reuse: str | None) -> Task:
     """The task definition, or a StrepInputError naming the bad argument."""
     if task not in TASK_DEFS:
@@ -218,13 +254,23 @@ def generate_case(
     seed: int = 0,
     reuse: str | None = None,
     noise: WorldNoise | None = None,
+    video: bool = False,
+    flow: str = "synthetic",
 ) -> WorldCase:
     """Generate one case of ``task`` into ``out_dir`` (see the module docstring).
+
+    ``video``: also render the whole demonstration video (``strep.world.video``: every
+    frame's RGB and depth, ``video.mp4``). ``flow``: ``synthetic`` (the scripted tracker
+    error model of ``strep.world.flow``) or ``tracked`` (the classical tracker of
+    ``strep.track`` run on the rendered video and lifted through its depth; implies
+    ``video``).
 
     The case is built in a temporary sibling directory and moved into place when complete,
     replacing an existing ``out_dir`` (a failure leaves the old one untouched).
     """
     spec = check_args(task, variant, demo, reuse)
+    if flow not in FLOW_SOURCES:
+        raise StrepInputError(f"unknown flow {flow!r}; choose one of {', '.join(FLOW_SOURCES)}")
     noise = noise if noise is not None else WorldNoise()
     final = Path(out_dir)
     if final.exists() and not final.is_dir():
@@ -233,7 +279,16 @@ def generate_case(
     out = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
     try:
         truth = _generate(
-            spec, task, out, variant=variant, demo=demo, seed=seed, reuse=reuse, noise=noise
+            spec,
+            task,
+            out,
+            variant=variant,
+            demo=demo,
+            seed=seed,
+            reuse=reuse,
+            noise=noise,
+            video=video or flow == "tracked",
+            flow=flow,
         )
     except BaseException:
         shutil.rmtree(out, ignore_errors=True)
@@ -259,6 +314,8 @@ def _generate(
     seed: int,
     reuse: str | None,
     noise: WorldNoise,
+    video: bool = False,
+    flow: str = "synthetic",
 ) -> WorldTruth:
     """Write source/, deploy/ and truth.json into ``out``; return the truth."""
     tid = TASKS.index(task)
@@ -289,7 +346,7 @@ def _generate(
     (sdir / "frames").mkdir(parents=True, exist_ok=True)
     from PIL import Image
 
-    for t in keys:
+    for t in keys if not video else ():  # the whole video overwrites the keyframes
         if t == 0:  # the video's first frame is the source image itself
             shutil.copyfile(sdir / "rgb.png", sdir / "frames" / f"{t:06d}.png")
             continue
@@ -302,25 +359,52 @@ def _generate(
             )
             img = to_uint8(f.rgb)
         Image.fromarray(img).save(sdir / "frames" / f"{t:06d}.png", compress_level=3)
-    arrays, flow_info = synthesize_flow(
-        camera,
-        src.bodies,
-        src.pose_list(),
-        frame0,
-        mi,
-        demo_run.T_world_body,
-        T_hand,
-        present,
-        hand,
-        demo_run.grasp_frame,
-        spec.fps,
-        _rng(seed, tid, 3, demo),
-        noise.flow,
-    )
-    save_npz(sdir / "flow.npz", arrays)
     pointer = Pointer(camera, frame0, _rng(seed, tid, 4, demo), noise.cue_pixel_sigma)
     reply = source_reply(spec, src, demo_run, pointer)
     _write_json(sdir / "vlm" / "source.json", reply.model_dump(mode="json", exclude_none=True))
+    rendered = None
+    if video:
+        from strep.world.video import render_video, write_video
+
+        rendered = render_video(
+            camera,
+            src.bodies,
+            src.pose_list(),
+            mi,
+            demo_run.T_world_body,
+            hand,
+            T_hand,
+            present,
+            frame0,
+            rgb0,
+            depth0,
+            spec.fps,
+            lambda t: _rng(seed, tid, 7, demo, t),
+            rgb_sigma=noise.rgb_sigma,
+            depth_sigma_at_1m=noise.depth_sigma_at_1m,
+            depth_noise=noise.depth,
+        )
+        write_video(sdir, rendered, camera)
+    if flow == "tracked":
+        assert rendered is not None
+        arrays, flow_info = _tracked_flow(sdir, rendered, reply)
+    else:
+        arrays, flow_info = synthesize_flow(
+            camera,
+            src.bodies,
+            src.pose_list(),
+            frame0,
+            mi,
+            demo_run.T_world_body,
+            T_hand,
+            present,
+            hand,
+            demo_run.grasp_frame,
+            spec.fps,
+            _rng(seed, tid, 3, demo),
+            noise.flow,
+        )
+    save_npz(sdir / "flow.npz", arrays)
 
     # ---------------------------------------------------------------- deployment scene
     dep = spec.layout(variant, reuse=reuse, deploy=True)
