@@ -22,7 +22,11 @@ def register(app: typer.Typer) -> None:
         ] = False,
         protocol: Annotated[
             list[str] | None,
-            typer.Option("--protocol", "-p", help="protocols to run: I, II, III (default all)"),
+            typer.Option(
+                "--protocol",
+                "-p",
+                help="protocols to run: I, II, III (default all; none with --ablation)",
+            ),
         ] = None,
         task: Annotated[
             list[str] | None, typer.Option("--task", "-t", help="limit to these tasks")
@@ -32,6 +36,14 @@ def register(app: typer.Typer) -> None:
         ] = 2,
         ray: Annotated[
             str | None, typer.Option("--ray", help="run on Ray: 'auto' or an address")
+        ] = None,
+        ablation: Annotated[
+            list[str] | None,
+            typer.Option(
+                "--ablation",
+                "-a",
+                help="protocol I ablations to add: twin-plain, twin-flipped, no-joint-retreat",
+            ),
         ] = None,
         generalization: Annotated[
             bool,
@@ -52,10 +64,10 @@ def register(app: typer.Typer) -> None:
 
         from strep.batch.executors import PoolExecutor, RayExecutor, SequentialExecutor
         from strep.bench.report import write_report
-        from strep.bench.runner import TASKS, run_bench
+        from strep.bench.runner import ABLATIONS, TASKS, run_bench
         from strep.errors import StrepInputError
 
-        protocol = protocol or ["I", "II", "III"]
+        protocol = protocol if protocol is not None else ([] if ablation else ["I", "II", "III"])
         task = task or []
         bad = [p for p in protocol if p not in ("I", "II", "III")]
         if bad:
@@ -66,6 +78,12 @@ def register(app: typer.Typer) -> None:
         unknown = [t for t in task if t not in known]
         if unknown:
             raise StrepInputError(f"unknown task {unknown[0]!r}: choose from {', '.join(known)}")
+        ablation = ablation or []
+        bad_ab = [a for a in ablation if a not in ABLATIONS]
+        if bad_ab:
+            raise StrepInputError(
+                f"unknown ablation {bad_ab[0]!r}: choose from {', '.join(ABLATIONS)}"
+            )
         console = Console(stderr=True)
         executor: object
         if ray is not None:
@@ -105,6 +123,7 @@ def register(app: typer.Typer) -> None:
             executor=executor,
             tasks=tuple(task) if task else TASKS,
             progress=progress,
+            ablations=tuple(ablation),
         )
         command = "strep bench " + " ".join(sys.argv[2:])
         report = write_report(out, trials, command=command.strip())
