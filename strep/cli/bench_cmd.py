@@ -22,7 +22,11 @@ def register(app: typer.Typer) -> None:
         ] = False,
         protocol: Annotated[
             list[str] | None,
-            typer.Option("--protocol", "-p", help="protocols to run: I, II, III (default all)"),
+            typer.Option(
+                "--protocol",
+                "-p",
+                help="protocols to run: I, II, III (default all; none with --ablation)",
+            ),
         ] = None,
         task: Annotated[
             list[str] | None, typer.Option("--task", "-t", help="limit to these tasks")
@@ -46,6 +50,14 @@ def register(app: typer.Typer) -> None:
                 help="source flows' depth error: scale | affine | inverse-affine | drift",
             ),
         ] = None,
+        ablation: Annotated[
+            list[str] | None,
+            typer.Option(
+                "--ablation",
+                "-a",
+                help="protocol I ablations to add: twin-plain, twin-flipped, no-joint-retreat",
+            ),
+        ] = None,
         generalization: Annotated[
             bool,
             typer.Option(
@@ -65,10 +77,10 @@ def register(app: typer.Typer) -> None:
 
         from strep.batch.executors import PoolExecutor, RayExecutor, SequentialExecutor
         from strep.bench.report import write_report
-        from strep.bench.runner import TASKS, run_bench
+        from strep.bench.runner import ABLATIONS, TASKS, run_bench
         from strep.errors import StrepInputError
 
-        protocol = protocol or ["I", "II", "III"]
+        protocol = protocol if protocol is not None else ([] if ablation else ["I", "II", "III"])
         task = task or []
         bad = [p for p in protocol if p not in ("I", "II", "III")]
         if bad:
@@ -82,6 +94,12 @@ def register(app: typer.Typer) -> None:
         from strep.world import world_noise
 
         world_noise(tracker, depth_model)  # a bad name is an input error before any work
+        ablation = ablation or []
+        bad_ab = [a for a in ablation if a not in ABLATIONS]
+        if bad_ab:
+            raise StrepInputError(
+                f"unknown ablation {bad_ab[0]!r}: choose from {', '.join(ABLATIONS)}"
+            )
         console = Console(stderr=True)
         executor: object
         if ray is not None:
@@ -123,6 +141,7 @@ def register(app: typer.Typer) -> None:
             progress=progress,
             tracker=tracker,
             depth_model=depth_model,
+            ablations=tuple(ablation),
         )
         command = "strep bench " + " ".join(sys.argv[2:])
         report = write_report(out, trials, command=command.strip())
