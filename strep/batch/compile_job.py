@@ -40,11 +40,29 @@ def run_compile_job(job: PairJob) -> JobResult:
 
 
 def _compile_into(job: PairJob, out_dir: Path) -> JobResult:
-    from strep.errors import PlanInfeasible
-    from strep.stages.compile import compile_skill
+    from strep.errors import StrepInputError
 
     work = job.out_dir.with_name(f".{job.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}-scene")
     scene_copy = work / job.scene_dir.name
+
+    def user_paths(text: str) -> str:
+        """The user's paths where a message names the private scene copy or output."""
+        return text.replace(str(scene_copy), str(job.scene_dir)).replace(
+            str(out_dir.absolute()), str(job.out_dir)
+        )
+
+    try:
+        return _compile_in_copy(job, out_dir, work, scene_copy, user_paths)
+    except StrepInputError as exc:
+        raise StrepInputError(user_paths(str(exc))) from None
+
+
+def _compile_in_copy(
+    job: PairJob, out_dir: Path, work: Path, scene_copy: Path, user_paths: Any
+) -> JobResult:
+    from strep.errors import PlanInfeasible
+    from strep.stages.compile import compile_skill
+
     try:
         shutil.copytree(job.scene_dir, scene_copy, symlinks=False)
         infeasible: str | None = None
@@ -58,7 +76,7 @@ def _compile_into(job: PairJob, out_dir: Path) -> JobResult:
                 progress=None,
             )
         except PlanInfeasible as exc:
-            infeasible = str(exc)
+            infeasible = user_paths(str(exc))
         binding = scene_copy / "deployment.yaml"
         if binding.is_file():
             shutil.copy2(binding, out_dir / "deployment.yaml")

@@ -105,22 +105,27 @@ def _line_of(data: Any, loc: tuple[Any, ...]) -> int | None:
 
 
 def load_manifest(path: str | Path) -> BatchManifest:
-    """Read and validate a manifest; raise ``StrepInputError`` listing every problem."""
-    from ruamel.yaml import YAML, YAMLError
+    """Read and validate a manifest; raise ``StrepInputError`` listing every problem.
+
+    Parsed like a skill file (:mod:`strep.skill.yamlio`): size cap, UTF-8, no tags, no
+    duplicate keys, alias bombs and deep nesting refused, each with its line.
+    """
+    from strep.skill.yamlio import ParseFailed, parse_yaml, to_plain
 
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        raw = path.read_bytes()
+    except OSError as exc:
         raise StrepInputError(f"{path}: cannot read the batch manifest: {exc}") from None
     try:
-        data = YAML(typ="rt").load(text)
-    except YAMLError as exc:
-        raise StrepInputError(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise StrepInputError(f"{path}: a batch manifest is a mapping (skills, scenes, ...)")
+        data = parse_yaml(raw, str(path))
+        if not isinstance(data, dict):
+            raise StrepInputError(f"{path}: a batch manifest is a mapping (skills, scenes, ...)")
+        plain = to_plain(data, str(path))
+    except ParseFailed as failed:
+        raise StrepInputError(f"invalid batch manifest: {failed.issue}") from None
     try:
-        return BatchManifest.model_validate(data)
+        return BatchManifest.model_validate(plain)
     except ValidationError as exc:
         lines = []
         for err in exc.errors():

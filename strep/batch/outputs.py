@@ -3,15 +3,17 @@
 A job writes into a fresh temporary directory beside its final one
 (``OUT_DIR/.<name>.tmp-<pid>-<rand>``). When it finished, feasible or not, a marker
 ``.strep-job.json`` holding the job key and its result goes in last, and the directory
-is renamed into place (an older output of the same name is first moved aside, then
-removed). So ``OUT_DIR/<name>/`` is always either absent, an old complete output, or a
-new complete output; a crash leaves only a temporary directory, removed by the next
-batch. A job is *done* when its directory holds a marker with the same key.
+is swapped into place atomically (:func:`strep.fileio.replace_dir`). So
+``OUT_DIR/<name>/`` is always either absent, an old complete output, or a new complete
+output; a crash leaves only a temporary directory, removed by the next batch. An
+infeasible result never replaces a feasible one: it goes to ``<name>.infeasible/``.
+A job is *done* when its directory holds a marker with the same key.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import shutil
@@ -86,20 +88,51 @@ def run_in_output_dir(job: PairJob, work: Callable[[PairJob, Path], JobResult]) 
                 "worker": f"{os.uname().nodename}:{os.getpid()}",
                 "finished": datetime.now(UTC).isoformat(timespec="seconds"),
             }
+            target = final
+            if result.status == "infeasible" and _holds_good_plan(final):
+                # as strep compile: a failed result never replaces a good plan
+                target = final.with_name(final.name + ".infeasible")
+                result = dataclasses.replace(
+                    result,
+                    reason=f"{result.reason or 'infeasible'} (the good plan in {final} "
+                    f"was kept; this result is in {target})",
+                )
+                marker["reason"] = result.reason
             (tmp / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
-            replace_dir(tmp, final)
+            replace_dir(tmp, target)
+            if target == final and result.status == "ok":
+                shutil.rmtree(final.with_name(final.name + ".infeasible"), ignore_errors=True)
         return result
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _holds_good_plan(out_dir: Path) -> bool:
+    """True when ``out_dir`` is a finished job output with a feasible plan."""
+    marker = read_marker(out_dir)
+    return marker is not None and marker.get("status") == "ok"
+
+
 def clean_stale(out_root: Path) -> list[Path]:
-    """Remove temporary and moved-aside directories left by killed jobs; return them."""
+    """Remove temporary and moved-aside directories left by killed jobs; return them.
+
+    Called under the batch lock, so no job of another batch is writing. A moved-aside
+    ``.<name>.old-...`` whose ``<name>`` is missing (killed between the two renames of
+    the fallback publish) is put back instead: a good output is never lost.
+    """
     removed = []
     if out_root.is_dir():
-        for entry in out_root.iterdir():
-            if entry.name.startswith(".") and (".tmp-" in entry.name or ".old-" in entry.name):
+        for entry in sorted(out_root.iterdir()):
+            if not entry.name.startswith(".") or not entry.is_dir():
+                continue
+            if ".old-" in entry.name:
+                final = out_root / entry.name[1:].rsplit(".old-", 1)[0]
+                if not final.exists():
+                    os.rename(entry, final)
+                    removed.append(entry)
+                    continue
+            if ".tmp-" in entry.name or ".old-" in entry.name:
                 shutil.rmtree(entry, ignore_errors=True)
                 removed.append(entry)
     return removed

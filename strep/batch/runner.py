@@ -6,8 +6,8 @@ writes ``summary.csv`` / ``summary.md``. The job function is a parameter so the 
 machinery runs the real compile (:func:`~strep.batch.compile_job.run_compile_job`, the
 default) or a probe (:func:`~strep.batch.probe.probe_pair_job`).
 
-Exit code of a batch (:attr:`BatchReport.exit_code`): 2 if any job had bad input, else
-3 if any job raised an internal error or its worker kept dying, else 1 if any plan is
+Exit code of a batch (:attr:`BatchReport.exit_code`): 3 if any job raised an internal
+error or its worker kept dying, else 2 if any job had bad input, else 1 if any plan is
 infeasible, else 0.
 """
 
@@ -49,10 +49,10 @@ class BatchReport:
 
     @property
     def exit_code(self) -> int:
+        if self.count("error") > 0 or self.count("crashed") > 0:
+            return 3  # a bug or a dying worker outranks bad input: it must not hide
         if self.count("invalid") > 0:
             return 2
-        if self.count("error") > 0 or self.count("crashed") > 0:
-            return 3
         if self.count("infeasible") > 0:
             return 1
         return 0
@@ -87,8 +87,11 @@ def run_batch(
     ``force``: rerun every job even when done. ``on_plan(jobs, n_to_run)`` is called once
     the jobs are known; ``progress(result)`` once per job that ran, as it finishes.
     """
+    from strep.fileio import check_output_location
+
     out_root = Path(out_root)
     jobs = plan_batch(manifest_path, out_root)
+    check_output_location(out_root, what="batch output folder")
     fn = job_fn if job_fn is not None else default_job_fn()
     with batch_lock(out_root):
         clean_stale(out_root)

@@ -4,7 +4,8 @@ Thin command layer over :func:`strep.batch.runner.run_batch`: picks the executor
 the options, shows progress across jobs on stderr (rich), lists the failures with their
 reasons, and exits 0 when every plan is feasible, 1 when some are infeasible, 2 for a
 bad manifest or bad job input, 3 when a job hit an internal error or its worker kept
-dying. numpy, ray and the compiler are imported only when the command runs.
+dying (3 wins over 2, 2 over 1). numpy, ray and the compiler are imported only when the
+command runs.
 """
 
 from __future__ import annotations

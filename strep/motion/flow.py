@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,14 +89,10 @@ def load_flow(path: str | os.PathLike[str]) -> Flow:
     arrays are accepted and converted to float32; NaNs at visible entries are errors,
     NaNs at invisible entries are replaced by 0.
     """
+    from strep.fileio import read_npz
+
     p = Path(path)
-    if not p.is_file():
-        raise StrepInputError(f"{p}: flow file not found")
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise StrepInputError(f"{p}: not a readable .npz file ({exc})") from None
+    data = read_npz(p, what="flow file")
     for key in ("uv", "points", "visible", "fps"):
         if key not in data:
             raise StrepInputError(

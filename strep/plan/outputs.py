@@ -18,6 +18,7 @@ import json
 import math
 import os
 import shutil
+import uuid
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -132,9 +133,15 @@ def read_plan_status(out_dir: Path) -> str | None:
 
 
 def check_out_dir(out_dir: Path, *, force: bool) -> None:
-    """Refuse to replace a directory that is not a strep compile output (unless forced)."""
+    """Refuse to replace a directory that is not a strep compile output (unless forced),
+    and an ``out_dir`` that cannot be written (under a file, read-only), before any work."""
+    from strep.fileio import check_output_location, clean_stale_siblings
+
     if out_dir.exists() and not out_dir.is_dir():
         raise StrepInputError(f"{out_dir}: exists and is not a directory")
+    check_output_location(out_dir)
+    for stale_of in (out_dir, out_dir.with_name(out_dir.name + ".infeasible")):
+        clean_stale_siblings(stale_of)  # what killed compiles left beside OUT
     if (
         out_dir.is_dir()
         and not force
@@ -162,36 +169,32 @@ def publish_dir(
     Returns the directory written. If
     ``fill`` raises, the temporary directory is removed and nothing is replaced.
     """
+    from strep.fileio import dir_lock, replace_dir
+
     out_dir = Path(out_dir).absolute()
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    target = out_dir
-    if not good and not force and read_plan_status(out_dir) == "ok":
-        target = out_dir.with_name(out_dir.name + ".infeasible")
-    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
     try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StrepInputError(f"{out_dir}: cannot create the output directory: {exc}") from None
+    infeasible_dir = out_dir.with_name(out_dir.name + ".infeasible")
+    tmp = out_dir.with_name(f".{out_dir.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}")
+    try:
+        tmp.mkdir()
         fill(tmp)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = target.with_name(f".{target.name}.old-{os.getpid()}")
-    if target.exists():
-        if old.exists():
-            shutil.rmtree(old)
-        os.replace(target, old)
-    try:
-        os.replace(tmp, target)
-    except OSError:
-        if old.exists():
-            os.replace(old, target)
-        raise
-    if old.exists():
-        shutil.rmtree(old, ignore_errors=True)
-    stale = out_dir.with_name(out_dir.name + ".infeasible")
-    if good and read_plan_status(stale) == "infeasible":  # superseded by this good plan
-        shutil.rmtree(stale, ignore_errors=True)
+        # decide and publish under the output's lock: concurrent compiles into one OUT
+        # end with one complete output, and a failed one never replaces a good one
+        with dir_lock(out_dir):
+            target = out_dir
+            if not good and not force and read_plan_status(out_dir) == "ok":
+                target = infeasible_dir
+            replace_dir(tmp, target)
+            if good and read_plan_status(infeasible_dir) == "infeasible":  # superseded
+                shutil.rmtree(infeasible_dir, ignore_errors=True)
+    except OSError as exc:
+        raise StrepInputError(f"{out_dir}: cannot write the output: {exc}") from None
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
     return target
 
 

@@ -8,7 +8,12 @@ along the optical axis, in metres.
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+#: Bounds of a plausible camera.yaml: image side, focal length [px], camera position [m].
+MAX_SIDE_PX = 16384
+MAX_FOCAL_PX = 1.0e6
+MAX_TRANSLATION_M = 1.0e3
 
 
 def look_at(
@@ -38,14 +43,24 @@ class Camera(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    width: int = Field(gt=0)
-    height: int = Field(gt=0)
-    fx: float = Field(gt=0)
-    fy: float = Field(gt=0)
-    cx: float
-    cy: float
-    depth_scale: float = Field(gt=0, description="metres per depth unit, e.g. 0.001")
+    width: int = Field(gt=0, le=MAX_SIDE_PX, description="pixels")
+    height: int = Field(gt=0, le=MAX_SIDE_PX, description="pixels")
+    fx: float = Field(gt=0, le=MAX_FOCAL_PX, allow_inf_nan=False, description="pixels")
+    fy: float = Field(gt=0, le=MAX_FOCAL_PX, allow_inf_nan=False, description="pixels")
+    cx: float = Field(allow_inf_nan=False, description="pixels")
+    cy: float = Field(allow_inf_nan=False, description="pixels")
+    depth_scale: float = Field(
+        gt=0, le=1.0, allow_inf_nan=False, description="metres per depth unit, e.g. 0.001"
+    )
     T_world_camera: list[list[float]] = Field(description="4x4, camera frame in world frame")
+
+    @model_validator(mode="after")
+    def _principal_point_near_image(self) -> Camera:
+        # a principal point far off the image is a typo (or a different unit), not a lens
+        for name, c, n in (("cx", self.cx, self.width), ("cy", self.cy, self.height)):
+            if not (-n <= c <= 2 * n):
+                raise ValueError(f"{name} = {c} px is far outside the {n}-pixel image")
+        return self
 
     @field_validator("T_world_camera")
     @classmethod
@@ -53,6 +68,13 @@ class Camera(BaseModel):
         T = np.asarray(value, dtype=float)
         if T.shape != (4, 4):
             raise ValueError(f"T_world_camera must be 4x4, got shape {T.shape}")
+        if not np.all(np.isfinite(T)):
+            raise ValueError("T_world_camera holds NaN or inf")
+        if np.abs(T[:3, 3]).max() > MAX_TRANSLATION_M:
+            raise ValueError(
+                f"T_world_camera translation {T[:3, 3].tolist()} m is beyond "
+                f"{MAX_TRANSLATION_M:g} m (wrong units?)"
+            )
         R = T[:3, :3]
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
             raise ValueError("T_world_camera rotation is not a proper rotation matrix")

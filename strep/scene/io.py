@@ -7,6 +7,8 @@ reading), ``camera.yaml`` and optionally ``instruction.txt``, ``vlm/*.json``,
 
 from __future__ import annotations
 
+import struct
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,11 +16,16 @@ import numpy as np
 from PIL import Image
 from pydantic import ValidationError
 
+from strep.errors import StrepInputError
 from strep.scene.camera import Camera
 
+#: Largest image (pixels) strep reads: 4096 x 4096. Larger scenes would take minutes and
+#: gigabytes in grounding before failing; downscale them (and camera.yaml's intrinsics).
+MAX_PIXELS = 4096 * 4096
 
-class SceneError(ValueError):
-    """A scene directory is missing a file or holds a malformed one."""
+
+class SceneError(StrepInputError, ValueError):
+    """A scene directory is missing a file or holds a malformed one (bad input, exit 2)."""
 
 
 @dataclass(frozen=True)
@@ -44,17 +51,77 @@ def load_camera(path: Path) -> Camera:
     """Read ``camera.yaml`` (SPEC section 3); raise :class:`SceneError` naming the file."""
     from ruamel.yaml import YAML, YAMLError
 
+    from strep.skill.yamlio import MAX_FLOW_DEPTH, flow_depth
+
+    text = read_text_input(path, what="camera file")
+    depth, line, _ = flow_depth(text)
+    if depth > MAX_FLOW_DEPTH:
+        raise SceneError(
+            f"{path}:{line}: nested {depth} levels deep; more than {MAX_FLOW_DEPTH} are refused"
+        )
     try:
-        data = YAML(typ="safe").load(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, YAMLError) as exc:
+        data = YAML(typ="safe").load(text)
+    except (YAMLError, RecursionError, ValueError, TypeError) as exc:
         raise SceneError(f"{path}: cannot read camera file: {exc}") from None
+    if not isinstance(data, dict):
+        raise SceneError(
+            f"{path}: camera file must be a mapping (width, height, fx, ...), got "
+            f"{type(data).__name__}"
+        )
     try:
         return Camera.model_validate(data)
     except ValidationError as exc:
         msgs = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in exc.errors()
+            f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: "
+            + str(e["msg"]).removeprefix("Value error, ")
+            for e in exc.errors()
         )
         raise SceneError(f"{path}: invalid camera: {msgs}") from None
+
+
+def read_image(
+    path: Path, *, mode: str | None = None, size: tuple[int, int] | None = None
+) -> np.ndarray:
+    """Decode one image file (PNG, ...) as an array; the one image reader of strep's inputs.
+
+    ``mode`` converts (e.g. "RGB"); ``size`` ``(width, height)`` is checked from the
+    header before the pixels are decoded, and so is the cap of :data:`MAX_PIXELS`
+    (PIL's own decompression-bomb limit included). Raises :class:`SceneError` naming the
+    file for a missing, truncated, corrupt, oversize or wrongly sized image.
+    """
+    try:
+        with Image.open(path) as im:
+            w, h = im.size
+            if w * h > MAX_PIXELS:
+                raise SceneError(
+                    f"{path}: image is {w}x{h} pixels; images above {MAX_PIXELS / 1e6:.1f} "
+                    "megapixels are refused"
+                )
+            if size is not None and (w, h) != size:
+                raise SceneError(
+                    f"{path}: size {w}x{h} does not match camera.yaml {size[0]}x{size[1]}"
+                )
+            return np.asarray(im.convert(mode) if mode is not None else im)
+    except SceneError:
+        raise
+    except Image.DecompressionBombError as exc:
+        raise SceneError(f"{path}: image refused as too large: {exc}") from None
+    except FileNotFoundError:
+        raise SceneError(f"{path}: missing") from None
+    except (OSError, SyntaxError, ValueError, EOFError, struct.error, zlib.error) as exc:
+        raise SceneError(f"{path}: cannot read image: {exc or type(exc).__name__}") from None
+
+
+def read_text_input(path: Path, *, what: str, max_bytes: int = 1 << 20) -> str:
+    """A small UTF-8 text input (``instruction.txt``); SceneError naming it otherwise."""
+    try:
+        if path.stat().st_size > max_bytes:
+            raise SceneError(f"{path}: {what} is larger than {max_bytes // 1024} KiB")
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"{path}: {what} is not UTF-8 text ({exc.reason})") from None
+    except OSError as exc:
+        raise SceneError(f"{path}: cannot read the {what}: {exc.strerror or exc}") from None
 
 
 def load_scene(path: str | Path) -> Scene:
@@ -66,23 +133,20 @@ def load_scene(path: str | Path) -> Scene:
         if not (root / name).is_file():
             raise SceneError(f"{root / name}: missing")
     camera = load_camera(root / "camera.yaml")
-    try:
-        rgb = np.asarray(Image.open(root / "rgb.png").convert("RGB"))
-        depth_raw = np.asarray(Image.open(root / "depth.png"))
-    except OSError as exc:
-        raise SceneError(f"{root}: cannot read image: {exc}") from None
+    size = (camera.width, camera.height)
+    rgb = read_image(root / "rgb.png", mode="RGB", size=size)
+    depth_raw = read_image(root / "depth.png", size=size)
     if depth_raw.dtype not in (np.uint16, np.int32, np.uint32, np.int64):
         raise SceneError(f"{root / 'depth.png'}: expected 16-bit depth, got {depth_raw.dtype}")
-    for name, img in (("rgb.png", rgb), ("depth.png", depth_raw)):
-        if img.shape[:2] != (camera.height, camera.width):
-            raise SceneError(
-                f"{root / name}: size {img.shape[1]}x{img.shape[0]} does not match camera.yaml "
-                f"{camera.width}x{camera.height}"
-            )
+    if depth_raw.ndim != 2:
+        raise SceneError(f"{root / 'depth.png'}: expected one channel, got shape {depth_raw.shape}")
+    if depth_raw.min(initial=0) < 0 or depth_raw.max(initial=0) > 65535:
+        raise SceneError(f"{root / 'depth.png'}: depth values outside 0..65535")
     depth = depth_raw.astype(np.float32) * np.float32(camera.depth_scale)
     instruction = None
     if (root / "instruction.txt").is_file():
-        instruction = (root / "instruction.txt").read_text(encoding="utf-8").strip() or None
+        text = read_text_input(root / "instruction.txt", what="instruction file")
+        instruction = text.strip() or None
     return Scene(path=root, rgb=rgb, depth=depth, camera=camera, instruction=instruction)
 
 

@@ -9,17 +9,17 @@ column and field path, and all issues of a file are raised at once as one
 
 Saving writes edits back into the loaded ``CommentedMap`` so comments, key order and flow
 style survive, re-validates the text and replaces the file atomically, so a broken model
-never overwrites a good file. Imports stay light (no numpy, scipy, open3d): ``strep
-validate`` starts fast.
+never overwrites a good file. Imports stay light (no scipy, open3d; numpy only when a
+``trajectory.npz`` is checked, by :mod:`strep.skill.trajectory`): ``strep validate``
+starts fast.
 """
 
 from __future__ import annotations
 
-import ast
 import difflib
 import hashlib
 import json
-import zipfile
+import os
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -28,7 +28,7 @@ from typing import Any, Literal, TypeVar, overload
 from pydantic import BaseModel, ValidationError
 from ruamel.yaml.comments import CommentedMap
 
-from strep.fileio import atomic_write_text
+from strep.fileio import write_text_output
 from strep.skill import migrations, models, rules
 from strep.skill.issues import FieldPath, Issue, SkillValidationError, format_path
 from strep.skill.models import (
@@ -235,19 +235,6 @@ def _read_limited(path: Path, origin: str) -> bytes:
         raise SkillValidationError(origin, [Issue(origin, "<file>", str(exc))]) from None
 
 
-def _npz_poses_shape(path: Path) -> tuple[int, ...]:
-    """Shape of ``poses`` in an npz, read from the .npy header only (no numpy import)."""
-    with zipfile.ZipFile(path) as zf, zf.open("poses.npy") as fh:
-        magic = fh.read(8)
-        if magic[:6] != b"\x93NUMPY":
-            raise ValueError("poses.npy is not a .npy array")
-        major = magic[6]
-        size_len = 2 if major == 1 else 4
-        header_len = int.from_bytes(fh.read(size_len), "little")
-        header = ast.literal_eval(fh.read(header_len).decode("latin1"))
-        return tuple(int(n) for n in header["shape"])
-
-
 def _file_checks(
     skill_plain: Any, doc: Any, origin: str, skill_dir: Path, *, strict: bool
 ) -> tuple[list[Issue], list[str]]:
@@ -287,31 +274,27 @@ def _file_checks(
             )
     trajectory = skill_dir / TRAJECTORY_FILE
     if trajectory.is_file():
+        from strep.errors import StrepInputError
+        from strep.skill.trajectory import load_trajectory
+
         try:
-            shape = _npz_poses_shape(trajectory)
-        except Exception as exc:  # zipfile / header parsing of an arbitrary file
-            issues.append(
-                Issue(origin, TRAJECTORY_FILE, f"unreadable trajectory ({exc})", None, None)
-            )
+            n_frames = load_trajectory(trajectory)[0].shape[0]
+        except StrepInputError as exc:
+            message = str(exc).removeprefix(f"{trajectory}: ")
+            issues.append(Issue(origin, TRAJECTORY_FILE, message, None, None))
         else:
-            if len(shape) != 3 or shape[1:] != (4, 4):
-                issues.append(
-                    Issue(origin, TRAJECTORY_FILE, f"poses must be (N, 4, 4), got {shape}")
-                )
-            else:
-                n_frames = shape[0]
-                phases = skill_plain.get("phases") if isinstance(skill_plain, dict) else None
-                for k, phase in enumerate(phases if isinstance(phases, list) else []):
-                    window = rules._window(phase.get("frames") if isinstance(phase, dict) else None)
-                    if window is not None and window[1] >= n_frames:
-                        issues.append(
-                            here(
-                                ("phases", k, "frames"),
-                                f"window [{window[0]}, {window[1]}] ends after the last frame "
-                                f"of trajectory.npz ({n_frames} frames: 0..{n_frames - 1})",
-                                at_key=False,
-                            )
+            phases = skill_plain.get("phases") if isinstance(skill_plain, dict) else None
+            for k, phase in enumerate(phases if isinstance(phases, list) else []):
+                window = rules._window(phase.get("frames") if isinstance(phase, dict) else None)
+                if window is not None and window[1] >= n_frames:
+                    issues.append(
+                        here(
+                            ("phases", k, "frames"),
+                            f"window [{window[0]}, {window[1]}] ends after the last frame "
+                            f"of trajectory.npz ({n_frames} frames: 0..{n_frames - 1})",
+                            at_key=False,
                         )
+                    )
         if TRAJECTORY_FILE not in files:
             warnings.append(str(here(("source", "files"), "trajectory.npz is not hashed here")))
     elif strict:
@@ -320,7 +303,30 @@ def _file_checks(
         )
     if strict and not (skill_dir / SOURCE_DIR).is_dir():
         issues.append(Issue(origin, SOURCE_DIR, "source scene directory missing", None, None))
+    for link, where in _escaping_links(skill_dir):
+        item = Issue(origin, link, f"symbolic link points outside the skill directory (to {where})")
+        if strict:
+            issues.append(item)
+        else:
+            warnings.append(str(item))
     return issues, warnings
+
+
+def _escaping_links(skill_dir: Path) -> list[tuple[str, str]]:
+    """``(relative path, resolved target)`` of every symlink under ``skill_dir`` that leads
+    outside it (a skill directory is copied and shared as a unit; such a link would make
+    its hashes vouch for a file elsewhere)."""
+    root = skill_dir.resolve()
+    out: list[tuple[str, str]] = []
+    for dirpath, dirnames, filenames in os.walk(skill_dir):
+        for name in sorted([*dirnames, *filenames]):
+            path = Path(dirpath) / name
+            if not path.is_symlink():
+                continue
+            target = path.resolve()
+            if target != root and root not in target.parents:
+                out.append((path.relative_to(skill_dir).as_posix(), str(target)))
+    return sorted(out)
 
 
 def _parse_document(data: bytes, origin: str) -> CommentedMap:
@@ -470,7 +476,7 @@ def save_skill(obj: LoadedSkill | Skill, path: str | Path | None = None) -> str:
             + dump_yaml(to_node(skill.model_dump(mode="json", exclude_none=True)))
         )
     reread = load_skill_bytes(text.encode("utf-8"), origin=str(target))
-    atomic_write_text(target, text)
+    write_text_output(target, text, what="skill file")
     if isinstance(obj, LoadedSkill):
         obj.path = target
         obj.sha256 = reread.sha256
@@ -525,7 +531,7 @@ def save_binding(binding: DeploymentBinding, path: str | Path) -> str:
         raise SkillValidationError(str(target), issues)
     text = dump_yaml(to_node(binding.model_dump(mode="json", exclude_none=True)))
     load_binding_bytes(text.encode("utf-8"), origin=str(target))
-    atomic_write_text(target, text)
+    write_text_output(target, text, what="deployment binding")
     return sha256_bytes(text.encode("utf-8"))
 
 
@@ -541,8 +547,10 @@ _REPLIES: dict[str, tuple[type[BaseModel], Any]] = {
 
 def _json_positions(text: str) -> Any:
     try:
-        from strep.skill.yamlio import make_yaml
+        from strep.skill.yamlio import MAX_FLOW_DEPTH, flow_depth, make_yaml
 
+        if flow_depth(text)[0] > MAX_FLOW_DEPTH:  # ruamel is slow on deep nesting
+            return None
         return make_yaml().load(text)
     except Exception:  # positions are a nicety: JSON that YAML cannot read has none
         return None

@@ -29,6 +29,8 @@ MAX_FILE_BYTES = 10 * 1024 * 1024
 #: Scalars + containers visited when expanding aliases; beyond it the file is refused
 #: (an "alias bomb" expands exponentially while its text stays tiny).
 MAX_NODES = 100_000
+#: Deepest ``[``/``{`` nesting accepted (a skill file needs about 4).
+MAX_FLOW_DEPTH = 64
 #: Line 1 of every skill file: tells an editor's YAML language server which schema to use.
 SKILL_MODELINE = "# yaml-language-server: $schema=../../schemas/skill.schema.json"
 
@@ -95,9 +97,53 @@ def decode_text(data: bytes, origin: str) -> str:
     return text.removeprefix("\ufeff")
 
 
+def flow_depth(text: str) -> tuple[int, int, int]:
+    """Deepest ``[``/``{`` nesting of YAML/JSON ``text`` outside quotes and comments, and the
+    (line, column) where it is first reached. ruamel's parser slows quadratically with
+    flow nesting (1000 levels: seconds), so deep input is refused before parsing."""
+    depth = best = 0
+    where = (1, 1)
+    quote = ""
+    line, col = 1, 0
+    comment = False
+    prev = "\n"
+    for ch in text:
+        col += 1
+        if ch == "\n":
+            line, col, comment = line + 1, 0, False
+        elif comment:
+            pass
+        elif quote:
+            if ch == quote and prev != "\\":
+                quote = ""
+        elif ch in "\"'":
+            quote = ch
+        elif ch == "#" and prev in " \t\n":
+            comment = True
+        elif ch in "[{":
+            depth += 1
+            if depth > best:
+                best, where = depth, (line, col)
+        elif ch in "]}":
+            depth = max(depth - 1, 0)
+        prev = ch
+    return best, where[0], where[1]
+
+
 def parse_yaml(data: bytes, origin: str) -> Any:
     """The round-trip document of ``data``; any failure becomes one positioned ParseFailed."""
     text = decode_text(data, origin)
+    depth, line, col = flow_depth(text)
+    if depth > MAX_FLOW_DEPTH:
+        raise ParseFailed(
+            Issue(
+                origin,
+                "<yaml>",
+                f"nested {depth} levels deep; more than {MAX_FLOW_DEPTH} are refused",
+                line,
+                col,
+            )
+        )
     if text.strip() == "" or all(
         line.strip() == "" or line.lstrip().startswith("#") for line in text.splitlines()
     ):
@@ -122,7 +168,8 @@ def to_plain(doc: Any, origin: str) -> Any:
     """Plain dict/list/str/int/float/bool/None data of a round-trip document, for pydantic.
 
     Aliases are expanded with a budget of MAX_NODES and recursive aliases are refused;
-    timestamps become ISO-8601 strings; other tagged values are refused.
+    timestamps become ISO-8601 strings; other tagged values (scalars, sequences and
+    mappings with an explicit tag such as ``!foo`` or ``!!python/...``) are refused.
     """
     budget = [MAX_NODES]
     active: set[int] = set()
@@ -140,6 +187,11 @@ def to_plain(doc: Any, origin: str) -> Any:
                 "(an alias bomb?); refused",
             )
         if isinstance(node, dict | list):
+            tag = getattr(getattr(node, "tag", None), "value", None)
+            if tag is not None:
+                tag = str(tag).replace("tag:yaml.org,2002:", "!!")
+                kind = "mapping" if isinstance(node, dict) else "sequence"
+                raise fail(path, f"YAML tag {tag} on a {kind} is not allowed (tags are refused)")
             if id(node) in active:
                 raise fail(path, "recursive alias: a value contains itself")
             active.add(id(node))

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from strep.errors import StrepInputError
-from strep.fileio import replace_dir
+from strep.fileio import check_output_location, clean_stale_siblings, replace_dir
 from strep.scene import Scene
 from strep.skill.models import FORMAT_VERSION, Provenance, Skill, SourceRecord, SourceReply
 from strep.vlm.session import (
@@ -77,6 +77,7 @@ def _check_target(skill_dir: Path, scene_dir: Path, *, force: bool) -> None:
         raise StrepInputError(f"{skill_dir}: the skill directory cannot be inside the source scene")
     if out in src.parents:
         raise StrepInputError(f"{skill_dir}: the skill directory cannot contain the source scene")
+    check_output_location(skill_dir, what="skill directory")
     if skill_dir.exists():
         if not skill_dir.is_dir():
             raise StrepInputError(f"{skill_dir}: exists and is not a directory")
@@ -190,7 +191,8 @@ def acquire(
     from strep.geometry.target import matrix_to_pose
 
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
+    clean_stale_siblings(out)  # what a killed acquire left beside the skill
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-{os.getpid()}-", dir=out.parent))
     try:
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a skill is an ordinary folder
         _copy_scene(scene_dir, tmp / "source")

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from strep.errors import PlanInfeasible, StrepInputError
 from strep.plan.assemble import PlanSettings
@@ -61,8 +61,36 @@ class CompileSettings(BaseModel):
     plots: bool = Field(True, description="write plots/")
     record_timings: bool = Field(True, description="wall-clock timings in plan.json")
 
+    @field_validator("optimizer")
+    @classmethod
+    def _known_optimizer_settings(cls, value: dict[str, Any]) -> dict[str, Any]:
+        """Unknown or ill-typed optimizer settings are bad input, named (exit 2)."""
+        model = _optimizer_settings_type()
+        unknown = sorted(str(k) for k in value if k not in model.model_fields)
+        if unknown:
+            raise ValueError(
+                f"unknown optimizer setting(s) {', '.join(unknown)} (known: "
+                f"{', '.join(sorted(model.model_fields))})"
+            )
+        try:
+            model(**value)
+        except ValidationError as exc:
+            raise ValueError(
+                "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
+            ) from None
+        return value
+
     def optimizer_settings(self) -> Any:
         return _optimizer_settings_type()(**self.optimizer)
+
+
+def _settings_errors(exc: ValidationError) -> str:
+    """One line per bad compile setting: ``field.path: message``."""
+    return "; ".join(
+        f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: "
+        + str(e["msg"]).removeprefix("Value error, ")
+        for e in exc.errors()
+    )
 
 
 class CompileInfeasible(PlanInfeasible):
@@ -131,20 +159,12 @@ class _Clock:
 
 
 def _load_source_trajectory(skill_dir: Path) -> tuple[np.ndarray, float]:
+    from strep.skill.trajectory import load_trajectory
+
     path = skill_dir / "trajectory.npz"
     if not path.is_file():
         raise StrepInputError(f"{path}: missing (the skill's source object trajectory)")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            poses = np.asarray(z["poses"], dtype=float)
-            fps = float(z["fps"])
-    except (OSError, ValueError, KeyError) as exc:
-        raise StrepInputError(f"{path}: cannot read 'poses' and 'fps': {exc}") from None
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4) or poses.shape[0] < 2:
-        raise StrepInputError(f"{path}: 'poses' must be (N>=2, 4, 4), got {poses.shape}")
-    if not np.all(np.isfinite(poses)) or not (np.isfinite(fps) and fps > 0):
-        raise StrepInputError(f"{path}: non-finite poses or a non-positive fps")
-    return poses, fps
+    return load_trajectory(path)
 
 
 def _binding_is_current(binding: Any, sha256: str, instruction: str | None) -> str | None:
@@ -246,8 +266,8 @@ def compile_skill(
     else:
         try:
             s = CompileSettings.model_validate(dict(settings))
-        except ValueError as exc:
-            raise StrepInputError(f"compile settings: {exc}") from None
+        except ValidationError as exc:
+            raise StrepInputError(f"compile settings: {_settings_errors(exc)}") from None
     skill_dir = Path(skill_dir)
     scene_dir = Path(scene_dir)
     out_dir = Path(out_dir)

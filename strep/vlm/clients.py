@@ -29,7 +29,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal, Protocol, runtime_checkable
 
-from strep.fileio import atomic_write_text
+from strep.fileio import write_text_output
 from strep.vlm.errors import ReplyMissing, VLMError, VLMUnavailable
 from strep.vlm.keyframes import data_url
 
@@ -76,6 +76,10 @@ class VLMClient(Protocol):
 # --------------------------------------------------------------------------- recorded
 
 
+#: A recorded reply file above this size is refused before it is read.
+MAX_RECORDED_BYTES = 2_000_000
+
+
 @dataclass(frozen=True)
 class RecordedClient:
     """Replays ``<scene_dir>/vlm/<kind>.json``; fails naming the file when it is missing."""
@@ -98,15 +102,21 @@ class RecordedClient:
                 "live VLM (--vlm live)"
             )
         try:
+            if path.stat().st_size > MAX_RECORDED_BYTES:
+                raise ReplyMissing(
+                    f"{path}: recorded reply is larger than {MAX_RECORDED_BYTES // 1_000_000} MB"
+                )
             return Reply(path.read_text(encoding="utf-8"), str(path))
-        except (OSError, UnicodeDecodeError) as exc:
+        except UnicodeDecodeError as exc:
+            raise ReplyMissing(f"{path}: recorded reply is not UTF-8 text ({exc.reason})") from None
+        except OSError as exc:
             raise ReplyMissing(f"{path}: cannot read recorded reply: {exc}") from None
 
 
 def save_reply(scene_dir: str | Path, kind: str, data: Any) -> Path:
     """Write a validated reply to ``<scene_dir>/vlm/<kind>.json`` atomically (for replay)."""
     path = Path(scene_dir) / "vlm" / f"{kind}.json"
-    atomic_write_text(path, json.dumps(data, indent=2, ensure_ascii=False) + "\n")
+    write_text_output(path, json.dumps(data, indent=2, ensure_ascii=False) + "\n", what="reply")
     return path
 
 
@@ -152,7 +162,7 @@ class OpenAIClient:
 
     model: str
     base_url: str = DEFAULT_BASE_URL
-    api_key: str | None = None
+    api_key: str | None = field(default=None, repr=False)  # never printed nor recorded
     timeout: float = 120.0
     max_retries: int = 4
     backoff: float = 1.0

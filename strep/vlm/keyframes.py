@@ -75,17 +75,11 @@ def load_keyframes(scene_dir: str | Path, *, count: int = 8) -> list[Keyframe]:
     root = Path(scene_dir)
     folder = root / "frames"
     if folder.is_dir() and (files := _frame_files(folder)):
-        from PIL import Image
+        from strep.scene.io import read_image
 
         indices = sorted(files)
         chosen = [indices[i] for i in sample_indices(len(indices), count)]
-        frames = []
-        for index in chosen:
-            try:
-                frames.append(Keyframe(index, np.asarray(Image.open(files[index]).convert("RGB"))))
-            except OSError as exc:
-                raise StrepInputError(f"{files[index]}: cannot read frame: {exc}") from None
-        return frames
+        return [Keyframe(i, read_image(files[i], mode="RGB")) for i in chosen]
     video = root / "video.mp4"
     if video.is_file():
         return _video_keyframes(video, count)

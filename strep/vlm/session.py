@@ -7,7 +7,7 @@ scene's ``vlm/`` folder for replay.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -29,7 +29,7 @@ class VLMOptions:
     retries: int = DEFAULT_RETRIES
     base_url: str | None = None
     model: str | None = None
-    api_key: str | None = None
+    api_key: str | None = field(default=None, repr=False)  # never printed nor recorded
     timeout: float | None = None
 
     def client(self, scene_dir: Path) -> VLMClient:

@@ -43,23 +43,43 @@ class ReplyContext:
 
 # --------------------------------------------------------------------------- parsing
 
+#: A reply longer than this is refused (a real one is a few kilobytes).
+MAX_REPLY_CHARS = 2_000_000
+#: Roughly where Python's JSON parser gives up (the interpreter's recursion limit).
+MAX_JSON_DEPTH_HINT = 1000
+
 _FENCE = re.compile(r"^\s*```(?:json|JSON)?\s*\n(.*?)\n?```\s*$", re.DOTALL)
+
+
+def _loads(text: str) -> Any:
+    """``json.loads`` with nesting past the interpreter's recursion limit as a ValueError."""
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise ValueError(f"nested deeper than {MAX_JSON_DEPTH_HINT} levels") from None
 
 
 def parse_json(text: str) -> tuple[Any, str, list[str]]:
     """The JSON object in ``text`` (code fences or chatter around it tolerated), the JSON
-    text it was parsed from, and the parse error if there is none."""
+    text it was parsed from, and the parse error if there is none. Oversize or too deeply
+    nested text is an error like any other invalid JSON (never an exception)."""
+    if len(text) > MAX_REPLY_CHARS:
+        return (
+            None,
+            text[:200],
+            [f"<reply>: {len(text)} characters; replies above {MAX_REPLY_CHARS} are refused"],
+        )
     stripped = text.strip()
     if (m := _FENCE.match(stripped)) is not None:
         stripped = m.group(1).strip()
     try:
-        data = json.loads(stripped)
+        data = _loads(stripped)
     except ValueError as exc:
         start, end = stripped.find("{"), stripped.rfind("}")
         data = None
         if 0 <= start < end:
             try:
-                data = json.loads(stripped[start : end + 1])
+                data = _loads(stripped[start : end + 1])
                 stripped = stripped[start : end + 1]
             except ValueError:
                 data = None

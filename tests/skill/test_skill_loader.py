@@ -232,12 +232,14 @@ def test_windows_inside_trajectory(tmp_path: Path) -> None:
         load_skill(d)
 
 
-def test_npz_header_reader_agrees_with_numpy(tmp_path: Path) -> None:
-    from strep.skill.loader import _npz_poses_shape
+def test_trajectory_reader_agrees_with_numpy(tmp_path: Path) -> None:
+    from strep.skill.trajectory import load_trajectory
 
     path = tmp_path / "t.npz"
-    path.write_bytes(_npz(np.zeros((7, 4, 4))))
-    assert _npz_poses_shape(path) == np.load(path)["poses"].shape
+    poses = np.tile(np.eye(4), (7, 1, 1))
+    np.savez(path, poses=poses, fps=np.float64(30.0))
+    got, fps = load_trajectory(path)
+    assert got.shape == np.load(path)["poses"].shape and fps == 30.0
     with zipfile.ZipFile(path) as zf:
         assert "poses.npy" in zf.namelist()
 
