@@ -188,22 +188,26 @@ def clean_stale_siblings(final: str | os.PathLike[str]) -> list[Path]:
 
 @contextlib.contextmanager
 def dir_lock(final: str | os.PathLike[str]) -> Iterator[None]:
-    """Hold an exclusive ``flock`` on ``.<name>.lock`` beside ``final`` (blocks until free).
+    """Hold an exclusive ``flock`` on the directory holding ``final`` (blocks until free).
 
-    Serialises the decide-and-publish step of writers of one output directory, so two
+    Serialises the decide-and-publish step of writers of outputs in one folder, so two
     concurrent compiles into one OUT end with one complete output chosen by the rules
-    (a failed plan never replaces a good one), never a mix.
+    (a failed plan never replaces a good one), never a mix. The lock is on the folder
+    itself: no lock file is left behind, and a killed holder's lock dies with it.
     """
     import fcntl
 
-    final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    with open(final.with_name(f".{final.name}.lock"), "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
+    parent = Path(final).absolute().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(parent, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
         try:
             yield
         finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
 
 
 def check_output_location(out: str | os.PathLike[str], *, what: str = "output directory") -> None:

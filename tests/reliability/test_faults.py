@@ -59,8 +59,7 @@ def _kill_after(argv: list[str | Path], delay: float) -> int | None:
 
 
 def _debris(parent: Path, name: str) -> list[str]:
-    return sorted(p.name for p in parent.iterdir() if p.name.startswith(f".{name}.") and
-                  not p.name.endswith(".lock"))  # fmt: skip
+    return sorted(p.name for p in parent.iterdir() if p.name.startswith(f".{name}."))
 
 
 def test_kill_9_during_compile_keeps_a_complete_plan(good: Good) -> None:
