@@ -210,17 +210,21 @@ def dir_lock(final: str | os.PathLike[str]) -> Iterator[None]:
         os.close(fd)
 
 
-def check_output_location(out: str | os.PathLike[str], *, what: str = "output directory") -> None:
+def check_output_location(
+    out: str | os.PathLike[str], *, what: str = "output directory", inside: bool = False
+) -> None:
     """Refuse (StrepInputError, exit 2) an output directory that cannot be created or written.
 
     Called before the work starts: a path under a regular file, or in a directory this
     process may not write, fails at once with the path and the reason, not after the
-    whole compile. Creates nothing (the probe directory is removed).
+    whole compile. The folder that must be writable is ``out``'s parent (outputs are
+    built beside ``out`` and renamed into place) or, with ``inside``, ``out`` itself when
+    it exists (a batch writes its jobs into it). Creates nothing (the probe is removed).
     """
     out = Path(out).absolute()
     if out.exists() and not out.is_dir():
         raise StrepInputError(f"{out}: the {what} exists and is not a directory")
-    probe_in = out if out.is_dir() else out.parent
+    probe_in = out if inside and out.is_dir() else out.parent
     while not probe_in.exists():
         probe_in = probe_in.parent
     if not probe_in.is_dir():

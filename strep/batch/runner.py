@@ -91,7 +91,7 @@ def run_batch(
 
     out_root = Path(out_root)
     jobs = plan_batch(manifest_path, out_root)
-    check_output_location(out_root, what="batch output folder")
+    check_output_location(out_root, what="batch output folder", inside=True)
     fn = job_fn if job_fn is not None else default_job_fn()
     with batch_lock(out_root):
         clean_stale(out_root)

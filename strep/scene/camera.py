@@ -76,6 +76,8 @@ class Camera(BaseModel):
                 f"{MAX_TRANSLATION_M:g} m (wrong units?)"
             )
         R = T[:3, :3]
+        if np.abs(R).max() > 1.0 + 1e-4:  # entries of a rotation lie in [-1, 1]
+            raise ValueError("T_world_camera rotation is not a proper rotation matrix")
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
             raise ValueError("T_world_camera rotation is not a proper rotation matrix")
         if not np.allclose(T[3], [0, 0, 0, 1]):

@@ -24,6 +24,10 @@ RIGID_TOL = 1e-5
 def rigid_violation(poses: np.ndarray) -> tuple[int, str] | None:
     """First frame of ``poses`` (N, 4, 4) that is not a rigid transform, and why; else None."""
     R = poses[:, :3, :3]
+    big = np.abs(R).max(axis=(1, 2)) > 1.0 + RIGID_TOL  # a rotation's entries lie in [-1, 1]
+    if np.any(big):
+        k = int(np.argmax(big))
+        return k, f"rotation is not rigid (an entry of {np.abs(R[k]).max():.3g} > 1)"
     ortho = np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)).max(axis=(1, 2))
     det = np.linalg.det(R)
     row = np.abs(poses[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
