@@ -62,15 +62,24 @@ def prepare_case(
     demo: int,
     seed: int,
     reuse: str | None,
+    tracker: str = "dense",
+    depth_model: str | None = None,
     vlm_level: str = "exact",
 ) -> CaseDirs:
-    """Generate the world case and acquire its skill (recorded oracle replies, with the
-    errors of ``vlm_level``, :data:`strep.world.vlm_errors.VLM_LEVELS`)."""
-    from strep.stages.acquire import acquire
-    from strep.world import generate_case
-    from strep.world.case import WorldNoise
+    """Generate the world case and acquire its skill (recorded oracle replies).
 
-    noise = WorldNoise(vlm=vlm_level) if vlm_level != "exact" else None
+    ``tracker`` / ``depth_model``: the flow's tracker profile and depth error model
+    (``strep.world.flow``); ``vlm_level``: the oracle's errors
+    (:data:`strep.world.vlm_errors.VLM_LEVELS`).
+    """
+    from dataclasses import replace
+
+    from strep.stages.acquire import acquire
+    from strep.world import generate_case, world_noise
+
+    noise = world_noise(tracker, depth_model)
+    if vlm_level != "exact":
+        noise = replace(noise, vlm=vlm_level)
     generate_case(task, root, variant=variant, demo=demo, seed=seed, reuse=reuse, noise=noise)
     skill = root / "skill"
     acquire(root / "source", skill, force=True)

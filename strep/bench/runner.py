@@ -43,6 +43,8 @@ class CaseJob:
     work_dir: str
     seed: int = 0
     keep: bool = False
+    tracker: str = "dense"
+    depth_model: str | None = None
     #: protocol I: which 180-deg twins of the shared proposal are offered (``select``:
     #: both, each method picks by its own criterion; ``plain`` / ``flipped``: one)
     twin: str = "select"
@@ -181,6 +183,8 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
             demo=job.demo,
             seed=job.seed,
             reuse=job.reuse,
+            tracker=job.tracker,
+            depth_model=job.depth_model,
             vlm_level=job.vlm_level,
         )
         truth = load_truth(root)
@@ -247,10 +251,15 @@ def run_bench(
     executor: Any = "process",
     tasks: tuple[str, ...] = TASKS,
     progress: Any = None,
+    tracker: str = "dense",
+    depth_model: str | None = None,
     ablations: tuple[str, ...] = (),
     vlm_levels: tuple[str, ...] = (),
 ) -> list[dict[str, Any]]:
     """Run the protocols and return every trial record (see :func:`run_case_job`).
+
+    ``tracker`` / ``depth_model``: the source flows' tracker profile and depth error
+    model (``strep.world.flow``), for every case.
 
     ``quick``: protocol I with one demonstration per task, protocol II with one
     deployment configuration, protocol III as in the full run. ``ablations``: names of
@@ -277,7 +286,12 @@ def run_bench(
             tasks=tasks,
         ):
             jobs.append(CaseJob(**{**asdict(job), "vlm_level": level}))
-    jobs = [CaseJob(**{**asdict(j), "work_dir": str(work)}) for j in jobs]
+    jobs = [
+        CaseJob(
+            **{**asdict(j), "work_dir": str(work), "tracker": tracker, "depth_model": depth_model}
+        )
+        for j in jobs
+    ]
     results = run_jobs(jobs, run_case_job, executor=executor, retries=1, progress=progress)
     trials: list[dict[str, Any]] = []
     for job, res in zip(jobs, results, strict=True):

@@ -37,6 +37,19 @@ def register(app: typer.Typer) -> None:
         ray: Annotated[
             str | None, typer.Option("--ray", help="run on Ray: 'auto' or an address")
         ] = None,
+        tracker: Annotated[
+            str,
+            typer.Option(
+                "--tracker", help="source flows' tracker profile: dense | object-only | metric"
+            ),
+        ] = "dense",
+        depth_model: Annotated[
+            str | None,
+            typer.Option(
+                "--depth-model",
+                help="source flows' depth error: scale | affine | inverse-affine | drift",
+            ),
+        ] = None,
         ablation: Annotated[
             list[str] | None,
             typer.Option(
@@ -85,6 +98,9 @@ def register(app: typer.Typer) -> None:
         unknown = [t for t in task if t not in known]
         if unknown:
             raise StrepInputError(f"unknown task {unknown[0]!r}: choose from {', '.join(known)}")
+        from strep.world import world_noise
+
+        world_noise(tracker, depth_model)  # a bad name is an input error before any work
         ablation = ablation or []
         bad_ab = [a for a in ablation if a not in ABLATIONS]
         if bad_ab:
@@ -138,6 +154,8 @@ def register(app: typer.Typer) -> None:
             executor=executor,
             tasks=tuple(task) if task else TASKS,
             progress=progress,
+            tracker=tracker,
+            depth_model=depth_model,
             ablations=tuple(ablation),
             vlm_levels=tuple(vlm_level),
         )

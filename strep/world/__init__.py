@@ -15,6 +15,7 @@ from strep.world.case import (
     WorldCase,
     WorldNoise,
     generate_case,
+    world_noise,
 )
 from strep.world.flow import FlowNoise
 from strep.world.truth import WorldTruth, load_truth
@@ -30,4 +31,5 @@ __all__ = [
     "WorldTruth",
     "generate_case",
     "load_truth",
+    "world_noise",
 ]
