@@ -264,7 +264,10 @@ def read_npz(
     except OSError as exc:
         raise StrepInputError(f"{p}: cannot read the {what}: {exc.strerror or exc}") from None
     if magic[:2] != b"PK":
-        raise StrepInputError(f"{p}: the {what} is not an .npz (zip) archive")
+        raise StrepInputError(
+            f"{p}: the {what} is not a readable .npz: not a zip archive (text or another "
+            "format saved as .npz?)"
+        )
     out: dict[str, Any] = {}
     try:
         with zipfile.ZipFile(p) as zf:
@@ -299,3 +302,40 @@ def read_npz(
     except (NotImplementedError, RuntimeError, KeyError, TypeError, OverflowError) as exc:
         raise StrepInputError(f"{p}: the {what} is not a readable .npz: {exc}") from None
     return out
+
+
+def read_npy(
+    path: str | os.PathLike[str], *, what: str, max_bytes: int = MAX_NPZ_BYTES
+) -> np.ndarray:
+    """The array of an ``.npy`` input, or StrepInputError naming ``path``: not an ``.npy``
+    (no magic), a truncated or malformed header or body, an oversize or object array."""
+    import numpy as np
+
+    p = Path(path)
+    if not p.is_file():
+        raise StrepInputError(f"{p}: {what} not found")
+    try:
+        with open(p, "rb") as fh:
+            if fh.read(6) != b"\x93NUMPY":
+                raise StrepInputError(f"{p}: the {what} is not a readable .npy: no .npy header")
+            fh.seek(0)
+            version = np.lib.format.read_magic(fh)
+            if version in ((1, 0), (2, 0)):  # the header, before any allocation
+                read_header = (
+                    np.lib.format.read_array_header_1_0
+                    if version == (1, 0)
+                    else np.lib.format.read_array_header_2_0
+                )
+                shape, _, dtype = read_header(fh)
+                if dtype.hasobject:
+                    raise StrepInputError(f"{p}: the {what} holds an object (pickled) array")
+                if float(np.prod(shape, dtype=np.float64)) * dtype.itemsize > max_bytes:
+                    raise StrepInputError(
+                        f"{p}: the {what} is larger than {max_bytes / 1e9:.1f} GB"
+                    )
+            fh.seek(0)
+            return np.lib.format.read_array(fh, allow_pickle=False)
+    except StrepInputError:
+        raise
+    except (OSError, ValueError, EOFError, SyntaxError, TypeError, OverflowError) as exc:
+        raise StrepInputError(f"{p}: the {what} is not a readable .npy: {exc}") from None

@@ -26,7 +26,6 @@ Malformed files raise ``StrepInputError`` naming the file and the array.
 
 from __future__ import annotations
 
-import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -83,13 +82,16 @@ def load_arrays(path: Path) -> dict[str, np.ndarray]:
             raise StrepInputError(f"{path}: expected a dict of arrays, got {type(obj).__name__}")
         return {k: np.asarray(v.detach().cpu().numpy() if hasattr(v, "detach") else v)
                 for k, v in obj.items()}  # fmt: skip
+    from strep.fileio import read_npz
+
     try:
-        with np.load(path, allow_pickle=False) as z:
-            if not hasattr(z, "files"):
-                raise StrepInputError(f"{path}: a single .npy array, expected an .npz of arrays")
-            return {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise StrepInputError(f"{path}: not a readable .npz file ({exc})") from None
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+    except OSError as exc:
+        raise StrepInputError(f"{path}: cannot read the tracker output: {exc}") from None
+    if magic == b"\x93NUMPY":
+        raise StrepInputError(f"{path}: a single .npy array, expected an .npz of arrays")
+    return read_npz(path, what="tracker output")
 
 
 def _get(data: dict[str, np.ndarray], path: Path, *names: str) -> tuple[str, np.ndarray]:

@@ -18,7 +18,6 @@ camera's with nearest-neighbour interpolation (so holes stay holes).
 from __future__ import annotations
 
 import re
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,14 +63,9 @@ def read_video(path: Path) -> tuple[np.ndarray, float | None]:
     """Frames (T, H, W, 3) uint8 RGB and the file's fps (None for a frame folder)."""
     path = Path(path)
     if path.is_dir():
-        from PIL import Image
+        from strep.scene.io import read_image  # names the file; caps the size
 
-        frames = []
-        for f in _indexed_files(path, IMAGE_SUFFIXES):
-            try:
-                frames.append(np.asarray(Image.open(f).convert("RGB")))
-            except OSError as exc:
-                raise StrepInputError(f"{f}: cannot read image ({exc})") from None
+        frames = [read_image(f, mode="RGB") for f in _indexed_files(path, IMAGE_SUFFIXES)]
         shapes = {fr.shape for fr in frames}
         if len(shapes) > 1:
             raise StrepInputError(f"{path}: frames differ in size: {sorted(shapes)}")
@@ -131,18 +125,17 @@ def _fit(depth: np.ndarray, camera: Camera, where: str, inverse: bool) -> np.nda
 
 
 def _array_file(path: Path) -> tuple[np.ndarray, str]:
-    try:
-        if path.suffix.lower() == ".npy":
-            return np.load(path, allow_pickle=False), "the .npy array"
-        with np.load(path, allow_pickle=False) as z:
-            keys = list(z.files)
-            for k in DEPTH_KEYS:
-                if k in keys:
-                    return z[k], f"array '{k}'"
-            if len(keys) == 1:
-                return z[keys[0]], f"array '{keys[0]}'"
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise StrepInputError(f"{path}: not a readable .npy/.npz file ({exc})") from None
+    from strep.fileio import read_npy, read_npz
+
+    if path.suffix.lower() == ".npy":
+        return read_npy(path, what="depth file"), "the .npy array"
+    z = read_npz(path, what="depth file")
+    keys = list(z)
+    for k in DEPTH_KEYS:
+        if k in keys:
+            return z[k], f"array '{k}'"
+    if len(keys) == 1:
+        return z[keys[0]], f"array '{keys[0]}'"
     raise StrepInputError(
         f"{path}: no depth array: expected one of {', '.join(DEPTH_KEYS[:-1])} "
         f"(has: {', '.join(keys) or 'nothing'})"
@@ -166,12 +159,9 @@ def read_depth(
             files = _indexed_files(path, (".png",))
 
             def load_png(t: int) -> np.ndarray:
-                from PIL import Image
+                from strep.scene.io import read_image
 
-                try:
-                    raw = np.asarray(Image.open(files[t]))
-                except OSError as exc:
-                    raise StrepInputError(f"{files[t]}: cannot read depth image ({exc})") from None
+                raw = read_image(files[t])
                 if raw.dtype not in (np.uint16, np.int32, np.uint32, np.int64):
                     raise StrepInputError(
                         f"{files[t]}: expected 16-bit depth in units of depth_scale, got "
@@ -186,10 +176,9 @@ def read_depth(
         files = _indexed_files(path, (".npy",))
 
         def load_npy(t: int) -> np.ndarray:
-            try:
-                arr = np.load(files[t], allow_pickle=False)
-            except (OSError, ValueError) as exc:
-                raise StrepInputError(f"{files[t]}: not a readable .npy file ({exc})") from None
+            from strep.fileio import read_npy
+
+            arr = read_npy(files[t], what="depth frame")
             return _fit(arr, camera, str(files[t]), inverse)
 
         return DepthSequence(len(files), load_npy, bool(metric), str(path))

@@ -82,5 +82,5 @@ def test_missing_and_unreadable_files(tmp_path: Path) -> None:
     with pytest.raises(StrepInputError, match="not found"):
         load_flow(tmp_path / "nope.npz")
     (tmp_path / "junk.npz").write_text("not a zip")
-    with pytest.raises(StrepInputError, match=r"not an \.npz \(zip\) archive"):
+    with pytest.raises(StrepInputError, match=r"not a readable \.npz"):
         load_flow(tmp_path / "junk.npz")

@@ -1,4 +1,4 @@
-"""Fixtures of the reliability tests (see ``support``)."""
+"""Fixtures of the reliability tests (see ``reliability_support``)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from support import Good, make_good
+from reliability_support import Good, make_good
 
 
 @pytest.fixture(scope="session")

@@ -1,19 +1,21 @@
-"""Runs the bad-input corpus (``corpus.py``): every case exits 2 with no traceback and a
-message naming the input; ``docs/reliability.md`` lists its size and families."""
+"""Runs the bad-input corpus (``reliability_corpus.py``): every case exits 2 with no
+traceback and a message naming the input; ``docs/reliability.md`` lists its size and
+families."""
 
 from __future__ import annotations
 
 import re
 
 import pytest
-from corpus import CASES, Case, families, files
-from support import REPO, Good, assert_refused, run_cli, run_sub
+from reliability_corpus import CASES, Case, families, files
+from reliability_support import REPO, Good, assert_refused, run_cli, run_sub
 
 #: Every file strep reads appears in the corpus.
 FILES = {
     "rgb.png", "depth.png", "frames/*.png", "camera.yaml", "flow.npz", "vlm/source.json",
     "vlm/deploy.json", "vlm/grasps.json", "skill.yaml", "skill dir", "trajectory.npz",
-    "deployment.yaml", "batch manifest", "instruction.txt", "-o",
+    "deployment.yaml", "batch manifest", "instruction.txt", "-o", "track video frame",
+    "track depth", "tracker output",
 }  # fmt: skip
 
 

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
-from support import Good, run_cli, strep_cmd
+from reliability_support import Good, run_cli, strep_cmd
 
 RUNS = int(os.environ.get("STREP_FAULT_RUNS", "2"))
 SEED = int(os.environ.get("STREP_FAULT_SEED", "15"))

@@ -16,8 +16,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mutate import corrupt_npz_member, edit_yaml, nested_json, png_claiming, rerecord_hash, sha256
-from support import Good, assert_refused, run_cli, run_sub
+from reliability_mutate import (
+    corrupt_npz_member,
+    edit_yaml,
+    nested_json,
+    png_claiming,
+    rerecord_hash,
+    sha256,
+)
+from reliability_support import Good, assert_refused, run_cli, run_sub
 
 
 def _compile(g: Good, out: Path | None = None, *extra: str) -> tuple[int, str, str]:
@@ -210,7 +217,7 @@ def test_8_non_finite_or_absurd_camera_values_name_camera_yaml(
 def test_9_text_saved_as_flow_npz_is_not_called_pickled(good: Good, tmp_path: Path) -> None:
     (good.source / "flow.npz").write_text("uv,points\n1,2\n", encoding="utf-8")
     result = run_cli("acquire", good.source, "-o", tmp_path / "sk")
-    assert_refused(result, good.source / "flow.npz", says="not an .npz")
+    assert_refused(result, good.source / "flow.npz", says="not a zip archive")
     assert "pickle" not in (result[1] + result[2]).lower()
 
 

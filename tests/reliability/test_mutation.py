@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from support import Good
+from reliability_support import Good
 
 from strep.errors import StrepInputError
 

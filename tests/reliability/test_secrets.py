@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from support import Good, run_cli
+from reliability_support import Good, run_cli
 
 SECRET = "sk-test-SECRET-0123456789abcdef"
 

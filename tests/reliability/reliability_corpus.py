@@ -1,6 +1,6 @@
 """The bad-input corpus: every case is made by code from the good skill/scenes of
-``support.Good`` (no committed binaries) and must be refused by the CLI with exit 2, no
-traceback and a message naming the input.
+``reliability_support.Good`` (no committed binaries) and must be refused by the CLI with
+exit 2, no traceback and a message naming the input.
 
 A case is ``(family, file, id, make)``: ``make(g)`` breaks one input of a private copy
 ``g`` and returns ``(argv, named)``, the ``strep`` arguments to run and the path (or
@@ -16,8 +16,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from mutate import corrupt_npz_member, edit_yaml, nested_json, png_claiming, rerecord_hash, sha256
-from support import Good
+from reliability_mutate import (
+    corrupt_npz_member,
+    edit_yaml,
+    nested_json,
+    png_claiming,
+    rerecord_hash,
+    sha256,
+)
+from reliability_support import Good
 
 Argv = list[str | Path]
 Make = Callable[[Good], tuple[Argv, str | Path]]
@@ -395,6 +402,59 @@ def _instr(g: Good) -> tuple[Argv, Path]:
     path = g.source / "instruction.txt"
     path.write_bytes(b"place the \xff bottle\n")
     return acquire(g), path
+
+
+# ------------------------------------------------------------------ strep track inputs
+
+
+def track(g: Good, *extra: str | Path) -> Argv:
+    """``strep track`` on a 3-frame video made from the source image (a full video)."""
+    video = g.root / "video"
+    video.mkdir(exist_ok=True)
+    for i in range(3):
+        (video / f"{i:06d}.png").write_bytes((g.source / "rgb.png").read_bytes())
+    return ["track", g.source, "--video", video, "--fps", "10", "-o", g.root / "f.npz", *extra]
+
+
+@case("image bomb", "track video frame", "frame-bomb-header")
+def _track_bomb(g: Good) -> tuple[Argv, Path]:
+    argv = track(g)
+    frame = g.root / "video" / "000001.png"
+    frame.write_bytes(png_claiming(30000, 30000))
+    return argv, frame
+
+
+@case("scene image", "track video frame", "frame-truncated")
+def _track_trunc(g: Good) -> tuple[Argv, Path]:
+    argv = track(g)
+    frame = g.root / "video" / "000002.png"
+    frame.write_bytes(frame.read_bytes()[:60])
+    return argv, frame
+
+
+def _track_file_case(id: str, option: str, name: str, content: Callable[[Path], None]) -> None:
+    what = "track depth" if option == "--depth" else "tracker output"
+
+    @case("corrupt npz", what, id)
+    def make(g: Good) -> tuple[Argv, Path]:
+        path = g.root / name
+        content(path)
+        extra = ["--depth", path] if option == "--depth" else ["--from", "cotracker", path]
+        return track(g, *extra), path
+
+
+_track_file_case("depth-npz-text", "--depth", "depth.npz", lambda p: p.write_text("depth\n"))
+_track_file_case("depth-npy-text", "--depth", "depth.npy", lambda p: p.write_text("depth\n"))
+_track_file_case(
+    "depth-object-array",
+    "--depth",
+    "depth.npz",
+    lambda p: np.savez(p, depth=np.array([None, 1], dtype=object)),
+)
+_track_file_case("tracks-text", "--from", "tracks.npz", lambda p: p.write_text("tracks\n"))
+_track_file_case("tracks-truncated", "--from", "tracks.npz",
+                 lambda p: (np.savez(p, pred_tracks=np.zeros((1, 3, 5, 2))),
+                            p.write_bytes(p.read_bytes()[:200])))  # fmt: skip
 
 
 # ------------------------------------------------------------------ output paths
