@@ -41,6 +41,7 @@ class CaseJob:
     work_dir: str
     seed: int = 0
     keep: bool = False
+    physics: bool = False
 
     @property
     def name(self) -> str:
@@ -62,6 +63,8 @@ class Trial:
     reasons: list[str] = field(default_factory=list)
     metrics: dict[str, float] = field(default_factory=dict)
     seconds: float = 0.0
+    #: the plan executed on the simulated Panda (``strep bench --physics``; strep.sim.bench)
+    physics: dict[str, Any] | None = None
 
 
 def protocol_jobs(
@@ -134,6 +137,15 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
             trial.reasons = outcome.reasons + robot.violations
             trial.metrics = dict(outcome.metrics)
             trial.metrics["max_velocity_ratio"] = robot.max_velocity_ratio
+            if job.physics:
+                from strep.sim.bench import physical_trial
+
+                trial.physics = physical_trial(
+                    truth,
+                    root / f"out_{method}",
+                    kinematic_success=trial.success,
+                    robot_violations=robot.violations,
+                )
         except MethodFailed as exc:
             trial.reasons = [str(exc)]
         except Exception as exc:
@@ -161,11 +173,13 @@ def run_bench(
     executor: Any = "process",
     tasks: tuple[str, ...] = TASKS,
     progress: Any = None,
+    physics: bool = False,
 ) -> list[dict[str, Any]]:
     """Run the protocols and return every trial record (see :func:`run_case_job`).
 
     ``quick``: protocol I with one demonstration per task, protocol II with one
-    deployment configuration, protocol III as in the full run.
+    deployment configuration, protocol III as in the full run. ``physics``: every
+    executed plan also runs on the simulated Panda (:mod:`strep.sim.bench`).
     """
     from strep.batch.executors import run_jobs
 
@@ -174,7 +188,7 @@ def run_bench(
     jobs = protocol_jobs(
         protocols, out_dir, demos=1 if quick else 5, variants=1 if quick else 5, tasks=tasks
     )
-    jobs = [CaseJob(**{**asdict(j), "work_dir": str(work)}) for j in jobs]
+    jobs = [CaseJob(**{**asdict(j), "work_dir": str(work), "physics": physics}) for j in jobs]
     results = run_jobs(jobs, run_case_job, executor=executor, retries=1, progress=progress)
     trials: list[dict[str, Any]] = []
     for job, res in zip(jobs, results, strict=True):

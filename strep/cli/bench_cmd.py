@@ -33,6 +33,10 @@ def register(app: typer.Typer) -> None:
         ray: Annotated[
             str | None, typer.Option("--ray", help="run on Ray: 'auto' or an address")
         ] = None,
+        physics: Annotated[
+            bool,
+            typer.Option("--physics", help="also execute every plan on the simulated Panda"),
+        ] = False,
     ) -> None:
         """Run the simulated six-task benchmark against NovaFlow- and Dream2Flow-style
         baselines and write tables, charts and failure reasons to OUT."""
@@ -64,7 +68,15 @@ def register(app: typer.Typer) -> None:
         def progress(result: object) -> None:
             done["n"] += 1
             value = getattr(result, "value", None) or []
-            ok = ", ".join(f"{t['method']}: {'ok' if t['success'] else 'fail'}" for t in value)
+            ok = ", ".join(
+                f"{t['method']}: {'ok' if t['success'] else 'fail'}"
+                + (
+                    f" (physics {'ok' if t['physics']['success'] else 'fail'})"
+                    if t.get("physics")
+                    else ""
+                )
+                for t in value
+            )
             console.print(f"[{done['n']}] {getattr(result, 'label', '')} {ok}")
 
         trials = run_bench(
@@ -74,8 +86,15 @@ def register(app: typer.Typer) -> None:
             executor=executor,
             tasks=tuple(task) if task else TASKS,
             progress=progress,
+            physics=physics,
         )
         command = "strep bench " + " ".join(sys.argv[2:])
         report = write_report(out, trials, command=command.strip())
         ok = sum(bool(t["success"]) for t in trials)
         console.print(f"{ok}/{len(trials)} trials succeeded; report: {report}")
+        if physics:
+            from strep.sim.report import write_physics_report
+
+            path = write_physics_report(out, trials, command.strip())
+            ok = sum(bool((t.get("physics") or {}).get("success")) for t in trials)
+            console.print(f"under physics {ok}/{len(trials)} succeeded; report: {path}")

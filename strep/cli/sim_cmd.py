@@ -49,7 +49,10 @@ def sim(
     dest = out if out is not None else plan_dir / "sim"
 
     def progress(i: int, n: int) -> None:
-        console.print(f"  simulated {i}/{n} samples", end="\r")
+        if console.is_terminal:
+            console.print(f"  simulated {i}/{n} samples", end="\r")
+        elif i % max(1, n // 4 // 100 * 100) == 0:
+            console.print(f"  simulated {i}/{n} samples")
 
     result = run_sim(arrays, truth, speedup=speedup, progress=progress, source=str(plan))
     command = "strep sim " + " ".join(sys.argv[2:])
