@@ -248,6 +248,13 @@ def view_command(
     host: Annotated[str, typer.Option("--host", help="Address to serve on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option("--port", help="Port to serve on.")] = 8080,
     speed: Annotated[float, typer.Option("--speed", help="Replay speed factor.")] = 1.0,
+    scene: Annotated[
+        Path | None,
+        typer.Option("--scene", help="Deployment scene to show (default: plan.json's scene)."),
+    ] = None,
+    sim: Annotated[
+        bool, typer.Option("--sim", help="Show the simulated execution (OUT_DIR/sim) beside it.")
+    ] = False,
 ) -> None:
     """Replay a compiled plan on the Panda in the browser (viser; Ctrl-C to stop)."""
     try:
@@ -257,7 +264,7 @@ def view_command(
             f"strep view needs viser: pip install 'strep[view]' ({exc})"
         ) from None
     _console().print(f"serving the replay of {out_dir} on http://{host}:{port} (Ctrl-C to stop)")
-    serve(out_dir, host=host, port=port, speed=speed)
+    serve(out_dir, host=host, port=port, speed=speed, scene=scene, sim=sim)
 
 
 def register(app: typer.Typer) -> None:

@@ -2,8 +2,13 @@
 
 Builds a viser scene from ``OUT_DIR/trajectory.npz``: the Panda's link meshes (the
 example-robot-data STL meshes, placed by Pinocchio from ``q`` and the gripper opening),
-the reference and achieved object paths, the object frame, the grasp frame and a time
-slider with play/pause. viser and trimesh are imported lazily (``strep --help`` stays
+the reference and achieved object paths, the object frame with the object's grounded
+points riding in the gripper, the grasp frame and a time slider with play/pause; from
+the deployment scene (``plan.json``'s ``scene.path``, or ``scene``): its RGB-D point
+cloud in colour and the grounded target geometry of ``deployment.yaml``; with ``sim``
+the simulated execution (``OUT_DIR/sim/sim.npz`` of ``strep sim``) as a second, blue
+robot and object beside the plan. The camera starts where the deployment camera stood,
+looking at the workspace. viser and trimesh are imported lazily (``strep --help`` stays
 fast). World frame = ``panda_link0``, metres.
 """
 
@@ -41,6 +46,111 @@ def load_trajectory(out_dir: Path) -> dict[str, np.ndarray]:
     return arrays
 
 
+def scene_cloud(scene_dir: Path, *, stride: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """World points (N, 3) float32 and colours (N, 3) uint8 of the scene's valid depth."""
+    from strep.scene import load_scene
+
+    scene = load_scene(scene_dir)
+    depth = scene.depth[::stride, ::stride]
+    v, u = np.mgrid[0 : scene.depth.shape[0] : stride, 0 : scene.depth.shape[1] : stride]
+    ok = np.isfinite(depth) & (depth > 0)
+    uv = np.stack([u[ok], v[ok]], axis=-1).astype(float)
+    points = scene.camera.pixels_to_world(uv, depth[ok])
+    colours = scene.rgb[::stride, ::stride][ok]
+    return points.astype(np.float32), np.asarray(colours, dtype=np.uint8)
+
+
+def scene_dir_of(out_dir: Path) -> Path | None:
+    """The deployment scene a compile output was made from (``plan.json``), if it still exists."""
+    import json
+
+    try:
+        data = json.loads((Path(out_dir) / "plan.json").read_text(encoding="utf-8"))
+        path = Path(data["scene"]["path"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return path if (path / "camera.yaml").is_file() else None
+
+
+def load_sim(out_dir: Path) -> dict[str, np.ndarray]:
+    """The arrays of ``out_dir/sim/sim.npz`` (exit 2 naming it when missing or unreadable)."""
+    path = Path(out_dir) / "sim" / "sim.npz"
+    if not path.is_file():
+        raise StrepInputError(f"{path}: missing: run `strep sim {out_dir} CASE` first")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: np.asarray(z[k]) for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise StrepInputError(f"{path}: cannot read: {exc}") from None
+    for key in ("q", "finger", "body"):
+        if key not in arrays:
+            raise StrepInputError(f"{path}: no '{key}' array")
+    return arrays
+
+
+def _add_target(server: Any, target: Any) -> None:
+    """The grounded target geometry (``TargetGeometry``) as markers, in green."""
+    green = (40, 200, 90)
+    if target.pose is not None:
+        from strep.geometry.target import pose_to_matrix
+
+        T = pose_to_matrix(target.pose)
+        server.scene.add_frame(
+            "/target/pose",
+            wxyz=_wxyz(T[:3, :3]),
+            position=tuple(T[:3, 3]),
+            axes_length=0.1,
+            axes_radius=0.005,
+        )
+    if target.point is not None:
+        p = np.asarray(target.point, float)
+        server.scene.add_icosphere("/target/point", radius=0.012, color=green, position=tuple(p))
+        if target.normal is not None:
+            n = np.asarray(target.normal, float)
+            seg = np.array([[p, p + 0.12 * n]], dtype=np.float32)
+            server.scene.add_line_segments(
+                "/target/normal", points=seg, colors=green, thickness=4.0
+            )
+            a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+            a /= np.linalg.norm(a)
+            b = np.cross(n, a)
+            corners = [
+                p + 0.12 * (sa * a + sb * b) for sa, sb in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+            ]
+            ring = np.array([[corners[i], corners[(i + 1) % 4]] for i in range(4)], np.float32)
+            server.scene.add_line_segments(
+                "/target/plane", points=ring, colors=green, thickness=2.0
+            )
+    if target.origin is not None and target.direction is not None:
+        o = np.asarray(target.origin, float)
+        d = np.asarray(target.direction, float)
+        seg = np.array([[o - 0.05 * d, o + 0.35 * d]], dtype=np.float32)
+        server.scene.add_line_segments("/target/axis", points=seg, colors=green, thickness=5.0)
+
+
+def _add_robot(
+    server: Any, prefix: str, visual: Any, mesh_dir: Path, colour: Any, opacity: float
+) -> list[tuple[int, Any]]:
+    import trimesh
+
+    handles: list[tuple[int, Any]] = []
+    for gid, g in enumerate(visual.geometryObjects):
+        stl = mesh_dir / (Path(g.meshPath).stem + ".stl")
+        if not stl.is_file():
+            continue
+        mesh: Any = trimesh.load(stl, force="mesh")
+        mesh.apply_scale(np.asarray(g.meshScale, dtype=float))
+        h = server.scene.add_mesh_simple(
+            f"{prefix}/{g.name}",
+            vertices=np.asarray(mesh.vertices, dtype=np.float32),
+            faces=np.asarray(mesh.faces, dtype=np.uint32),
+            color=colour if "finger" not in g.name else (60, 60, 60),
+            opacity=opacity,
+        )
+        handles.append((gid, h))
+    return handles
+
+
 @dataclass
 class PlanViewer:
     """A running viser scene of one plan; :meth:`show` moves it to a sample index."""
@@ -53,43 +163,75 @@ class PlanViewer:
     _gdata: Any
     _handles: list[tuple[int, Any]] = field(default_factory=list)
     _object: Any = None
+    sim: dict[str, np.ndarray] | None = None
+    _sim_handles: list[tuple[int, Any]] = field(default_factory=list)
+    _sim_object: Any = None
+    _sim_T_body_obj: np.ndarray | None = None
 
     @property
     def samples(self) -> int:
         return int(self.traj["t"].shape[0])
 
-    def show(self, k: int) -> None:
+    def _place(self, handles: list[tuple[int, Any]], q7: np.ndarray, opening: float) -> None:
         import pinocchio as pin
 
-        k = int(np.clip(k, 0, self.samples - 1))
         q = np.zeros(self._model.nq)
-        q[:7] = self.traj["q"][k]
-        half = 0.5 * float(self.traj["gripper"][k])
-        q[7:9] = half
+        q[:7] = q7
+        q[7:9] = 0.5 * opening
         pin.forwardKinematics(self._model, self._data, q)
         pin.updateGeometryPlacements(self._model, self._data, self._geoms, self._gdata)
-        for gid, handle in self._handles:
+        for gid, handle in handles:
             M = self._gdata.oMg[gid]
             handle.position = tuple(float(x) for x in M.translation)
             handle.wxyz = _wxyz(np.asarray(M.rotation))
+
+    def show(self, k: int) -> None:
+        k = int(np.clip(k, 0, self.samples - 1))
+        self._place(self._handles, self.traj["q"][k], float(self.traj["gripper"][k]))
         if self._object is not None:
             T = self.traj["object_achieved"][k]
             self._object.position = tuple(float(x) for x in T[:3, 3])
             self._object.wxyz = _wxyz(T[:3, :3])
+        if self.sim is not None:
+            j = min(k, self.sim["q"].shape[0] - 1)
+            self._place(self._sim_handles, self.sim["q"][j], float(self.sim["finger"][j]))
+            if self._sim_object is not None:
+                T = self.sim["body"][j]
+                if self._sim_T_body_obj is not None:
+                    T = T @ self._sim_T_body_obj
+                self._sim_object.position = tuple(float(x) for x in T[:3, 3])
+                self._sim_object.wxyz = _wxyz(T[:3, :3])
 
     def stop(self) -> None:
         self.server.stop()
 
 
-def build_viewer(out_dir: Path, *, host: str = "127.0.0.1", port: int = 8080) -> PlanViewer:
-    """Start a viser server on ``host:port`` and add the robot, paths and frames."""
+def _sim_T_body_obj(sim: dict[str, np.ndarray], traj: dict[str, np.ndarray]) -> np.ndarray:
+    """T_body_obj of the simulated body: its first pose against the plan's object frame."""
+    T_body0 = sim["body"][0]
+    T_obj0 = traj["object_achieved"][0]
+    return np.linalg.inv(T_body0) @ T_obj0
+
+
+def build_viewer(
+    out_dir: Path,
+    *,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    scene: Path | None = None,
+    sim: bool = False,
+) -> PlanViewer:
+    """Start a viser server on ``host:port`` and add the robot, scene, paths and frames."""
     import pinocchio as pin
-    import trimesh
     import viser
 
     from strep.optimize.robot import load_panda
 
     traj = load_trajectory(out_dir)
+    sim_arrays = load_sim(out_dir) if sim else None
+    scene_dir = scene if scene is not None else scene_dir_of(out_dir)
+    if scene is not None and not (scene / "camera.yaml").is_file():
+        raise StrepInputError(f"{scene}: not a scene directory (no camera.yaml)")
     panda = load_panda()
     model, _collision, visual = pin.buildModelsFromUrdf(
         str(panda.urdf_path), package_dirs=[str(panda.package_dir.parent.parent)]
@@ -98,28 +240,35 @@ def build_viewer(out_dir: Path, *, host: str = "127.0.0.1", port: int = 8080) ->
     gdata = pin.GeometryData(visual)
     server = viser.ViserServer(host=host, port=port, verbose=False)
     try:
-        server.scene.add_grid("/table", width=2.0, height=2.0, position=(0.5, 0.0, 0.0))
-        mesh_dir = panda.package_dir / "panda_description" / "meshes" / "collision"
-        handles: list[tuple[int, Any]] = []
-        for gid, g in enumerate(visual.geometryObjects):
-            stl = mesh_dir / (Path(g.meshPath).stem + ".stl")
-            if not stl.is_file():
-                continue
-            mesh: Any = trimesh.load(stl, force="mesh")
-            mesh.apply_scale(np.asarray(g.meshScale, dtype=float))
-            h = server.scene.add_mesh_simple(
-                f"/panda/{g.name}",
-                vertices=np.asarray(mesh.vertices, dtype=np.float32),
-                faces=np.asarray(mesh.faces, dtype=np.uint32),
-                color=(235, 235, 240) if "finger" not in g.name else (60, 60, 60),
+        server.scene.set_up_direction("+z")
+        server.scene.add_grid(
+            "/table", width=1.6, height=1.6, position=(0.5, 0.0, 0.0), cell_size=0.1
+        )
+        look = traj["object_achieved"][0, :3, 3]
+        eye = np.array([1.6, -0.8, 0.9])
+        if scene_dir is not None:
+            from strep.scene.io import load_camera
+            from strep.skill import load_binding
+
+            points, colours = scene_cloud(scene_dir)
+            server.scene.add_point_cloud(
+                "/scene/cloud", points=points, colors=colours, point_size=0.003
             )
-            handles.append((gid, h))
+            eye = load_camera(scene_dir / "camera.yaml").T_wc[:3, 3]
+            if (scene_dir / "deployment.yaml").is_file():
+                _add_target(server, load_binding(scene_dir).target)
+        server.initial_camera.position = np.asarray(eye, dtype=float)
+        server.initial_camera.look_at = np.asarray(look, dtype=float)
+        server.initial_camera.up = (0.0, 0.0, 1.0)
+        mesh_dir = panda.package_dir / "panda_description" / "meshes" / "collision"
+        handles = _add_robot(server, "/panda", visual, mesh_dir, (235, 235, 240), 1.0)
         ref = traj["object_reference"][:, :3, 3]
         ach = traj["object_achieved"][:, :3, 3]
-        for name, pts, colour in (
-            ("reference", ref, (90, 90, 90)),
-            ("achieved", ach, (200, 60, 60)),
-        ):
+        paths = [("reference", ref, (90, 90, 90)), ("achieved", ach, (200, 60, 60))]
+        if sim_arrays is not None:
+            T_bo = _sim_T_body_obj(sim_arrays, traj)
+            paths.append(("simulated", (sim_arrays["body"] @ T_bo)[:, :3, 3], (40, 110, 230)))
+        for name, pts, colour in paths:
             if pts.shape[0] >= 2:
                 seg = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
                 server.scene.add_line_segments(
@@ -135,7 +284,8 @@ def build_viewer(out_dir: Path, *, host: str = "127.0.0.1", port: int = 8080) ->
                 axes_radius=0.003,
             )
         obj = server.scene.add_frame("/object", axes_length=0.08, axes_radius=0.004)
-        if "object_points" in traj and traj["object_points"].shape[0]:
+        has_points = "object_points" in traj and traj["object_points"].shape[0]
+        if has_points:
             server.scene.add_point_cloud(
                 "/object/points",
                 points=traj["object_points"].astype(np.float32),
@@ -143,6 +293,22 @@ def build_viewer(out_dir: Path, *, host: str = "127.0.0.1", port: int = 8080) ->
                 point_size=0.004,
             )
         viewer = PlanViewer(server, traj, model, data, visual, gdata, handles, obj)
+        if sim_arrays is not None:
+            viewer.sim = sim_arrays
+            viewer._sim_T_body_obj = _sim_T_body_obj(sim_arrays, traj)
+            viewer._sim_handles = _add_robot(
+                server, "/simulated", visual, mesh_dir, (120, 160, 255), 0.45
+            )
+            viewer._sim_object = server.scene.add_frame(
+                "/simulated_object", axes_length=0.06, axes_radius=0.003
+            )
+            if has_points:
+                server.scene.add_point_cloud(
+                    "/simulated_object/points",
+                    points=traj["object_points"].astype(np.float32),
+                    colors=(40, 110, 230),
+                    point_size=0.004,
+                )
         viewer.show(0)
         return viewer
     except BaseException:
@@ -150,11 +316,19 @@ def build_viewer(out_dir: Path, *, host: str = "127.0.0.1", port: int = 8080) ->
         raise
 
 
-def serve(out_dir: Path, *, host: str, port: int, speed: float = 1.0) -> None:
+def serve(
+    out_dir: Path,
+    *,
+    host: str,
+    port: int,
+    speed: float = 1.0,
+    scene: Path | None = None,
+    sim: bool = False,
+) -> None:
     """Serve the replay with a time slider and a play checkbox until interrupted."""
     import time
 
-    viewer = build_viewer(out_dir, host=host, port=port)
+    viewer = build_viewer(out_dir, host=host, port=port, scene=scene, sim=sim)
     t = viewer.traj["t"]
     slider = viewer.server.gui.add_slider(
         "time [s]", min=0.0, max=float(t[-1]), step=float(t[1] - t[0]), initial_value=0.0
