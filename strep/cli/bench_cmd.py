@@ -22,7 +22,11 @@ def register(app: typer.Typer) -> None:
         ] = False,
         protocol: Annotated[
             list[str] | None,
-            typer.Option("--protocol", "-p", help="protocols to run: I, II, III (default all)"),
+            typer.Option(
+                "--protocol",
+                "-p",
+                help="protocols to run: I, II, III (default all; none with --ablation)",
+            ),
         ] = None,
         task: Annotated[
             list[str] | None, typer.Option("--task", "-t", help="limit to these tasks")
@@ -37,6 +41,39 @@ def register(app: typer.Typer) -> None:
             bool,
             typer.Option("--physics", help="also execute every plan on the simulated Panda"),
         ] = False,
+        tracker: Annotated[
+            str,
+            typer.Option(
+                "--tracker", help="source flows' tracker profile: dense | object-only | metric"
+            ),
+        ] = "dense",
+        depth_model: Annotated[
+            str | None,
+            typer.Option(
+                "--depth-model",
+                help="source flows' depth error: scale | affine | inverse-affine | drift",
+            ),
+        ] = None,
+        ablation: Annotated[
+            list[str] | None,
+            typer.Option(
+                "--ablation",
+                "-a",
+                help="protocol I ablations to add: twin-plain, twin-flipped, no-joint-retreat",
+            ),
+        ] = None,
+        generalization: Annotated[
+            bool,
+            typer.Option(
+                "--generalization",
+                help="the generalization protocol instead: sampled cameras, layouts, tracker "
+                "profiles, depth models and the new tasks (docs/benchmark.md)",
+            ),
+        ] = False,
+        n_trials: Annotated[
+            int, typer.Option("--trials", min=1, help="generalization: number of trials")
+        ] = 44,
+        seed: Annotated[int, typer.Option("--seed", help="generalization: base seed")] = 1000,
     ) -> None:
         """Run the simulated six-task benchmark against NovaFlow- and Dream2Flow-style
         baselines and write tables, charts and failure reasons to OUT."""
@@ -44,17 +81,29 @@ def register(app: typer.Typer) -> None:
 
         from strep.batch.executors import PoolExecutor, RayExecutor, SequentialExecutor
         from strep.bench.report import write_report
-        from strep.bench.runner import TASKS, run_bench
+        from strep.bench.runner import ABLATIONS, TASKS, run_bench
         from strep.errors import StrepInputError
 
-        protocol = protocol or ["I", "II", "III"]
+        protocol = protocol if protocol is not None else ([] if ablation else ["I", "II", "III"])
         task = task or []
         bad = [p for p in protocol if p not in ("I", "II", "III")]
         if bad:
             raise StrepInputError(f"unknown protocol {bad[0]!r}: choose from I, II, III")
-        unknown = [t for t in task if t not in TASKS]
+        known = TASKS
+        if generalization:  # the protocol also samples the world's new tasks
+            from strep.world import ALL_TASKS as known
+        unknown = [t for t in task if t not in known]
         if unknown:
-            raise StrepInputError(f"unknown task {unknown[0]!r}: choose from {', '.join(TASKS)}")
+            raise StrepInputError(f"unknown task {unknown[0]!r}: choose from {', '.join(known)}")
+        from strep.world import world_noise
+
+        world_noise(tracker, depth_model)  # a bad name is an input error before any work
+        ablation = ablation or []
+        bad_ab = [a for a in ablation if a not in ABLATIONS]
+        if bad_ab:
+            raise StrepInputError(
+                f"unknown ablation {bad_ab[0]!r}: choose from {', '.join(ABLATIONS)}"
+            )
         console = Console(stderr=True)
         executor: object
         if ray is not None:
@@ -79,6 +128,22 @@ def register(app: typer.Typer) -> None:
             )
             console.print(f"[{done['n']}] {getattr(result, 'label', '')} {ok}")
 
+        if generalization:
+            from strep.bench.generalization import run_generalization, write_generalization
+
+            records = run_generalization(
+                out,
+                n=n_trials,
+                seed=seed,
+                tasks=tuple(task) or None,
+                executor=executor,
+                progress=progress,
+            )
+            command = "strep bench " + " ".join(sys.argv[2:])
+            report = write_generalization(out, records, command=command.strip())
+            ok = sum(bool(t["success"]) for t in records)
+            console.print(f"{ok}/{len(records)} trials succeeded; report: {report}")
+            return
         trials = run_bench(
             out,
             quick=quick,
@@ -87,6 +152,9 @@ def register(app: typer.Typer) -> None:
             tasks=tuple(task) if task else TASKS,
             progress=progress,
             physics=physics,
+            tracker=tracker,
+            depth_model=depth_model,
+            ablations=tuple(ablation),
         )
         command = "strep bench " + " ".join(sys.argv[2:])
         report = write_report(out, trials, command=command.strip())

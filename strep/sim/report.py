@@ -41,7 +41,7 @@ def physics_tables(trials: Sequence[dict[str, Any]]) -> str:
         ("II", "Table II under physics: cross-scene transfer"),
         ("III", "Protocol III under physics: instruction reuse"),
     ):
-        sel = [t for t in trials if t["protocol"] == proto]
+        sel = [t for t in trials if t["protocol"] == proto and not t.get("ablation")]
         if not sel:
             continue
         methods = [m for m in METHOD_NAMES if any(t["method"] == m for t in sel)]
