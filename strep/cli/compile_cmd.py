@@ -255,6 +255,8 @@ def view_command(
     sim: Annotated[
         bool, typer.Option("--sim", help="Show the simulated execution (OUT_DIR/sim) beside it.")
     ] = False,
+    start: Annotated[float, typer.Option("--start", help="Initial time on the slider, s.")] = 0.0,
+    paused: Annotated[bool, typer.Option("--paused", help="Start with play off.")] = False,
 ) -> None:
     """Replay a compiled plan on the Panda in the browser (viser; Ctrl-C to stop)."""
     try:
@@ -264,7 +266,16 @@ def view_command(
             f"strep view needs viser: pip install 'strep[view]' ({exc})"
         ) from None
     _console().print(f"serving the replay of {out_dir} on http://{host}:{port} (Ctrl-C to stop)")
-    serve(out_dir, host=host, port=port, speed=speed, scene=scene, sim=sim)
+    serve(
+        out_dir,
+        host=host,
+        port=port,
+        speed=speed,
+        scene=scene,
+        sim=sim,
+        start_s=start,
+        paused=paused,
+    )
 
 
 def register(app: typer.Typer) -> None:

@@ -324,28 +324,41 @@ def serve(
     speed: float = 1.0,
     scene: Path | None = None,
     sim: bool = False,
+    start_s: float = 0.0,
+    paused: bool = False,
 ) -> None:
-    """Serve the replay with a time slider and a play checkbox until interrupted."""
+    """Serve the replay with a time slider and a play checkbox until interrupted.
+
+    ``start_s``: the slider's initial time, s; ``paused``: start with play off (a still
+    scene, e.g. for a screenshot).
+    """
     import time
 
     viewer = build_viewer(out_dir, host=host, port=port, scene=scene, sim=sim)
     t = viewer.traj["t"]
     slider = viewer.server.gui.add_slider(
-        "time [s]", min=0.0, max=float(t[-1]), step=float(t[1] - t[0]), initial_value=0.0
+        "time [s]",
+        min=0.0,
+        max=float(t[-1]),
+        step=float(t[1] - t[0]),
+        initial_value=float(np.clip(start_s, 0.0, t[-1])),
     )
-    playing = viewer.server.gui.add_checkbox("play", initial_value=True)
+    playing = viewer.server.gui.add_checkbox("play", initial_value=not paused)
     label = viewer.server.gui.add_text("phase", initial_value="", disabled=True)
     phase = viewer.traj.get("phase")
     dt = float(t[1] - t[0]) if t.shape[0] > 1 else 0.01
     try:
-        k = 0
+        k = round(slider.value / dt)
+        shown = -1
         while True:
             if playing.value:
                 k = (k + 1) % viewer.samples
                 slider.value = float(t[k])
             else:
                 k = round(slider.value / dt)
-            viewer.show(k)
+            if k != shown:
+                viewer.show(k)
+                shown = k
             if phase is not None:
                 label.value = str(int(phase[min(k, phase.shape[0] - 1)]))
             time.sleep(dt / max(speed, 1e-3))
