@@ -55,13 +55,24 @@ class CaseDirs:
 
 
 def prepare_case(
-    root: Path, task: str, *, variant: int, demo: int, seed: int, reuse: str | None
+    root: Path,
+    task: str,
+    *,
+    variant: int,
+    demo: int,
+    seed: int,
+    reuse: str | None,
+    flow: str = "synthetic",
 ) -> CaseDirs:
-    """Generate the world case and acquire its skill (recorded oracle replies)."""
+    """Generate the world case and acquire its skill (recorded oracle replies).
+
+    ``flow``: ``synthetic`` (the world's scripted tracker error model) or ``tracked`` (the
+    classical tracker of ``strep.track`` on the rendered video, ``docs/track.md``).
+    """
     from strep.stages.acquire import acquire
     from strep.world import generate_case
 
-    generate_case(task, root, variant=variant, demo=demo, seed=seed, reuse=reuse)
+    generate_case(task, root, variant=variant, demo=demo, seed=seed, reuse=reuse, flow=flow)
     skill = root / "skill"
     acquire(root / "source", skill, force=True)
     return CaseDirs(root=root, source=root / "source", deploy=root / "deploy", skill=skill)

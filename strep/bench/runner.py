@@ -50,6 +50,9 @@ class CaseJob:
     joint_space_retreat: bool = True
     #: the ablation this job belongs to (None: the protocol's own run)
     ablation: str | None = None
+    #: where the source flow comes from: the world's synthetic tracker model or the
+    #: classical tracker on the rendered video (``strep.track``)
+    flow: str = "synthetic"
 
     @property
     def name(self) -> str:
@@ -170,7 +173,13 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
 
     try:
         case = prepare_case(
-            root, job.task, variant=job.variant, demo=job.demo, seed=job.seed, reuse=job.reuse
+            root,
+            job.task,
+            variant=job.variant,
+            demo=job.demo,
+            seed=job.seed,
+            reuse=job.reuse,
+            flow=job.flow,
         )
         truth = load_truth(root)
         grasp = shared_grasp(adapt_scene(case, "shared"), job.twin) if job.shared_grasp else None
@@ -237,12 +246,14 @@ def run_bench(
     tasks: tuple[str, ...] = TASKS,
     progress: Any = None,
     ablations: tuple[str, ...] = (),
+    flow: str = "synthetic",
 ) -> list[dict[str, Any]]:
     """Run the protocols and return every trial record (see :func:`run_case_job`).
 
     ``quick``: protocol I with one demonstration per task, protocol II with one
     deployment configuration, protocol III as in the full run. ``ablations``: names of
-    :data:`ABLATIONS`, each a protocol I run with one thing changed.
+    :data:`ABLATIONS`, each a protocol I run with one thing changed. ``flow``: every
+    case's source flow, ``synthetic`` or ``tracked`` (see :func:`prepare_case`).
     """
     from strep.batch.executors import run_jobs
 
@@ -252,7 +263,7 @@ def run_bench(
         protocols, out_dir, demos=1 if quick else 5, variants=1 if quick else 5, tasks=tasks
     )
     jobs += ablation_jobs(ablations, out_dir, demos=1 if quick else 5, tasks=tasks)
-    jobs = [CaseJob(**{**asdict(j), "work_dir": str(work)}) for j in jobs]
+    jobs = [CaseJob(**{**asdict(j), "work_dir": str(work), "flow": flow}) for j in jobs]
     results = run_jobs(jobs, run_case_job, executor=executor, retries=1, progress=progress)
     trials: list[dict[str, Any]] = []
     for job, res in zip(jobs, results, strict=True):

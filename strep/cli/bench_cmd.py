@@ -57,6 +57,14 @@ def register(app: typer.Typer) -> None:
             int, typer.Option("--trials", min=1, help="generalization: number of trials")
         ] = 44,
         seed: Annotated[int, typer.Option("--seed", help="generalization: base seed")] = 1000,
+        flow: Annotated[
+            str,
+            typer.Option(
+                "--flow",
+                help="source flows: synthetic (the world's tracker error model) or tracked "
+                "(the classical tracker on the rendered video, docs/track.md)",
+            ),
+        ] = "synthetic",
     ) -> None:
         """Run the simulated six-task benchmark against NovaFlow- and Dream2Flow-style
         baselines and write tables, charts and failure reasons to OUT."""
@@ -67,6 +75,10 @@ def register(app: typer.Typer) -> None:
         from strep.bench.runner import ABLATIONS, TASKS, run_bench
         from strep.errors import StrepInputError
 
+        if flow not in ("synthetic", "tracked"):
+            raise StrepInputError(f"unknown --flow {flow!r}: choose synthetic or tracked")
+        if flow != "synthetic" and generalization:
+            raise StrepInputError("--flow tracked applies to protocols I-III, not --generalization")
         protocol = protocol if protocol is not None else ([] if ablation else ["I", "II", "III"])
         task = task or []
         bad = [p for p in protocol if p not in ("I", "II", "III")]
@@ -124,6 +136,7 @@ def register(app: typer.Typer) -> None:
             tasks=tuple(task) if task else TASKS,
             progress=progress,
             ablations=tuple(ablation),
+            flow=flow,
         )
         command = "strep bench " + " ".join(sys.argv[2:])
         report = write_report(out, trials, command=command.strip())
