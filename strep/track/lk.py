@@ -54,6 +54,7 @@ class LKSettings:
     levels: int = 3
     fb_px: float = 0.5
     motion_px: float = 1.0
+    motion_model: str = "affine"  # or "homography" (the ablation in docs/track.md)
     motion_window: int = 5
     motion_window_px: float = 1.5
     reacquire_px: float = 3.0
@@ -256,7 +257,7 @@ class LKTracker:
             for g in groups:
                 sel = np.nonzero(ok & g[alive])[0]
                 if len(sel) >= s.min_group:
-                    inl = _affine_inliers(p0[sel], p1[sel], s.motion_px)
+                    inl = self._inliers(p0[sel], p1[sel], s.motion_px)
                     ok[sel[~inl]] = False
             uv[t, alive] = np.where(ok[:, None], p1, p0)
             vis[t, alive] = ok
@@ -271,6 +272,11 @@ class LKTracker:
             "reacquired": float(revived),
         }
         return Tracks2D(uv=uv, visible=vis, on_object=on_object, info=info)
+
+    def _inliers(self, p0: np.ndarray, p1: np.ndarray, px: float) -> np.ndarray:
+        if self.settings.motion_model == "homography":
+            return _homography(p0, p1, px)[1]
+        return _affine_inliers(p0, p1, px)
 
     def _window_check(
         self, uv: np.ndarray, vis: np.ndarray, t: int, groups: tuple[np.ndarray, np.ndarray]
@@ -290,7 +296,7 @@ class LKTracker:
             sel = np.nonzero(steady & g)[0]
             if len(sel) < s.min_group:
                 continue
-            inl = _affine_inliers(uv[k, sel], uv[t, sel], s.motion_window_px)
+            inl = self._inliers(uv[k, sel], uv[t, sel], s.motion_window_px)
             vis[t, sel[~inl]] = False
 
     def _reacquire(
