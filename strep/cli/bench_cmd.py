@@ -37,12 +37,32 @@ def register(app: typer.Typer) -> None:
         ray: Annotated[
             str | None, typer.Option("--ray", help="run on Ray: 'auto' or an address")
         ] = None,
+        tracker: Annotated[
+            str,
+            typer.Option(
+                "--tracker", help="source flows' tracker profile: dense | object-only | metric"
+            ),
+        ] = "dense",
+        depth_model: Annotated[
+            str | None,
+            typer.Option(
+                "--depth-model",
+                help="source flows' depth error: scale | affine | inverse-affine | drift",
+            ),
+        ] = None,
         ablation: Annotated[
             list[str] | None,
             typer.Option(
                 "--ablation",
                 "-a",
                 help="protocol I ablations to add: twin-plain, twin-flipped, no-joint-retreat",
+            ),
+        ] = None,
+        vlm_level: Annotated[
+            list[str] | None,
+            typer.Option(
+                "--vlm-level",
+                help="protocols I and II again with an imperfect VLM: mild, moderate, severe",
             ),
         ] = None,
         generalization: Annotated[
@@ -90,11 +110,22 @@ def register(app: typer.Typer) -> None:
         unknown = [t for t in task if t not in known]
         if unknown:
             raise StrepInputError(f"unknown task {unknown[0]!r}: choose from {', '.join(known)}")
+        from strep.world import world_noise
+
+        world_noise(tracker, depth_model)  # a bad name is an input error before any work
         ablation = ablation or []
         bad_ab = [a for a in ablation if a not in ABLATIONS]
         if bad_ab:
             raise StrepInputError(
                 f"unknown ablation {bad_ab[0]!r}: choose from {', '.join(ABLATIONS)}"
+            )
+        from strep.world.vlm_errors import VLM_LEVELS
+
+        vlm_level = vlm_level or []
+        bad_vlm = [v for v in vlm_level if v not in VLM_LEVELS]
+        if bad_vlm:
+            raise StrepInputError(
+                f"unknown VLM error level {bad_vlm[0]!r}: choose from {', '.join(VLM_LEVELS)}"
             )
         console = Console(stderr=True)
         executor: object
@@ -135,8 +166,11 @@ def register(app: typer.Typer) -> None:
             executor=executor,
             tasks=tuple(task) if task else TASKS,
             progress=progress,
+            tracker=tracker,
+            depth_model=depth_model,
             ablations=tuple(ablation),
             flow=flow,
+            vlm_levels=tuple(vlm_level),
         )
         command = "strep bench " + " ".join(sys.argv[2:])
         report = write_report(out, trials, command=command.strip())
