@@ -35,9 +35,9 @@ from strep.sim.scene import SimScene
 class SimRecord:
     """What happened, sampled at ``t`` (K,) s (the plan's knots, then settling).
 
-    ``q`` (K, 7) rad and ``q_ref`` (K, 7) the reference; ``tau`` (K, 7) N m commanded
-    torque, ``saturated`` (K,) whether a torque limit clipped it; ``finger`` (K,) jaw
-    opening m; ``tcp`` (K, 4, 4) T_world_tcp; ``body`` (K, 4, 4) T_world_body of the
+    ``q`` (K, 7) rad, ``qd`` (K, 7) rad/s and ``q_ref`` (K, 7) the reference; ``tau``
+    (K, 7) N m commanded torque, ``saturated`` (K,) whether a torque limit clipped it;
+    ``finger`` (K,) jaw opening m; ``tcp`` (K, 4, 4) T_world_tcp; ``body`` (K, 4, 4) T_world_body of the
     manipulated body, ``joint`` (K,) its fixture joint value (m or rad; 0 for a free
     body); forces, N: ``grip_force`` (K,) the squeeze, half the fingers' summed normal
     force on the body, ``hand_force`` (K, 3) world force of the whole hand on the
@@ -49,6 +49,7 @@ class SimRecord:
 
     t: np.ndarray
     q: np.ndarray
+    qd: np.ndarray
     q_ref: np.ndarray
     tau: np.ndarray
     saturated: np.ndarray
@@ -71,6 +72,7 @@ class SimRecord:
             for k in (
                 "t",
                 "q",
+                "qd",
                 "q_ref",
                 "tau",
                 "saturated",
@@ -205,6 +207,7 @@ def simulate(
     K = sample_times.shape[0]
     rec: dict[str, np.ndarray] = {
         "q": np.zeros((K, 7)),
+        "qd": np.zeros((K, 7)),
         "q_ref": np.zeros((K, 7)),
         "tau": np.zeros((K, 7)),
         "saturated": np.zeros(K, bool),
@@ -229,6 +232,7 @@ def simulate(
             steps += 1
         mujoco.mj_forward(model, data)
         rec["q"][i] = data.qpos[:7]
+        rec["qd"][i] = data.qvel[:7]
         rec["q_ref"][i] = reference_at(stream, ts)[0]
         rec["tau"][i] = tau
         rec["saturated"][i] = clipped_since

@@ -18,6 +18,11 @@ simulation left the body at rest. Physical criteria of the execution itself:
 - **collision**: robot geoms push on something other than the held object with more
   than ``collision_tol_n``.
 
+A simulation whose arm moves faster than ``diverged_speed_ratio`` times the joints'
+rated speed, which the speed-limited controller never commands, has lost the arm (a
+numerical blow-up, typically after a hard collision): the trial fails with that reason
+first and ``sim_diverged`` = 1, and is not a verdict on the plan.
+
 Frames: world = Panda base; metres, degrees in messages, newtons.
 """
 
@@ -43,6 +48,7 @@ class PhysicsTolerances:
     wipe_force_n: float = 1.0
     collision_tol_n: float = 5.0
     rest_drift_m: float = 0.005
+    diverged_speed_ratio: float = 2.0
 
 
 @dataclass
@@ -107,6 +113,18 @@ def judge(
     task = check_task(truth, ex)
     out = PhysicalOutcome(success=task.success, reasons=list(task.reasons), task=task)
     out.metrics.update({f"sim_{k}": v for k, v in task.metrics.items()})
+    from strep.optimize.robot import load_panda
+
+    speed = float(np.max(np.abs(rec.qd[:M]) / load_panda().v_max))
+    out.metrics["joint_speed_max_ratio"] = speed
+    out.metrics["sim_diverged"] = float(speed > tol.diverged_speed_ratio)
+    if speed > tol.diverged_speed_ratio:
+        out.success = False
+        out.reasons.insert(
+            0,
+            f"simulation diverged: a joint moved at {speed:.1f}x its rated speed (the arm "
+            "was lost after a collision; not a verdict on the plan)",
+        )
 
     err = np.linalg.norm(rec.tcp[:M, :3, 3] - planned_tcp[:M, :3, 3], axis=1)
     k = int(err.argmax())
