@@ -35,16 +35,16 @@ from strep.sim.scene import SimScene
 class SimRecord:
     """What happened, sampled at ``t`` (K,) s (the plan's knots, then settling).
 
-    ``q`` (K, 7) rad, ``qd`` (K, 7) rad/s and ``q_ref`` (K, 7) the reference; ``tau``
-    (K, 7) N m commanded torque, ``saturated`` (K,) whether a torque limit clipped it;
-    ``finger`` (K,) jaw opening m; ``tcp`` (K, 4, 4) T_world_tcp; ``body`` (K, 4, 4)
-    T_world_body of the manipulated body, ``joint`` (K,) its fixture joint value (m or rad; 0 for a free
-    body); forces, N: ``grip_force`` (K,) the squeeze, half the fingers' summed normal
-    force on the body, ``hand_force`` (K, 3) world force of the whole hand on the
-    body, ``support_force`` (K,) normal force of the body on the table and static
-    bodies, ``collision_force`` (K,) normal force of robot geoms on anything but the
-    manipulated body (plus finger contacts with other bodies), ``collision_with`` the
-    bodies touched that way. ``plan_samples`` = number of plan knots (the rest is settling).
+    ``q`` (K, 7) rad, ``qd`` (K, 7) rad/s and ``q_ref`` (K, 7) the reference; ``tau`` (K, 7)
+    N m commanded torque, ``saturated`` (K,) whether a torque limit clipped it; ``finger``
+    (K,) jaw opening m; ``tcp`` (K, 4, 4) T_world_tcp; ``body`` (K, 4, 4) T_world_body of
+    the manipulated body, ``joint`` (K,) its fixture joint value (m or rad; 0 for a free
+    body); forces, N: ``grip_force`` (K,) the squeeze, half the fingers' summed normal force
+    on the body, ``hand_force`` (K, 3) world force of the whole hand on the body,
+    ``support_force`` (K,) normal force of the body on the table and static bodies,
+    ``collision_force`` (K,) normal force of robot geoms on anything but the manipulated
+    body (plus finger contacts with other bodies), ``collision_with`` the bodies touched
+    that way. ``plan_samples`` = number of plan knots (the rest is settling).
     """
 
     t: np.ndarray
