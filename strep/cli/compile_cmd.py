@@ -95,6 +95,8 @@ def _summary_table(console: Any, report: dict[str, Any]) -> None:
             f"{lim.get('velocity_ratio', 0):.0%}, acceleration "
             f"{lim.get('acceleration_ratio', 0):.0%}"
         )
+    for warning in report.get("warnings") or []:
+        lines.append(f"warning (source motion): {warning}")
     err = report.get("retain_position_error_max_m")
     if err is not None:
         lines.append(f"retain_video tracking: max position error {err * 1000:.2f} mm")

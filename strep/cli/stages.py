@@ -139,6 +139,8 @@ def acquire(
         contact=contact_sheet,
     )
     _print(summary(result))
+    for warning in result.warnings:  # the motion recovery's self-diagnosis
+        typer.echo(f"warning: {warning}", err=True)
 
 
 def adapt(

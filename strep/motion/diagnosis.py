@@ -188,3 +188,24 @@ def motion_warnings(
             f"(> {tol_rot_deg:.1f} deg tolerance): {cause}"
         )
     return out
+
+
+def phase_tolerances(phases: list[Any], settings: Any) -> tuple[float, float]:
+    """(position [m], rotation [deg]) tolerances compile holds the retained phases to.
+
+    ``phases``: the skill's phases; ``settings``: ``OptimizerSettings``. The rotation
+    tolerance is the strictest of the retained phases' orientation modes (axis or full
+    tracking); inf when no retained phase has one (and inf for both with no retained phase).
+    """
+    retained = [p for p in phases if getattr(p.motion, "value", p.motion) == "retain_video"]
+    if not retained:
+        return float("inf"), float("inf")
+    rot = float("inf")
+    for p in retained:
+        mode = getattr(getattr(p, "orientation", None), "mode", None)
+        mode = getattr(mode, "value", mode)
+        if mode == "axis_constrained":
+            rot = min(rot, float(settings.tracking_tol_axis_deg))
+        elif mode == "full_tracking":
+            rot = min(rot, float(settings.tracking_tol_full_deg))
+    return float(settings.tracking_tol_pos_m), rot

@@ -11,7 +11,7 @@ object frame of SPEC section 2.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
@@ -194,6 +194,12 @@ class Provenance(StrictModel):
     vlm: str | None = None
     prompts: dict[str, str] = Field(default_factory=dict)
     video: str | None = None
+    motion: dict[str, Any] | None = Field(
+        default=None,
+        description="motion recovery's self-diagnosis (strep.motion.diagnosis): depth model, "
+        "parameters and their std, candidates' BIC, rigidity residual, inlier fractions, "
+        "bridged frames, the per-frame error bound's maximum and its causes",
+    )
 
 
 class Skill(StrictModel):

@@ -16,7 +16,7 @@ import os
 import re
 import shutil
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +53,7 @@ class AcquireResult:
     n_frames: int
     mean_inliers: float
     bridged_frames: int
+    warnings: list[str] = field(default_factory=list)
 
 
 def skill_name(skill_dir: Path, name: str | None) -> str:
@@ -132,8 +133,10 @@ def acquire(
     Raises ``StrepInputError`` (exit 2) for a missing or invalid input, reply or cue.
     """
     from strep.grounding import ground_target, object_frame
+    from strep.motion.diagnosis import motion_warnings, phase_tolerances
     from strep.motion.flow import load_flow
     from strep.motion.recovery import recover_object_motion
+    from strep.optimize.settings import OptimizerSettings
     from strep.skill import load_skill, save_skill, skill_dir_files
     from strep.vlm.clients import save_reply
     from strep.vlm.keyframes import (
@@ -186,6 +189,11 @@ def acquire(
     obj = object_frame(scene, reply.grounding.manipulated)
     target = ground_target(scene, reply.geometry, reply.grounding.target)
     motion = recover_object_motion(flow, obj.mask, scene.depth, scene.camera, obj.T_world_obj)
+    diagnosis = motion.diagnosis
+    assert diagnosis is not None
+    motion_record = diagnosis.record()
+    tol_pos, tol_rot = phase_tolerances(reply.phases, OptimizerSettings())
+    warnings = motion_warnings(motion_record, tol_pos_m=tol_pos, tol_rot_deg=tol_rot)
 
     from strep.geometry.target import matrix_to_pose
 
@@ -207,6 +215,7 @@ def acquire(
             n_object_tracks=np.int64(motion.n_object_tracks),
             points_obj=np.asarray(obj.points_obj, dtype=np.float32),
             contact_offset_m=np.float64(obj.contact_offset_m),
+            **diagnosis.npz_arrays(),
         )
         skill = Skill(
             strep=FORMAT_VERSION,
@@ -229,6 +238,7 @@ def acquire(
                 vlm=client.model,
                 prompts={prompt.template: prompt.sha256},
                 video=_video_name(scene_dir),
+                motion={**motion_record, "warnings": warnings},
             ),
         )
         save_skill(skill, tmp / "skill.yaml")
@@ -247,6 +257,7 @@ def acquire(
         n_frames=n_frames,
         mean_inliers=float(np.mean(motion.inlier_count)),
         bridged_frames=int(np.count_nonzero(motion.bridged)),
+        warnings=warnings,
     )
 
 
@@ -261,5 +272,21 @@ def summary(result: AcquireResult) -> dict[str, Any]:
         "phases": ", ".join(f"{p.name} {p.frames} {p.motion.value}" for p in s.phases),
         "frames": result.n_frames,
         "bridged frames": result.bridged_frames,
+        "depth model": _depth_line(s.provenance.motion),
+        **({"WARNING": " | ".join(result.warnings)} if result.warnings else {}),
         "vlm": f"{s.provenance.vlm} ({result.vlm_origin}, {result.attempts} attempt(s))",
     }
+
+
+def _depth_line(motion: dict[str, Any] | None) -> str:
+    if not motion:
+        return "-"
+    params = ", ".join(
+        f"{k} {v:.4g} +- {motion['param_std'].get(k) or 0:.2g}"
+        for k, v in motion["params"].items()
+        if v is not None
+    )
+    bound = motion.get("bound_pos_max_m")
+    rot = motion.get("bound_rot_max_deg")
+    tail = "" if bound is None else f"; error bound {bound * 1000:.1f} mm, {rot:.1f} deg"
+    return f"{motion['depth_model']} ({params}){tail}"

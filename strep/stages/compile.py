@@ -90,6 +90,8 @@ class CompileReport:
     limits: dict[str, Any] | None = None
     retain_position_error_max_m: float | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    #: the source motion's self-diagnosis repeated (strep.motion.diagnosis)
+    warnings: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -106,6 +108,7 @@ class CompileReport:
             "limits": self.limits,
             "retain_position_error_max_m": self.retain_position_error_max_m,
             "timings": self.timings,
+            "warnings": self.warnings,
         }
 
 
@@ -477,6 +480,7 @@ def compile_skill(
         },
         "candidates": candidates,
         "chosen": chosen_index,
+        **_source_motion(skill, opt_settings),
     }
 
     report = CompileReport(
@@ -502,6 +506,7 @@ def compile_skill(
         ],
         reasons=reasons,
         adapted=adapt_reason is not None,
+        warnings=list(record["source_motion_warnings"]),
     )
 
     with clock.stage("write"):
@@ -577,7 +582,7 @@ def _write(
     from strep.plan.tracking import phase_tracking
 
     def fill(tmp: Path) -> None:
-        warnings: list[str] = []
+        warnings: list[str] = list(record["source_motion_warnings"])
         if plan is not None:
             record["plan"] = plan_section(plan)
             record["tracking"] = phase_tracking(
@@ -626,3 +631,15 @@ def _pose_or_none(candidate: dict[str, Any]) -> np.ndarray | None:
 
     pose = candidate.get("pose")
     return None if pose is None else pose_to_matrix(Pose.model_validate(pose))
+
+
+def _source_motion(skill: Any, opt_settings: Any) -> dict[str, Any]:
+    """plan.json's ``source_motion`` (the skill's motion diagnosis) and its warnings."""
+    from strep.motion.diagnosis import motion_warnings, phase_tolerances
+
+    motion = skill.provenance.motion
+    if not motion:
+        return {"source_motion": None, "source_motion_warnings": []}
+    tol_pos, tol_rot = phase_tolerances(skill.phases, opt_settings)
+    warns = motion_warnings(motion, tol_pos_m=tol_pos, tol_rot_deg=tol_rot)
+    return {"source_motion": motion, "source_motion_warnings": warns}
