@@ -97,6 +97,9 @@ def main() -> None:
     ap.add_argument("-j", "--jobs", type=int, default=1)
     ap.add_argument("--csv", default=None)
     ap.add_argument("--cells", default=None, help="comma list of profile:model to run")
+    ap.add_argument(
+        "--jsonl", default=None, help="append each case's result here as it finishes (resumable)"
+    )
     args = ap.parse_args()
     cells = CELLS
     if args.cells:
@@ -108,13 +111,34 @@ def main() -> None:
         for ti in range(6)
         for s in range(args.seeds)
     ]
+    done: dict[tuple[str, str, str, int], dict[str, Any]] = {}
+    if args.jsonl and Path(args.jsonl).is_file():
+        for line in Path(args.jsonl).read_text().splitlines():
+            r = json.loads(line)
+            done[(r["profile"], r["model"], r["task"], r["seed"])] = r
+    from strep.world import TASKS
+
+    todo = [j for j in jobs if (j[1], j[2] or "none", TASKS[j[3] // 100], j[3] % 100) not in done]
     if args.jobs > 1:
         from multiprocessing import get_context
 
         with get_context("spawn").Pool(args.jobs) as pool:
-            results = pool.map(run_case, jobs, chunksize=1)
+            new = pool.map(run_case, todo, chunksize=1)
     else:
-        results = [run_case(j) for j in jobs]
+        new = []
+        for j in todo:
+            new.append(run_case(j))
+            if args.jsonl:
+                with open(args.jsonl, "a") as fh:
+                    fh.write(json.dumps(new[-1]) + "\n")
+    for r in new:
+        done[(r["profile"], r["model"], r["task"], r["seed"])] = r
+    results = list(done.values())
+    cells = [
+        c
+        for c in cells
+        if any(r["profile"] == c[0] and r["model"] == (c[1] or "none") for r in results)
+    ]
     print(
         "| tracker | depth model | cases | median pos [mm] | p95 pos [mm] | median rot [deg] | "
         "p95 rot [deg] | worst case median pos [mm] | models chosen | warned | bound covers |"

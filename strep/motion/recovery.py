@@ -6,12 +6,13 @@ transfer rules re-instantiate. Steps:
 
 1. **Track selection.** Tracks visible at frame 0 whose frame-0 pixel lies inside the
    object mask are the object's (SPEC section 4).
-2. **Depth alignment** (skipped when the flow is ``metric``). The tracker's depth is
-   affine in the measured depth: z_meas = s z_trk + b, fitted robustly (soft-L1 loss)
-   on all tracks with a measured frame-0 depth. Video depth also drifts in scale from
-   frame to frame: a per-frame gain g_t (``depth_gain``) is measured on static
-   background tracks and removed first. Every tracker point is moved along its own
-   viewing ray to the aligned depth, p' = p (s z / g_t + b) / z.
+2. **Depth alignment** (skipped when the flow is ``metric``): the tracker's depth model
+   (scale, affine, or affine in inverse depth; slow drift modelled when no static
+   background measures the per-frame gain) chosen by evidence on the frame-0 measured
+   depth, the rigidity of the object's tracks over the whole video and the static
+   background (``strep.motion.alignment``, maths in ``strep.motion.depth``), with its
+   covariance. Every tracker point is moved along its own viewing ray to the aligned
+   depth.
 3. **Rigid registration** of each frame to frame 0 in the world frame:
    X_t ~ A_t X_0 with A_t = T^s(t) T^s(0)^-1. RANSAC
    (closed-form 3-point TRIAD hypotheses, vectorised across hypotheses and frames,
@@ -29,6 +30,9 @@ transfer rules re-instantiate. Steps:
    or a zero-phase Butterworth low-pass (``smoothing="butterworth"``, ``lowpass_poses``).
 6. The trajectory is re-anchored (in the object frame) so T^s(0) equals the given
    object frame exactly.
+7. **Self-diagnosis** (``strep.motion.diagnosis``): the depth model, its parameters and
+   uncertainty, residuals, inlier fractions, bridged frames and a per-frame error bound
+   of the relative motion.
 """
 
 from __future__ import annotations
@@ -63,7 +67,6 @@ class RecoverySettings:
     smoothing: Literal["gcv_spline", "butterworth"] = "gcv_spline"
     smoothing_cutoff_hz: float | None = 6.0
     smoothing_order: int = 4
-    depth_fit_scale_m: float = 0.005
     per_frame_depth_gain: bool = True
     static_px: float = 2.0
     min_background_tracks: int = 20
