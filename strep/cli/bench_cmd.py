@@ -58,6 +58,13 @@ def register(app: typer.Typer) -> None:
                 help="protocol I ablations to add: twin-plain, twin-flipped, no-joint-retreat",
             ),
         ] = None,
+        vlm_level: Annotated[
+            list[str] | None,
+            typer.Option(
+                "--vlm-level",
+                help="protocols I and II again with an imperfect VLM: mild, moderate, severe",
+            ),
+        ] = None,
         generalization: Annotated[
             bool,
             typer.Option(
@@ -70,6 +77,14 @@ def register(app: typer.Typer) -> None:
             int, typer.Option("--trials", min=1, help="generalization: number of trials")
         ] = 44,
         seed: Annotated[int, typer.Option("--seed", help="generalization: base seed")] = 1000,
+        flow: Annotated[
+            str,
+            typer.Option(
+                "--flow",
+                help="source flows: synthetic (the world's tracker error model) or tracked "
+                "(the classical tracker on the rendered video, docs/track.md)",
+            ),
+        ] = "synthetic",
     ) -> None:
         """Run the simulated six-task benchmark against NovaFlow- and Dream2Flow-style
         baselines and write tables, charts and failure reasons to OUT."""
@@ -80,6 +95,10 @@ def register(app: typer.Typer) -> None:
         from strep.bench.runner import ABLATIONS, TASKS, run_bench
         from strep.errors import StrepInputError
 
+        if flow not in ("synthetic", "tracked"):
+            raise StrepInputError(f"unknown --flow {flow!r}: choose synthetic or tracked")
+        if flow != "synthetic" and generalization:
+            raise StrepInputError("--flow tracked applies to protocols I-III, not --generalization")
         protocol = protocol if protocol is not None else ([] if ablation else ["I", "II", "III"])
         task = task or []
         bad = [p for p in protocol if p not in ("I", "II", "III")]
@@ -99,6 +118,14 @@ def register(app: typer.Typer) -> None:
         if bad_ab:
             raise StrepInputError(
                 f"unknown ablation {bad_ab[0]!r}: choose from {', '.join(ABLATIONS)}"
+            )
+        from strep.world.vlm_errors import VLM_LEVELS
+
+        vlm_level = vlm_level or []
+        bad_vlm = [v for v in vlm_level if v not in VLM_LEVELS]
+        if bad_vlm:
+            raise StrepInputError(
+                f"unknown VLM error level {bad_vlm[0]!r}: choose from {', '.join(VLM_LEVELS)}"
             )
         console = Console(stderr=True)
         executor: object
@@ -142,6 +169,8 @@ def register(app: typer.Typer) -> None:
             tracker=tracker,
             depth_model=depth_model,
             ablations=tuple(ablation),
+            flow=flow,
+            vlm_levels=tuple(vlm_level),
         )
         command = "strep bench " + " ".join(sys.argv[2:])
         report = write_report(out, trials, command=command.strip())
