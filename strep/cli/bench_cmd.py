@@ -37,6 +37,10 @@ def register(app: typer.Typer) -> None:
         ray: Annotated[
             str | None, typer.Option("--ray", help="run on Ray: 'auto' or an address")
         ] = None,
+        physics: Annotated[
+            bool,
+            typer.Option("--physics", help="also execute every plan on the simulated Panda"),
+        ] = False,
         tracker: Annotated[
             str,
             typer.Option(
@@ -140,7 +144,15 @@ def register(app: typer.Typer) -> None:
         def progress(result: object) -> None:
             done["n"] += 1
             value = getattr(result, "value", None) or []
-            ok = ", ".join(f"{t['method']}: {'ok' if t['success'] else 'fail'}" for t in value)
+            ok = ", ".join(
+                f"{t['method']}: {'ok' if t['success'] else 'fail'}"
+                + (
+                    f" (physics {'ok' if t['physics']['success'] else 'fail'})"
+                    if t.get("physics")
+                    else ""
+                )
+                for t in value
+            )
             console.print(f"[{done['n']}] {getattr(result, 'label', '')} {ok}")
 
         if generalization:
@@ -166,6 +178,7 @@ def register(app: typer.Typer) -> None:
             executor=executor,
             tasks=tuple(task) if task else TASKS,
             progress=progress,
+            physics=physics,
             tracker=tracker,
             depth_model=depth_model,
             ablations=tuple(ablation),
@@ -176,3 +189,9 @@ def register(app: typer.Typer) -> None:
         report = write_report(out, trials, command=command.strip())
         ok = sum(bool(t["success"]) for t in trials)
         console.print(f"{ok}/{len(trials)} trials succeeded; report: {report}")
+        if physics:
+            from strep.sim.report import write_physics_report
+
+            path = write_physics_report(out, trials, command.strip())
+            ok = sum(bool((t.get("physics") or {}).get("success")) for t in trials)
+            console.print(f"under physics {ok}/{len(trials)} succeeded; report: {path}")
