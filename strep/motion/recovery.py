@@ -45,7 +45,7 @@ from scipy.spatial.transform import Rotation
 
 from strep.errors import StrepInputError
 from strep.geometry.se3 import interpolate_trajectory, is_rigid, make_pose
-from strep.motion.alignment import DepthAlignment
+from strep.motion.alignment import AMBIGUOUS_BIC, DepthAlignment
 from strep.motion.diagnosis import K_SIGMA, MotionDiagnosis, error_bound
 from strep.motion.flow import Flow
 from strep.motion.register import register_frames
@@ -423,7 +423,7 @@ def _diagnose(
         amb = float(a.ambiguity_pos_m.max())
         spread = float(K_SIGMA * a.spread_pos_m.max())
         if amb > 0.5 * max(spread, 1e-9) and amb > 0.002:
-            rivals = [c.spec.name for c in a.fits if c is not f and c.bic - f.bic < 6.0]
+            rivals = [c.spec.name for c in a.fits if c is not f and c.bic - f.bic < AMBIGUOUS_BIC]
             causes.append(
                 f"depth models {f.spec.name} and {', '.join(rivals)} explain the flow about "
                 f"equally well but move the object differently (up to {amb * 1000:.0f} mm)"
