@@ -456,12 +456,13 @@ class LidOpening(MicrowaveOpening):
 
     def grasps(self, layout: Layout, toward_camera: np.ndarray) -> list[GraspSpec]:
         hx, hy, hz = LID_T + LID_HANDLE_STANDOFF, CHEST_D - 0.035, CHEST_W / 2
-        out = np.array([1.0, 0, 0])
+        out = np.array([1.0, 0, 0])  # the lid's outward normal: up while it is closed
+        # the handle lies on top of the closed lid: a person (or VLM) points down at it
         return [
             GraspSpec(
                 "good",
                 np.array([hx + 0.01, hy, hz]),
-                Pointing.inward,
+                Pointing.down,
                 np.array([[hx + 0.01, hy - 0.02, hz], [hx + 0.01, hy + 0.02, hz]]),
                 T_tcp(np.array([hx, hy, hz]), -out, [0, 1, 0]),
                 0.02,
@@ -470,7 +471,7 @@ class LidOpening(MicrowaveOpening):
             GraspSpec(
                 "ok",
                 np.array([hx + 0.01, hy, hz + 0.04]),
-                Pointing.inward,
+                Pointing.down,
                 np.array([[hx + 0.01, hy - 0.02, hz + 0.04], [hx + 0.01, hy + 0.02, hz + 0.04]]),
                 T_tcp(np.array([hx, hy, hz + 0.04]), -out, [0, 1, 0]),
                 0.02,
@@ -479,7 +480,7 @@ class LidOpening(MicrowaveOpening):
             GraspSpec(
                 "poor",
                 np.array([LID_T, 0.12, hz - 0.09]),
-                Pointing.inward,
+                Pointing.down,
                 "normal",
                 T_tcp(np.array([LID_T, 0.12, hz - 0.09]), -out, [0, 1, 0]),
                 0.0,
