@@ -41,6 +41,22 @@ def world(
     clean: Annotated[
         bool, typer.Option("--clean", help="No sensor, tracker or cue noise (for debugging).")
     ] = False,
+    tracker: Annotated[
+        str,
+        typer.Option(
+            "--tracker",
+            help="Tracker profile: dense (object, background, hand tracks) | object-only "
+            "(queries in the object mask only) | metric (metric depth, small noise).",
+        ),
+    ] = "dense",
+    depth_model: Annotated[
+        str | None,
+        typer.Option(
+            "--depth-model",
+            help="Tracker depth error: scale | affine | inverse-affine | drift (randomised "
+            "magnitude; default: the original 5-10 % scale, shift and drift).",
+        ),
+    ] = None,
     camera: Annotated[
         str,
         typer.Option(
@@ -55,9 +71,24 @@ def world(
             "drawn by seed from the task's whole range."
         ),
     ] = "fixed",
+    video: Annotated[
+        bool,
+        typer.Option(
+            "--video",
+            help="Also render the whole demonstration video: source/frames (every frame), "
+            "source/depth_frames, source/video.mp4 (about 0.2 s CPU per frame).",
+        ),
+    ] = False,
+    flow: Annotated[
+        str,
+        typer.Option(
+            help="synthetic: flow.npz from the scripted tracker error model; tracked: from "
+            "the classical tracker run on the rendered video (implies --video)."
+        ),
+    ] = "synthetic",
 ) -> None:
     """Generate a synthetic case: OUTPUT/source, OUTPUT/deploy and OUTPUT/truth.json."""
-    from strep.world import WorldNoise, generate_case
+    from strep.world import WorldNoise, generate_case, world_noise
 
     case = generate_case(
         task,
@@ -66,13 +97,16 @@ def world(
         demo=demo,
         seed=seed,
         reuse=reuse,
-        noise=WorldNoise.clean() if clean else None,
+        noise=WorldNoise.clean() if clean else world_noise(tracker, depth_model),
         camera=camera,
         poses=poses,
+        video=video,
+        flow=flow,
     )
     t = case.truth
     typer.echo(
         f"{task}: {t.n_frames} frames at {t.fps:g} fps, phases "
         + ", ".join(f"{p.name} {p.frames}" for p in t.phases)
+        + (f", flow tracked ({t.flow['n_tracks']} tracks)" if flow == "tracked" else "")
         + f"\n  source: {case.source}\n  deploy: {case.deploy}\n  truth:  {case.truth_path}"
     )
