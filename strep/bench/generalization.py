@@ -96,18 +96,24 @@ def generalization_jobs(
     seed: int = BASE_SEED,
     tasks: Sequence[str] | None = None,
 ) -> list[GenJob]:
-    """``n`` trials, tasks in turn, every other axis drawn from ``seed`` (deterministic)."""
+    """``n`` trials, tasks in turn, every other axis fixed by ``seed`` (deterministic)."""
     from strep.world import ALL_TASKS
 
     tasks = tuple(tasks or ALL_TASKS)
     profiles, models = flow_axes()
     rng = np.random.default_rng(np.random.SeedSequence([seed, 13]))
     jobs = []
+    flat = 0  # trials with a non-metric profile so far: they cycle through the depth models
     for i in range(n):
         task = tasks[i % len(tasks)]
-        tracker = str(rng.choice(profiles)) if profiles else None
-        # metric tracks have metric depth: no depth error model to sample
-        depth_model = str(rng.choice(models)) if models and tracker != "metric" else None
+        # stratified: profiles in turn (coprime with the task count, so every task meets
+        # several), depth models in turn over the non-metric trials (metric depth has none);
+        # the error magnitudes are drawn by the flow generator from the trial's seed
+        tracker = profiles[i % len(profiles)] if profiles else None
+        depth_model = None
+        if models and tracker != "metric":
+            depth_model = models[flat % len(models)]
+            flat += 1
         jobs.append(
             GenJob(
                 index=i,
