@@ -112,7 +112,7 @@ def generalization_jobs(
         tracker = profiles[i % len(profiles)] if profiles else None
         depth_model = None
         if models and tracker != "metric":
-            depth_model = models[flat % len(models)]
+            depth_model = models[(flat // 2 + flat) % len(models)]  # crossed with profiles
             flat += 1
         jobs.append(
             GenJob(
