@@ -80,15 +80,24 @@ def _shifted(ex: Execution, offset: tuple[float, float, float]) -> Execution:
     return Execution(ex.t, ex.q, T, ex.grasp_index, ex.release_index, ex.phase)
 
 
+class _Truths:
+    """Cases generated on first use, one per test (a module-wide fixture generating all
+    five can exceed the per-test timeout on a loaded machine)."""
+
+    def __init__(self, make: Callable[..., Path]) -> None:
+        self.make = make
+
+    def __getitem__(self, task: str) -> WorldTruth:
+        return load_truth(self.make(task))
+
+
 @pytest.fixture(scope="module")
-def truths(world_case_cached: Callable[..., Path]) -> dict[str, WorldTruth]:
-    return {task: load_truth(world_case_cached(task)) for task in NEW_TASKS}
+def truths(world_case_cached: Callable[..., Path]) -> _Truths:
+    return _Truths(world_case_cached)
 
 
 @pytest.mark.parametrize("name", NEW_TASKS)
-def test_check_accepts_the_demonstration_and_rejects_a_miss(
-    truths: dict[str, WorldTruth], name: str
-) -> None:
+def test_check_accepts_the_demonstration_and_rejects_a_miss(truths: _Truths, name: str) -> None:
     truth = truths[name]
     ex = demonstrated(truth)
     ok = check_task(truth, ex)
@@ -104,7 +113,7 @@ def test_check_accepts_the_demonstration_and_rejects_a_miss(
     assert not bad.success and bad.reasons
 
 
-def test_stacking_check_rejects_misaligned_edges(truths: dict[str, WorldTruth]) -> None:
+def test_stacking_check_rejects_misaligned_edges(truths: _Truths) -> None:
     from scipy.spatial.transform import Rotation
 
     truth = truths["box_stacking"]
@@ -118,7 +127,7 @@ def test_stacking_check_rejects_misaligned_edges(truths: dict[str, WorldTruth]) 
     assert not bad.success and any("edges not aligned" in m for m in bad.reasons)
 
 
-def test_tin_check_rejects_a_tin_released_on_its_side(truths: dict[str, WorldTruth]) -> None:
+def test_tin_check_rejects_a_tin_released_on_its_side(truths: _Truths) -> None:
     from scipy.spatial.transform import Rotation
 
     truth = truths["tin_on_ramp"]
