@@ -95,6 +95,8 @@ def _summary_table(console: Any, report: dict[str, Any]) -> None:
             f"{lim.get('velocity_ratio', 0):.0%}, acceleration "
             f"{lim.get('acceleration_ratio', 0):.0%}"
         )
+    for warning in report.get("warnings") or []:
+        lines.append(f"warning (source motion): {warning}")
     err = report.get("retain_position_error_max_m")
     if err is not None:
         lines.append(f"retain_video tracking: max position error {err * 1000:.2f} mm")
@@ -248,6 +250,15 @@ def view_command(
     host: Annotated[str, typer.Option("--host", help="Address to serve on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option("--port", help="Port to serve on.")] = 8080,
     speed: Annotated[float, typer.Option("--speed", help="Replay speed factor.")] = 1.0,
+    scene: Annotated[
+        Path | None,
+        typer.Option("--scene", help="Deployment scene to show (default: plan.json's scene)."),
+    ] = None,
+    sim: Annotated[
+        bool, typer.Option("--sim", help="Show the simulated execution (OUT_DIR/sim) beside it.")
+    ] = False,
+    start: Annotated[float, typer.Option("--start", help="Initial time on the slider, s.")] = 0.0,
+    paused: Annotated[bool, typer.Option("--paused", help="Start with play off.")] = False,
 ) -> None:
     """Replay a compiled plan on the Panda in the browser (viser; Ctrl-C to stop)."""
     try:
@@ -257,7 +268,16 @@ def view_command(
             f"strep view needs viser: pip install 'strep[view]' ({exc})"
         ) from None
     _console().print(f"serving the replay of {out_dir} on http://{host}:{port} (Ctrl-C to stop)")
-    serve(out_dir, host=host, port=port, speed=speed)
+    serve(
+        out_dir,
+        host=host,
+        port=port,
+        speed=speed,
+        scene=scene,
+        sim=sim,
+        start_s=start,
+        paused=paused,
+    )
 
 
 def register(app: typer.Typer) -> None:

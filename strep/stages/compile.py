@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from strep.errors import PlanInfeasible, StrepInputError
 from strep.plan.assemble import PlanSettings
@@ -61,8 +61,36 @@ class CompileSettings(BaseModel):
     plots: bool = Field(True, description="write plots/")
     record_timings: bool = Field(True, description="wall-clock timings in plan.json")
 
+    @field_validator("optimizer")
+    @classmethod
+    def _known_optimizer_settings(cls, value: dict[str, Any]) -> dict[str, Any]:
+        """Unknown or ill-typed optimizer settings are bad input, named (exit 2)."""
+        model = _optimizer_settings_type()
+        unknown = sorted(str(k) for k in value if k not in model.model_fields)
+        if unknown:
+            raise ValueError(
+                f"unknown optimizer setting(s) {', '.join(unknown)} (known: "
+                f"{', '.join(sorted(model.model_fields))})"
+            )
+        try:
+            model(**value)
+        except ValidationError as exc:
+            raise ValueError(
+                "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
+            ) from None
+        return value
+
     def optimizer_settings(self) -> Any:
         return _optimizer_settings_type()(**self.optimizer)
+
+
+def _settings_errors(exc: ValidationError) -> str:
+    """One line per bad compile setting: ``field.path: message``."""
+    return "; ".join(
+        f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: "
+        + str(e["msg"]).removeprefix("Value error, ")
+        for e in exc.errors()
+    )
 
 
 class CompileInfeasible(PlanInfeasible):
@@ -90,6 +118,8 @@ class CompileReport:
     limits: dict[str, Any] | None = None
     retain_position_error_max_m: float | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    #: the source motion's self-diagnosis repeated (strep.motion.diagnosis)
+    warnings: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -106,6 +136,7 @@ class CompileReport:
             "limits": self.limits,
             "retain_position_error_max_m": self.retain_position_error_max_m,
             "timings": self.timings,
+            "warnings": self.warnings,
         }
 
 
@@ -131,20 +162,12 @@ class _Clock:
 
 
 def _load_source_trajectory(skill_dir: Path) -> tuple[np.ndarray, float]:
+    from strep.skill.trajectory import load_trajectory
+
     path = skill_dir / "trajectory.npz"
     if not path.is_file():
         raise StrepInputError(f"{path}: missing (the skill's source object trajectory)")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            poses = np.asarray(z["poses"], dtype=float)
-            fps = float(z["fps"])
-    except (OSError, ValueError, KeyError) as exc:
-        raise StrepInputError(f"{path}: cannot read 'poses' and 'fps': {exc}") from None
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4) or poses.shape[0] < 2:
-        raise StrepInputError(f"{path}: 'poses' must be (N>=2, 4, 4), got {poses.shape}")
-    if not np.all(np.isfinite(poses)) or not (np.isfinite(fps) and fps > 0):
-        raise StrepInputError(f"{path}: non-finite poses or a non-positive fps")
-    return poses, fps
+    return load_trajectory(path)
 
 
 def _binding_is_current(binding: Any, sha256: str, instruction: str | None) -> str | None:
@@ -246,8 +269,8 @@ def compile_skill(
     else:
         try:
             s = CompileSettings.model_validate(dict(settings))
-        except ValueError as exc:
-            raise StrepInputError(f"compile settings: {exc}") from None
+        except ValidationError as exc:
+            raise StrepInputError(f"compile settings: {_settings_errors(exc)}") from None
     skill_dir = Path(skill_dir)
     scene_dir = Path(scene_dir)
     out_dir = Path(out_dir)
@@ -477,6 +500,7 @@ def compile_skill(
         },
         "candidates": candidates,
         "chosen": chosen_index,
+        **_source_motion(skill, opt_settings),
     }
 
     report = CompileReport(
@@ -502,6 +526,7 @@ def compile_skill(
         ],
         reasons=reasons,
         adapted=adapt_reason is not None,
+        warnings=list(record["source_motion_warnings"]),
     )
 
     with clock.stage("write"):
@@ -577,7 +602,7 @@ def _write(
     from strep.plan.tracking import phase_tracking
 
     def fill(tmp: Path) -> None:
-        warnings: list[str] = []
+        warnings: list[str] = list(record["source_motion_warnings"])
         if plan is not None:
             record["plan"] = plan_section(plan)
             record["tracking"] = phase_tracking(
@@ -626,3 +651,15 @@ def _pose_or_none(candidate: dict[str, Any]) -> np.ndarray | None:
 
     pose = candidate.get("pose")
     return None if pose is None else pose_to_matrix(Pose.model_validate(pose))
+
+
+def _source_motion(skill: Any, opt_settings: Any) -> dict[str, Any]:
+    """plan.json's ``source_motion`` (the skill's motion diagnosis) and its warnings."""
+    from strep.motion.diagnosis import motion_warnings, phase_tolerances
+
+    motion = skill.provenance.motion
+    if not motion:
+        return {"source_motion": None, "source_motion_warnings": []}
+    tol_pos, tol_rot = phase_tolerances(skill.phases, opt_settings)
+    warns = motion_warnings(motion, tol_pos_m=tol_pos, tol_rot_deg=tol_rot)
+    return {"source_motion": motion, "source_motion_warnings": warns}
