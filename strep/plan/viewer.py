@@ -30,11 +30,9 @@ def load_trajectory(out_dir: Path) -> dict[str, np.ndarray]:
     path = Path(out_dir) / "trajectory.npz"
     if not path.is_file():
         raise StrepInputError(f"{path}: missing (is {out_dir} the output of a feasible compile?)")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: np.asarray(z[k]) for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise StrepInputError(f"{path}: cannot read: {exc}") from None
+    from strep.fileio import read_npz
+
+    arrays = read_npz(path, what="plan's trajectory.npz")
     for key in ("t", "q", "gripper", "object_reference", "object_achieved"):
         if key not in arrays:
             raise StrepInputError(f"{path}: no '{key}' array")

@@ -13,7 +13,6 @@ from typing import Any
 import numpy as np
 
 from strep.bench.checks import TaskOutcome
-from strep.errors import StrepInputError
 from strep.sim.control import PlanStream, stream_from_npz
 from strep.sim.execute import SimRecord, simulate
 from strep.sim.judge import PhysicalOutcome, PhysicsTolerances, judge, kinematic_outcome
@@ -47,11 +46,9 @@ def load_plan(path: Path) -> dict[str, np.ndarray]:
     path = Path(path)
     if path.is_dir():
         path = path / "trajectory.npz"
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return {k: np.asarray(data[k]) for k in data.files}
-    except (OSError, ValueError) as exc:
-        raise StrepInputError(f"{path}: cannot read the plan's trajectory.npz: {exc}") from None
+    from strep.fileio import read_npz
+
+    return read_npz(path, what="plan's trajectory.npz")
 
 
 def planned_tcp(arrays: dict[str, np.ndarray], q: np.ndarray) -> np.ndarray:

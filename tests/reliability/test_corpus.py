@@ -52,3 +52,18 @@ SUBPROCESS = (
 def test_a_real_subprocess_agrees(c: Case, good: Good) -> None:
     argv, named = c.make(good)
     assert_refused(run_sub(*argv), named)
+
+
+@pytest.mark.parametrize("reader", ["sim", "view"])
+def test_plan_readers_of_sim_and_view_refuse_a_broken_trajectory(good: Good, reader: str) -> None:
+    """``strep sim`` / ``strep view`` read a compile output's trajectory.npz the same way."""
+    from strep.errors import StrepInputError
+
+    path = good.out / "trajectory.npz"
+    path.write_bytes(path.read_bytes()[:300])  # truncated
+    if reader == "sim":
+        from strep.sim.run import load_plan as load
+    else:
+        from strep.plan.viewer import load_trajectory as load
+    with pytest.raises(StrepInputError, match=r"trajectory\.npz"):
+        load(good.out)
