@@ -64,17 +64,28 @@ def prepare_case(
     reuse: str | None,
     tracker: str = "dense",
     depth_model: str | None = None,
+    vlm_level: str = "exact",
+    flow: str = "synthetic",
 ) -> CaseDirs:
     """Generate the world case and acquire its skill (recorded oracle replies).
 
     ``tracker`` / ``depth_model``: the flow's tracker profile and depth error model
-    (``strep.world.flow``).
+    (``strep.world.flow``); ``vlm_level``: the oracle's errors
+    (:data:`strep.world.vlm_errors.VLM_LEVELS`); ``flow``: ``synthetic`` (the world's
+    scripted tracker error model) or ``tracked`` (the classical tracker of ``strep.track`` on
+    the rendered video, ``docs/track.md``).
     """
+    from dataclasses import replace
+
     from strep.stages.acquire import acquire
     from strep.world import generate_case, world_noise
 
     noise = world_noise(tracker, depth_model)
-    generate_case(task, root, variant=variant, demo=demo, seed=seed, reuse=reuse, noise=noise)
+    if vlm_level != "exact":
+        noise = replace(noise, vlm=vlm_level)
+    generate_case(
+        task, root, variant=variant, demo=demo, seed=seed, reuse=reuse, noise=noise, flow=flow
+    )
     skill = root / "skill"
     acquire(root / "source", skill, force=True)
     return CaseDirs(root=root, source=root / "source", deploy=root / "deploy", skill=skill)

@@ -37,6 +37,10 @@ def register(app: typer.Typer) -> None:
         ray: Annotated[
             str | None, typer.Option("--ray", help="run on Ray: 'auto' or an address")
         ] = None,
+        physics: Annotated[
+            bool,
+            typer.Option("--physics", help="also execute every plan on the simulated Panda"),
+        ] = False,
         tracker: Annotated[
             str,
             typer.Option(
@@ -58,6 +62,13 @@ def register(app: typer.Typer) -> None:
                 help="protocol I ablations to add: twin-plain, twin-flipped, no-joint-retreat",
             ),
         ] = None,
+        vlm_level: Annotated[
+            list[str] | None,
+            typer.Option(
+                "--vlm-level",
+                help="protocols I and II again with an imperfect VLM: mild, moderate, severe",
+            ),
+        ] = None,
         generalization: Annotated[
             bool,
             typer.Option(
@@ -70,6 +81,14 @@ def register(app: typer.Typer) -> None:
             int, typer.Option("--trials", min=1, help="generalization: number of trials")
         ] = 44,
         seed: Annotated[int, typer.Option("--seed", help="generalization: base seed")] = 1000,
+        flow: Annotated[
+            str,
+            typer.Option(
+                "--flow",
+                help="source flows: synthetic (the world's tracker error model) or tracked "
+                "(the classical tracker on the rendered video, docs/track.md)",
+            ),
+        ] = "synthetic",
     ) -> None:
         """Run the simulated six-task benchmark against NovaFlow- and Dream2Flow-style
         baselines and write tables, charts and failure reasons to OUT."""
@@ -80,6 +99,10 @@ def register(app: typer.Typer) -> None:
         from strep.bench.runner import ABLATIONS, TASKS, run_bench
         from strep.errors import StrepInputError
 
+        if flow not in ("synthetic", "tracked"):
+            raise StrepInputError(f"unknown --flow {flow!r}: choose synthetic or tracked")
+        if flow != "synthetic" and generalization:
+            raise StrepInputError("--flow tracked applies to protocols I-III, not --generalization")
         protocol = protocol if protocol is not None else ([] if ablation else ["I", "II", "III"])
         task = task or []
         bad = [p for p in protocol if p not in ("I", "II", "III")]
@@ -100,6 +123,14 @@ def register(app: typer.Typer) -> None:
             raise StrepInputError(
                 f"unknown ablation {bad_ab[0]!r}: choose from {', '.join(ABLATIONS)}"
             )
+        from strep.world.vlm_errors import VLM_LEVELS
+
+        vlm_level = vlm_level or []
+        bad_vlm = [v for v in vlm_level if v not in VLM_LEVELS]
+        if bad_vlm:
+            raise StrepInputError(
+                f"unknown VLM error level {bad_vlm[0]!r}: choose from {', '.join(VLM_LEVELS)}"
+            )
         console = Console(stderr=True)
         executor: object
         if ray is not None:
@@ -113,7 +144,15 @@ def register(app: typer.Typer) -> None:
         def progress(result: object) -> None:
             done["n"] += 1
             value = getattr(result, "value", None) or []
-            ok = ", ".join(f"{t['method']}: {'ok' if t['success'] else 'fail'}" for t in value)
+            ok = ", ".join(
+                f"{t['method']}: {'ok' if t['success'] else 'fail'}"
+                + (
+                    f" (physics {'ok' if t['physics']['success'] else 'fail'})"
+                    if t.get("physics")
+                    else ""
+                )
+                for t in value
+            )
             console.print(f"[{done['n']}] {getattr(result, 'label', '')} {ok}")
 
         if generalization:
@@ -139,11 +178,20 @@ def register(app: typer.Typer) -> None:
             executor=executor,
             tasks=tuple(task) if task else TASKS,
             progress=progress,
+            physics=physics,
             tracker=tracker,
             depth_model=depth_model,
             ablations=tuple(ablation),
+            flow=flow,
+            vlm_levels=tuple(vlm_level),
         )
         command = "strep bench " + " ".join(sys.argv[2:])
         report = write_report(out, trials, command=command.strip())
         ok = sum(bool(t["success"]) for t in trials)
         console.print(f"{ok}/{len(trials)} trials succeeded; report: {report}")
+        if physics:
+            from strep.sim.report import write_physics_report
+
+            path = write_physics_report(out, trials, command.strip())
+            ok = sum(bool((t.get("physics") or {}).get("success")) for t in trials)
+            console.print(f"under physics {ok}/{len(trials)} succeeded; report: {path}")
