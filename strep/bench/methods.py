@@ -65,12 +65,15 @@ def prepare_case(
     tracker: str = "dense",
     depth_model: str | None = None,
     vlm_level: str = "exact",
+    flow: str = "synthetic",
 ) -> CaseDirs:
     """Generate the world case and acquire its skill (recorded oracle replies).
 
     ``tracker`` / ``depth_model``: the flow's tracker profile and depth error model
     (``strep.world.flow``); ``vlm_level``: the oracle's errors
-    (:data:`strep.world.vlm_errors.VLM_LEVELS`).
+    (:data:`strep.world.vlm_errors.VLM_LEVELS`); ``flow``: ``synthetic`` (the world's
+    scripted tracker error model) or ``tracked`` (the classical tracker of ``strep.track`` on
+    the rendered video, ``docs/track.md``).
     """
     from dataclasses import replace
 
@@ -80,7 +83,9 @@ def prepare_case(
     noise = world_noise(tracker, depth_model)
     if vlm_level != "exact":
         noise = replace(noise, vlm=vlm_level)
-    generate_case(task, root, variant=variant, demo=demo, seed=seed, reuse=reuse, noise=noise)
+    generate_case(
+        task, root, variant=variant, demo=demo, seed=seed, reuse=reuse, noise=noise, flow=flow
+    )
     skill = root / "skill"
     acquire(root / "source", skill, force=True)
     return CaseDirs(root=root, source=root / "source", deploy=root / "deploy", skill=skill)
