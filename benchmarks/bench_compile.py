@@ -1,20 +1,33 @@
-"""Benchmark of the whole ``strep compile`` on the bottle task, process start to files written.
+"""Benchmark of the whole ``strep compile`` command, process start to exit, per stage.
 
-Set-up (not timed): the bundled ``examples/bottle_placement`` case, or one generated with
-``strep.world.generate_case`` when it is absent; the skill is acquired and the
-deployment binding made once (``strep adapt`` is not part of the timed command, as in
-repeated compiles of one deployment). Then ``strep compile SKILL DEPLOY -o OUT --json``
-runs ``--repeat`` times as a fresh process each, with and without ``--no-plots``.
+One command prints the table:
 
-Reported per variant: the median wall time of the process (start to exit, files
-written), the median seconds of each compile stage (from the ``--json`` summary's
-``timings``: load, adapt (binding check), ground, reference, optimize, assemble, write)
-and their share of the wall time; "startup" is the rest: interpreter start, imports,
-argument parsing and exit.
+    .venv/bin/python benchmarks/bench_compile.py [--repeat 5] [--ref /work/main] [--work DIR]
 
-    .venv/bin/python benchmarks/bench_compile.py [--repeat 5] [--work DIR]
+Tasks: the bundled ``examples/bottle_placement`` and two generated cases that the world's
+default settings do not make (``microwave_opening`` and ``table_wiping`` at variant 2,
+seed 3: another deployment configuration and other sensor noise). Set-up (not timed):
+generate the cases, acquire the skills.
 
-Target: median wall < 2 s (2-core machine shared with others: note the load).
+Per task, ``--repeat`` rounds of:
+
+* **first compile**: a fresh copy of the deployment scene without ``deployment.yaml``
+  and a fresh output directory, so adapt runs inside the compile;
+* **recompile**: the same command again (the binding is reused: the scene's, or the one
+  the first compile kept in its output).
+
+Each is ``strep compile SKILL SCENE -o OUT --json`` in a fresh process (plots on, the
+default). Reported (medians): the process's wall time; "plan published", the wall time
+until the plan's files are in place (the process wall time minus the plots drawn after
+publication); "plots" on its own; the process's CPU seconds (user + sys, from
+``getrusage``); each stage's wall seconds from the ``--json`` summary; and "startup", the
+wall time outside the stages (interpreter, imports, argument parsing, exit). Process
+start is also measured on its own: ``strep --version`` (interpreter + CLI imports) and
+``python -c pass`` (the bare interpreter).
+
+``--ref TREE`` runs a second strep source tree (e.g. the main checkout, for a before /
+after comparison) with ``PYTHONPATH=TREE``, interleaved run by run with this tree, so
+both see the same machine load. The machine's load average is printed with the table.
 """
 
 from __future__ import annotations
@@ -22,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -29,83 +43,146 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-STAGES = ("load", "adapt", "ground", "reference", "optimize", "assemble", "write")
+STAGES = ("load", "adapt", "ground", "reference", "optimize", "assemble", "write", "plots")
+#: (task, variant, seed) of the generated cases; the bottle comes from examples/.
+GENERATED = (("microwave_opening", 2, 3), ("table_wiping", 2, 3))
 
 
-def strep_cmd() -> list[str]:
-    exe = Path(sys.executable).with_name("strep")
-    return (
-        [str(exe)]
-        if exe.is_file()
-        else [sys.executable, "-c", "from strep.cli import main; main()"]
-    )
+def _env(tree: Path) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k != "STREP_DEBUG"}
+    env["PYTHONPATH"] = str(tree)
+    return env
 
 
-def prepare(work: Path) -> tuple[Path, Path]:
-    """(skill_dir, deploy_scene) with a binding already made."""
-    from strep.stages.acquire import acquire
-    from strep.stages.adapt import adapt
-
-    example = REPO / "examples" / "bottle_placement"
-    if (example / "source").is_dir() and (example / "deploy").is_dir():
-        src, dep = example / "source", example / "deploy"
-    else:
-        from strep.world import generate_case
-
-        case = work / "case"
-        if not (case / "truth.json").is_file():
-            generate_case("bottle_placement", case, variant=1, demo=0, seed=0)
-        src, dep = case / "source", case / "deploy"
-    deploy = work / "deploy"
-    if deploy.exists():
-        shutil.rmtree(deploy)
-    shutil.copytree(dep, deploy)
-    skill = work / "skill"
-    if skill.exists():
-        shutil.rmtree(skill)
-    acquire(src, skill, name="bottle_placement")
-    adapt(skill, deploy)
-    return skill, deploy
+def _strep(tree: Path) -> list[str]:
+    return [sys.executable, "-c", "import sys; from strep.cli import main; sys.exit(main())"]
 
 
-def run_once(skill: Path, deploy: Path, out: Path, extra: list[str]) -> dict[str, float]:
+def _timed(
+    cmd: list[str], env: dict[str, str]
+) -> tuple[subprocess.CompletedProcess[str], float, float]:
+    """(process, wall s, CPU s of the child)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run(
-        [*strep_cmd(), "compile", str(skill), str(deploy), "-o", str(out), "--json", *extra],
-        capture_output=True,
-        text=True,
-    )
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return proc, wall, cpu
+
+
+def prepare(work: Path) -> list[tuple[str, Path, Path]]:
+    """(label, skill_dir, clean deploy scene) per task; generated and acquired once."""
+    from strep.stages.acquire import acquire
+    from strep.world import generate_case
+
+    cases: list[tuple[str, Path, Path]] = []
+    example = REPO / "examples" / "bottle_placement"
+    specs: list[tuple[str, Path]] = [("bottle_placement (bundled)", example)]
+    for task, variant, seed in GENERATED:
+        case = work / f"case_{task}_v{variant}_s{seed}"
+        if not (case / "truth.json").is_file():
+            generate_case(task, case, variant=variant, demo=0, seed=seed)
+        specs.append((f"{task} (v{variant}, seed {seed})", case))
+    for label, case in specs:
+        name = label.split()[0]
+        skill = work / f"skill_{name}"
+        if not (skill / "skill.yaml").is_file():
+            acquire(case / "source", skill, name=name, force=True)
+        scene = work / f"scene_{name}"
+        if scene.exists():
+            shutil.rmtree(scene)
+        shutil.copytree(case / "deploy", scene, ignore=shutil.ignore_patterns("deployment.yaml"))
+        cases.append((label, skill, scene))
+    return cases
+
+
+def compile_pair(tree: Path, skill: Path, scene: Path, tmp: Path) -> list[dict[str, float]]:
+    """A first compile (adapt inside) then a recompile; one row of seconds each."""
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    work_scene = tmp / "scene"
+    shutil.copytree(scene, work_scene)
+    out = tmp / "out"
+    env = _env(tree)
+    rows = []
+    for _ in ("first", "recompile"):
+        cmd = [*_strep(tree), "compile", str(skill), str(work_scene), "-o", str(out), "--json"]
+        proc, wall, cpu = _timed(cmd, env)
+        if proc.returncode != 0:
+            raise SystemExit(
+                f"{tree}: strep compile failed ({proc.returncode}): {proc.stderr[-2000:]}"
+            )
+        timings = json.loads(proc.stdout)["timings"]
+        row = {"wall": wall, "cpu": cpu, **{s: float(timings.get(s, 0.0)) for s in STAGES}}
+        row["startup"] = wall - sum(row[s] for s in STAGES)
+        row["published"] = wall - row["plots"]
+        rows.append(row)
+    return rows
+
+
+def process_start(tree: Path) -> dict[str, float]:
+    env = _env(tree)
+    _, bare, _ = _timed([sys.executable, "-c", "pass"], env)
+    proc, cli, _ = _timed([*_strep(tree), "--version"], env)
     if proc.returncode != 0:
-        raise SystemExit(f"strep compile failed ({proc.returncode}): {proc.stderr[-2000:]}")
-    timings = json.loads(proc.stdout)["timings"]
-    row = {"wall": wall, **{s: float(timings.get(s, 0.0)) for s in STAGES}}
-    row["startup"] = wall - sum(row[s] for s in STAGES)
-    return row
+        raise SystemExit(f"{tree}: strep --version failed: {proc.stderr[-500:]}")
+    return {"python": bare, "cli": cli}
+
+
+def _median(rows: list[dict[str, float]], key: str) -> float:
+    return statistics.median(r[key] for r in rows)
+
+
+def print_table(results: dict[str, Any], trees: list[tuple[str, Path]]) -> None:
+    load = os.getloadavg()
+    print(f"\nload average {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} on {os.cpu_count()} CPUs")
+    for name, _ in trees:
+        st = results["start"][name]
+        print(
+            f"process start ({name}): python -c pass {_median(st, 'python'):.3f} s, "
+            f"strep --version {_median(st, 'cli'):.3f} s (medians)"
+        )
+    cols = ("published", "plots", "wall", "cpu", "startup", *STAGES[:-1])
+    print("\n| tree | task | compile | " + " | ".join(cols) + " |")
+    print("| --- | --- | --- | " + " | ".join("---" for _ in cols) + " |")
+    for name, _ in trees:
+        for label, per_kind in results["runs"][name].items():
+            for kind, rows in per_kind.items():
+                vals = " | ".join(f"{_median(rows, c):.2f}" for c in cols)
+                print(f"| {name} | {label} | {kind} | {vals} |")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--ref", type=Path, default=None, help="another strep tree to compare")
     ap.add_argument("--work", type=Path, default=None)
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="strep-bench-compile-"))
     work.mkdir(parents=True, exist_ok=True)
-    skill, deploy = prepare(work)
-    print(f"work dir: {work}; load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    results = {}
-    for label, extra in (("with plots", []), ("--no-plots", ["--no-plots"])):
-        rows = [run_once(skill, deploy, work / "out", extra) for _ in range(args.repeat)]
-        med = {k: statistics.median(r[k] for r in rows) for k in rows[0]}
-        results[label] = {"median": med, "runs": rows}
-        print(f"\n### strep compile ({label}), median of {args.repeat}: {med['wall']:.2f} s wall\n")
-        print("| part | median s | share |")
-        print("| --- | --- | --- |")
-        for k in ("startup", *STAGES):
-            print(f"| {k} | {med[k]:.3f} | {med[k] / med['wall']:.0%} |")
-    (work / "bench_compile.json").write_text(json.dumps(results, indent=2))
+    trees = [("this", REPO)] + ([("ref", args.ref.resolve())] if args.ref else [])
+    cases = prepare(work)
+    results: dict[str, Any] = {
+        "start": {n: [] for n, _ in trees},
+        "runs": {
+            n: {label: {"first": [], "recompile": []} for label, _, _ in cases} for n, _ in trees
+        },
+    }
+    for _ in range(args.repeat):
+        for name, tree in trees:  # interleaved: both trees see the same load
+            results["start"][name].append(process_start(tree))
+            for label, skill, scene in cases:
+                first, again = compile_pair(tree, skill, scene, work / f"run_{name}")
+                results["runs"][name][label]["first"].append(first)
+                results["runs"][name][label]["recompile"].append(again)
+    print(f"work dir: {work}; medians of {args.repeat} runs, seconds")
+    print_table(results, trees)
+    (work / "bench_compile.json").write_text(json.dumps(results, indent=1))
 
 
 if __name__ == "__main__":

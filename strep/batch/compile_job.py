@@ -1,17 +1,13 @@
 """The compile job: one (skill, scene) pair through ``strep.stages.compile.compile_skill``.
 
 :func:`run_compile_job` is the ONE place the batch calls the compiler, so swapping the
-compiler means changing this module only. It runs in a worker process and:
-
-1. copies the deployment scene into a private work directory, because ``strep
-   compile`` runs *adapt* when the scene has no binding for the skill and adapt writes
-   ``deployment.yaml`` into the scene directory: jobs of several skills on one scene
-   would race on that file, and the scene's content key would change under the batch;
-2. compiles into a fresh temporary directory (``strep.batch.outputs``), exactly as
-   ``strep compile`` would, settings passed through unchanged;
-3. adds the binding the compile used as ``deployment.yaml`` beside the outputs, puts
-   the original scene path back into ``plan.json`` (the compile saw the copy), and
-   publishes the directory atomically with its completion marker.
+compiler means changing this module only. It runs in a worker process and
+compiles into a fresh temporary directory (``strep.batch.outputs``), exactly as ``strep
+compile`` would, settings passed through unchanged, then publishes the directory
+atomically with its completion marker. The compile reads the scene in place: it never
+writes into it (when the scene has no binding for the skill, adapt runs in memory and
+the binding the compile used is written beside its outputs as ``deployment.yaml``), so
+jobs of several skills on one scene do not race and the scene's content key is stable.
 
 ``StrepInputError`` (bad skill, scene or settings) becomes an ``invalid`` result and
 writes nothing; an infeasible plan is a finished ``infeasible`` job whose outputs
@@ -22,16 +18,12 @@ explain why. ``JobResult.value`` is a JSON-safe dict of the summary columns
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import uuid
 from pathlib import Path
 from typing import Any
 
 from strep.batch.jobs import JobResult
 from strep.batch.outputs import run_in_output_dir
 from strep.batch.plan import PairJob
-from strep.fileio import atomic_write_text
 
 
 def run_compile_job(job: PairJob) -> JobResult:
@@ -43,45 +35,23 @@ def _compile_into(job: PairJob, out_dir: Path) -> JobResult:
     from strep.errors import PlanInfeasible
     from strep.stages.compile import compile_skill
 
-    work = job.out_dir.with_name(f".{job.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}-scene")
-    scene_copy = work / job.scene_dir.name
+    infeasible: str | None = None
     try:
-        shutil.copytree(job.scene_dir, scene_copy, symlinks=False)
-        infeasible: str | None = None
-        try:
-            compile_skill(
-                job.skill_dir,
-                scene_copy,
-                out_dir,
-                settings=job.settings,
-                instruction=job.instruction,
-                progress=None,
-            )
-        except PlanInfeasible as exc:
-            infeasible = str(exc)
-        binding = scene_copy / "deployment.yaml"
-        if binding.is_file():
-            shutil.copy2(binding, out_dir / "deployment.yaml")
-        _restore_scene_path(out_dir / "plan.json", scene_copy, job.scene_dir)
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
+        compile_skill(
+            job.skill_dir,
+            job.scene_dir,
+            out_dir,
+            settings=job.settings,
+            instruction=job.instruction,
+            progress=None,
+        )
+    except PlanInfeasible as exc:
+        infeasible = str(exc)
     value = summarize(out_dir)
     if infeasible is not None or value.get("feasible") is False:
         reason = value.get("reason") or infeasible
         return JobResult(status="infeasible", value=value, reason=reason)
     return JobResult(status="ok", value=value)
-
-
-def _restore_scene_path(plan_path: Path, copy: Path, original: Path) -> None:
-    """Write the user's scene path into ``plan.json`` where the compile recorded the copy."""
-    try:
-        record = json.loads(plan_path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return
-    scene = record.get("scene") if isinstance(record, dict) else None
-    if isinstance(scene, dict) and scene.get("path") == str(copy):
-        scene["path"] = str(original)
-        atomic_write_text(plan_path, json.dumps(record, indent=2, allow_nan=False) + "\n")
 
 
 def _max_of(phases: list[dict[str, Any]], key: str, *, constrained_only: bool) -> float | None:

@@ -2,8 +2,9 @@
 
 ``compile`` runs stage 3 (``strep.stages.compile.compile_skill``) with rich progress on
 stderr and a summary table at the end (``--json``: a JSON summary on stdout instead);
-``demo`` runs acquire + adapt + compile on the bundled bottle example; ``view`` replays
-a compiled plan on the robot in a browser (viser). Heavy libraries are imported inside
+``demo`` runs acquire + adapt + compile on the bundled bottle example; ``plot`` (re)draws
+a compile output's ``plots/``; ``view`` replays a compiled plan on the robot in a
+browser (viser). Heavy libraries are imported inside
 the command bodies.
 """
 
@@ -90,6 +91,7 @@ def _summary_table(console: Any, report: dict[str, Any]) -> None:
         lines.append(f"retain_video tracking: max position error {err * 1000:.2f} mm")
     if report.get("timings"):
         lines.append("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in report["timings"].items()))
+    lines += [f"warning: {w}" for w in report.get("warnings") or []]
     for line in lines:
         console.print(line)
 
@@ -115,7 +117,13 @@ def compile_command(
             "--force", help="Replace OUT_DIR even if it is not a strep output or holds a good plan."
         ),
     ] = False,
-    no_plots: Annotated[bool, typer.Option("--no-plots", help="Do not write plots/.")] = False,
+    no_plots: Annotated[
+        bool,
+        typer.Option(
+            "--no-plots",
+            help="Do not draw plots/ (drawn after the plan is published; later: strep plot OUT).",
+        ),
+    ] = False,
     no_timings: Annotated[
         bool,
         typer.Option(
@@ -219,6 +227,24 @@ def _acquire(source_scene: Path, skill_dir: Path) -> None:
     acquire_stage.acquire(source_scene, skill_dir, name="bottle_placement")
 
 
+def plot_command(
+    out_dir: Annotated[Path, typer.Argument(help="A compile output directory.")],
+) -> None:
+    """Draw (or redraw) OUT_DIR/plots/ from a compile output; prints how long it took."""
+    import time
+
+    from strep.plan.plots import render_plots
+
+    if not (out_dir / "plan.json").is_file() or not (out_dir / "deployment.yaml").is_file():
+        raise StrepInputError(f"{out_dir}: not a compile output (needs plan.json, deployment.yaml)")
+    t0 = time.perf_counter()
+    warnings = render_plots(out_dir)
+    console = _console()
+    for w in warnings:
+        console.print(f"warning: {w}")
+    console.print(f"plots: {out_dir / 'plots'} in {time.perf_counter() - t0:.2f} s")
+
+
 def view_command(
     out_dir: Annotated[Path, typer.Argument(help="A compile output directory.")],
     host: Annotated[str, typer.Option("--host", help="Address to serve on.")] = "127.0.0.1",
@@ -237,7 +263,8 @@ def view_command(
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``compile``, ``demo`` and ``view`` to ``app``."""
+    """Add ``compile``, ``demo``, ``plot`` and ``view`` to ``app``."""
     app.command("compile")(compile_command)
     app.command("demo")(demo_command)
+    app.command("plot")(plot_command)
     app.command("view")(view_command)

@@ -377,12 +377,8 @@ def joint_refine(
     """
     from scipy.spatial import cKDTree
 
-    from strep._open3d import o3d
-
-    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src_pts)).voxel_down_sample(0.003)
-    dep = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dep_pts)).voxel_down_sample(0.003)
-    dep.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.015, max_nn=30))
-    S, D, N = np.asarray(src.points), np.asarray(dep.points), np.asarray(dep.normals)
+    S, D = voxel_down_sample(src_pts, 0.003), voxel_down_sample(dep_pts, 0.003)
+    N = estimate_normals(D, radius=0.015, max_nn=30)
     tree = cKDTree(D)
     T = T0.copy()
     fitness = 0.0
@@ -414,6 +410,54 @@ def joint_refine(
         if np.linalg.norm(x[:3]) < 1e-5 and np.linalg.norm(x[3:]) < 1e-6:
             break
     return T, fitness
+
+
+def voxel_down_sample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """Centroids (M, 3) of the points (N, 3) in each occupied voxel of edge ``voxel`` [m].
+
+    open3d's ``PointCloud.voxel_down_sample`` in numpy (the same voxel grid: origin half a
+    voxel below the cloud's minimum), without importing open3d (~0.9 s CPU) on the
+    adapt path; voxels in lexicographic order of their grid index.
+    """
+    pts = np.asarray(points, dtype=float)
+    if len(pts) == 0:
+        return pts.reshape(0, 3)
+    origin = pts.min(axis=0) - 0.5 * voxel
+    idx = np.floor((pts - origin) / voxel).astype(np.int64)
+    _, inverse, counts = np.unique(idx, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    sums = np.zeros((counts.size, 3))
+    np.add.at(sums, inverse, pts)
+    return sums / counts[:, None]
+
+
+def estimate_normals(points: np.ndarray, *, radius: float, max_nn: int) -> np.ndarray:
+    """Unit normals (N, 3), unoriented: the least-variance direction of each point's
+    neighbourhood (its ``max_nn`` nearest points within ``radius``, itself included).
+
+    open3d's ``estimate_normals(KDTreeSearchParamHybrid(radius, max_nn))`` in numpy /
+    scipy: (0, 0, 1) where fewer than 3 points are in reach. The sign is arbitrary (the
+    point-to-plane residuals use n n^T).
+    """
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, dtype=float)
+    n = len(pts)
+    if n == 0:
+        return pts.reshape(0, 3)
+    k = min(max_nn, n)
+    dist, j = cKDTree(pts).query(pts, k=k, distance_upper_bound=radius)
+    dist, j = dist.reshape(n, k), j.reshape(n, k)
+    ok = np.isfinite(dist)
+    cnt = ok.sum(axis=1)
+    nb = pts[np.where(ok, j, 0)] * ok[..., None]
+    mean = nb.sum(axis=1) / np.maximum(cnt, 1)[:, None]
+    d = (nb - mean[:, None, :]) * ok[..., None]
+    cov = np.einsum("nki,nkj->nij", d, d) / np.maximum(cnt, 1)[:, None, None]
+    _, vecs = np.linalg.eigh(cov)
+    normals = vecs[:, :, 0]
+    normals[cnt < 3] = (0.0, 0.0, 1.0)
+    return normals / np.linalg.norm(normals, axis=1, keepdims=True)
 
 
 def _rotvec_matrix(w: np.ndarray) -> np.ndarray:

@@ -321,12 +321,17 @@ class QpSolver:
         max_iter: int,
         direct_first: bool = True,
         active_set_rounds: int = 0,
+        backend: str = "osqp",
     ):
+        if backend not in QP_BACKENDS:
+            raise ValueError(f"QpSolver: backend {backend!r} is not one of {QP_BACKENDS}")
         self.pattern = pattern
         self.direct_first = direct_first
         self.active_set_rounds = active_set_rounds
+        self.backend = backend
         self.n_direct = 0
         self.n_osqp = 0
+        self._piqp: _PiqpSolver | None = None
         self.settings = dict(
             eps_abs=eps_abs,
             eps_rel=eps_rel,
@@ -364,6 +369,10 @@ class QpSolver:
                     method="direct",
                 )
         self.n_osqp += 1
+        if self.backend == "piqp":
+            if self._piqp is None:
+                self._piqp = _PiqpSolver(self.settings)
+            return self._piqp.solve(problem, t0)
         if self._solver is None:
             self._solver = osqp.OSQP()
             self._solver.setup(
@@ -389,6 +398,80 @@ class QpSolver:
             status=status,
             iterations=int(res.info.iter),
             solve_time_s=time.perf_counter() - t0,
+        )
+
+
+#: QP solvers behind :class:`QpSolver` (after the direct path): OSQP (ADMM, first order,
+#: warm-started) or PIQP (proximal interior point: an iteration count that does not grow
+#: with the number of active bounds).
+QP_BACKENDS = ("osqp", "piqp")
+
+
+class _PiqpSolver:
+    """PIQP's sparse solver on the QP in OSQP form.
+
+    Rows are split by kind: the identity rows (joint bounds and trust box) become PIQP's
+    box ``x_l <= x <= x_u``, rows with ``l == u`` (the grasp) its equalities ``A x = b``,
+    the rest (velocity limits) its two-sided inequalities ``h_l <= G x <= h_u``. The
+    multipliers are mapped back to OSQP's convention ``P x + q + A' y = 0`` (y > 0 at an
+    upper bound). The sparsity never changes, but PIQP is set up per solve: its update
+    path re-factorises as much as a setup does and a set-up solver keeps state that would
+    make a candidate's result depend on the one before.
+    """
+
+    def __init__(self, settings: dict[str, Any]):
+        import piqp
+
+        self._piqp = piqp
+        self.eps_abs = float(settings["eps_abs"])
+        self.eps_rel = float(settings["eps_rel"])
+        self.max_iter = int(settings["max_iter"])
+
+    def solve(self, problem: QpProblem, t0: float) -> QpSolution:
+        n = problem.q.size
+        A = problem.A.tocsr()
+        lo, up = problem.l, problem.u
+        rest = np.arange(n, A.shape[0])
+        eq = rest[lo[rest] == up[rest]]
+        ineq = rest[lo[rest] != up[rest]]
+        solver = self._piqp.SparseSolver()
+        st = solver.settings
+        st.verbose = False
+        st.eps_abs = self.eps_abs
+        st.eps_rel = self.eps_rel
+        st.max_iter = max(self.max_iter, 50)
+        box_lo, box_up = lo[:n], up[:n]
+        solver.setup(
+            problem.P,
+            problem.q,
+            A[eq].tocsc() if eq.size else None,
+            up[eq] if eq.size else None,
+            A[ineq].tocsc() if ineq.size else None,
+            np.maximum(lo[ineq], -1e30) if ineq.size else None,
+            np.minimum(up[ineq], 1e30) if ineq.size else None,
+            box_lo,
+            box_up,
+        )
+        status = solver.solve()
+        res = solver.result
+        x = np.asarray(res.x, dtype=float)
+        y = np.zeros(lo.shape)
+        y[:n] = np.asarray(res.z_bu, dtype=float) - np.asarray(res.z_bl, dtype=float)
+        if eq.size:
+            y[eq] = np.asarray(res.y, dtype=float)
+        if ineq.size:
+            y[ineq] = np.asarray(res.z_u, dtype=float) - np.asarray(res.z_l, dtype=float)
+        name = str(status).rsplit(".", 1)[-1]
+        solved = name == "PIQP_SOLVED"
+        if not np.all(np.isfinite(x)):
+            x, y, solved = np.zeros(n), np.zeros(lo.shape), False
+        return QpSolution(
+            x=x,
+            y=y,
+            status="solved" if solved else f"piqp: {name}",
+            iterations=int(res.info.iter),
+            solve_time_s=time.perf_counter() - t0,
+            method="piqp",
         )
 
 

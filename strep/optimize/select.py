@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from strep.optimize.parallel import candidate_workers, optimize_parallel
 from strep.optimize.result import CandidateResult, Selection
 from strep.optimize.settings import OptimizerSettings
 from strep.optimize.sqp import OptimizerContext, optimize_candidate
@@ -61,6 +62,9 @@ def select_grasp(
     ctx = OptimizerContext.create(
         reference, settings=settings, object_points_obj=object_points_obj, table_z=table_z
     )
+    workers = candidate_workers(settings, len(poses))
+    if workers > 1:
+        return _select(optimize_parallel(ctx, poses, T0, workers, progress))
     results: list[CandidateResult] = []
     for i, pose in enumerate(poses):
         step = None
@@ -73,6 +77,10 @@ def select_grasp(
         results.append(res)
         if progress is not None:
             progress(i, len(poses), res)
+    return _select(results)
+
+
+def _select(results: list[CandidateResult]) -> Selection:
     feasible = [r for r in results if r.feasible]
     chosen = min(feasible, key=lambda r: r.selection_cost).grasp_index if feasible else None
     return Selection(candidates=results, chosen=chosen)

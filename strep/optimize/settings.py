@@ -175,6 +175,20 @@ class OptimizerSettings(BaseModel):
         "(0 = equality-only check). Measured: when many velocity rows are active the "
         "rounds cycle and cost more than they save, hence off by default.",
     )
+    qp_solver: Literal["osqp", "piqp"] = Field(
+        "osqp",
+        description="QP solver when the direct solve does not apply (a bound, velocity "
+        "limit or trust box active): osqp (ADMM) or piqp (proximal interior point); "
+        "tolerances and iteration cap from osqp_eps_abs, osqp_eps_rel, osqp_max_iter.",
+    )
+    candidate_workers: int = Field(
+        0,
+        ge=0,
+        le=64,
+        description="Processes optimizing the grasp candidates: 0 = one per core when the "
+        "results are order-independent (not with osqp; not inside a batch/bench worker), "
+        "1 = sequential, N = at most N (strep.optimize.parallel).",
+    )
     osqp_eps_abs: float = Field(1e-4, gt=0, description="OSQP absolute tolerance.")
     osqp_eps_rel: float = Field(1e-4, gt=0, description="OSQP relative tolerance.")
     osqp_max_iter: int = Field(2000, ge=10, description="OSQP iterations per QP at most.")

@@ -109,6 +109,7 @@ class OptimizerContext:
             max_iter=settings.osqp_max_iter,
             direct_first=settings.qp_direct_first,
             active_set_rounds=settings.qp_active_set_rounds,
+            backend=settings.qp_solver,
         )
         return cls(
             panda=panda,

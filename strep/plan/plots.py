@@ -7,22 +7,51 @@
 * ``grasp.png`` — the deployment image with the grounding cues, every grasp candidate
   (projected TCP frame) and the chosen one.
 
-matplotlib is imported inside the functions (it is slow to import).
+:func:`render_plots` draws all four from a published compile output directory alone
+(``plan.json``, ``trajectory.npz``, ``deployment.yaml`` and the scene ``plan.json``
+names): ``strep compile`` calls it after the plan is published, ``strep plot OUT_DIR``
+on demand. matplotlib and OpenCV are imported inside the functions (slow to import).
 """
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from strep.plan.assemble import Plan
+from strep.plan.assemble import LimitUsage, Plan
 from strep.plan.tracking import orientation_errors
 from strep.transfer.reference import PhaseSpec
 
 _PHASE_COLOURS = ["#4C72B0", "#DD8452", "#55A868", "#C44E52", "#8172B3", "#937860"]
+
+
+PLOT_FILES = ("grasp.png", "object_path.png", "joints.png", "tracking.png")
+
+
+@dataclass(frozen=True)
+class PlanArrays:
+    """The parts of a :class:`Plan` the plots need, as read back from ``trajectory.npz``."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    object_reference: np.ndarray
+    object_achieved: np.ndarray
+    phase: np.ndarray
+    grasp_index: int
+    release_index: int
+    limits: LimitUsage
+
+
+PlanLike = Plan | PlanArrays
 
 
 def _plt() -> Any:
@@ -34,7 +63,7 @@ def _plt() -> Any:
     return plt
 
 
-def _shade_phases(ax: Any, plan: Plan, phases: Sequence[PhaseSpec]) -> None:
+def _shade_phases(ax: Any, plan: PlanLike, phases: Sequence[PhaseSpec]) -> None:
     for k, spec in enumerate(phases):
         sel = np.flatnonzero(plan.phase == k)
         if sel.size:
@@ -48,7 +77,7 @@ def _shade_phases(ax: Any, plan: Plan, phases: Sequence[PhaseSpec]) -> None:
             )
 
 
-def plot_object_path(path: Path, plan: Plan, target: Any | None, title: str) -> None:
+def plot_object_path(path: Path, plan: PlanLike, target: Any | None, title: str) -> None:
     """3D reference vs achieved object path (while grasped) and the target geometry."""
     plt = _plt()
     fig = plt.figure(figsize=(6.4, 5.2), dpi=100)
@@ -87,7 +116,7 @@ def plot_object_path(path: Path, plan: Plan, target: Any | None, title: str) -> 
     plt.close(fig)
 
 
-def plot_joints(path: Path, plan: Plan, panda: Any) -> None:
+def plot_joints(path: Path, plan: PlanLike, panda: Any) -> None:
     """Joint positions, velocities and accelerations as fractions of their limits.
 
     Position: (q - mid) / half-range, so the limits are at +-1; velocity dq / v_max and
@@ -126,7 +155,7 @@ def plot_joints(path: Path, plan: Plan, panda: Any) -> None:
     plt.close(fig)
 
 
-def plot_tracking(path: Path, plan: Plan, phases: Sequence[PhaseSpec]) -> None:
+def plot_tracking(path: Path, plan: PlanLike, phases: Sequence[PhaseSpec]) -> None:
     """Position (mm) and orientation (deg) error per sample during the task motion."""
     plt = _plt()
     fig, (ax_p, ax_r) = plt.subplots(2, 1, figsize=(8, 5), dpi=90, sharex=True)
@@ -222,3 +251,116 @@ def plot_grasp_overlay(
         )
     if not cv2.imwrite(str(path), img):
         raise OSError(f"{path}: cannot write the grasp picture")
+
+
+# --------------------------------------------------------------------------- from files
+
+
+def _plan_arrays(out_dir: Path, record: dict[str, Any]) -> PlanArrays:
+    lim = record["plan"]["limits"]
+    with np.load(out_dir / "trajectory.npz", allow_pickle=False) as z:
+        return PlanArrays(
+            t=z["t"],
+            q=z["q"],
+            qd=z["qd"],
+            qdd=z["qdd"],
+            object_reference=z["object_reference"],
+            object_achieved=z["object_achieved"],
+            phase=z["phase"],
+            grasp_index=int(z["grasp_index"]),
+            release_index=int(z["release_index"]),
+            limits=LimitUsage(
+                position=lim["position_ratio"],
+                velocity=lim["velocity_ratio"],
+                acceleration=lim["acceleration_ratio"],
+                position_joint=lim["position_joint"],
+                velocity_joint=lim["velocity_joint"],
+                acceleration_joint=lim["acceleration_joint"],
+                within=lim["within_limits"],
+                jerk=lim.get("jerk_ratio") or 0.0,
+            ),
+        )
+
+
+def _phase_specs(record: dict[str, Any]) -> list[PhaseSpec]:
+    from strep.vocab import MotionSource, OrientationMode, Relation
+
+    def vec(v: Any) -> np.ndarray | None:
+        return None if v is None else np.asarray(v, dtype=float)
+
+    return [
+        PhaseSpec(
+            name=p["name"],
+            motion=MotionSource(p["motion"]),
+            mode=OrientationMode(p["mode"]),
+            axis_object=vec(p.get("axis_object")),
+            axis_world=vec(p.get("axis_world")),
+            relation=Relation(p["relation"]) if p.get("relation") else None,
+            fixed_residual=bool(p.get("fixed_residual", False)),
+        )
+        for p in record["reference"]["phases"]
+    ]
+
+
+def _grasp_picture(path: Path, out_dir: Path, record: dict[str, Any], binding: Any) -> None:
+    from strep.geometry.target import Target, pose_to_matrix
+    from strep.scene import load_scene
+    from strep.skill.models import Pose
+
+    scene = load_scene(record["scene"]["path"])
+    grasps = [
+        (
+            None if c.get("pose") is None else pose_to_matrix(Pose.model_validate(c["pose"])),
+            bool(c["feasible"]),
+        )
+        for c in record["candidates"]
+    ]
+    plot_grasp_overlay(
+        path,
+        scene,
+        grasps,
+        record["chosen"],
+        grounding=binding.grounding,
+        target=Target.from_model(binding.geometry, binding.target),
+        object_pose=pose_to_matrix(binding.object_pose),
+    )
+
+
+def render_plots(out_dir: str | Path) -> list[str]:
+    """Draw ``OUT_DIR/plots/*.png`` from a compile output; returns warnings (one per
+    picture that could not be drawn, e.g. the scene moved away). The pictures are drawn
+    into a temporary directory and renamed into place together.
+    """
+    from strep.geometry.target import Target
+    from strep.optimize.robot import load_panda
+    from strep.skill import load_binding
+
+    out = Path(out_dir)
+    record = json.loads((out / "plan.json").read_text(encoding="utf-8"))
+    binding = load_binding(out / "deployment.yaml")
+    tmp = out / f".plots.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    jobs: list[tuple[str, Any]] = [("grasp.png", lambda p: _grasp_picture(p, out, record, binding))]
+    if record.get("plan") is not None:
+        plan = _plan_arrays(out, record)
+        target = Target.from_model(binding.geometry, binding.target)
+        title = f"{record['skill']['name']}: object path (world frame)"
+        phases = _phase_specs(record)
+        jobs += [
+            ("object_path.png", lambda p: plot_object_path(p, plan, target, title)),
+            ("joints.png", lambda p: plot_joints(p, plan, load_panda())),
+            ("tracking.png", lambda p: plot_tracking(p, plan, phases)),
+        ]
+    warnings: list[str] = []
+    for name, draw in jobs:
+        try:
+            draw(tmp / name)
+        except Exception as exc:  # a picture must never cost the plan
+            warnings.append(f"plots/{name}: {type(exc).__name__}: {exc}")
+    old = out / f".plots.old-{os.getpid()}"
+    if (out / "plots").exists():
+        os.replace(out / "plots", old)
+    os.replace(tmp, out / "plots")
+    shutil.rmtree(old, ignore_errors=True)
+    return warnings

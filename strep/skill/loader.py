@@ -515,16 +515,22 @@ def load_binding(path: str | Path) -> DeploymentBinding:
     return load_binding_bytes(_read_limited(file, origin), origin=origin)
 
 
+def binding_text(binding: DeploymentBinding, *, origin: str = BINDING_FILE) -> str:
+    """The validated ``deployment.yaml`` text of a binding (what :func:`save_binding` writes)."""
+    issues = positioned(None, origin, rules.binding_rules(binding.model_dump(mode="json")))
+    if issues:
+        raise SkillValidationError(origin, issues)
+    text = dump_yaml(to_node(binding.model_dump(mode="json", exclude_none=True)))
+    load_binding_bytes(text.encode("utf-8"), origin=origin)
+    return text
+
+
 def save_binding(binding: DeploymentBinding, path: str | Path) -> str:
     """Write a binding atomically (validated first); returns the sha256 of the bytes."""
     target = Path(path)
     if target.is_dir():
         target = target / BINDING_FILE
-    issues = positioned(None, str(target), rules.binding_rules(binding.model_dump(mode="json")))
-    if issues:
-        raise SkillValidationError(str(target), issues)
-    text = dump_yaml(to_node(binding.model_dump(mode="json", exclude_none=True)))
-    load_binding_bytes(text.encode("utf-8"), origin=str(target))
+    text = binding_text(binding, origin=str(target))
     atomic_write_text(target, text)
     return sha256_bytes(text.encode("utf-8"))
 

@@ -7,7 +7,9 @@ orientation policies may change, paper Sec. III.B) -> the grasp prompt -> a vali
 registration with the source target, whose cue is in the skill's
 ``source/vlm/source.json``), the deployment object frame T^d(0) and the grasp candidates
 ->
-``DEPLOY_SCENE/deployment.yaml`` written atomically. The instruction is ``-i`` if given,
+a :class:`DeploymentBinding` (:func:`bind`, a value; nothing is written). :func:`adapt`
+(``strep adapt``) then writes it to ``DEPLOY_SCENE/deployment.yaml`` atomically; ``strep
+compile`` keeps it in its output directory instead. The instruction is ``-i`` if given,
 else the scene's ``instruction.txt``, else the skill's own instruction.
 
 T^d(0) is the source object frame carried over by the object's source->deployment
@@ -51,9 +53,10 @@ BINDING_FILE = "deployment.yaml"
 
 @dataclass(frozen=True)
 class AdaptResult:
-    """What ``adapt`` made: the binding, where it was written, and how the replies came."""
+    """What ``bind`` made: the binding, where it was written (None: not saved), and how
+    the replies came."""
 
-    path: Path
+    path: Path | None
     binding: DeploymentBinding
     deploy_origin: str
     grasps_origin: str
@@ -105,18 +108,27 @@ def adapt(
     vlm: VLMOptions | None = None,
 ) -> AdaptResult:
     """Adapt the skill in ``skill_dir`` to ``deploy_scene``; writes ``deployment.yaml`` there."""
+    from dataclasses import replace
+
+    from strep.skill import save_binding
+
+    result = bind(skill_dir, deploy_scene, instruction=instruction, vlm=vlm)
+    path = Path(deploy_scene) / BINDING_FILE
+    save_binding(result.binding, path)
+    return replace(result, path=path)
+
+
+def bind(
+    skill_dir: str | Path,
+    deploy_scene: str | Path,
+    *,
+    instruction: str | None = None,
+    vlm: VLMOptions | None = None,
+) -> AdaptResult:
+    """The deployment binding of the skill in ``skill_dir`` for ``deploy_scene``, as a
+    value (``path`` None): nothing is written (except live replies with ``--record``)."""
     from strep.geometry.target import matrix_to_pose
-    from strep.grounding import (
-        deployment_object_frame,
-        grasp_candidates,
-        ground_target,
-        ground_target_pair,
-        object_frame,
-    )
-    from strep.skill import load_skill, save_binding
-    from strep.vlm.prompts import render_deploy, render_grasps
-    from strep.vlm.validation import ReplyContext
-    from strep.vocab import Geometry
+    from strep.skill import load_skill
 
     options = vlm if vlm is not None else VLMOptions()
     root = Path(skill_dir)
@@ -127,10 +139,52 @@ def adapt(
     dep_dir = Path(deploy_scene)
     scene = load_scene_input(dep_dir, role="deployment")
     text = resolve_instruction(instruction, scene, fallback=skill.instruction)
-    size = (scene.camera.width, scene.camera.height)
     client = options.client(dep_dir)
-    image = scene_png(scene)
+    replies = _ask_replies(client, options, skill, text, scene, dep_dir)
+    target, obj, how, candidates = _ground_deployment(
+        skill, src_scene, src_reply, scene, replies.deploy.model, replies.grasps.model
+    )
+    binding = DeploymentBinding(
+        strep=BINDING_FORMAT_VERSION,
+        skill=SkillRef(name=skill.name, version=skill.version, sha256=loaded.sha256),
+        instruction=text,
+        geometry=skill.geometry,
+        phases=resolved_phases(skill, replies.deploy.model),
+        grounding=replies.deploy.model.grounding,
+        grasps=replies.grasps.model,
+        target=target.to_model(),
+        object_pose=matrix_to_pose(obj.T_world_obj),
+        grasp_candidates=[c.to_record() for c in candidates],
+        provenance=Provenance(created=now_iso(), vlm=client.model, prompts=replies.prompts),
+    )
+    return AdaptResult(
+        path=None,
+        binding=binding,
+        deploy_origin=replies.deploy.origin,
+        grasps_origin=replies.grasps.origin,
+        attempts={"deploy": replies.deploy.attempts, "grasps": replies.grasps.attempts},
+        object_frame=how,
+    )
 
+
+@dataclass(frozen=True)
+class _Replies:
+    """The validated deployment and grasp replies and the prompts' template -> sha256."""
+
+    deploy: Any
+    grasps: Any
+    prompts: dict[str, str]
+
+
+def _ask_replies(
+    client: Any, options: VLMOptions, skill: Skill, text: str, scene: Any, dep_dir: Path
+) -> _Replies:
+    """The deployment prompt, then the grasp prompt (it names the manipulated object)."""
+    from strep.vlm.prompts import render_deploy, render_grasps
+    from strep.vlm.validation import ReplyContext
+
+    size = (scene.camera.width, scene.camera.height)
+    image = scene_png(scene)
     deploy_prompt = render_deploy(instruction=text, image_size=size, skill=skill)
     got_d = ask(
         client,
@@ -140,9 +194,8 @@ def adapt(
         options=options,
         scene_dir=dep_dir,
     )
-    reply = got_d.model
-    assert isinstance(reply, DeployReply)
-    manipulated = reply.grounding.manipulated
+    assert isinstance(got_d.model, DeployReply)
+    manipulated = got_d.model.grounding.manipulated
     grasp_prompt = render_grasps(
         instruction=text,
         image_size=size,
@@ -157,9 +210,33 @@ def adapt(
         options=options,
         scene_dir=dep_dir,
     )
-    grasps = got_g.model
-    assert isinstance(grasps, GraspReply)
+    assert isinstance(got_g.model, GraspReply)
+    prompts = {
+        deploy_prompt.template: deploy_prompt.sha256,
+        grasp_prompt.template: grasp_prompt.sha256,
+    }
+    return _Replies(deploy=got_d, grasps=got_g, prompts=prompts)
 
+
+def _ground_deployment(
+    skill: Skill,
+    src_scene: Any,
+    src_reply: SourceReply,
+    scene: Any,
+    reply: DeployReply,
+    grasps: GraspReply,
+) -> tuple[Any, Any, str, list[Any]]:
+    """(target Gamma_g^d, object frame T^d(0), how the frame was found, grasp candidates)."""
+    from strep.grounding import (
+        deployment_object_frame,
+        grasp_candidates,
+        ground_target,
+        ground_target_pair,
+        object_frame,
+    )
+    from strep.vocab import Geometry
+
+    manipulated = reply.grounding.manipulated
     if skill.geometry is Geometry.full_6D_pose:
         _, target = ground_target_pair(
             src_scene, src_reply.grounding.target, scene, reply.grounding.target, skill.geometry
@@ -175,38 +252,7 @@ def adapt(
         obj = object_frame(scene, manipulated)
         skill_object = src_reply.grounding.manipulated.label
         how = f"own frame of the {manipulated.label} (the skill moved the {skill_object})"
-    candidates = grasp_candidates(scene, grasps, obj.mask)
-
-    binding = DeploymentBinding(
-        strep=BINDING_FORMAT_VERSION,
-        skill=SkillRef(name=skill.name, version=skill.version, sha256=loaded.sha256),
-        instruction=text,
-        geometry=skill.geometry,
-        phases=resolved_phases(skill, reply),
-        grounding=reply.grounding,
-        grasps=grasps,
-        target=target.to_model(),
-        object_pose=matrix_to_pose(obj.T_world_obj),
-        grasp_candidates=[c.to_record() for c in candidates],
-        provenance=Provenance(
-            created=now_iso(),
-            vlm=client.model,
-            prompts={
-                deploy_prompt.template: deploy_prompt.sha256,
-                grasp_prompt.template: grasp_prompt.sha256,
-            },
-        ),
-    )
-    path = dep_dir / BINDING_FILE
-    save_binding(binding, path)
-    return AdaptResult(
-        path=path,
-        binding=binding,
-        deploy_origin=got_d.origin,
-        grasps_origin=got_g.origin,
-        attempts={"deploy": got_d.attempts, "grasps": got_g.attempts},
-        object_frame=how,
-    )
+    return target, obj, how, grasp_candidates(scene, grasps, obj.mask)
 
 
 def summary(result: AdaptResult) -> dict[str, Any]:

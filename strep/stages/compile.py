@@ -1,14 +1,24 @@
 """Stage 3, compile: skill + deployment binding + deployment scene -> a Panda plan (SPEC 1, 7).
 
-Pipeline: load the skill (``strep.skill``); load the scene's ``deployment.yaml``, running
-the adapt stage first when there is none, when it was made for another skill file
-(sha256) or for another instruction; load the source object trajectory tau^s
-(``trajectory.npz``); ground the deployment object's cloud in the binding's initial
-object frame T^d(0) and the table plane (``strep.grounding``); build the deployment
-reference tau-hat^d with the binding's orientation policies (``strep.transfer``);
-optimize every feasible grasp candidate and select one (``strep.optimize.select``);
-complete the chosen task motion into a full, time-parameterised plan (``strep.plan``);
-write the output directory atomically (``strep.plan.outputs``).
+``compile_skill`` is a sequence of stage calls, each timed (``STAGES``):
+
+1. ``load``: the skill (``strep.skill``), its source object trajectory tau^s
+   (``trajectory.npz``), the Panda model and the optimizer settings (:func:`load_inputs`);
+2. ``adapt``: the deployment binding (:func:`resolve_binding`): the scene's
+   ``deployment.yaml`` when it was made for this skill file (sha256) and instruction,
+   else the binding the previous compile into ``OUT_DIR`` made for the same scene
+   content, else a fresh one from the adapt stage (``strep.stages.adapt.bind``, in
+   memory). The binding used is always written to ``OUT_DIR/deployment.yaml``; compile
+   never writes into its input scene directory;
+3. ``ground``: the deployment object's cloud in T^d(0) and the table plane;
+4. ``reference``: tau-hat^d with the binding's orientation policies (``strep.transfer``);
+5. ``optimize``: every feasible grasp candidate, and the selection
+   (``strep.optimize.select``);
+6. ``assemble``: the chosen task motion completed into a timed plan (``strep.plan``);
+7. ``write``: the output directory, published atomically (``strep.plan.outputs``);
+8. ``plots``: after the plan is published, ``OUT_DIR/plots/`` is rendered from the
+   published files (``strep.plan.plots.render_plots``, also ``strep plot OUT_DIR``);
+   its time is reported separately and a picture never costs the plan.
 
 If no candidate yields a plan, the output directory still explains why (``plan.json``
 with status ``infeasible``, every candidate's violations) and
@@ -35,6 +45,8 @@ from strep.vocab import MotionSource
 
 #: Stage names in order, as they appear in ``timings`` and in progress reports.
 STAGES = ("load", "adapt", "ground", "reference", "optimize", "assemble", "write")
+#: Rendered after the plan is published; its time is reported beside the stages.
+PLOT_STAGE = "plots"
 
 ProgressFn = Callable[..., None]
 
@@ -90,6 +102,8 @@ class CompileReport:
     limits: dict[str, Any] | None = None
     retain_position_error_max_m: float | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    cpu_timings: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -106,28 +120,60 @@ class CompileReport:
             "limits": self.limits,
             "retain_position_error_max_m": self.retain_position_error_max_m,
             "timings": self.timings,
+            "cpu_timings": self.cpu_timings,
+            "warnings": self.warnings,
         }
 
 
 class _Clock:
-    """Per-stage wall-clock seconds (only ever written to timing fields)."""
+    """Per-stage wall-clock and CPU seconds of this process (only ever written to timing
+    fields: ``plan.json`` gets the wall clock, the report both)."""
 
     def __init__(self, progress: ProgressFn | None) -> None:
         self.seconds: dict[str, float] = {}
+        self.cpu_seconds: dict[str, float] = {}
         self.progress = progress
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
         if self.progress is not None:
             self.progress("stage", name=name)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             yield
         finally:
             self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
+            cpu = time.process_time() - c0
+            self.cpu_seconds[name] = self.cpu_seconds.get(name, 0.0) + cpu
 
 
 # --------------------------------------------------------------------------- inputs
+
+
+@dataclass(frozen=True)
+class CompileInputs:
+    """What the ``load`` stage hands on: the skill, tau^s (N, 4, 4) at ``fps``, the robot."""
+
+    skill: Any
+    loaded: Any
+    skill_path: Path
+    skill_dir: Path
+    scene_dir: Path
+    T_src: np.ndarray
+    fps: float
+    panda: Any
+    optimizer: Any
+
+
+def _settings(settings: CompileSettings | Mapping[str, Any] | None) -> CompileSettings:
+    if settings is None:
+        return CompileSettings()
+    if isinstance(settings, CompileSettings):
+        return settings
+    try:
+        return CompileSettings.model_validate(dict(settings))
+    except ValueError as exc:
+        raise StrepInputError(f"compile settings: {exc}") from None
 
 
 def _load_source_trajectory(skill_dir: Path) -> tuple[np.ndarray, float]:
@@ -147,6 +193,71 @@ def _load_source_trajectory(skill_dir: Path) -> tuple[np.ndarray, float]:
     return poses, fps
 
 
+def load_inputs(skill_dir: Path, scene_dir: Path, s: CompileSettings) -> CompileInputs:
+    """Stage ``load``: the validated skill, its source trajectory, the Panda, the settings."""
+    from strep.optimize.robot import load_panda
+    from strep.skill import load_skill
+
+    skill_path = skill_dir / "skill.yaml" if skill_dir.is_dir() else skill_dir
+    if not skill_path.is_file():
+        raise StrepInputError(f"{skill_path}: no skill.yaml (is {skill_dir} a skill?)")
+    loaded = load_skill(skill_path)
+    T_src, fps = _load_source_trajectory(loaded.skill_dir)
+    if not scene_dir.is_dir():
+        raise StrepInputError(f"{scene_dir}: not a scene directory")
+    return CompileInputs(
+        skill=loaded.skill,
+        loaded=loaded,
+        skill_path=skill_path,
+        skill_dir=loaded.skill_dir,
+        scene_dir=scene_dir,
+        T_src=T_src,
+        fps=fps,
+        panda=load_panda(),
+        optimizer=s.optimizer_settings(),
+    )
+
+
+# --------------------------------------------------------------------------- binding
+
+
+@dataclass(frozen=True)
+class ResolvedBinding:
+    """The binding a compile uses and where it came from.
+
+    ``origin``: "scene" (the scene's ``deployment.yaml``), "output" (the one the previous
+    compile into OUT_DIR made for the same scene content) or "adapt" (made now, in
+    memory); ``text`` its ``deployment.yaml`` text (the file's as read, or the new
+    binding's dump); ``reason`` why adapt ran (None otherwise); ``scene_sha256`` the
+    scene's content without its binding (:func:`scene_digest`).
+    """
+
+    binding: Any
+    text: str
+    origin: str
+    reason: str | None
+    scene_sha256: str
+
+    @property
+    def adapted(self) -> bool:
+        return self.origin == "adapt"
+
+
+def scene_digest(scene_dir: Path) -> str:
+    """sha256 over the relative paths and bytes of the scene's files, its binding excluded."""
+    import hashlib
+
+    from strep.batch.plan import dir_files
+    from strep.skill.loader import BINDING_FILE, sha256_file
+
+    h = hashlib.sha256()
+    for path in dir_files(scene_dir):
+        rel = path.relative_to(scene_dir).as_posix()
+        if rel != BINDING_FILE:
+            h.update(rel.encode("utf-8") + b"\0" + bytes.fromhex(sha256_file(path)))
+    return h.hexdigest()
+
+
 def _binding_is_current(binding: Any, sha256: str, instruction: str | None) -> str | None:
     """None when the binding can be used; otherwise why adapt must run again."""
     if binding.skill.sha256 != sha256:
@@ -156,11 +267,67 @@ def _binding_is_current(binding: Any, sha256: str, instruction: str | None) -> s
     return None
 
 
-def _run_adapt(skill_dir: Path, scene_dir: Path, instruction: str | None) -> None:
-    import importlib
+def _read_binding(path: Path) -> tuple[Any, str]:
+    """(binding, file text) of a ``deployment.yaml``."""
+    from strep.skill.loader import load_binding_bytes
 
-    adapt_stage = importlib.import_module("strep.stages.adapt")
-    adapt_stage.adapt(skill_dir, scene_dir, instruction=instruction)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise StrepInputError(f"{path}: cannot read: {exc}") from None
+    return load_binding_bytes(raw, origin=str(path)), raw.decode("utf-8")
+
+
+def _previous_binding(out_dir: Path, scene_sha256: str) -> tuple[Any, str] | None:
+    """The binding of the previous compile into ``out_dir``, if made for this scene content."""
+    import json
+
+    try:
+        record = json.loads((out_dir / "plan.json").read_text(encoding="utf-8"))
+        if record["scene"]["scene_sha256"] != scene_sha256:
+            return None
+        return _read_binding(out_dir / "deployment.yaml")
+    except (OSError, ValueError, KeyError, TypeError, StrepInputError):
+        return None
+
+
+def resolve_binding(
+    inputs: CompileInputs, out_dir: Path, instruction: str | None
+) -> ResolvedBinding:
+    """Stage ``adapt``: the scene's binding, the previous output's, or a fresh one (in memory)."""
+    from strep.skill.loader import BINDING_FILE
+
+    digest = scene_digest(inputs.scene_dir)
+    sha = inputs.loaded.sha256
+    scene_file = inputs.scene_dir / BINDING_FILE
+    reason = "the scene has no deployment.yaml"
+    if scene_file.is_file():
+        binding, text = _read_binding(scene_file)
+        reason = _binding_is_current(binding, sha, instruction) or ""
+        if not reason:
+            return ResolvedBinding(binding, text, "scene", None, digest)
+    previous = _previous_binding(out_dir, digest)
+    if previous is not None and _binding_is_current(previous[0], sha, instruction) is None:
+        return ResolvedBinding(previous[0], previous[1], "output", None, digest)
+    from strep.skill.loader import binding_text
+    from strep.stages.adapt import bind
+
+    binding = bind(inputs.skill_dir, inputs.scene_dir, instruction=instruction).binding
+    again = _binding_is_current(binding, sha, instruction)
+    if again is not None:
+        raise StrepInputError(f"{scene_file}: the new binding is stale: {again}")
+    return ResolvedBinding(binding, binding_text(binding), "adapt", reason, digest)
+
+
+def _check_geometry(inputs: CompileInputs, binding: Any) -> None:
+    if binding.geometry is not inputs.skill.geometry:
+        raise StrepInputError(
+            f"{inputs.scene_dir / 'deployment.yaml'}: geometry {binding.geometry.value} "
+            f"differs from the skill's {inputs.skill.geometry.value}"
+        )
+
+
+# --------------------------------------------------------------------------- ground, reference
 
 
 def _policies(skill: Any, binding: Any) -> list[Any]:
@@ -181,33 +348,289 @@ def _policies(skill: Any, binding: Any) -> list[Any]:
 
 
 @dataclass(frozen=True)
-class _Grounded:
+class Grounded:
+    """The deployment scene, T^d(0) (4, 4), the object's cloud in T^d(0) (K, 3) m, the
+    contact offset m and the table height m under the object."""
+
+    scene: Any
+    T_obj0: np.ndarray
     points_obj: np.ndarray
     contact_offset_m: float
     table_z: float
 
 
-def _ground(scene: Any, binding: Any, T_world_obj0: np.ndarray) -> _Grounded:
-    """The deployment object's cloud in T^d(0) and its contact offset; the table height."""
+def ground(scene_dir: Path, binding: Any) -> Grounded:
+    """Stage ``ground``: the deployment object's cloud in T^d(0), contact offset, table."""
+    from strep.geometry.target import pose_to_matrix
     from strep.grounding.frames import contact_offset, object_cloud, subsample
     from strep.grounding.segment import segment_object
     from strep.grounding.table import table_plane
+    from strep.scene import load_scene
 
+    scene = load_scene(scene_dir)
+    T0 = pose_to_matrix(binding.object_pose)
     cue = binding.grounding.manipulated
     name = f"deployment manipulated.box ({cue.label!r})"
     mask = segment_object(scene, cue.box, point=cue.point, cue=name)
     pts = object_cloud(scene, mask, cue=name)
-    local = (pts - T_world_obj0[:3, 3]) @ T_world_obj0[:3, :3]
+    local = (pts - T0[:3, 3]) @ T0[:3, :3]
     plane = table_plane(scene)
     table_z = float(
-        plane.point[2]
-        - (plane.normal[:2] @ (T_world_obj0[:2, 3] - plane.point[:2])) / plane.normal[2]
+        plane.point[2] - (plane.normal[:2] @ (T0[:2, 3] - plane.point[:2])) / plane.normal[2]
     )
-    return _Grounded(
+    return Grounded(
+        scene=scene,
+        T_obj0=T0,
         points_obj=subsample(local),
-        contact_offset_m=contact_offset(scene, T_world_obj0[:3, 3], pts),
+        contact_offset_m=contact_offset(scene, T0[:3, 3], pts),
         table_z=table_z,
     )
+
+
+def make_reference(
+    inputs: CompileInputs, binding: Any, grounded: Grounded, s: CompileSettings
+) -> Any:
+    """Stage ``reference``: tau-hat^d (``strep.transfer.build.build_reference``)."""
+    from strep.geometry.target import Target
+    from strep.transfer.build import build_reference
+
+    skill = inputs.skill
+    return build_reference(
+        inputs.T_src,
+        skill.phases,
+        _policies(skill, binding),
+        skill.geometry,
+        Target.from_model(skill.geometry, skill.source.target),
+        Target.from_model(binding.geometry, binding.target),
+        grounded.T_obj0,
+        fps=inputs.fps,
+        contact_offset_m=grounded.contact_offset_m,
+        press_depth_m=s.press_depth_m,
+    )
+
+
+# --------------------------------------------------------------------------- optimize, assemble
+
+
+def usable_candidates(binding: Any) -> list[int]:
+    """Indices of the binding's grasp candidates that go to the optimizer."""
+    return [i for i, r in enumerate(binding.grasp_candidates) if r.feasible and r.pose is not None]
+
+
+def _progress_hooks(progress: ProgressFn | None, n: int) -> tuple[Any, Any]:
+    """(per-candidate, per-SQP-iteration) callbacks forwarding to ``progress``."""
+    if progress is None:
+        return None, None
+
+    def on_candidate(i: int, total: int, res: Any) -> None:
+        progress(
+            "candidate",
+            done=i + 1,
+            total=total,
+            feasible=bool(res.feasible),
+            iterations=int(res.iterations),
+            cost=float(res.selection_cost),
+        )
+
+    def on_iteration(i: int, k: int, merit: float, accepted: bool) -> None:
+        progress("sqp", candidate=i + 1, of=n, iteration=k, merit=merit, accepted=accepted)
+
+    return on_candidate, on_iteration
+
+
+def optimize(
+    reference: Any,
+    binding: Any,
+    grounded: Grounded,
+    inputs: CompileInputs,
+    progress: ProgressFn | None,
+) -> Any:
+    """Stage ``optimize``: one trajectory per usable grasp candidate and the selection
+    (``strep.optimize.select.Selection``), or None when there is no usable candidate."""
+    from strep.geometry.target import pose_to_matrix
+
+    records = binding.grasp_candidates
+    poses = [pose_to_matrix(records[i].pose) for i in usable_candidates(binding)]
+    if not poses:
+        return None
+    from strep.optimize.select import select_grasp
+
+    on_candidate, on_iteration = _progress_hooks(progress, len(poses))
+    return select_grasp(
+        reference,
+        poses,
+        grounded.T_obj0,
+        object_points_obj=grounded.points_obj,
+        table_z=grounded.table_z,
+        settings=inputs.optimizer,
+        progress=on_candidate,
+        on_iteration=on_iteration,
+    )
+
+
+@dataclass
+class Assembled:
+    """The plan (None when no candidate completes), its position among the optimized
+    candidates, and why the candidates tried before it could not be completed."""
+
+    plan: Any = None
+    position: int | None = None
+    failures: dict[int, str] = field(default_factory=dict)
+
+
+def assemble(
+    selection: Any, reference: Any, grounded: Grounded, inputs: CompileInputs, s: CompileSettings
+) -> Assembled:
+    """Stage ``assemble``: the complete plan of the cheapest feasible candidate whose
+    approach and retreat are reachable (chosen one first, then by selection cost)."""
+    from strep.plan.assemble import ApproachInfeasible, TaskMotion, assemble_plan
+
+    out = Assembled()
+    if selection is None:
+        return out
+    cands = selection.candidates
+    order = sorted(
+        range(len(cands)), key=lambda k: (k != selection.chosen, cands[k].selection_cost)
+    )
+    for k in (k for k in order if cands[k].feasible):
+        try:
+            out.plan = assemble_plan(
+                inputs.panda,
+                TaskMotion.from_candidate(cands[k]),
+                reference,
+                grounded.T_obj0,
+                settings=s.plan,
+            )
+        except ApproachInfeasible as exc:
+            out.failures[k] = str(exc)
+            continue
+        out.position = k
+        break
+    return out
+
+
+# --------------------------------------------------------------------------- record
+
+
+def candidate_table(
+    binding: Any, selection: Any, assembled: Assembled, s: CompileSettings
+) -> list[dict[str, Any]]:
+    """Every binding candidate, optimized or not, for ``plan.json: candidates``."""
+    opt_pos = {rec_i: k for k, rec_i in enumerate(usable_candidates(binding))}
+    candidates: list[dict[str, Any]] = []
+    for i, rec in enumerate(binding.grasp_candidates):
+        entry: dict[str, Any] = {
+            "index": i,
+            "proposal": rec.proposal,
+            "flipped": rec.flipped,
+            "pose": rec.pose.model_dump() if rec.pose is not None else None,
+        }
+        k_opt = opt_pos.get(i)
+        if k_opt is None or selection is None:
+            entry.update(
+                feasible=False,
+                optimized=False,
+                violations=[rec.reason or "grasp grounding rejected this candidate"],
+            )
+        else:
+            res = selection.candidates[k_opt]
+            d = res.to_dict()
+            d.pop("grasp_index", None)
+            violations = list(d.pop("violations"))
+            if k_opt in assembled.failures:
+                violations.append(assembled.failures[k_opt])
+            entry.update(optimized=True, **d)
+            entry["feasible"] = bool(res.feasible and k_opt not in assembled.failures)
+            entry["violations"] = violations
+            if not s.record_timings:
+                for key in ("time_per_iteration_s", "solve_time_s"):
+                    entry[key] = None
+        candidates.append(entry)
+    return candidates
+
+
+def _reasons(plan: Any, binding: Any, candidates: list[dict[str, Any]]) -> list[str]:
+    if plan is not None:
+        return []
+    reasons = [] if binding.grasp_candidates else ["deployment.yaml lists no grasp candidates"]
+    return reasons + [f"candidate {c['index']}: " + "; ".join(c["violations"]) for c in candidates]
+
+
+def _reference_section(reference: Any, T_obj0: np.ndarray) -> dict[str, Any]:
+    return {
+        "samples": reference.n_samples,
+        "fps": reference.fps,
+        "duration_s": reference.duration,
+        # how far the reference's first sample is from the object's initial pose (a
+        # target-relative first phase may start elsewhere; the plan cannot jump there)
+        "start_offset_m": float(np.linalg.norm(reference.T_world_obj[0, :3, 3] - T_obj0[:3, 3])),
+        "phases": [
+            {
+                "name": p.name,
+                "motion": p.motion.value,
+                "mode": p.mode.value,
+                "axis_object": p.axis_object,
+                "axis_world": p.axis_world,
+                "relation": p.relation.value if p.relation is not None else None,
+                "fixed_residual": p.fixed_residual,
+            }
+            for p in reference.phases
+        ],
+    }
+
+
+def plan_record(
+    inputs: CompileInputs,
+    bound: ResolvedBinding,
+    grounded: Grounded,
+    reference: Any,
+    s: CompileSettings,
+    candidates: list[dict[str, Any]],
+    chosen: int | None,
+    reasons: list[str],
+) -> dict[str, Any]:
+    """``plan.json`` without the parts the ``write`` stage adds (plan, tracking, files)."""
+    import hashlib
+
+    from strep import __version__
+
+    binding = bound.binding
+    return {
+        "format": 1,
+        "status": "ok" if chosen is not None else "infeasible",
+        "feasible": chosen is not None,
+        "reasons": reasons,
+        "strep_version": __version__,
+        "skill": {
+            "name": inputs.skill.name,
+            "version": inputs.skill.version,
+            "sha256": inputs.loaded.sha256,
+            "path": str(inputs.skill_path),
+        },
+        "scene": {
+            "path": str(inputs.scene_dir),
+            "deployment_sha256": hashlib.sha256(bound.text.encode("utf-8")).hexdigest(),
+            "instruction": binding.instruction,
+            "adapted": bound.adapted,
+            "adapt_reason": bound.reason,
+            "binding_origin": bound.origin,
+            "scene_sha256": bound.scene_sha256,
+        },
+        "settings": {
+            "compile": s.model_dump(exclude={"plan", "optimizer"}),
+            "plan": s.plan.model_dump(),
+            "optimizer": inputs.optimizer.model_dump(),
+        },
+        "grounding": {
+            "object_pose": binding.object_pose.model_dump(),
+            "contact_offset_m": grounded.contact_offset_m,
+            "table_z_m": grounded.table_z,
+            "object_points": int(grounded.points_obj.shape[0]),
+        },
+        "reference": _reference_section(reference, grounded.T_obj0),
+        "candidates": candidates,
+        "chosen": chosen,
+    }
 
 
 # --------------------------------------------------------------------------- compile
@@ -229,259 +652,76 @@ def compile_skill(
     to the optimizer for per-candidate / per-iteration reports. ``force`` lets the output
     replace a directory that is not a strep output, or a good plan with an infeasible
     one. Raises ``StrepInputError`` (exit 2) for bad input and :class:`CompileInfeasible`
-    (exit 1) when no candidate is feasible — after writing the explanation.
+    (exit 1) when no candidate is feasible — after writing the explanation. Nothing is
+    written outside ``out_dir`` (and its ``.infeasible`` sibling).
     """
-    from strep import __version__
-    from strep.geometry.target import Target, pose_to_matrix
-    from strep.optimize.robot import load_panda
     from strep.plan.outputs import check_out_dir
-    from strep.scene import load_scene
-    from strep.skill import load_binding, load_skill, sha256_file
-    from strep.transfer.build import build_reference
 
-    if settings is None:
-        s = CompileSettings()
-    elif isinstance(settings, CompileSettings):
-        s = settings
-    else:
-        try:
-            s = CompileSettings.model_validate(dict(settings))
-        except ValueError as exc:
-            raise StrepInputError(f"compile settings: {exc}") from None
-    skill_dir = Path(skill_dir)
-    scene_dir = Path(scene_dir)
+    s = _settings(settings)
     out_dir = Path(out_dir)
     clock = _Clock(progress)
     check_out_dir(out_dir, force=force)
-
     with clock.stage("load"):
-        skill_path = skill_dir / "skill.yaml" if skill_dir.is_dir() else skill_dir
-        if not skill_path.is_file():
-            raise StrepInputError(f"{skill_path}: no skill.yaml (is {skill_dir} a skill?)")
-        loaded = load_skill(skill_path)
-        skill = loaded.skill
-        skill_dir = loaded.skill_dir
-        T_src, fps = _load_source_trajectory(skill_dir)
-        if not scene_dir.is_dir():
-            raise StrepInputError(f"{scene_dir}: not a scene directory")
-        panda = load_panda()
-        opt_settings = s.optimizer_settings()
-
-    binding_path = scene_dir / "deployment.yaml"
-    adapt_reason: str | None = None
+        inputs = load_inputs(Path(skill_dir), Path(scene_dir), s)
     with clock.stage("adapt"):
-        if binding_path.is_file():
-            binding = load_binding(binding_path)
-            adapt_reason = _binding_is_current(binding, loaded.sha256, instruction)
-        else:
-            adapt_reason = "the scene has no deployment.yaml"
-        if adapt_reason is not None:
-            _run_adapt(skill_dir, scene_dir, instruction)
-            binding = load_binding(binding_path)
-            again = _binding_is_current(binding, loaded.sha256, instruction)
-            if again is not None:
-                raise StrepInputError(f"{binding_path}: still stale after adapt: {again}")
-    if binding.geometry is not skill.geometry:
-        raise StrepInputError(
-            f"{binding_path}: geometry {binding.geometry.value} differs from the skill's "
-            f"{skill.geometry.value}"
-        )
-
+        bound = resolve_binding(inputs, out_dir, instruction)
+    _check_geometry(inputs, bound.binding)
     with clock.stage("ground"):
-        scene = load_scene(scene_dir)
-        T_obj0 = pose_to_matrix(binding.object_pose)
-        grounded = _ground(scene, binding, T_obj0)
-
+        grounded = ground(inputs.scene_dir, bound.binding)
     with clock.stage("reference"):
-        policies = _policies(skill, binding)
-        reference = build_reference(
-            T_src,
-            skill.phases,
-            policies,
-            skill.geometry,
-            Target.from_model(skill.geometry, skill.source.target),
-            Target.from_model(binding.geometry, binding.target),
-            T_obj0,
-            fps=fps,
-            contact_offset_m=grounded.contact_offset_m,
-            press_depth_m=s.press_depth_m,
-        )
-
-    # grasp candidates: the binding's feasible ones go to the optimizer
-    records = binding.grasp_candidates
-    usable = [i for i, r in enumerate(records) if r.feasible and r.pose is not None]
-    grasp_poses = [pose_to_matrix(records[i].pose) for i in usable]  # type: ignore[arg-type]
-
-    selection = None
+        reference = make_reference(inputs, bound.binding, grounded, s)
     with clock.stage("optimize"):
-        if grasp_poses:
-            from strep.optimize.select import select_grasp
-
-            def on_candidate(i: int, n: int, res: Any) -> None:
-                if progress is not None:
-                    progress(
-                        "candidate",
-                        done=i + 1,
-                        total=n,
-                        feasible=bool(res.feasible),
-                        iterations=int(res.iterations),
-                        cost=float(res.selection_cost),
-                    )
-
-            def on_iteration(i: int, k: int, merit: float, accepted: bool) -> None:
-                if progress is not None:
-                    progress(
-                        "sqp",
-                        candidate=i + 1,
-                        of=len(grasp_poses),
-                        iteration=k,
-                        merit=merit,
-                        accepted=accepted,
-                    )
-
-            selection = select_grasp(
-                reference,
-                grasp_poses,
-                T_obj0,
-                object_points_obj=grounded.points_obj,
-                table_z=grounded.table_z,
-                settings=opt_settings,
-                progress=on_candidate,
-                on_iteration=on_iteration,
-            )
-
-    # complete plans, cheapest feasible candidate first; an approach failure -> the next
-    from strep.plan.assemble import ApproachInfeasible, TaskMotion, assemble_plan
-
-    plan = None
-    chosen_pos: int | None = None
-    plan_failures: dict[int, str] = {}
+        selection = optimize(reference, bound.binding, grounded, inputs, progress)
     with clock.stage("assemble"):
-        if selection is not None:
-            order = [
-                k
-                for k in sorted(
-                    range(len(selection.candidates)),
-                    key=lambda k: (k != selection.chosen, selection.candidates[k].selection_cost),
-                )
-                if selection.candidates[k].feasible
-            ]
-            for k in order:
-                try:
-                    plan = assemble_plan(
-                        panda,
-                        TaskMotion.from_candidate(selection.candidates[k]),
-                        reference,
-                        T_obj0,
-                        settings=s.plan,
-                    )
-                    chosen_pos = k
-                    break
-                except ApproachInfeasible as exc:
-                    plan_failures[k] = str(exc)
+        assembled = assemble(selection, reference, grounded, inputs, s)
+    candidates = candidate_table(bound.binding, selection, assembled, s)
+    pos = assembled.position
+    chosen = usable_candidates(bound.binding)[pos] if pos is not None else None
+    reasons = _reasons(assembled.plan, bound.binding, candidates)
+    record = plan_record(inputs, bound, grounded, reference, s, candidates, chosen, reasons)
+    with clock.stage("write"):
+        written = write_outputs(
+            out_dir,
+            record,
+            assembled.plan,
+            reference,
+            bound,
+            inputs,
+            grounded,
+            s,
+            clock,
+            force=force,
+        )
+    report = _report(record, written, inputs, bound, assembled.plan, reference)
+    if s.plots:
+        with clock.stage(PLOT_STAGE):
+            report.warnings += _render_plots(written)
+    report.timings = dict(clock.seconds)
+    report.cpu_timings = dict(clock.cpu_seconds)
+    if assembled.plan is not None:
+        return report
+    where = "" if written == out_dir.absolute() else f" (a good plan in {out_dir} was kept)"
+    raise CompileInfeasible(
+        f"no feasible plan for {inputs.skill.name} in {inputs.scene_dir}; see "
+        f"{written / 'plan.json'}{where}: " + " | ".join(reasons[:6]),
+        report,
+    )
 
-    # candidate table: every binding candidate, optimized or not
-    candidates: list[dict[str, Any]] = []
-    opt_pos = {rec_i: k for k, rec_i in enumerate(usable)}
-    for i, rec in enumerate(records):
-        entry: dict[str, Any] = {
-            "index": i,
-            "proposal": rec.proposal,
-            "flipped": rec.flipped,
-            "pose": rec.pose.model_dump() if rec.pose is not None else None,
-        }
-        k_opt = opt_pos.get(i)
-        if k_opt is None or selection is None:
-            entry.update(
-                feasible=False,
-                optimized=False,
-                violations=[rec.reason or "grasp grounding rejected this candidate"],
-            )
-        else:
-            res = selection.candidates[k_opt]
-            d = res.to_dict()
-            d.pop("grasp_index", None)
-            violations = list(d.pop("violations"))
-            if k_opt in plan_failures:
-                violations.append(plan_failures[k_opt])
-            entry.update(optimized=True, **d)
-            entry["feasible"] = bool(res.feasible and k_opt not in plan_failures)
-            entry["violations"] = violations
-            if not s.record_timings:
-                for key in ("time_per_iteration_s", "solve_time_s"):
-                    entry[key] = None
-        candidates.append(entry)
-    chosen_index = usable[chosen_pos] if chosen_pos is not None else None
 
-    reasons: list[str] = []
-    if plan is None:
-        if not records:
-            reasons.append("deployment.yaml lists no grasp candidates")
-        for c in candidates:
-            reasons.append(f"candidate {c['index']}: " + "; ".join(c["violations"]))
-
-    record: dict[str, Any] = {
-        "format": 1,
-        "status": "ok" if plan is not None else "infeasible",
-        "feasible": plan is not None,
-        "reasons": reasons,
-        "strep_version": __version__,
-        "skill": {
-            "name": skill.name,
-            "version": skill.version,
-            "sha256": loaded.sha256,
-            "path": str(skill_path),
-        },
-        "scene": {
-            "path": str(scene_dir),
-            "deployment_sha256": sha256_file(binding_path),
-            "instruction": binding.instruction,
-            "adapted": adapt_reason is not None,
-            "adapt_reason": adapt_reason,
-        },
-        "settings": {
-            "compile": s.model_dump(exclude={"plan", "optimizer"}),
-            "plan": s.plan.model_dump(),
-            "optimizer": opt_settings.model_dump(),
-        },
-        "grounding": {
-            "object_pose": binding.object_pose.model_dump(),
-            "contact_offset_m": grounded.contact_offset_m,
-            "table_z_m": grounded.table_z,
-            "object_points": int(grounded.points_obj.shape[0]),
-        },
-        "reference": {
-            "samples": reference.n_samples,
-            "fps": reference.fps,
-            "duration_s": reference.duration,
-            # how far the reference's first sample is from the object's initial pose (a
-            # target-relative first phase may start elsewhere; the plan cannot jump there)
-            "start_offset_m": float(
-                np.linalg.norm(reference.T_world_obj[0, :3, 3] - T_obj0[:3, 3])
-            ),
-            "phases": [
-                {
-                    "name": p.name,
-                    "motion": p.motion.value,
-                    "mode": p.mode.value,
-                    "axis_object": p.axis_object,
-                    "axis_world": p.axis_world,
-                    "relation": p.relation.value if p.relation is not None else None,
-                    "fixed_residual": p.fixed_residual,
-                }
-                for p in reference.phases
-            ],
-        },
-        "candidates": candidates,
-        "chosen": chosen_index,
-    }
-
+def _report(
+    record: dict[str, Any],
+    written: Path,
+    inputs: CompileInputs,
+    bound: ResolvedBinding,
+    plan: Any,
+    reference: Any,
+) -> CompileReport:
     report = CompileReport(
         status=record["status"],
-        out_dir=out_dir,
-        skill=skill.name,
-        skill_version=skill.version,
-        chosen=chosen_index,
+        out_dir=written,
+        skill=inputs.skill.name,
+        skill_version=inputs.skill.version,
+        chosen=record["chosen"],
         candidates=[
             {
                 "index": c["index"],
@@ -490,42 +730,17 @@ def compile_skill(
                 "iterations": c.get("iterations"),
                 "violations": c["violations"],
             }
-            for c in candidates
+            for c in record["candidates"]
         ],
-        reasons=reasons,
-        adapted=adapt_reason is not None,
+        reasons=record["reasons"],
+        adapted=bound.adapted,
     )
-
-    with clock.stage("write"):
-        written = _write(
-            out_dir,
-            record,
-            plan,
-            reference,
-            binding,
-            scene,
-            panda,
-            selection,
-            s,
-            clock,
-            candidates,
-            grounded.points_obj,
-            force=force,
-        )
-    report.out_dir = written
-    report.timings = dict(clock.seconds)
     if plan is not None:
         report.duration_s = plan.duration
         report.samples = int(plan.t.shape[0])
         report.limits = plan.limits.as_dict()
         report.retain_position_error_max_m = _retain_max(plan, reference)
-        return report
-    where = "" if written == out_dir.absolute() else f" (a good plan in {out_dir} was kept)"
-    raise CompileInfeasible(
-        f"no feasible plan for {skill.name} in {scene_dir}; see {written / 'plan.json'}{where}: "
-        + " | ".join(reasons[:6]),
-        report,
-    )
+    return report
 
 
 def _retain_max(plan: Any, reference: Any) -> float | None:
@@ -542,68 +757,45 @@ def _retain_max(plan: Any, reference: Any) -> float | None:
     return worst
 
 
-def _write(
+# --------------------------------------------------------------------------- write, plots
+
+
+def write_outputs(
     out_dir: Path,
     record: dict[str, Any],
     plan: Any,
     reference: Any,
-    binding: Any,
-    scene: Any,
-    panda: Any,
-    selection: Any,
+    bound: ResolvedBinding,
+    inputs: CompileInputs,
+    grounded: Grounded,
     s: CompileSettings,
     clock: _Clock,
-    candidates: list[dict[str, Any]],
-    object_points: np.ndarray,
     *,
     force: bool,
 ) -> Path:
-    from strep.geometry.target import Target, pose_to_matrix
-    from strep.plan import plots
-    from strep.plan.outputs import (
-        plan_section,
-        publish_dir,
-        write_json,
-        write_trajectory_files,
-    )
+    """Stage ``write``: plan.json, the trajectory files and the binding used, atomically."""
+    from strep.fileio import atomic_write_text
+    from strep.plan.outputs import plan_section, publish_dir, write_json, write_trajectory_files
     from strep.plan.tracking import phase_tracking
 
     def fill(tmp: Path) -> None:
-        warnings: list[str] = []
         if plan is not None:
             record["plan"] = plan_section(plan)
             record["tracking"] = phase_tracking(
                 plan.object_achieved, plan.object_reference, plan.phase, reference.phases
             )
             record["files"] = write_trajectory_files(
-                tmp, plan, panda.joint_names, extra={"object_points": object_points}
+                tmp,
+                plan,
+                inputs.panda.joint_names,
+                extra={"object_points": grounded.points_obj},
             )
         else:
             record["plan"] = None
             record["tracking"] = None
             record["files"] = {}
-        if s.plots:
-            (tmp / "plots").mkdir()
-            grasps = [(_pose_or_none(c), bool(c["feasible"])) for c in candidates]
-            try:
-                plots.plot_grasp_overlay(
-                    tmp / "plots" / "grasp.png",
-                    scene,
-                    grasps,
-                    record["chosen"],
-                    grounding=binding.grounding,
-                    target=Target.from_model(binding.geometry, binding.target),
-                    object_pose=pose_to_matrix(binding.object_pose),
-                )
-                if plan is not None:
-                    target = Target.from_model(binding.geometry, binding.target)
-                    title = f"{record['skill']['name']}: object path (world frame)"
-                    plots.plot_object_path(tmp / "plots" / "object_path.png", plan, target, title)
-                    plots.plot_joints(tmp / "plots" / "joints.png", plan, panda)
-                    plots.plot_tracking(tmp / "plots" / "tracking.png", plan, reference.phases)
-            except Exception as exc:  # a picture must never cost the plan
-                warnings.append(f"plots: {type(exc).__name__}: {exc}")
-        record["warnings"] = warnings
+        atomic_write_text(tmp / "deployment.yaml", bound.text)
+        record["warnings"] = []
         record["timings"] = (
             {k: round(v, 6) for k, v in clock.seconds.items()} if s.record_timings else None
         )
@@ -612,9 +804,11 @@ def _write(
     return publish_dir(out_dir, fill, good=plan is not None, force=force)
 
 
-def _pose_or_none(candidate: dict[str, Any]) -> np.ndarray | None:
-    from strep.geometry.target import pose_to_matrix
-    from strep.skill.models import Pose
+def _render_plots(out_dir: Path) -> list[str]:
+    """Render ``out_dir/plots/`` from the published output; warnings instead of failures."""
+    from strep.plan.plots import render_plots
 
-    pose = candidate.get("pose")
-    return None if pose is None else pose_to_matrix(Pose.model_validate(pose))
+    try:
+        return render_plots(out_dir)
+    except Exception as exc:  # a picture must never cost the plan
+        return [f"plots: {type(exc).__name__}: {exc}"]

@@ -1,0 +1,86 @@
+"""Grasp candidates optimized in parallel: forked workers, the same results as in sequence.
+
+The candidates of one compile are independent problems sharing read-only set-up (the
+Panda model, the knot schedule, the QP pattern: :class:`OptimizerContext`). Workers are
+``fork``-ed from the compiling process after that set-up, so they start in a few
+milliseconds with everything imported and built, and return each
+:class:`CandidateResult` by pickle.
+
+Results are bit-identical to the sequential loop only when a candidate's result does not
+depend on the candidates solved before it in the same process. That holds for the direct
+path and for PIQP (set up per QP), not for OSQP, whose persistent instance starts each QP
+from the previous one's iterate and step size. :func:`candidate_workers` therefore
+returns 1 (sequential) for OSQP, and also inside a worker process of a batch or bench
+pool (already parallel over compiles) and on one core.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from strep.optimize.result import CandidateResult
+from strep.optimize.settings import OptimizerSettings
+
+#: Below this many candidates the fork and the result transfer cost more than they save.
+MIN_PARALLEL = 3
+
+_JOB: tuple[Any, Sequence[np.ndarray], np.ndarray] | None = None
+
+
+def candidate_workers(settings: OptimizerSettings, n_candidates: int) -> int:
+    """How many processes optimize ``n_candidates`` candidates (1 = in this process)."""
+    wanted = settings.candidate_workers
+    if wanted == 1 or n_candidates < MIN_PARALLEL or settings.qp_solver == "osqp":
+        return 1
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    if wanted == 0:  # auto: not inside another pool's worker, one process per core
+        if multiprocessing.parent_process() is not None:
+            return 1
+        wanted = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    return max(1, min(wanted, n_candidates))
+
+
+def _run_one(i: int) -> CandidateResult:
+    from strep.optimize.sqp import optimize_candidate
+
+    assert _JOB is not None, "worker started without a job"
+    ctx, poses, T0 = _JOB
+    return optimize_candidate(ctx, poses[i], T0, grasp_index=i)
+
+
+def optimize_parallel(
+    ctx: Any,
+    poses: Sequence[np.ndarray],
+    T0: np.ndarray,
+    workers: int,
+    progress: Callable[[int, int, CandidateResult], None] | None = None,
+) -> list[CandidateResult]:
+    """Every candidate's result, in candidate order, from ``workers`` forked processes.
+
+    ``progress(i, n, result)`` is called in this process as results arrive (per-SQP-
+    iteration reports are not forwarded from the workers).
+    """
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    global _JOB
+    _JOB = (ctx, poses, T0)
+    results: list[CandidateResult | None] = [None] * len(poses)
+    try:
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+        with pool:
+            futures = {pool.submit(_run_one, i): i for i in range(len(poses))}
+            for fut in as_completed(futures):
+                i = futures[fut]
+                res = fut.result()
+                results[i] = res
+                if progress is not None:
+                    progress(i, len(poses), res)
+    finally:
+        _JOB = None
+    return [r for r in results if r is not None]

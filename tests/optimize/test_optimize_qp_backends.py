@@ -1,0 +1,100 @@
+"""The QP backends behind ``QpSolver`` agree, and parallel candidates equal sequential ones."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from strep.optimize.parallel import candidate_workers
+from strep.optimize.qp import QpSolver
+from strep.optimize.select import select_grasp
+from strep.optimize.settings import OptimizerSettings
+from strep.optimize.sqp import OptimizerContext, candidate_problem
+from strep.optimize.synthetic import box_points, placement_reference, top_grasps
+
+
+def _boxed_problem():
+    """A placement step whose trust box is active on every variable of the larger steps."""
+    T0 = np.eye(4)
+    T0[:3, 3] = [0.45, -0.15, 0.05]
+    ref = placement_reference(T0, n_samples=40, fps=10.0)
+    ctx = OptimizerContext.create(
+        ref, settings=OptimizerSettings(), object_points_obj=None, table_z=0.0
+    )
+    problem, _, _ = candidate_problem(ctx, top_grasps(T0, 1)[0], T0, damping=1e-3)
+    free = QpSolver(ctx.pattern, eps_abs=1e-9, eps_rel=1e-9, max_iter=10, direct_first=True)
+    step = float(np.max(np.abs(free.solve(problem, warm_start=None).x)))
+    n = ctx.pattern.n_vars
+    l, u = problem.l.copy(), problem.u.copy()
+    l[:n] = np.maximum(l[:n], -0.1 * step)
+    u[:n] = np.minimum(u[:n], 0.1 * step)
+    boxed = type(problem)(P=problem.P, q=problem.q, A=problem.A, l=l, u=u, meta=problem.meta)
+    return ctx, boxed, 0.1 * step
+
+
+def test_piqp_solves_the_boxed_step_like_osqp_with_the_same_multipliers() -> None:
+    ctx, boxed, box = _boxed_problem()
+    kw = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=200000)
+    osqp = QpSolver(ctx.pattern, **kw, direct_first=False).solve(boxed, warm_start=None)
+    piqp = QpSolver(ctx.pattern, **kw, direct_first=False, backend="piqp").solve(
+        boxed, warm_start=None
+    )
+    assert osqp.solved and piqp.solved and piqp.method == "piqp"
+    active = int(np.sum(np.abs(piqp.x) >= box - 1e-7))
+    assert active >= 10  # many bounds active: the case the backend is for
+    from strep.optimize.qp import solve_active_set_qp
+
+    exact = solve_active_set_qp(boxed, ctx.pattern, max_rounds=30, max_active=5000)
+    assert exact is not None
+    piqp_err = float(np.max(np.abs(piqp.x - exact[0])))
+    osqp_err = float(np.max(np.abs(osqp.x - exact[0])))
+    assert piqp_err < 1e-5 and piqp_err <= osqp_err, (piqp_err, osqp_err)
+    # OSQP's sign convention: P x + q + A' y = 0
+    Px = boxed.P @ piqp.x + boxed.P.T @ piqp.x - boxed.P.diagonal() * piqp.x
+    stationarity = Px + boxed.q + boxed.A.T @ piqp.y
+    assert np.max(np.abs(stationarity)) < 1e-6
+    np.testing.assert_allclose(piqp.y, exact[1], atol=1e-4 * max(1.0, np.abs(exact[1]).max()))
+
+
+def test_unknown_backend_is_refused() -> None:
+    ctx, _, _ = _boxed_problem()
+    with pytest.raises(ValueError, match="backend"):
+        QpSolver(ctx.pattern, eps_abs=1e-4, eps_rel=1e-4, max_iter=10, backend="nope")
+
+
+def test_parallel_candidates_give_bit_identical_results() -> None:
+    T0 = np.eye(4)
+    T0[:3, 3] = [0.45, -0.15, 0.05]
+    ref = placement_reference(T0, n_samples=90)
+    grasps = top_grasps(T0, 4)
+    points = box_points((0.03, 0.03, 0.05))
+    runs = {}
+    for workers in (1, 2):
+        s = OptimizerSettings(qp_solver="piqp", candidate_workers=workers)
+        assert candidate_workers(s, len(grasps)) == workers
+        seen: list[int] = []
+
+        def note(i: int, n: int, r: object, seen: list[int] = seen) -> None:
+            seen.append(i)
+
+        runs[workers] = select_grasp(
+            ref,
+            grasps,
+            T0,
+            object_points_obj=points,
+            table_z=0.0,
+            settings=s,
+            progress=note,
+        )
+        assert sorted(seen) == list(range(len(grasps)))
+    a, b = runs[1], runs[2]
+    assert a.chosen == b.chosen
+    for ca, cb in zip(a.candidates, b.candidates, strict=True):
+        assert ca.grasp_index == cb.grasp_index and ca.iterations == cb.iterations
+        assert ca.q.tobytes() == cb.q.tobytes() and ca.selection_cost == cb.selection_cost
+
+
+def test_osqp_candidates_stay_sequential() -> None:
+    # the persistent OSQP instance makes a candidate depend on the one before
+    assert candidate_workers(OptimizerSettings(qp_solver="osqp", candidate_workers=4), 6) == 1
+    assert candidate_workers(OptimizerSettings(qp_solver="piqp"), 2) == 1  # too few
