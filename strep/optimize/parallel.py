@@ -18,10 +18,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
-from typing import Any
-
-import numpy as np
+from collections.abc import Callable
 
 from strep.optimize.result import CandidateResult
 from strep.optimize.settings import OptimizerSettings
@@ -29,7 +26,7 @@ from strep.optimize.settings import OptimizerSettings
 #: Below this many candidates the fork and the result transfer cost more than they save.
 MIN_PARALLEL = 3
 
-_JOB: tuple[Any, Sequence[np.ndarray], np.ndarray] | None = None
+_JOB: Callable[[int], CandidateResult] | None = None
 
 
 def candidate_workers(settings: OptimizerSettings, n_candidates: int) -> int:
@@ -47,40 +44,37 @@ def candidate_workers(settings: OptimizerSettings, n_candidates: int) -> int:
 
 
 def _run_one(i: int) -> CandidateResult:
-    from strep.optimize.sqp import optimize_candidate
-
     assert _JOB is not None, "worker started without a job"
-    ctx, poses, T0 = _JOB
-    return optimize_candidate(ctx, poses[i], T0, grasp_index=i)
+    return _JOB(i)
 
 
 def optimize_parallel(
-    ctx: Any,
-    poses: Sequence[np.ndarray],
-    T0: np.ndarray,
+    one: Callable[[int], CandidateResult],
+    n: int,
     workers: int,
     progress: Callable[[int, int, CandidateResult], None] | None = None,
 ) -> list[CandidateResult]:
-    """Every candidate's result, in candidate order, from ``workers`` forked processes.
+    """``[one(i) for i in range(n)]`` computed by ``workers`` forked processes.
 
-    ``progress(i, n, result)`` is called in this process as results arrive (per-SQP-
-    iteration reports are not forwarded from the workers).
+    ``one`` is handed to the workers by ``fork`` (not pickled), so it may be a closure
+    over the optimizer context. ``progress(i, n, result)`` is called in this process as
+    results arrive (per-SQP-iteration reports are not forwarded from the workers).
     """
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     global _JOB
-    _JOB = (ctx, poses, T0)
-    results: list[CandidateResult | None] = [None] * len(poses)
+    _JOB = one
+    results: list[CandidateResult | None] = [None] * n
     try:
         pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
         with pool:
-            futures = {pool.submit(_run_one, i): i for i in range(len(poses))}
+            futures = {pool.submit(_run_one, i): i for i in range(n)}
             for fut in as_completed(futures):
                 i = futures[fut]
                 res = fut.result()
                 results[i] = res
                 if progress is not None:
-                    progress(i, len(poses), res)
+                    progress(i, n, res)
     finally:
         _JOB = None
     return [r for r in results if r is not None]

@@ -463,6 +463,7 @@ def optimize(
         object_points_obj=grounded.points_obj,
         table_z=grounded.table_z,
         settings=inputs.optimizer,
+        uncertainties=[records[i].uncertainty for i in usable_candidates(binding)],
         progress=on_candidate,
         on_iteration=on_iteration,
     )
@@ -489,10 +490,7 @@ def assemble(
     if selection is None:
         return out
     cands = selection.candidates
-    order = sorted(
-        range(len(cands)), key=lambda k: (k != selection.chosen, cands[k].selection_cost)
-    )
-    for k in (k for k in order if cands[k].feasible):
+    for k in selection.order:  # feasible candidates, best first
         try:
             out.plan = assemble_plan(
                 inputs.panda,
@@ -524,6 +522,7 @@ def candidate_table(
             "proposal": rec.proposal,
             "flipped": rec.flipped,
             "pose": rec.pose.model_dump() if rec.pose is not None else None,
+            "uncertainty": rec.uncertainty.model_dump() if rec.uncertainty is not None else None,
         }
         k_opt = opt_pos.get(i)
         if k_opt is None or selection is None:
@@ -542,11 +541,29 @@ def candidate_table(
             entry.update(optimized=True, **d)
             entry["feasible"] = bool(res.feasible and k_opt not in assembled.failures)
             entry["violations"] = violations
+            entry["selection"] = dict(selection.ranking[k_opt]) if selection.ranking else None
             if not s.record_timings:
                 for key in ("time_per_iteration_s", "solve_time_s"):
                     entry[key] = None
         candidates.append(entry)
+    _note_fallback(candidates, binding, selection, assembled)
     return candidates
+
+
+def _note_fallback(
+    candidates: list[dict[str, Any]], binding: Any, selection: Any, assembled: Assembled
+) -> None:
+    """The verdict of a candidate used because those ranked before it had no plan."""
+    pos = assembled.position
+    if selection is None or pos is None or pos == selection.chosen:
+        return
+    used = candidates[usable_candidates(binding)[pos]].get("selection")
+    if used is not None:
+        used["verdict"] = (
+            "used: the candidates ranked before it have no complete plan (ranked: "
+            + str(used["verdict"])
+            + ")"
+        )
 
 
 def _reasons(plan: Any, binding: Any, candidates: list[dict[str, Any]]) -> list[str]:
@@ -729,6 +746,11 @@ def _report(
                 "selection_cost": c.get("selection_cost"),
                 "iterations": c.get("iterations"),
                 "violations": c["violations"],
+                "proposal": c["proposal"],
+                "flipped": c["flipped"],
+                "uncertainty": c.get("uncertainty"),
+                "selection": c.get("selection"),
+                "variant": c.get("variant"),
             }
             for c in record["candidates"]
         ],
