@@ -349,8 +349,6 @@ class QpSolver:
     def solve(
         self, problem: QpProblem, *, warm_start: tuple[np.ndarray, np.ndarray] | None
     ) -> QpSolution:
-        import osqp
-
         t0 = time.perf_counter()
         if self.direct_first and self.pattern is not None:
             if self._spd is None:
@@ -374,6 +372,8 @@ class QpSolver:
                 self._piqp = _PiqpSolver(self.settings)
             return self._piqp.solve(problem, t0)
         if self._solver is None:
+            import osqp  # only when a QP needs it (its import pulls in jinja2)
+
             self._solver = osqp.OSQP()
             self._solver.setup(
                 problem.P, problem.q, problem.A, problem.l, problem.u, **self.settings

@@ -10,7 +10,8 @@
    content, else a fresh one from the adapt stage (``strep.stages.adapt.bind``, in
    memory). The binding used is always written to ``OUT_DIR/deployment.yaml``; compile
    never writes into its input scene directory;
-3. ``ground``: the deployment object's cloud in T^d(0) and the table plane;
+3. ``ground``: the deployment object's cloud in T^d(0) and the table plane (read back
+   from the previous output when it was made from the same scene content and binding);
 4. ``reference``: tau-hat^d with the binding's orientation policies (``strep.transfer``);
 5. ``optimize``: every feasible grasp candidate, and the selection
    (``strep.optimize.select``);
@@ -349,26 +350,66 @@ def _policies(skill: Any, binding: Any) -> list[Any]:
 
 @dataclass(frozen=True)
 class Grounded:
-    """The deployment scene, T^d(0) (4, 4), the object's cloud in T^d(0) (K, 3) m, the
-    contact offset m and the table height m under the object."""
+    """T^d(0) (4, 4), the object's cloud in T^d(0) (K, 3) m, the contact offset m and the
+    table height m under the object; ``reused``: read from the previous output."""
 
-    scene: Any
     T_obj0: np.ndarray
     points_obj: np.ndarray
     contact_offset_m: float
     table_z: float
+    reused: bool = False
 
 
-def ground(scene_dir: Path, binding: Any) -> Grounded:
-    """Stage ``ground``: the deployment object's cloud in T^d(0), contact offset, table."""
+def ground(scene_dir: Path, bound: ResolvedBinding, out_dir: Path) -> Grounded:
+    """Stage ``ground``: the deployment object's cloud in T^d(0), contact offset, table.
+
+    Deterministic in the scene content and the binding, so when the previous output in
+    ``out_dir`` was compiled from the same scene content (``scene_sha256``) and binding
+    bytes (``deployment_sha256``) and holds its cloud, that result is read back exactly
+    (JSON floats and npz arrays round-trip bit for bit) instead of segmenting again.
+    """
     from strep.geometry.target import pose_to_matrix
+
+    T0 = pose_to_matrix(bound.binding.object_pose)
+    previous = _previous_grounding(out_dir, bound, T0)
+    if previous is not None:
+        return previous
+    return _ground_scene(scene_dir, bound.binding, T0)
+
+
+def _previous_grounding(out_dir: Path, bound: ResolvedBinding, T0: np.ndarray) -> Grounded | None:
+    import hashlib
+    import json
+
+    try:
+        record = json.loads((out_dir / "plan.json").read_text(encoding="utf-8"))
+        scene, g = record["scene"], record["grounding"]
+        if scene["scene_sha256"] != bound.scene_sha256 or scene["deployment_sha256"] != (
+            hashlib.sha256(bound.text.encode("utf-8")).hexdigest()
+        ):
+            return None
+        with np.load(out_dir / "trajectory.npz", allow_pickle=False) as z:
+            points = np.asarray(z["object_points"], dtype=float)
+        if points.shape != (int(g["object_points"]), 3):
+            return None
+        return Grounded(
+            T_obj0=T0,
+            points_obj=points,
+            contact_offset_m=float(g["contact_offset_m"]),
+            table_z=float(g["table_z_m"]),
+            reused=True,
+        )
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray) -> Grounded:
     from strep.grounding.frames import contact_offset, object_cloud, subsample
     from strep.grounding.segment import segment_object
     from strep.grounding.table import table_plane
     from strep.scene import load_scene
 
     scene = load_scene(scene_dir)
-    T0 = pose_to_matrix(binding.object_pose)
     cue = binding.grounding.manipulated
     name = f"deployment manipulated.box ({cue.label!r})"
     mask = segment_object(scene, cue.box, point=cue.point, cue=name)
@@ -379,7 +420,6 @@ def ground(scene_dir: Path, binding: Any) -> Grounded:
         plane.point[2] - (plane.normal[:2] @ (T0[:2, 3] - plane.point[:2])) / plane.normal[2]
     )
     return Grounded(
-        scene=scene,
         T_obj0=T0,
         points_obj=subsample(local),
         contact_offset_m=contact_offset(scene, T0[:3, 3], pts),
@@ -643,6 +683,7 @@ def plan_record(
             "contact_offset_m": grounded.contact_offset_m,
             "table_z_m": grounded.table_z,
             "object_points": int(grounded.points_obj.shape[0]),
+            "reused": grounded.reused,
         },
         "reference": _reference_section(reference, grounded.T_obj0),
         "candidates": candidates,
@@ -684,7 +725,7 @@ def compile_skill(
         bound = resolve_binding(inputs, out_dir, instruction)
     _check_geometry(inputs, bound.binding)
     with clock.stage("ground"):
-        grounded = ground(inputs.scene_dir, bound.binding)
+        grounded = ground(inputs.scene_dir, bound, out_dir)
     with clock.stage("reference"):
         reference = make_reference(inputs, bound.binding, grounded, s)
     with clock.stage("optimize"):

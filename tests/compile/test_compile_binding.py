@@ -54,6 +54,7 @@ def test_compile_keeps_the_binding_in_its_output_and_reuses_it(skills, scene, tm
     again = compile_skill(skill, scene, out, settings=NO_PLOTS)
     rec = json.loads((out / "plan.json").read_text())
     assert not again.adapted and rec["scene"]["binding_origin"] == "output"
+    assert rec["grounding"]["reused"] is True  # same scene content and binding bytes
     assert (out / "trajectory.npz").read_bytes() == plan_bytes
 
     # other scene content (here only the instruction file's bytes): adapt runs again
@@ -61,6 +62,7 @@ def test_compile_keeps_the_binding_in_its_output_and_reuses_it(skills, scene, tm
     third = compile_skill(skill, scene, out, settings=NO_PLOTS)
     rec = json.loads((out / "plan.json").read_text())
     assert third.adapted and rec["scene"]["binding_origin"] == "adapt"
+    assert rec["grounding"]["reused"] is False
     assert not (scene / "deployment.yaml").exists()
 
 
