@@ -52,7 +52,8 @@ def test_new_task_acquires_adapts_compiles_and_succeeds(new_plans: dict, task: s
     summary = json.loads(r["compile"].stdout)
     assert summary["status"] == "ok"
     plan = json.loads((r["out"] / "plan.json").read_text())
-    assert plan["scene"]["adapted"] is True and (r["scene"] / "deployment.yaml").is_file()
+    assert plan["scene"]["adapted"] is True and (r["out"] / "deployment.yaml").is_file()
+    assert not (r["scene"] / "deployment.yaml").exists()  # compile never writes the scene
     assert plan["plan"]["limits"]["within_limits"] is True
     ex = execution_from_npz(np.load(r["out"] / "trajectory.npz"))
     outcome = check_task(load_truth(r["case"]), ex)
