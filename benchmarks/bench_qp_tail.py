@@ -9,7 +9,7 @@ grasps, self-collision and table terms on):
   pushes panda_joint7 into its limit;
 * ``ordinary``: the bench_optimizer placement (direct path only, no active rows).
 
-For each scenario and solver (``osqp``, ``piqp``): CPU seconds per candidate
+For each scenario and solver (``osqp``, ``piqp``, ``osqp+piqp``): CPU seconds per candidate
 (``time.process_time``, median and max over the candidates and repeats), SQP
 iterations, the share of QPs that needed the iterative solver, and the chosen
 candidate's cost and retain_video position error (max, mm).
@@ -96,7 +96,7 @@ def main() -> None:
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, (T0, ref, extra) in scenarios(args.knots).items():
-        for solver in ("osqp", "piqp"):
+        for solver in ("osqp", "piqp", "osqp+piqp"):
             r = run(name, T0, ref, extra, solver, args.repeats)
             cost = "-" if r["cost"] is None else f"{r['cost']:.5g}"
             err = "-" if r["err_mm"] is None else f"{r['err_mm']:.2f}"

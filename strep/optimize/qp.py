@@ -329,6 +329,8 @@ class QpSolver:
         self.direct_first = direct_first
         self.active_set_rounds = active_set_rounds
         self.backend = backend
+        if backend == "osqp+piqp":
+            max_iter = min(max_iter, HYBRID_OSQP_ITER)
         self.n_direct = 0
         self.n_osqp = 0
         self._piqp: _PiqpSolver | None = None
@@ -368,9 +370,7 @@ class QpSolver:
                 )
         self.n_osqp += 1
         if self.backend == "piqp":
-            if self._piqp is None:
-                self._piqp = _PiqpSolver(self.settings)
-            return self._piqp.solve(problem, t0)
+            return self._piqp_solve(problem, t0)
         if self._solver is None:
             import osqp  # only when a QP needs it (its import pulls in jinja2)
 
@@ -392,6 +392,8 @@ class QpSolver:
         if not np.all(np.isfinite(x)):
             x = np.zeros(problem.q.shape)
             y = np.zeros(problem.l.shape)
+        if self.backend == "osqp+piqp" and status == "maximum iterations reached":
+            return self._piqp_solve(problem, t0)
         return QpSolution(
             x=x,
             y=y,
@@ -400,11 +402,18 @@ class QpSolver:
             solve_time_s=time.perf_counter() - t0,
         )
 
+    def _piqp_solve(self, problem: QpProblem, t0: float) -> QpSolution:
+        if self._piqp is None:
+            self._piqp = _PiqpSolver(self.settings)
+        return self._piqp.solve(problem, t0)
+
 
 #: QP solvers behind :class:`QpSolver` (after the direct path): OSQP (ADMM, first order,
-#: warm-started) or PIQP (proximal interior point: an iteration count that does not grow
-#: with the number of active bounds).
-QP_BACKENDS = ("osqp", "piqp")
+#: warm-started), PIQP (proximal interior point: an iteration count that does not grow
+#: with the number of active bounds), or OSQP capped at ``HYBRID_OSQP_ITER`` iterations
+#: with PIQP for the QPs it does not finish ("osqp+piqp").
+QP_BACKENDS = ("osqp", "piqp", "osqp+piqp")
+HYBRID_OSQP_ITER = 200
 
 
 class _PiqpSolver:

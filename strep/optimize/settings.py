@@ -175,10 +175,11 @@ class OptimizerSettings(BaseModel):
         "(0 = equality-only check). Measured: when many velocity rows are active the "
         "rounds cycle and cost more than they save, hence off by default.",
     )
-    qp_solver: Literal["osqp", "piqp"] = Field(
+    qp_solver: Literal["osqp", "piqp", "osqp+piqp"] = Field(
         "osqp",
         description="QP solver when the direct solve does not apply (a bound, velocity "
-        "limit or trust box active): osqp (ADMM) or piqp (proximal interior point); "
+        "limit or trust box active): osqp (ADMM), piqp (proximal interior point), or "
+        "osqp+piqp (OSQP capped at 200 iterations, PIQP for the QPs it does not finish); "
         "tolerances and iteration cap from osqp_eps_abs, osqp_eps_rel, osqp_max_iter.",
     )
     candidate_workers: int = Field(

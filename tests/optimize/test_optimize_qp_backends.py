@@ -98,3 +98,21 @@ def test_osqp_candidates_stay_sequential() -> None:
     # the persistent OSQP instance makes a candidate depend on the one before
     assert candidate_workers(OptimizerSettings(qp_solver="osqp", candidate_workers=4), 6) == 1
     assert candidate_workers(OptimizerSettings(qp_solver="piqp"), 2) == 1  # too few
+
+
+def test_hybrid_hands_the_qps_osqp_does_not_finish_to_piqp() -> None:
+    ctx, boxed, _ = _boxed_problem()
+    kw = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=200000, direct_first=False)
+    hybrid = QpSolver(ctx.pattern, **kw, backend="osqp+piqp").solve(boxed, warm_start=None)
+    piqp = QpSolver(ctx.pattern, **kw, backend="piqp").solve(boxed, warm_start=None)
+    assert hybrid.method == "piqp" and hybrid.solved  # OSQP stopped at its 200 iterations
+    np.testing.assert_array_equal(hybrid.x, piqp.x)
+    easy = QpSolver(
+        ctx.pattern,
+        eps_abs=1e-3,
+        eps_rel=1e-3,
+        max_iter=4000,
+        direct_first=False,
+        backend="osqp+piqp",
+    ).solve(boxed, warm_start=None)
+    assert easy.method == "osqp" and easy.solved and easy.iterations <= 200
