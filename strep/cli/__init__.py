@@ -50,10 +50,20 @@ def _register_all() -> None:
         sim_cmd,
         skill_cmds,
         stages,
+        track_cmd,
         world_cmd,
     )
 
-    for module in (skill_cmds, world_cmd, stages, compile_cmd, bench_cmd, batch_cmd, sim_cmd):
+    for module in (
+        skill_cmds,
+        world_cmd,
+        track_cmd,
+        stages,
+        compile_cmd,
+        bench_cmd,
+        batch_cmd,
+        sim_cmd,
+    ):
         module.register(app)
 
 
