@@ -32,8 +32,12 @@ def run_compile_job(job: PairJob) -> JobResult:
 
 
 def _compile_into(job: PairJob, out_dir: Path) -> JobResult:
-    from strep.errors import PlanInfeasible
+    from strep.errors import PlanInfeasible, StrepInputError
     from strep.stages.compile import compile_skill
+
+    def user_paths(text: str) -> str:
+        """The user's output path where a message names the private output directory."""
+        return text.replace(str(out_dir.absolute()), str(job.out_dir))
 
     infeasible: str | None = None
     try:
@@ -46,7 +50,9 @@ def _compile_into(job: PairJob, out_dir: Path) -> JobResult:
             progress=None,
         )
     except PlanInfeasible as exc:
-        infeasible = str(exc)
+        infeasible = user_paths(str(exc))
+    except StrepInputError as exc:
+        raise StrepInputError(user_paths(str(exc))) from None
     value = summarize(out_dir)
     if infeasible is not None or value.get("feasible") is False:
         reason = value.get("reason") or infeasible
