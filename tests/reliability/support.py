@@ -125,12 +125,14 @@ def assert_refused(
 def make_good(root: Path, case: Path) -> Good:
     """Acquire the skill of ``case`` and compile it once into ``root`` (see :class:`Good`)."""
     from strep.stages.acquire import acquire
+    from strep.stages.adapt import adapt
     from strep.stages.compile import compile_skill
 
     root.mkdir(parents=True, exist_ok=True)
     shutil.copytree(case / "source", root / "source")
     shutil.copytree(case / "deploy", root / "deploy")
     acquire(root / "source", root / "skill", name="bottle_placement")
+    adapt(root / "skill", root / "deploy")  # compile never writes into the scene
     compile_skill(
         root / "skill",
         root / "deploy",
