@@ -225,17 +225,7 @@ def select_grasp(
     if workers > 1:  # the same results (strep.optimize.parallel); no per-iteration reports
         results = optimize_parallel(one, len(poses), workers, progress)
     else:
-        results = []
-        for i in range(len(poses)):
-            step = None
-            if on_iteration is not None:
-
-                def step(k: int, merit: float, accepted: bool, i: int = i) -> None:
-                    on_iteration(i, k, merit, accepted)
-
-            results.append(one(i, step))
-            if progress is not None:
-                progress(i, len(poses), results[-1])
+        results = _sequential(one, len(poses), progress, on_iteration)
     order, ranking = rank_candidates(
         [r.selection_cost for r in results],
         [r.feasible for r in results],
@@ -249,6 +239,27 @@ def select_grasp(
         ranking=ranking,
         tie_band_rel=tie_band_rel,
     )
+
+
+def _sequential(
+    one: Callable[..., CandidateResult],
+    n: int,
+    progress: Callable[[int, int, CandidateResult], None] | None,
+    on_iteration: Callable[[int, int, float, bool], None] | None,
+) -> list[CandidateResult]:
+    """``one(i, step)`` for each candidate in order, with per-iteration reports."""
+    results: list[CandidateResult] = []
+    for i in range(n):
+        step = None
+        if on_iteration is not None:
+
+            def step(k: int, merit: float, accepted: bool, i: int = i) -> None:
+                on_iteration(i, k, merit, accepted)
+
+        results.append(one(i, step))
+        if progress is not None:
+            progress(i, n, results[-1])
+    return results
 
 
 def _optimize_reachable(
