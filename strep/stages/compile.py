@@ -132,6 +132,7 @@ class CompileReport:
     retain_position_error_max_m: float | None = None
     timings: dict[str, float] = field(default_factory=dict)
     cpu_timings: dict[str, float] = field(default_factory=dict)
+    #: the source motion's self-diagnosis repeated (strep.motion.diagnosis), plot failures
     warnings: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -708,6 +709,7 @@ def plan_record(
         "reference": _reference_section(reference, grounded.T_obj0),
         "candidates": candidates,
         "chosen": chosen,
+        **_source_motion(inputs.skill, inputs.optimizer),
     }
 
 
@@ -817,6 +819,7 @@ def _report(
         ],
         reasons=record["reasons"],
         adapted=bound.adapted,
+        warnings=list(record["source_motion_warnings"]),
     )
     if plan is not None:
         report.duration_s = plan.duration
@@ -878,7 +881,7 @@ def write_outputs(
             record["tracking"] = None
             record["files"] = {}
         atomic_write_text(tmp / "deployment.yaml", bound.text)
-        record["warnings"] = []
+        record["warnings"] = list(record["source_motion_warnings"])
         record["timings"] = (
             {k: round(v, 6) for k, v in clock.seconds.items()} if s.record_timings else None
         )
@@ -895,3 +898,15 @@ def _render_plots(out_dir: Path) -> list[str]:
         return render_plots(out_dir)
     except Exception as exc:  # a picture must never cost the plan
         return [f"plots: {type(exc).__name__}: {exc}"]
+
+
+def _source_motion(skill: Any, opt_settings: Any) -> dict[str, Any]:
+    """plan.json's ``source_motion`` (the skill's motion diagnosis) and its warnings."""
+    from strep.motion.diagnosis import motion_warnings, phase_tolerances
+
+    motion = skill.provenance.motion
+    if not motion:
+        return {"source_motion": None, "source_motion_warnings": []}
+    tol_pos, tol_rot = phase_tolerances(skill.phases, opt_settings)
+    warns = motion_warnings(motion, tol_pos_m=tol_pos, tol_rot_deg=tol_rot)
+    return {"source_motion": motion, "source_motion_warnings": warns}
