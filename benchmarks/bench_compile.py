@@ -58,7 +58,9 @@ def _env(tree: Path) -> dict[str, str]:
 
 
 def _strep(tree: Path) -> list[str]:
-    return [sys.executable, "-c", "import sys; from strep.cli import main; sys.exit(main())"]
+    # -P: no current directory on sys.path, so PYTHONPATH=tree decides which strep runs
+    code = "import sys; from strep.cli import main; sys.exit(main())"
+    return [sys.executable, "-P", "-c", code]
 
 
 def _timed(
@@ -162,11 +164,12 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--ref", type=Path, default=None, help="another strep tree to compare")
     ap.add_argument("--work", type=Path, default=None)
+    ap.add_argument("--tasks", type=int, default=3, help="the first N tasks only")
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="strep-bench-compile-"))
     work.mkdir(parents=True, exist_ok=True)
     trees = [("this", REPO)] + ([("ref", args.ref.resolve())] if args.ref else [])
-    cases = prepare(work)
+    cases = prepare(work)[: args.tasks]
     results: dict[str, Any] = {
         "start": {n: [] for n, _ in trees},
         "runs": {

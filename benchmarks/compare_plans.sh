@@ -12,7 +12,7 @@
 set -u
 OLD=$(realpath "$1"); NEW=$(realpath "$2"); WORK=${3:-$(mktemp -d)}
 PY=${PYTHON:-python}
-S() { PYTHONPATH=$1 "$PY" -c "import sys; from strep.cli import main; sys.exit(main())" "${@:2}"; }
+S() { PYTHONPATH=$1 "$PY" -P -c "import sys; from strep.cli import main; sys.exit(main())" "${@:2}"; }
 mkdir -p "$WORK"; cd "$WORK"
 [ -d case_bottle_placement ] || cp -r "$NEW/examples/bottle_placement" case_bottle_placement
 for t in microwave_opening table_wiping drawer_matching; do
