@@ -107,7 +107,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         entry: dict[str, Any] = {"case": job.name}
         for solver in args.solvers:
             out = root / f"out_{solver}"
-            settings = {"plots": False, "optimizer": {**EXECUTE_ANYWAY, "qp_solver": solver}}
+            opt = {**EXECUTE_ANYWAY, "qp_solver": solver, "candidate_workers": 1}
+            settings = {"plots": False, "optimizer": opt}
             start = len(timer.rows)
             try:
                 compile_skill(case.skill, scene, out, settings=settings, force=True)

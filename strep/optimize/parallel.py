@@ -10,8 +10,8 @@ Results are bit-identical to the sequential loop only when a candidate's result 
 depend on the candidates solved before it in the same process. That holds for the direct
 path and for PIQP (set up per QP), not for OSQP, whose persistent instance starts each QP
 from the previous one's iterate and step size. :func:`candidate_workers` therefore
-returns 1 (sequential) for OSQP, and also inside a worker process of a batch or bench
-pool (already parallel over compiles) and on one core.
+returns 1 (sequential) for OSQP and for "osqp+piqp", and also inside a worker process
+of a batch or bench pool (already parallel over compiles) and on one core.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ _JOB: Callable[[int], CandidateResult] | None = None
 def candidate_workers(settings: OptimizerSettings, n_candidates: int) -> int:
     """How many processes optimize ``n_candidates`` candidates (1 = in this process)."""
     wanted = settings.candidate_workers
-    if wanted == 1 or n_candidates < MIN_PARALLEL or settings.qp_solver == "osqp":
+    if wanted == 1 or n_candidates < MIN_PARALLEL or settings.qp_solver != "piqp":
         return 1
     if "fork" not in multiprocessing.get_all_start_methods():
         return 1

@@ -97,6 +97,8 @@ def test_parallel_candidates_give_bit_identical_results() -> None:
 def test_osqp_candidates_stay_sequential() -> None:
     # the persistent OSQP instance makes a candidate depend on the one before
     assert candidate_workers(OptimizerSettings(qp_solver="osqp", candidate_workers=4), 6) == 1
+    hybrid = OptimizerSettings(qp_solver="osqp+piqp", candidate_workers=4)
+    assert candidate_workers(hybrid, 6) == 1
     assert candidate_workers(OptimizerSettings(qp_solver="piqp"), 2) == 1  # too few
 
 
