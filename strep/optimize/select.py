@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from strep.optimize.parallel import candidate_workers, optimize_parallel
 from strep.optimize.problem import grasp_transform
 from strep.optimize.result import CandidateResult, Selection
 from strep.optimize.settings import OptimizerSettings
@@ -214,21 +215,17 @@ def select_grasp(
     ctx = OptimizerContext.create(
         reference, settings=settings, object_points_obj=object_points_obj, table_z=table_z
     )
-    results: list[CandidateResult] = []
-    for i, pose in enumerate(poses):
-        step = None
-        if on_iteration is not None:
 
-            def step(k: int, merit: float, accepted: bool, i: int = i) -> None:
-                on_iteration(i, k, merit, accepted)
-
+    def one(i: int, step: Callable[[int, float, bool], None] | None = None) -> CandidateResult:
         if not search_variants:
-            res = optimize_candidate(ctx, pose, T0, grasp_index=i, on_iteration=step)
-        else:
-            res = _optimize_reachable(ctx, pose, T0, uncs[i], i, step)
-        results.append(res)
-        if progress is not None:
-            progress(i, len(poses), res)
+            return optimize_candidate(ctx, poses[i], T0, grasp_index=i, on_iteration=step)
+        return _optimize_reachable(ctx, poses[i], T0, uncs[i], i, step)
+
+    workers = candidate_workers(settings, len(poses))
+    if workers > 1:  # the same results (strep.optimize.parallel); no per-iteration reports
+        results = optimize_parallel(one, len(poses), workers, progress)
+    else:
+        results = _sequential(one, len(poses), progress, on_iteration)
     order, ranking = rank_candidates(
         [r.selection_cost for r in results],
         [r.feasible for r in results],
@@ -242,6 +239,27 @@ def select_grasp(
         ranking=ranking,
         tie_band_rel=tie_band_rel,
     )
+
+
+def _sequential(
+    one: Callable[..., CandidateResult],
+    n: int,
+    progress: Callable[[int, int, CandidateResult], None] | None,
+    on_iteration: Callable[[int, int, float, bool], None] | None,
+) -> list[CandidateResult]:
+    """``one(i, step)`` for each candidate in order, with per-iteration reports."""
+    results: list[CandidateResult] = []
+    for i in range(n):
+        step = None
+        if on_iteration is not None:
+
+            def step(k: int, merit: float, accepted: bool, i: int = i) -> None:
+                on_iteration(i, k, merit, accepted)
+
+        results.append(one(i, step))
+        if progress is not None:
+            progress(i, n, results[-1])
+    return results
 
 
 def _optimize_reachable(
