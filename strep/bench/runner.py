@@ -43,6 +43,7 @@ class CaseJob:
     work_dir: str
     seed: int = 0
     keep: bool = False
+    physics: bool = False
     tracker: str = "dense"
     depth_model: str | None = None
     #: protocol I: which 180-deg twins of the shared proposal are offered (``select``:
@@ -80,6 +81,8 @@ class Trial:
     reasons: list[str] = field(default_factory=list)
     metrics: dict[str, float] = field(default_factory=dict)
     seconds: float = 0.0
+    #: the plan executed on the simulated Panda (``strep bench --physics``; strep.sim.bench)
+    physics: dict[str, Any] | None = None
     #: why it failed: ``task`` (check failed), ``robot`` (limits, self-collision, table),
     #: ``collision`` (with the scene's static bodies), ``planning``
     #: (no task motion), ``approach`` / ``retreat`` (task motion found, its line not)
@@ -225,6 +228,15 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
                 trial.failure = "robot"
             elif not scene.ok:
                 trial.failure = "collision"
+            if job.physics:
+                from strep.sim.bench import physical_trial
+
+                trial.physics = physical_trial(
+                    truth,
+                    root / f"out_{method}",
+                    kinematic_success=trial.success,
+                    robot_violations=robot.violations,
+                )
         except MethodFailed as exc:
             trial.reasons = [str(exc)]
             trial.failure = exc.failure
@@ -255,6 +267,7 @@ def run_bench(
     executor: Any = "process",
     tasks: tuple[str, ...] = TASKS,
     progress: Any = None,
+    physics: bool = False,
     tracker: str = "dense",
     depth_model: str | None = None,
     ablations: tuple[str, ...] = (),
@@ -272,6 +285,8 @@ def run_bench(
     case's source flow, ``synthetic`` or ``tracked`` (see :func:`prepare_case`). ``vlm_levels``:
     protocols I and II again with each named imperfect-VLM level (``exact`` is the run
     itself).
+    ``physics``: every executed plan also runs on the simulated Panda
+    (:mod:`strep.sim.bench`).
     """
     from strep.batch.executors import run_jobs
 
@@ -299,6 +314,7 @@ def run_bench(
                 "work_dir": str(work),
                 "tracker": tracker,
                 "depth_model": depth_model,
+                "physics": physics,
                 "flow": flow,
             }
         )

@@ -2,8 +2,9 @@
 
 ``compile`` runs stage 3 (``strep.stages.compile.compile_skill``) with rich progress on
 stderr and a summary table at the end (``--json``: a JSON summary on stdout instead);
-``demo`` runs acquire + adapt + compile on the bundled bottle example; ``view`` replays
-a compiled plan on the robot in a browser (viser). Heavy libraries are imported inside
+``demo`` runs acquire + adapt + compile on the bundled bottle example; ``plot`` (re)draws
+a compile output's ``plots/``; ``view`` replays a compiled plan on the robot in a
+browser (viser). Heavy libraries are imported inside
 the command bodies.
 """
 
@@ -95,11 +96,14 @@ def _summary_table(console: Any, report: dict[str, Any]) -> None:
             f"{lim.get('velocity_ratio', 0):.0%}, acceleration "
             f"{lim.get('acceleration_ratio', 0):.0%}"
         )
+    for warning in report.get("warnings") or []:
+        lines.append(f"warning (source motion): {warning}")
     err = report.get("retain_position_error_max_m")
     if err is not None:
         lines.append(f"retain_video tracking: max position error {err * 1000:.2f} mm")
     if report.get("timings"):
         lines.append("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in report["timings"].items()))
+    lines += [f"warning: {w}" for w in report.get("warnings") or []]
     for line in lines:
         console.print(line)
 
@@ -125,7 +129,13 @@ def compile_command(
             "--force", help="Replace OUT_DIR even if it is not a strep output or holds a good plan."
         ),
     ] = False,
-    no_plots: Annotated[bool, typer.Option("--no-plots", help="Do not write plots/.")] = False,
+    no_plots: Annotated[
+        bool,
+        typer.Option(
+            "--no-plots",
+            help="Do not draw plots/ (drawn after the plan is published; later: strep plot OUT).",
+        ),
+    ] = False,
     no_timings: Annotated[
         bool,
         typer.Option(
@@ -243,11 +253,38 @@ def _acquire(source_scene: Path, skill_dir: Path) -> None:
     acquire_stage.acquire(source_scene, skill_dir, name="bottle_placement")
 
 
+def plot_command(
+    out_dir: Annotated[Path, typer.Argument(help="A compile output directory.")],
+) -> None:
+    """Draw (or redraw) OUT_DIR/plots/ from a compile output; prints how long it took."""
+    import time
+
+    from strep.plan.plots import render_plots
+
+    if not (out_dir / "plan.json").is_file() or not (out_dir / "deployment.yaml").is_file():
+        raise StrepInputError(f"{out_dir}: not a compile output (needs plan.json, deployment.yaml)")
+    t0 = time.perf_counter()
+    warnings = render_plots(out_dir)
+    console = _console()
+    for w in warnings:
+        console.print(f"warning: {w}")
+    console.print(f"plots: {out_dir / 'plots'} in {time.perf_counter() - t0:.2f} s")
+
+
 def view_command(
     out_dir: Annotated[Path, typer.Argument(help="A compile output directory.")],
     host: Annotated[str, typer.Option("--host", help="Address to serve on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option("--port", help="Port to serve on.")] = 8080,
     speed: Annotated[float, typer.Option("--speed", help="Replay speed factor.")] = 1.0,
+    scene: Annotated[
+        Path | None,
+        typer.Option("--scene", help="Deployment scene to show (default: plan.json's scene)."),
+    ] = None,
+    sim: Annotated[
+        bool, typer.Option("--sim", help="Show the simulated execution (OUT_DIR/sim) beside it.")
+    ] = False,
+    start: Annotated[float, typer.Option("--start", help="Initial time on the slider, s.")] = 0.0,
+    paused: Annotated[bool, typer.Option("--paused", help="Start with play off.")] = False,
 ) -> None:
     """Replay a compiled plan on the Panda in the browser (viser; Ctrl-C to stop)."""
     try:
@@ -257,11 +294,21 @@ def view_command(
             f"strep view needs viser: pip install 'strep[view]' ({exc})"
         ) from None
     _console().print(f"serving the replay of {out_dir} on http://{host}:{port} (Ctrl-C to stop)")
-    serve(out_dir, host=host, port=port, speed=speed)
+    serve(
+        out_dir,
+        host=host,
+        port=port,
+        speed=speed,
+        scene=scene,
+        sim=sim,
+        start_s=start,
+        paused=paused,
+    )
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``compile``, ``demo`` and ``view`` to ``app``."""
+    """Add ``compile``, ``demo``, ``plot`` and ``view`` to ``app``."""
     app.command("compile")(compile_command)
     app.command("demo")(demo_command)
+    app.command("plot")(plot_command)
     app.command("view")(view_command)

@@ -321,12 +321,19 @@ class QpSolver:
         max_iter: int,
         direct_first: bool = True,
         active_set_rounds: int = 0,
+        backend: str = "osqp",
     ):
+        if backend not in QP_BACKENDS:
+            raise ValueError(f"QpSolver: backend {backend!r} is not one of {QP_BACKENDS}")
         self.pattern = pattern
         self.direct_first = direct_first
         self.active_set_rounds = active_set_rounds
+        self.backend = backend
+        if backend == "osqp+piqp":
+            max_iter = min(max_iter, HYBRID_OSQP_ITER)
         self.n_direct = 0
         self.n_osqp = 0
+        self._piqp: _PiqpSolver | None = None
         self.settings = dict(
             eps_abs=eps_abs,
             eps_rel=eps_rel,
@@ -344,8 +351,6 @@ class QpSolver:
     def solve(
         self, problem: QpProblem, *, warm_start: tuple[np.ndarray, np.ndarray] | None
     ) -> QpSolution:
-        import osqp
-
         t0 = time.perf_counter()
         if self.direct_first and self.pattern is not None:
             if self._spd is None:
@@ -364,7 +369,11 @@ class QpSolver:
                     method="direct",
                 )
         self.n_osqp += 1
+        if self.backend == "piqp":
+            return self._piqp_solve(problem, t0)
         if self._solver is None:
+            import osqp  # only when a QP needs it (its import pulls in jinja2)
+
             self._solver = osqp.OSQP()
             self._solver.setup(
                 problem.P, problem.q, problem.A, problem.l, problem.u, **self.settings
@@ -383,12 +392,95 @@ class QpSolver:
         if not np.all(np.isfinite(x)):
             x = np.zeros(problem.q.shape)
             y = np.zeros(problem.l.shape)
+        if self.backend == "osqp+piqp" and status == "maximum iterations reached":
+            return self._piqp_solve(problem, t0)
         return QpSolution(
             x=x,
             y=y,
             status=status,
             iterations=int(res.info.iter),
             solve_time_s=time.perf_counter() - t0,
+        )
+
+    def _piqp_solve(self, problem: QpProblem, t0: float) -> QpSolution:
+        if self._piqp is None:
+            self._piqp = _PiqpSolver(self.settings)
+        return self._piqp.solve(problem, t0)
+
+
+#: QP solvers behind :class:`QpSolver` (after the direct path): OSQP (ADMM, first order,
+#: warm-started), PIQP (proximal interior point: an iteration count that does not grow
+#: with the number of active bounds), or OSQP capped at ``HYBRID_OSQP_ITER`` iterations
+#: with PIQP for the QPs it does not finish ("osqp+piqp").
+QP_BACKENDS = ("osqp", "piqp", "osqp+piqp")
+HYBRID_OSQP_ITER = 200
+
+
+class _PiqpSolver:
+    """PIQP's sparse solver on the QP in OSQP form.
+
+    Rows are split by kind: the identity rows (joint bounds and trust box) become PIQP's
+    box ``x_l <= x <= x_u``, rows with ``l == u`` (the grasp) its equalities ``A x = b``,
+    the rest (velocity limits) its two-sided inequalities ``h_l <= G x <= h_u``. The
+    multipliers are mapped back to OSQP's convention ``P x + q + A' y = 0`` (y > 0 at an
+    upper bound). The sparsity never changes, but PIQP is set up per solve: its update
+    path re-factorises as much as a setup does and a set-up solver keeps state that would
+    make a candidate's result depend on the one before.
+    """
+
+    def __init__(self, settings: dict[str, Any]):
+        import piqp
+
+        self._piqp = piqp
+        self.eps_abs = float(settings["eps_abs"])
+        self.eps_rel = float(settings["eps_rel"])
+        self.max_iter = int(settings["max_iter"])
+
+    def solve(self, problem: QpProblem, t0: float) -> QpSolution:
+        n = problem.q.size
+        A = problem.A.tocsr()
+        lo, up = problem.l, problem.u
+        rest = np.arange(n, A.shape[0])
+        eq = rest[lo[rest] == up[rest]]
+        ineq = rest[lo[rest] != up[rest]]
+        solver = self._piqp.SparseSolver()
+        st = solver.settings
+        st.verbose = False
+        st.eps_abs = self.eps_abs
+        st.eps_rel = self.eps_rel
+        st.max_iter = max(self.max_iter, 50)
+        box_lo, box_up = lo[:n], up[:n]
+        solver.setup(
+            problem.P,
+            problem.q,
+            A[eq].tocsc() if eq.size else None,
+            up[eq] if eq.size else None,
+            A[ineq].tocsc() if ineq.size else None,
+            np.maximum(lo[ineq], -1e30) if ineq.size else None,
+            np.minimum(up[ineq], 1e30) if ineq.size else None,
+            box_lo,
+            box_up,
+        )
+        status = solver.solve()
+        res = solver.result
+        x = np.asarray(res.x, dtype=float)
+        y = np.zeros(lo.shape)
+        y[:n] = np.asarray(res.z_bu, dtype=float) - np.asarray(res.z_bl, dtype=float)
+        if eq.size:
+            y[eq] = np.asarray(res.y, dtype=float)
+        if ineq.size:
+            y[ineq] = np.asarray(res.z_u, dtype=float) - np.asarray(res.z_l, dtype=float)
+        name = str(status).rsplit(".", 1)[-1]
+        solved = name == "PIQP_SOLVED"
+        if not np.all(np.isfinite(x)):
+            x, y, solved = np.zeros(n), np.zeros(lo.shape), False
+        return QpSolution(
+            x=x,
+            y=y,
+            status="solved" if solved else f"piqp: {name}",
+            iterations=int(res.info.iter),
+            solve_time_s=time.perf_counter() - t0,
+            method="piqp",
         )
 
 
