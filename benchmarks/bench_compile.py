@@ -76,12 +76,13 @@ def _timed(
     return proc, wall, cpu
 
 
-def prepare(work: Path) -> list[tuple[str, Path, Path]]:
-    """(label, skill_dir, clean deploy scene) per task; generated and acquired once."""
-    from strep.stages.acquire import acquire
+def prepare(work: Path, trees: list[tuple[str, Path]]) -> list[tuple[str, dict[str, Path], Path]]:
+    """(label, skill_dir per tree, clean deploy scene) per task; generated once, and the
+    skill acquired by each tree's own ``strep acquire`` (skill files of one version may
+    not load in another)."""
     from strep.world import generate_case
 
-    cases: list[tuple[str, Path, Path]] = []
+    cases: list[tuple[str, dict[str, Path], Path]] = []
     example = REPO / "examples" / "bottle_placement"
     specs: list[tuple[str, Path]] = [("bottle_placement (bundled)", example)]
     for task, variant, seed in GENERATED:
@@ -91,14 +92,30 @@ def prepare(work: Path) -> list[tuple[str, Path, Path]]:
         specs.append((f"{task} (v{variant}, seed {seed})", case))
     for label, case in specs:
         name = label.split()[0]
-        skill = work / f"skill_{name}"
-        if not (skill / "skill.yaml").is_file():
-            acquire(case / "source", skill, name=name, force=True)
+        skills: dict[str, Path] = {}
+        for tree_name, tree in trees:
+            skill = work / f"skill_{tree_name}_{name}"
+            if not (skill / "skill.yaml").is_file():
+                cmd = [
+                    *_strep(tree),
+                    "acquire",
+                    str(case / "source"),
+                    "-o",
+                    str(skill),
+                    "--name",
+                    name,
+                ]
+                proc = subprocess.run(
+                    [*cmd, "--force"], capture_output=True, text=True, env=_env(tree)
+                )
+                if proc.returncode != 0:
+                    raise SystemExit(f"{tree}: strep acquire failed: {proc.stderr[-2000:]}")
+            skills[tree_name] = skill
         scene = work / f"scene_{name}"
         if scene.exists():
             shutil.rmtree(scene)
         shutil.copytree(case / "deploy", scene, ignore=shutil.ignore_patterns("deployment.yaml"))
-        cases.append((label, skill, scene))
+        cases.append((label, skills, scene))
     return cases
 
 
@@ -169,7 +186,7 @@ def main() -> None:
     work = args.work or Path(tempfile.mkdtemp(prefix="strep-bench-compile-"))
     work.mkdir(parents=True, exist_ok=True)
     trees = [("this", REPO)] + ([("ref", args.ref.resolve())] if args.ref else [])
-    cases = prepare(work)[: args.tasks]
+    cases = prepare(work, trees)[: args.tasks]
     results: dict[str, Any] = {
         "start": {n: [] for n, _ in trees},
         "runs": {
@@ -179,8 +196,8 @@ def main() -> None:
     for _ in range(args.repeat):
         for name, tree in trees:  # interleaved: both trees see the same load
             results["start"][name].append(process_start(tree))
-            for label, skill, scene in cases:
-                first, again = compile_pair(tree, skill, scene, work / f"run_{name}")
+            for label, skills, scene in cases:
+                first, again = compile_pair(tree, skills[name], scene, work / f"run_{name}")
                 results["runs"][name][label]["first"].append(first)
                 results["runs"][name][label]["recompile"].append(again)
     print(f"work dir: {work}; medians of {args.repeat} runs, seconds")
