@@ -37,6 +37,8 @@ class Execution:
     rest: tuple[np.ndarray, bool] | None = None
     #: what the method chose (grasp candidate, 180-deg twin, its criterion's values)
     info: dict[str, Any] = field(default_factory=dict)
+    #: the widest opening the plan commands the gripper to, m (None: the jaw maximum)
+    gripper_open_m: float | None = None
 
     @property
     def held(self) -> slice:
@@ -315,6 +317,13 @@ def check_task(truth: WorldTruth, ex: Execution) -> TaskOutcome:
     return TASK_CHECKS[truth.task](truth, ex)
 
 
+def _open_m(data: Any) -> float | None:
+    """The widest gripper command of a ``trajectory.npz``, m (None when not recorded)."""
+    if "gripper" not in data or not np.size(data["gripper"]):
+        return None
+    return float(np.max(data["gripper"]))
+
+
 def execution_from_npz(data: Any) -> Execution:
     """An :class:`Execution` from a compile ``trajectory.npz`` (SPEC section 7)."""
     return Execution(
@@ -324,6 +333,7 @@ def execution_from_npz(data: Any) -> Execution:
         grasp_index=int(data["grasp_index"]),
         release_index=int(data["release_index"]),
         phase=np.asarray(data["phase"], int),
+        gripper_open_m=_open_m(data),
     )
 
 

@@ -406,7 +406,13 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
             outcome = check_task(truth, ex)
             robot = check_robot(ex.t, ex.q)
             scene = check_scene_collisions(
-                truth, ex.t, ex.q, ex.T_world_obj, ex.grasp_index, ex.release_index
+                truth,
+                ex.t,
+                ex.q,
+                ex.T_world_obj,
+                ex.grasp_index,
+                ex.release_index,
+                open_m=ex.gripper_open_m,
             )
             trial.success = outcome.success and robot.ok and scene.ok
             trial.reasons = outcome.reasons + robot.violations + scene.violations

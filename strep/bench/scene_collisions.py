@@ -38,6 +38,46 @@ SKIPPED_PARTS = (("table", "top"), ("table", "robot_base"))
 BASE_LINKS = ("panda_link0", "panda_link1")
 
 
+def _tcp_frame() -> tuple[str, float]:
+    """The Panda's TCP frame name and jaw maximum (the fingers' locked opening), m."""
+    from strep.optimize.robot import load_panda
+
+    panda = load_panda()
+    return str(panda.model.frames[panda.tcp_frame_id].name), float(panda.gripper_max_opening)
+
+
+def _placements(
+    model: Any,
+    data: Any,
+    geom: Any,
+    gdata: Any,
+    hulls: list[tuple[int, str, Any, Any]],
+    q: np.ndarray,
+    open_m: float | None,
+) -> dict[int, np.ndarray]:
+    """World placement (4, 4) of every checked geometry at ``q``, the fingers moved along
+    the TCP y axis from their locked (fully open) position to the opening ``open_m``."""
+    import pinocchio as pin
+
+    pin.updateGeometryPlacements(model, data, geom, gdata, q)
+    out = {g: np.asarray(gdata.oMg[g].homogeneous) for g, _, _, _ in hulls}
+    if open_m is None:
+        return out
+    frame, jaw = _tcp_frame()
+    fid = model.getFrameId(frame)
+    pin.updateFramePlacement(model, data, fid)
+    T_tcp = np.asarray(data.oMf[fid].homogeneous)
+    y = T_tcp[:3, 1]
+    for g, link, _, _ in hulls:
+        if "finger" not in link:
+            continue
+        side = np.sign(float((out[g][:3, 3] - T_tcp[:3, 3]) @ y))
+        T = out[g].copy()
+        T[:3, 3] += side * 0.5 * (float(open_m) - jaw) * y
+        out[g] = T
+    return out
+
+
 @dataclass
 class SceneCollisions:
     """Collisions found: readable ``violations``, the number of checked samples in
@@ -139,6 +179,7 @@ def _own_parts(
     q: np.ndarray,
     T_world_obj: np.ndarray,
     grasp_index: int,
+    open_m: float | None = None,
 ) -> list[tuple[str, Any, np.ndarray]]:
     """The manipulated body's parts the robot must not enter: all but the grasped one.
 
@@ -146,21 +187,16 @@ def _own_parts(
     smallest of the two fingers' signed distances' maximum): a handle between the jaws,
     not the drawer front one finger was turned into. A one-part body has nothing to check.
     Each part is given in the object frame (``body_parts``: name, shape, T_obj_part)."""
-    import pinocchio as pin
-
     fingers = [(g, shape) for g, link, shape, _ in hulls if "finger" in link]
     if len(body_parts) < 2 or len(fingers) < 2:
         return []
     k = min(max(grasp_index, 0), len(q) - 1)
-    pin.updateGeometryPlacements(model, data, geom, gdata, q[k])
+    placed = _placements(model, data, geom, gdata, hulls, q[k], open_m)
     worst = []
     for _, pshape, T_obj_part in body_parts:
         Ts = _tf(T_world_obj[k] @ T_obj_part)
         worst.append(
-            max(
-                _signed_distance(shape, _tf(np.asarray(gdata.oMg[g].homogeneous)), pshape, Ts)
-                for g, shape in fingers
-            )
+            max(_signed_distance(shape, _tf(placed[g]), pshape, Ts) for g, shape in fingers)
         )
     grasped = int(np.argmin(worst))
     return [p for j, p in enumerate(body_parts) if j != grasped]
@@ -175,10 +211,14 @@ def check_scene_collisions(
     release_index: int,
     *,
     every: int = 5,
+    open_m: float | None = None,
 ) -> SceneCollisions:
     """Robot links and the held object against the static scene on every ``every``-th
     sample (and the last). ``T_world_obj`` (M, 4, 4) the object frame per sample; the
-    object is checked while held (``grasp_index`` to ``release_index``)."""
+    object is checked while held (``grasp_index`` to ``release_index``). ``open_m``: the
+    widest opening the plan commands, m; the fingers are checked at it on every sample
+    (None: at the jaw maximum, where the model locks them), never closer together: a
+    conservative stand-in for fingers that close on the grasped part while held."""
     import pinocchio as pin
 
     out = SceneCollisions()
@@ -196,16 +236,18 @@ def check_scene_collisions(
         for p in truth.bodies[name].parts
     ]
     held_parts = [] if articulated else [(s, T) for _, s, T in body_parts]
-    own = _own_parts(body_parts, hulls, model, data, geom, gdata, q, T_world_obj, grasp_index)
+    own = _own_parts(
+        body_parts, hulls, model, data, geom, gdata, q, T_world_obj, grasp_index, open_m
+    )
     first: dict[str, str] = {}
     samples = sorted({*range(0, len(q), every), len(q) - 1})
     out.checked_samples = len(samples)
     for i in samples:
-        pin.updateGeometryPlacements(model, data, geom, gdata, q[i])
+        placed = _placements(model, data, geom, gdata, hulls, q[i], open_m)
         hit_robot = hit_object = False
         own_now = [(n, sh, _tf(T_world_obj[i] @ T)) for n, sh, T in own]
         for g, link, shape, mesh in hulls:
-            T_link = _tf(np.asarray(gdata.oMg[g].homogeneous))
+            T_link = _tf(placed[g])
             for kind, parts in (("robot", scene), ("own", own_now)):
                 for part_name, sshape, Ts in parts:
                     d = _signed_distance(shape, T_link, sshape, Ts)

@@ -20,6 +20,7 @@ Status = Literal[
     "max_iterations",
     "stalled",
     "grasp_unreachable",
+    "gripper_collision",
     "qp_failed",
 ]
 
@@ -75,6 +76,10 @@ class CandidateResult:
     #: CPU seconds of the whole candidate in the process that optimized it (variant
     #: search included; ``time.process_time``, robust to other load on the machine)
     solve_cpu_s: float | None = None
+    #: the opening the gripper approaches with, m (None: the robot's jaw maximum), and
+    #: the open-gripper fit check that chose it (strep.optimize.gripper_fit)
+    gripper_open_m: float | None = None
+    gripper_fit: dict[str, Any] | None = None
 
     @property
     def n_knots(self) -> int:
@@ -100,6 +105,8 @@ class CandidateResult:
             "T_tcp_obj": self.T_tcp_obj.tolist(),
             "T_world_tcp_grasp": self.T_world_tcp_grasp.tolist(),
             "variant": self.variant,
+            "gripper_open_m": self.gripper_open_m,
+            "gripper_fit": self.gripper_fit,
         }
         if include_q:
             out["q"] = self.q.tolist()

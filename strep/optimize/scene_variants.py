@@ -37,7 +37,7 @@ from strep.skill.models import GraspUncertainty
 #: drawer handle (1.7 cm off the front) an open finger is 0.5-0.7 mm into the front at
 #: 20 deg, 8.7 mm at 30 deg (exact finger boxes against the world's primitives). Nothing
 #: here checks the jaws against the grasped part's own mount (docs/optimizer.md).
-BAR_TILTS_DEG = (10.0, -10.0, 20.0, -20.0, 30.0, -30.0, 40.0, -40.0)
+BAR_TILTS_DEG = tuple(float(s * t) for t in range(10, 45, 5) for s in (1, -1))
 #: A bar is at most this wide across the jaws and at least this long along TCP x, m.
 BAR_MAX_WIDTH_M = 0.02
 BAR_MIN_LENGTH_M = 0.04
@@ -79,9 +79,11 @@ def turn_about_bar(
     index: int,
     step: Callable[[int, float, bool], None] | None,
     nominal_penetration_m: float,
+    accept: Callable[[np.ndarray], bool] | None = None,
 ) -> CandidateResult | None:
     """The optimized candidate of the first turn about the bar that is reachable with
-    joint margin and clear of the scene at the grasp, or None (not a bar, or no turn)."""
+    joint margin and clear of the scene at the grasp, or None (not a bar, or no turn).
+    ``accept(T_world_tcp)`` may veto a turned pose (the open-gripper fit check)."""
     if ctx.occupancy is None or not is_bar(unc):
         return None
     T = np.asarray(T_grasp, float)
@@ -94,6 +96,8 @@ def turn_about_bar(
         if not r.with_margin:
             continue
         if grasp_penetration(ctx, Tv, r.ik.q, T_world_obj0) > ctx.settings.scene_tol_m:
+            continue
+        if accept is not None and not accept(Tv):
             continue
         res = optimize_candidate(
             ctx, Tv, T_world_obj0, grasp_index=index, on_iteration=step, q_grasp=r.ik.q

@@ -48,11 +48,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from strep.optimize.gripper_fit import FitSearch, best_opening, gripper_hulls, openings
 from strep.optimize.parallel import candidate_workers, optimize_parallel
 from strep.optimize.problem import grasp_transform
 from strep.optimize.result import CandidateResult, Selection
 from strep.optimize.robot import RobotModel
-from strep.optimize.scene_variants import grasp_penetration, turn_about_bar
+from strep.optimize.scene_variants import BAR_TILTS_DEG as BAR_TILTS
+from strep.optimize.scene_variants import grasp_penetration, is_bar, turn_about_bar
 from strep.optimize.settings import OptimizerSettings
 from strep.optimize.sqp import OptimizerContext, optimize_candidate
 from strep.optimize.variants import search_variant
@@ -185,6 +187,7 @@ def select_grasp(
     uncertainties: Sequence[GraspUncertainty | None] | None = None,
     tie_band_rel: float = TIE_BAND_REL,
     search_variants: bool = True,
+    check_gripper_fit: bool = False,
     progress: Callable[[int, int, CandidateResult], None] | None = None,
     on_iteration: Callable[[int, int, float, bool], None] | None = None,
     robot: RobotModel | None = None,
@@ -198,6 +201,11 @@ def select_grasp(
     None; ``uncertainties``
     one ``GraspUncertainty`` (or None) per pose, from grounding. ``search_variants``
     False keeps the old behaviour of rejecting an unreachable pose outright.
+    ``check_gripper_fit`` (with ``object_points_obj`` and ``search_variants``; compile
+    sets it): the open gripper is checked against the object's own cloud and the
+    occupancy at each grasp (:class:`GripperFitter`), a grasp that does not fit is
+    turned about its bar or rejected, and each approaches with the widest opening that
+    fits (``CandidateResult.gripper_open_m``).
     ``progress`` is called as ``progress(i, n, result)`` after each candidate;
     ``on_iteration`` as ``on_iteration(i, iteration, merit, accepted)`` after each SQP
     iteration of candidate i. ``robot``: the arm (default the Panda).
@@ -230,12 +238,19 @@ def select_grasp(
         panda=robot,
     )
 
+    fitter = None
+    if check_gripper_fit and object_points_obj is not None and len(object_points_obj):
+        pts = np.asarray(object_points_obj, float)
+        fitter = GripperFitter(
+            ctx.panda, pts @ T0[:3, :3].T + T0[:3, 3], occupancy, ctx.settings.scene_tol_m
+        )
+
     def one(i: int, step: Callable[[int, float, bool], None] | None = None) -> CandidateResult:
         c0 = time.process_time()
         if not search_variants:
             res = optimize_candidate(ctx, poses[i], T0, grasp_index=i, on_iteration=step)
         else:
-            res = _optimize_reachable(ctx, poses[i], T0, uncs[i], i, step)
+            res = _optimize_reachable(ctx, poses[i], T0, uncs[i], i, step, fitter)
         return dataclasses.replace(res, solve_cpu_s=time.process_time() - c0)
 
     workers = candidate_workers(settings, len(poses))
@@ -279,6 +294,96 @@ def _sequential(
     return results
 
 
+class GripperFitter:
+    """The open-gripper fit check of one deployment (:mod:`strep.optimize.gripper_fit`):
+    the robot's gripper, the grasped object's own cloud (world, from the deployment's
+    depth) and the scene's occupancy."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        own_points_world: np.ndarray,
+        occupancy: SceneOccupancy | None,
+        scene_tol_m: float,
+    ) -> None:
+        self.hulls = gripper_hulls(robot)
+        self.own = np.asarray(own_points_world, float)
+        self.occupancy = occupancy
+        self.scene_tol_m = float(scene_tol_m)
+
+    def search(self, T_world_tcp: np.ndarray, unc: GraspUncertainty | None) -> FitSearch:
+        """Every opening (widest first) until one fits at ``T_world_tcp``."""
+        noise = unc.depth_noise_m if unc is not None else 0.0
+        return best_opening(
+            self.hulls,
+            T_world_tcp,
+            openings(unc, self.hulls.jaw_max_m),
+            self.own,
+            self.occupancy,
+            own_tol_m=max(0.001, 2.0 * noise),
+            scene_tol_m=self.scene_tol_m,
+        )
+
+    def accepts(self, unc: GraspUncertainty | None) -> Callable[[np.ndarray], bool]:
+        return lambda T: self.search(T, unc).fit is not None
+
+
+def _with_fit(res: CandidateResult, found: FitSearch, jaw_max_m: float) -> CandidateResult:
+    """``res`` with the opening its fit search chose (and why, when not the widest)."""
+    fit = found.fit
+    if fit is None:
+        return res
+    notes = list(res.notes)
+    if fit.open_m < jaw_max_m - 1e-9:
+        notes.append(
+            f"the gripper opens to {fit.open_m * 1000:.0f} mm, not {jaw_max_m * 1000:.0f}: "
+            + "; ".join(f.describe() for f in found.tried[:-1])
+        )
+    record = {**fit.as_dict(), "tried": [f.as_dict() for f in found.tried]}
+    return dataclasses.replace(res, notes=notes, gripper_open_m=fit.open_m, gripper_fit=record)
+
+
+def _gripper_rejected(
+    ctx: OptimizerContext,
+    pose: np.ndarray,
+    T0: np.ndarray,
+    index: int,
+    found: FitSearch,
+    unc: GraspUncertainty | None,
+    info: dict[str, Any],
+    t_start: float,
+) -> CandidateResult:
+    why = (
+        "the open gripper does not fit at the grasp: "
+        + "; ".join(f.describe() for f in found.tried)
+        + (
+            f"; no turn about the gripped bar ({', '.join(f'{t:+.0f}' for t in BAR_TILTS)} deg) "
+            "is reachable with margin and fits"
+            if is_bar(unc)
+            else "; the gripped part is not a bar, so the grasp is not turned"
+        )
+    )
+    return CandidateResult(
+        grasp_index=index,
+        status="gripper_collision",
+        feasible=False,
+        violations=[why],
+        iterations=0,
+        time_per_iteration_s=0.0,
+        solve_time_s=time.perf_counter() - t_start,
+        term_costs={},
+        selection_cost=float("inf"),
+        phase_tracking={},
+        q=np.zeros((0, ctx.panda.nq)),
+        knot_sample_index=ctx.schedule.sample_index.copy(),
+        knot_time_s=ctx.schedule.time_s.copy(),
+        T_tcp_obj=grasp_transform(pose, T0),
+        T_world_tcp_grasp=pose,
+        variant=info,
+        gripper_fit={"fits": False, "tried": [f.as_dict() for f in found.tried]},
+    )
+
+
 def _optimize_reachable(
     ctx: OptimizerContext,
     pose: np.ndarray,
@@ -286,6 +391,7 @@ def _optimize_reachable(
     unc: GraspUncertainty | None,
     index: int,
     step: Callable[[int, float, bool], None] | None,
+    fitter: GripperFitter | None = None,
 ) -> CandidateResult:
     t_start = time.perf_counter()
     found = search_variant(ctx.panda, pose, unc)
@@ -310,6 +416,45 @@ def _optimize_reachable(
             notes=list(found.notes),
             variant=info,
         )
+    res = _optimize_fitting(ctx, pose, found, T0, unc, index, step, fitter, info, t_start)
+    if fitter is not None and res.feasible and res.gripper_open_m is None:
+        res = _with_fit(res, fitter.search(res.T_world_tcp_grasp, unc), fitter.hulls.jaw_max_m)
+    return res
+
+
+def _optimize_fitting(
+    ctx: OptimizerContext,
+    pose: np.ndarray,
+    found: Any,
+    T0: np.ndarray,
+    unc: GraspUncertainty | None,
+    index: int,
+    step: Callable[[int, float, bool], None] | None,
+    fitter: GripperFitter | None,
+    info: dict[str, Any],
+    t_start: float,
+) -> CandidateResult:
+    accept = fitter.accepts(unc) if fitter is not None else None
+    if fitter is not None:
+        fit = fitter.search(found.pose, unc)
+        if fit.fit is None:
+            # the open gripper is in the object's own parts or the scene at the grasp
+            # itself: no trajectory helps, a turned grasp may
+            turned = (
+                turn_about_bar(ctx, found.pose, T0, unc, index, step, 0.0, accept=accept)
+                if ctx.occupancy is not None
+                else None
+            )
+            if turned is None:
+                return _gripper_rejected(ctx, found.pose, T0, index, fit, unc, info, t_start)
+            tilt = float((turned.variant or {}).get("offset", {}).get("tilt_x_deg", 0.0))
+            note = (
+                f"grasp turned {tilt:+.0f} deg about the gripped bar (TCP x): at the "
+                "nominal pose the open gripper does not fit ("
+                + "; ".join(f.describe() for f in fit.tried)
+                + ")"
+            )
+            return dataclasses.replace(turned, notes=[note, *turned.notes[1:]])
     res = optimize_candidate(
         ctx, found.pose, T0, grasp_index=index, on_iteration=step, q_grasp=found.q
     )
@@ -318,7 +463,7 @@ def _optimize_reachable(
         # in the scene at the grasp itself: no trajectory helps, a turned grasp may
         pen = grasp_penetration(ctx, found.pose, res.q[0], T0)
         if pen > s.scene_tol_m:
-            turned = turn_about_bar(ctx, found.pose, T0, unc, index, step, pen)
+            turned = turn_about_bar(ctx, found.pose, T0, unc, index, step, pen, accept=accept)
             if turned is not None:
                 return turned
     if found.offset is None and not found.notes:

@@ -599,6 +599,7 @@ def optimize(
         occupancy=grounded.occupancy,
         settings=inputs.optimizer,
         uncertainties=[records[i].uncertainty for i in usable_candidates(binding)],
+        check_gripper_fit=True,
         progress=on_candidate,
         on_iteration=on_iteration,
         robot=inputs.panda,
@@ -632,13 +633,19 @@ def assemble(
         return out
     cands = selection.candidates
     for k in selection.order:  # feasible candidates, best first
+        plan_settings = s.plan.for_robot(inputs.panda)
+        if s.plan.gripper_open_m is None and cands[k].gripper_open_m is not None:
+            # the widest opening at which the open gripper fits (strep.optimize.gripper_fit)
+            plan_settings = plan_settings.model_copy(
+                update={"gripper_open_m": cands[k].gripper_open_m}
+            )
         try:
             out.plan = assemble_plan(
                 inputs.panda,
                 TaskMotion.from_candidate(cands[k]),
                 reference,
                 grounded.T_obj0,
-                settings=s.plan.for_robot(inputs.panda),
+                settings=plan_settings,
             )
         except ApproachInfeasible as exc:
             out.failures[k] = str(exc)

@@ -1,0 +1,346 @@
+"""Does the open gripper fit at a grasp pose? The hand and the open jaws against the
+grasped object's own cloud and the scene's occupancy, from grounded data only.
+
+A grasp is approached with the gripper open: the fingers arrive at the grasp pose at the
+open jaw width, on both sides of the part they will close on. Everything else of the
+grasped body — a drawer's front beside its handle, a door's panel and the handle's
+posts — and of the scene must stay out of the hand and the open fingers on the way in.
+The optimizer's scene-collision term cannot see the first (the grasped object is cut
+out of the occupancy, it moves with the hand) and exempts the fingers near the grasp, so
+this check is the only one that looks there.
+
+**The gripper** (frames: TCP = the robot's TCP frame, z approach, y the jaw axis; world =
+robot base; metres): the collision geometry of the description's gripper links on the
+last joint, each primitive as a convex polytope ``{x : A x <= b}`` in the TCP frame
+(boxes exactly, meshes by their convex hull, which contains them). The jaw primitives
+(on a gripper link other than the first, off the TCP's x-z plane by more than 5 mm) are
+modelled locked at the jaw maximum; at an opening ``w`` each moves along TCP y by
+``side (w - jaw_max) / 2`` (``side`` the sign of its centre's y).
+
+**Penetration** of a point set into the gripper: for each point inside a polytope, its
+distance to the polytope's nearest face (how far it would have to move to be out); the
+deepest such point. The object's own cloud is checked at the grasp and at
+``APPROACH_STEPS`` poses back along the approach (TCP -z) up to the pre-grasp offset: a
+finger that passes through a thin visible surface is inside its points somewhere on the
+way, even when at the grasp it lies wholly behind them. The part between the jaws lies
+between the fingers' inner faces and so never inside a finger while the opening exceeds
+its width: no segmentation of "the gripped part" is needed. The jaws are grown by
+``JAW_MARGIN_M`` for this check (a clearance, not just no contact). The scene's
+occupancy is checked at the grasp: its signed distance (conservative by a voxel
+diagonal) at points every ``SURFACE_STEP_M`` on the exact hand and jaw geometry.
+
+**Openings tried** (:func:`openings`), widest first: the jaw maximum, then narrower down
+to the gripped part's worst-case width across the jaws (over its opening direction's
+uncertainty) plus ``MIN_CLEARANCE_M`` and twice the anchor's position sigma on each
+side. A narrower opening is as good a grasp when the fingers still pass the part with
+that clearance; a real user opens a gripper just wider than what it will close on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from strep.grounding.occupancy import SceneOccupancy
+    from strep.optimize.robot import RobotModel
+    from strep.skill.models import GraspUncertainty
+
+#: Clearance kept on each side of the gripped part at the narrowest opening, m.
+MIN_CLEARANCE_M = 0.008
+#: Intermediate openings between the jaw maximum and the narrowest one.
+OPENING_STEPS = 3
+#: Poses checked along the approach, the grasp included.
+APPROACH_STEPS = 6
+#: The jaws keep this clearance from the object's own cloud beside the gripped part, m.
+JAW_MARGIN_M = 0.003
+#: A point this deep (past the margin) counts, m; at least 2x the scene's depth noise.
+OWN_TOL_M = 0.001
+#: A jaw primitive lies at least this far off the TCP x-z plane, m.
+JAW_OFFSET_M = 0.005
+#: Spacing of the points on the gripper's exact geometry checked against the scene, m.
+SURFACE_STEP_M = 0.004
+#: Points farther than this from the TCP cannot touch the gripper, m.
+REACH_M = 0.3
+
+
+@dataclass(frozen=True)
+class GripperHulls:
+    """The gripper's collision primitives as polytopes in the TCP frame.
+
+    ``A[k]`` (F_k, 3) unit outward face normals and ``b[k]`` (F_k,) offsets, m (inside:
+    ``A x <= b``); ``side`` (K,) 0 for the hand, +1 / -1 for a jaw on TCP +y / -y;
+    ``link`` (K,) the link each belongs to; ``jaw_max_m`` the opening they are given at;
+    ``surface[k]`` (P_k, 3) points on the exact primitive (its mesh or box), TCP frame.
+    """
+
+    A: tuple[np.ndarray, ...]
+    b: tuple[np.ndarray, ...]
+    side: np.ndarray
+    link: tuple[str, ...]
+    jaw_max_m: float
+    surface: tuple[np.ndarray, ...] = ()
+
+    def jaw_shift(self, k: int, width_m: float) -> np.ndarray:
+        """Translation (3,) of primitive k from the jaw maximum to opening ``width_m``."""
+        return np.array([0.0, self.side[k] * 0.5 * (width_m - self.jaw_max_m), 0.0])
+
+    def surface_at(self, width_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """(points (P, 3) on every primitive at opening ``width_m``, primitive index (P,))."""
+        pts = [p + self.jaw_shift(k, width_m) for k, p in enumerate(self.surface)]
+        idx = [np.full(len(p), k) for k, p in enumerate(self.surface)]
+        return np.vstack(pts), np.concatenate(idx)
+
+    def at_opening(self, width_m: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(A, b) of every primitive with the jaws at opening ``width_m`` (m)."""
+        out = []
+        for k, (A, b) in enumerate(zip(self.A, self.b, strict=True)):
+            out.append((A, b + A @ self.jaw_shift(k, width_m)))  # A (x - d) <= b
+        return out
+
+
+def box_polytope(T: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(A, b) of a box with half sides ``half`` (3,) placed by ``T`` (4, 4)."""
+    R, t = np.asarray(T[:3, :3], float), np.asarray(T[:3, 3], float)
+    A = np.vstack([R.T, -R.T])  # rows: +-(box axes)
+    h = np.asarray(half, float)
+    b = np.concatenate([R.T @ t + h, -(R.T @ t) + h])
+    return A, b
+
+
+def hull_polytope(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(A, b) of the convex hull of ``points`` (N, 3), duplicate faces merged."""
+    from scipy.spatial import ConvexHull
+
+    eq = ConvexHull(np.asarray(points, float)).equations  # n x + c <= 0 inside
+    eq = np.unique(np.round(eq, 9), axis=0)
+    return eq[:, :3], -eq[:, 3]
+
+
+def inside_depth(A: np.ndarray, b: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Depth of each point (N, 3) inside the polytope ``A x <= b``: the distance to its
+    nearest face, 0 outside (N,), m."""
+    if points.shape[0] == 0:
+        return np.zeros(0)
+    slack = b[None, :] - points @ A.T  # (N, F) distance inside each face
+    return np.maximum(slack.min(axis=1), 0.0)
+
+
+def penetration(
+    polytopes: list[tuple[np.ndarray, np.ndarray]],
+    points_tcp: np.ndarray,
+    side: np.ndarray | None = None,
+    open_m: float | None = None,
+) -> tuple[float, int | None]:
+    """(deepest point inside any polytope, m; that polytope's index or None).
+
+    With ``side`` (K,) and ``open_m``: a jaw polytope (side +-1) counts only the points
+    on its own side beyond the jaw's inner face (``side * y >= open_m / 2``); the points
+    between the jaws are the gripped part."""
+    best, where = 0.0, None
+    for k, (A, b) in enumerate(polytopes):
+        pts = points_tcp
+        if side is not None and open_m is not None and side[k] != 0:
+            pts = pts[side[k] * pts[:, 1] >= 0.5 * open_m]
+        d = inside_depth(A, b, pts)
+        if d.size and float(d.max()) > best:
+            best, where = float(d.max()), k
+    return best, where
+
+
+def to_tcp(T_world_tcp: np.ndarray, points_world: np.ndarray) -> np.ndarray:
+    """World points (N, 3) in the TCP frame, those within ``REACH_M`` of the TCP only."""
+    T = np.asarray(T_world_tcp, float)
+    p = np.asarray(points_world, float).reshape(-1, 3)
+    p = p[np.linalg.norm(p - T[:3, 3], axis=1) < REACH_M]
+    return (p - T[:3, 3]) @ T[:3, :3]
+
+
+def openings(unc: GraspUncertainty | None, jaw_max_m: float) -> list[float]:
+    """Openings to try, widest first (module docstring); only the jaw maximum when the
+    part's width across the jaws was not measured."""
+    if unc is None or unc.width_worst_m is None:
+        return [float(jaw_max_m)]
+    side = MIN_CLEARANCE_M + 2.0 * float(unc.position_sigma_m)
+    narrow = float(unc.width_worst_m) + 2.0 * side
+    if narrow >= jaw_max_m:
+        return [float(jaw_max_m)]
+    return [float(w) for w in np.linspace(jaw_max_m, narrow, OPENING_STEPS + 1)]
+
+
+@dataclass(frozen=True)
+class GripperFit:
+    """The open gripper at one grasp pose: ``open_m`` the opening, ``own_m`` / ``scene_m``
+    the deepest own-cloud point / occupied voxel in it (m), the links they are in."""
+
+    open_m: float
+    own_m: float
+    scene_m: float
+    own_link: str | None = None
+    scene_link: str | None = None
+    fits: bool = True
+
+    def describe(self) -> str:
+        parts = []
+        if self.own_link is not None:
+            parts.append(
+                f"{self.own_link} {self.own_m * 1000:.1f} mm into the grasped object's own "
+                "cloud beside the gripped part"
+            )
+        if self.scene_link is not None:
+            parts.append(f"{self.scene_link} {self.scene_m * 1000:.1f} mm into the scene")
+        clear = "clear" if not parts else "; ".join(parts)
+        return f"open {self.open_m * 1000:.0f} mm: {clear}"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "open_m": round(self.open_m, 5),
+            "own_penetration_m": round(self.own_m, 5),
+            "own_link": self.own_link,
+            "scene_penetration_m": round(self.scene_m, 5),
+            "scene_link": self.scene_link,
+            "fits": self.fits,
+        }
+
+
+def check_fit(
+    hulls: GripperHulls,
+    T_world_tcp: np.ndarray,
+    open_m: float,
+    own_points_world: np.ndarray,
+    occupancy: SceneOccupancy | None,
+    *,
+    approach_m: float = 0.1,
+    own_tol_m: float = OWN_TOL_M,
+    scene_tol_m: float = 0.005,
+    jaw_margin_m: float = JAW_MARGIN_M,
+) -> GripperFit:
+    """The open gripper at ``T_world_tcp`` (4, 4): own cloud along the approach (the jaws
+    grown by ``jaw_margin_m``), scene occupancy at the grasp (module docstring)."""
+    polys = hulls.at_opening(open_m)
+    grown = [
+        (A, b + (jaw_margin_m if s else 0.0)) for (A, b), s in zip(polys, hulls.side, strict=True)
+    ]
+    T = np.asarray(T_world_tcp, float)
+    own, own_k = 0.0, None
+    for s in np.linspace(0.0, approach_m, APPROACH_STEPS):
+        Ts = T.copy()
+        Ts[:3, 3] = T[:3, 3] - s * T[:3, 2]
+        d, k = penetration(grown, to_tcp(Ts, own_points_world), hulls.side, open_m)
+        if d > own:
+            own, own_k = d, k
+    scene, scene_k = 0.0, None
+    if occupancy is not None and hulls.surface:
+        pts, idx = hulls.surface_at(open_m)
+        sdf, _ = occupancy.distance(pts @ T[:3, :3].T + T[:3, 3], gradient=False)
+        k = int(np.argmin(sdf))
+        if float(sdf[k]) < 0.0:
+            scene, scene_k = -float(sdf[k]), int(idx[k])
+    own_bad = own > own_tol_m
+    scene_bad = scene > scene_tol_m
+    return GripperFit(
+        open_m=float(open_m),
+        own_m=own,
+        scene_m=scene,
+        own_link=hulls.link[own_k] if own_bad and own_k is not None else None,
+        scene_link=hulls.link[scene_k] if scene_bad and scene_k is not None else None,
+        fits=not (own_bad or scene_bad),
+    )
+
+
+@dataclass
+class FitSearch:
+    """What :func:`best_opening` tried at one pose: every opening's fit, widest first."""
+
+    tried: list[GripperFit] = field(default_factory=list)
+
+    @property
+    def fit(self) -> GripperFit | None:
+        return next((f for f in self.tried if f.fits), None)
+
+    def worst_case(self) -> GripperFit:
+        """The least bad opening (for the reason of a rejection)."""
+        return min(self.tried, key=lambda f: f.own_m + f.scene_m)
+
+
+def best_opening(
+    hulls: GripperHulls,
+    T_world_tcp: np.ndarray,
+    widths: list[float],
+    own_points_world: np.ndarray,
+    occupancy: SceneOccupancy | None,
+    **kw: float,
+) -> FitSearch:
+    """Each opening of ``widths`` in turn until one fits."""
+    out = FitSearch()
+    for w in widths:
+        out.tried.append(check_fit(hulls, T_world_tcp, w, own_points_world, occupancy, **kw))
+        if out.tried[-1].fits:
+            break
+    return out
+
+
+def gripper_hulls(robot: RobotModel) -> GripperHulls:
+    """The (cached per process and robot) :class:`GripperHulls` of ``robot``."""
+    desc = robot.description
+    key = desc.model_dump_json() if desc is not None else str(robot.urdf_path)
+    return _gripper_hulls(key, robot)
+
+
+@lru_cache(maxsize=4)
+def _gripper_hulls(key: str, robot: RobotModel) -> GripperHulls:
+    from strep.optimize.collision import box_surface, collision_geometry, triangle_samples
+
+    desc = robot.description
+    model = robot.model
+    geom = collision_geometry(robot)
+    last = int(model.njoints) - 1
+    tcp = model.frames[robot.tcp_frame_id]
+    if int(tcp.parentJoint) != last:
+        raise ValueError(f"{robot.name}: the TCP frame is not on the last joint")
+    T_joint_tcp = np.asarray(tcp.placement.homogeneous)
+    T_tcp_joint = np.linalg.inv(T_joint_tcp)
+    pads = {p.name for p in desc.gripper.pads} if desc is not None else set()
+    links = list(desc.gripper.links) if desc is not None else []
+    A: list[np.ndarray] = []
+    b: list[np.ndarray] = []
+    side: list[int] = []
+    names: list[str] = []
+    surface: list[np.ndarray] = []
+    for obj in geom.geometryObjects:
+        if int(obj.parentJoint) != last:
+            continue
+        link = str(obj.name) if obj.name in pads else str(model.frames[obj.parentFrame].name)
+        if link not in links and link not in pads:
+            continue
+        T = T_tcp_joint @ np.asarray(obj.placement.homogeneous)
+        g = obj.geometry
+        if hasattr(g, "halfSide"):
+            Ak, bk = box_polytope(T, np.asarray(g.halfSide, float))
+            centre = T[:3, 3]
+            local = box_surface(np.asarray(g.halfSide, float), SURFACE_STEP_M)
+        else:
+            raw = np.asarray(g.vertices(), float)
+            v = raw @ T[:3, :3].T + T[:3, 3]
+            Ak, bk = hull_polytope(v)
+            centre = v.mean(axis=0)
+            local = np.vstack([raw, triangle_samples(g, SURFACE_STEP_M)])
+        surface.append(local @ T[:3, :3].T + T[:3, 3])
+        jaw = (link in pads or (links and link != links[0])) and abs(centre[1]) > JAW_OFFSET_M
+        A.append(Ak)
+        b.append(bk)
+        side.append(int(np.sign(centre[1])) if jaw else 0)
+        names.append(link)
+    if not A:
+        raise ValueError(f"{robot.name}: no gripper collision geometry on the last joint")
+    return GripperHulls(
+        tuple(A),
+        tuple(b),
+        np.array(side),
+        tuple(names),
+        float(robot.gripper_max_opening),
+        tuple(surface),
+    )

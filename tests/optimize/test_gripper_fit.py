@@ -1,0 +1,130 @@
+"""The open-gripper fit check: the hand and the open jaws against the grasped object's
+own cloud (a drawer front beside its handle) and the scene, and grasp selection that
+rejects a grasp whose open finger enters the object in favour of one that does not."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from strep.optimize.gripper_fit import (
+    box_polytope,
+    check_fit,
+    gripper_hulls,
+    inside_depth,
+    openings,
+)
+from strep.optimize.robot import load_panda
+from strep.optimize.select import select_grasp
+from strep.optimize.synthetic import placement_reference, top_grasps
+from strep.skill.models import GraspUncertainty
+
+
+@pytest.fixture(scope="module")
+def hulls():
+    return gripper_hulls(load_panda())
+
+
+def _plane(centre, normal_axis: int, half: tuple[float, float], step: float = 0.002):
+    """Points on an axis-aligned rectangle through ``centre`` (3,), normal along axis."""
+    a, b = (k for k in range(3) if k != normal_axis)
+    u = np.arange(-half[0], half[0] + 1e-9, step)
+    v = np.arange(-half[1], half[1] + 1e-9, step)
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    p = np.zeros((uu.size, 3))
+    p[:, a], p[:, b] = uu.ravel(), vv.ravel()
+    return p + np.asarray(centre, float)
+
+
+def _drawer(standoff: float = 0.025):
+    """A handle along TCP x at the TCP, its front a plane ``standoff`` ahead (TCP z): the
+    cloud in the TCP frame of the nominal grasp (jaws across the handle)."""
+    front = _plane([0.0, 0.0, standoff], 2, (0.15, 0.06))
+    t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    x = np.arange(-0.06, 0.06, 0.003)
+    handle = np.array([[xi, 0.008 * np.cos(a), 0.008 * np.sin(a)] for xi in x for a in t])
+    return np.vstack([front, handle])
+
+
+def _turn(deg: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("x", deg, degrees=True).as_matrix()
+    return T
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3),
+    st.lists(st.floats(0.005, 0.03), min_size=3, max_size=3),
+    st.lists(st.floats(-np.pi, np.pi), min_size=3, max_size=3),
+)
+def test_inside_depth_of_a_box_is_the_distance_to_its_nearest_face(p, half, rpy) -> None:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
+    T[:3, 3] = [0.01, -0.02, 0.03]
+    A, b = box_polytope(T, np.array(half))
+    local = (np.array(p) - T[:3, 3]) @ T[:3, :3]
+    expect = max(0.0, float(np.min(np.array(half) - np.abs(local))))
+    assert inside_depth(A, b, np.array([p]))[0] == pytest.approx(expect, abs=1e-12)
+
+
+def test_the_nominal_handle_grasp_fits_and_the_gripped_handle_never_counts(hulls) -> None:
+    cloud = _drawer()
+    fit = check_fit(hulls, np.eye(4), 0.08, cloud, None)
+    assert fit.fits and fit.own_m == 0.0
+    # the handle alone, between jaws nearly closed on it: still nothing "in" the fingers
+    handle = cloud[np.abs(cloud[:, 2] - 0.025) > 1e-6]
+    assert check_fit(hulls, np.eye(4), 0.02, handle, None).fits
+
+
+def test_a_grasp_turned_about_the_handle_puts_an_open_finger_into_the_front(hulls) -> None:
+    """Turned 20 deg about the handle, the jaws open 80 mm put a finger into the front
+    beside the handle (as in the bench's drawer); opened to 40 mm they clear it."""
+    cloud = _drawer()
+    T = _turn(20.0)
+    pts = cloud @ T[:3, :3]  # the cloud seen from the turned TCP, in world = old TCP frame
+    wide = check_fit(hulls, np.eye(4), 0.08, pts, None)
+    assert not wide.fits and wide.own_link is not None and "finger" in wide.own_link
+    assert wide.own_m > 0.003
+    assert check_fit(hulls, np.eye(4), 0.04, pts, None).fits
+
+
+def test_openings_go_from_the_jaw_maximum_down_to_the_part_plus_clearance() -> None:
+    unc = GraspUncertainty(
+        opening_sigma_deg=3.0,
+        approach_sigma_deg=2.0,
+        position_sigma_m=0.002,
+        depth_noise_m=0.001,
+        width_m=0.016,
+        width_worst_m=0.018,
+    )
+    w = openings(unc, 0.08)
+    assert w[0] == 0.08 and w == sorted(w, reverse=True)
+    assert w[-1] == pytest.approx(0.018 + 2 * (0.008 + 0.004))
+    assert openings(None, 0.08) == [0.08]
+
+
+def test_selection_rejects_a_grasp_whose_open_finger_enters_the_object(hulls) -> None:
+    """Two top-down grasps on a small block with a thin fin standing beside it: across
+    the fin's side one open finger goes into the fin; turned 90 deg neither finger nor the
+    hand touches it. The first is rejected with the reason, the second chosen (without
+    the check the cheaper first one was used)."""
+    T0 = np.eye(4)
+    T0[:3, 3] = [0.45, -0.15, 0.03]
+    ref = placement_reference(T0, n_samples=60)
+    grasps = top_grasps(T0, 2, height=0.01)  # jaws along world y, then along world x
+    block = _plane([0.0, 0.0, 0.0], 2, (0.012, 0.012), step=0.004)
+    fin = _plane([0.0, 0.047, 0.01], 1, (0.005, 0.01), step=0.002)  # where a y-finger goes
+    points = np.vstack([block, fin])
+    kw = dict(object_points_obj=points, table_z=0.0)
+    without = select_grasp(ref, grasps, T0, **kw)  # type: ignore[arg-type]
+    assert without.candidates[0].feasible
+    sel = select_grasp(ref, grasps, T0, check_gripper_fit=True, **kw)  # type: ignore[arg-type]
+    first = sel.candidates[0]
+    assert not first.feasible and first.status == "gripper_collision"
+    assert "finger" in first.violations[0] and "own cloud" in first.violations[0]
+    assert sel.chosen == 1 and sel.candidates[1].feasible
+    assert sel.candidates[1].gripper_open_m == pytest.approx(0.08)
