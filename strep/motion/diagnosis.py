@@ -15,6 +15,18 @@ for the re-anchoring on the smoothed frame 0; over the object's radius of gyrati
 the rotation), ambiguity the largest difference to a depth model the
 evidence does not rule out. Bridged frames get their neighbours' bound plus half the
 motion across the gap (the interpolation cannot know what happened there).
+
+The registration's rotation noise is not the same about every axis: rigid registration
+of points x_i (centred, object frame) with isotropic noise sigma has the rotation
+covariance sigma^2 J^-1, J = sum_i (|x_i|^2 I - x_i x_i^T) (the tracks' inertia). A thin
+bar's tracks lie within a centimetre or two of its long axis, so rotation about that
+axis is observed through a short lever (J small about it) and about the other two
+through the bar's length. :func:`rotation_gains` normalises sigma^2 J^-1 so that a
+compact (isotropic) cloud has gain 1 about every axis: the radius-of-gyration bound
+above. ``bound_rot_deg`` is the bound about the weakest axis (the largest gain: never
+below the isotropic bound), ``bound_tilt_deg`` the bound on the tilt of each object-frame
+basis axis (x, y, z): the rotations perpendicular to it, what an ``axis_constrained``
+phase is held to (the rotation about its axis is left to the residual policy).
 """
 
 from __future__ import annotations
@@ -57,7 +69,10 @@ class MotionDiagnosis:
     residual); ``depth_rms_m``: RMS frame-0 depth residual; ``depth_inlier_fraction``
     (frame-0 depth rows within 3 sigma), ``rigid_inlier_fraction`` (visible object tracks
     that are rigid inliers, mean over frames); ``bridged_frames``; ``bound_pos_m`` /
-    ``bound_rot_deg`` (N,) the per-frame error bound of the relative motion.
+    ``bound_rot_deg`` (N,) the per-frame error bound of the relative motion (rotation:
+    about the weakest axis); ``bound_tilt_deg``: per object-frame basis axis ``x``,
+    ``y``, ``z``, the per-frame bound (N,) on that axis's tilt; ``rot_gains`` (3, 3) the
+    registration's rotation-noise gain matrix G in the object frame (:func:`rotation_gains`).
     """
 
     model: str
@@ -73,6 +88,8 @@ class MotionDiagnosis:
     bound_pos_m: np.ndarray
     bound_rot_deg: np.ndarray
     causes: list[str] = field(default_factory=list)
+    bound_tilt_deg: dict[str, np.ndarray] = field(default_factory=dict)
+    rot_gains: np.ndarray | None = None
 
     @property
     def max_bound_pos_m(self) -> float:
@@ -101,6 +118,9 @@ class MotionDiagnosis:
             "bridged_frames": int(self.bridged_frames),
             "bound_pos_max_m": r(self.max_bound_pos_m),
             "bound_rot_max_deg": r(self.max_bound_rot_deg, 4),
+            "bound_tilt_max_deg": {
+                k: r(float(np.max(v)) if v.size else 0.0, 4) for k, v in self.bound_tilt_deg.items()
+            },
             "causes": list(self.causes),
         }
 
@@ -117,7 +137,59 @@ class MotionDiagnosis:
             "diag_depth_inlier_fraction": np.float64(self.depth_inlier_fraction),
             "diag_rigid_inlier_fraction": np.float64(self.rigid_inlier_fraction),
             "diag_bridged_frames": np.int64(self.bridged_frames),
+            **{
+                f"bound_tilt_{k}_deg": np.asarray(v, np.float64)
+                for k, v in self.bound_tilt_deg.items()
+            },
+            **({} if self.rot_gains is None else {"diag_rot_gains": np.asarray(self.rot_gains)}),
         }
+
+
+#: Object-frame basis axes whose tilt bound is recorded.
+BASIS_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+
+
+def rotation_gains(X0: np.ndarray) -> np.ndarray:
+    """Rotation-noise gain matrix G (3, 3) of rigid registration on points X0 (M, 3) [m].
+
+    G = (2/3) M r_g^2 J^-1 with J = sum_i (|x_i|^2 I - x_i x_i^T) about the centroid and
+    r_g the radius of gyration: the registration's rotation covariance sigma^2 J^-1 over
+    the isotropic approximation's sigma^2 / (M r_g^2) per axis. sqrt(u^T G u) is the gain
+    about the unit axis u; G = I for an isotropic cloud. Points on a line (J singular about
+    it) get a gain of 1e3 about that axis (the bound then saturates: unidentifiable).
+    """
+    X = np.asarray(X0, dtype=float)
+    x = X - X.mean(axis=0)
+    M = len(x)
+    r2 = float(np.mean(np.sum(x**2, axis=1))) if M else 0.0
+    if M < 3 or r2 <= 0.0:
+        return np.eye(3)
+    J = np.sum(x**2) * np.eye(3) - x.T @ x
+    w, V = np.linalg.eigh(J)
+    g = (2.0 / 3.0) * M * r2 / np.maximum(w, (2.0 / 3.0) * M * r2 * 1e-6)
+    return np.asarray((V * g) @ V.T)
+
+
+def gain_full(G: np.ndarray) -> float:
+    """The gain about the weakest axis, sqrt(lambda_max(G))."""
+    return float(np.sqrt(np.linalg.eigvalsh(G)[-1]))
+
+
+def gain_tilt(G: np.ndarray, axis: np.ndarray) -> float:
+    """The gain on the tilt of the unit object axis e: the rotations perpendicular to it.
+
+    sqrt(lambda_max(P G P)), P = I - e e^T (a rotation delta tilts e by |delta x e|).
+    """
+    e = np.asarray(axis, dtype=float)
+    e = e / np.linalg.norm(e)
+    P = np.eye(3) - np.outer(e, e)
+    return float(np.sqrt(max(np.linalg.eigvalsh(P @ G @ P)[-1], 0.0)))
+
+
+def weak_axis(G: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """(the weakest axis (3,), its gain, the gain of the strongest axis) of G."""
+    w, V = np.linalg.eigh(G)
+    return V[:, -1], float(np.sqrt(w[-1])), float(np.sqrt(max(w[0], 0.0)))
 
 
 def error_bound(
@@ -130,12 +202,16 @@ def error_bound(
     lever_m: float,
     bridged: np.ndarray,
     T_rel: np.ndarray,
+    rot_gain: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame bound (N,) on the relative motion's centroid [m] and rotation [deg].
 
     See the module docstring. ``residual_rms_m`` / ``inliers`` (N,) of the registration,
     ``lever_m`` the object tracks' radius of gyration, ``bridged`` (N,) bool, ``T_rel``
-    (N, 4, 4) the recovered relative motion (for the bridged frames' gap term).
+    (N, 4, 4) the recovered relative motion (for the bridged frames' gap term);
+    ``rot_gain`` multiplies the registration's rotation noise (:func:`rotation_gains`:
+    1 for the isotropic bound, ``gain_full`` for the weakest axis, ``gain_tilt`` for an
+    axis's tilt).
     """
     n = np.maximum(np.asarray(inliers, dtype=float), 1.0)
     rms = np.nan_to_num(np.asarray(residual_rms_m, dtype=float), nan=0.0)
@@ -144,10 +220,11 @@ def error_bound(
     # error then offsets every frame: add a typical frame's registration noise
     anchor = float(np.median(reg_p[1:][rms[1:] > 0])) if np.any(rms[1:] > 0) else 0.0
     reg_p = np.hypot(reg_p, anchor)
-    reg_r = reg_p / max(lever_m, 1e-3)
+    reg_r = rot_gain * reg_p / max(lever_m, 1e-3)
     k = k_frames(reg_p.size)
     bp = CALIBRATION_POS * (np.hypot(K_SIGMA * spread_pos_m, k * reg_p) + ambiguity_pos_m)
     br = CALIBRATION_ROT * (np.hypot(K_SIGMA * spread_rot_rad, k * reg_r) + ambiguity_rot_rad)
+    br = np.minimum(br, np.pi)  # a rotation error is at most 180 deg
     bp[0] = br[0] = 0.0
     b = np.flatnonzero(bridged)
     if b.size:
@@ -180,11 +257,16 @@ def motion_warnings(
     *,
     tol_pos_m: float,
     tol_rot_deg: float,
+    rot_axis: Any = None,
 ) -> list[str]:
     """Warnings (sentences) for a diagnosis ``record`` whose bound exceeds the tolerances.
 
-    ``tol_pos_m`` / ``tol_rot_deg``: what compile holds retained phases to. Names the
-    cause (``record['causes']``, else the depth model's uncertainty) and the expected error.
+    ``tol_pos_m`` / ``tol_rot_deg``: what compile holds retained phases to. ``rot_axis``:
+    the object axis (unit 3-vector, object frame) when every retained phase that holds
+    rotation is ``axis_constrained`` about it (:func:`phase_rotation_axis`): then only that
+    axis's tilt bound is held to the tolerance (an object-frame basis axis; another axis
+    falls back to the bound about the weakest axis). Names the cause
+    (``record['causes']``, else the depth model's uncertainty) and the expected error.
     """
     out: list[str] = []
     bp = record.get("bound_pos_max_m")
@@ -200,12 +282,53 @@ def motion_warnings(
             f"recovered object motion may be off by up to {bp * 1000:.0f} mm "
             f"(> {tol_pos_m * 1000:.0f} mm tolerance): {cause}"
         )
+    what = "recovered object rotation"
+    if rot_axis is not None:
+        name = _basis_name(rot_axis)
+        tilt = (record.get("bound_tilt_max_deg") or {}).get(name) if name else None
+        if tilt is not None:
+            br = tilt
+            what = f"recovered tilt of the object's {name} axis"
     if br is not None and br > tol_rot_deg:
         out.append(
-            f"recovered object rotation may be off by up to {br:.1f} deg "
-            f"(> {tol_rot_deg:.1f} deg tolerance): {cause}"
+            f"{what} may be off by up to {br:.1f} deg (> {tol_rot_deg:.1f} deg tolerance): {cause}"
         )
     return out
+
+
+def _basis_name(axis: Any) -> str | None:
+    """'x', 'y' or 'z' when ``axis`` is (+-) that object-frame basis axis, else None."""
+    a = np.asarray(axis, dtype=float).reshape(-1)
+    if a.size != 3 or not np.all(np.isfinite(a)) or np.linalg.norm(a) == 0:
+        return None
+    a = a / np.linalg.norm(a)
+    for name, e in BASIS_AXES.items():
+        if abs(float(a @ np.asarray(e))) > 1.0 - 1e-6:
+            return name
+    return None
+
+
+def phase_rotation_axis(phases: list[Any]) -> tuple[float, float, float] | None:
+    """The object axis whose tilt the retained phases hold, or None.
+
+    An axis when every retained phase with an orientation requirement is
+    ``axis_constrained`` about the same object axis (``axis_constrained`` checks only that
+    axis's direction; the rotation about it is the residual policy's, never a tolerance),
+    None when a phase tracks the full rotation, the axes differ, or none holds rotation.
+    """
+    axes: list[tuple[float, float, float]] = []
+    for p in phases:
+        if getattr(p.motion, "value", p.motion) != "retain_video":
+            continue
+        o = getattr(p, "orientation", None)
+        mode = getattr(getattr(o, "mode", None), "value", getattr(o, "mode", None))
+        if mode == "full_tracking":
+            return None
+        if mode == "axis_constrained" and o is not None and o.axis is not None:
+            axes.append(tuple(float(v) for v in o.axis.object_axis))  # type: ignore[arg-type]
+    if not axes or any(np.linalg.norm(np.subtract(a, axes[0])) > 1e-6 for a in axes):
+        return None
+    return axes[0]
 
 
 def phase_tolerances(phases: list[Any], settings: Any) -> tuple[float, float]:

@@ -46,7 +46,16 @@ from scipy.spatial.transform import Rotation
 from strep.errors import StrepInputError
 from strep.geometry.se3 import interpolate_trajectory, is_rigid, make_pose
 from strep.motion.alignment import AMBIGUOUS_BIC, DepthAlignment
-from strep.motion.diagnosis import K_SIGMA, MotionDiagnosis, error_bound
+from strep.motion.diagnosis import (
+    BASIS_AXES,
+    K_SIGMA,
+    MotionDiagnosis,
+    error_bound,
+    gain_full,
+    gain_tilt,
+    rotation_gains,
+    weak_axis,
+)
 from strep.motion.flow import Flow
 from strep.motion.register import register_frames
 from strep.scene.camera import Camera
@@ -401,17 +410,24 @@ def _diagnose(
     ok0 = vis[0]
     lever = float(np.sqrt(np.mean(np.sum((X0[ok0] - X0[ok0].mean(0)) ** 2, axis=1))))
     a = alignment
-    bp, br = error_bound(
-        a.spread_pos_m if a else zeros,
-        a.spread_rot_rad if a else zeros,
-        a.ambiguity_pos_m if a else zeros,
-        a.ambiguity_rot_rad if a else zeros,
-        rms,
-        counts,
-        lever,
-        bridged,
-        T_rel,
-    )
+    G = rotation_gains(X0[ok0])
+
+    def bound(gain: float) -> tuple[np.ndarray, np.ndarray]:
+        return error_bound(
+            a.spread_pos_m if a else zeros,
+            a.spread_rot_rad if a else zeros,
+            a.ambiguity_pos_m if a else zeros,
+            a.ambiguity_rot_rad if a else zeros,
+            rms,
+            counts,
+            lever,
+            bridged,
+            T_rel,
+            rot_gain=gain,
+        )
+
+    bp, br = bound(gain_full(G))
+    tilt = {k: bound(gain_tilt(G, np.asarray(e)))[1] for k, e in BASIS_AXES.items()}
     n_vis = np.maximum(vis.sum(axis=1), 1)
     rigid_frac = float(np.mean(np.minimum(counts[1:] / n_vis[1:], 1.0))) if N > 1 else 1.0
     good = ~bridged
@@ -439,6 +455,16 @@ def _diagnose(
                 for (k, v), e in zip(f.params().items(), f.std, strict=True)
             )
             causes.append(f"the depth model {f.spec.name} ({std}) is uncertain: {what}")
+    u, g_weak, g_strong = weak_axis(G)
+    if g_weak > 2.0 * g_strong and float(np.max(br)) > 2.0:
+        xc = X0[ok0] - X0[ok0].mean(axis=0)
+        near = 1000.0 * float(np.sqrt(np.mean(np.sum((xc - np.outer(xc @ u, u)) ** 2, axis=1))))
+        causes.append(
+            f"rotation about the object's axis [{u[0]:.2f}, {u[1]:.2f}, {u[2]:.2f}] (object "
+            f"frame) is weakly observed: its tracks lie within {near:.0f} mm (RMS) of it, "
+            f"{g_weak / g_strong:.1f}x the noise about the other axes (bound "
+            f"{float(np.max(br)):.1f} deg about it)"
+        )
     nb = int(bridged.sum())
     if nb:
         causes.append(f"{nb} frame(s) bridged by interpolation (too few rigid inliers)")
@@ -457,6 +483,8 @@ def _diagnose(
             bound_pos_m=bp,
             bound_rot_deg=br,
             causes=causes,
+            bound_tilt_deg=tilt,
+            rot_gains=G,
         )
     f = a.fit
     return MotionDiagnosis(
@@ -480,4 +508,6 @@ def _diagnose(
         bound_pos_m=bp,
         bound_rot_deg=br,
         causes=causes,
+        bound_tilt_deg=tilt,
+        rot_gains=G,
     )

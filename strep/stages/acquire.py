@@ -134,7 +134,7 @@ def acquire(
     Raises ``StrepInputError`` (exit 2) for a missing or invalid input, reply or cue.
     """
     from strep.grounding import ground_target, object_frame
-    from strep.motion.diagnosis import motion_warnings, phase_tolerances
+    from strep.motion.diagnosis import motion_warnings, phase_rotation_axis, phase_tolerances
     from strep.motion.flow import load_flow
     from strep.motion.recovery import recover_object_motion
     from strep.optimize.settings import OptimizerSettings
@@ -194,7 +194,12 @@ def acquire(
     assert diagnosis is not None
     motion_record = diagnosis.record()
     tol_pos, tol_rot = phase_tolerances(reply.phases, OptimizerSettings())
-    warnings = motion_warnings(motion_record, tol_pos_m=tol_pos, tol_rot_deg=tol_rot)
+    warnings = motion_warnings(
+        motion_record,
+        tol_pos_m=tol_pos,
+        tol_rot_deg=tol_rot,
+        rot_axis=phase_rotation_axis(reply.phases),
+    )
 
     from strep.geometry.target import matrix_to_pose
 

@@ -1062,11 +1062,12 @@ def _render_plots(out_dir: Path) -> list[str]:
 
 def _source_motion(skill: Any, opt_settings: Any) -> dict[str, Any]:
     """plan.json's ``source_motion`` (the skill's motion diagnosis) and its warnings."""
-    from strep.motion.diagnosis import motion_warnings, phase_tolerances
+    from strep.motion.diagnosis import motion_warnings, phase_rotation_axis, phase_tolerances
 
     motion = skill.provenance.motion
     if not motion:
         return {"source_motion": None, "source_motion_warnings": []}
     tol_pos, tol_rot = phase_tolerances(skill.phases, opt_settings)
-    warns = motion_warnings(motion, tol_pos_m=tol_pos, tol_rot_deg=tol_rot)
+    axis = phase_rotation_axis(skill.phases)
+    warns = motion_warnings(motion, tol_pos_m=tol_pos, tol_rot_deg=tol_rot, rot_axis=axis)
     return {"source_motion": motion, "source_motion_warnings": warns}
