@@ -627,6 +627,7 @@ def assemble(
     """Stage ``assemble``: the complete plan of the cheapest feasible candidate whose
     approach and retreat are reachable (chosen one first, then by selection cost)."""
     from strep.plan.assemble import ApproachInfeasible, TaskMotion, assemble_plan
+    from strep.plan.release_clearance import clear_release_of
 
     out = Assembled()
     if selection is None:
@@ -650,6 +651,15 @@ def assemble(
         except ApproachInfeasible as exc:
             out.failures[k] = str(exc)
             continue
+        out.plan = clear_release_of(  # the open hand past the released object
+            out.plan,
+            inputs.panda,
+            TaskMotion.from_candidate(cands[k]),
+            reference,
+            grounded.T_obj0,
+            plan_settings,
+            grounded.points_obj,
+        )
         refusal = _physics(out.plan, inputs, None, grounded, s, press)["infeasible"]
         if refusal:  # physics refuses it (strep.plan.physics_needs): try the next candidate
             out.failures[k], out.plan = "; ".join(refusal), None

@@ -65,7 +65,14 @@ def test_compile_gives_a_plan_within_limits_that_tracks_the_reference(
     g, r = int(z["grasp_index"]), int(z["release_index"])
     grip = z["gripper"]
     assert 0 < g < r < t.shape[0] - 1
-    assert np.all(grip[:g] == 0.08) and np.all(grip[g:r] < 0.08) and np.all(grip[r:] == 0.08)
+    # the opening is the widest at which the open gripper fits (at most the 80 mm jaws),
+    # recorded with the chosen candidate (strep.optimize.gripper_fit)
+    open_m = float(grip[0])
+    chosen = next(k for k in plan["candidates"] if k["index"] == plan["chosen"])
+    assert 0.0 < open_m <= 0.08 and open_m == pytest.approx(chosen["gripper_open_m"])
+    assert chosen["gripper_fit"]["fits"]
+    assert np.all(grip[:g] == open_m) and np.all(grip[g:r] < open_m)
+    assert np.all(grip[r:] == open_m)
     phase = z["phase"]
     assert np.all(phase[:g] == -1) and np.all(phase[r:] == -2)
     assert set(np.unique(phase[g:r])) <= {-1, *range(len(plan["reference"]["phases"]))}
