@@ -80,15 +80,20 @@ def turn_about_bar(
     step: Callable[[int, float, bool], None] | None,
     nominal_penetration_m: float,
     accept: Callable[[np.ndarray], bool] | None = None,
+    keep: int = 1,
 ) -> CandidateResult | None:
     """The optimized candidate of the first turn about the bar that is reachable with
     joint margin and clear of the scene at the grasp, or None (not a bar, or no turn).
-    ``accept(T_world_tcp)`` may veto a turned pose (the open-gripper fit check)."""
+    ``accept(T_world_tcp)`` may veto a turned pose (the open-gripper fit check); with
+    ``keep`` > 1 the first ``keep`` feasible turns are optimized and the cheapest is used."""
     if ctx.occupancy is None or not is_bar(unc):
         return None
     T = np.asarray(T_grasp, float)
     tried = 0
+    found: list[CandidateResult] = []
     for tilt in BAR_TILTS_DEG:
+        if len(found) >= keep:
+            break
         off = Offset(tilt_x_deg=tilt)
         Tv = off.apply(T)
         r = reach(ctx.panda, Tv)
@@ -116,5 +121,5 @@ def turn_about_bar(
             "bounds": f"bar turns {BAR_TILTS_DEG} deg",
             "reason": "scene collision at the grasp",
         }
-        return dataclasses.replace(res, notes=[note, *res.notes], variant=info)
-    return None
+        found.append(dataclasses.replace(res, notes=[note, *res.notes], variant=info))
+    return min(found, key=lambda r: r.selection_cost) if found else None

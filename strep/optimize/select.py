@@ -70,6 +70,9 @@ MAX_CANDIDATES = 6
 TIE_BAND_REL = 0.05
 #: The angle sigma that counts as one unit of risk [deg] (= grounding's ill-posed threshold).
 RISK_SIGMA_DEG = 15.0
+#: Turns about the bar that fit, optimized when the nominal grasp does not fit; the
+#: cheapest is used (a larger turn may keep the hand farther from the scene).
+FIT_TURNS = 2
 #: Jaw margin below which risk grows [m].
 RISK_JAW_MARGIN_M = 0.01
 
@@ -441,7 +444,9 @@ def _optimize_fitting(
             # the open gripper is in the object's own parts or the scene at the grasp
             # itself: no trajectory helps, a turned grasp may
             turned = (
-                turn_about_bar(ctx, found.pose, T0, unc, index, step, 0.0, accept=accept)
+                turn_about_bar(
+                    ctx, found.pose, T0, unc, index, step, 0.0, accept=accept, keep=FIT_TURNS
+                )
                 if ctx.occupancy is not None
                 else None
             )

@@ -21,12 +21,16 @@ from strep.world import TASKS
 
 CASES = [(t, v) for t in TASKS for v in VARIANTS]
 RETAIN_TOL_M = 0.005
-#: Cases with no plan clear of the scene, which compile must refuse (exit 1) naming why:
-#: in drawer_matching v1 the pulled-out lower drawer lies under the upper handle, so the
-#: hand of every grasp on it is in the scene's occupancy at the grasp (the bench's
-#: exact-mesh check finds the same), and no turn about the bar within 20 deg clears it.
-#: See docs/optimizer.md, "Scene collisions".
-REFUSED = {("drawer_matching", 1): ("scene: panda_hand", "into the scene")}
+#: Cases with no plan clear of the scene, which compile must refuse (exit 1) naming why.
+#: (drawer_matching v1 was one until the open-gripper fit check: the grasp turned 25 deg
+#: about the handle with the jaws opened to 42 mm now clears the lower drawer.)
+REFUSED: dict[tuple[str, int], tuple[str, ...]] = {}
+#: Cases whose retain_video tracking the scene-collision term holds back from reachable
+#: references (the reference is reachable by IK, not clear of the scene), m: in
+#: drawer_matching v1 the turned hand passes 1-2 cm above the pulled-out lower drawer and
+#: the pull is held up to 20 mm off the reference; the bench's task check passes it
+#: (sideways 6.7 mm of the 10 allowed, handle turned 0.5 deg) with no scene collision.
+SCENE_HELD = {("drawer_matching", 1): 0.025}
 
 
 @pytest.mark.parametrize(("task", "variant"), CASES, ids=[f"{t}-v{v}" for t, v in CASES])
@@ -99,10 +103,11 @@ def test_compile_gives_a_plan_within_limits_that_tracks_the_reference(
             caught = np.flatnonzero(err <= RETAIN_TOL_M)
             assert caught.size, f"{spec['name']}: never within 5 mm of the reference"
             idx, err = idx[caught[0] :], err[caught[0] :]
-        if err.max() <= RETAIN_TOL_M:
+        tol = SCENE_HELD.get((task, variant), RETAIN_TOL_M)
+        if err.max() <= tol:
             continue
         reachable = []
-        for j in idx[err > RETAIN_TOL_M][::3]:
+        for j in idx[err > tol][::3]:
             T_want = np.array(z["object_achieved"][j])
             if spec["mode"] == "full_tracking":
                 T_want = np.array(z["object_reference"][j])
@@ -124,7 +129,7 @@ def test_compile_gives_a_plan_within_limits_that_tracks_the_reference(
             )
             for j in reachable
         ]
-        assert not far, f"{spec['name']}: reachable samples off by > 5 mm (sample, mm): {far[:10]}"
+        assert not far, f"{spec['name']}: off by > {tol * 1000:.0f} mm where reachable: {far[:10]}"
     # forward kinematics of q composed with the grasp is the achieved object while grasped
     k = (g + r) // 2
     assert np.allclose(tcp_pose(panda, q[k]) @ T_tcp_obj, z["object_achieved"][k], atol=1e-6)

@@ -128,3 +128,52 @@ def test_selection_rejects_a_grasp_whose_open_finger_enters_the_object(hulls) ->
     assert "finger" in first.violations[0] and "own cloud" in first.violations[0]
     assert sel.chosen == 1 and sel.candidates[1].feasible
     assert sel.candidates[1].gripper_open_m == pytest.approx(0.08)
+
+
+# ------------------------------------------------------------ after the release
+
+
+class _Plan:
+    """The fields of a plan that the release sweep reads: the TCP lingers at the release
+    pose, then moves along world +x past the released object (sampled at 1 cm)."""
+
+    def __init__(self, xs, open_m: float = 0.08) -> None:
+        n = len(xs)
+        self.t = np.arange(n, dtype=float)
+        self.tcp = np.repeat(np.eye(4)[None], n, axis=0)
+        self.tcp[:, 0, 3] = xs
+        self.gripper = np.full(n, open_m)
+        self.object_achieved = np.repeat(np.eye(4)[None], n, axis=0)
+        self.release_index = 0
+        self.lines: dict = {"retreat": {"direction": "tcp_-z"}}
+
+
+def test_the_open_hand_sweeping_into_the_released_object_is_found_and_a_longer_retreat_used(
+    hulls,
+) -> None:
+    from strep.plan.release_clearance import EVERY, clear_release, release_sweep
+
+    # a panel of the released object ahead of the TCP's path, at a finger's height
+    panel = _plane([0.2, 0.047, 0.0], 0, (0.01, 0.01), step=0.002)
+    through = _Plan(np.arange(0.0, 0.3, 0.01 / EVERY))
+    short = _Plan(np.arange(0.0, 0.1, 0.01 / EVERY))
+    hit = release_sweep(through, hulls, panel, np.eye(4))  # type: ignore[arg-type]
+    assert not hit.clear and hit.link is not None and "finger" in hit.link
+    assert release_sweep(short, hulls, panel, np.eye(4)).clear  # type: ignore[arg-type]
+
+    def sweep(p):
+        return release_sweep(p, hulls, panel, np.eye(4))
+
+    asked: list[float] = []
+
+    def assemble(offset: float):
+        asked.append(offset)
+        return short
+
+    out = clear_release(through, assemble, 0.1, sweep)  # type: ignore[arg-type]
+    assert out is short and asked == [pytest.approx(0.2)]
+    assert "lengthened to 0.20 m" in out.lines["retreat"]["released_object_note"]
+    # nothing clears it: the first plan is kept and the contact reported
+    kept = clear_release(_Plan(through.tcp[:, 0, 3]), lambda o: through, 0.1, sweep)  # type: ignore[arg-type]
+    assert kept.lines["retreat"]["released_object_link"] is not None
+    assert kept.lines["retreat"]["released_object_note"].startswith("no retreat tried")
