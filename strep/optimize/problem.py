@@ -9,6 +9,7 @@ is ``T_tcp_obj = inv(T_world_tcp_grasp) @ T_world_obj0``; the TCP target of a kn
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -16,18 +17,13 @@ import numpy as np
 
 from strep.geometry.se3 import rotation_angle
 from strep.optimize.collision import SphereModel
+from strep.optimize.linear_terms import JerkBuilder, JointCentringBuilder, SmoothnessBuilder
+from strep.optimize.protocol import Term, TermBuilder, TermInputs
+from strep.optimize.scene_term import SceneBuilder
 from strep.optimize.settings import OptimizerSettings
-from strep.optimize.terms import (
-    AxisAlignment,
-    GraspPose,
-    NonlinearTerm,
-    OrientationTracking,
-    PositionTracking,
-    SelfCollision,
-    TableClearance,
-)
+from strep.optimize.terms import GraspBuilder, SelfCollisionBuilder, TableBuilder, TrackingBuilder
 from strep.transfer.reference import ObjectReference
-from strep.vocab import OrientationMode, Relation
+from strep.vocab import Relation
 
 if TYPE_CHECKING:
     from strep.grounding.occupancy import SceneOccupancy
@@ -91,6 +87,19 @@ def object_lowest_z(T_world_obj: np.ndarray, points_obj: np.ndarray) -> np.ndarr
     return z.min(axis=1)
 
 
+#: The terms of the paper's problem, in report order (a new term: one builder more).
+DEFAULT_BUILDERS: tuple[TermBuilder, ...] = (
+    TrackingBuilder(),
+    GraspBuilder(),
+    SelfCollisionBuilder(),
+    TableBuilder(),
+    SceneBuilder(),
+    SmoothnessBuilder(),
+    JerkBuilder(),
+    JointCentringBuilder(),
+)
+
+
 def build_terms(
     reference: ObjectReference,
     schedule: KnotSchedule,
@@ -103,110 +112,31 @@ def build_terms(
     table_z: float,
     occupancy: SceneOccupancy | None = None,
     robot: RobotModel | None = None,
-) -> list[NonlinearTerm]:
-    """The paper's cost/constraint terms for one grasp candidate (order = report order);
-    with an ``occupancy`` of the deployment scene also the scene-collision term (for
-    ``robot``, default the Panda)."""
-    s = settings
-    T_ref = reference.T_world_obj[schedule.sample_index]
-    lam_m = np.array([reference.phases[k].position_weight for k in schedule.phase])
-    all_knots = np.arange(schedule.n_knots)
-    terms: list[NonlinearTerm] = [
-        PositionTracking(
-            knots=all_knots, p_ref=T_ref[:, :3, 3], weight=s.lambda_p * lam_m, T_tcp_obj=T_tcp_obj
-        )
-    ]
-    for k, spec in enumerate(reference.phases):
-        knots = np.nonzero(schedule.phase == k)[0]
-        if knots.size == 0 or spec.mode == OrientationMode.free:
-            continue
-        lm = spec.position_weight
-        if spec.mode == OrientationMode.axis_constrained:
-            if spec.axis_object is None or spec.axis_world is None:
-                raise ValueError(f"phase {spec.name!r}: axis_constrained needs axis_object/world")
-            e = np.asarray(spec.axis_object, dtype=float)
-            v = np.asarray(spec.axis_world, dtype=float)
-            terms.append(
-                AxisAlignment(
-                    knots=knots,
-                    axis_obj=e / np.linalg.norm(e),
-                    axis_world=v / np.linalg.norm(v),
-                    relation=spec.relation if spec.relation is not None else Relation.aligned,
-                    weight=np.full(knots.size, s.lambda_o * s.beta_A * lm),
-                    T_tcp_obj=T_tcp_obj,
-                    name=f"E_ori.e_A[{spec.name}]",
-                )
-            )
-            if spec.fixed_residual and s.beta_R > 0:
-                terms.append(
-                    OrientationTracking(
-                        knots=knots,
-                        R_ref=T_ref[knots, :3, :3],
-                        weight=np.full(knots.size, s.lambda_o * s.beta_R * lm),
-                        T_tcp_obj=T_tcp_obj,
-                        name=f"E_ori.e_R[{spec.name}]",
-                    )
-                )
-        elif spec.mode == OrientationMode.full_tracking:
-            terms.append(
-                OrientationTracking(
-                    knots=knots,
-                    R_ref=T_ref[knots, :3, :3],
-                    weight=np.full(knots.size, s.lambda_o * s.beta_F * lm),
-                    T_tcp_obj=T_tcp_obj,
-                    name=f"E_ori.e_F[{spec.name}]",
-                )
-            )
-    terms.append(
-        GraspPose(
-            T_world_tcp_grasp=T_world_tcp_grasp,
-            weight=s.grasp_weight,
-            kind=s.grasp_kind,
-            tol_pos=s.grasp_tol_pos_m,
-            tol_rot=s.grasp_tol_rot_rad,
-        )
-    )
-    if s.self_collision and s.w_self_collision > 0:
-        terms.append(
-            SelfCollision(
-                spheres=spheres,
-                weight=s.w_self_collision,
-                d_safe=s.self_collision_margin_m,
-                tol=s.self_collision_tol_m,
-            )
-        )
-    if s.w_table > 0:
-        lowest = object_lowest_z(T_ref, object_points_obj)
-        contact = lowest <= table_z + s.contact_detect_m
-        obj_bound = np.where(contact, table_z - s.contact_allowance_m, table_z)
-        terms.append(
-            TableClearance(
-                spheres=spheres,
-                table_z=table_z,
-                margin=s.table_margin_m,
-                points_obj=object_points_obj,
-                obj_bound=obj_bound,
-                T_tcp_obj=T_tcp_obj,
-                weight=s.w_table,
-                tol=s.table_tol_m,
-            )
-        )
-    if occupancy is not None and s.scene_collision and s.w_scene > 0:
+    dt: np.ndarray | None = None,
+    builders: Sequence[TermBuilder] = DEFAULT_BUILDERS,
+) -> list[Term]:
+    """The cost/constraint terms of one grasp candidate from ``builders`` (order = report
+    order); with an ``occupancy`` of the deployment scene also the scene-collision term
+    (for ``robot``, default the Panda). ``dt`` (T-1,) the knot spacing after time
+    scaling (default the schedule's)."""
+    if robot is None:
         from strep.optimize.robot import load_panda
-        from strep.optimize.scene_collision import scene_clearance, surface_points
 
-        terms.append(
-            scene_clearance(
-                occupancy,
-                spheres,
-                surface_points(robot if robot is not None else load_panda()),
-                T_ref=T_ref,
-                T_tcp_obj=T_tcp_obj,
-                points_obj=object_points_obj,
-                settings=s,
-            )
-        )
-    return terms
+        robot = load_panda()
+    inputs = TermInputs(
+        reference=reference,
+        schedule=schedule,
+        settings=settings,
+        T_tcp_obj=T_tcp_obj,
+        T_world_tcp_grasp=T_world_tcp_grasp,
+        dt=schedule.dt if dt is None else np.asarray(dt, dtype=float),
+        robot=robot,
+        spheres=spheres,
+        object_points_obj=object_points_obj,
+        table_z=float(table_z),
+        occupancy=occupancy,
+    )
+    return [term for b in builders for term in b.build(inputs)]
 
 
 def subsample_points(points: np.ndarray | None, k: int) -> np.ndarray:

@@ -6,54 +6,54 @@ Panda). The QP is OSQP's form
 
     minimise 1/2 x^T P x + q^T x   subject to   l <= A x <= u
 
-with ``P = 2 (sum_terms J^T W J + H_lin) + mu I`` (Gauss-Newton on the cost terms,
-the exact Hessian of the quadratic smoothness/acceleration terms ``H_lin``, and
-Levenberg-Marquardt damping ``mu``) and ``q = 2 (sum J^T W r + H_lin vec(Q))``.
+with ``P = 2 sum_terms J^T W J + mu I`` (Gauss-Newton on the cost terms, exact for the
+linear ones such as smoothness and acceleration, and Levenberg-Marquardt damping ``mu``)
+and ``q = 2 sum J^T W r``, summed over whatever terms the SQP passes
+(:mod:`strep.optimize.protocol`; none is known here by name). A residual row block of
+width w couples knots t..t+w-1 and fills the blocks (t+a, t+b) of P.
 Rows of A: the identity (joint bounds intersected with the trust-region box), the
 consecutive-knot differences (velocity limits), then the rows of constraint terms (the
-grasp at knot 0).
+grasp at knot 0), in the order of :class:`QpPattern`'s constraint blocks.
 
-The sparsity pattern of P (7x7 blocks on the diagonal and two block off-diagonals: every
-cost term couples at most knots t, t+1, t+2) and of A is fixed by :class:`QpPattern`
-once per knot count, so successive iterations and grasp candidates only update values
+The sparsity pattern of P (nj x nj blocks on the diagonal and ``band`` block
+off-diagonals: 2 for the default terms, whose rows couple at most knots t, t+1, t+2; 3
+with the jerk term) and of A is fixed by :class:`QpPattern` once per knot count, so
+successive iterations and grasp candidates only update values
 (``OSQP.update(Px=..., Ax=...)``), never re-setup.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from strep.optimize.terms import Residual
+from strep.optimize.protocol import ConstraintRows, Residual
 
 #: Arm joints of the default robot (the Panda); patterns and blocks take ``n_joints``.
 NJ = 7
 
-
-@dataclass(frozen=True)
-class ConstraintBlock:
-    """Rows of a constraint term: ``m`` residual rows at each knot of ``knots``."""
-
-    name: str
-    knots: tuple[int, ...]
-    m: int
+#: Rows of a constraint term in A (the protocol's :class:`ConstraintRows`).
+ConstraintBlock = ConstraintRows
 
 
 @dataclass
 class QpPattern:
     """Fixed sparsity of P (upper triangle, CSC) and A for T knots, with value maps.
 
-    ``P_perm`` maps the canonical value vector ``[upper(H0_t) for t, H1_t for t, H2_t
-    for t]`` to ``P.data``; ``A_perm`` does the same for the constraint-term rows of A.
+    ``P_perm`` maps the canonical value vector ``[upper(H0_t) for t, H1_t for t, ...,
+    H{band}_t for t]`` (``Hd_t`` the block coupling knots t and t+d) to ``P.data``;
+    ``A_perm`` does the same for the constraint-term rows of A.
     """
 
     n_knots: int
     constraint_blocks: tuple[ConstraintBlock, ...]
     n_joints: int = NJ
+    band: int = 2
     P_template: sp.csc_matrix = field(init=False)
     P_perm: np.ndarray = field(init=False)
     A_template: sp.csc_matrix = field(init=False)
@@ -71,7 +71,7 @@ class QpPattern:
         rows.append((nj * t[:, None] + iu[None]).ravel())
         cols.append((nj * t[:, None] + ju[None]).ravel())
         ii, jj = np.meshgrid(np.arange(nj), np.arange(nj), indexing="ij")
-        for off in (1, 2):
+        for off in range(1, self.band + 1):
             tt = np.arange(max(T - off, 0))
             rows.append((nj * tt[:, None] + ii.ravel()[None]).ravel())
             cols.append((nj * (tt[:, None] + off) + jj.ravel()[None]).ravel())
@@ -105,9 +105,10 @@ class QpPattern:
         self.row_offset = {}
         for blk in self.constraint_blocks:
             self.row_offset[blk.name] = offset
+            wn = blk.width * nj
             for kk, knot in enumerate(blk.knots):
-                rr = offset + kk * blk.m + np.repeat(np.arange(blk.m), nj)
-                cc = nj * knot + np.tile(np.arange(nj), blk.m)
+                rr = offset + kk * blk.m + np.repeat(np.arange(blk.m), wn)
+                cc = nj * knot + np.tile(np.arange(wn), blk.m)
                 a_rows.append(rr)
                 a_cols.append(cc)
                 a_vals.append(np.zeros(rr.size))
@@ -139,10 +140,12 @@ class QpPattern:
         ab[self._band_index] = P_data
         return ab
 
-    def P_data(self, H0: np.ndarray, H1: np.ndarray, H2: np.ndarray) -> np.ndarray:
-        """P.data from block arrays H0 (T,nj,nj) sym, H1 (T-1,nj,nj), H2 (T-2,nj,nj)."""
+    def P_data(self, H: Sequence[np.ndarray]) -> np.ndarray:
+        """P.data from block arrays ``H[d]`` (T-d, nj, nj), d = 0..band (H[0] symmetric)."""
+        if len(H) != self.band + 1:
+            raise ValueError(f"P_data: {len(H)} block diagonals for band {self.band}")
         iu, ju = np.triu_indices(self.n_joints)
-        canon = np.concatenate([H0[:, iu, ju].ravel(), H1.ravel(), H2.ravel()])
+        canon = np.concatenate([H[0][:, iu, ju].ravel(), *(h.ravel() for h in H[1:])])
         return canon[self.P_perm]
 
     def A_data(self, term_rows: np.ndarray) -> np.ndarray:
@@ -189,16 +192,25 @@ class QpProblem:
         return float(0.5 * x @ Px + self.q @ x)
 
 
-def accumulate_residuals(
-    residuals: list[Residual], n_knots: int, n_joints: int = NJ
-) -> tuple[np.ndarray, np.ndarray, list[Residual]]:
-    """Gauss-Newton blocks of the cost residuals: H0 (T,nj,nj) = sum J'WJ, g (T,nj) = sum J'Wr.
+def _add_rows(out: np.ndarray, knots: np.ndarray, values: np.ndarray, unique: bool) -> None:
+    if unique:
+        out[knots] += values
+    else:
+        np.add.at(out, knots, values)
 
-    Returns (H0, g, constraint residuals). Cost terms only couple joints of one knot.
+
+def accumulate_banded(
+    residuals: Sequence[Residual], n_knots: int, n_joints: int = NJ, band: int = 2
+) -> tuple[list[np.ndarray], np.ndarray, list[Residual]]:
+    """Gauss-Newton blocks of the cost residuals, any width up to ``band + 1``.
+
+    Returns (H, g, constraint residuals): ``H[d]`` (T-d, nj, nj) the block coupling knots
+    t and t+d of ``sum J'WJ``; ``g`` (T, nj) = ``sum J'Wr``.
     """
-    H0 = np.zeros((n_knots, n_joints, n_joints))
+    H = [np.zeros((max(n_knots - d, 0), n_joints, n_joints)) for d in range(band + 1)]
     g = np.zeros((n_knots, n_joints))
     constraints = []
+    nj = n_joints
     for res in residuals:
         if res.kind == "constraint":
             constraints.append(res)
@@ -206,51 +218,65 @@ def accumulate_residuals(
         if res.r.shape[0] == 0:
             continue
         assert res.J is not None
+        w = res.width
+        if w - 1 > band:
+            raise ValueError(
+                f"term {res.name!r} couples {w} knots; the QP pattern allows {band + 1}"
+            )
         WJ = res.weight[:, :, None] * res.J
         WJt = WJ.transpose(0, 2, 1)
         h = WJt @ res.J
         gg = (WJt @ res.r[:, :, None])[:, :, 0]
         knots = res.knots
-        if np.unique(knots).size == knots.size:
-            H0[knots] += h
-            g[knots] += gg
-        else:
-            np.add.at(H0, knots, h)
-            np.add.at(g, knots, gg)
-    return H0, g, constraints
+        unique = bool(np.unique(knots).size == knots.size)
+        if w == 1:
+            _add_rows(H[0], knots, h, unique)
+            _add_rows(g, knots, gg, unique)
+            continue
+        for a in range(w):
+            _add_rows(g, knots + a, gg[:, a * nj : (a + 1) * nj], unique)
+            for b in range(a, w):
+                block = h[:, a * nj : (a + 1) * nj, b * nj : (b + 1) * nj]
+                _add_rows(H[b - a], knots + a, block, unique)
+    return H, g, constraints
+
+
+def accumulate_residuals(
+    residuals: Sequence[Residual], n_knots: int, n_joints: int = NJ
+) -> tuple[np.ndarray, np.ndarray, list[Residual]]:
+    """The block-diagonal part from the per-knot (width 1) cost residuals: H0 (T,nj,nj) =
+    sum J'WJ, g (T,nj) = sum J'Wr, and the constraint residuals (for a per-knot
+    Gauss-Newton projection; banded terms are left out)."""
+    per_knot = [r for r in residuals if r.width == 1]
+    H, g, cons = accumulate_banded(per_knot, n_knots, n_joints, band=0)
+    cons += [r for r in residuals if r.width != 1 and r.kind == "constraint"]
+    return H[0], g, cons
 
 
 def build_qp(
     pattern: QpPattern,
-    residuals: list[Residual],
+    residuals: Sequence[Residual],
     Q: np.ndarray,
     *,
-    S_lin: sp.spmatrix,
     q_lower: np.ndarray,
     q_upper: np.ndarray,
     dq_velocity_max: np.ndarray,
     damping: float,
     max_step: float,
 ) -> QpProblem:
-    """Assemble the QP of one SQP step at trajectory ``Q`` (T, nj).
+    """Assemble the QP of one SQP step at trajectory ``Q`` (T, nj) from the terms'
+    ``residuals`` (costs and constraints alike).
 
-    ``S_lin`` (T, T) sparse: the quadratic linear-term cost is ``sum_j Q[:, j]' S Q[:, j]``
-    (smoothness + acceleration, pentadiagonal). ``dq_velocity_max`` (T-1, nj): hard bound
-    on ``|q_{t+1} - q_t|``. Joint bounds ``q_lower``/``q_upper`` (nj,).
+    ``dq_velocity_max`` (T-1, nj): hard bound on ``|q_{t+1} - q_t|``. Joint bounds
+    ``q_lower``/``q_upper`` (nj,).
     """
     T, nj = Q.shape
-    H0, g, cons = accumulate_residuals(residuals, T, nj)
-    S = sp.csr_matrix(S_lin)
-    d0 = S.diagonal(0)
-    d1 = S.diagonal(1) if T > 1 else np.zeros(0)
-    d2 = S.diagonal(2) if T > 2 else np.zeros(0)
+    H, g, cons = accumulate_banded(residuals, T, nj, band=pattern.band)
     eye = np.eye(nj)
-    H0_total = 2.0 * (H0 + d0[:, None, None] * eye) + damping * eye
-    H1 = 2.0 * d1[:, None, None] * eye
-    H2 = 2.0 * d2[:, None, None] * eye
+    blocks = [2.0 * H[0] + damping * eye, *(2.0 * h for h in H[1:])]
     P = pattern.P_template.copy()
-    P.data = pattern.P_data(H0_total, H1, H2)
-    grad = 2.0 * (g + S @ Q)
+    P.data = pattern.P_data(blocks)
+    grad = 2.0 * g
     # rows: bounds & trust region, velocity, constraint terms
     lb = np.maximum(q_lower[None] - Q, -max_step).ravel()
     ub = np.minimum(q_upper[None] - Q, max_step).ravel()
@@ -262,9 +288,17 @@ def build_qp(
         res = next((c for c in cons if c.name == blk.name), None)
         if res is None or res.J is None or res.lower is None or res.upper is None:
             raise ValueError(f"build_qp: constraint term {blk.name!r} missing from residuals")
+        if res.r.shape != (len(blk.knots), blk.m) or res.width != blk.width:
+            raise ValueError(
+                f"build_qp: constraint term {blk.name!r} has rows {res.r.shape} of width "
+                f"{res.width}; its layout declares {(len(blk.knots), blk.m)} of width {blk.width}"
+            )
         term_rows.append(res.J.reshape(-1))
         lc.append((res.lower - res.r).ravel())
         uc.append((res.upper - res.r).ravel())
+    extra = [c.name for c in cons if c.name not in pattern.row_offset]
+    if extra:
+        raise ValueError(f"build_qp: constraint terms {extra} have no rows in the QP layout")
     A = pattern.A_template.copy()
     if term_rows:
         A.data = pattern.A_data(np.concatenate(term_rows))

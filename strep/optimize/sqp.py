@@ -9,33 +9,33 @@ instance. Globalisation: Levenberg-Marquardt damping ``mu`` (a trust region in d
 plus a box ``|dq| <= max_step``, adapted from the ratio of actual to predicted decrease
 of the l1 merit ``cost + rho * violation``; rejected steps raise ``mu``.
 
-An :class:`OptimizerContext` holds what grasp candidates share (model, sphere model,
-knots, QP sparsity pattern and OSQP instance, smoothness matrix).
+The terms come from a list of builders (:mod:`strep.optimize.protocol`; default
+:data:`strep.optimize.problem.DEFAULT_BUILDERS`): the loop below evaluates, sums and
+reports whatever terms they make and knows none by name. An :class:`OptimizerContext`
+holds what grasp candidates share (model, sphere model, knots, term builders, QP
+sparsity pattern and OSQP instance).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from strep.geometry.se3 import R_min
 from strep.optimize.collision import SphereModel, load_sphere_model
 from strep.optimize.ik import IkResult, pose_errors, solve_ik, solve_ik_multistart
 from strep.optimize.kinematics import TrajectoryKinematics, compute_kinematics
 from strep.optimize.linear_terms import (
-    difference_operators,
     joint_limit_violations,
-    linear_costs,
-    smoothness_matrix,
     velocity_step_bounds,
     velocity_violations,
 )
 from strep.optimize.problem import (
+    DEFAULT_BUILDERS,
     KnotSchedule,
     axis_error_deg,
     build_terms,
@@ -44,19 +44,12 @@ from strep.optimize.problem import (
     rotation_angle_deg,
     subsample_points,
 )
-from strep.optimize.qp import ConstraintBlock, QpPattern, QpProblem, QpSolver, build_qp
+from strep.optimize.protocol import Residual, Term, TermBuilder, check_residual, combined_layout
+from strep.optimize.qp import QpPattern, QpProblem, QpSolver, build_qp
 from strep.optimize.result import CandidateResult, PhaseTracking, Status
 from strep.optimize.robot import RobotModel, load_panda, tcp_pose
-from strep.optimize.scene_collision import SceneClearance
 from strep.optimize.settings import OptimizerSettings
-from strep.optimize.terms import (
-    GraspPose,
-    NonlinearTerm,
-    Residual,
-    SelfCollision,
-    TableClearance,
-    _ranges,
-)
+from strep.optimize.terms import _ranges
 from strep.transfer.reference import ObjectReference, PhaseSpec
 from strep.vocab import MotionSource, OrientationMode, Relation
 
@@ -83,8 +76,8 @@ class OptimizerContext:
     data: Any
     #: the deployment scene's occupancy (scene-collision term), None without one
     occupancy: SceneOccupancy | None = None
-    _S_cache: dict[float, sp.csr_matrix] = field(default_factory=dict)
-    _ops_cache: dict[float, tuple[sp.csr_matrix, sp.csr_matrix]] = field(default_factory=dict)
+    #: what makes each candidate's terms (their QP layout is in ``pattern``)
+    builders: tuple[TermBuilder, ...] = DEFAULT_BUILDERS
 
     @classmethod
     def create(
@@ -96,7 +89,9 @@ class OptimizerContext:
         table_z: float,
         panda: RobotModel | None = None,
         occupancy: SceneOccupancy | None = None,
+        builders: Sequence[TermBuilder] = DEFAULT_BUILDERS,
     ) -> OptimizerContext:
+        """``builders``: the terms' builders (default the paper's terms, in report order)."""
         panda = panda if panda is not None else load_panda()
         bad = np.nonzero(~np.all(np.isfinite(reference.T_world_obj), axis=(1, 2)))[0]
         if bad.size:
@@ -104,19 +99,21 @@ class OptimizerContext:
                 f"object reference: non-finite poses at samples {_ranges(bad)} "
                 f"(of {reference.n_samples})"
             )
-        schedule = knot_schedule(reference, settings.max_knots)
-        blocks: tuple[ConstraintBlock, ...] = ()
-        if settings.grasp_kind == "constraint":
-            blocks = (ConstraintBlock("grasp", (0,), 6),)
-        pattern = QpPattern(schedule.n_knots, blocks, panda.nq)
+        schedule = knot_schedule(reference, settings.problem.max_knots)
+        builders = tuple(builders)
+        layout = combined_layout(builders, settings, schedule.n_knots)
+        pattern = QpPattern(
+            schedule.n_knots, layout.constraints, panda.nq, band=max(layout.width - 1, 0)
+        )
+        qp = settings.qp
         solver = QpSolver(
             pattern,
-            eps_abs=settings.osqp_eps_abs,
-            eps_rel=settings.osqp_eps_rel,
-            max_iter=settings.osqp_max_iter,
-            direct_first=settings.qp_direct_first,
-            active_set_rounds=settings.qp_active_set_rounds,
-            backend=settings.qp_solver,
+            eps_abs=qp.eps_abs,
+            eps_rel=qp.eps_rel,
+            max_iter=qp.max_iter,
+            direct_first=qp.direct_first,
+            active_set_rounds=qp.active_set_rounds,
+            backend=qp.solver,
         )
         return cls(
             panda=panda,
@@ -124,33 +121,20 @@ class OptimizerContext:
             reference=reference,
             schedule=schedule,
             settings=settings,
-            object_points_obj=subsample_points(object_points_obj, settings.max_object_points),
+            object_points_obj=subsample_points(
+                object_points_obj, settings.problem.max_object_points
+            ),
             table_z=float(table_z),
             pattern=pattern,
             solver=solver,
             data=panda.new_data(),
             occupancy=occupancy,
+            builders=builders,
         )
 
     def panda_tcp(self, q: np.ndarray) -> np.ndarray:
         """(4, 4) world-from-TCP pose at q (uses the shared Pinocchio data)."""
         return tcp_pose(self.panda, q, self.data)
-
-    def operators(self, time_scale: float) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-        """Velocity and acceleration difference operators at the scaled knot timing."""
-        if time_scale not in self._ops_cache:
-            self._ops_cache[time_scale] = difference_operators(self.schedule.dt * time_scale)
-        return self._ops_cache[time_scale]
-
-    def smoothness(self, time_scale: float) -> sp.csr_matrix:
-        if time_scale not in self._S_cache:
-            s = self.settings
-            self._S_cache[time_scale] = smoothness_matrix(
-                self.schedule.dt * time_scale,
-                w_velocity=s.w_velocity,
-                w_acceleration=s.w_acceleration,
-            )
-        return self._S_cache[time_scale]
 
 
 @dataclass
@@ -159,7 +143,6 @@ class _Evaluation:
     residuals: list[Residual]
     cost: float
     violation: float
-    linear: dict[str, float]
 
     def merit(self, rho: float) -> float:
         """l1 exact-penalty merit: cost + rho * (sum of constraint violations)."""
@@ -168,27 +151,22 @@ class _Evaluation:
 
 def _evaluate(
     ctx: OptimizerContext,
-    terms: list[NonlinearTerm],
+    terms: Sequence[Term],
     Q: np.ndarray,
-    time_scale: float,
     v_step: np.ndarray,
     *,
     jacobian: bool = True,
 ) -> _Evaluation:
-    s = ctx.settings
+    """All terms at Q: their residuals, the summed cost and constraint violation (the
+    terms' and the velocity limits')."""
     kin = compute_kinematics(ctx.panda, Q, ctx.data)
     residuals = [t.evaluate(kin, jacobian=jacobian) for t in terms]
-    lin = linear_costs(
-        Q,
-        ctx.schedule.dt * time_scale,
-        w_velocity=s.w_velocity,
-        w_acceleration=s.w_acceleration,
-        operators=ctx.operators(time_scale),
-    )
-    cost = sum(r.cost() for r in residuals) + lin["smoothness"] + lin["acceleration"]
+    for res in residuals:
+        check_residual(res, kin.n_knots, kin.n_joints)
+    cost = sum(r.cost() for r in residuals)
     viol = sum(r.violation() for r in residuals)
     viol += float(np.sum(np.maximum(np.abs(np.diff(Q, axis=0)) - v_step, 0.0)))
-    return _Evaluation(kin, residuals, cost, viol, lin)
+    return _Evaluation(kin, residuals, cost, viol)
 
 
 def _constrained_target(R_prev: np.ndarray, spec: PhaseSpec, R_ref: np.ndarray) -> np.ndarray:
@@ -239,7 +217,7 @@ def initial_guess(
     T_obj_tcp = np.linalg.inv(T_tcp_obj)
     ref = ctx.reference.T_world_obj[ctx.schedule.sample_index]
     n = ctx.schedule.n_knots
-    stride = s.guess_stride if s.guess_stride > 0 else max(1, int(np.ceil(n / 34)))
+    stride = s.problem.guess_stride if s.problem.guess_stride > 0 else max(1, int(np.ceil(n / 34)))
     solve_at = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
     targets = np.empty((n, 4, 4))
     R_prev = (ctx.panda_tcp(q0) @ T_tcp_obj)[:3, :3]
@@ -338,10 +316,10 @@ def optimize_candidate(
     both = ik_ok[1:] & ik_ok[:-1]
     ratio_v = np.abs(np.diff(Q, axis=0)) / (sched.dt[:, None] * v_max[None])
     demand = float(np.max(ratio_v[both])) if np.any(both) else 0.0
-    if demand > s.velocity_limit_fraction:
-        needed = demand / s.velocity_limit_fraction
-        if s.auto_time_scale:
-            time_scale = float(min(needed * s.time_scale_margin, MAX_TIME_SCALE))
+    if demand > s.limits.velocity_limit_fraction:
+        needed = demand / s.limits.velocity_limit_fraction
+        if s.limits.auto_time_scale:
+            time_scale = float(min(needed * s.limits.time_scale_margin, MAX_TIME_SCALE))
             notes.append(
                 f"time_scale: the reference at its own timing needs {demand:.2f}x the "
                 f"{ctx.panda.name}'s joint velocity limits; knots are spaced "
@@ -353,26 +331,14 @@ def optimize_candidate(
                 f"the plan must slow down by at least {needed:.2f}x"
             )
     dt = sched.dt * time_scale
-    v_step = velocity_step_bounds(dt, v_max, s.velocity_limit_fraction)
-    S_lin = ctx.smoothness(time_scale)
-    lo = ctx.panda.q_lower + s.joint_limit_margin_rad
-    hi = ctx.panda.q_upper - s.joint_limit_margin_rad
+    v_step = velocity_step_bounds(dt, v_max, s.limits.velocity_limit_fraction)
+    lo = ctx.panda.q_lower + s.limits.joint_limit_margin_rad
+    hi = ctx.panda.q_upper - s.limits.joint_limit_margin_rad
     Q = np.clip(Q, lo, hi)
 
-    terms = build_terms(
-        ctx.reference,
-        sched,
-        T_tcp_obj=T_tcp_obj,
-        T_world_tcp_grasp=T_grasp,
-        settings=s,
-        spheres=ctx.spheres,
-        object_points_obj=ctx.object_points_obj,
-        table_z=ctx.table_z,
-        occupancy=ctx.occupancy,
-        robot=ctx.panda,
-    )
-    ev = _evaluate(ctx, terms, Q, time_scale, v_step)
-    mu = s.damping_init
+    terms = _candidate_terms(ctx, T_tcp_obj, T_grasp, dt)
+    ev = _evaluate(ctx, terms, Q, v_step)
+    mu = s.sqp.damping_init
     iterations = 0
     status: Status = "max_iterations"
     qp_iters: list[int] = []
@@ -380,18 +346,17 @@ def optimize_candidate(
     n = ctx.pattern.n_vars
     t_loop = time.perf_counter()
     box_off = False
-    rho = s.merit_penalty
-    while iterations < s.max_iterations:
+    rho = s.sqp.merit_penalty
+    while iterations < s.sqp.max_iterations:
         iterations += 1
         # the trust box must not make the linear constraints infeasible: while the iterate
         # violates them (e.g. an initial guess faster than the velocity limits), only the
         # damping limits the step
-        max_step = 1e3 if (box_off or ev.violation > 1e-9) else s.max_step_rad
+        max_step = 1e3 if (box_off or ev.violation > 1e-9) else s.sqp.max_step_rad
         problem = build_qp(
             ctx.pattern,
             ev.residuals,
             Q,
-            S_lin=S_lin,
             q_lower=lo,
             q_upper=hi,
             dq_velocity_max=v_step,
@@ -418,13 +383,13 @@ def optimize_candidate(
             rho = max(rho, 2.0 * float(np.max(np.abs(y_cons))))
         dQ = dx.reshape(-1, Q.shape[1])
         Q_new = np.clip(Q + dQ, lo, hi)
-        ev_new = _evaluate(ctx, terms, Q_new, time_scale, v_step)
+        ev_new = _evaluate(ctx, terms, Q_new, v_step)
         if ev_new.merit(rho) > ev.merit(rho):
             # second-order correction: the linear step leaves the curved tracking manifold
             # by O(|dq|^2); a per-knot Gauss-Newton projection on the cost terms at the
             # trial point pulls it back before the step is judged
             Q_soc = _project(Q_new, ev_new, lo, hi, mu)
-            ev_soc = _evaluate(ctx, terms, Q_soc, time_scale, v_step)
+            ev_soc = _evaluate(ctx, terms, Q_soc, v_step)
             if ev_soc.merit(rho) < ev_new.merit(rho):
                 Q_new, ev_new = Q_soc, ev_soc
         # predicted decrease of the Gauss-Newton model (without the damping term)
@@ -458,18 +423,22 @@ def optimize_candidate(
             rel = actual / max(abs(merit_old), 1e-12)
             Q, ev = Q_new, ev_new
             if ratio > 0.75:
-                mu = max(mu / 5.0, s.damping_min)
+                mu = max(mu / 5.0, s.sqp.damping_min)
             elif ratio < 0.25:
-                mu = min(mu * 2.0, s.damping_max)
-            if step < s.tol_step_rad or 0 <= rel < s.tol_cost_rel or 0 <= actual < s.tol_cost_abs:
+                mu = min(mu * 2.0, s.sqp.damping_max)
+            if (
+                step < s.sqp.tol_step_rad
+                or 0 <= rel < s.sqp.tol_cost_rel
+                or 0 <= actual < s.sqp.tol_cost_abs
+            ):
                 status = "converged"
                 break
         else:
-            mu = min(mu * 8.0, s.damping_max)
-            if step < s.tol_step_rad:
+            mu = min(mu * 8.0, s.sqp.damping_max)
+            if step < s.sqp.tol_step_rad:
                 status = "converged"
                 break
-            if mu >= s.damping_max:
+            if mu >= s.sqp.damping_max:
                 status = "stalled"
                 break
     loop_time = time.perf_counter() - t_loop
@@ -495,10 +464,31 @@ def optimize_candidate(
     )
 
 
+def _candidate_terms(
+    ctx: OptimizerContext, T_tcp_obj: np.ndarray, T_grasp: np.ndarray, dt: np.ndarray
+) -> list[Term]:
+    """The context's builders' terms for one grasp (``dt`` the scaled knot spacing)."""
+    return build_terms(
+        ctx.reference,
+        ctx.schedule,
+        T_tcp_obj=T_tcp_obj,
+        T_world_tcp_grasp=T_grasp,
+        settings=ctx.settings,
+        spheres=ctx.spheres,
+        object_points_obj=ctx.object_points_obj,
+        table_z=ctx.table_z,
+        occupancy=ctx.occupancy,
+        robot=ctx.panda,
+        dt=dt,
+        builders=ctx.builders,
+    )
+
+
 def _project(
     Q: np.ndarray, ev: _Evaluation, lo: np.ndarray, hi: np.ndarray, damping: float
 ) -> np.ndarray:
-    """One block-diagonal Gauss-Newton step on the cost terms per knot (knot 0 fixed)."""
+    """One block-diagonal Gauss-Newton step per knot on the cost terms that couple no
+    knots (width 1; knot 0 fixed)."""
     from strep.optimize.qp import accumulate_residuals
 
     H, g, _ = accumulate_residuals(ev.residuals, Q.shape[0], Q.shape[1])
@@ -515,7 +505,7 @@ def candidate_problem(
     *,
     Q: np.ndarray | None = None,
     damping: float | None = None,
-) -> tuple[QpProblem, list[NonlinearTerm], np.ndarray]:
+) -> tuple[QpProblem, list[Term], np.ndarray]:
     """The first SQP step's QP of a candidate, for inspection (dump) and tests.
 
     Returns (problem, terms, Q) with Q the linearisation point (default: the IK initial
@@ -529,31 +519,19 @@ def candidate_problem(
         if not ik0.success:
             raise ValueError("candidate_problem: grasp pose unreachable by IK")
         Q, _ = initial_guess(ctx, ik0.q, T_tcp_obj)
-    terms = build_terms(
-        ctx.reference,
-        ctx.schedule,
-        T_tcp_obj=T_tcp_obj,
-        T_world_tcp_grasp=T_grasp,
-        settings=s,
-        spheres=ctx.spheres,
-        object_points_obj=ctx.object_points_obj,
-        table_z=ctx.table_z,
-        occupancy=ctx.occupancy,
-        robot=ctx.panda,
-    )
     dt = ctx.schedule.dt
-    v_step = velocity_step_bounds(dt, ctx.panda.v_max, s.velocity_limit_fraction)
-    ev = _evaluate(ctx, terms, Q, 1.0, v_step)
+    terms = _candidate_terms(ctx, T_tcp_obj, T_grasp, dt)
+    v_step = velocity_step_bounds(dt, ctx.panda.v_max, s.limits.velocity_limit_fraction)
+    ev = _evaluate(ctx, terms, Q, v_step)
     problem = build_qp(
         ctx.pattern,
         ev.residuals,
         Q,
-        S_lin=ctx.smoothness(1.0),
-        q_lower=ctx.panda.q_lower + s.joint_limit_margin_rad,
-        q_upper=ctx.panda.q_upper - s.joint_limit_margin_rad,
+        q_lower=ctx.panda.q_lower + s.limits.joint_limit_margin_rad,
+        q_upper=ctx.panda.q_upper - s.limits.joint_limit_margin_rad,
         dq_velocity_max=v_step,
-        damping=s.damping_init if damping is None else damping,
-        max_step=s.max_step_rad,
+        damping=s.sqp.damping_init if damping is None else damping,
+        max_step=s.sqp.max_step_rad,
     )
     return problem, terms, Q
 
@@ -630,7 +608,7 @@ def phase_tracking(
 
 def _finish(
     ctx: OptimizerContext,
-    terms: list[NonlinearTerm],
+    terms: Sequence[Term],
     ev: _Evaluation,
     *,
     Q: np.ndarray,
@@ -653,27 +631,28 @@ def _finish(
     kin = ev.kin
     violations: list[str] = []
     for t in terms:
-        if isinstance(t, (GraspPose, SelfCollision, TableClearance, SceneClearance)):
-            violations += t.violations(kin)
+        violations += t.violations(kin)
     names = ctx.panda.joint_names
     violations += joint_limit_violations(Q, ctx.panda.q_lower, ctx.panda.q_upper, names=names)
-    violations += velocity_violations(Q, v_step / s.velocity_limit_fraction, tol=1e-4, names=names)
+    violations += velocity_violations(
+        Q, v_step / s.limits.velocity_limit_fraction, tol=1e-4, names=names
+    )
     T_obj = kin.T_world_tcp @ T_tcp_obj
     tracking = phase_tracking(ctx.reference, ctx.schedule, T_obj)
     for spec in ctx.reference.phases:
         pt = tracking.get(spec.name)
         if pt is None or spec.motion != MotionSource.retain_video:
             continue
-        if pt.position_max_m > s.tracking_tol_pos_m:
+        if pt.position_max_m > s.tolerances.tracking_pos_m:
             violations.append(
                 f"E_pos[{spec.name}]: object position error up to "
-                f"{pt.position_max_m * 1000:.1f} mm > {s.tracking_tol_pos_m * 1000:.1f} mm"
+                f"{pt.position_max_m * 1000:.1f} mm > {s.tolerances.tracking_pos_m * 1000:.1f} mm"
             )
         if pt.orientation_max_deg is not None:
             tol = (
-                s.tracking_tol_axis_deg
+                s.tolerances.tracking_axis_deg
                 if pt.orientation_measure == "axis"
-                else s.tracking_tol_full_deg
+                else s.tolerances.tracking_full_deg
             )
             if pt.orientation_max_deg > tol:
                 violations.append(
@@ -682,7 +661,7 @@ def _finish(
                 )
     if violations:
         for r in ev.residuals:
-            if r.name in ("table", "self_collision", "scene") and r.r.shape[0]:
+            if r.hinge and r.r.shape[0]:
                 pressed = r.knots[r.r[:, 0] > 1e-4]
                 if pressed.size:
                     notes.append(
@@ -698,8 +677,6 @@ def _finish(
     for r in ev.residuals:
         if r.kind == "cost":
             term_costs[r.name] = term_costs.get(r.name, 0.0) + r.cost()
-    term_costs["smoothness"] = ev.linear["smoothness"]
-    term_costs["acceleration"] = ev.linear["acceleration"]
     selection_cost = float(sum(term_costs.values()))
     return CandidateResult(
         grasp_index=grasp_index,

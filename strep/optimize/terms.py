@@ -1,13 +1,15 @@
-"""Cost and constraint terms of the trajectory optimizer (paper Sec. III.E), one class each.
+"""Nonlinear cost and constraint terms of the trajectory optimizer (paper Sec. III.E),
+one class each, each with its builder.
 
-Every nonlinear term maps the trajectory kinematics to residual rows attached to knots
-(:class:`Residual`): ``r`` (n, m), its Jacobian ``J`` (n, m, nj) with respect to the
-joints of each row's knot, and either cost weights (``kind == "cost"``: the term adds
+Every term follows :class:`strep.optimize.protocol.Term`: it maps the trajectory
+kinematics to residual rows attached to knots (:class:`Residual`): ``r`` (n, m), its
+Jacobian ``J`` (n, m, nj) with respect to the joints of each row's knot (these terms
+couple no knots: width 1), and either cost weights (``kind == "cost"``: the term adds
 ``sum w r^2``) or bounds (``kind == "constraint"``: the SQP keeps the linearisation
-``lower <= r + J dq <= upper``). Whether a term is a cost or a constraint is a field,
-as jaxls' ``kind``; :mod:`strep.optimize.qp` sums them. Linear terms on the joint
-trajectory itself (smoothness, acceleration, joint and velocity limits) live in
-:mod:`strep.optimize.linear_terms`.
+``lower <= r + J dq <= upper``), and reports its own violations. Whether a term is a cost
+or a constraint is a field, as jaxls' ``kind``; :mod:`strep.optimize.qp` sums them.
+Terms linear in the joint trajectory (smoothness, acceleration, jerk, joint margins) live
+in :mod:`strep.optimize.linear_terms`.
 
 Frames: world = ``panda_link0``; ``T_tcp_obj`` is the rigid grasp (object in TCP frame);
 the object pose is ``T_world_obj(q) = T_world_tcp(q) @ T_tcp_obj``.
@@ -16,47 +18,14 @@ the object pose is ``T_world_obj(q) = T_world_tcp(q) @ T_tcp_obj``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Union
 
 import numpy as np
 
 from strep.optimize.collision import SphereModel, sphere_centers_world
 from strep.optimize.kinematics import TrajectoryKinematics
-from strep.optimize.settings import TermKind
-from strep.vocab import Relation
-
-
-@dataclass(frozen=True)
-class Residual:
-    """Residual rows of one term at its knots.
-
-    ``knots`` (n,) int (may repeat for sparse hinge rows); ``r`` (n, m); ``J`` (n, m, nj)
-    or None when only values were asked for; ``weight`` (n, m) cost weights;
-    ``lower``/``upper`` (n, m) bounds on the residual for constraint terms.
-    """
-
-    name: str
-    kind: TermKind
-    knots: np.ndarray
-    r: np.ndarray
-    J: np.ndarray | None
-    weight: np.ndarray
-    lower: np.ndarray | None = None
-    upper: np.ndarray | None = None
-
-    def cost(self) -> float:
-        """sum w r^2 (cost terms); constraint terms cost nothing."""
-        if self.kind != "cost":
-            return 0.0
-        return float(np.sum(self.weight * self.r**2))
-
-    def violation(self) -> float:
-        """l1 violation of the bounds (constraint terms), else 0."""
-        if self.kind != "constraint" or self.lower is None or self.upper is None:
-            return 0.0
-        return float(
-            np.sum(np.maximum(self.lower - self.r, 0.0) + np.maximum(self.r - self.upper, 0.0))
-        )
+from strep.optimize.protocol import ConstraintRows, Residual, Term, TermInputs, TermLayout
+from strep.optimize.settings import OptimizerSettings, TermKind
+from strep.vocab import OrientationMode, Relation
 
 
 def _cross_columns(Jw: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -101,6 +70,10 @@ class PositionTracking:
         w = np.repeat(self.weight[:, None], 3, axis=1)
         return Residual(self.name, self.kind, self.knots, r, J, w)
 
+    def violations(self, kin: TrajectoryKinematics) -> list[str]:
+        """None of its own: tracking is judged per phase (``tolerances``, sqp._finish)."""
+        return []
+
 
 @dataclass(frozen=True)
 class AxisAlignment:
@@ -139,6 +112,10 @@ class AxisAlignment:
             w = np.repeat(self.weight[:, None], 3, axis=1)
         return Residual(self.name, self.kind, self.knots, r, J, w)
 
+    def violations(self, kin: TrajectoryKinematics) -> list[str]:
+        """None of its own: tracking is judged per phase (``tolerances``, sqp._finish)."""
+        return []
+
 
 @dataclass(frozen=True)
 class OrientationTracking:
@@ -165,6 +142,10 @@ class OrientationTracking:
             J = np.concatenate([_cross_columns(Jw, R_O[:, :, k]) for k in range(3)], axis=1)
         w = np.repeat(self.weight[:, None], 9, axis=1)
         return Residual(self.name, self.kind, self.knots, r, J, w)
+
+    def violations(self, kin: TrajectoryKinematics) -> list[str]:
+        """None of its own: tracking is judged per phase (``tolerances``, sqp._finish)."""
+        return []
 
 
 @dataclass(frozen=True)
@@ -253,7 +234,7 @@ class SelfCollision:
             Jb = _rowwise_point_jacobian(kin, t_idx, cb, self.spheres.joint[b])
             J = -(n[:, None, :] @ (Ja - Jb))  # r = d_safe - d; (R, 1, 7)
         w = np.full_like(r, self.weight)
-        return Residual(self.name, self.kind, t_idx, r, J, w)
+        return Residual(self.name, self.kind, t_idx, r, J, w, hinge=True)
 
     def violations(self, kin: TrajectoryKinematics) -> list[str]:
         d, _ = self.distances(kin)
@@ -347,7 +328,7 @@ class TableClearance:
             Jo = _rowwise_point_jacobian(kin, to, pts[to, ko], np.full(to.shape, kin.n_joints))
             J = -np.concatenate([Jl[:, 2], Jo[:, 2]])[:, None, :]  # r = bound - z
         w = np.full_like(r, self.weight)
-        return Residual(self.name, self.kind, knots, r, J, w)
+        return Residual(self.name, self.kind, knots, r, J, w, hinge=True)
 
     def violations(self, kin: TrajectoryKinematics) -> list[str]:
         idx, _ = self._link_bounds()
@@ -389,15 +370,156 @@ def _ranges(idx: np.ndarray) -> str:
     return ", ".join(parts)
 
 
-if TYPE_CHECKING:
-    from strep.optimize.scene_collision import SceneClearance
+# --------------------------------------------------------------------------- builders
 
-NonlinearTerm = Union[  # a forward reference: scene_collision imports this module
-    PositionTracking,
-    AxisAlignment,
-    OrientationTracking,
-    GraspPose,
-    SelfCollision,
-    TableClearance,
-    "SceneClearance",
+
+def _reference_poses(inputs: TermInputs) -> np.ndarray:
+    """(T, 4, 4) the reference object pose at each knot."""
+    return inputs.reference.T_world_obj[inputs.schedule.sample_index]
+
+
+class TrackingBuilder:
+    """E_pos over all knots (lambda_p times each phase's lambda_m) and the orientation term
+    of each phase's policy (``terms.position``, ``terms.orientation``)."""
+
+    def layout(self, settings: OptimizerSettings, n_knots: int) -> TermLayout:
+        return TermLayout()
+
+    def build(self, inputs: TermInputs) -> list[Term]:
+        ref, sched = inputs.reference, inputs.schedule
+        pos, ori = inputs.settings.terms.position, inputs.settings.terms.orientation
+        T_ref = _reference_poses(inputs)
+        lam_m = np.array([ref.phases[k].position_weight for k in sched.phase])
+        terms: list[Term] = [
+            PositionTracking(
+                knots=np.arange(sched.n_knots),
+                p_ref=T_ref[:, :3, 3],
+                weight=pos.lambda_p * lam_m,
+                T_tcp_obj=inputs.T_tcp_obj,
+            )
+        ]
+        for k, spec in enumerate(ref.phases):
+            knots = np.nonzero(sched.phase == k)[0]
+            if knots.size == 0 or spec.mode == OrientationMode.free:
+                continue
+            lm = spec.position_weight
+
+            def tracking(beta: float, symbol: str) -> Term:
+                return OrientationTracking(
+                    knots=knots,  # noqa: B023 (called in this iteration only)
+                    R_ref=T_ref[knots, :3, :3],  # noqa: B023
+                    weight=np.full(knots.size, ori.lambda_o * beta * lm),  # noqa: B023
+                    T_tcp_obj=inputs.T_tcp_obj,
+                    name=f"E_ori.{symbol}[{spec.name}]",  # noqa: B023
+                )
+
+            if spec.mode == OrientationMode.axis_constrained:
+                if spec.axis_object is None or spec.axis_world is None:
+                    raise ValueError(
+                        f"phase {spec.name!r}: axis_constrained needs axis_object/world"
+                    )
+                e = np.asarray(spec.axis_object, dtype=float)
+                v = np.asarray(spec.axis_world, dtype=float)
+                terms.append(
+                    AxisAlignment(
+                        knots=knots,
+                        axis_obj=e / np.linalg.norm(e),
+                        axis_world=v / np.linalg.norm(v),
+                        relation=spec.relation if spec.relation is not None else Relation.aligned,
+                        weight=np.full(knots.size, ori.lambda_o * ori.beta_A * lm),
+                        T_tcp_obj=inputs.T_tcp_obj,
+                        name=f"E_ori.e_A[{spec.name}]",
+                    )
+                )
+                if spec.fixed_residual and ori.beta_R > 0:
+                    terms.append(tracking(ori.beta_R, "e_R"))
+            elif spec.mode == OrientationMode.full_tracking:
+                terms.append(tracking(ori.beta_F, "e_F"))
+        return terms
+
+
+class GraspBuilder:
+    """The grasp at knot 0 (``terms.grasp``): 6 constraint rows, or a stiff cost."""
+
+    def layout(self, settings: OptimizerSettings, n_knots: int) -> TermLayout:
+        if settings.terms.grasp.kind == "constraint":
+            return TermLayout(constraints=(ConstraintRows("grasp", (0,), 6),))
+        return TermLayout()
+
+    def build(self, inputs: TermInputs) -> list[Term]:
+        g = inputs.settings.terms.grasp
+        return [
+            GraspPose(
+                T_world_tcp_grasp=inputs.T_world_tcp_grasp,
+                weight=g.weight,
+                kind=g.kind,
+                tol_pos=g.tol_pos_m,
+                tol_rot=g.tol_rot_rad,
+            )
+        ]
+
+
+class SelfCollisionBuilder:
+    """The self-collision hinge (``terms.self_collision``), when enabled and weighted."""
+
+    def layout(self, settings: OptimizerSettings, n_knots: int) -> TermLayout:
+        return TermLayout()
+
+    def build(self, inputs: TermInputs) -> list[Term]:
+        sc = inputs.settings.terms.self_collision
+        if not (sc.enabled and sc.weight > 0):
+            return []
+        return [
+            SelfCollision(
+                spheres=inputs.spheres, weight=sc.weight, d_safe=sc.margin_m, tol=sc.tol_m
+            )
+        ]
+
+
+class TableBuilder:
+    """The table-plane hinge (``terms.table``); held points may touch the table where the
+    reference puts the object on it."""
+
+    def layout(self, settings: OptimizerSettings, n_knots: int) -> TermLayout:
+        return TermLayout()
+
+    def build(self, inputs: TermInputs) -> list[Term]:
+        tb = inputs.settings.terms.table
+        if tb.weight <= 0:
+            return []
+        from strep.optimize.problem import object_lowest_z
+
+        table_z = inputs.table_z
+        lowest = object_lowest_z(_reference_poses(inputs), inputs.object_points_obj)
+        contact = lowest <= table_z + tb.contact_detect_m
+        return [
+            TableClearance(
+                spheres=inputs.spheres,
+                table_z=table_z,
+                margin=tb.margin_m,
+                points_obj=inputs.object_points_obj,
+                obj_bound=np.where(contact, table_z - tb.contact_allowance_m, table_z),
+                T_tcp_obj=inputs.T_tcp_obj,
+                weight=tb.weight,
+                tol=tb.tol_m,
+            )
+        ]
+
+
+#: Any term of the protocol (kept for the modules that name the old union).
+NonlinearTerm = Term
+
+__all__ = [
+    "AxisAlignment",
+    "GraspBuilder",
+    "GraspPose",
+    "NonlinearTerm",
+    "OrientationTracking",
+    "PositionTracking",
+    "Residual",
+    "SelfCollision",
+    "SelfCollisionBuilder",
+    "TableBuilder",
+    "TableClearance",
+    "TrackingBuilder",
 ]

@@ -67,7 +67,8 @@ class CompileSettings(BaseModel):
     plan: PlanSettings = Field(default_factory=PlanSettings)
     optimizer: dict[str, Any] = Field(
         default_factory=dict,
-        description="overrides of strep.optimize.settings.OptimizerSettings fields",
+        description="overrides of strep.optimize.settings.OptimizerSettings, by part "
+        "(terms, limits, problem, sqp, qp, tolerances) or by the earlier flat keys",
     )
     press_depth_m: float | None = Field(
         None,
@@ -86,23 +87,21 @@ class CompileSettings(BaseModel):
     @classmethod
     def _known_optimizer_settings(cls, value: dict[str, Any]) -> dict[str, Any]:
         """Unknown or ill-typed optimizer settings are bad input, named (exit 2)."""
-        model = _optimizer_settings_type()
-        unknown = sorted(str(k) for k in value if k not in model.model_fields)
-        if unknown:
-            raise ValueError(
-                f"unknown optimizer setting(s) {', '.join(unknown)} (known: "
-                f"{', '.join(sorted(model.model_fields))})"
-            )
         try:
-            model(**value)
+            _optimizer_settings_type().model_validate(value)  # unknown keys are named there
         except ValidationError as exc:
-            raise ValueError(
-                "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
-            ) from None
+            raise ValueError("; ".join(_error_line(e) for e in exc.errors())) from None
         return value
 
     def optimizer_settings(self) -> Any:
         return _optimizer_settings_type()(**self.optimizer)
+
+
+def _error_line(e: Any) -> str:
+    """``loc: message`` of one pydantic error (a model-level error: its message)."""
+    msg = str(e["msg"]).removeprefix("Value error, ")
+    loc = ".".join(str(p) for p in e["loc"])
+    return f"{loc}: {msg}" if loc else msg
 
 
 def _settings_errors(exc: ValidationError) -> str:
@@ -254,8 +253,8 @@ def _robot_optimizer_settings(opt: Any, robot: Any) -> Any:
     5-joint arm meets a 6D grasp pose only up to the tilt its wrist cannot produce)."""
     desc = robot.description
     floor = desc.ik_rotation_tolerance_rad if desc is not None else 0.0
-    if floor > opt.grasp_tol_rot_rad:
-        return opt.model_copy(update={"grasp_tol_rot_rad": floor})
+    if floor > opt.terms.grasp.tol_rot_rad:
+        return opt.updated(terms={"grasp": {"tol_rot_rad": floor}})
     return opt
 
 

@@ -137,3 +137,16 @@ def test_view_builds_the_replay_of_a_compiled_plan(compiled) -> None:
         assert np.allclose(viewer._object.position, z["object_achieved"][k][:3, 3])
     finally:
         viewer.stop()
+
+
+def test_unknown_optimizer_setting_exits_2_naming_the_key(bottle, tmp_path) -> None:
+    skill, scene = bottle
+    manifest = tmp_path / "batch.yaml"
+    manifest.write_text(
+        f"strep: 1\nskills: [{skill}]\nscenes: [{scene}]\n"
+        "settings: {optimizer: {lambda_pp: 1}}\n"
+    )
+    p = run_strep("batch", str(manifest), "-o", str(tmp_path / "out"))
+    assert p.returncode == 2, p.stderr
+    assert "lambda_pp" in p.stderr + p.stdout and "Traceback" not in p.stderr
+    assert "did you mean 'lambda_p'" in " ".join((p.stderr + p.stdout).split())

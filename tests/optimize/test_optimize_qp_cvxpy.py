@@ -1,5 +1,5 @@
 """The OSQP assembly of one SQP step solves the same problem as an independent cvxpy
-formulation written directly from the terms (residuals, Jacobians, limits)."""
+formulation written directly from the terms (residuals, banded Jacobians, limits)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from strep.optimize.kinematics import compute_kinematics
-from strep.optimize.linear_terms import velocity_step_bounds
+from strep.optimize.linear_terms import smoothness_matrix, velocity_step_bounds
 from strep.optimize.qp import solve_qp
 from strep.optimize.settings import OptimizerSettings
 from strep.optimize.sqp import OptimizerContext, candidate_problem
@@ -15,7 +15,7 @@ from strep.optimize.synthetic import box_points, placement_reference, top_grasps
 
 
 def cvxpy_step(ctx, terms, Q, *, damping, max_step):
-    """min sum_terms w ||r + J dq_t||^2 + sum_j (Q+dQ)_j' S (Q+dQ)_j + mu/2 ||dQ||^2
+    """min sum_terms w ||r + J vec(dq_t..dq_{t+w-1})||^2 + mu/2 ||dQ||^2
     s.t. joint bounds & trust box, |dq_{t+1} - dq_t + q_{t+1} - q_t| <= v dt, grasp rows."""
     import cvxpy as cp
 
@@ -29,18 +29,16 @@ def cvxpy_step(ctx, terms, Q, *, damping, max_step):
         res = term.evaluate(kin)
         for row in range(res.r.shape[0]):
             t = int(res.knots[row])
-            lin = res.r[row] + res.J[row] @ dQ[t]
+            dq = cp.hstack([dQ[t + k] for k in range(res.width)])
+            lin = res.r[row] + res.J[row] @ dq
             if res.kind == "cost":
                 cost += cp.sum(cp.multiply(res.weight[row], cp.square(lin)))
             else:
                 cons += [lin >= res.lower[row], lin <= res.upper[row]]
-    S = ctx.smoothness(1.0).toarray()
-    L = np.linalg.cholesky(S + 1e-12 * np.eye(T))  # S = L L'
-    cost += cp.sum_squares(L.T @ (Q + dQ))
     cost += 0.5 * damping * cp.sum_squares(dQ)
     lo, hi = ctx.panda.q_lower, ctx.panda.q_upper
     cons += [Q + dQ >= lo, Q + dQ <= hi, dQ <= max_step, dQ >= -max_step]
-    vb = velocity_step_bounds(ctx.schedule.dt, ctx.panda.v_max, s.velocity_limit_fraction)
+    vb = velocity_step_bounds(ctx.schedule.dt, ctx.panda.v_max, s.limits.velocity_limit_fraction)
     diff = (Q[1:] - Q[:-1]) + (dQ[1:] - dQ[:-1])
     cons += [diff <= vb, diff >= -vb]
     prob = cp.Problem(cp.Minimize(cost), cons)
@@ -65,12 +63,19 @@ def test_osqp_assembly_matches_cvxpy(damping) -> None:
     problem, terms, _ = candidate_problem(ctx, grasp, T0, Q=Q, damping=damping)
     sol = solve_qp(problem, eps_abs=1e-9, eps_rel=1e-9, max_iter=200000)
     assert sol.solved
-    dQ_ref, value = cvxpy_step(ctx, terms, Q, damping=damping, max_step=settings.max_step_rad)
+    dQ_ref, value = cvxpy_step(ctx, terms, Q, damping=damping, max_step=settings.sqp.max_step_rad)
     np.testing.assert_allclose(sol.x.reshape(-1, 7), dQ_ref, atol=2e-5)
     # the QP objective differs from the cvxpy cost only by the constant of the model at 0
-    const = sum(t.evaluate(compute_kinematics(ctx.panda, Q)).cost() for t in terms)
-    const += float(np.trace(Q.T @ (ctx.smoothness(1.0) @ Q)))
+    kin = compute_kinematics(ctx.panda, Q)
+    const = sum(t.evaluate(kin).cost() for t in terms)
     assert problem.objective(sol.x) + const == pytest.approx(value, rel=1e-5, abs=1e-7)
+    # the banded smoothness terms are the quadratic form of the (T, T) smoothness matrix
+    sm = settings.terms.smoothness
+    S = smoothness_matrix(
+        ctx.schedule.dt, w_velocity=sm.w_velocity, w_acceleration=sm.w_acceleration
+    )
+    linear = sum(t.evaluate(kin).cost() for t in terms if t.name in ("smoothness", "acceleration"))
+    assert linear == pytest.approx(float(np.trace(Q.T @ (S @ Q))), rel=1e-12)
 
 
 def test_qp_dump_roundtrip(tmp_path) -> None:
