@@ -23,7 +23,7 @@ differences, :mod:`strep.optimize.qp`), not terms.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -184,6 +184,7 @@ class FiniteDifferenceCost:
     coef: np.ndarray
     weight: np.ndarray
     kind: TermKind = "cost"
+    _cache: dict[int, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def width(self) -> int:
@@ -196,14 +197,22 @@ class FiniteDifferenceCost:
         r = np.zeros((n, nj))
         for k in range(w):
             r += self.coef[:, k, None] * Q[k : k + n]
-        J = None
-        if jacobian:
+        J = self._jacobian(nj) if jacobian else None
+        weight = np.repeat(self.weight[:, None], nj, axis=1)
+        return Residual(self.name, self.kind, np.arange(n), r, J, weight, width=w)
+
+    def _jacobian(self, nj: int) -> np.ndarray:
+        """(n, nj, width * nj) the constant Jacobian (computed once per joint count)."""
+        cache = self._cache
+        if nj not in cache:
+            n, w = self.coef.shape
             J = np.zeros((n, nj, w * nj))
             j = np.arange(nj)
             for k in range(w):
                 J[:, j, k * nj + j] = self.coef[:, k, None]
-        weight = np.repeat(self.weight[:, None], nj, axis=1)
-        return Residual(self.name, self.kind, np.arange(n), r, J, weight, width=w)
+            J.setflags(write=False)
+            cache[nj] = J
+        return cache[nj]
 
     def violations(self, kin: TrajectoryKinematics) -> list[str]:
         """A preference: never violated."""
@@ -255,7 +264,8 @@ class JointCentring:
     knot, weight [cost]/[rad^2]: joints keep ``margin`` from their limits where they can.
 
     ``lower``/``upper`` (nj,) the joint limits, rad. Rows exist only where a joint is
-    within ``margin`` of a limit. Knot 0 (the grasp) is left out: the grasp fixes it.
+    within ``margin`` of a limit (knot 0 too: the grasp fixes the TCP pose, not the arm's
+    self-motion).
     """
 
     lower: np.ndarray
@@ -274,7 +284,6 @@ class JointCentring:
 
     def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
         d = self.deficits(kin.Q)
-        d[0] = 0.0
         t_idx, j_idx = np.nonzero(d != 0.0)
         r = np.abs(d[t_idx, j_idx])[:, None]
         J = None

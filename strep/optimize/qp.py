@@ -192,11 +192,22 @@ class QpProblem:
         return float(0.5 * x @ Px + self.q @ x)
 
 
-def _add_rows(out: np.ndarray, knots: np.ndarray, values: np.ndarray, unique: bool) -> None:
-    if unique:
+def _add_rows(out: np.ndarray, knots: np.ndarray, values: np.ndarray, layout: str) -> None:
+    """out[knots] += values; ``layout`` from :func:`_knot_layout`."""
+    if layout == "consecutive":
+        out[knots[0] : knots[0] + knots.shape[0]] += values
+    elif layout == "unique":
         out[knots] += values
     else:
         np.add.at(out, knots, values)
+
+
+def _knot_layout(knots: np.ndarray) -> str:
+    """ "consecutive" (a slice), "unique" (fancy index) or "repeated" (np.add.at)."""
+    n = knots.shape[0]
+    if n and knots[-1] - knots[0] == n - 1 and np.all(np.diff(knots) == 1):
+        return "consecutive"
+    return "unique" if np.unique(knots).size == n else "repeated"
 
 
 def accumulate_banded(
@@ -228,16 +239,17 @@ def accumulate_banded(
         h = WJt @ res.J
         gg = (WJt @ res.r[:, :, None])[:, :, 0]
         knots = res.knots
-        unique = bool(np.unique(knots).size == knots.size)
+        layout = _knot_layout(knots)
         if w == 1:
-            _add_rows(H[0], knots, h, unique)
-            _add_rows(g, knots, gg, unique)
+            _add_rows(H[0], knots, h, layout)
+            _add_rows(g, knots, gg, layout)
             continue
+        h5 = h.reshape(-1, w, nj, w, nj)
+        g3 = gg.reshape(-1, w, nj)
         for a in range(w):
-            _add_rows(g, knots + a, gg[:, a * nj : (a + 1) * nj], unique)
+            _add_rows(g, knots + a, g3[:, a], layout)
             for b in range(a, w):
-                block = h[:, a * nj : (a + 1) * nj, b * nj : (b + 1) * nj]
-                _add_rows(H[b - a], knots + a, block, unique)
+                _add_rows(H[b - a], knots + a, h5[:, a, :, b, :], layout)
     return H, g, constraints
 
 

@@ -46,12 +46,35 @@ def cvxpy_step(ctx, terms, Q, *, damping, max_step):
     return np.asarray(dQ.value), prob.value
 
 
-@pytest.mark.parametrize("damping", [1e-2, 1.0])
-def test_osqp_assembly_matches_cvxpy(damping) -> None:
+def dense_gauss_newton(ctx, terms, Q, damping):
+    """P = 2 sum J'WJ + mu I and q = 2 sum J'Wr, dense, row by row from the residuals."""
+    T, nj = Q.shape
+    kin = compute_kinematics(ctx.panda, Q)
+    P = damping * np.eye(T * nj)
+    q = np.zeros(T * nj)
+    for term in terms:
+        res = term.evaluate(kin)
+        if res.kind != "cost":
+            continue
+        for i in range(res.r.shape[0]):
+            cols = slice(nj * int(res.knots[i]), nj * (int(res.knots[i]) + res.width))
+            WJ = res.weight[i][:, None] * res.J[i]
+            P[cols, cols] += 2.0 * res.J[i].T @ WJ
+            q[cols] += 2.0 * WJ.T @ res.r[i]
+    return P, q
+
+
+EXTRA_TERMS = {"jerk": {"weight": 1e-7}, "joint_centring": {"weight": 10.0, "margin_rad": 1.0}}
+
+
+@pytest.mark.parametrize(("damping", "extra"), [(1e-2, {}), (1.0, {}), (1e-2, EXTRA_TERMS)])
+def test_osqp_assembly_matches_cvxpy(damping, extra) -> None:
     T0 = np.eye(4)
     T0[:3, 3] = [0.45, -0.15, 0.05]
     ref = placement_reference(T0, n_samples=24)
-    settings = OptimizerSettings(osqp_eps_abs=1e-9, osqp_eps_rel=1e-9, osqp_max_iter=200000)
+    settings = OptimizerSettings(
+        terms=extra, qp={"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 200000}
+    )
     ctx = OptimizerContext.create(
         ref, settings=settings, object_points_obj=box_points((0.03, 0.03, 0.05)), table_z=0.0
     )
@@ -61,13 +84,30 @@ def test_osqp_assembly_matches_cvxpy(damping) -> None:
     Q = Q_guess + np.random.default_rng(0).normal(0.0, 0.03, Q_guess.shape)
     Q = np.clip(Q, ctx.panda.q_lower, ctx.panda.q_upper)
     problem, terms, _ = candidate_problem(ctx, grasp, T0, Q=Q, damping=damping)
+    names = {t.name for t in terms}
+    assert ctx.pattern.band == (3 if "jerk" in names else 2)
+    kin0 = compute_kinematics(ctx.panda, Q)
+    for name in ("jerk", "joint_centring"):  # on by their weight; rows at this Q in EXTRA
+        assert (name in names) == (settings.terms.model_dump()[name]["weight"] > 0)
+        if name in extra:
+            assert next(t for t in terms if t.name == name).evaluate(kin0).cost() > 0
     sol = solve_qp(problem, eps_abs=1e-9, eps_rel=1e-9, max_iter=200000)
     assert sol.solved
+    # P and q are the dense sums of the (banded) residuals' Gauss-Newton blocks
+    P, q = dense_gauss_newton(ctx, terms, Q, damping)
+    P_qp = problem.P.toarray()
+    np.testing.assert_allclose(
+        P_qp + P_qp.T - np.diag(np.diag(P_qp)), P, atol=1e-9 * np.abs(P).max()
+    )
+    np.testing.assert_allclose(problem.q, q, atol=1e-9 * max(np.abs(q).max(), 1.0))
     dQ_ref, value = cvxpy_step(ctx, terms, Q, damping=damping, max_step=settings.sqp.max_step_rad)
-    np.testing.assert_allclose(sol.x.reshape(-1, 7), dQ_ref, atol=2e-5)
-    # the QP objective differs from the cvxpy cost only by the constant of the model at 0
     kin = compute_kinematics(ctx.panda, Q)
     const = sum(t.evaluate(kin).cost() for t in terms)
+    if not extra:  # well conditioned: the two solutions agree
+        np.testing.assert_allclose(sol.x.reshape(-1, 7), dQ_ref, atol=2e-5)
+    # the QP objective differs from the cvxpy cost only by the constant of the model at 0
+    # (with the jerk term the objective is flat along some directions: Clarabel stops
+    # within 1e-6 of the optimum there, 2.5e-4 rad from OSQP's and the exact solution)
     assert problem.objective(sol.x) + const == pytest.approx(value, rel=1e-5, abs=1e-7)
     # the banded smoothness terms are the quadratic form of the (T, T) smoothness matrix
     sm = settings.terms.smoothness

@@ -172,3 +172,84 @@ def test_kinematics_backends_agree(panda) -> None:
     np.testing.assert_allclose(a.oMi, b.oMi, atol=1e-12)
     np.testing.assert_allclose(a.J, b.J, atol=1e-12)
     np.testing.assert_allclose(a.T_world_tcp, b.T_world_tcp, atol=1e-12)
+
+
+def check_fd_banded(panda, term, Q, *, atol=1e-6):
+    """FD check of a banded residual: every row against every joint of its width knots."""
+    kin = compute_kinematics(panda, Q)
+    res = term.evaluate(kin)
+    assert res.J is not None and res.r.shape[0] > 0, "term produced no rows to check"
+    nj = Q.shape[1]
+    for k in range(Q.shape[0]):
+        for j in range(nj):
+            Qp, Qm = Q.copy(), Q.copy()
+            Qp[k, j] += H
+            Qm[k, j] -= H
+            rp = term.evaluate(compute_kinematics(panda, Qp), jacobian=False)
+            rm = term.evaluate(compute_kinematics(panda, Qm), jacobian=False)
+            fd = (rp.r - rm.r) / (2 * H)
+            offset = k - res.knots  # column block of knot k in each row (outside: 0)
+            inside = (offset >= 0) & (offset < res.width)
+            J = np.zeros_like(fd)
+            rows = np.nonzero(inside)[0]
+            J[rows] = res.J[rows, :, offset[rows] * nj + j]
+            np.testing.assert_allclose(J, fd, atol=atol)
+    return res
+
+
+@pytest.mark.parametrize("name", ["smoothness", "acceleration", "jerk"])
+def test_finite_difference_terms_are_banded_and_exact(panda, name) -> None:
+    from strep.optimize.linear_terms import (
+        FiniteDifferenceCost,
+        acceleration_rows,
+        jerk_rows,
+        velocity_rows,
+    )
+
+    rng = np.random.default_rng(7)
+    dt = rng.uniform(0.02, 0.05, 7)
+    Q = Q_READY[None] + rng.normal(0.0, 0.2, (8, 7))
+    coef = {"smoothness": velocity_rows, "acceleration": acceleration_rows, "jerk": jerk_rows}[
+        name
+    ](dt)
+    term = FiniteDifferenceCost(name, coef, np.ones(coef.shape[0]))
+    res = check_fd_banded(panda, term, Q)
+    assert res.width == {"smoothness": 2, "acceleration": 3, "jerk": 4}[name]
+    # on uniform knots the rows are exact for a cubic in time: qd, qdd, qddd of 0.5 t^3
+    h = 0.04
+    t = h * np.arange(8)
+    uniform = FiniteDifferenceCost(
+        name,
+        {"smoothness": velocity_rows, "acceleration": acceleration_rows, "jerk": jerk_rows}[name](
+            np.full(7, h)
+        ),
+        np.ones(8 - res.width + 1),
+    )
+    P = np.repeat((0.5 * t**3)[:, None], 7, axis=1)
+    r = uniform.evaluate(compute_kinematics(panda, Q_READY[None] + P)).r
+    w = res.width
+    want = {
+        "smoothness": 0.5 * (t[1:] ** 3 - t[:-1] ** 3) / h,
+        "acceleration": 3.0 * t[1:-1],
+        "jerk": np.full(8 - w + 1, 3.0),
+    }[name]
+    np.testing.assert_allclose(r, np.repeat(want[:, None], 7, axis=1), rtol=1e-9, atol=1e-9)
+    cost = FiniteDifferenceCost("v", velocity_rows(dt), 0.3 * dt)
+    sm = smoothness_matrix(dt, w_velocity=0.3, w_acceleration=0.0)
+    assert cost.evaluate(compute_kinematics(panda, Q)).cost() == pytest.approx(
+        float(np.trace(Q.T @ (sm @ Q))), rel=1e-12
+    )
+
+
+def test_joint_centring_is_a_hinge_near_each_limit(panda) -> None:
+    from strep.optimize.linear_terms import JointCentring
+
+    term = JointCentring(panda.q_lower, panda.q_upper, margin=0.2, weight=1.0)
+    Q = np.repeat(0.5 * (panda.q_lower + panda.q_upper)[None], 4, axis=0)
+    Q[1, 6] = panda.q_upper[6] - 0.05  # 0.15 rad inside the margin, upper side
+    Q[2, 0] = panda.q_lower[0] + 0.15  # 0.05 rad inside, lower side
+    Q[3, 3] = panda.q_upper[3] - 0.3  # beyond the margin: no row
+    res = check_fd(panda, term, Q)
+    np.testing.assert_array_equal(res.knots, [1, 2])
+    np.testing.assert_allclose(res.r[:, 0], [0.15, 0.05], atol=1e-12)
+    assert res.cost() == pytest.approx(0.15**2 + 0.05**2)
