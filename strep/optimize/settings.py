@@ -104,11 +104,11 @@ class JointCentringSettings(_Section):
     """E_margin: a soft preference for joint margins (hinge near each joint limit)."""
 
     weight: float = Field(
-        1.0,
+        0.0,
         ge=0,
         description="w * sum_t,j max(0, margin - (q_j - lower_j), margin - (upper_j - q_j))^2, "
-        "[cost]/[rad^2]; 0 = off. 1: a joint 0.05 rad inside the margin costs as much as "
-        "0.5 mm of retain_video position error (docs/optimizer.md, measured on the demo).",
+        "[cost]/[rad^2]; 0 = off (measured: 1 keeps joint 7 0.2 rad from its limits in the "
+        "bench but costs a microwave trial its retreat clearance, docs/optimizer.md).",
     )
     margin_rad: float = Field(
         0.2, ge=0, description="Joints this far or farther from both limits cost nothing, rad."
