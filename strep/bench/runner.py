@@ -455,6 +455,54 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
     return [asdict(t) for t in trials]
 
 
+def bench_jobs(
+    out_dir: Path,
+    *,
+    quick: bool = False,
+    protocols: tuple[str, ...] = ("I", "II", "III"),
+    tasks: tuple[str, ...] = TASKS,
+    ablations: tuple[str, ...] = (),
+    vlm_levels: tuple[str, ...] = (),
+    vlm_only: bool = False,
+    methods: tuple[str, ...] | None = None,
+    demos: int | None = None,
+) -> list[CaseJob]:
+    """The jobs of a bench run (the arguments as :func:`run_bench`'s)."""
+    n_demos, variants = (1, 1) if quick else (5, 5)
+    if demos is not None:
+        n_demos = demos
+    jobs = with_ablations(
+        protocol_jobs(protocols, out_dir, demos=n_demos, variants=variants, tasks=tasks),
+        ablations,
+    )
+    # ablations of a protocol not run here get jobs of their own (no base methods)
+    missing = tuple(p for p in ("I", "II") if p not in protocols)
+    jobs += ablation_jobs(
+        ablations, out_dir, demos=n_demos, variants=variants, tasks=tasks, protocols=missing
+    )
+    if vlm_only:
+        jobs = []
+    for level in vlm_levels:
+        if level == "exact":
+            continue
+        for job in protocol_jobs(
+            tuple(p for p in protocols if p in ("I", "II")),
+            out_dir,
+            demos=n_demos,
+            variants=variants,
+            tasks=tasks,
+        ):
+            jobs.append(CaseJob(**{**asdict(job), "vlm_level": level}))
+    if methods is not None:  # protocol I's own methods; other protocols run strep alone
+        jobs = [
+            CaseJob(**{**asdict(j), "methods": tuple(m for m in j.methods if m in methods)})
+            if j.protocol == "I"
+            else j
+            for j in jobs
+        ]
+    return jobs
+
+
 def run_bench(
     out_dir: Path,
     *,
@@ -469,6 +517,9 @@ def run_bench(
     ablations: tuple[str, ...] = (),
     flow: str = "synthetic",
     vlm_levels: tuple[str, ...] = (),
+    vlm_only: bool = False,
+    methods: tuple[str, ...] | None = None,
+    demos: int | None = None,
 ) -> list[dict[str, Any]]:
     """Run the protocols and return every trial record (see :func:`run_case_job`).
 
@@ -481,7 +532,9 @@ def run_bench(
     the protocol's own jobs (one case preparation for the protocol and its ablations).
     ``flow``: every case's source flow, ``synthetic`` or ``tracked`` (see
     :func:`prepare_case`). ``vlm_levels``: protocols I and II again with each named
-    imperfect-VLM level (``exact`` is the run itself).
+    imperfect-VLM level (``exact`` is the run itself); ``vlm_only``: only those runs.
+    ``methods``: protocol I with only these methods; ``demos``: protocol I with the first
+    ``demos`` demonstrations per task.
     ``physics``: every executed plan also runs on the simulated Panda
     (:mod:`strep.sim.bench`).
     """
@@ -489,26 +542,17 @@ def run_bench(
 
     work = out_dir / "work"
     work.mkdir(parents=True, exist_ok=True)
-    demos, variants = (1, 1) if quick else (5, 5)
-    jobs = with_ablations(
-        protocol_jobs(protocols, out_dir, demos=demos, variants=variants, tasks=tasks), ablations
+    jobs = bench_jobs(
+        out_dir,
+        quick=quick,
+        protocols=protocols,
+        tasks=tasks,
+        ablations=ablations,
+        vlm_levels=vlm_levels,
+        vlm_only=vlm_only,
+        methods=methods,
+        demos=demos,
     )
-    # ablations of a protocol not run here get jobs of their own (no base methods)
-    missing = tuple(p for p in ("I", "II") if p not in protocols)
-    jobs += ablation_jobs(
-        ablations, out_dir, demos=demos, variants=variants, tasks=tasks, protocols=missing
-    )
-    for level in vlm_levels:
-        if level == "exact":
-            continue
-        for job in protocol_jobs(
-            tuple(p for p in protocols if p in ("I", "II")),
-            out_dir,
-            demos=demos,
-            variants=variants,
-            tasks=tasks,
-        ):
-            jobs.append(CaseJob(**{**asdict(job), "vlm_level": level}))
     jobs = [
         CaseJob(
             **{

@@ -71,7 +71,30 @@ def register(app: typer.Typer) -> None:
             list[str] | None,
             typer.Option(
                 "--vlm-level",
-                help="protocols I and II again with an imperfect VLM: mild, moderate, severe",
+                help="protocols I and II again with an imperfect VLM: mild, moderate, severe, "
+                "or one kind of a level's errors alone: LEVEL-windows, LEVEL-cues, "
+                "LEVEL-policy, LEVEL-grasp (e.g. severe-windows)",
+            ),
+        ] = None,
+        vlm_only: Annotated[
+            bool,
+            typer.Option(
+                "--vlm-only",
+                help="run only the --vlm-level runs, not the exact protocols themselves",
+            ),
+        ] = False,
+        method: Annotated[
+            list[str] | None,
+            typer.Option(
+                "--method",
+                "-m",
+                help="protocol I: run only these methods: strep, novaflow, dream2flow",
+            ),
+        ] = None,
+        demos: Annotated[
+            int | None,
+            typer.Option(
+                "--demos", min=1, max=5, help="protocol I: the first N demonstrations per task"
             ),
         ] = None,
         generalization: Annotated[
@@ -145,6 +168,15 @@ def register(app: typer.Typer) -> None:
         if bad_vlm:
             raise StrepInputError(
                 f"unknown VLM error level {bad_vlm[0]!r}: choose from {', '.join(VLM_LEVELS)}"
+            )
+        if vlm_only and not vlm_level:
+            raise StrepInputError("--vlm-only needs at least one --vlm-level")
+        from strep.bench.runner import ALL_METHODS
+
+        bad_m = [m for m in method or [] if m not in ALL_METHODS]
+        if bad_m:
+            raise StrepInputError(
+                f"unknown method {bad_m[0]!r}: choose from {', '.join(ALL_METHODS)}"
             )
         console = Console(stderr=True)
         command = "strep bench " + " ".join(sys.argv[2:])
@@ -220,6 +252,9 @@ def register(app: typer.Typer) -> None:
             ablations=tuple(ablation),
             flow=flow,
             vlm_levels=tuple(vlm_level),
+            vlm_only=vlm_only,
+            methods=tuple(method) if method else None,
+            demos=demos,
         )
         report = write_report(out, trials, command=command.strip())
         ok = sum(bool(t["success"]) for t in trials)

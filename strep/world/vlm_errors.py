@@ -17,11 +17,16 @@ Errors (per reply, independently):
   (a constrained one becomes ``free``, a ``free`` one ``full_tracking``);
 - grasp pointing: with probability ``wrong_pointing`` a proposal's pointing is swapped
   (``down`` <-> ``inward``).
+
+One kind alone: ``"<level>-<kind>"`` (e.g. ``severe-windows``; kinds :data:`KINDS`) applies
+only that kind of the level's errors. The random draws are the same as the full level's,
+so ``severe-windows`` shifts exactly the boundaries ``severe`` shifts and leaves the rest
+of the reply exact: the per-kind runs split the full level's cost by kind.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -46,10 +51,25 @@ class VlmErrors:
     cue_miss: float = 0.0
     wrong_policy: float = 0.0
     wrong_pointing: float = 0.0
+    #: apply only this kind of :data:`KINDS` (None: all); the draws stay the full level's
+    only: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.only is not None and self.only not in KINDS:
+            raise ValueError(f"unknown VLM error kind {self.only!r}; known: {', '.join(KINDS)}")
 
     @property
     def exact(self) -> bool:
-        return self == VlmErrors()
+        return replace(self, only=None) == VlmErrors()
+
+    def applies(self, kind: str) -> bool:
+        """Whether errors of ``kind`` (one of :data:`KINDS`) are applied."""
+        return self.only is None or self.only == kind
+
+
+#: the error kinds, as ``<level>-<kind>`` names them: phase windows, cue pixels,
+#: orientation policies, grasp pointing
+KINDS = ("windows", "cues", "policy", "grasp")
 
 
 #: The named levels, from the exact oracle to a poor VLM.
@@ -73,6 +93,15 @@ VLM_LEVELS: dict[str, VlmErrors] = {
         wrong_pointing=0.25,
     ),
 }
+#: each level's kinds one at a time: ``mild-windows`` ... ``severe-grasp``
+VLM_LEVELS.update(
+    {
+        f"{name}-{kind}": replace(level, only=kind)
+        for name, level in list(VLM_LEVELS.items())
+        if name != "exact"
+        for kind in KINDS
+    }
+)
 
 
 def shift_boundaries(
@@ -105,19 +134,28 @@ def _swap_policy(p: OrientationPolicy | None) -> OrientationPolicy:
 
 
 class _Pixels:
-    def __init__(self, errors: VlmErrors, rng: np.random.Generator, size: tuple[int, int]):
-        self.e, self.rng, self.size = errors, rng, size
+    """Perturbs pixels; with ``apply`` False it draws the same numbers and changes nothing."""
+
+    def __init__(
+        self, errors: VlmErrors, rng: np.random.Generator, size: tuple[int, int], apply: bool
+    ):
+        self.e, self.rng, self.size, self.apply = errors, rng, size, apply
         self.moved = self.missed = 0
 
     def __call__(self, px: list[int]) -> list[int]:
         W, H = self.size
         if self.e.cue_miss > 0 and self.rng.random() < self.e.cue_miss:
+            miss = [int(self.rng.integers(0, W)), int(self.rng.integers(0, H))]
+            if not self.apply:
+                return list(px)
             self.missed += 1
-            return [int(self.rng.integers(0, W)), int(self.rng.integers(0, H))]
+            return miss
         if self.e.cue_sigma_px <= 0:
             return list(px)
-        self.moved += 1
         d = self.rng.normal(0.0, self.e.cue_sigma_px, 2)
+        if not self.apply:
+            return list(px)
+        self.moved += 1
         return [
             int(np.clip(round(px[0] + d[0]), 0, W - 1)),
             int(np.clip(round(px[1] + d[1]), 0, H - 1)),
@@ -159,12 +197,13 @@ def perturb(
         return src, dep, grs, log
     before = [list(p.frames) for p in src.phases]
     after = shift_boundaries(before, errors, rng, n_frames)
-    for phase, w in zip(src.phases, after, strict=True):
-        phase.frames = w
-    if after != before:
-        log.append(f"phase windows {before} -> {after}")
+    if errors.applies("windows"):
+        for phase, w in zip(src.phases, after, strict=True):
+            phase.frames = w
+        if after != before:
+            log.append(f"phase windows {before} -> {after}")
     for reply, size in ((src, source_size or image_size), (dep, image_size)):
-        pix = _Pixels(errors, rng, size)
+        pix = _Pixels(errors, rng, size, errors.applies("cues"))
         _perturb_grounding(reply, pix)
         if pix.missed:
             log.append(f"{type(reply).__name__}: {pix.missed} cue pixel(s) missed")
@@ -175,12 +214,13 @@ def perturb(
     for label, p in phases:
         if p.orientation is None or errors.wrong_policy <= 0:
             continue
-        if rng.random() < errors.wrong_policy:
+        if rng.random() < errors.wrong_policy and errors.applies("policy"):
             old = p.orientation.mode.value
             p.orientation = _swap_policy(p.orientation)
             log.append(f"{label} phase {p.name}: orientation {old} -> {p.orientation.mode}")
     for i, g in enumerate(grs.proposals):
-        if errors.wrong_pointing > 0 and rng.random() < errors.wrong_pointing:
+        wrong = errors.wrong_pointing > 0 and rng.random() < errors.wrong_pointing
+        if wrong and errors.applies("grasp"):
             old = g.pointing
             g.pointing = Pointing.inward if g.pointing is Pointing.down else Pointing.down
             log.append(f"grasp proposal {i}: pointing {old} -> {g.pointing}")

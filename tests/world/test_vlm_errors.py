@@ -105,3 +105,50 @@ def test_a_severe_case_records_its_errors(tmp_path: Path) -> None:
 def test_an_unknown_level_is_refused(tmp_path: Path) -> None:
     with pytest.raises(StrepInputError, match="VLM error level"):
         generate_case("bottle_placement", tmp_path / "c", noise=WorldNoise(vlm="awful"))
+
+
+def _cues(r: SourceReply | DeployReply) -> list:
+    g = r.grounding.model_dump(mode="json")
+    return [g["manipulated"]["point"], g["target"]]
+
+
+def test_one_kind_applies_exactly_that_part_of_the_full_level(
+    world_case_cached: Callable[..., Path],
+) -> None:
+    """``severe-<kind>`` makes the full level's errors of that kind and nothing else: the
+    per-kind logs partition the full log, and every field is the full level's or exact."""
+    src, dep, grs = _replies(world_case_cached("bottle_placement"))
+    n = max(p.frames[1] for p in src.phases) + 1
+
+    def run(level: str, seed: int) -> tuple[SourceReply, DeployReply, GraspReply, list[str]]:
+        return perturb(
+            src,
+            dep,
+            grs,
+            VLM_LEVELS[level],
+            np.random.default_rng(seed),
+            n_frames=n,
+            image_size=(640, 480),
+        )
+
+    for seed in range(8):
+        full = run("severe", seed)
+        parts = {k: run(f"severe-{k}", seed) for k in ("windows", "cues", "policy", "grasp")}
+        assert sorted(full[3]) == sorted(line for p in parts.values() for line in p[3])
+        w, c, p, g = parts["windows"], parts["cues"], parts["policy"], parts["grasp"]
+        assert [x.frames for x in w[0].phases] == [x.frames for x in full[0].phases]
+        assert _cues(w[0]) == _cues(src) and w[2] == grs
+        assert _cues(c[0]) == _cues(full[0]) and _cues(c[1]) == _cues(full[1])
+        assert [x.frames for x in c[0].phases] == [x.frames for x in src.phases]
+        assert [x.orientation for x in p[0].phases + p[1].phases] == [
+            x.orientation for x in full[0].phases + full[1].phases
+        ]
+        assert _cues(p[0]) == _cues(src) and p[2] == grs
+        assert g[2] == full[2] and _cues(g[1]) == _cues(dep)
+        assert [x.orientation for x in g[1].phases] == [x.orientation for x in dep.phases]
+
+
+def test_an_unknown_kind_is_refused() -> None:
+    with pytest.raises(ValueError, match="kind"):
+        VlmErrors(only="colours")
+    assert not VLM_LEVELS["severe-windows"].exact and VLM_LEVELS["exact"].exact
