@@ -2,7 +2,9 @@
 
 Pipeline: the source prompt (first image, labelled keyframes, instruction) -> a validated
 ``SourceReply`` (phi^s and G^s) -> grounding of the manipulated object's frame T^s(0) and
-the target Gamma_g^s -> rigid motion recovery tau^s from ``flow.npz`` -> the skill
+the target Gamma_g^s -> rigid motion recovery tau^s from ``flow.npz`` -> the reply's phase
+boundaries checked against tau^s (:mod:`strep.vlm.consistency`: a boundary the VLM put
+mid-motion moves to the object's nearest rest, with a warning) -> the skill
 directory: ``skill.yaml``, ``trajectory.npz`` (poses (N, 4, 4) world frame, fps and the
 recovery's diagnostics) and ``source/`` (a copy of the source scene, with the reply used
 in ``source/vlm/source.json``). The directory is built beside the target and renamed into
@@ -140,6 +142,7 @@ def acquire(
     from strep.optimize.settings import OptimizerSettings
     from strep.skill import load_skill, save_skill, skill_dir_files
     from strep.vlm.clients import save_reply
+    from strep.vlm.consistency import check_phase_windows, keyframe_interval
     from strep.vlm.keyframes import (
         contact_sheet,
         label_frame,
@@ -193,8 +196,19 @@ def acquire(
     diagnosis = motion.diagnosis
     assert diagnosis is not None
     motion_record = diagnosis.record()
-    tol_pos, tol_rot = phase_tolerances(reply.phases, OptimizerSettings())
+    # the reply's phase boundaries against the recovered motion (strep.vlm.consistency)
+    windows = check_phase_windows(
+        reply.phases,
+        motion.T_world_obj,
+        motion.fps,
+        search_frames=keyframe_interval(n_frames, keyframes),
+    )
+    phases = windows.phases
+    tol_pos, tol_rot = phase_tolerances(phases, OptimizerSettings())
     warnings = motion_warnings(motion_record, tol_pos_m=tol_pos, tol_rot_deg=tol_rot)
+    warnings += windows.warnings
+    if windows.warnings:
+        motion_record["vlm_checks"] = list(windows.warnings)
 
     from strep.geometry.target import matrix_to_pose
 
@@ -229,7 +243,7 @@ def acquire(
                 "target": reply.grounding.target.label,
             },  # type: ignore[arg-type]
             geometry=reply.geometry,
-            phases=reply.phases,
+            phases=phases,
             source=SourceRecord(
                 target=target.to_model(),
                 object_pose=matrix_to_pose(obj.T_world_obj),

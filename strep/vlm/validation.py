@@ -4,7 +4,10 @@ A reply is parsed as JSON and validated by :func:`strep.skill.validate_reply` (i
 pydantic model plus the SPEC rules: phases ordered and contiguous, policies, boxes not
 inverted, target cues that match the geometry type), then checked against what the
 schema cannot know: pixels inside the image, phase windows inside the video's frames,
-a manipulated point inside its box, surface pixels that span an area, and, for a
+a manipulated point inside its box, a target point inside (or within a few pixels of)
+the target's box, and so the surface pixels of a ``point_normal`` target (a ``plane``'s
+may lie beyond it: a wiped mark's box is smaller than its board), surface pixels that
+span an area, and, for a
 deployment reply, compatibility with the skill (same geometry, same phase names in
 order, orientation only for ``retain_video`` phases). A live reply that fails goes back
 to the VLM with its errors for a bounded number of retries; a recorded one fails at once
@@ -156,8 +159,20 @@ def _box(where: str, value: Any, size: tuple[int, int], errors: list[str]) -> li
     return box
 
 
-def _in_box(uv: Sequence[int], box: Sequence[int]) -> bool:
-    return box[0] <= uv[0] <= box[2] and box[1] <= uv[1] <= box[3]
+def _in_box(uv: Sequence[int], box: Sequence[int], margin: bool = False) -> bool:
+    """Whether pixel ``uv`` lies in ``box`` [u0, v0, u1, v1]; with ``margin``, in the box
+    grown by :data:`BOX_MARGIN` of its size (at least :data:`BOX_MARGIN_PX`) per side."""
+    du = dv = 0.0
+    if margin:
+        du = max(BOX_MARGIN_PX, BOX_MARGIN * (box[2] - box[0]))
+        dv = max(BOX_MARGIN_PX, BOX_MARGIN * (box[3] - box[1]))
+    return box[0] - du <= uv[0] <= box[2] + du and box[1] - dv <= uv[1] <= box[3] + dv
+
+
+#: How far outside its own box a target cue pixel may lie: a fraction of the box's size...
+BOX_MARGIN = 0.05
+#: ... and at least this many pixels (pointing noise at the box's edge is not a miss).
+BOX_MARGIN_PX = 3
 
 
 def _collinear(pixels: Sequence[Sequence[int]]) -> bool:
@@ -172,10 +187,12 @@ def _collinear(pixels: Sequence[Sequence[int]]) -> bool:
 
 
 def check_grounding(
-    grounding: Any, size: tuple[int, int], *, prefix: str = "grounding"
+    grounding: Any, size: tuple[int, int], *, prefix: str = "grounding", geometry: Any = None
 ) -> list[str]:
     """Pixels and box corners inside the image (``size`` = (width, height)), the manipulated
-    point inside its box, surface pixels not degenerate, axis pixels giving a direction."""
+    point inside its box, the target point (and, for ``geometry`` ``point_normal``, whose
+    surface is the target's own, the surface pixels) inside or near the target's box,
+    surface pixels not degenerate, axis pixels giving a direction."""
     errors: list[str] = []
     g = _m(grounding)
     m = _m(g.get("manipulated"))
@@ -188,15 +205,28 @@ def check_grounding(
         )
     t = _m(g.get("target"))
     where = f"{prefix}.target"
-    _box(f"{where}.box", t.get("box"), size, errors)
+    tbox = _box(f"{where}.box", t.get("box"), size, errors)
+
+    def in_target(name: str, uv: list[int] | None) -> None:
+        # a cue pixel far outside the target's own box points at something else (a miss)
+        if uv is not None and tbox is not None and not _in_box(uv, tbox, margin=True):
+            errors.append(
+                f"{where}.{name}: [{uv[0]}, {uv[1]}] lies outside target.box {tbox} "
+                "(it points at something other than the target)"
+            )
+
     if "point" in t:
-        _pixel(f"{where}.point", t.get("point"), size, errors)
+        in_target("point", _pixel(f"{where}.point", t.get("point"), size, errors))
     if isinstance(t.get("surface"), list):
         pixels = [
             uv
             for i, raw in enumerate(t["surface"])
             if (uv := _pixel(f"{where}.surface[{i}]", raw, size, errors)) is not None
         ]
+        if geometry == "point_normal":  # a plane's surface extends beyond its box (a mark's)
+            for i, raw in enumerate(t["surface"]):
+                if (uv := _ints(raw, 2)) is not None and uv in pixels:
+                    in_target(f"surface[{i}]", uv)
         distinct = sorted({tuple(uv) for uv in pixels})
         if len(pixels) == len(t["surface"]) >= 3:
             if len(distinct) < 3:
@@ -234,7 +264,8 @@ def check_source(data: Any, ctx: ReplyContext) -> list[str]:
                     f"phases[{k}].frames: phase {name!r} ends at frame {window[1]}, beyond the "
                     f"video's last frame {last_frame} ({ctx.frame_count} frames)"
                 )
-    return errors + check_grounding(_m(data).get("grounding"), ctx.image_size)
+    d = _m(data)
+    return errors + check_grounding(d.get("grounding"), ctx.image_size, geometry=d.get("geometry"))
 
 
 def check_deploy(data: Any, ctx: ReplyContext) -> list[str]:
@@ -266,7 +297,7 @@ def check_deploy(data: Any, ctx: ReplyContext) -> list[str]:
                 f"phases[{k}].orientation: only retain_video phases take an orientation "
                 f"({name!r} is a transition in the skill)"
             )
-    return errors + check_grounding(d.get("grounding"), ctx.image_size)
+    return errors + check_grounding(d.get("grounding"), ctx.image_size, geometry=geometry)
 
 
 def check_grasps(data: Any, ctx: ReplyContext) -> list[str]:

@@ -57,6 +57,7 @@ def test_sample_replies_are_valid(vlm) -> None:
         (lambda r: r["grounding"]["target"].update(surface=[[35, 25], [40, 25], [45, 25]]), "grounding.target.surface", "one line"),
         (lambda r: r["grounding"]["target"].update(surface=[[35, 25], [35, 25], [45, 30]]), "grounding.target.surface", "3 distinct"),
         (lambda r: r["grounding"]["target"].update(surface=[[35, 25], [99, 25], [45, 30]]), "grounding.target.surface[1]", "outside"),
+        (lambda r: r["grounding"]["target"].update(surface=[[35, 25], [55, 25], [5, 45]]), "grounding.target.surface[2]", "outside target.box"),
         (lambda r: r["grounding"]["target"].update(axis={"along": [[1, 1], [5, 5]], "origin": [1, 1]}), "grounding.target.axis", "not a cue"),
         (lambda r: r["phases"][1].update(frames=[20, 50]), "phases[1].frames", "beyond the video's last frame 49"),
         (lambda r: r["phases"][1].update(frames=[19, 49]), "phases[1].frames", "overlaps"),
@@ -90,6 +91,39 @@ def test_axis_to_target_needs_a_directional_geometry(vlm) -> None:
     errors = errors_of("source", reply, vlm, frame_count=vlm.FRAME_COUNT)
     assert len(errors) == 1
     assert errors[0].startswith("phases[1].orientation.axis.reference: ") and "point" in errors[0]
+
+
+def test_a_target_point_off_its_box_is_a_miss_but_its_edge_is_not(vlm) -> None:
+    """A target point far outside the target's own box points at something else (a VLM's
+    miss): rejected, so a live VLM is re-asked; pointing noise at the box's edge is not."""
+    reply = vlm.source_reply()
+    reply["phases"][1]["orientation"] = {"mode": "free"}
+    reply["geometry"] = "point"
+    box = [30, 20, 60, 40]
+    for point, ok in (
+        ([45, 30], True),
+        ([62, 42], True),
+        ([30, 20], True),
+        ([10, 45], False),
+        ([60, 46], False),
+    ):
+        reply["grounding"]["target"] = {"label": "plate", "box": box, "point": point}
+        errors = errors_of("source", reply, vlm, frame_count=vlm.FRAME_COUNT)
+        assert (errors == []) == ok, (point, errors)
+        if not ok:
+            assert errors == [
+                f"grounding.target.point: {point} lies outside target.box {box} (it points at "
+                "something other than the target)"
+            ]
+
+
+def test_a_plane_s_surface_may_reach_beyond_its_box(vlm) -> None:
+    """A plane target's box is its mark; the surface pixels sample the board around it."""
+    reply = vlm.source_reply()
+    reply["phases"][1]["orientation"] = {"mode": "free"}
+    reply["geometry"] = "plane"
+    reply["grounding"]["target"]["surface"] = [[35, 25], [55, 25], [5, 45]]
+    assert errors_of("source", reply, vlm, frame_count=vlm.FRAME_COUNT) == []
 
 
 def test_cues_by_geometry(vlm) -> None:

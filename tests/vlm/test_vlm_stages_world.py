@@ -10,6 +10,7 @@ Generated cases are cached across runs (see the ``world_case`` fixture in confte
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -79,6 +80,10 @@ def test_acquire_and_adapt_every_task(task, world_case, skills, tmp_path) -> Non
     assert skill.provenance.vlm == "recorded"
     assert set(skill.provenance.prompts) == {"source.j2"}
     assert (skill_dir / "source" / "vlm" / "source.json").is_file()
+    # the exact oracle reply passes the checks against the recovered motion untouched
+    replied = json.loads((skill_dir / "source" / "vlm" / "source.json").read_text())
+    assert [p.frames for p in skill.phases] == [p["frames"] for p in replied["phases"]]
+    assert "vlm_checks" not in (skill.provenance.motion or {})
 
     # grounding and motion agree with the world: object frame T^s(0) and tau^s
     T0 = pose_to_matrix(skill.source.object_pose)
