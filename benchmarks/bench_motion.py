@@ -210,13 +210,11 @@ def timing(repeats: int) -> None:
     T0d = make_pose(rotation_about([0, 0, 1.0], 0.4), [0.45, -0.1, 0.06])
     n = np.array([0.0, 0.1, 1.0]) / np.linalg.norm([0.0, 0.1, 1.0])
     targets = {
-        Geometry.point: Target(Geometry.point, point=np.array([0.6, 0.1, 0.0])),
-        Geometry.point_normal: Target(Geometry.point_normal, point=np.zeros(3), normal=n),
-        Geometry.plane: Target(Geometry.plane, point=np.zeros(3), normal=n),
-        Geometry.axis: Target(Geometry.axis, point=np.zeros(3), direction=n),
-        Geometry.full_6D_pose: Target(
-            Geometry.full_6D_pose, pose=make_pose(np.eye(3), [0.6, 0, 0])
-        ),
+        "point": Target("point", point=np.array([0.6, 0.1, 0.0])),
+        "point_normal": Target("point_normal", point=np.zeros(3), normal=n),
+        "plane": Target("plane", point=np.zeros(3), normal=n),
+        "axis": Target("axis", point=np.zeros(3), direction=n),
+        "full_6D_pose": Target("full_6D_pose", pose=make_pose(np.eye(3), [0.6, 0, 0])),
     }
     for g, tgt in targets.items():
 

@@ -1,22 +1,69 @@
 """The skill vocabulary: one set of enums shared by models, JSON Schema and prompts.
 
 Every word a skill file, a VLM reply or a prompt may use for the structured task
-representation is defined here once (paper Sec. III.B).
+representation is defined here once (paper Sec. III.B). The geometry types g are not an
+enum here: each is a module of the registry :mod:`strep.skill.geometries`, and
+:data:`Geometry` validates and documents the names registered there.
 """
 
 from __future__ import annotations
 
 from enum import StrEnum
+from typing import Annotated, Any
 
 
-class Geometry(StrEnum):
-    """Target geometry type g: the minimal structure the task needs (paper Sec. III.B)."""
+class _GeometryName:
+    """Pydantic hooks of :data:`Geometry`: a name registered in :mod:`strep.skill.geometries`.
 
-    point = "point"
-    point_normal = "point_normal"
-    axis = "axis"
-    plane = "plane"
-    full_6D_pose = "full_6D_pose"
+    Validated against the registry when a file is read (a geometry registered later, e.g.
+    by a plug-in or a test, is accepted from then on); its JSON Schema is the enum of the
+    registered names, in registration order (``strep schema``).
+    """
+
+    @classmethod
+    def __get_pydantic_core_schema__(cls, source: Any, handler: Any) -> Any:
+        from pydantic_core import core_schema
+
+        return core_schema.no_info_plain_validator_function(
+            _registered_geometry,
+            ref="Geometry",
+            json_schema_input_schema=core_schema.str_schema(),
+        )
+
+    @classmethod
+    def __get_pydantic_json_schema__(cls, schema: Any, handler: Any) -> Any:
+        from strep.skill.geometries import names
+
+        json_schema = handler(schema)
+        definition = handler.resolve_ref_schema(json_schema)
+        definition.clear()
+        definition.update(
+            description=GEOMETRY_DESCRIPTION, enum=list(names()), title="Geometry", type="string"
+        )
+        return json_schema
+
+
+#: What the schema says about g.
+GEOMETRY_DESCRIPTION = (
+    "Target geometry type g: the minimal structure the task needs (paper Sec. III.B)."
+)
+
+
+def _registered_geometry(value: Any) -> str:
+    from pydantic_core import PydanticCustomError
+
+    from strep.skill.geometries import is_registered, names
+
+    if isinstance(value, str) and is_registered(value):
+        return value
+    *head, last = (repr(n) for n in names())
+    expected = f"{', '.join(head)} or {last}" if head else last
+    raise PydanticCustomError("enum", "Input should be {expected}", {"expected": expected})
+
+
+#: Target geometry type g, the name of a registered geometry (``strep.skill.geometries``:
+#: point, point_normal, axis, plane, full_6D_pose and any registered later). A plain str.
+Geometry = Annotated[str, _GeometryName]
 
 
 class MotionSource(StrEnum):
@@ -76,9 +123,3 @@ class OpeningCue(StrEnum):
 
     normal = "normal"
     pixels = "pixels"
-
-
-#: Geometry types whose target carries a direction (normal or axis).
-DIRECTIONAL_GEOMETRIES = frozenset(
-    {Geometry.point_normal, Geometry.axis, Geometry.plane, Geometry.full_6D_pose}
-)

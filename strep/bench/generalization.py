@@ -164,7 +164,7 @@ def run_generalization_job(job: GenJob) -> list[dict[str, Any]]:
         protocol="G",
         index=job.index,
         task=job.task,
-        geometry=ALL_TASK_DEFS[job.task].geometry.value,
+        geometry=ALL_TASK_DEFS[job.task].geometry,
         new_task=job.task in NEW_TASKS,
         seed=job.seed,
         demo=job.demo,

@@ -2,7 +2,9 @@
 
 ``point`` is p_g (target position, plane reference point); for ``axis`` the reference
 point is the axis origin. All vectors are in the world frame, metres; directions are
-unit vectors. Conversion to and from the file model ``TargetGeometry`` lives here.
+unit vectors. Which fields a kind has, its reference point and direction, and the
+conversion to and from the file model ``TargetGeometry`` belong to the kind's module in
+the registry ``strep.skill.geometries``.
 """
 
 from __future__ import annotations
@@ -12,18 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from strep.errors import StrepInputError
+from strep.skill.geometries import get as get_geometry
 from strep.skill.models import Pose, TargetGeometry
-from strep.vocab import Geometry
-
-#: Which fields a Target of each kind needs (and which file keys hold them).
-REQUIRED_FIELDS: dict[Geometry, tuple[str, ...]] = {
-    Geometry.point: ("point",),
-    Geometry.point_normal: ("point", "normal"),
-    Geometry.plane: ("point", "normal"),
-    Geometry.axis: ("point", "direction"),
-    Geometry.full_6D_pose: ("pose",),
-}
 
 
 def pose_to_matrix(pose: Pose) -> np.ndarray:
@@ -45,24 +37,16 @@ def matrix_to_pose(T: np.ndarray) -> Pose:
     )
 
 
-def _vec(values: list[float] | None) -> np.ndarray | None:
-    return None if values is None else np.asarray(values, dtype=float)
-
-
-def _unit(values: list[float] | None) -> np.ndarray | None:
-    v = _vec(values)
-    return None if v is None else v / np.linalg.norm(v)
-
-
 @dataclass(frozen=True)
 class Target:
-    """Target geometry of one scene. Which fields are set depends on ``kind``:
+    """Target geometry of one scene. Which fields are set depends on ``kind``, the name of
+    a registered geometry (its ``fields``, ``strep.skill.geometries``):
 
     point -> point; point_normal, plane -> point, normal; axis -> point (origin),
     direction; full_6D_pose -> pose (4, 4) T_world_target.
     """
 
-    kind: Geometry
+    kind: str
     point: np.ndarray | None = None
     normal: np.ndarray | None = None
     direction: np.ndarray | None = None
@@ -83,32 +67,21 @@ class Target:
             if arr.shape != shape:
                 raise ValueError(f"Target.{name} must have shape {shape}, got {arr.shape}")
             object.__setattr__(self, name, arr)
+        get_geometry(self.kind)  # a registered kind, else a StrepInputError naming the known
 
     def missing(self) -> list[str]:
         """Names of the fields this kind needs but does not have (empty when complete)."""
-        return [f for f in REQUIRED_FIELDS[self.kind] if getattr(self, f) is None]
+        return [f for f in get_geometry(self.kind).fields if getattr(self, f) is None]
 
     @property
     def reference_point(self) -> np.ndarray:
         """p_g^x: target position, plane reference point, axis origin or frame origin."""
-        if self.kind is Geometry.full_6D_pose:
-            if self.pose is None:
-                raise StrepInputError("full_6D_pose target has no 'pose'")
-            return np.asarray(self.pose[:3, 3], dtype=float)
-        if self.point is None:
-            raise StrepInputError(f"{self.kind.value} target has no reference point")
-        return self.point
+        return get_geometry(self.kind).reference_point(self)
 
     @property
     def axis_vector(self) -> np.ndarray | None:
-        """The target's direction: n (point_normal, plane), a (axis), pose z (6D), else None."""
-        if self.kind in (Geometry.point_normal, Geometry.plane):
-            return self.normal
-        if self.kind is Geometry.axis:
-            return self.direction
-        if self.kind is Geometry.full_6D_pose and self.pose is not None:
-            return np.asarray(self.pose[:3, 2], dtype=float)
-        return None
+        """The target's direction v: n (point_normal, plane), a (axis), pose z (6D), else None."""
+        return get_geometry(self.kind).direction(self)
 
     def transformed(self, T: np.ndarray) -> Target:
         """The same geometry moved by the rigid transform T (4, 4): points and frames by T,
@@ -124,49 +97,10 @@ class Target:
         )
 
     def to_model(self) -> TargetGeometry:
-        def r(v: np.ndarray | None) -> list[float] | None:
-            return None if v is None else [round(float(x), 9) for x in v]
-
-        if self.kind is Geometry.point:
-            return TargetGeometry(point=r(self.point))
-        if self.kind in (Geometry.point_normal, Geometry.plane):
-            return TargetGeometry(point=r(self.point), normal=r(self.normal))
-        if self.kind is Geometry.axis:
-            return TargetGeometry(origin=r(self.point), direction=r(self.direction))
-        assert self.pose is not None
-        return TargetGeometry(pose=matrix_to_pose(self.pose))
+        """The file model (keys by geometry, vectors rounded to 1e-9)."""
+        return get_geometry(self.kind).target_to_file(self)
 
     @classmethod
-    def from_model(cls, kind: Geometry, model: TargetGeometry) -> Target:
+    def from_model(cls, kind: str, model: TargetGeometry) -> Target:
         """Gamma_g from the file model; a key the kind needs but lacks is a StrepInputError."""
-        keys = {
-            "point": model.point,
-            "normal": model.normal,
-            "origin": model.origin,
-            "direction": model.direction,
-            "pose": model.pose,
-        }
-        need = {
-            Geometry.point: ("point",),
-            Geometry.point_normal: ("point", "normal"),
-            Geometry.plane: ("point", "normal"),
-            Geometry.axis: ("origin", "direction"),
-            Geometry.full_6D_pose: ("pose",),
-        }[kind]
-        lacking = [k for k in need if keys.get(k) is None]
-        if lacking:
-            raise StrepInputError(
-                f"target geometry of kind {kind.value} needs {', '.join(need)}; missing: "
-                f"{', '.join(lacking)}"
-            )
-        for k in ("normal", "direction"):
-            if k in need and not np.linalg.norm(np.asarray(keys[k], dtype=float)) > 0:
-                raise StrepInputError(f"target geometry '{k}' is the zero vector")
-        if kind is Geometry.point:
-            return cls(kind, point=_vec(model.point))
-        if kind in (Geometry.point_normal, Geometry.plane):
-            return cls(kind, point=_vec(model.point), normal=_unit(model.normal))
-        if kind is Geometry.axis:
-            return cls(kind, point=_vec(model.origin), direction=_unit(model.direction))
-        assert model.pose is not None
-        return cls(kind, pose=pose_to_matrix(model.pose))
+        return get_geometry(kind).target_from_file(model)

@@ -27,7 +27,7 @@ from strep.grounding.segment import (
     segment_object,
 )
 from strep.grounding.table import estimate_table_plane
-from strep.grounding.targets import ground_target, ground_target_pair
+from strep.grounding.targets import ground_deployment_target, ground_target, ground_target_pair
 
 # optional learned backends (qpsolvers-style): registered only where they import
 with contextlib.suppress(ImportError):
@@ -50,6 +50,7 @@ __all__ = [
     "get_matcher",
     "get_segmenter",
     "grasp_candidates",
+    "ground_deployment_target",
     "ground_target",
     "ground_target_pair",
     "lift_pixel",

@@ -1,7 +1,8 @@
 """Overlay pictures: VLM cues and reconstructed geometry drawn on the scene image.
 
 The boxes, points, surface and axis pixels of a grounding; the reconstructed target
-(point, normal arrow, plane patch, axis line, frame triad) and grasp candidates
+(drawn by its geometry's module with a :class:`TargetPen`: point, normal arrow, plane
+patch, axis line, frame triad) and grasp candidates
 (TCP triad x red / y green / z blue, jaw segment along y) projected with the scene
 camera; infeasible candidates grey. Written as a PNG with OpenCV.
 """
@@ -17,8 +18,8 @@ import numpy as np
 from strep.geometry.target import Target
 from strep.grounding.grasps import GraspCandidate
 from strep.scene import Scene
+from strep.skill.geometries import get as get_geometry
 from strep.skill.models import Grounding
-from strep.vocab import Geometry
 
 _RED, _GREEN, _BLUE = (0, 0, 255), (0, 200, 0), (255, 80, 0)  # BGR
 _CUE, _TARGET, _GREY, _OBJ = (0, 220, 255), (255, 0, 255), (150, 150, 150), (255, 255, 0)
@@ -99,34 +100,49 @@ def _triad(img: np.ndarray, scene: Scene, T: np.ndarray, length: float, thicknes
         _arrow(img, scene, T[:3, 3], T[:3, 3] + length * T[:3, k], colour, thickness)
 
 
+class TargetPen:
+    """What a geometry's ``draw`` (``strep.skill.geometries``) draws Gamma_g with: world
+    points (m, world frame) projected by the scene camera onto the BGR image, in the
+    target colour."""
+
+    def __init__(self, img: np.ndarray, scene: Scene) -> None:
+        self.img, self.scene = img, scene
+
+    def point(self, p: np.ndarray) -> None:
+        uv = _project(self.scene, p)
+        if uv is not None:
+            cv2.circle(self.img, _pt(uv[0]), 5, _TARGET, 2)
+
+    def arrow(self, a: np.ndarray, b: np.ndarray) -> None:
+        _arrow(self.img, self.scene, a, b, _TARGET)
+
+    def line(self, a: np.ndarray, b: np.ndarray) -> None:
+        uv = _project(self.scene, np.stack([a, b]))
+        if uv is not None:
+            cv2.line(self.img, _pt(uv[0]), _pt(uv[1]), _TARGET, 1)
+
+    def triad(self, T: np.ndarray, length: float, thickness: int = 1) -> None:
+        """The frame T (4, 4): x red, y green, z blue."""
+        _triad(self.img, self.scene, T, length, thickness=thickness)
+
+    def plane_patch(self, p: np.ndarray, normal: np.ndarray, half_size: float) -> None:
+        """A square of half side ``half_size`` (m) about p in the plane of ``normal``."""
+        a = np.cross(normal, [1.0, 0.0, 0.0])
+        if np.linalg.norm(a) < 0.1:
+            a = np.cross(normal, [0.0, 1.0, 0.0])
+        a /= np.linalg.norm(a)
+        b = np.cross(normal, a)
+        s = half_size
+        corners = np.array(
+            [p + s * (i * a + j * b) for i, j in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        )
+        quad = _project(self.scene, corners)
+        if quad is not None:
+            cv2.polylines(self.img, [np.rint(quad).astype(np.int32)], True, _TARGET, 1)
+
+
 def _draw_target(img: np.ndarray, scene: Scene, t: Target) -> None:
-    if t.kind is Geometry.full_6D_pose and t.pose is not None:
-        _triad(img, scene, t.pose, 0.08, thickness=2)
-        return
-    p = t.reference_point
-    uv = _project(scene, p)
-    if uv is not None:
-        cv2.circle(img, _pt(uv[0]), 5, _TARGET, 2)
-    if t.normal is not None:
-        _arrow(img, scene, p, p + 0.08 * t.normal, _TARGET)
-        if t.kind is Geometry.plane:
-            a = np.cross(t.normal, [1.0, 0.0, 0.0])
-            if np.linalg.norm(a) < 0.1:
-                a = np.cross(t.normal, [0.0, 1.0, 0.0])
-            a /= np.linalg.norm(a)
-            b = np.cross(t.normal, a)
-            s = 0.08
-            corners = np.array(
-                [p + s * (i * a + j * b) for i, j in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
-            )
-            quad = _project(scene, corners)
-            if quad is not None:
-                cv2.polylines(img, [np.rint(quad).astype(np.int32)], True, _TARGET, 1)
-    if t.direction is not None:
-        uvl = _project(scene, np.stack([p - 0.15 * t.direction, p + 0.15 * t.direction]))
-        if uvl is not None:
-            cv2.line(img, _pt(uvl[0]), _pt(uvl[1]), _TARGET, 1)
-        _arrow(img, scene, p, p + 0.08 * t.direction, _TARGET)
+    get_geometry(t.kind).draw(TargetPen(img, scene), t)
 
 
 def _draw_grasp(img: np.ndarray, scene: Scene, g: GraspCandidate) -> None:

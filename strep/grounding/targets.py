@@ -19,6 +19,9 @@
   over by registration (:func:`ground_target_pair`).
 
 All results are world-frame numpy :class:`~strep.geometry.target.Target`.
+:func:`ground_target` dispatches to the geometry's module (``strep.skill.geometries``),
+which calls the grounding functions here (``ground_point``, ``ground_surface``,
+``ground_axis``, ``ground_frame``, ``ground_frame_pair``).
 """
 
 from __future__ import annotations
@@ -36,8 +39,8 @@ from strep.grounding.register import register_masks
 from strep.grounding.segment import DEFAULT_SEGMENTER, Segmenter, segment_object
 from strep.grounding.table import table_plane
 from strep.scene import Scene
+from strep.skill.geometries import get as get_geometry
 from strep.skill.models import TargetCue
-from strep.vocab import Geometry
 
 #: The surface region is the hull of the surface pixels grown by this many pixels.
 SURFACE_PAD_PX = 3
@@ -47,25 +50,14 @@ MIN_SURFACE_POINTS = 40
 
 def ground_target(
     scene: Scene,
-    geometry: Geometry | str,
+    geometry: str,
     cue: TargetCue,
     *,
     segmenter: str | Segmenter = DEFAULT_SEGMENTER,
 ) -> Target:
-    """Gamma_g of one scene from the target cue (see the module docstring per type)."""
-    kind = Geometry(geometry)
-    label = cue.label
-    if kind is Geometry.point:
-        if cue.point is None:
-            raise GroundingError(f"target.point ({label!r})", "missing: geometry point needs it")
-        return Target(kind, point=lift_pixel(scene, cue.point, cue=f"target.point ({label!r})"))
-    if kind in (Geometry.point_normal, Geometry.plane):
-        return _surface_target(scene, kind, cue)
-    if kind is Geometry.axis:
-        return _axis_target(scene, cue)
-    name = f"target.box ({label!r})"
-    mask = segment_object(scene, cue.box, point=cue.point, segmenter=segmenter, cue=name)
-    return Target(kind, pose=frame_from_cloud(scene, mask, cue=name).T_world_obj)
+    """Gamma_g of one scene from the target cue: the geometry's own grounding
+    (``strep.skill.geometries``; the module docstring lists the bundled ones)."""
+    return get_geometry(geometry).ground(scene, cue, segmenter=segmenter)
 
 
 def ground_target_pair(
@@ -73,18 +65,61 @@ def ground_target_pair(
     src_cue: TargetCue,
     dep_scene: Scene,
     dep_cue: TargetCue,
-    geometry: Geometry | str,
+    geometry: str,
     *,
     segmenter: str | Segmenter = DEFAULT_SEGMENTER,
     matcher: str | Matcher = DEFAULT_MATCHER,
 ) -> tuple[Target, Target]:
     """(Gamma_g^s, Gamma_g^d). For ``full_6D_pose`` T_g^d = T_dep_src T_g^s (registration)."""
-    kind = Geometry(geometry)
-    if kind is not Geometry.full_6D_pose:
-        return (
-            ground_target(src_scene, kind, src_cue, segmenter=segmenter),
-            ground_target(dep_scene, kind, dep_cue, segmenter=segmenter),
-        )
+    return get_geometry(geometry).ground_pair(
+        src_scene, src_cue, dep_scene, dep_cue, segmenter=segmenter, matcher=matcher
+    )
+
+
+def ground_deployment_target(
+    src_scene: Scene,
+    src_cue: TargetCue,
+    dep_scene: Scene,
+    dep_cue: TargetCue,
+    geometry: str,
+    *,
+    segmenter: str | Segmenter = DEFAULT_SEGMENTER,
+    matcher: str | Matcher = DEFAULT_MATCHER,
+) -> Target:
+    """Gamma_g^d alone (the source scene is used only where g carries a source frame over)."""
+    return get_geometry(geometry).ground_deployment(
+        src_scene, src_cue, dep_scene, dep_cue, segmenter=segmenter, matcher=matcher
+    )
+
+
+def ground_point(scene: Scene, kind: str, cue: TargetCue) -> Target:
+    """A ``point`` target: the lifted target pixel."""
+    label = cue.label
+    if cue.point is None:
+        raise GroundingError(f"target.point ({label!r})", f"missing: geometry {kind} needs it")
+    return Target(kind, point=lift_pixel(scene, cue.point, cue=f"target.point ({label!r})"))
+
+
+def ground_frame(
+    scene: Scene, kind: str, cue: TargetCue, *, segmenter: str | Segmenter = DEFAULT_SEGMENTER
+) -> Target:
+    """A frame target: the segmented target's cloud centroid, world-parallel axes."""
+    name = f"target.box ({cue.label!r})"
+    mask = segment_object(scene, cue.box, point=cue.point, segmenter=segmenter, cue=name)
+    return Target(kind, pose=frame_from_cloud(scene, mask, cue=name).T_world_obj)
+
+
+def ground_frame_pair(
+    src_scene: Scene,
+    src_cue: TargetCue,
+    dep_scene: Scene,
+    dep_cue: TargetCue,
+    kind: str,
+    *,
+    segmenter: str | Segmenter = DEFAULT_SEGMENTER,
+    matcher: str | Matcher = DEFAULT_MATCHER,
+) -> tuple[Target, Target]:
+    """(T_g^s, T_g^d = T_dep_src T_g^s): the source frame carried over by registration."""
     src_name, dep_name = (
         f"target.box ({src_cue.label!r})",
         f"deployment target.box ({dep_cue.label!r})",
@@ -150,12 +185,15 @@ def _check_surface_pixels(scene: Scene, surface: list[list[int]] | None, cue: st
     return px
 
 
-def _surface_target(scene: Scene, kind: Geometry, cue: TargetCue) -> Target:
+def ground_surface(scene: Scene, kind: str, cue: TargetCue, *, anchor_cue: bool) -> Target:
+    """A surface target (point, normal): the robust plane over the surface region; its
+    point the plane point nearest the lifted ``point`` cue (``anchor_cue`` and a point
+    given) or the region's centroid."""
     name = f"target.surface ({cue.label!r})"
     px = _check_surface_pixels(scene, cue.surface, name)
     lifted = lift_pixels(scene, px, cue="target.surface", label=cue.label)
     point, normal = fit_surface(scene, px, cue=name)
-    if kind is Geometry.point_normal and cue.point is not None:
+    if anchor_cue and cue.point is not None:
         anchor = lift_pixel(scene, cue.point, cue=f"target.point ({cue.label!r})")
     else:
         anchor = region_centroid(lifted, point, normal)
@@ -191,10 +229,14 @@ def region_centroid(lifted: np.ndarray, point: np.ndarray, normal: np.ndarray) -
     return point + a * cx + b * cy
 
 
-def _axis_target(scene: Scene, cue: TargetCue) -> Target:
+def ground_axis(scene: Scene, kind: str, cue: TargetCue) -> Target:
+    """An axis target (origin as ``point``, unit ``direction``): a robust line through the
+    lifted along pixels, its sign first -> last, the origin pixel projected onto it."""
     name = f"target.axis ({cue.label!r})"
     if cue.axis is None:
-        raise GroundingError(name, "missing: geometry axis needs {along: [...], origin: [u, v]}")
+        raise GroundingError(
+            name, f"missing: geometry {kind} needs {{along: [...], origin: [u, v]}}"
+        )
     if len(cue.axis.along) < 2:
         raise GroundingError(f"target.axis.along ({cue.label!r})", "needs at least 2 pixels")
     along = lift_pixels(scene, cue.axis.along, cue="target.axis.along", label=cue.label)
@@ -210,4 +252,4 @@ def _axis_target(scene: Scene, cue: TargetCue) -> Target:
     if float(d @ (along[-1] - along[0])) < 0:  # sign: first -> last along pixel
         d = -d
     o = line.point + d * float(d @ (origin - line.point))
-    return Target(Geometry.axis, point=o, direction=d)
+    return Target(kind, point=o, direction=d)

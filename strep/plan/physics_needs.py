@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from strep.optimize.robot import GRIPPER_MAX_OPENING
+from strep.skill.geometries import get as get_geometry
 
 G = 9.81
 #: Panda hand: continuous grip force, N (data sheet).
@@ -70,10 +71,11 @@ class Needs:
 
 
 def is_articulated(label: str, geometry: str) -> bool:
-    """Whether the object is a part on a fixture's joint: an axis skill (a hinge) or a
-    label naming such a part (a heuristic: compile has no kinematic model of fixtures)."""
+    """Whether the object is a part on a fixture's joint: an articulated geometry (``axis``,
+    a hinge) or a label naming such a part (a heuristic: compile has no kinematic model of
+    fixtures)."""
     low = label.lower()
-    return geometry == "axis" or any(word in low for word in ARTICULATED_LABELS)
+    return get_geometry(geometry).articulated or any(word in low for word in ARTICULATED_LABELS)
 
 
 def is_compliant(label: str) -> bool:
@@ -85,15 +87,16 @@ def is_compliant(label: str) -> bool:
 def press_depth(label: str, geometry: str, requested_m: float | None) -> Needs:
     """The plane rule's press depth (m) and what it presses with.
 
-    Only plane-contact skills (``geometry == "plane"``) press. A compliant object is
-    pressed d = F_min / k_lo + 2 sigma deep (``requested_m`` None): even the softest foam
-    pushes with F_min when the table is 2 sigma lower than grounded; the firmest foam
-    with the table 2 sigma higher pushes k_hi (d + 2 sigma), and d + 2 sigma must stay
-    within the foam's travel (else it is pushed through: refused). A rigid object is not
-    pressed unless asked (a stiff arm would decide the force): it is warned about.
+    Only surface-contact skills (a geometry with ``surface_contact``: ``plane``) press. A
+    compliant object is pressed d = F_min / k_lo + 2 sigma deep (``requested_m`` None):
+    even the softest foam pushes with F_min when the table is 2 sigma lower than grounded;
+    the firmest foam with the table 2 sigma higher pushes k_hi (d + 2 sigma), and
+    d + 2 sigma must stay within the foam's travel (else it is pushed through: refused). A
+    rigid object is not pressed unless asked (a stiff arm would decide the force): it is
+    warned about.
     """
     out = Needs()
-    if geometry != "plane":
+    if not get_geometry(geometry).surface_contact:
         out.values = {"applies": False, "depth_m": requested_m or 0.0}
         return out
     compliant = is_compliant(label)
@@ -349,7 +352,7 @@ def compliance_needs(residual_m: float, geometry: str) -> Needs:
     that keeps the fixture's reaction to the plan's residual ``residual_m`` (the object
     path's largest deviation from its reference) within FIXTURE_FORCE_TOL_N."""
     out = Needs()
-    if geometry != "axis":
+    if not get_geometry(geometry).articulated:
         out.values = {"applies": False}
         return out
     k_max = FIXTURE_FORCE_TOL_N / max(residual_m, 1e-4)

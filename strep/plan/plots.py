@@ -92,7 +92,7 @@ def plot_object_path(path: Path, plan: PlanLike, target: Any | None, title: str)
     pts = [ref, ach]
     if target is not None:
         p = np.asarray(target.reference_point, dtype=float)
-        ax.scatter(*p, color="k", marker="x", s=50, label=f"target ({target.kind.value})")
+        ax.scatter(*p, color="k", marker="x", s=50, label=f"target ({target.kind})")
         pts.append(p[None])
         direction = target.normal if target.normal is not None else target.direction
         if target.pose is not None:

@@ -305,9 +305,9 @@ def diff_skills(a: Skill, b: Skill) -> list[Change]:
             Change(
                 "geometry",
                 "geometry",
-                f"geometry {a.geometry.value} -> {b.geometry.value}",
-                a.geometry.value,
-                b.geometry.value,
+                f"geometry {a.geometry} -> {b.geometry}",
+                a.geometry,
+                b.geometry,
             )
         )
     pairs, removed, added = _match_phases(a.phases, b.phases)

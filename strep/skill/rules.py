@@ -6,7 +6,8 @@ phase; every transition followed by a retain_video phase; ``reference`` and
 ``orientation`` present exactly for retain_video phases; ``axis`` exactly for
 axis_constrained (``residual`` only there); an axis ``direction`` exactly for
 ``reference: world``; ``reference: target`` only with a geometry that has a direction;
-target keys by geometry; grounding cues by geometry.
+target keys by geometry; grounding cues by geometry (each geometry's module in
+``strep.skill.geometries`` declares its keys, cues and whether it has a direction).
 
 They work on *plain data* (the dicts and lists the YAML or JSON parses to), reading it
 defensively, so they run even when pydantic found shape errors and a file's problems are
@@ -20,33 +21,26 @@ import math
 from collections.abc import Iterator
 from typing import Any
 
+from strep.skill import geometries
 from strep.skill.issues import FieldPath
 from strep.skill.models import UNIT_EXACT_TOL, UNIT_NEAR_TOL, ZERO_NORM
-from strep.vocab import DIRECTIONAL_GEOMETRIES, Geometry
 
 RuleIssue = tuple[FieldPath, str]
 
-#: Keys of ``source.target`` (and a binding's ``target``) by geometry type (SPEC section 5).
-TARGET_KEYS: dict[str, tuple[str, ...]] = {
-    Geometry.point.value: ("point",),
-    Geometry.point_normal.value: ("point", "normal"),
-    Geometry.plane.value: ("point", "normal"),
-    Geometry.axis.value: ("origin", "direction"),
-    Geometry.full_6D_pose.value: ("pose",),
-}
-_ALL_TARGET_KEYS = ("point", "normal", "origin", "direction", "pose")
+# Target keys, grounding cues and directions by geometry type come from the registry
+# (strep.skill.geometries): each geometry's module declares its own.
 
-#: Target cues of a VLM grounding by geometry type (SPEC section 6); the box is always there.
-TARGET_CUES: dict[str, tuple[str, ...]] = {
-    Geometry.point.value: ("point",),
-    Geometry.point_normal.value: ("surface",),
-    Geometry.plane.value: ("surface",),
-    Geometry.axis.value: ("axis",),
-    Geometry.full_6D_pose.value: (),
-}
-_ALL_CUES = ("point", "surface", "axis")
 
-_DIRECTIONAL = {g.value for g in DIRECTIONAL_GEOMETRIES}
+def _target_keys(geometry: str) -> tuple[str, ...]:
+    """Keys of ``source.target`` (and a binding's ``target``) of the geometry (SPEC 5)."""
+    return geometries.get(geometry).target_keys
+
+
+def _target_cues(geometry: str) -> tuple[str, ...]:
+    """Target cues of a VLM grounding of the geometry (SPEC 6); the box is always there."""
+    return geometries.get(geometry).cues
+
+
 #: Keys whose values are unit vectors or unit quaternions in every model.
 _UNIT_KEYS = ("object_axis", "normal", "direction", "quaternion")
 
@@ -74,7 +68,7 @@ def _frames(first: int, last: int) -> str:
 
 
 def _geometry(value: Any) -> str | None:
-    return value if isinstance(value, str) and value in TARGET_KEYS else None
+    return value if isinstance(value, str) and geometries.is_registered(value) else None
 
 
 def orientation_rules(policy: Any, geometry: str | None, path: FieldPath) -> list[RuleIssue]:
@@ -110,13 +104,15 @@ def orientation_rules(policy: Any, geometry: str | None, path: FieldPath) -> lis
                 f"direction is only for reference: world (reference is {ref})",
             )
         )
-    if ref == "target" and geometry is not None and geometry not in _DIRECTIONAL:
+    if ref == "target" and geometry is not None and not geometries.get(geometry).directional:
+        with_direction = [g.name for g in geometries.registered() if g.directional]
+        *head, last = with_direction or ["none"]
+        use = f"{', '.join(head)} or {last}" if head else last
         out.append(
             (
                 (*path, "axis", "reference"),
                 f"reference: target needs a target geometry with a direction; geometry "
-                f"'{geometry}' has none (use point_normal, plane, axis or full_6D_pose, "
-                "or reference: world / phase_entry)",
+                f"'{geometry}' has none (use {use}, or reference: world / phase_entry)",
             )
         )
     return out
@@ -237,12 +233,12 @@ def target_rules(target: Any, geometry: str | None, path: FieldPath) -> list[Rul
     """Gamma_g: exactly the keys of the geometry type."""
     if geometry is None or not isinstance(target, dict):
         return []
-    want = TARGET_KEYS[geometry]
+    want = _target_keys(geometry)
     out: list[RuleIssue] = []
     for key in want:
         if target.get(key) is None:
             out.append(((*path, key), f"geometry '{geometry}' needs target key '{key}'"))
-    for key in _ALL_TARGET_KEYS:
+    for key in geometries.TARGET_KEYS:
         if key not in want and target.get(key) is not None:
             out.append(
                 (
@@ -269,11 +265,11 @@ def grounding_rules(grounding: Any, geometry: str | None, path: FieldPath) -> li
     out += _box_rules(target.get("box"), (*path, "target", "box"))
     if geometry is None or not target:
         return out
-    want = TARGET_CUES[geometry]
+    want = _target_cues(geometry)
     for cue in want:
         if target.get(cue) is None:
             out.append(((*path, "target", cue), f"geometry '{geometry}' needs target cue '{cue}'"))
-    for cue in _ALL_CUES:
+    for cue in geometries.TARGET_CUES:
         if cue not in want and target.get(cue) is not None:
             allowed = ", ".join(("box", *want))
             out.append(

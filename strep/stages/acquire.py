@@ -269,7 +269,7 @@ def summary(result: AcquireResult) -> dict[str, Any]:
     return {
         "skill": str(result.skill_dir),
         "name": s.name,
-        "geometry": s.geometry.value,
+        "geometry": s.geometry,
         "objects": f"{s.objects.manipulated} -> {s.objects.target}",
         "phases": ", ".join(f"{p.name} {p.frames} {p.motion.value}" for p in s.phases),
         "frames": result.n_frames,

@@ -230,19 +230,14 @@ def _ground_deployment(
     from strep.grounding import (
         deployment_object_frame,
         grasp_candidates,
-        ground_target,
-        ground_target_pair,
+        ground_deployment_target,
         object_frame,
     )
-    from strep.vocab import Geometry
 
     manipulated = reply.grounding.manipulated
-    if skill.geometry is Geometry.full_6D_pose:
-        _, target = ground_target_pair(
-            src_scene, src_reply.grounding.target, scene, reply.grounding.target, skill.geometry
-        )
-    else:
-        target = ground_target(scene, skill.geometry, reply.grounding.target)
+    target = ground_deployment_target(
+        src_scene, src_reply.grounding.target, scene, reply.grounding.target, skill.geometry
+    )
     if same_object(src_reply.grounding.manipulated.label, manipulated.label):
         obj = deployment_object_frame(
             src_scene, src_reply.grounding.manipulated, scene, manipulated

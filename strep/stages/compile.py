@@ -361,10 +361,10 @@ def resolve_binding(
 
 
 def _check_geometry(inputs: CompileInputs, binding: Any) -> None:
-    if binding.geometry is not inputs.skill.geometry:
+    if binding.geometry != inputs.skill.geometry:
         raise StrepInputError(
-            f"{inputs.scene_dir / 'deployment.yaml'}: geometry {binding.geometry.value} "
-            f"differs from the skill's {inputs.skill.geometry.value}"
+            f"{inputs.scene_dir / 'deployment.yaml'}: geometry {binding.geometry} "
+            f"differs from the skill's {inputs.skill.geometry}"
         )
 
 
@@ -511,11 +511,15 @@ def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray) -> Grounded:
 
 
 def _contact_planes(binding: Any, table: Any) -> tuple[Any, ...]:
-    """A plane target's surface (world frame), which the held object is meant to touch."""
+    """A surface-contact target's surface (world frame; ``plane``), which the held object is
+    meant to touch."""
     from strep.grounding.table import TablePlane
+    from strep.skill.geometries import get as get_geometry
 
     target = binding.target
-    if str(binding.geometry) != "plane" or target.point is None or target.normal is None:
+    if not get_geometry(binding.geometry).surface_contact:
+        return ()
+    if target.point is None or target.normal is None:
         return ()
     n = np.asarray(target.normal, float)
     return (TablePlane(np.asarray(target.point, float), n / np.linalg.norm(n), table.noise_m),)
@@ -865,7 +869,7 @@ def compile_skill(
         grounded = ground(inputs.scene_dir, bound, out_dir)
     with clock.stage("reference"):
         press = physics_needs.press_depth(
-            bound.binding.grounding.manipulated.label, str(inputs.skill.geometry), s.press_depth_m
+            bound.binding.grounding.manipulated.label, inputs.skill.geometry, s.press_depth_m
         )
         s_ref = s.model_copy(update={"press_depth_m": press.values["depth_m"]})
         reference = make_reference(inputs, bound.binding, grounded, s_ref)
@@ -973,7 +977,7 @@ def _physics(
 ) -> dict[str, Any]:
     """plan.json's ``physics`` (strep.plan.physics_needs): grasp, press, compliance."""
     label = bound.binding.grounding.manipulated.label if bound is not None else "object"
-    geometry = str(inputs.skill.geometry)
+    geometry = inputs.skill.geometry
     sections: dict[str, Any] = {}
     if press is not None:
         sections["press"] = press

@@ -27,13 +27,13 @@ import numpy as np
 from strep.errors import StrepInputError
 from strep.geometry.se3 import invert, is_rigid
 from strep.geometry.target import Target
+from strep.skill.geometries import get as get_geometry
 from strep.skill.models import OrientationPolicy, Phase
 from strep.transfer.reference import ObjectReference, PhaseSpec
 from strep.transfer.rules import phase_initial, transfer_to_target
 from strep.transfer.transition import transition_phase
 from strep.vocab import (
     AxisReference,
-    Geometry,
     MotionSource,
     OrientationMode,
     Reference,
@@ -73,13 +73,13 @@ def _check_phases(
             )
 
 
-def _target_axis(geometry: Geometry, target_dep: Target, phase: str) -> np.ndarray:
+def _target_axis(geometry: str, target_dep: Target, phase: str) -> np.ndarray:
     """v from the deployment target: n^d (point_normal, plane), a^d (axis), z of T_g^d (6D)."""
-    v = target_dep.axis_vector if geometry is not Geometry.point else None
+    v = get_geometry(geometry).direction(target_dep)
     if v is None:
         raise StrepInputError(
             f"phase '{phase}': axis reference 'target' needs a target with a direction, but "
-            f"the geometry is {geometry.value}"
+            f"the geometry is {geometry}"
         )
     return np.asarray(v, dtype=float)
 
@@ -87,7 +87,7 @@ def _target_axis(geometry: Geometry, target_dep: Target, phase: str) -> np.ndarr
 def resolve_phase_spec(
     phase: Phase,
     policy: OrientationPolicy | None,
-    geometry: Geometry,
+    geometry: str,
     target_dep: Target,
     R_entry: np.ndarray,
 ) -> PhaseSpec:
@@ -140,7 +140,7 @@ def build_reference(
     T_world_obj_src: np.ndarray,
     phases: Sequence[Phase],
     policies: Sequence[OrientationPolicy | None],
-    geometry: Geometry,
+    geometry: str,
     target_src: Target,
     target_dep: Target,
     T_world_obj0_dep: np.ndarray,

@@ -1,7 +1,9 @@
 """Geometry-specific transfer rules (paper Sec. III.D, "Geometry-conditioned motion transfer").
 
 Pure functions re-instantiating a source object trajectory T^s(t) (M, 4, 4), world
-frame, in the deployment scene. ``strep.transfer.build`` applies them phase by phase.
+frame, in the deployment scene. ``strep.transfer.build`` applies them phase by phase;
+:func:`transfer_to_target` calls the geometry's own rule (its module in
+``strep.skill.geometries``), which the bundled ones build from the functions here.
 
 * ``phase_initial``: Delta T_k^s(t) = T^s(t_start)^-1 T^s(t),
   T_hat_k^d(t) = T_hat_k^d(t_start) Delta T_k^s(t).
@@ -30,7 +32,8 @@ import numpy as np
 from strep.errors import StrepInputError
 from strep.geometry.se3 import R_min, invert, make_pose, rotation_about, signed_angle
 from strep.geometry.target import Target
-from strep.vocab import Geometry
+from strep.skill.geometries import TransferInputs
+from strep.skill.geometries import get as get_geometry
 
 
 def _poses(T: np.ndarray, name: str = "T_src") -> np.ndarray:
@@ -74,14 +77,15 @@ def target_transfer(
     return make_pose(R_sd @ T_src[:, :3, :3], p)
 
 
-def _need(target: Target, field: str, which: str) -> np.ndarray:
+def need(target: Target, field: str, which: str) -> np.ndarray:
+    """The target's array ``field``; a StrepInputError naming the ``which`` target if unset."""
     value = getattr(target, field)
     if value is None:
-        raise StrepInputError(f"{which} target of kind {target.kind.value} has no '{field}'")
+        raise StrepInputError(f"{which} target of kind {target.kind} has no '{field}'")
     return np.asarray(value, dtype=float)
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
+def unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
@@ -100,7 +104,7 @@ def axis_alignment(
     theta = atan2(a^d . (r^s x r^d), r^s . r^d). theta = 0 when either radial vector
     vanishes (object on the axis).
     """
-    a_s, a_d = _unit(np.asarray(a_src, float)), _unit(np.asarray(a_dep, float))
+    a_s, a_d = unit(np.asarray(a_src, float)), unit(np.asarray(a_dep, float))
     R0 = R_min(a_s, a_d)
     Pd = np.eye(3) - np.outer(a_d, a_d)
     r_s = Pd @ R0 @ (np.asarray(p0_src, float) - np.asarray(p_g_src, float))
@@ -121,14 +125,14 @@ def contact_offset(
     (3, 3) or (M, 3, 3); ``normal`` (3,) unit, world frame. Returns h [m] (scalar
     array or (M,)). This is the plane rule's contact offset of SPEC section 5.
     """
-    n = _unit(np.asarray(normal, dtype=float))
+    n = unit(np.asarray(normal, dtype=float))
     R = np.asarray(R_world_obj, dtype=float)
     heights = np.asarray(points_obj, dtype=float) @ np.swapaxes(R, -1, -2) @ n  # (..., K)
     return -heights.min(axis=-1)
 
 
 def transfer_to_target(
-    geometry: Geometry,
+    geometry: str,
     T_src: np.ndarray,
     target_src: Target,
     target_dep: Target,
@@ -147,34 +151,14 @@ def transfer_to_target(
     """
     T_src = _poses(T_src)
     for tgt, which in ((target_src, "source"), (target_dep, "deployment")):
-        if tgt.kind is not geometry:
+        if tgt.kind != geometry:
             raise StrepInputError(
-                f"{which} target is of kind {tgt.kind.value}, but the skill's geometry is "
-                f"{geometry.value}"
+                f"{which} target is of kind {tgt.kind}, but the skill's geometry is {geometry}"
             )
-    p_s, p_d = target_src.reference_point, target_dep.reference_point
-    I3 = np.eye(3)
-    if geometry is Geometry.point:
-        return target_transfer(T_src, I3, I3, p_s, p_d)
-    if geometry is Geometry.point_normal:
-        n_s = _need(target_src, "normal", "source")
-        n_d = _need(target_dep, "normal", "deployment")
-        return target_transfer(T_src, R_min(n_s, n_d), I3, p_s, p_d)
-    if geometry is Geometry.plane:
-        n_s = _unit(_need(target_src, "normal", "source"))
-        n_d = _unit(_need(target_dep, "normal", "deployment"))
-        P = I3 - np.outer(n_s, n_s)  # P_plane^s = I - n^s n^s^T
-        offset = (float(contact_offset_m) - float(press_depth_m)) * n_d
-        return target_transfer(T_src, R_min(n_s, n_d), P, p_s, p_d, offset_dep=offset)
-    if geometry is Geometry.axis:
-        if p0_src is None or p0_dep is None:
-            raise StrepInputError("the axis rule needs the initial object positions p0_src, p0_dep")
-        a_s = _need(target_src, "direction", "source")
-        a_d = _need(target_dep, "direction", "deployment")
-        R_sd, _ = axis_alignment(a_s, a_d, p_s, p_d, p0_src, p0_dep)
-        return target_transfer(T_src, R_sd, I3, p_s, p_d)
-    if geometry is Geometry.full_6D_pose:
-        Tg_s = _need(target_src, "pose", "source")
-        Tg_d = _need(target_dep, "pose", "deployment")
-        return Tg_d @ invert(Tg_s) @ T_src  # T_hat = T_g^d (T_g^s)^-1 T^s(t)
-    raise StrepInputError(f"unknown geometry {geometry!r}")
+    inputs = TransferInputs(
+        p0_src=None if p0_src is None else np.asarray(p0_src, dtype=float),
+        p0_dep=None if p0_dep is None else np.asarray(p0_dep, dtype=float),
+        contact_offset_m=float(contact_offset_m),
+        press_depth_m=float(press_depth_m),
+    )
+    return get_geometry(geometry).transfer(T_src, target_src, target_dep, inputs)

@@ -4,8 +4,9 @@
 ``prompts/deploy.j2`` for the adapted orientation policies c_k^d and grounding G^d,
 ``prompts/grasps.j2`` for three grasp proposals. Everything a template says about the
 vocabulary or the reply format is rendered from one source of truth: the enums of
-:mod:`strep.vocab` (with the meanings in :data:`MEANINGS`) and the JSON Schema of the
-reply models in :mod:`strep.skill.models`. Each template's sha256 is recorded in the
+:mod:`strep.vocab` (with the meanings in :data:`MEANINGS`), the geometry registry
+:mod:`strep.skill.geometries` (each geometry's meaning and cue request) and the JSON
+Schema of the reply models in :mod:`strep.skill.models`. Each template's sha256 is recorded in the
 provenance of the skill or binding it helped build.
 """
 
@@ -23,10 +24,10 @@ from typing import Any, Literal
 from pydantic import BaseModel
 
 from strep.errors import StrepInputError
+from strep.skill import geometries
 from strep.skill.models import DeployReply, GraspReply, Skill, SourceReply
 from strep.vocab import (
     AxisReference,
-    Geometry,
     MotionSource,
     OpeningCue,
     OrientationMode,
@@ -52,16 +53,6 @@ MAX_OPENING_M = 0.08
 #: What each vocabulary word means, as the prompts explain it (paper Sec. III.B-C), per enum
 #: (keyed by enum class: equal words of different enums, e.g. ``free``, mean different things).
 MEANINGS: dict[type[StrEnum], dict[str, str]] = {
-    Geometry: {
-        "point": "a target position; target-relative orientation is irrelevant",
-        "point_normal": "a localized target position and its surface normal "
-        "(e.g. placing something upright on a surface)",
-        "axis": "a physical or functional axis of the target, for motion about or along it "
-        "(e.g. a hinge)",
-        "plane": "an extended interaction surface (a plane) on which the motion happens",
-        "full_6D_pose": "a complete target frame (position and orientation), when nothing "
-        "simpler suffices",
-    },
     MotionSource: {
         "retain_video": "the object motion recovered from the video in this phase is kept and "
         "transferred to the new scene",
@@ -103,17 +94,10 @@ MEANINGS: dict[type[StrEnum], dict[str, str]] = {
     },
 }
 
-#: The target cues each geometry type needs (SPEC section 6), as the prompts state them.
-TARGET_CUES: dict[Geometry, str] = {
-    Geometry.point: "`point: [u, v]`, the target position",
-    Geometry.point_normal: "`surface: [[u, v], ...]`, at least 3 pixels spread over the "
-    "target surface around the target position",
-    Geometry.axis: "`axis: {along: [[u, v], ...], origin: [u, v]}`, at least 2 pixels along "
-    "the axis (its direction runs from the first to the last) and a pixel at its origin",
-    Geometry.plane: "`surface: [[u, v], ...]`, at least 3 pixels spread over the "
-    "interaction surface",
-    Geometry.full_6D_pose: "the `box` alone",
-}
+
+def target_cues() -> dict[str, str]:
+    """How the prompts ask for the target cues of each registered geometry (SPEC 6)."""
+    return {g.name: g.cue_prompt for g in geometries.registered()}
 
 
 def prompts_dir() -> Path:
@@ -151,7 +135,7 @@ def _words(enum: type[StrEnum]) -> list[tuple[str, str]]:
 def vocabulary() -> dict[str, Any]:
     """The vocabulary context of every template, built from the enums of strep.vocab."""
     return {
-        "geometry": _words(Geometry),
+        "geometry": [(g.name, g.meaning) for g in geometries.registered()],
         "motion": _words(MotionSource),
         "reference": _words(Reference),
         "orientation_mode": _words(OrientationMode),
@@ -160,7 +144,7 @@ def vocabulary() -> dict[str, Any]:
         "residual": _words(ResidualPolicy),
         "pointing": _words(Pointing),
         "opening": _words(OpeningCue),
-        "cues": [(g.value, TARGET_CUES[g]) for g in Geometry],
+        "cues": list(target_cues().items()),
     }
 
 
@@ -248,7 +232,7 @@ def skill_summary(skill: Skill) -> dict[str, Any]:
     return {
         "instruction": skill.instruction,
         "objects": {"manipulated": skill.objects.manipulated, "target": skill.objects.target},
-        "geometry": skill.geometry.value,
+        "geometry": skill.geometry,
         "phases": "\n".join(lines),
         "retain_video": [p.name for p in skill.phases if p.motion is MotionSource.retain_video],
     }
@@ -263,7 +247,7 @@ def render_deploy(*, instruction: str, image_size: tuple[int, int], skill: Skill
             "instruction": instruction.strip(),
             "image": {"width": width, "height": height},
             "skill": skill_summary(skill),
-            "target_cue": TARGET_CUES[skill.geometry],
+            "target_cue": geometries.get(skill.geometry).cue_prompt,
         },
     )
 

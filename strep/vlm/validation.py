@@ -246,9 +246,9 @@ def check_deploy(data: Any, ctx: ReplyContext) -> list[str]:
     d = _m(data)
     errors: list[str] = []
     geometry = d.get("geometry")
-    if isinstance(geometry, str) and geometry != skill.geometry.value:
+    if isinstance(geometry, str) and geometry != skill.geometry:
         errors.append(
-            f"geometry: must stay the skill's {skill.geometry.value!r}, got {geometry!r} "
+            f"geometry: must stay the skill's {skill.geometry!r}, got {geometry!r} "
             "(the target geometry type is inherited at deployment)"
         )
     phases = _l(d.get("phases"))

@@ -530,7 +530,7 @@ def _generate(
     all_bodies = {b.name: b for b in [*src.bodies, *dep.bodies, hand]}
     truth = WorldTruth(
         task=task,
-        geometry=spec.geometry.value,
+        geometry=spec.geometry,
         variant=variant,
         demo=demo,
         seed=seed,

@@ -18,6 +18,7 @@ import numpy as np
 from scipy.ndimage import binary_erosion
 
 from strep.scene import Camera
+from strep.skill.geometries import get as get_geometry
 from strep.skill.models import (
     DeployPhase,
     DeployReply,
@@ -29,7 +30,6 @@ from strep.skill.models import (
     SourceReply,
     TargetCue,
 )
-from strep.vocab import Geometry
 from strep.world.render import Frame
 from strep.world.tasks.base import Demo, GraspSpec, Layout, PhasePolicy, Task
 
@@ -128,7 +128,7 @@ def grounding(task: Task, layout: Layout, pointer: Pointer) -> Grounding:
     cues = layout.cues
     ti = layout.index(cues.body)
     tmask = pointer.mask(ti)
-    if task.geometry is Geometry.plane:
+    if task.geometry == "plane":
         # the box of the region to wipe: the drawn mark's neighbourhood on the table
         assert cues.point is not None
         r = 0.06
@@ -140,20 +140,21 @@ def grounding(task: Task, layout: Layout, pointer: Pointer) -> Grounding:
             int(min(pointer.camera.width - 1, uv[:, 0].max())),
             int(min(pointer.camera.height - 1, uv[:, 1].max())),
         ]
-    elif task.geometry is Geometry.axis:
+    elif task.geometry == "axis":
         fixture = layout.index(layout.target)
         box = pointer.box((pointer.frame.label == fixture) | (pointer.frame.label == ti))
     else:
         box = pointer.box(pointer.frame.label == ti)
     target = TargetCue(label=cues.label, box=box)
-    if task.geometry is Geometry.point:
+    wanted = get_geometry(task.geometry).cues  # the cues the geometry's module asks for
+    if "point" in wanted:
         assert cues.point is not None
         target.point = pointer.world(cues.point, tmask)
-    elif task.geometry in (Geometry.point_normal, Geometry.plane):
+    if "surface" in wanted:
         s = cues.surface
         assert s is not None
         target.surface = pointer.surface(layout.index(s.body), s.center, s.normal, s.radius)
-    elif task.geometry is Geometry.axis:
+    if "axis" in wanted:
         assert cues.along is not None and cues.origin is not None
         from strep.skill.models import AxisCue
 
@@ -204,7 +205,7 @@ def resolve_instruction(task: Task, layout: Layout) -> tuple[Layout, str | None,
         why.append("The instruction names no object I see; the demonstrated one is moved.")
     why += [n[0].upper() + n[1:] + "." for n in reading.notes if n.startswith("left")]
     marks = layout.success.get("marks") or []
-    if task.geometry is Geometry.plane and len(marks) > 1:
+    if task.geometry == "plane" and len(marks) > 1:
         pick = 0
         if reading.near is not None and reading.near in by_label:
             at = layout.poses[by_label[reading.near]][:2, 3]

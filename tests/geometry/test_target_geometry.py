@@ -9,7 +9,6 @@ from strep.errors import StrepInputError
 from strep.geometry.se3 import make_pose, rotation_about
 from strep.geometry.target import Target
 from strep.skill.models import TargetGeometry
-from strep.vocab import Geometry
 
 M = make_pose(rotation_about([0, 0, 1.0], 0.7), [0.1, -0.2, 0.3])
 
@@ -17,13 +16,11 @@ M = make_pose(rotation_about([0, 0, 1.0], 0.7), [0.1, -0.2, 0.3])
 @pytest.mark.parametrize(
     "target",
     [
-        Target(Geometry.point, point=[0.5, 0.1, 0.0]),  # type: ignore[arg-type]
-        Target(
-            Geometry.point_normal, point=np.array([0.5, 0.1, 0.0]), normal=np.array([0, 0, 1.0])
-        ),
-        Target(Geometry.plane, point=np.zeros(3), normal=np.array([0, 0.6, 0.8])),
-        Target(Geometry.axis, point=np.array([0.7, 0.2, 0]), direction=np.array([0, 0, 1.0])),
-        Target(Geometry.full_6D_pose, pose=M),
+        Target("point", point=[0.5, 0.1, 0.0]),  # type: ignore[arg-type]
+        Target("point_normal", point=np.array([0.5, 0.1, 0.0]), normal=np.array([0, 0, 1.0])),
+        Target("plane", point=np.zeros(3), normal=np.array([0, 0.6, 0.8])),
+        Target("axis", point=np.array([0.7, 0.2, 0]), direction=np.array([0, 0, 1.0])),
+        Target("full_6D_pose", pose=M),
     ],
 )
 def test_model_roundtrip_and_rigid_motion(target: Target) -> None:
@@ -40,15 +37,15 @@ def test_model_roundtrip_and_rigid_motion(target: Target) -> None:
 
 def test_missing_keys_are_input_errors() -> None:
     with pytest.raises(StrepInputError, match="needs point, normal; missing: normal"):
-        Target.from_model(Geometry.plane, TargetGeometry(point=[0, 0, 0]))
+        Target.from_model("plane", TargetGeometry(point=[0, 0, 0]))
     with pytest.raises(StrepInputError, match="missing: origin"):
-        Target.from_model(Geometry.axis, TargetGeometry(point=[0, 0, 0], direction=[0, 0, 1]))
+        Target.from_model("axis", TargetGeometry(point=[0, 0, 0], direction=[0, 0, 1]))
     with pytest.raises(StrepInputError, match="zero vector"):
         Target.from_model(
-            Geometry.point_normal, TargetGeometry.model_construct(point=[0, 0, 0], normal=[0, 0, 0])
+            "point_normal", TargetGeometry.model_construct(point=[0, 0, 0], normal=[0, 0, 0])
         )
     with pytest.raises(StrepInputError, match="no reference point"):
-        _ = Target(Geometry.point).reference_point
+        _ = Target("point").reference_point
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
-        Target(Geometry.point, point=np.zeros(2))
-    assert Target(Geometry.axis, point=np.zeros(3)).missing() == ["direction"]
+        Target("point", point=np.zeros(2))
+    assert Target("axis", point=np.zeros(3)).missing() == ["direction"]

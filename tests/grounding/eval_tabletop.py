@@ -34,7 +34,6 @@ from strep.grounding import (  # noqa: E402
     segment_object,
 )
 from strep.skill.models import AxisCue, GraspReply, ManipulatedCue, TargetCue  # noqa: E402
-from strep.vocab import Geometry  # noqa: E402
 
 
 def _angle(a, b) -> float:
@@ -77,7 +76,7 @@ def one(seed: int, root: Path, images: Path | None) -> dict[str, float]:
     p = _bp(src, "wide", [0.02, -0.01, 0.025])
     t = ground_target(
         src.scene,
-        Geometry.point,
+        "point",
         TargetCue(label="w", box=src.box_of("wide"), point=src.pixel_of(p)),
     )
     out["point [m]"] = float(np.linalg.norm(t.point - p))
@@ -86,9 +85,9 @@ def one(seed: int, root: Path, images: Path | None) -> dict[str, float]:
         _bp(src, "ramp", [x, y, 0.015]) for x, y in [(-0.05, -0.04), (0.05, -0.04), (0.0, 0.05)]
     ]
     cue = TargetCue(label="ramp", box=src.box_of("ramp"), surface=[src.pixel_of(q) for q in face])
-    t = ground_target(src.scene, Geometry.point_normal, cue)
+    t = ground_target(src.scene, "point_normal", cue)
     out["point_normal normal [deg]"] = _angle(t.normal, T[:3, 2])
-    t = ground_target(src.scene, Geometry.plane, cue)
+    t = ground_target(src.scene, "plane", cue)
     out["plane normal [deg]"] = _angle(t.normal, T[:3, 2])
     out["plane point off plane [m]"] = abs(float((t.point - face[0]) @ T[:3, 2]))
     Tc = src.body_by_name("cabinet").T_world_body
@@ -98,7 +97,7 @@ def one(seed: int, root: Path, images: Path | None) -> dict[str, float]:
     origin = src.pixel_of(_bp(src, "cabinet", [0.067, -0.105, 0.0]))
     t = ground_target(
         src.scene,
-        Geometry.axis,
+        "axis",
         TargetCue(label="d", box=src.box_of("cabinet"), axis=AxisCue(along=along, origin=origin)),
     )
     out["axis direction [deg]"] = _angle(t.direction, Tc[:3, 2])
@@ -109,7 +108,7 @@ def one(seed: int, root: Path, images: Path | None) -> dict[str, float]:
         TargetCue(label="c", box=src.box_of("cabinet")),
         dep.scene,
         TargetCue(label="c", box=dep.box_of("cabinet")),
-        Geometry.full_6D_pose,
+        "full_6D_pose",
     )
     M = dep.body_by_name("cabinet").T_world_body @ np.linalg.inv(Tc)
     out["full_6D position [m]"] = float(np.linalg.norm(td.pose[:3, 3] - (M @ ts.pose)[:3, 3]))

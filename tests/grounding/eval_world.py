@@ -30,7 +30,6 @@ from strep.grounding import (
 )
 from strep.scene import load_scene
 from strep.skill.models import DeployReply, GraspReply, SourceReply
-from strep.vocab import Geometry
 from strep.world import TASKS
 
 
@@ -46,16 +45,16 @@ def rot_err_deg(A: np.ndarray, B: np.ndarray) -> float:
 def target_errors(t: Target, truth: dict) -> dict[str, float]:
     """Position [m] and direction [deg] errors of one scene's target geometry."""
     out: dict[str, float] = {}
-    if t.kind is Geometry.point:
+    if t.kind == "point":
         out["pos_m"] = float(np.linalg.norm(t.point - np.asarray(truth["point"])))
-    elif t.kind in (Geometry.point_normal, Geometry.plane):
+    elif t.kind in ("point_normal", "plane"):
         n_true = np.asarray(truth["normal"], float)
         out["dir_deg"] = angle_deg(t.normal, n_true)
         # distance from the true plane (the VLM's surface pixels define the in-plane point)
         out["pos_m"] = abs(float((t.point - np.asarray(truth["point"])) @ n_true))
-        if t.kind is Geometry.point_normal:
+        if t.kind == "point_normal":
             out["pos_m"] = float(np.linalg.norm(t.point - np.asarray(truth["point"])))
-    elif t.kind is Geometry.axis:
+    elif t.kind == "axis":
         d = np.asarray(truth["direction"], float)
         d /= np.linalg.norm(d)
         out["dir_deg"] = angle_deg(t.direction, d)  # signed: sign errors show as ~180
@@ -71,8 +70,8 @@ def evaluate_case(case: Path, *, image: Path | None = None) -> dict[str, float |
     sr = SourceReply.model_validate_json((case / "source/vlm/source.json").read_text())
     dr = DeployReply.model_validate_json((case / "deploy/vlm/deploy.json").read_text())
     gr = GraspReply.model_validate_json((case / "deploy/vlm/grasps.json").read_text())
-    kind = Geometry(truth["geometry"])
-    row: dict[str, float | str] = {"task": truth["task"], "geometry": kind.value}
+    kind = str(truth["geometry"])
+    row: dict[str, float | str] = {"task": truth["task"], "geometry": kind}
     t0 = time.perf_counter()
     fs = object_frame(src, sr.grounding.manipulated)
     T_true_s = pose_to_matrix_json(truth["source"]["object_frame"])
@@ -88,7 +87,7 @@ def evaluate_case(case: Path, *, image: Path | None = None) -> dict[str, float |
     row["obj_dep_abs_pos_m"] = float(np.linalg.norm(fd.origin - T_true_d[:3, 3]))
     row["contact_src_m"] = fs.contact_offset_m
     ts, td = ground_target_pair(src, sr.grounding.target, dep, dr.grounding.target, kind)
-    if kind is Geometry.full_6D_pose:
+    if kind == "full_6D_pose":
         Ts_true = pose_to_matrix_json(truth["source"]["target_geometry"]["pose"])
         Td_true = pose_to_matrix_json(truth["deploy"]["target_geometry"]["pose"])
         rel_true = Td_true @ np.linalg.inv(Ts_true)  # T_g^d (T_g^s)^-1, what transfer uses

@@ -23,7 +23,6 @@ from strep.grounding import (
     segment_object,
 )
 from strep.skill.models import AxisCue, GraspReply, ManipulatedCue, TargetCue
-from strep.vocab import Geometry
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -70,11 +69,11 @@ def test_point_target(tabletop) -> None:
     r = tabletop["source"]
     p_true = body_point(r, "wide", [0.02, -0.01, 0.025])
     cue = TargetCue(label="wide", box=r.box_of("wide"), point=r.pixel_of(p_true))
-    t = ground_target(r.scene, Geometry.point, cue)
+    t = ground_target(r.scene, "point", cue)
     assert np.linalg.norm(t.point - p_true) < 0.01
 
 
-@pytest.mark.parametrize("kind", [Geometry.point_normal, Geometry.plane])
+@pytest.mark.parametrize("kind", ["point_normal", "plane"])
 def test_surface_targets_on_a_tilted_ramp(tabletop, kind) -> None:
     r = tabletop["source"]
     T = r.body_by_name("ramp").T_world_body
@@ -98,7 +97,7 @@ def test_axis_target_on_a_vertical_edge(tabletop) -> None:
     ]
     origin = r.pixel_of(body_point(r, "cabinet", [0.067, -0.105, 0.0]))
     cue = TargetCue(label="door", box=r.box_of("cabinet"), axis=AxisCue(along=along, origin=origin))
-    t = ground_target(r.scene, Geometry.axis, cue)
+    t = ground_target(r.scene, "axis", cue)
     d_true = T[:3, 2]
     assert t.direction @ d_true > 0  # sign: first -> last along pixel (bottom -> top)
     assert angle_deg(t.direction, d_true) < 3.0
@@ -107,7 +106,7 @@ def test_axis_target_on_a_vertical_edge(tabletop) -> None:
     assert np.linalg.norm(rel - (rel @ d_true) * d_true) < 0.01
     # reversing the along pixels flips the sign
     cue_rev = TargetCue(label="door", box=cue.box, axis=AxisCue(along=along[::-1], origin=origin))
-    assert ground_target(r.scene, Geometry.axis, cue_rev).direction @ d_true < 0
+    assert ground_target(r.scene, "axis", cue_rev).direction @ d_true < 0
 
 
 @pytest.mark.parametrize("name", ["box", "bottle", "cabinet", "wide"])
@@ -168,7 +167,7 @@ def test_full_6d_pose_pair(tabletop) -> None:
     src, dep = tabletop["source"], tabletop["deploy"]
     cs = TargetCue(label="cabinet", box=src.box_of("cabinet"))
     cd = TargetCue(label="cabinet", box=dep.box_of("cabinet"))
-    ts, td = ground_target_pair(src.scene, cs, dep.scene, cd, Geometry.full_6D_pose)
+    ts, td = ground_target_pair(src.scene, cs, dep.scene, cd, "full_6D_pose")
     truth_src = src.points[src.mask("cabinet")].mean(axis=0)
     assert np.linalg.norm(ts.pose[:3, 3] - truth_src) < 0.01
     truth = motion(src, dep, "cabinet") @ ts.pose
@@ -186,7 +185,7 @@ def test_pair_of_other_geometries_grounds_each_scene(tabletop) -> None:
         )
         for r in (src, dep)
     ]
-    ts, td = ground_target_pair(src.scene, cues[0], dep.scene, cues[1], Geometry.point)
+    ts, td = ground_target_pair(src.scene, cues[0], dep.scene, cues[1], "point")
     assert np.linalg.norm(ts.point - body_point(src, "wide", [0, 0, 0.025])) < 0.01
     assert np.linalg.norm(td.point - body_point(dep, "wide", [0, 0, 0.025])) < 0.01
 

@@ -20,7 +20,6 @@ from strep.grounding import (
 from strep.grounding.register import register_masks
 from strep.scene import Scene
 from strep.skill.models import AxisCue, ManipulatedCue, TargetCue
-from strep.vocab import Geometry
 
 
 def test_is_an_input_error() -> None:
@@ -44,7 +43,7 @@ def test_no_depth_near_the_cue(tabletop) -> None:
     ):
         ground_target(
             holed,
-            Geometry.point,
+            "point",
             TargetCue(label="plate", box=[290, 90, 350, 150], point=[320, 120]),
         )
     # the robust lookup bridges a hole smaller than its radius
@@ -53,7 +52,7 @@ def test_no_depth_near_the_cue(tabletop) -> None:
         label="plate", box=[250, 90, 350, 200], surface=[[260, 180], [280, 190], [320, 120]]
     )
     with pytest.raises(GroundingError, match=r"target\.surface\[2\] \('plate'\): no depth"):
-        ground_target(holed, Geometry.plane, cue)
+        ground_target(holed, "plane", cue)
 
 
 def test_pixels_in_the_black_sky_have_no_depth(tabletop) -> None:
@@ -92,7 +91,7 @@ def test_box_with_nothing_above_the_table(tabletop) -> None:
 def test_degenerate_surface_pixels(tabletop, surface, what) -> None:
     cue = TargetCue(label="table", box=[90, 290, 140, 320], surface=surface)
     with pytest.raises(GroundingError, match=rf"target\.surface \('table'\): .*{what}"):
-        ground_target(tabletop["source"].scene, Geometry.point_normal, cue)
+        ground_target(tabletop["source"].scene, "point_normal", cue)
 
 
 def test_fewer_than_three_surface_pixels(tabletop) -> None:
@@ -100,18 +99,18 @@ def test_fewer_than_three_surface_pixels(tabletop) -> None:
         label="table", box=[90, 290, 140, 320], surface=[[100, 300], [110, 305]]
     )
     with pytest.raises(GroundingError, match="at least 3 surface pixels, got 2"):
-        ground_target(tabletop["source"].scene, Geometry.plane, cue)
+        ground_target(tabletop["source"].scene, "plane", cue)
 
 
 def test_missing_cues_for_the_geometry(tabletop) -> None:
     s = tabletop["source"].scene
     cue = TargetCue(label="plate", box=[90, 290, 140, 320])
     with pytest.raises(GroundingError, match=r"target\.point \('plate'\): missing"):
-        ground_target(s, Geometry.point, cue)
+        ground_target(s, "point", cue)
     with pytest.raises(GroundingError, match=r"target\.surface \('plate'\)"):
-        ground_target(s, Geometry.point_normal, cue)
+        ground_target(s, "point_normal", cue)
     with pytest.raises(GroundingError, match=r"target\.axis \('plate'\): missing"):
-        ground_target(s, Geometry.axis, cue)
+        ground_target(s, "axis", cue)
 
 
 def test_axis_pixels_too_close(tabletop) -> None:
@@ -121,7 +120,7 @@ def test_axis_pixels_too_close(tabletop) -> None:
         axis=AxisCue(along=[[100, 300], [101, 300]], origin=[100, 300]),
     )
     with pytest.raises(GroundingError, match=r"target\.axis\.along \('door'\): .*less than 1 cm"):
-        ground_target(tabletop["source"].scene, Geometry.axis, cue)
+        ground_target(tabletop["source"].scene, "axis", cue)
 
 
 def test_registration_without_texture_fails_naming_the_object(tabletop) -> None:

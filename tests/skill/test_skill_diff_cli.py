@@ -15,7 +15,7 @@ from strep.cli import app
 from strep.skill import load_skill, save_skill
 from strep.skill.diff import diff_skills
 from strep.skill.models import Skill
-from strep.vocab import Geometry, Reference, Relation
+from strep.vocab import Reference, Relation
 
 ROOT = Path(__file__).resolve().parents[2]
 SKILLS = ROOT / "skills"
@@ -120,7 +120,7 @@ def test_phase_added_removed_and_policies(tmp_path: Path) -> None:
     removed = b.phases.pop(0)
     assert removed.name == "approach"
     b.phases[0].reference = Reference.phase_initial
-    b.geometry = Geometry.point_normal
+    b.geometry = "point_normal"
     kinds = _kinds(a, b)
     assert {"phase_removed", "reference", "geometry"} <= kinds
     assert {"phase_added"} <= _kinds(b, a)

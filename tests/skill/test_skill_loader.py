@@ -57,7 +57,7 @@ def test_paper_policies() -> None:
     place = bottle.phases[1].orientation
     assert place is not None and place.mode is OrientationMode.axis_constrained
     assert place.axis is not None and place.axis.object_axis == [0, 0, 1]
-    assert load_skill(SKILLS / "drawer_matching").skill.geometry.value == "full_6D_pose"
+    assert load_skill(SKILLS / "drawer_matching").skill.geometry == "full_6D_pose"
     apple = load_skill(SKILLS / "apple_placement").skill.phases[1]
     assert apple.reference is Reference.target
     assert apple.orientation is not None and apple.orientation.mode is OrientationMode.free

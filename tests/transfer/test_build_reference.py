@@ -15,7 +15,7 @@ from strep.motion.synthetic import scripted_motion
 from strep.skill.models import AxisConstraint, OrientationPolicy, Phase
 from strep.transfer.build import build_reference
 from strep.transfer.transition import min_jerk, transition_phase
-from strep.vocab import Geometry, MotionSource, OrientationMode, Reference, Relation
+from strep.vocab import MotionSource, OrientationMode, Reference, Relation
 
 FPS = 30.0
 T0_SRC = make_pose(np.eye(3), [0.5, 0.05, 0.06])
@@ -47,10 +47,8 @@ WITH_TRANSITION = [
     _phase("move", 60, 69, "transition"),
     _phase("shake", 70, 89, "retain_video", "phase_initial"),
 ]
-PN = Target(Geometry.point_normal, point=np.array([0.6, 0.1, 0.0]), normal=np.array([0, 0, 1.0]))
-SIX = Target(
-    Geometry.full_6D_pose, pose=make_pose(rotation_about([0, 0, 1.0], 0.3), [0.6, 0.1, 0.0])
-)
+PN = Target("point_normal", point=np.array([0.6, 0.1, 0.0]), normal=np.array([0, 0, 1.0]))
+SIX = Target("full_6D_pose", pose=make_pose(rotation_about([0, 0, 1.0], 0.3), [0.6, 0.1, 0.0]))
 
 
 def test_deployment_equal_to_source_gives_back_the_source() -> None:
@@ -67,8 +65,8 @@ def test_full_6D_pose_reference_moves_with_the_deployment_scene(
     angle: float, shift: np.ndarray
 ) -> None:
     M = make_pose(rotation_about([0, 0, 1.0], angle), shift[:3, 3])
-    moved_tgt = Target(Geometry.full_6D_pose, pose=M @ SIX.pose)
-    args = (T_SRC, WITH_TRANSITION, [None] * 4, Geometry.full_6D_pose, SIX)
+    moved_tgt = Target("full_6D_pose", pose=M @ SIX.pose)
+    args = (T_SRC, WITH_TRANSITION, [None] * 4, "full_6D_pose", SIX)
     T0d = make_pose(rotation_about([0, 0, 1.0], 0.4), [0.4, -0.1, 0.06])
     base = build_reference(*args, SIX, T0d, fps=FPS)
     moved = build_reference(*args, moved_tgt, M @ T0d, fps=FPS)
@@ -77,12 +75,8 @@ def test_full_6D_pose_reference_moves_with_the_deployment_scene(
 
 def test_transitions_connect_the_phases_smoothly() -> None:
     T0d = make_pose(rotation_about([0, 0, 1.0], 0.5), [0.4, -0.1, 0.06])
-    tgt = Target(
-        Geometry.point_normal, point=np.array([0.55, -0.2, 0.0]), normal=np.array([0, 0.1, 1.0])
-    )
-    ref = build_reference(
-        T_SRC, WITH_TRANSITION, [None] * 4, Geometry.point_normal, PN, tgt, T0d, fps=FPS
-    )
+    tgt = Target("point_normal", point=np.array([0.55, -0.2, 0.0]), normal=np.array([0, 0.1, 1.0]))
+    ref = build_reference(T_SRC, WITH_TRANSITION, [None] * 4, "point_normal", PN, tgt, T0d, fps=FPS)
     T = ref.T_world_obj
     np.testing.assert_allclose(T[0], T0d, atol=1e-12)  # first transition starts at rest at T^d(0)
     step = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)
@@ -111,9 +105,7 @@ def test_transition_phase_is_minimum_jerk() -> None:
 
 
 def test_phase_specs_resolve_the_axis_reference() -> None:
-    tgt = Target(
-        Geometry.point_normal, point=np.zeros(3), normal=np.array([0, 1.0, 1.0]) / np.sqrt(2)
-    )
+    tgt = Target("point_normal", point=np.zeros(3), normal=np.array([0, 1.0, 1.0]) / np.sqrt(2))
     policies = [
         None,
         _axis_policy("target", fixed=True),
@@ -121,7 +113,7 @@ def test_phase_specs_resolve_the_axis_reference() -> None:
         _axis_policy("phase_entry"),
     ]
     ref = build_reference(
-        T_SRC, WITH_TRANSITION, policies, Geometry.point_normal, PN, tgt, T_SRC[0], fps=FPS
+        T_SRC, WITH_TRANSITION, policies, "point_normal", PN, tgt, T_SRC[0], fps=FPS
     )
     s0, s1, s2, s3 = ref.phases
     assert s0.mode is OrientationMode.free and s0.axis_world is None
@@ -136,7 +128,7 @@ def test_phase_specs_resolve_the_axis_reference() -> None:
         T_SRC,
         WITH_TRANSITION,
         [None, _axis_policy("target"), None, None],
-        Geometry.full_6D_pose,
+        "full_6D_pose",
         SIX,
         SIX,
         T_SRC[0],
@@ -146,13 +138,13 @@ def test_phase_specs_resolve_the_axis_reference() -> None:
 
 
 def test_bad_input_is_a_clear_error() -> None:
-    pt = Target(Geometry.point, point=np.zeros(3))
+    pt = Target("point", point=np.zeros(3))
     with pytest.raises(StrepInputError, match="needs a target with a direction"):
         build_reference(
             T_SRC,
             WITH_TRANSITION,
             [None, _axis_policy("target"), None, None],
-            Geometry.point,
+            "point",
             pt,
             pt,
             T_SRC[0],
@@ -163,27 +155,25 @@ def test_bad_input_is_a_clear_error() -> None:
         _phase("b", 11, 20, "retain_video", "target"),
     ]
     with pytest.raises(StrepInputError, match="contiguous"):
-        build_reference(T_SRC, gap, [None, None], Geometry.point, pt, pt, T_SRC[0], fps=FPS)
+        build_reference(T_SRC, gap, [None, None], "point", pt, pt, T_SRC[0], fps=FPS)
     late = [_phase("a", 0, 95, "retain_video", "target")]
     with pytest.raises(StrepInputError, match="outside the source trajectory"):
-        build_reference(T_SRC, late, [None], Geometry.point, pt, pt, T_SRC[0], fps=FPS)
+        build_reference(T_SRC, late, [None], "point", pt, pt, T_SRC[0], fps=FPS)
     dangling = [_phase("a", 0, 9, "retain_video", "target"), _phase("b", 10, 20, "transition")]
     with pytest.raises(StrepInputError, match="followed by a retain_video"):
-        build_reference(T_SRC, dangling, [None, None], Geometry.point, pt, pt, T_SRC[0], fps=FPS)
+        build_reference(T_SRC, dangling, [None, None], "point", pt, pt, T_SRC[0], fps=FPS)
     with pytest.raises(StrepInputError, match="2 orientation policies for 3 phases"):
-        build_reference(T_SRC, RETAIN_ONLY, [None, None], Geometry.point, pt, pt, T_SRC[0], fps=FPS)
+        build_reference(T_SRC, RETAIN_ONLY, [None, None], "point", pt, pt, T_SRC[0], fps=FPS)
     with pytest.raises(StrepInputError, match="skill's geometry is plane"):
-        build_reference(T_SRC, RETAIN_ONLY, [None] * 3, Geometry.plane, pt, pt, T_SRC[0], fps=FPS)
+        build_reference(T_SRC, RETAIN_ONLY, [None] * 3, "plane", pt, pt, T_SRC[0], fps=FPS)
     with pytest.raises(StrepInputError, match=r"\(N, 4, 4\)"):
-        build_reference(
-            T_SRC[0], RETAIN_ONLY, [None] * 3, Geometry.point, pt, pt, T_SRC[0], fps=FPS
-        )
+        build_reference(T_SRC[0], RETAIN_ONLY, [None] * 3, "point", pt, pt, T_SRC[0], fps=FPS)
 
 
 def test_plane_reference_keeps_the_contact_face_on_the_plane() -> None:
-    src = Target(Geometry.plane, point=np.zeros(3), normal=np.array([0, 0, 1.0]))
+    src = Target("plane", point=np.zeros(3), normal=np.array([0, 0, 1.0]))
     dep = Target(
-        Geometry.plane,
+        "plane",
         point=np.array([0, 0, 0.3]),
         normal=np.array([0.2, 0, 1.0]) / np.hypot(0.2, 1),
     )
@@ -195,7 +185,7 @@ def test_plane_reference_keeps_the_contact_face_on_the_plane() -> None:
         T_SRC,
         phases,
         [None, None],
-        Geometry.plane,
+        "plane",
         src,
         dep,
         T_SRC[0],

@@ -11,6 +11,7 @@ from strep.errors import StrepInputError
 from strep.geometry.se3 import R_min, invert, make_pose, rotation_about, rotation_angle
 from strep.geometry.target import Target
 from strep.geometry.testing import poses, positions, trajectories, unit_vectors
+from strep.skill.geometries import names
 from strep.transfer.rules import (
     axis_alignment,
     contact_offset,
@@ -24,11 +25,11 @@ yaw = st.floats(min_value=-3.1, max_value=3.1, allow_nan=False)
 
 
 def _target(kind: Geometry, point: np.ndarray, vec: np.ndarray, pose: np.ndarray) -> Target:
-    if kind is Geometry.point:
+    if kind == "point":
         return Target(kind, point=point)
-    if kind in (Geometry.point_normal, Geometry.plane):
+    if kind in ("point_normal", "plane"):
         return Target(kind, point=point, normal=vec)
-    if kind is Geometry.axis:
+    if kind == "axis":
         return Target(kind, point=point, direction=vec)
     return Target(kind, pose=pose)
 
@@ -43,7 +44,7 @@ def _on_plane(T: np.ndarray, p_g: np.ndarray, n: np.ndarray, height: float) -> n
 
 @FAST
 @given(
-    st.sampled_from(list(Geometry)),
+    st.sampled_from(list(names())),
     trajectories(),
     positions(),
     unit_vectors(),
@@ -54,7 +55,7 @@ def test_deployment_equal_to_source_gives_back_the_source(
     kind: Geometry, T: np.ndarray, p_g: np.ndarray, v: np.ndarray, pose: np.ndarray, h: float
 ) -> None:
     tgt = _target(kind, p_g, v, pose)
-    if kind is Geometry.plane:  # a source already in contact: n . (p - p_g) = h
+    if kind == "plane":  # a source already in contact: n . (p - p_g) = h
         T = _on_plane(T, p_g, v, h)
     out = transfer_to_target(
         kind, T, tgt, tgt, p0_src=T[0, :3, 3], p0_dep=T[0, :3, 3], contact_offset_m=h
@@ -70,13 +71,9 @@ def test_full_6D_pose_moves_with_a_rigid_motion_of_the_deployment_scene(
 ) -> None:
     # M: a rotation about the world z axis plus any translation.
     M = make_pose(rotation_about([0, 0, 1.0], angle), M_xy[:3, 3])
-    src = Target(Geometry.full_6D_pose, pose=Tg_s)
-    base = transfer_to_target(
-        Geometry.full_6D_pose, T, src, Target(Geometry.full_6D_pose, pose=Tg_d)
-    )
-    moved = transfer_to_target(
-        Geometry.full_6D_pose, T, src, Target(Geometry.full_6D_pose, pose=M @ Tg_d)
-    )
+    src = Target("full_6D_pose", pose=Tg_s)
+    base = transfer_to_target("full_6D_pose", T, src, Target("full_6D_pose", pose=Tg_d))
+    moved = transfer_to_target("full_6D_pose", T, src, Target("full_6D_pose", pose=M @ Tg_d))
     np.testing.assert_allclose(moved, M @ base, atol=1e-9)
     # and the target-relative transform is the source's
     np.testing.assert_allclose(invert(Tg_d) @ base, invert(Tg_s) @ T, atol=1e-9)
@@ -101,9 +98,9 @@ def test_plane_rule_keeps_contact_on_the_deployment_plane(
     h: float,
     press: float,
 ) -> None:
-    src = Target(Geometry.plane, point=p_s, normal=n_s)
-    dep = Target(Geometry.plane, point=p_d, normal=n_d)
-    out = transfer_to_target(Geometry.plane, T, src, dep, contact_offset_m=h, press_depth_m=press)
+    src = Target("plane", point=p_s, normal=n_s)
+    dep = Target("plane", point=p_d, normal=n_d)
+    out = transfer_to_target("plane", T, src, dep, contact_offset_m=h, press_depth_m=press)
     height = (out[:, :3, 3] - p_d) @ n_d
     # No displacement along n^d beyond the contact offset: the normal variation is removed.
     np.testing.assert_allclose(height, h - press, atol=1e-9)
@@ -125,10 +122,10 @@ def test_axis_rule_keeps_the_distance_to_the_axis_and_aligns_the_radial_directio
     a_d: np.ndarray,
     T0d: np.ndarray,
 ) -> None:
-    src = Target(Geometry.axis, point=o_s, direction=a_s)
-    dep = Target(Geometry.axis, point=o_d, direction=a_d)
+    src = Target("axis", point=o_s, direction=a_s)
+    dep = Target("axis", point=o_d, direction=a_d)
     p0d = T0d[:3, 3]
-    out = transfer_to_target(Geometry.axis, T, src, dep, p0_src=T[0, :3, 3], p0_dep=p0d)
+    out = transfer_to_target("axis", T, src, dep, p0_src=T[0, :3, 3], p0_dep=p0d)
 
     def dist(p: np.ndarray, o: np.ndarray, a: np.ndarray) -> np.ndarray:
         r = p - o
@@ -150,10 +147,10 @@ def test_axis_rule_keeps_the_distance_to_the_axis_and_aligns_the_radial_directio
 def test_axis_rule_rotates_about_the_hinge_by_the_initial_angular_offset() -> None:
     # Door hinge along z at the origin; source object at +x, deployment object at +y.
     z = np.array([0.0, 0, 1])
-    src = Target(Geometry.axis, point=np.zeros(3), direction=z)
-    dep = Target(Geometry.axis, point=np.zeros(3), direction=z)
+    src = Target("axis", point=np.zeros(3), direction=z)
+    dep = Target("axis", point=np.zeros(3), direction=z)
     T = make_pose(np.eye(3), [[0.5, 0, 0.1], [0.45, 0.2, 0.1]])
-    out = transfer_to_target(Geometry.axis, T, src, dep, p0_src=[0.5, 0, 0.1], p0_dep=[0, 0.5, 0.3])
+    out = transfer_to_target("axis", T, src, dep, p0_src=[0.5, 0, 0.1], p0_dep=[0, 0.5, 0.3])
     np.testing.assert_allclose(out[0, :3, 3], [0, 0.5, 0.1], atol=1e-12)  # p0 rotated 90 deg
     np.testing.assert_allclose(out[1, :3, 3], [-0.2, 0.45, 0.1], atol=1e-12)
     assert rotation_angle(out[0, :3, :3], rotation_about(z, np.pi / 2)) < 1e-9
@@ -165,17 +162,15 @@ def test_point_normal_aligns_normals_without_twist_and_point_only_translates(
     T: np.ndarray, p_s: np.ndarray, p_d: np.ndarray, n_s: np.ndarray, n_d: np.ndarray
 ) -> None:
     out = transfer_to_target(
-        Geometry.point_normal,
+        "point_normal",
         T,
-        Target(Geometry.point_normal, point=p_s, normal=n_s),
-        Target(Geometry.point_normal, point=p_d, normal=n_d),
+        Target("point_normal", point=p_s, normal=n_s),
+        Target("point_normal", point=p_d, normal=n_d),
     )
     R = R_min(n_s, n_d)
     np.testing.assert_allclose(out[:, :3, :3], R @ T[:, :3, :3], atol=1e-9)
     np.testing.assert_allclose(out[:, :3, 3] - p_d, (T[:, :3, 3] - p_s) @ R.T, atol=1e-9)
-    pt = transfer_to_target(
-        Geometry.point, T, Target(Geometry.point, point=p_s), Target(Geometry.point, point=p_d)
-    )
+    pt = transfer_to_target("point", T, Target("point", point=p_s), Target("point", point=p_d))
     np.testing.assert_allclose(pt[:, :3, :3], T[:, :3, :3], atol=1e-12)
     np.testing.assert_allclose(pt[:, :3, 3], T[:, :3, 3] + (p_d - p_s), atol=1e-12)
 
@@ -198,11 +193,11 @@ def test_contact_offset_of_a_box() -> None:
 
 def test_wrong_target_kind_is_a_clear_error() -> None:
     T = np.tile(np.eye(4), (3, 1, 1))
-    tgt = Target(Geometry.point, point=np.zeros(3))
+    tgt = Target("point", point=np.zeros(3))
     with pytest.raises(StrepInputError, match="kind point"):
-        transfer_to_target(Geometry.plane, T, tgt, tgt)
-    ax = Target(Geometry.axis, point=np.zeros(3), direction=np.array([0, 0, 1.0]))
+        transfer_to_target("plane", T, tgt, tgt)
+    ax = Target("axis", point=np.zeros(3), direction=np.array([0, 0, 1.0]))
     with pytest.raises(StrepInputError, match="initial object positions"):
-        transfer_to_target(Geometry.axis, T, ax, ax)
+        transfer_to_target("axis", T, ax, ax)
     with pytest.raises(StrepInputError, match=r"\(M, 4, 4\)"):
-        transfer_to_target(Geometry.point, np.eye(4), tgt, tgt)
+        transfer_to_target("point", np.eye(4), tgt, tgt)

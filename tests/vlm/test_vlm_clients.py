@@ -36,7 +36,7 @@ def test_good_reply_in_one_request(vlm_server, vlm) -> None:
     vlm_server.script = [vlm.chat(vlm.source_reply())]
     got = obtain_reply(client_for(vlm_server), "source", PROMPT, ctx(vlm))
     assert got.attempts == 1
-    assert got.model.geometry.value == "point_normal"
+    assert got.model.geometry == "point_normal"
     assert got.data == vlm.source_reply()
     (body,) = vlm_server.requests
     assert vlm_server.paths == ["/v1/chat/completions"]

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from strep import vocab
+from strep.skill import geometries
 from strep.skill.models import DeployReply, GraspReply, Skill, SourceReply
 from strep.vlm import prompts
 
@@ -99,10 +100,12 @@ def test_schema_in_prompt_is_the_models_schema(kind, model) -> None:
     assert schema == model.model_json_schema()
 
 
-def test_vocabulary_comes_from_the_enums() -> None:
+def test_vocabulary_comes_from_the_enums_and_the_geometry_registry() -> None:
     text = rendered()["source"].text
+    for g in geometries.registered():
+        assert f"  - `{g.name}`: {g.meaning}" in text
+        assert f"   - `{g.name}`: {g.cue_prompt}" in text
     for enum in (
-        vocab.Geometry,
         vocab.MotionSource,
         vocab.Reference,
         vocab.OrientationMode,
@@ -128,6 +131,8 @@ def test_templates_are_task_independent() -> None:
     for enum_meanings in prompts.MEANINGS.values():
         for meaning in enum_meanings.values():
             assert TASK_WORDS.findall(meaning.lower()) == []
+    for g in geometries.registered():
+        assert TASK_WORDS.findall(g.meaning.lower() + g.cue_prompt.lower()) == []
 
 
 def test_template_hash_is_the_file_hash() -> None:
@@ -141,7 +146,7 @@ def test_deploy_prompt_shows_the_skill_and_its_cue() -> None:
     text = rendered()["deploy"].text
     assert "`geometry` must be `point_normal`" in text
     assert '{"name": "second", "frames": [40, 95], "motion": "retain_video"' in text
-    assert prompts.TARGET_CUES[vocab.Geometry.point_normal] in text
+    assert geometries.get("point_normal").cue_prompt in text
     assert "retain_video` phases (second)" in text
 
 

@@ -184,7 +184,7 @@ def test_adapt_instruction_flag_and_incompatible_reply(world_case, skills, tmp_p
     assert "must stay the skill's 'point_normal', got 'plane'" in msg
     assert "in order by name" in msg
     assert (deploy / "deployment.yaml").read_bytes() == good  # untouched
-    assert load_skill(skill_dir).skill.geometry.value == "point_normal"
+    assert load_skill(skill_dir).skill.geometry == "point_normal"
 
 
 def test_live_adapt_fixes_an_incompatible_reply_and_records(

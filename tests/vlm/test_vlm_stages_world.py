@@ -71,7 +71,7 @@ def test_acquire_and_adapt_every_task(task, world_case, skills, tmp_path) -> Non
     _validate(skill_dir)
 
     # the paper's label, the phases of the recorded reply, names from the grounding
-    assert skill.geometry.value == PAPER_GEOMETRY[task] == truth.geometry
+    assert skill.geometry == PAPER_GEOMETRY[task] == truth.geometry
     assert skill.name == task
     assert [p.frames for p in skill.phases][-1][1] <= truth.n_frames - 1
     assert skill.objects.manipulated == truth.bodies[truth.source.manipulated].label

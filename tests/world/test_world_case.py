@@ -54,7 +54,7 @@ def test_replies_validate(bottle_case: WorldCase) -> None:
     src = SourceReply.model_validate_json((bottle_case.source / "vlm/source.json").read_text())
     dep = DeployReply.model_validate_json((bottle_case.deploy / "vlm/deploy.json").read_text())
     grasps = GraspReply.model_validate_json((bottle_case.deploy / "vlm/grasps.json").read_text())
-    assert src.geometry.value == "point_normal" == dep.geometry.value
+    assert src.geometry == "point_normal" == dep.geometry
     assert [p.name for p in src.phases] == ["approach", "place"] == [p.name for p in dep.phases]
     place = src.phases[1]
     assert place.motion.value == "retain_video" and place.reference is not None

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from strep.bench.checks import Execution, check_task
-from strep.vocab import Geometry
+from strep.skill.geometries import names
 from strep.world import ALL_TASKS, NEW_TASKS, TASKS, WorldTruth, load_truth
 from strep.world.case import _rng
 from strep.world.tasks import NEW_TASK_DEFS, TASK_DEFS
@@ -20,7 +20,7 @@ from strep.world.tasks import NEW_TASK_DEFS, TASK_DEFS
 def test_every_geometry_has_a_new_task_and_the_papers_six_are_unchanged() -> None:
     assert tuple(TASK_DEFS) == TASKS and len(TASKS) == 6
     assert set(NEW_TASKS).isdisjoint(TASKS) and ALL_TASKS == TASKS + NEW_TASKS
-    assert {t.geometry for t in NEW_TASK_DEFS.values()} == set(Geometry)
+    assert {t.geometry for t in NEW_TASK_DEFS.values()} == set(names())
     # the same code paths: every new task is one of the paper's task classes
     paper_classes = tuple({type(t).__mro__[1] for t in TASK_DEFS.values()})
     for name, task in NEW_TASK_DEFS.items():

@@ -7,7 +7,6 @@ import pytest
 
 from strep.scene import load_scene
 from strep.skill.models import DeployReply
-from strep.vocab import Geometry
 from strep.world import WorldCase, load_truth
 from strep.world.oracle import Pointer, grasp_reply, grounding
 from strep.world.render import build_raycaster, default_camera, render
@@ -129,16 +128,16 @@ def test_oracle_pixels_land_on_the_right_objects(task_name: str, reuse: str | No
         inside = (us >= u0) & (us <= u1) & (vs >= v0) & (vs <= v1)
         assert inside.mean() > 0.98
         tc = g.target
-        if task.geometry is Geometry.point:
+        if task.geometry == "point":
             assert tc.point is not None and on(tc.point, lay.cues.body)
-        elif task.geometry in (Geometry.point_normal, Geometry.plane):
+        elif task.geometry in ("point_normal", "plane"):
             assert tc.surface is not None and len(tc.surface) >= 6
             assert all(on(p, lay.cues.body) for p in tc.surface)
             pts = np.array([frame.points[p[1], p[0]] for p in tc.surface])
             centre = np.asarray(lay.target_geometry.point)
             assert np.linalg.norm(pts - centre, axis=1).max() < 0.09
             assert np.abs(pts[:, 2] - centre[2]).max() < 1e-3  # all on the flat top
-        elif task.geometry is Geometry.axis:
+        elif task.geometry == "axis":
             assert tc.axis is not None and len(tc.axis.along) >= 2
             assert all(on(p, lay.cues.body) for p in [*tc.axis.along, tc.axis.origin])
             a, b = tc.axis.along[0], tc.axis.along[-1]

@@ -16,7 +16,7 @@ import numpy as np
 
 from strep.geometry.target import matrix_to_pose
 from strep.skill.models import TargetGeometry
-from strep.vocab import Geometry, MotionSource, Pointing, Reference
+from strep.vocab import MotionSource, Pointing, Reference
 from strep.world.bodies import Body, Part, make_T
 from strep.world.motion import Script, min_jerk
 from strep.world.tasks.base import (
@@ -134,7 +134,7 @@ def fixture_demo(
 
 class DrawerMatching(Task):
     name = "drawer_matching"
-    geometry = Geometry.full_6D_pose
+    geometry = "full_6D_pose"
     fps = 20.0
     instruction = "Open the upper drawer to match the lower drawer."
     rationale = (
@@ -383,7 +383,7 @@ def hinge_layout(
 
 class MicrowaveOpening(Task):
     name = "microwave_opening"
-    geometry = Geometry.axis
+    geometry = "axis"
     fps = 20.0
     instruction = "Open the microwave door."
     #: demonstrated opening angle range [deg]

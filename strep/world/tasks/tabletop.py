@@ -14,7 +14,7 @@ import numpy as np
 
 from strep.geometry.se3 import project_to_SO3
 from strep.skill.models import TargetGeometry
-from strep.vocab import Geometry, MotionSource, Pointing, Reference
+from strep.vocab import MotionSource, Pointing, Reference
 from strep.world.bodies import Body, Part, make_T
 from strep.world.motion import Script
 from strep.world.tasks.base import (
@@ -206,7 +206,7 @@ class TabletopTask(Task):
         )
 
     def target_model(self, p: np.ndarray) -> TargetGeometry:
-        if self.geometry is Geometry.point:
+        if self.geometry == "point":
             return TargetGeometry(point=[float(x) for x in p])
         return TargetGeometry(point=[float(x) for x in p], normal=[0.0, 0.0, 1.0])
 
@@ -310,7 +310,7 @@ class TabletopTask(Task):
 
 class ApplePlacement(TabletopTask):
     name = "apple_placement"
-    geometry = Geometry.point
+    geometry = "point"
     fps = 20.0
     instruction = "Place the apple on the plate."
     reuses = ("lemon",)
@@ -402,7 +402,7 @@ class ApplePlacement(TabletopTask):
 
 class BottlePlacement(TabletopTask):
     name = "bottle_placement"
-    geometry = Geometry.point_normal
+    geometry = "point_normal"
     fps = 20.0
     instruction = "Place the bottle upright on the plate."
     reuses = ("relaxed",)
@@ -501,7 +501,7 @@ class BottlePlacement(TabletopTask):
 
 class BarTapping(TabletopTask):
     name = "bar_tapping"
-    geometry = Geometry.point_normal
+    geometry = "point_normal"
     fps = 20.0
     instruction = "Tap the bar on the wooden plate a few times, then stand it upright on it."
     object_name = "bar"
@@ -647,7 +647,7 @@ def _board_spot(sponge: np.ndarray, mark: np.ndarray) -> tuple[np.ndarray, np.nd
 
 class TableWiping(TabletopTask):
     name = "table_wiping"
-    geometry = Geometry.plane
+    geometry = "plane"
     fps = 15.0
     instruction = "Wipe the mark off the table with the sponge."
     reuses: ClassVar[tuple[str, ...]] = ("second_mark",)

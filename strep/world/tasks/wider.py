@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from strep.geometry.target import matrix_to_pose
 from strep.skill.models import TargetGeometry
-from strep.vocab import Geometry, MotionSource, Pointing, Reference
+from strep.vocab import MotionSource, Pointing, Reference
 from strep.world.bodies import Body, Part, make_T
 from strep.world.tasks.articulated import MicrowaveOpening, fixture_pose, hinge_layout
 from strep.world.tasks.base import (
@@ -134,7 +134,7 @@ class BlockOnStand(TabletopTask):
     """Point target on a support raised 12 cm above the table."""
 
     name = "block_on_stand"
-    geometry = Geometry.point
+    geometry = "point"
     fps = 20.0
     instruction = "Put the wooden block on the raised stand."
     object_name = "block"
@@ -209,7 +209,7 @@ class TinOnRamp(TabletopTask):
     """point_normal on a tilted support: the tin's axis goes to the board's normal."""
 
     name = "tin_on_ramp"
-    geometry = Geometry.point_normal
+    geometry = "point_normal"
     fps = 20.0
     instruction = "Stand the tin flat on the sloped board."
     object_name = "tin"
@@ -400,7 +400,7 @@ class LidOpening(MicrowaveOpening):
     """axis target with a horizontal hinge: the lid swings up about the chest's back edge."""
 
     name = "lid_opening"
-    geometry = Geometry.axis
+    geometry = "axis"
     fps = 20.0
     instruction = "Open the lid of the chest."
     opening_deg = (55.0, 75.0)
@@ -501,7 +501,7 @@ class BoardWiping(TableWiping):
     """plane target that is raised and tilted: the strokes follow the board's plane."""
 
     name = "board_wiping"
-    geometry = Geometry.plane
+    geometry = "plane"
     fps = 15.0
     instruction = "Wipe the mark off the sloped board with the sponge."
     reuses: ClassVar[tuple[str, ...]] = ()
@@ -614,7 +614,7 @@ class BoxStacking(TabletopTask):
     """full_6D_pose of a free object: the box's pose relative to the crate's matters."""
 
     name = "box_stacking"
-    geometry = Geometry.full_6D_pose
+    geometry = "full_6D_pose"
     fps = 20.0
     instruction = "Stack the tea box on the crate, edges aligned."
     object_name = "tea_box"
