@@ -268,9 +268,7 @@ def test_transfer_and_the_phase_spec() -> None:
     T_src = make_pose(np.repeat(np.eye(3)[None], n, 0), p)
     T0_dep = make_pose(np.eye(3), [0.2, 0.0, 0.03])
     policies = [ph.orientation for ph in skill.phases]
-    ref = build_reference(
-        T_src, skill.phases, policies, "heading", src, dep, T0_dep, fps=10.0
-    )
+    ref = build_reference(T_src, skill.phases, policies, "heading", src, dep, T0_dep, fps=10.0)
     assert CALLS["transfer"] == 1 and CALLS["direction"] >= 1
     park = ref.T_world_obj[ref.phase == 1]
     Rz = rotation_about(Z, np.pi / 2)
