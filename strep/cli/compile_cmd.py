@@ -235,22 +235,18 @@ def demo_command(
                 console.print("examples/bottle_placement is absent: generating it with strep.world")
             generate_case("bottle_placement", Path(tmp) / "case", variant=1, demo=0, seed=0)
             src_scene, dep_scene = Path(tmp) / "case" / "source", Path(tmp) / "case" / "deploy"
-        # work on copies: adapt writes deployment.yaml into the scene directory
-        deploy = out_dir / "deploy"
-        if deploy.exists():
-            shutil.rmtree(deploy)
-        shutil.copytree(dep_scene, deploy)
-        (deploy / "deployment.yaml").unlink(missing_ok=True)
+        # compile reads the deployment scene and writes nothing into it (its binding goes
+        # into the plan directory), so the example's scene is used in place
         skill_dir = out_dir / "skill"
         _acquire(src_scene, skill_dir)
         if not quiet:
             console.print(f"acquired skill -> {skill_dir}")
         if quiet:
-            report = compile_skill(skill_dir, deploy, out_dir / "plan", force=True)
+            report = compile_skill(skill_dir, dep_scene, out_dir / "plan", force=True)
         else:
             with _RichProgress(console) as progress:
                 report = compile_skill(
-                    skill_dir, deploy, out_dir / "plan", progress=progress, force=True
+                    skill_dir, dep_scene, out_dir / "plan", progress=progress, force=True
                 )
             _summary_table(console, report.as_dict())
             console.print(f"replay it: strep view {out_dir / 'plan'}")
