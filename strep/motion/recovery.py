@@ -57,7 +57,7 @@ from strep.motion.diagnosis import (
     weak_axis,
 )
 from strep.motion.flow import Flow
-from strep.motion.register import register_frames
+from strep.motion.register import refine_frames, register_frames
 from strep.scene.camera import Camera
 
 
@@ -81,6 +81,9 @@ class RecoverySettings:
     min_background_tracks: int = 20
     mask_margin_px: int = 5
     frame_chunk: int = 32
+    outlier_frames: bool = True
+    outlier_k: float = 6.0
+    outlier_min_m: float = 0.004
     seed: int = 0
 
 
@@ -358,11 +361,40 @@ def recover_object_motion(
     bridged = (counts < s.min_inliers) & ~occl
     bridged[0] = False
     T = make_pose(R, p) @ T0
-    good = np.flatnonzero(~bridged)
-    if bridged.any():
-        frames = np.arange(N, dtype=float)
-        T[bridged] = interpolate_trajectory(frames[good], T[good], frames[bridged])
-        rms[bridged] = np.nan
+    frames = np.arange(N, dtype=float)
+
+    def bridge() -> None:
+        good = np.flatnonzero(~bridged)
+        if bridged.any():
+            T[bridged] = interpolate_trajectory(frames[good], T[good], frames[bridged])
+            rms[bridged] = np.nan
+
+    bridge()
+    # 4b. Frames whose registration jumps away from its neighbours (a wrong rigid
+    # consensus among few inliers: stuck or dragged tracks agreeing with each other) are
+    # re-registered from the smoothed motion's pose, or bridged when that finds too few.
+    jumped = np.zeros(N, dtype=bool)
+    if s.outlier_frames and s.smoothing_cutoff_hz is not None and N >= 7:
+        jumped, T_hat = _jumped_frames(T @ np.linalg.inv(T0), X0, ~bridged, flow.fps, s)
+        idx = np.flatnonzero(jumped)
+        if idx.size:
+            A_hat = T_hat[idx]
+            R_r, p_r, inl_r, rms_r = refine_frames(
+                X0, X[idx], vis[idx], A_hat[:, :3, :3], A_hat[:, :3, 3], s
+            )
+            # accepted when enough tracks agree near the prediction, and that motion is
+            # not the jumped one again (the refinement can slide back to it) unless the
+            # frame was right all along (a neighbour of a wild frame the smoothing followed)
+            ok = inl_r.sum(axis=1) >= s.min_inliers
+            dev_new = _deviation(make_pose(R_r, p_r), A_hat, X0)
+            dev_old = _deviation(T[idx] @ np.linalg.inv(T0), A_hat, X0)
+            same = _deviation(make_pose(R_r, p_r), T[idx] @ np.linalg.inv(T0), X0)
+            ok &= (dev_new < 0.5 * dev_old) | (same < 0.25 * s.inlier_threshold_m)
+            T[idx[ok]] = make_pose(R_r[ok], p_r[ok]) @ T0
+            rms[idx[ok]] = rms_r[ok]
+            counts[idx] = inl_r.sum(axis=1)
+            bridged[idx[~ok]] = True
+            bridge()
 
     # 5. Temporal smoothing of the object's trajectory (its centroid path and rotation).
     if s.smoothing_cutoff_hz is not None:
@@ -373,7 +405,7 @@ def recover_object_motion(
         # re-anchor in the object frame (no lever arm): T^s(0) = T_world_obj0 exactly
         T = T @ (np.linalg.inv(T[0]) @ T0)
     T[0] = T0
-    diagnosis = _diagnose(alignment, T @ np.linalg.inv(T0), X0, vis, counts, rms, bridged)
+    diagnosis = _diagnose(alignment, T @ np.linalg.inv(T0), X0, vis, counts, rms, bridged, jumped)
     if bool(np.all(bridged[1:])) and N > 1:
         raise StrepInputError(
             "cannot recover the object's motion: no video frame after the first has "
@@ -395,6 +427,52 @@ def recover_object_motion(
     )
 
 
+def _deviation(A: np.ndarray, B: np.ndarray, X0: np.ndarray) -> np.ndarray:
+    """RMS distance (F,) [m] between the frame-0 points X0 (M, 3) moved by A and by B (F, 4, 4)."""
+    D = (A[:, :3, :3] - B[:, :3, :3]) @ X0.T + (A[:, :3, 3] - B[:, :3, 3])[:, :, None]
+    return np.sqrt(np.mean(np.sum(D**2, axis=1), axis=1))
+
+
+def _jump_threshold(
+    A: np.ndarray, A_hat: np.ndarray, X0: np.ndarray, good: np.ndarray, s: RecoverySettings
+) -> float:
+    """The deviation from the smoothed motion above which a frame has jumped [m].
+
+    ``outlier_k`` robust standard deviations (median absolute deviation x 1.4826) above
+    the median deviation of the registered frames, at least ``outlier_min_m``.
+    """
+    d = _deviation(A, A_hat, X0)[good]
+    med = float(np.median(d))
+    mad = 1.4826 * float(np.median(np.abs(d - med)))
+    return max(med + s.outlier_k * mad, s.outlier_min_m)
+
+
+def _jumped_frames(
+    A: np.ndarray, X0: np.ndarray, good: np.ndarray, fps: float, s: RecoverySettings
+) -> tuple[np.ndarray, np.ndarray]:
+    """(frames (N,) whose relative motion A_t jumped, the motion smoothed without them).
+
+    A (N, 4, 4) the registered relative motion, world frame; X0 (M, 3) the frame-0 points.
+    The smoothed motion is made on every frame, then again with the frames found jumped
+    interpolated from the others, and the frames are judged once more against it (so a
+    wild frame does not pull its neighbours into the test); returns that last smoothing.
+    """
+    cutoff = float(s.smoothing_cutoff_hz or 6.0)
+    frames = np.arange(A.shape[0], dtype=float)
+    A_hat = smooth_poses(A, fps, min_cutoff_hz=cutoff)
+    jumped = np.zeros(A.shape[0], dtype=bool)
+    for _ in range(2):  # the second pass judges every frame against the cleaned smoothing
+        jumped = good & (_deviation(A, A_hat, X0) > _jump_threshold(A, A_hat, X0, good, s))
+        jumped[0] = False
+        if not jumped.any():
+            return jumped, A_hat
+        keep = np.flatnonzero(~jumped)
+        A2 = A.copy()
+        A2[jumped] = interpolate_trajectory(frames[keep], A[keep], frames[jumped])
+        A_hat = smooth_poses(A2, fps, min_cutoff_hz=cutoff)
+    return jumped, A_hat
+
+
 def _diagnose(
     alignment: DepthAlignment | None,
     T_rel: np.ndarray,
@@ -403,6 +481,7 @@ def _diagnose(
     counts: np.ndarray,
     rms: np.ndarray,
     bridged: np.ndarray,
+    jumped: np.ndarray,
 ) -> MotionDiagnosis:
     """The recovery's self-diagnosis: the depth model, its uncertainty and the error bound."""
     N = T_rel.shape[0]
@@ -464,6 +543,13 @@ def _diagnose(
             f"frame) is weakly observed: its tracks lie within {near:.0f} mm (RMS) of it, "
             f"{g_weak / g_strong:.1f}x the noise about the other axes (bound "
             f"{float(np.max(br)):.1f} deg about it)"
+        )
+    nj = int(jumped.sum())
+    if nj:
+        nr = int((jumped & ~bridged).sum())
+        causes.append(
+            f"{nj} frame(s) jumped away from their neighbours' motion (a rigid consensus of "
+            f"few tracks): {nr} re-registered near the smoothed motion, {nj - nr} bridged"
         )
     nb = int(bridged.sum())
     if nb:

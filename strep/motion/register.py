@@ -78,6 +78,40 @@ def register_frames(
     best = np.argmin(cost, axis=1)
     R = R_h[np.arange(F), best]
     p = p_h[np.arange(F), best]
+    R, p, inl, rms = _refine(X0, Xt, vis, R, p, s)
+    return R, p + c - R @ c, inl, rms
+
+
+def refine_frames(
+    X0: np.ndarray,
+    Xt: np.ndarray,
+    vis: np.ndarray,
+    R: np.ndarray,
+    p: np.ndarray,
+    s: RegistrationSettings,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Inlier-Kabsch refinement of frames Xt (F, M, 3) from initial poses R (F, 3, 3), p (F, 3).
+
+    Xt ~ R X0 + p (world frame, metres). The inliers of the initial pose (residual below
+    ``inlier_threshold_m``) seed ``refine_iterations`` rounds of weighted Kabsch; returns
+    R, p, the inlier mask (F, M) and the RMS inlier residual (F,) as ``register_frames``.
+    """
+    c = X0.mean(axis=0)
+    p_c = p + np.einsum("fij,j->fi", R, c) - c  # the same motion about the centroid
+    R, p_c, inl, rms = _refine(X0 - c, Xt - c, vis, R, p_c, s)
+    return R, p_c + c - R @ c, inl, rms
+
+
+def _refine(
+    X0: np.ndarray,
+    Xt: np.ndarray,
+    vis: np.ndarray,
+    R: np.ndarray,
+    p: np.ndarray,
+    s: RegistrationSettings,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Inlier-Kabsch rounds on centred coordinates (see ``refine_frames``)."""
+    thr2 = s.inlier_threshold_m**2
     X0T, XtT = np.ascontiguousarray(X0.T), np.ascontiguousarray(np.swapaxes(Xt, 1, 2))
     for _ in range(max(s.refine_iterations, 1)):
         res2 = residual2(R, p, X0T, XtT)
@@ -87,7 +121,7 @@ def register_frames(
     inl = vis & (res2 < thr2)
     cnt = inl.sum(axis=1)
     rms = np.sqrt((res2 * inl).sum(axis=1) / np.maximum(cnt, 1))
-    return R, p + c - R @ c, inl, rms
+    return R, p, inl, rms
 
 
 def residual2(R: np.ndarray, p: np.ndarray, X0T: np.ndarray, XtT: np.ndarray) -> np.ndarray:
