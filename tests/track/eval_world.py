@@ -88,6 +88,30 @@ def acquire_error(
     return float(np.median(dp)), float(dp.max()), float(np.median(dr)), float(dr.max())
 
 
+def axis_error(case_root: Path, skill: Path) -> dict[str, float]:
+    """The relative motion's tilt error of the object's z axis (median / max, deg) and the
+    recovered bounds (max over frames): about the weakest axis and on the z axis's tilt.
+
+    The skill's axis_constrained phases hold the z axis (the tilt); the rotation about it
+    is left free (docs/motion.md, "The rotation bound per axis").
+    """
+    from strep.world import load_truth
+
+    z = np.load(skill / "trajectory.npz")
+    poses = z["poses"]
+    truth = np.asarray(load_truth(case_root).trajectory_array(), float)
+    n = min(len(poses), len(truth))
+    rel = poses[:n] @ np.linalg.inv(poses[0]) @ truth[0]
+    c = np.clip(np.einsum("ni,ni->n", rel[:, :3, 2], truth[:n, :3, 2]), -1.0, 1.0)
+    tilt = np.degrees(np.arccos(c))
+    return {
+        "z tilt median deg": float(np.median(tilt)),
+        "z tilt max deg": float(tilt.max()),
+        "rot bound max deg": float(z["bound_rot_deg"].max()),
+        "z tilt bound max deg": float(z["bound_tilt_z_deg"].max()),
+    }
+
+
 def evaluate(task: str, cases: Path, *, demo: int, seed: int, synthetic: bool) -> dict:
     from strep.motion.flow import load_flow, save_flow
     from strep.scene.io import load_camera
@@ -143,6 +167,7 @@ def evaluate(task: str, cases: Path, *, demo: int, seed: int, synthetic: bool) -
     qm, qx, sm, sx = acquire_error(root, cases / f"{task}_skill", relative=True, reuse=True)
     row.update({"rel pos median mm": qm, "rel pos max mm": qx, "rel rot median deg": sm})
     row["rel rot max deg"] = sx
+    row.update(axis_error(root, cases / f"{task}_skill"))
     row["render cpu s"] = gen_cpu
     row["track cpu s"] = track_cpu
     return row
