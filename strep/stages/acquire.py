@@ -136,7 +136,7 @@ def acquire(
     Raises ``StrepInputError`` (exit 2) for a missing or invalid input, reply or cue.
     """
     from strep.grounding import ground_target, object_frame
-    from strep.motion.diagnosis import motion_warnings, phase_tolerances
+    from strep.motion.diagnosis import motion_warnings, phase_rotation_axis, phase_tolerances
     from strep.motion.flow import load_flow
     from strep.motion.recovery import recover_object_motion
     from strep.optimize.settings import OptimizerSettings
@@ -205,7 +205,12 @@ def acquire(
     )
     phases = windows.phases
     tol_pos, tol_rot = phase_tolerances(phases, OptimizerSettings())
-    warnings = motion_warnings(motion_record, tol_pos_m=tol_pos, tol_rot_deg=tol_rot)
+    warnings = motion_warnings(
+        motion_record,
+        tol_pos_m=tol_pos,
+        tol_rot_deg=tol_rot,
+        rot_axis=phase_rotation_axis(phases),
+    )
     warnings += windows.warnings
     if windows.warnings:
         motion_record["vlm_checks"] = list(windows.warnings)
@@ -283,7 +288,7 @@ def summary(result: AcquireResult) -> dict[str, Any]:
     return {
         "skill": str(result.skill_dir),
         "name": s.name,
-        "geometry": s.geometry.value,
+        "geometry": s.geometry,
         "objects": f"{s.objects.manipulated} -> {s.objects.target}",
         "phases": ", ".join(f"{p.name} {p.frames} {p.motion.value}" for p in s.phases),
         "frames": result.n_frames,
