@@ -289,6 +289,15 @@ def motion_warnings(
         if tilt is not None:
             br = tilt
             what = f"recovered tilt of the object's {name} axis"
+            # the weak axis's own rotation does not tilt it: name what does
+            rest = [c for c in causes if "is weakly observed" not in c]
+            rig = record.get("rigidity_rms_m")
+            cause = (
+                "; ".join(rest)
+                if rest
+                else "the registration noise of the object's tracks"
+                + (f" (rigidity residual {rig * 1000:.1f} mm RMS)" if rig is not None else "")
+            )
     if br is not None and br > tol_rot_deg:
         out.append(
             f"{what} may be off by up to {br:.1f} deg (> {tol_rot_deg:.1f} deg tolerance): {cause}"

@@ -92,6 +92,9 @@ def test_a_thin_bar_is_weak_about_its_axis_and_the_bounds_cover_the_error() -> N
     full = motion_warnings(record, tol_pos_m=1.0, tol_rot_deg=tol)
     assert len(full) == 1 and "weakly observed" in full[0]
     assert motion_warnings(record, tol_pos_m=1.0, tol_rot_deg=tol, rot_axis=(0, 0, 1)) == []
+    (tilt,) = motion_warnings(record, tol_pos_m=1.0, tol_rot_deg=0.01, rot_axis=(0, 0, -1))
+    assert "tilt of the object's z axis" in tilt and "weakly observed" not in tilt
+    assert "rigidity residual" in tilt
     # an axis that is not a basis axis falls back to the weakest axis's bound
     assert len(motion_warnings(record, tol_pos_m=1.0, tol_rot_deg=tol, rot_axis=(0.6, 0, 0.8)))
 
