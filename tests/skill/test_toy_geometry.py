@@ -296,3 +296,51 @@ def test_overlay_and_plan_traits(tmp_path: Path, heading: Heading) -> None:
     assert physics_needs.press_depth("car", "heading", None).values["applies"] is True
     assert physics_needs.compliance_needs(0.01, "heading").values["applies"] is True
     assert physics_needs.is_articulated("car", "heading")
+
+
+# ------------------------------------------------------------------ end to end (opt-in)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    __import__("os").environ.get("STREP_WORLD_TESTS") != "1",
+    reason="set STREP_WORLD_TESTS=1 to run the world-case tests (a world case, two compiles)",
+)
+def test_a_registered_geometry_compiles_end_to_end(tmp_path: Path) -> None:
+    """``spot``, a geometry registered here that reuses point's grounding and transfer,
+    runs through acquire and compile (no core module knows its name) and gives the same
+    plan as ``point`` on the same world case."""
+    import shutil
+
+    from strep.skill import load_skill
+    from strep.skill.geometries.point import Point
+    from strep.stages.acquire import acquire
+    from strep.stages.compile import compile_skill
+    from strep.world import generate_case
+
+    class Spot(Point):
+        name = "spot"
+
+    geometries.register(Spot())
+    try:
+        generate_case("apple_placement", tmp_path / "point", variant=1, demo=0, seed=0)
+        shutil.copytree(tmp_path / "point", tmp_path / "spot")
+        for reply in ("source/vlm/source.json", "deploy/vlm/deploy.json"):
+            path = tmp_path / "spot" / reply
+            data = json.loads(path.read_text())
+            assert data["geometry"] == "point"
+            path.write_text(json.dumps({**data, "geometry": "spot"}, indent=2))
+        plans = {}
+        for g in ("point", "spot"):
+            case = tmp_path / g
+            acquire(case / "source", tmp_path / f"skill_{g}", name="apple_placement")
+            out = tmp_path / f"plan_{g}"
+            compile_skill(tmp_path / f"skill_{g}", case / "deploy", out, settings={"plots": False})
+            plans[g] = np.load(out / "trajectory.npz")
+            assert load_skill(tmp_path / f"skill_{g}").skill.geometry == g
+            assert json.loads((out / "plan.json").read_text())["feasible"]
+    finally:
+        geometries.unregister("spot")
+    assert set(plans["point"].files) == set(plans["spot"].files)
+    for key in plans["point"].files:
+        np.testing.assert_array_equal(plans["point"][key], plans["spot"][key], err_msg=key)
