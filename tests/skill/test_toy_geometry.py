@@ -24,6 +24,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from strep.geometry.se3 import make_pose, rotation_about, signed_angle
 from strep.geometry.target import Target
@@ -277,6 +279,29 @@ def test_transfer_and_the_phase_spec() -> None:
     np.testing.assert_allclose(park[:, :3, :3], np.repeat(Rz[None], 10, 0), atol=1e-9)
     # reference: target resolved through the toy's direction: v = h^d
     np.testing.assert_allclose(ref.phases[1].axis_world, [0.0, 1.0, 0.0], atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.floats(-np.pi, np.pi),
+    st.floats(-np.pi, np.pi),
+    st.lists(st.floats(-0.5, 0.5), min_size=9, max_size=9),
+)
+def test_heading_transfer_properties(yaw_s: float, yaw_d: float, xs: list[float]) -> None:
+    """Through the registry: the motion keeps its heading-relative pose, and the
+    deployment equal to the source gives back the source."""
+    from strep.transfer.rules import transfer_to_target
+
+    h = lambda yaw: [np.cos(yaw), np.sin(yaw), 0.0]  # noqa: E731
+    src = Target("heading", point=[0.5, 0.0, 0.0], direction=h(yaw_s))
+    dep = Target("heading", point=[0.3, 0.2, 0.1], direction=h(yaw_d))
+    p = np.array(xs).reshape(3, 3)
+    T_src = make_pose(rotation_about(np.array([1.0, 0.0, 0.0]), np.array(xs[:3])), p)
+    T = transfer_to_target("heading", T_src, src, dep)
+    R = rotation_about(Z, yaw_d - yaw_s)
+    np.testing.assert_allclose(T[:, :3, 3] - dep.point, (p - src.point) @ R.T, atol=1e-9)
+    np.testing.assert_allclose(T[:, :3, :3], R @ T_src[:, :3, :3], atol=1e-9)
+    np.testing.assert_allclose(transfer_to_target("heading", T_src, src, src), T_src, atol=1e-12)
 
 
 def test_overlay_and_plan_traits(tmp_path: Path, heading: Heading) -> None:
