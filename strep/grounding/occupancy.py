@@ -36,6 +36,7 @@ Rules (frames: world = Panda base, metres):
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +76,30 @@ class SceneOccupancy:
         nx, ny, nz = self.sdf.shape
         return int(nx), int(ny), int(nz)
 
+    @functools.cached_property
+    def _flat(self) -> np.ndarray:
+        """``sdf`` as a flat C-order array (for the corner look-ups of :meth:`distance`)."""
+        return np.ascontiguousarray(self.sdf, dtype=float).ravel()
+
+    @functools.cached_property
+    def lipschitz(self) -> float:
+        """A Lipschitz constant of :meth:`distance` (dimensionless, m per m): how fast the
+        field can change between two points, so ``distance(p) >= distance(c) - L |p - c|``.
+
+        Inside the grid the trilinear interpolant's partial derivative along an axis is a
+        convex combination of the grid's differences along that axis over one voxel, so
+        its gradient is at most ``sqrt(Lx^2 + Ly^2 + Lz^2)`` (``La`` the largest grid
+        difference along axis a per metre: 1 for a distance transform). Clamping a query
+        to the grid does not lengthen distances, and the distance to the grid added
+        outside it is 1-Lipschitz: L = that + 1 (inf when the field is not finite).
+        """
+        g = self.sdf
+        per_axis = [
+            float(np.max(np.abs(np.diff(g, axis=a)), initial=0.0)) / self.voxel_m for a in range(3)
+        ]
+        L = float(np.sqrt(sum(x * x for x in per_axis))) + 1.0
+        return L if np.isfinite(L) and np.all(np.isfinite(g)) else float("inf")
+
     def distance(self, p: np.ndarray, *, gradient: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance (N,) m and its gradient (N, 3) at world points ``p`` (N, 3).
 
@@ -82,23 +107,28 @@ class SceneOccupancy:
         the interpolant (zeros when ``gradient`` is False).
         """
         p = np.asarray(p, dtype=float).reshape(-1, 3)
-        n = np.array(self.shape)
-        hi = self.origin + (n - 1) * self.voxel_m
-        pc = np.clip(p, self.origin, hi)
-        out = p - pc
-        outside = np.linalg.norm(out, axis=1)
-        u = (pc - self.origin) / self.voxel_m
-        i0 = np.clip(np.floor(u).astype(int), 0, np.maximum(n - 2, 0))
-        f = np.clip(u - i0, 0.0, 1.0)
-        i1 = np.minimum(i0 + 1, n - 1)
-        g = self.sdf
-        x0, y0, z0 = i0.T
-        x1, y1, z1 = i1.T
-        c000, c100 = g[x0, y0, z0], g[x1, y0, z0]
-        c010, c110 = g[x0, y1, z0], g[x1, y1, z0]
-        c001, c101 = g[x0, y0, z1], g[x1, y0, z1]
-        c011, c111 = g[x0, y1, z1], g[x1, y1, z1]
-        fx, fy, fz = f.T
+        v = self.voxel_m
+        flat = self._flat
+        nx, ny, nz = self.shape
+        cols = []
+        for k, n in enumerate((nx, ny, nz)):
+            lo = float(self.origin[k])
+            hi = lo + (n - 1) * v
+            pk = np.ascontiguousarray(p[:, k])
+            pck = np.minimum(np.maximum(pk, lo), hi)  # = np.clip(p, origin, hi)
+            uk = (pck - lo) / v
+            ik = np.minimum(np.maximum(np.floor(uk).astype(int), 0), max(n - 2, 0))
+            fk = np.minimum(np.maximum(uk - ik, 0.0), 1.0)
+            cols.append((pk - pck, ik, fk, 1 if n >= 2 else 0))
+        (ox, x0, fx, sx), (oy, y0, fy, sy), (oz, z0, fz, sz) = cols
+        outside = np.sqrt(ox * ox + oy * oy + oz * oz)  # = np.linalg.norm(out, axis=1)
+        # corner (i, j, k) of the cell at flat index ((x0 + i) ny + y0 + j) nz + z0 + k
+        base = (x0 * ny + y0) * nz + z0
+        dx1, dy1, dz1 = sx * ny * nz, sy * nz, sz
+        c000, c100 = flat[base], flat[base + dx1]
+        c010, c110 = flat[base + dy1], flat[base + dx1 + dy1]
+        c001, c101 = flat[base + dz1], flat[base + dx1 + dz1]
+        c011, c111 = flat[base + dy1 + dz1], flat[base + dx1 + dy1 + dz1]
         c00 = c000 + (c100 - c000) * fx
         c10 = c010 + (c110 - c010) * fx
         c01 = c001 + (c101 - c001) * fx
@@ -108,18 +138,22 @@ class SceneOccupancy:
         d = c0 + (c1 - c0) * fz + outside
         grad = np.zeros_like(p)
         if gradient:
-            dx = (
+            gx = (
                 (1 - fy) * (1 - fz) * (c100 - c000)
                 + fy * (1 - fz) * (c110 - c010)
                 + (1 - fy) * fz * (c101 - c001)
                 + fy * fz * (c111 - c011)
             )
-            dy = (1 - fz) * (c10 - c00) + fz * (c11 - c01)
-            dz = c1 - c0
+            gy = (1 - fz) * (c10 - c00) + fz * (c11 - c01)
+            gz = c1 - c0
             # clamped axes: the interpolant is constant there, the distance to the grid grows
-            grad = np.stack([dx, dy, dz], axis=1) / self.voxel_m * (out == 0.0)
+            grad[:, 0] = gx / v * (ox == 0.0)
+            grad[:, 1] = gy / v * (oy == 0.0)
+            grad[:, 2] = gz / v * (oz == 0.0)
             beyond = outside > 0.0
-            grad[beyond] += out[beyond] / outside[beyond, None]
+            if beyond.any():
+                out = np.stack([ox, oy, oz], axis=1)
+                grad[beyond] += out[beyond] / outside[beyond, None]
         return d, grad
 
 

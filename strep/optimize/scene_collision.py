@@ -47,8 +47,9 @@ deeper than its bound by more than ``scene_tol_m``. Frames: world = ``panda_link
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -67,6 +68,9 @@ FINGER_REACH_M = 0.1
 #: Points on the exact geometry are about this far apart: every point of the geometry lies
 #: within half of it from one of them (sampled densely at a fifth of it first), m.
 SURFACE_SPACING_M = 0.02
+#: The surface points are grouped into balls of at most this radius; a ball provably
+#: farther from the scene than its points' bounds is not evaluated point by point, m.
+CLUSTER_M = 0.03
 
 
 @dataclass(frozen=True)
@@ -74,24 +78,93 @@ class SurfacePoints:
     """Points on the exact collision geometry of the links on the robot's last joint (the
     wrist, the hand, the jaws): ``link`` (P,) names, ``joint`` (P,) Pinocchio parent
     joint, ``point_joint`` (P, 3) in that joint's frame, m; ``finger`` (P,) bool: on a
-    jaw (``FINGER_REACH_M``)."""
+    jaw (``FINGER_REACH_M``).
+
+    ``clusters``: the points grouped in balls (for skipping those far from the scene)."""
 
     link: tuple[str, ...]
     joint: np.ndarray
     point_joint: np.ndarray
     finger: np.ndarray
+    clusters: Clusters
+
+
+@dataclass(frozen=True)
+class Clusters:
+    """Points grouped into balls, for skipping balls provably far from the scene
+    (:meth:`SceneClearance.gaps`): cluster c's points are ``order[start[c]:start[c + 1]]``
+    ((P,) point indices, (C + 1,)); ``joint`` (C,) the frame the points and ``centre``
+    (C, 3) are given in (a Pinocchio joint; 0 for held-object points, object frame), m;
+    ``radius`` (C,) the farthest of its points from the centre, m."""
+
+    order: np.ndarray
+    start: np.ndarray
+    joint: np.ndarray
+    centre: np.ndarray
+    radius: np.ndarray
+
+    def members(self, t: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The (knot, point) index pairs (N,) of clusters ``c`` at knots ``t`` (M,)."""
+        counts = self.start[c + 1] - self.start[c]
+        t_idx = np.repeat(t, counts)
+        first = np.repeat(self.start[c] - np.cumsum(counts) + counts, counts)
+        return t_idx, self.order[first + np.arange(t_idx.size)]
+
+    def upper(self, values: np.ndarray) -> np.ndarray:
+        """Per cluster, the largest of ``values`` (..., P) over its points: (..., C)."""
+        if values.shape[-1] == 0:
+            return np.zeros((*values.shape[:-1], 0))
+        return np.maximum.reduceat(values[..., self.order], self.start[:-1], axis=-1)
 
 
 def _thin(points: np.ndarray, radius: float) -> np.ndarray:
     """Farthest-point subsample of ``points`` (N, 3) until every point lies within
     ``radius`` of a kept one (deterministic: starts from the first point)."""
+    x, y, z = (np.ascontiguousarray(points[:, k], dtype=float) for k in range(3))
+
+    def dist(i: int) -> np.ndarray:
+        # = np.linalg.norm(points - points[i], axis=1), bit for bit, on contiguous columns
+        dx, dy, dz = x - x[i], y - y[i], z - z[i]
+        return np.sqrt(dx * dx + dy * dy + dz * dz)
+
     chosen = [0]
-    d = np.linalg.norm(points - points[0], axis=1)
-    while d.max() > radius:
-        i = int(np.argmax(d))
+    d = dist(0)
+    i = int(np.argmax(d))
+    while d[i] > radius:
         chosen.append(i)
-        d = np.minimum(d, np.linalg.norm(points - points[i], axis=1))
+        np.minimum(d, dist(i), out=d)
+        i = int(np.argmax(d))
     return points[chosen]
+
+
+def make_clusters(joint: np.ndarray, points: np.ndarray, radius: float = CLUSTER_M) -> Clusters:
+    """Points (P, 3) on joints (P,) grouped into balls of at most ``radius`` per joint
+    (centres: a farthest-point subsample; each point to its nearest centre)."""
+    order: list[np.ndarray] = []
+    c_joint: list[int] = []
+    centres: list[np.ndarray] = []
+    radii: list[float] = []
+    for j in np.unique(joint):
+        idx = np.nonzero(joint == j)[0]
+        p = points[idx]
+        cen = _thin(p, radius)
+        near = np.argmin(np.linalg.norm(p[:, None, :] - cen[None], axis=2), axis=1)
+        for c in range(cen.shape[0]):
+            members = idx[near == c]
+            if members.size == 0:
+                continue
+            order.append(members)
+            c_joint.append(int(j))
+            centres.append(cen[c])
+            radii.append(float(np.max(np.linalg.norm(points[members] - cen[c], axis=1))))
+    sizes = np.array([m.size for m in order], int)
+    return Clusters(
+        np.concatenate(order).astype(int) if order else np.zeros(0, int),
+        np.concatenate([[0], np.cumsum(sizes)]).astype(int),
+        np.array(c_joint, int),
+        np.array(centres, float).reshape(-1, 3),
+        np.array(radii, float),
+    )
 
 
 def build_surface_points(robot: RobotModel, spacing: float = SURFACE_SPACING_M) -> SurfacePoints:
@@ -133,8 +206,14 @@ def build_surface_points(robot: RobotModel, spacing: float = SURFACE_SPACING_M) 
         links += [link] * p.shape[0]
         pts.append(p)
         fingers.append(np.full(p.shape[0], jaw))
+    joint = np.full(len(links), last, int)
+    point_joint = np.vstack(pts)
     return SurfacePoints(
-        tuple(links), np.full(len(links), last, int), np.vstack(pts), np.concatenate(fingers)
+        tuple(links),
+        joint,
+        point_joint,
+        np.concatenate(fingers),
+        make_clusters(joint, point_joint),
     )
 
 
@@ -150,6 +229,22 @@ def surface_points(robot: RobotModel) -> SurfacePoints:
     return _SURFACE[key]
 
 
+class _Gaps(NamedTuple):
+    """The term's distances at one trajectory: ``elem`` (T, E) element gaps (-inf where
+    exempt or not evaluated), ``slot`` (T, E) the row of each evaluated (t, e) in
+    ``elem_grad`` (N, 3) and ``elem_pos`` (N, 3) (-1: not evaluated), ``point`` (T, K)
+    held-point gaps, ``point_grad`` (T, K, 3), ``held`` (T, K, 3) the held points in the
+    world, m."""
+
+    elem: np.ndarray
+    slot: np.ndarray
+    elem_grad: np.ndarray
+    elem_pos: np.ndarray
+    point: np.ndarray
+    point_grad: np.ndarray
+    held: np.ndarray
+
+
 @dataclass(frozen=True)
 class SceneClearance:
     """The scene-collision hinge (module docstring), weight [cost]/[m^2].
@@ -157,7 +252,14 @@ class SceneClearance:
     Robot elements (E of them): ``sphere_idx`` (S,) arm spheres of ``spheres``, then the
     points of ``surface``; ``bound`` (E,) m_s + rho_s, m; ``radius`` (E,) rho_s;
     ``exempt`` (T, E) bool. ``points_obj`` (K, 3) held points checked (object frame);
-    ``point_bound`` (T, K) b_{t,k}, m; ``T_tcp_obj`` the rigid grasp.
+    ``point_bound`` (T, K) b_{t,k}, m; ``held_clusters`` those points in balls (object
+    frame); ``T_tcp_obj`` the rigid grasp.
+
+    Only what can be active is evaluated point by point: a ball of surface or held points
+    whose centre is farther from the scene than the field's Lipschitz constant times its
+    radius plus its points' largest bound is skipped at that knot (no point of it can be
+    active or inside), so the residuals, Jacobians and penetrations are the same, bit for
+    bit, as evaluating every point (``gaps(..., cull=False)``).
     """
 
     occupancy: SceneOccupancy
@@ -169,6 +271,7 @@ class SceneClearance:
     exempt: np.ndarray
     points_obj: np.ndarray
     point_bound: np.ndarray
+    held_clusters: Clusters
     T_tcp_obj: np.ndarray
     weight: float
     tol: float
@@ -192,52 +295,131 @@ class SceneClearance:
         sp = (M[..., :3, :3] @ self.surface.point_joint[:, :, None])[..., 0] + M[..., :3, 3]
         return np.concatenate([c[:, self.sphere_idx], sp], axis=1)
 
+    @functools.cached_property
+    def _surface_bound(self) -> np.ndarray:
+        """(C,) per surface cluster, the largest of its points' bound and radius, m."""
+        S = self.sphere_idx.size
+        return self.surface.clusters.upper(np.maximum(self.bound, self.radius)[S:])
+
+    def _near(
+        self, cl: Clusters, centres: np.ndarray, bound: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Knot and point indices (N,) of the points in clusters that may be within their
+        bound of the scene, ordered by knot: a cluster (world centre ``centres`` (T, C,
+        3), radius R) is left out at a knot when phi(c) - L R exceeds ``bound`` (T, C) or
+        (C,), the largest bound of its points there (L the field's Lipschitz constant,
+        :attr:`SceneOccupancy.lipschitz`): none of its points can then be active."""
+        T, C = centres.shape[:2]
+        dc, _ = self.occupancy.distance(centres.reshape(-1, 3), gradient=False)
+        L = self.occupancy.lipschitz
+        if np.isfinite(L):
+            near = ~(dc.reshape(T, C) - L * cl.radius > bound + 1e-9)
+        else:
+            near = np.ones((T, C), bool)
+        tn, cn = np.nonzero(near)
+        return cl.members(tn, cn)
+
+    def _element_rows(
+        self, kin: TrajectoryKinematics, *, gradient: bool, cull: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The robot elements evaluated: (slot (T, E) int, row of each (t, e) in the other
+        arrays, -1 when not evaluated), distance (N,), gradient (N, 3), position (N, 3)."""
+        sf = self.surface
+        T, S = kin.n_knots, self.sphere_idx.size
+        E = S + sf.joint.size
+        c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))
+        cs = c[:, self.sphere_idx].reshape(-1, 3)
+        if cull and sf.joint.size:
+            cl = sf.clusters
+            M = kin.oMi[:, cl.joint]  # (T, C, 4, 4)
+            cc = (M[..., :3, :3] @ cl.centre[:, :, None])[..., 0] + M[..., :3, 3]
+            t_idx, p_idx = self._near(cl, cc, self._surface_bound)
+        else:
+            t_idx = np.repeat(np.arange(T), sf.joint.size)
+            p_idx = np.tile(np.arange(sf.joint.size), T)
+        M = kin.oMi[t_idx, sf.joint[p_idx]]  # (N, 4, 4)
+        sp = (M[:, :3, :3] @ sf.point_joint[p_idx][:, :, None])[..., 0] + M[:, :3, 3]
+        pos = np.concatenate([cs, sp])
+        d, g = self.occupancy.distance(pos, gradient=gradient)
+        slot = np.full((T, E), -1, int)
+        slot[:, :S] = np.arange(T * S).reshape(T, S)
+        slot[t_idx, S + p_idx] = T * S + np.arange(t_idx.size)
+        return slot, d, g, pos
+
+    def _held_points(self, kin: TrajectoryKinematics) -> tuple[np.ndarray, np.ndarray]:
+        """(T, K, 3) the held points in the world, and (T, 4, 4) the object poses."""
+        T_obj = kin.T_world_tcp @ self.T_tcp_obj
+        if not self.points_obj.shape[0]:
+            return np.zeros((kin.n_knots, 0, 3)), T_obj
+        pts = (T_obj[:, :3, :3] @ self.points_obj.T).transpose(0, 2, 1) + T_obj[:, None, :3, 3]
+        return pts, T_obj
+
+    def _sparse_gaps(self, kin: TrajectoryKinematics, *, gradient: bool, cull: bool) -> _Gaps:
+        slot, de, ge, pos = self._element_rows(kin, gradient=gradient, cull=cull)
+        seen = slot >= 0
+        elem_gap = np.full(slot.shape, -np.inf)
+        elem_gap[seen] = np.broadcast_to(self.bound[None, :], slot.shape)[seen] - de[slot[seen]]
+        elem_gap[self.exempt] = -np.inf
+        pts, T_obj = self._held_points(kin)
+        T, K = pts.shape[:2]
+        if cull and K:
+            cl = self.held_clusters
+            cc = (T_obj[:, :3, :3] @ cl.centre.T).transpose(0, 2, 1) + T_obj[:, None, :3, 3]
+            tk, kk = self._near(cl, cc, cl.upper(self.point_bound))
+        else:
+            tk, kk = np.repeat(np.arange(T), K), np.tile(np.arange(K), T)
+        dk, gk = self.occupancy.distance(pts[tk, kk], gradient=gradient)
+        point_gap = np.full((T, K), -np.inf)
+        point_grad = np.zeros((T, K, 3))
+        point_gap[tk, kk] = self.point_bound[tk, kk] - dk
+        point_grad[tk, kk] = gk
+        return _Gaps(elem_gap, slot, ge, pos, point_gap, point_grad, pts)
+
     def gaps(
-        self, kin: TrajectoryKinematics, *, gradient: bool = True
+        self, kin: TrajectoryKinematics, *, gradient: bool = True, cull: bool = True
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Element gaps (T, E) and point gaps (T, K) (positive = closer than the bound, m;
-        -inf where exempt), the field's gradients there (T, E, 3), (T, K, 3), the element
-        positions (T, E, 3) and the held points (T, K, 3) in the world."""
-        c = self.centres(kin)
-        T = kin.n_knots
-        if self.points_obj.shape[0]:
-            T_obj = kin.T_world_tcp @ self.T_tcp_obj
-            pts = (T_obj[:, :3, :3] @ self.points_obj.T).transpose(0, 2, 1) + T_obj[:, None, :3, 3]
-        else:
-            pts = np.zeros((T, 0, 3))
-        E, K = c.shape[1], pts.shape[1]
-        query = np.concatenate([c.reshape(-1, 3), pts.reshape(-1, 3)])
-        d, g = self.occupancy.distance(query, gradient=gradient)
-        de, dk = d[: T * E].reshape(T, E), d[T * E :].reshape(T, K)
-        ge, gk = g[: T * E].reshape(T, E, 3), g[T * E :].reshape(T, K, 3)
-        elem_gap = np.where(self.exempt, -np.inf, self.bound[None, :] - de)
-        point_gap = self.point_bound - dk
-        return elem_gap, point_gap, ge, gk, c, pts
+        -inf where exempt, and with ``cull`` where the point's ball is provably farther
+        from the scene than its bounds, :meth:`_near`), the field's gradients there
+        (T, E, 3), (T, K, 3), the element positions (T, E, 3) and the held points
+        (T, K, 3) in the world (elements left out: NaN positions and gradients; points
+        left out: zero gradients)."""
+        g = self._sparse_gaps(kin, gradient=gradient, cull=cull)
+        seen = g.slot >= 0
+        g_full = np.full((*g.slot.shape, 3), np.nan)
+        c_full = np.full((*g.slot.shape, 3), np.nan)
+        g_full[seen] = g.elem_grad[g.slot[seen]]
+        c_full[seen] = g.elem_pos[g.slot[seen]]
+        return g.elem, g.point, g_full, g.point_grad, c_full, g.held
 
     def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
-        eg, pg, ge, gk, c, pts = self.gaps(kin, gradient=jacobian)
-        te, ee = np.nonzero(eg > 0)
-        tk, kk = np.nonzero(pg > 0)
+        g = self._sparse_gaps(kin, gradient=jacobian, cull=True)
+        te, ee = np.nonzero(g.elem > 0)
+        tk, kk = np.nonzero(g.point > 0)
         knots = np.concatenate([te, tk])
-        r = np.concatenate([eg[te, ee], pg[tk, kk]])[:, None]
+        r = np.concatenate([g.elem[te, ee], g.point[tk, kk]])[:, None]
         J = None
         if jacobian:
-            Je = _rowwise_point_jacobian(kin, te, c[te, ee], self.joint[ee])  # (R, 3, 7)
-            Jk = _rowwise_point_jacobian(kin, tk, pts[tk, kk], np.full(tk.shape, 7))
+            rows = g.slot[te, ee]
+            Je = _rowwise_point_jacobian(kin, te, g.elem_pos[rows], self.joint[ee])  # (R, 3, 7)
+            Jk = _rowwise_point_jacobian(kin, tk, g.held[tk, kk], np.full(tk.shape, 7))
             # r = bound - phi(p): dr/dq = -grad phi^T J_p
-            Je_r = -np.einsum("ri,rij->rj", ge[te, ee], Je)
-            Jk_r = -np.einsum("ri,rij->rj", gk[tk, kk], Jk)
+            Je_r = -np.einsum("ri,rij->rj", g.elem_grad[rows], Je)
+            Jk_r = -np.einsum("ri,rij->rj", g.point_grad[tk, kk], Jk)
             J = np.concatenate([Je_r, Jk_r])[:, None, :]
         w = np.full_like(r, self.weight)
         return Residual(self.name, self.kind, knots, r, J, w)
 
-    def penetrations(self, kin: TrajectoryKinematics) -> tuple[np.ndarray, np.ndarray]:
+    def penetrations(
+        self, kin: TrajectoryKinematics, *, cull: bool = True
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Element penetration (T, E) into the occupancy (rho_s - phi, positive inside, m;
-        0 where exempt) and held-point depth beyond the bound (T, K), m."""
-        eg, pg, _, _, _, _ = self.gaps(kin, gradient=False)
+        0 where exempt or provably outside) and held-point depth beyond the bound (T, K),
+        m."""
+        g = self._sparse_gaps(kin, gradient=False, cull=cull)
         margin = self.bound - self.radius
-        pen = np.where(np.isfinite(eg), np.maximum(eg - margin[None, :], 0.0), 0.0)
-        return pen, np.maximum(pg, 0.0)
+        pen = np.where(np.isfinite(g.elem), np.maximum(g.elem - margin[None, :], 0.0), 0.0)
+        return pen, np.maximum(g.point, 0.0)
 
     def violations(self, kin: TrajectoryKinematics) -> list[str]:
         pen, pen_k = self.penetrations(kin)
@@ -313,6 +495,7 @@ def scene_clearance(
         exempt=exempt,
         points_obj=pts,
         point_bound=point_bound,
+        held_clusters=make_clusters(np.zeros(K, int), pts),
         T_tcp_obj=T_tcp_obj,
         weight=s.w_scene,
         tol=s.scene_tol_m,

@@ -3,6 +3,7 @@ go around what the depth shows (checked with the bench's exact-mesh check)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -122,6 +123,56 @@ def test_distance_gradient_matches_finite_differences(seed: int) -> None:
         np.testing.assert_allclose(g[:, k], fd, atol=1e-5)
 
 
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), voxel=st.sampled_from([0.01, 0.013, 0.03]))
+def test_distance_lipschitz_constant_bounds_the_field(seed: int, voxel: float) -> None:
+    """|phi(p) - phi(q)| <= L |p - q| for points inside, outside and across the grid (the
+    bound the term's culling relies on)."""
+    rng = np.random.default_rng(seed)
+    occ = distance_field(rng.uniform(-0.15, 0.15, (int(rng.integers(1, 80)), 3)), voxel_m=voxel)
+    lip = occ.lipschitz
+    assert np.isfinite(lip) and lip <= np.sqrt(3.0) + 1.0 + 1e-9
+    p = rng.uniform(-0.5, 0.5, (2000, 3))
+    q = p + rng.normal(0.0, rng.choice([0.003, 0.03, 0.2]), p.shape)
+    dp, _ = occ.distance(p, gradient=False)
+    dq, _ = occ.distance(q, gradient=False)
+    assert np.all(np.abs(dp - dq) <= lip * np.linalg.norm(p - q, axis=1) + 1e-12)
+
+
+def _distance_reference(occ, p):
+    """The trilinear look-up written with 3-D indexing (the field's first version)."""
+    n = np.array(occ.shape)
+    pc = np.clip(p, occ.origin, occ.origin + (n - 1) * occ.voxel_m)
+    u = (pc - occ.origin) / occ.voxel_m
+    i0 = np.clip(np.floor(u).astype(int), 0, np.maximum(n - 2, 0))
+    f = np.clip(u - i0, 0.0, 1.0)
+    i1 = np.minimum(i0 + 1, n - 1)
+    g = occ.sdf
+    (x0, y0, z0), (x1, y1, z1), (fx, fy, fz) = i0.T, i1.T, f.T
+    c00 = g[x0, y0, z0] + (g[x1, y0, z0] - g[x0, y0, z0]) * fx
+    c10 = g[x0, y1, z0] + (g[x1, y1, z0] - g[x0, y1, z0]) * fx
+    c01 = g[x0, y0, z1] + (g[x1, y0, z1] - g[x0, y0, z1]) * fx
+    c11 = g[x0, y1, z1] + (g[x1, y1, z1] - g[x0, y1, z1]) * fx
+    c0, c1 = c00 + (c10 - c00) * fy, c01 + (c11 - c01) * fy
+    return c0 + (c1 - c0) * fz + np.linalg.norm(p - pc, axis=1)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), shape=st.sampled_from([None, (1, 4, 3), (2, 1, 1), (3, 3, 1)]))
+def test_distance_flat_lookup_equals_3d_indexing(seed: int, shape) -> None:
+    from strep.grounding.occupancy import SceneOccupancy
+
+    rng = np.random.default_rng(seed)
+    if shape is None:
+        occ = distance_field(rng.uniform(-0.1, 0.1, (40, 3)), voxel_m=0.01)
+    else:
+        sdf = rng.normal(0.0, 0.05, shape)
+        occ = SceneOccupancy(np.zeros(3), 0.02, sdf, 0, 0.0, np.zeros((0, 3)))
+    q = rng.uniform(-0.3, 0.3, (500, 3))
+    d, _ = occ.distance(q, gradient=True)
+    assert np.array_equal(d, _distance_reference(occ, q))
+
+
 def test_occlusion_shadow_makes_a_seen_face_a_slab() -> None:
     """A wall seen from the front: just behind its face the field is negative (inside),
     so a sphere that gets through the face is pushed back toward the camera."""
@@ -205,6 +256,62 @@ def test_scene_clearance_jacobian_matches_finite_differences(panda) -> None:
     rows = {term.link[int(e)] for e in np.nonzero(term.gaps(kin)[0] > 0)[1]}
     assert {"panda_hand", "panda_link7"} <= rows, f"wrist/hand rows missing: {rows}"
     assert res.r.min() > 0
+
+
+def test_culled_scene_term_equals_the_exhaustive_one(panda) -> None:
+    """Skipping the balls of points provably far from the scene changes nothing: the
+    active residuals, their gradients and positions, and every penetration are the same
+    bit for bit as evaluating every point; and most points are skipped."""
+    rng = np.random.default_rng(11)
+    Q = Q_READY[None] + rng.normal(0.0, 0.3, (12, 7))
+    kin = compute_kinematics(panda, Q)
+    c = np.asarray(kin.T_world_tcp[:, :3, 3])
+    occ = distance_field(
+        np.concatenate([c + rng.normal(0, 0.06, c.shape) for _ in range(6)]), voxel_m=0.01
+    )
+    term = _term(
+        panda,
+        occ,
+        kin.T_world_tcp[0],
+        kin.T_world_tcp[0],
+        placement_reference(kin.T_world_tcp[0], n_samples=20),
+        scene_object_margin_m=0.02,
+    )
+    T = kin.n_knots
+    term = dataclasses.replace(
+        term,
+        exempt=np.zeros((T, term.bound.size), bool),
+        point_bound=np.full((T, term.points_obj.shape[0]), 0.02),
+    )
+    full = term._sparse_gaps(kin, gradient=True, cull=False)
+    cull = term._sparse_gaps(kin, gradient=True, cull=True)
+    act = full.elem > 0
+    assert act.sum() > 20 and (full.point > 0).sum() > 5  # the test has active rows
+    assert np.array_equal(act, cull.elem > 0)
+    assert np.array_equal(full.elem[act], cull.elem[act])
+    assert np.array_equal(full.elem_grad[full.slot[act]], cull.elem_grad[cull.slot[act]])
+    assert np.array_equal(full.elem_pos[full.slot[act]], cull.elem_pos[cull.slot[act]])
+    pa = full.point > 0
+    assert np.array_equal(pa, cull.point > 0)
+    assert np.array_equal(full.point[pa], cull.point[pa])
+    assert np.array_equal(full.point_grad[pa], cull.point_grad[pa])
+    for a, b in zip(term.penetrations(kin, cull=False), term.penetrations(kin), strict=True):
+        assert np.array_equal(a, b)
+    assert (cull.slot >= 0).sum() < 0.9 * cull.slot.size  # points were skipped
+
+
+def test_thin_equals_the_plain_farthest_point_loop() -> None:
+    from strep.optimize.scene_collision import _thin
+
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(-0.1, 0.1, (3000, 3))
+    chosen = [0]
+    d = np.linalg.norm(pts - pts[0], axis=1)
+    while d.max() > 0.02:
+        i = int(np.argmax(d))
+        chosen.append(i)
+        d = np.minimum(d, np.linalg.norm(pts - pts[i], axis=1))
+    assert np.array_equal(_thin(pts, 0.02), pts[chosen])
 
 
 def _wall_case():
