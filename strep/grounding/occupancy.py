@@ -185,7 +185,7 @@ def distance_field(
     occ = np.zeros(tuple(n), dtype=bool)
     occ[idx[:, 0], idx[:, 1], idx[:, 2]] = True
     outside = distance_transform_edt(~occ) * v
-    inside = distance_transform_edt(occ) * v
+    inside = _inside_edt(occ, idx) * v
     # voxel-centre distances, made conservative: a point lies within half a voxel
     # diagonal of its voxel's centre
     half_diag = 0.5 * np.sqrt(3.0) * v
@@ -194,6 +194,23 @@ def distance_field(
     return SceneOccupancy(
         lo, v, sdf.astype(float), int(pts.shape[0]), float(unknown_fraction), centres
     )
+
+
+def _inside_edt(occ: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``distance_transform_edt(occ)`` (voxels), computed on the occupied voxels' bounding
+    box grown by one free layer when that fits in the grid: the nearest free voxel of an
+    occupied one is then always in the box (clamping a voxel outside onto the box's free
+    layer does not lengthen its distance), so the result is the same, on a smaller grid."""
+    from scipy.ndimage import distance_transform_edt
+
+    lo = idx.min(axis=0) - 1
+    hi = idx.max(axis=0) + 2
+    if np.any(lo < 0) or np.any(hi > np.array(occ.shape)):
+        return np.asarray(distance_transform_edt(occ), dtype=float)
+    box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+    out = np.zeros(occ.shape, dtype=float)
+    out[box] = distance_transform_edt(occ[box])
+    return out
 
 
 def _fill_small_holes(depth: np.ndarray, radius_px: int) -> tuple[np.ndarray, np.ndarray]:

@@ -139,6 +139,21 @@ def test_distance_lipschitz_constant_bounds_the_field(seed: int, voxel: float) -
     assert np.all(np.abs(dp - dq) <= lip * np.linalg.norm(p - q, axis=1) + 1e-12)
 
 
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), flat=st.booleans())
+def test_inside_distance_on_the_cropped_box_equals_the_whole_grid(seed: int, flat: bool) -> None:
+    from scipy.ndimage import distance_transform_edt
+
+    from strep.grounding.occupancy import _inside_edt
+
+    rng = np.random.default_rng(seed)
+    shape = (30, 25, 8 if flat else 20)
+    idx = rng.integers(0, 20, (int(rng.integers(1, 400)), 3)) % np.array(shape)
+    occ = np.zeros(shape, bool)
+    occ[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    assert np.array_equal(_inside_edt(occ, idx), distance_transform_edt(occ))
+
+
 def _distance_reference(occ, p):
     """The trilinear look-up written with 3-D indexing (the field's first version)."""
     n = np.array(occ.shape)
