@@ -62,7 +62,7 @@ def grasp_penetration(
         ctx.occupancy,
         load_sphere_model(ctx.panda),
         surface_points(ctx.panda),
-        T_ref=np.repeat(np.asarray(T_world_obj0, float)[None], 2, axis=0),
+        T_ref=np.asarray(T_world_obj0, float)[None],
         T_tcp_obj=grasp_transform(T_grasp, T_world_obj0),
         points_obj=np.zeros((0, 3)),
         settings=ctx.settings,

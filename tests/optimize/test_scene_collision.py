@@ -315,6 +315,26 @@ def test_culled_scene_term_equals_the_exhaustive_one(panda) -> None:
     assert (cull.slot >= 0).sum() < 0.9 * cull.slot.size  # points were skipped
 
 
+def test_grasp_penetration_at_one_configuration(panda) -> None:
+    """The variant search's check at the grasp: the hand's depth in the scene, fingers
+    exempt (one knot)."""
+    from types import SimpleNamespace
+
+    from strep.optimize.robot import tcp_pose
+    from strep.optimize.scene_variants import grasp_penetration
+
+    T = tcp_pose(panda, Q_READY)
+    hand = T[:3, 3] - 0.06 * T[:3, 2]  # behind the TCP: the hand, not the jaws
+    ctx = SimpleNamespace(
+        occupancy=distance_field(hand + np.random.default_rng(0).uniform(-0.03, 0.03, (4000, 3))),
+        panda=panda,
+        settings=OptimizerSettings(),
+    )
+    assert grasp_penetration(ctx, T, Q_READY, T) > 0.005
+    ctx.occupancy = distance_field(hand[None] + [0.0, 0.0, 1.0])
+    assert grasp_penetration(ctx, T, Q_READY, T) == 0.0
+
+
 def test_thin_equals_the_plain_farthest_point_loop() -> None:
     from strep.optimize.scene_collision import _thin
 
