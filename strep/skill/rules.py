@@ -118,92 +118,82 @@ def orientation_rules(policy: Any, geometry: str | None, path: FieldPath) -> lis
     return out
 
 
-def phase_rules(phases: Any, geometry: str | None, path: FieldPath) -> list[RuleIssue]:
-    """psi_1..psi_K of a skill or source reply (see module docstring)."""
+def _window_rules(
+    window: tuple[int, int], previous: tuple[str, tuple[int, int]] | None, here: FieldPath
+) -> list[RuleIssue]:
+    """w_k: well formed, after the previous phase's window and contiguous with it."""
+    first, last = window
+    at = (*here, "frames")
+    if last < first:
+        return [(at, f"window [{first}, {last}] ends before it starts")]
+    if previous is None:
+        return []
+    prev_name, (prev_first, prev_last) = previous
+    if first < prev_first:
+        return [
+            (
+                at,
+                f"phases out of order: starts at frame {first}, before phase "
+                f"'{prev_name}' (starts at {prev_first})",
+            )
+        ]
+    if first <= prev_last:
+        return [
+            (
+                at,
+                f"overlaps phase '{prev_name}' [{prev_first}, {prev_last}]: "
+                f"must start at frame {prev_last + 1}",
+            )
+        ]
+    if first > prev_last + 1:
+        return [
+            (
+                at,
+                f"gap after phase '{prev_name}': {_frames(prev_last + 1, first - 1)} "
+                f"no phase (phases must be contiguous; start at {prev_last + 1})",
+            )
+        ]
+    return []
+
+
+def _motion_key_rules(p: dict[str, Any], here: FieldPath) -> list[RuleIssue]:
+    """``reference`` and ``orientation`` exactly for retain_video phases."""
+    motion = p.get("motion")
     out: list[RuleIssue] = []
-    items = _list(phases)
-    seen: dict[str, int] = {}
-    previous: tuple[str, tuple[int, int]] | None = None
-    motions: list[Any] = []
-    for k, item in enumerate(items):
-        p = _map(item)
-        here = (*path, k)
-        raw_name = p.get("name")
-        name: str = raw_name if isinstance(raw_name, str) else f"#{k}"
-        if isinstance(p.get("name"), str):
-            if name in seen:
-                out.append(
-                    ((*here, "name"), f"phase name '{name}' already used by phase {seen[name]}")
+    if motion == "retain_video":
+        if p.get("reference") is None:
+            out.append(
+                (
+                    (*here, "reference"),
+                    "a retain_video phase needs a reference (phase_initial or target)",
                 )
-            seen.setdefault(name, k)
-        window = _window(p.get("frames"))
-        if window is not None:
-            first, last = window
-            if last < first:
-                out.append(((*here, "frames"), f"window [{first}, {last}] ends before it starts"))
-            elif previous is not None:
-                prev_name, (prev_first, prev_last) = previous
-                if first < prev_first:
-                    out.append(
-                        (
-                            (*here, "frames"),
-                            f"phases out of order: starts at frame {first}, before phase "
-                            f"'{prev_name}' (starts at {prev_first})",
-                        )
-                    )
-                elif first <= prev_last:
-                    out.append(
-                        (
-                            (*here, "frames"),
-                            f"overlaps phase '{prev_name}' [{prev_first}, {prev_last}]: "
-                            f"must start at frame {prev_last + 1}",
-                        )
-                    )
-                elif first > prev_last + 1:
-                    out.append(
-                        (
-                            (*here, "frames"),
-                            f"gap after phase '{prev_name}': {_frames(prev_last + 1, first - 1)} "
-                            f"no phase (phases must be contiguous; start at {prev_last + 1})",
-                        )
-                    )
-            if last >= first:
-                previous = (name, window)
-        motion = p.get("motion")
-        motions.append(motion)
-        if motion == "retain_video":
-            if p.get("reference") is None:
-                out.append(
-                    (
-                        (*here, "reference"),
-                        "a retain_video phase needs a reference (phase_initial or target)",
-                    )
+            )
+        if p.get("orientation") is None:
+            out.append(
+                (
+                    (*here, "orientation"),
+                    "a retain_video phase needs an orientation policy (mode: free, "
+                    "axis_constrained or full_tracking)",
                 )
-            if p.get("orientation") is None:
-                out.append(
-                    (
-                        (*here, "orientation"),
-                        "a retain_video phase needs an orientation policy (mode: free, "
-                        "axis_constrained or full_tracking)",
-                    )
+            )
+    elif motion == "transition":
+        if p.get("reference") is not None:
+            out.append(
+                (
+                    (*here, "reference"),
+                    "only retain_video phases have a reference (unused for transition)",
                 )
-        elif motion == "transition":
-            if p.get("reference") is not None:
-                out.append(
-                    (
-                        (*here, "reference"),
-                        "only retain_video phases have a reference (unused for transition)",
-                    )
-                )
-            if p.get("orientation") is not None:
-                out.append(
-                    (
-                        (*here, "orientation"),
-                        "only retain_video phases have an orientation policy",
-                    )
-                )
+            )
         if p.get("orientation") is not None:
-            out.extend(orientation_rules(p["orientation"], geometry, (*here, "orientation")))
+            out.append(
+                ((*here, "orientation"), "only retain_video phases have an orientation policy")
+            )
+    return out
+
+
+def _sequence_rules(items: list[Any], motions: list[Any], path: FieldPath) -> list[RuleIssue]:
+    """At least one retain_video phase; every transition followed by a retain_video phase."""
+    out: list[RuleIssue] = []
     if items and all(isinstance(m, str) for m in motions) and "retain_video" not in motions:
         out.append((path, "no retain_video phase: a skill needs at least one"))
     for k, motion in enumerate(motions):
@@ -227,6 +217,36 @@ def phase_rules(phases: Any, geometry: str | None, path: FieldPath) -> list[Rule
                 )
             )
     return out
+
+
+def phase_rules(phases: Any, geometry: str | None, path: FieldPath) -> list[RuleIssue]:
+    """psi_1..psi_K of a skill or source reply (see module docstring)."""
+    out: list[RuleIssue] = []
+    items = _list(phases)
+    seen: dict[str, int] = {}
+    previous: tuple[str, tuple[int, int]] | None = None
+    motions: list[Any] = []
+    for k, item in enumerate(items):
+        p = _map(item)
+        here = (*path, k)
+        raw_name = p.get("name")
+        name: str = raw_name if isinstance(raw_name, str) else f"#{k}"
+        if isinstance(raw_name, str):
+            if name in seen:
+                out.append(
+                    ((*here, "name"), f"phase name '{name}' already used by phase {seen[name]}")
+                )
+            seen.setdefault(name, k)
+        window = _window(p.get("frames"))
+        if window is not None:
+            out += _window_rules(window, previous, here)
+            if window[1] >= window[0]:
+                previous = (name, window)
+        motions.append(p.get("motion"))
+        out += _motion_key_rules(p, here)
+        if p.get("orientation") is not None:
+            out.extend(orientation_rules(p["orientation"], geometry, (*here, "orientation")))
+    return out + _sequence_rules(items, motions, path)
 
 
 def target_rules(target: Any, geometry: str | None, path: FieldPath) -> list[RuleIssue]:

@@ -136,6 +136,21 @@ def resolve_phase_spec(
     )
 
 
+def _checked_poses(
+    T_world_obj_src: np.ndarray, T_world_obj0_dep: np.ndarray, fps: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(tau^s (N, 4, 4), T^d(0) (4, 4)) as float arrays; StrepInputError when malformed."""
+    T_src = np.asarray(T_world_obj_src, dtype=float)
+    if T_src.ndim != 3 or T_src.shape[1:] != (4, 4) or T_src.shape[0] < 1:
+        raise StrepInputError(f"source trajectory must be (N, 4, 4), got shape {T_src.shape}")
+    T0_dep = np.asarray(T_world_obj0_dep, dtype=float)
+    if T0_dep.shape != (4, 4) or not is_rigid(T0_dep, atol=1e-4):
+        raise StrepInputError("deployment initial object pose must be a (4, 4) rigid transform")
+    if not (np.isfinite(fps) and fps > 0):
+        raise StrepInputError(f"fps must be positive, got {fps}")
+    return T_src, T0_dep
+
+
 def build_reference(
     T_world_obj_src: np.ndarray,
     phases: Sequence[Phase],
@@ -160,14 +175,7 @@ def build_reference(
     phases[0].frames[0] .. phases[-1].frames[1]. Raises ``StrepInputError`` on
     inconsistent input.
     """
-    T_src = np.asarray(T_world_obj_src, dtype=float)
-    if T_src.ndim != 3 or T_src.shape[1:] != (4, 4) or T_src.shape[0] < 1:
-        raise StrepInputError(f"source trajectory must be (N, 4, 4), got shape {T_src.shape}")
-    T0_dep = np.asarray(T_world_obj0_dep, dtype=float)
-    if T0_dep.shape != (4, 4) or not is_rigid(T0_dep, atol=1e-4):
-        raise StrepInputError("deployment initial object pose must be a (4, 4) rigid transform")
-    if not (np.isfinite(fps) and fps > 0):
-        raise StrepInputError(f"fps must be positive, got {fps}")
+    T_src, T0_dep = _checked_poses(T_world_obj_src, T_world_obj0_dep, fps)
     _check_phases(phases, policies, T_src.shape[0])
 
     def target_rule(a: int, b: int) -> np.ndarray:
