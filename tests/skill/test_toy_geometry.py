@@ -24,6 +24,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from strep.geometry.se3 import make_pose, rotation_about, signed_angle
 from strep.geometry.target import Target
@@ -279,6 +281,29 @@ def test_transfer_and_the_phase_spec() -> None:
     np.testing.assert_allclose(ref.phases[1].axis_world, [0.0, 1.0, 0.0], atol=1e-12)
 
 
+@settings(max_examples=40, deadline=None)
+@given(
+    st.floats(-np.pi, np.pi),
+    st.floats(-np.pi, np.pi),
+    st.lists(st.floats(-0.5, 0.5), min_size=9, max_size=9),
+)
+def test_heading_transfer_properties(yaw_s: float, yaw_d: float, xs: list[float]) -> None:
+    """Through the registry: the motion keeps its heading-relative pose, and the
+    deployment equal to the source gives back the source."""
+    from strep.transfer.rules import transfer_to_target
+
+    h = lambda yaw: [np.cos(yaw), np.sin(yaw), 0.0]  # noqa: E731
+    src = Target("heading", point=[0.5, 0.0, 0.0], direction=h(yaw_s))
+    dep = Target("heading", point=[0.3, 0.2, 0.1], direction=h(yaw_d))
+    p = np.array(xs).reshape(3, 3)
+    T_src = make_pose(rotation_about(np.array([1.0, 0.0, 0.0]), np.array(xs[:3])), p)
+    T = transfer_to_target("heading", T_src, src, dep)
+    R = rotation_about(Z, yaw_d - yaw_s)
+    np.testing.assert_allclose(T[:, :3, 3] - dep.point, (p - src.point) @ R.T, atol=1e-9)
+    np.testing.assert_allclose(T[:, :3, :3], R @ T_src[:, :3, :3], atol=1e-9)
+    np.testing.assert_allclose(transfer_to_target("heading", T_src, src, src), T_src, atol=1e-12)
+
+
 def test_overlay_and_plan_traits(tmp_path: Path, heading: Heading) -> None:
     from strep.grounding import draw_overlay
     from strep.plan import physics_needs
@@ -296,3 +321,51 @@ def test_overlay_and_plan_traits(tmp_path: Path, heading: Heading) -> None:
     assert physics_needs.press_depth("car", "heading", None).values["applies"] is True
     assert physics_needs.compliance_needs(0.01, "heading").values["applies"] is True
     assert physics_needs.is_articulated("car", "heading")
+
+
+# ------------------------------------------------------------------ end to end (opt-in)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    __import__("os").environ.get("STREP_WORLD_TESTS") != "1",
+    reason="set STREP_WORLD_TESTS=1 to run the world-case tests (a world case, two compiles)",
+)
+def test_a_registered_geometry_compiles_end_to_end(tmp_path: Path) -> None:
+    """``spot``, a geometry registered here that reuses point's grounding and transfer,
+    runs through acquire and compile (no core module knows its name) and gives the same
+    plan as ``point`` on the same world case."""
+    import shutil
+
+    from strep.skill import load_skill
+    from strep.skill.geometries.point import Point
+    from strep.stages.acquire import acquire
+    from strep.stages.compile import compile_skill
+    from strep.world import generate_case
+
+    class Spot(Point):
+        name = "spot"
+
+    geometries.register(Spot())
+    try:
+        generate_case("apple_placement", tmp_path / "point", variant=1, demo=0, seed=0)
+        shutil.copytree(tmp_path / "point", tmp_path / "spot")
+        for reply in ("source/vlm/source.json", "deploy/vlm/deploy.json"):
+            path = tmp_path / "spot" / reply
+            data = json.loads(path.read_text())
+            assert data["geometry"] == "point"
+            path.write_text(json.dumps({**data, "geometry": "spot"}, indent=2))
+        plans = {}
+        for g in ("point", "spot"):
+            case = tmp_path / g
+            acquire(case / "source", tmp_path / f"skill_{g}", name="apple_placement")
+            out = tmp_path / f"plan_{g}"
+            compile_skill(tmp_path / f"skill_{g}", case / "deploy", out, settings={"plots": False})
+            plans[g] = np.load(out / "trajectory.npz")
+            assert load_skill(tmp_path / f"skill_{g}").skill.geometry == g
+            assert json.loads((out / "plan.json").read_text())["feasible"]
+    finally:
+        geometries.unregister("spot")
+    assert set(plans["point"].files) == set(plans["spot"].files)
+    for key in plans["point"].files:
+        np.testing.assert_array_equal(plans["point"][key], plans["spot"][key], err_msg=key)
