@@ -27,13 +27,13 @@ import numpy as np
 from strep.errors import StrepInputError
 from strep.geometry.se3 import invert, is_rigid
 from strep.geometry.target import Target
+from strep.skill.geometries import get as get_geometry
 from strep.skill.models import OrientationPolicy, Phase
 from strep.transfer.reference import ObjectReference, PhaseSpec
 from strep.transfer.rules import phase_initial, transfer_to_target
 from strep.transfer.transition import transition_phase
 from strep.vocab import (
     AxisReference,
-    Geometry,
     MotionSource,
     OrientationMode,
     Reference,
@@ -73,13 +73,13 @@ def _check_phases(
             )
 
 
-def _target_axis(geometry: Geometry, target_dep: Target, phase: str) -> np.ndarray:
+def _target_axis(geometry: str, target_dep: Target, phase: str) -> np.ndarray:
     """v from the deployment target: n^d (point_normal, plane), a^d (axis), z of T_g^d (6D)."""
-    v = target_dep.axis_vector if geometry is not Geometry.point else None
+    v = get_geometry(geometry).direction(target_dep)
     if v is None:
         raise StrepInputError(
             f"phase '{phase}': axis reference 'target' needs a target with a direction, but "
-            f"the geometry is {geometry.value}"
+            f"the geometry is {geometry}"
         )
     return np.asarray(v, dtype=float)
 
@@ -87,7 +87,7 @@ def _target_axis(geometry: Geometry, target_dep: Target, phase: str) -> np.ndarr
 def resolve_phase_spec(
     phase: Phase,
     policy: OrientationPolicy | None,
-    geometry: Geometry,
+    geometry: str,
     target_dep: Target,
     R_entry: np.ndarray,
 ) -> PhaseSpec:
@@ -136,11 +136,26 @@ def resolve_phase_spec(
     )
 
 
+def _checked_poses(
+    T_world_obj_src: np.ndarray, T_world_obj0_dep: np.ndarray, fps: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(tau^s (N, 4, 4), T^d(0) (4, 4)) as float arrays; StrepInputError when malformed."""
+    T_src = np.asarray(T_world_obj_src, dtype=float)
+    if T_src.ndim != 3 or T_src.shape[1:] != (4, 4) or T_src.shape[0] < 1:
+        raise StrepInputError(f"source trajectory must be (N, 4, 4), got shape {T_src.shape}")
+    T0_dep = np.asarray(T_world_obj0_dep, dtype=float)
+    if T0_dep.shape != (4, 4) or not is_rigid(T0_dep, atol=1e-4):
+        raise StrepInputError("deployment initial object pose must be a (4, 4) rigid transform")
+    if not (np.isfinite(fps) and fps > 0):
+        raise StrepInputError(f"fps must be positive, got {fps}")
+    return T_src, T0_dep
+
+
 def build_reference(
     T_world_obj_src: np.ndarray,
     phases: Sequence[Phase],
     policies: Sequence[OrientationPolicy | None],
-    geometry: Geometry,
+    geometry: str,
     target_src: Target,
     target_dep: Target,
     T_world_obj0_dep: np.ndarray,
@@ -160,14 +175,7 @@ def build_reference(
     phases[0].frames[0] .. phases[-1].frames[1]. Raises ``StrepInputError`` on
     inconsistent input.
     """
-    T_src = np.asarray(T_world_obj_src, dtype=float)
-    if T_src.ndim != 3 or T_src.shape[1:] != (4, 4) or T_src.shape[0] < 1:
-        raise StrepInputError(f"source trajectory must be (N, 4, 4), got shape {T_src.shape}")
-    T0_dep = np.asarray(T_world_obj0_dep, dtype=float)
-    if T0_dep.shape != (4, 4) or not is_rigid(T0_dep, atol=1e-4):
-        raise StrepInputError("deployment initial object pose must be a (4, 4) rigid transform")
-    if not (np.isfinite(fps) and fps > 0):
-        raise StrepInputError(f"fps must be positive, got {fps}")
+    T_src, T0_dep = _checked_poses(T_world_obj_src, T_world_obj0_dep, fps)
     _check_phases(phases, policies, T_src.shape[0])
 
     def target_rule(a: int, b: int) -> np.ndarray:
