@@ -20,7 +20,8 @@ Each is ``strep compile SKILL SCENE -o OUT --json`` in a fresh process (plots on
 default). Reported (medians): the process's wall time; "plan published", the wall time
 until the plan's files are in place (the process wall time minus the plots drawn after
 publication); "plots" on its own; the process's CPU seconds (user + sys, from
-``getrusage``); each stage's wall seconds from the ``--json`` summary; and "startup", the
+``getrusage``); each stage's wall and CPU seconds from the ``--json`` summary (a second
+table: CPU is what to read on a shared machine); and "startup", the
 wall time outside the stages (interpreter, imports, argument parsing, exit). Process
 start is also measured on its own: ``strep --version`` (interpreter + CLI imports) and
 ``python -c pass`` (the bare interpreter). Each tree is byte-compiled first
@@ -160,8 +161,10 @@ def compile_pair(tree: Path, skill: Path, scene: Path, tmp: Path) -> list[dict[s
             raise SystemExit(
                 f"{tree}: strep compile failed ({proc.returncode}): {proc.stderr[-2000:]}"
             )
-        timings = json.loads(proc.stdout)["timings"]
+        summary = json.loads(proc.stdout)
+        timings, cpu_timings = summary["timings"], summary.get("cpu_timings") or {}
         row = {"wall": wall, "cpu": cpu, **{s: float(timings.get(s, 0.0)) for s in STAGES}}
+        row.update({f"cpu_{s}": float(cpu_timings.get(s, 0.0)) for s in STAGES})
         row["startup"] = wall - sum(row[s] for s in STAGES)
         row["published"] = wall - row["plots"]
         rows.append(row)
@@ -190,14 +193,16 @@ def print_table(results: dict[str, Any], trees: list[tuple[str, Path]]) -> None:
             f"process start ({name}): python -c pass {_median(st, 'python'):.3f} s, "
             f"strep --version {_median(st, 'cli'):.3f} s (medians)"
         )
-    cols = ("published", "plots", "wall", "cpu", "startup", *STAGES[:-1])
-    print("\n| tree | task | compile | " + " | ".join(cols) + " |")
-    print("| --- | --- | --- | " + " | ".join("---" for _ in cols) + " |")
-    for name, _ in trees:
-        for label, per_kind in results["runs"][name].items():
-            for kind, rows in per_kind.items():
-                vals = " | ".join(f"{_median(rows, c):.2f}" for c in cols)
-                print(f"| {name} | {label} | {kind} | {vals} |")
+    wall_cols = ("published", "plots", "wall", "cpu", "startup", *STAGES[:-1])
+    cpu_cols = ("cpu", *(f"cpu_{s}" for s in STAGES))
+    for title, cols in (("wall seconds", wall_cols), ("CPU seconds per stage", cpu_cols)):
+        print(f"\n{title}\n\n| tree | task | compile | " + " | ".join(cols) + " |")
+        print("| --- | --- | --- | " + " | ".join("---" for _ in cols) + " |")
+        for name, _ in trees:
+            for label, per_kind in results["runs"][name].items():
+                for kind, rows in per_kind.items():
+                    vals = " | ".join(f"{_median(rows, c):.2f}" for c in cols)
+                    print(f"| {name} | {label} | {kind} | {vals} |")
 
 
 def main() -> None:

@@ -71,6 +71,9 @@ SURFACE_SPACING_M = 0.02
 #: The surface points are grouped into balls of at most this radius; a ball provably
 #: farther from the scene than its points' bounds is not evaluated point by point, m.
 CLUSTER_M = 0.03
+#: Skip the balls provably far from the scene (False: evaluate every point, the same
+#: result more slowly; for the ablation in ``benchmarks/scene_term_cull.py``).
+CULL = True
 
 
 @dataclass(frozen=True)
@@ -393,7 +396,7 @@ class SceneClearance:
         return g.elem, g.point, g_full, g.point_grad, c_full, g.held
 
     def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
-        g = self._sparse_gaps(kin, gradient=jacobian, cull=True)
+        g = self._sparse_gaps(kin, gradient=jacobian, cull=CULL)
         te, ee = np.nonzero(g.elem > 0)
         tk, kk = np.nonzero(g.point > 0)
         knots = np.concatenate([te, tk])
@@ -411,12 +414,12 @@ class SceneClearance:
         return Residual(self.name, self.kind, knots, r, J, w)
 
     def penetrations(
-        self, kin: TrajectoryKinematics, *, cull: bool = True
+        self, kin: TrajectoryKinematics, *, cull: bool | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """Element penetration (T, E) into the occupancy (rho_s - phi, positive inside, m;
         0 where exempt or provably outside) and held-point depth beyond the bound (T, K),
         m."""
-        g = self._sparse_gaps(kin, gradient=False, cull=cull)
+        g = self._sparse_gaps(kin, gradient=False, cull=CULL if cull is None else cull)
         margin = self.bound - self.radius
         pen = np.where(np.isfinite(g.elem), np.maximum(g.elem - margin[None, :], 0.0), 0.0)
         return pen, np.maximum(g.point, 0.0)
