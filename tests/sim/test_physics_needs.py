@@ -104,7 +104,8 @@ def test_a_fixture_part_is_not_weighed() -> None:
     T = _top_grasp(0.29)
     out = pn.grasp_needs(door, 0.0, T, _still(0.29), 0.01, label="door", carried=False)
     assert out.infeasible is None and not out.warnings and out.values["carried"] is False
-    assert pn.is_articulated("microwave door", "axis") and pn.is_articulated("drawer", "pose")
+    assert pn.is_articulated("microwave door", "axis")
+    assert pn.is_articulated("drawer", "full_6D_pose")
     assert not pn.is_articulated("apple", "point")
 
 
