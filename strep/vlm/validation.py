@@ -186,12 +186,23 @@ def _collinear(pixels: Sequence[Sequence[int]]) -> bool:
     return True
 
 
+def _surface_in_box(geometry: Any) -> bool:
+    """Whether the geometry's surface pixels lie on the target itself, inside its box (a
+    plane's surface extends beyond the box of the mark on it)."""
+    from strep.skill import geometries
+
+    if not (isinstance(geometry, str) and geometries.is_registered(geometry)):
+        return False
+    return geometries.get(geometry).surface_in_box
+
+
 def check_grounding(
     grounding: Any, size: tuple[int, int], *, prefix: str = "grounding", geometry: Any = None
 ) -> list[str]:
     """Pixels and box corners inside the image (``size`` = (width, height)), the manipulated
-    point inside its box, the target point (and, for ``geometry`` ``point_normal``, whose
-    surface is the target's own, the surface pixels) inside or near the target's box,
+    point inside its box, the target point (and, for a ``geometry`` whose surface is the
+    target's own, ``surface_in_box``: point_normal, the surface pixels) inside or near the
+    target's box,
     surface pixels not degenerate, axis pixels giving a direction."""
     errors: list[str] = []
     g = _m(grounding)
@@ -223,7 +234,7 @@ def check_grounding(
             for i, raw in enumerate(t["surface"])
             if (uv := _pixel(f"{where}.surface[{i}]", raw, size, errors)) is not None
         ]
-        if geometry == "point_normal":  # a plane's surface extends beyond its box (a mark's)
+        if _surface_in_box(geometry):
             for i, raw in enumerate(t["surface"]):
                 if (uv := _ints(raw, 2)) is not None and uv in pixels:
                     in_target(f"surface[{i}]", uv)

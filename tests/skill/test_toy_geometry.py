@@ -323,6 +323,23 @@ def test_overlay_and_plan_traits(tmp_path: Path, heading: Heading) -> None:
     assert physics_needs.is_articulated("car", "heading")
 
 
+def test_reply_checks_read_its_surface_trait(heading: Heading) -> None:
+    from strep.vlm.validation import check_grounding
+
+    grounding = {
+        "manipulated": {"label": "car", "point": [10, 10], "box": [0, 0, 20, 20]},
+        "target": {
+            "label": "mark",
+            "box": [30, 30, 40, 40],
+            "surface": [[31, 31], [39, 31], [90, 90]],
+        },
+    }
+    assert check_grounding(grounding, (320, 240), geometry="heading") == []
+    heading.surface_in_box = True  # type: ignore[misc]
+    errors = check_grounding(grounding, (320, 240), geometry="heading")
+    assert any("surface[2]" in e and "outside target.box" in e for e in errors)
+
+
 # ------------------------------------------------------------------ end to end (opt-in)
 
 

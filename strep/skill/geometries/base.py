@@ -88,6 +88,9 @@ class GeometryType:
     surface_contact: ClassVar[bool] = False
     #: The moved object is a part on a fixture's joint (compliance is planned).
     articulated: ClassVar[bool] = False
+    #: Its ``surface`` cue pixels lie on the target itself, so inside (or near) the target's
+    #: box; a reply whose pixels do not is re-asked (``strep.vlm.validation``).
+    surface_in_box: ClassVar[bool] = False
 
     # ------------------------------------------------------------------ fields
 

@@ -31,6 +31,7 @@ class Plane(GeometryType):
     cues = ("surface",)
     directional = True
     surface_contact = True
+    surface_in_box = False  # the wiped surface extends beyond the box of the mark on it
 
     def ground(self, scene: Scene, cue: TargetCue, *, segmenter: Any) -> Target:
         from strep.grounding.targets import ground_surface

@@ -33,6 +33,7 @@ class PointNormal(GeometryType):
     fields: ClassVar[dict[str, str]] = {"point": "point", "normal": "normal"}
     cues = ("surface",)
     directional = True
+    surface_in_box = True
 
     def ground(self, scene: Scene, cue: TargetCue, *, segmenter: Any) -> Target:
         from strep.grounding.targets import ground_surface
