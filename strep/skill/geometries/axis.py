@@ -25,6 +25,7 @@ if TYPE_CHECKING:
 
 class Axis(GeometryType):
     name = "axis"
+    order = 30
     meaning = (
         "a physical or functional axis of the target, for motion about or along it (e.g. a hinge)"
     )

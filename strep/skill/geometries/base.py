@@ -73,6 +73,8 @@ class GeometryType:
 
     #: g as files, replies and prompts write it.
     name: ClassVar[str]
+    #: Position in the schema's enum and the prompts' vocabulary (ties: registration order).
+    order: ClassVar[int] = 100
     #: What g means, as the source prompt's vocabulary explains it.
     meaning: ClassVar[str]
     #: How the prompts ask for the target cues of g.
@@ -253,7 +255,7 @@ def get(name: str) -> GeometryType:
         return _REGISTRY[str(name)]
     except KeyError:
         raise StrepInputError(
-            f"unknown target geometry {name!r}; known: {', '.join(_REGISTRY)}"
+            f"unknown target geometry {name!r}; known: {', '.join(names())}"
         ) from None
 
 
@@ -261,10 +263,11 @@ def is_registered(name: str) -> bool:
     return name in _REGISTRY
 
 
-def names() -> tuple[str, ...]:
-    """Registered geometry names, in registration order (the schema's enum order)."""
-    return tuple(_REGISTRY)
-
-
 def registered() -> Iterator[GeometryType]:
-    yield from _REGISTRY.values()
+    """The registered geometries by ``order``, then registration order."""
+    yield from sorted(_REGISTRY.values(), key=lambda g: g.order)
+
+
+def names() -> tuple[str, ...]:
+    """Registered geometry names, in schema order (see :func:`registered`)."""
+    return tuple(g.name for g in registered())

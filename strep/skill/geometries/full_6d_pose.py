@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 
 class Full6DPose(GeometryType):
     name = "full_6D_pose"
+    order = 50
     meaning = "a complete target frame (position and orientation), when nothing simpler suffices"
     cue_prompt = "the `box` alone"
     fields: ClassVar[dict[str, str]] = {"pose": "pose"}

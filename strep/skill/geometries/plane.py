@@ -25,6 +25,7 @@ if TYPE_CHECKING:
 
 class Plane(GeometryType):
     name = "plane"
+    order = 40
     meaning = "an extended interaction surface (a plane) on which the motion happens"
     cue_prompt = "`surface: [[u, v], ...]`, at least 3 pixels spread over the interaction surface"
     fields: ClassVar[dict[str, str]] = {"point": "point", "normal": "normal"}

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
 
 class Point(GeometryType):
     name = "point"
+    order = 10
     meaning = "a target position; target-relative orientation is irrelevant"
     cue_prompt = "`point: [u, v]`, the target position"
     fields: ClassVar[dict[str, str]] = {"point": "point"}

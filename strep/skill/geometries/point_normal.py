@@ -22,6 +22,7 @@ if TYPE_CHECKING:
 
 class PointNormal(GeometryType):
     name = "point_normal"
+    order = 20
     meaning = (
         "a localized target position and its surface normal "
         "(e.g. placing something upright on a surface)"
