@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from strep.skill.models import Phase
+from strep.vocab import MotionSource
 
 #: A frame is still below this speed [m/s] (tremor and recovery noise of a still object).
 REST_FLOOR_MPS = 0.02
@@ -79,6 +80,14 @@ def rest_frames(speed: np.ndarray) -> np.ndarray:
     return np.asarray(out, dtype=np.int64)
 
 
+def _pick(near: list[int], speed: np.ndarray, end: int, *, earlier: bool) -> int:
+    """The rest to move a boundary at frame ``end`` to: the nearest on the side that keeps
+    more of the retained phase (``earlier``: at or before ``end``) if there is one, else the
+    nearest on the other side; ties to the slower."""
+    side = [f for f in near if (f <= end if earlier else f >= end)]
+    return min(side or near, key=lambda f: (abs(f - end), speed[f]))
+
+
 def keyframe_interval(frame_count: int, keyframes: int) -> int:
     """Frames between two of the ``keyframes`` frames spread over the video (as
     :func:`strep.vlm.keyframes.sample_indices` spreads them), at least 1."""
@@ -99,9 +108,14 @@ def check_phase_windows(
     ``T_world_obj`` (N, 4, 4): tau^s, world frame, one pose per video frame; ``fps``: its
     rate. A boundary is the first frame b of the later phase; it is at rest when a rest
     frame r (:func:`rest_frames`) lies in [b - 1 - AT_REST_SLACK, b - 1 + AT_REST_SLACK],
-    and is then left as it is. Otherwise it moves to r + 1 for the nearest rest r within
-    ``search_frames`` of b - 1 that leaves every phase at least 2 frames. Returns new
-    phases (copies) and one warning per boundary moved or kept mid-motion.
+    and is then left as it is. Otherwise it moves to r + 1 for a rest r within
+    ``search_frames`` of b - 1 that leaves every phase at least 2 frames: the nearest on the
+    side that lengthens the retain_video phase (before b - 1 when it is the later phase,
+    after when it is the earlier), else the nearest on the other side. When in doubt, more
+    of the demonstration is retained: a transition is re-synthesised and knows nothing of
+    the scene near the target (a late boundary snapped to the end of a placement's descent
+    made the transition do the descent, into the plate). Returns new phases (copies) and
+    one warning per boundary moved or kept mid-motion.
     """
     out = [p.model_copy(deep=True) for p in phases]
     speed = object_speed(T_world_obj, fps)
@@ -134,7 +148,8 @@ def check_phase_windows(
                 "kept as the VLM gave it"
             )
             continue
-        r = min(near, key=lambda f: (abs(f - end), speed[f]))  # nearest, then slowest
+        # into a retained phase: prefer an earlier rest; out of one: a later one
+        r = _pick(near, speed, end, earlier=after.motion is MotionSource.retain_video)
         new_b = r + gap
         before.frames = [before.frames[0], r]
         after.frames = [new_b, after.frames[1]]

@@ -129,3 +129,15 @@ def test_a_boundary_at_the_true_pause_passes_in_any_frame(
     rests = rest_frames(object_speed(T, FPS))
     assert np.min(np.abs(rests - (new - 1))) <= AT_REST_SLACK  # it ends at a rest
     assert abs(new - b) <= abs(shift), got.warnings  # and never further than the VLM's
+
+
+def test_when_in_doubt_the_retained_phase_keeps_more_of_the_demonstration() -> None:
+    """A boundary late in the descent is nearer the placement's final rest than the pause
+    before the descent; it still moves back to the pause (a later one would hand the whole
+    descent to the re-synthesised transition)."""
+    T, ends = _path(STOPS, [14, 16, 18], hold=4)
+    pause, final = ends[1] - 3, ends[2] - 3  # the first still frame of each stop
+    b = pause + 13  # 13 frames after the pause, 6 before the final rest
+    assert final - (b - 1) < (b - 1) - pause
+    got = check_phase_windows(_phases(b, len(T)), T, FPS, search_frames=14)
+    assert pause < got.phases[1].frames[0] <= ends[1] + 1, got.warnings  # in the pause
