@@ -25,12 +25,14 @@ if TYPE_CHECKING:
 
 class Plane(GeometryType):
     name = "plane"
+    order = 40
     meaning = "an extended interaction surface (a plane) on which the motion happens"
     cue_prompt = "`surface: [[u, v], ...]`, at least 3 pixels spread over the interaction surface"
     fields: ClassVar[dict[str, str]] = {"point": "point", "normal": "normal"}
     cues = ("surface",)
     directional = True
     surface_contact = True
+    surface_in_box = False  # the wiped surface extends beyond the box of the mark on it
 
     def ground(self, scene: Scene, cue: TargetCue, *, segmenter: Any) -> Target:
         from strep.grounding.targets import ground_surface

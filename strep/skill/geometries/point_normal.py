@@ -22,6 +22,7 @@ if TYPE_CHECKING:
 
 class PointNormal(GeometryType):
     name = "point_normal"
+    order = 20
     meaning = (
         "a localized target position and its surface normal "
         "(e.g. placing something upright on a surface)"
@@ -33,6 +34,7 @@ class PointNormal(GeometryType):
     fields: ClassVar[dict[str, str]] = {"point": "point", "normal": "normal"}
     cues = ("surface",)
     directional = True
+    surface_in_box = True
 
     def ground(self, scene: Scene, cue: TargetCue, *, segmenter: Any) -> Target:
         from strep.grounding.targets import ground_surface
