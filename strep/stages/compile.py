@@ -67,7 +67,8 @@ class CompileSettings(BaseModel):
     plan: PlanSettings = Field(default_factory=PlanSettings)
     optimizer: dict[str, Any] = Field(
         default_factory=dict,
-        description="overrides of strep.optimize.settings.OptimizerSettings fields",
+        description="overrides of strep.optimize.settings.OptimizerSettings, by part "
+        "(terms, limits, problem, sqp, qp, tolerances) or by the earlier flat keys",
     )
     press_depth_m: float | None = Field(
         None,
@@ -86,23 +87,21 @@ class CompileSettings(BaseModel):
     @classmethod
     def _known_optimizer_settings(cls, value: dict[str, Any]) -> dict[str, Any]:
         """Unknown or ill-typed optimizer settings are bad input, named (exit 2)."""
-        model = _optimizer_settings_type()
-        unknown = sorted(str(k) for k in value if k not in model.model_fields)
-        if unknown:
-            raise ValueError(
-                f"unknown optimizer setting(s) {', '.join(unknown)} (known: "
-                f"{', '.join(sorted(model.model_fields))})"
-            )
         try:
-            model(**value)
+            _optimizer_settings_type().model_validate(value)  # unknown keys are named there
         except ValidationError as exc:
-            raise ValueError(
-                "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
-            ) from None
+            raise ValueError("; ".join(_error_line(e) for e in exc.errors())) from None
         return value
 
     def optimizer_settings(self) -> Any:
         return _optimizer_settings_type()(**self.optimizer)
+
+
+def _error_line(e: Any) -> str:
+    """``loc: message`` of one pydantic error (a model-level error: its message)."""
+    msg = str(e["msg"]).removeprefix("Value error, ")
+    loc = ".".join(str(p) for p in e["loc"])
+    return f"{loc}: {msg}" if loc else msg
 
 
 def _settings_errors(exc: ValidationError) -> str:
@@ -254,8 +253,8 @@ def _robot_optimizer_settings(opt: Any, robot: Any) -> Any:
     5-joint arm meets a 6D grasp pose only up to the tilt its wrist cannot produce)."""
     desc = robot.description
     floor = desc.ik_rotation_tolerance_rad if desc is not None else 0.0
-    if floor > opt.grasp_tol_rot_rad:
-        return opt.model_copy(update={"grasp_tol_rot_rad": floor})
+    if floor > opt.terms.grasp.tol_rot_rad:
+        return opt.updated(terms={"grasp": {"tol_rot_rad": floor}})
     return opt
 
 
@@ -361,10 +360,10 @@ def resolve_binding(
 
 
 def _check_geometry(inputs: CompileInputs, binding: Any) -> None:
-    if binding.geometry is not inputs.skill.geometry:
+    if binding.geometry != inputs.skill.geometry:
         raise StrepInputError(
-            f"{inputs.scene_dir / 'deployment.yaml'}: geometry {binding.geometry.value} "
-            f"differs from the skill's {inputs.skill.geometry.value}"
+            f"{inputs.scene_dir / 'deployment.yaml'}: geometry {binding.geometry} "
+            f"differs from the skill's {inputs.skill.geometry}"
         )
 
 
@@ -511,11 +510,15 @@ def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray) -> Grounded:
 
 
 def _contact_planes(binding: Any, table: Any) -> tuple[Any, ...]:
-    """A plane target's surface (world frame), which the held object is meant to touch."""
+    """A surface-contact target's surface (world frame; ``plane``), which the held object is
+    meant to touch."""
     from strep.grounding.table import TablePlane
+    from strep.skill.geometries import get as get_geometry
 
     target = binding.target
-    if str(binding.geometry) != "plane" or target.point is None or target.normal is None:
+    if not get_geometry(binding.geometry).surface_contact:
+        return ()
+    if target.point is None or target.normal is None:
         return ()
     n = np.asarray(target.normal, float)
     return (TablePlane(np.asarray(target.point, float), n / np.linalg.norm(n), table.noise_m),)
@@ -882,7 +885,7 @@ def compile_skill(
         grounded = ground(inputs.scene_dir, bound, out_dir)
     with clock.stage("reference"):
         press = physics_needs.press_depth(
-            bound.binding.grounding.manipulated.label, str(inputs.skill.geometry), s.press_depth_m
+            bound.binding.grounding.manipulated.label, inputs.skill.geometry, s.press_depth_m
         )
         s_ref = s.model_copy(update={"press_depth_m": press.values["depth_m"]})
         reference = make_reference(inputs, bound.binding, grounded, s_ref)
@@ -990,7 +993,7 @@ def _physics(
 ) -> dict[str, Any]:
     """plan.json's ``physics`` (strep.plan.physics_needs): grasp, press, compliance."""
     label = bound.binding.grounding.manipulated.label if bound is not None else "object"
-    geometry = str(inputs.skill.geometry)
+    geometry = inputs.skill.geometry
     sections: dict[str, Any] = {}
     if press is not None:
         sections["press"] = press
