@@ -333,7 +333,7 @@ def vlm_markdown(trials: Sequence[dict[str, Any]]) -> str:
     head = (
         "| VLM level | protocol | cases | "
         + " | ".join(label for _, label in INJECTED_KINDS)
-        + " | rejected (validation) | refused (input checks) | planned | repaired |"
+        + " | rejected (validation) | refused (input checks) | planned | boundary moved |"
     )
     lines = [head, "|" + " --- |" * (len(INJECTED_KINDS) + 7)]
     for level in _levels(trials):
@@ -364,10 +364,14 @@ def vlm_markdown(trials: Sequence[dict[str, Any]]) -> str:
                 for t in cases.values()
             )
             planned = sum(not (t.get("vlm") or {}).get("rejected") for t in cases.values())
+            moved = sum(
+                any("moved to frame" in w for w in ((t.get("vlm") or {}).get("checks") or []))
+                for t in cases.values()
+            )
             lines.append(
                 f"| {level} | {proto} | {len(cases)} | "
                 + " | ".join(str(c) for c in counts)
-                + f" | {rej} | {ref} | {planned} | 0 |"
+                + f" | {rej} | {ref} | {planned} | {moved} |"
             )
     return "\n".join(lines)
 
@@ -513,9 +517,10 @@ def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: st
             "",
             "What the error model injected (cases carrying each kind of error) and what "
             "the pipeline caught before planning: *rejected* by the reply validation, "
-            "*refused* by another input check of acquire/adapt. *repaired* is 0 by "
-            "construction: recorded replies cannot be re-asked (the retry loop needs a live "
-            "VLM).",
+            "*refused* by another input check of acquire/adapt; *boundary moved*: cases "
+            "whose phase boundary acquire moved to a rest of the recovered motion "
+            "(strep.vlm.consistency, a warning in the skill). Recorded replies cannot be "
+            "re-asked (the retry loop needs a live VLM).",
             "",
             vlm_markdown(trials),
         ]

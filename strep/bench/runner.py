@@ -289,6 +289,18 @@ def _vlm_record(root: Path, level: str) -> dict[str, Any]:
     return record
 
 
+def _vlm_corrected(skill_dir: Path) -> list[str]:
+    """What acquire's checks against the recovered motion changed in the reply (the
+    skill's ``provenance.motion.vlm_checks``: a moved boundary, or one kept mid-motion)."""
+    from strep.skill import load_skill
+
+    try:
+        motion = load_skill(skill_dir).skill.provenance.motion or {}
+    except Exception:  # a missing or broken skill has no record to give
+        return []
+    return [str(w) for w in motion.get("vlm_checks") or []]
+
+
 def preparation_failure(exc: BaseException) -> str:
     """The failure kind of a case that could not be prepared: ``rejected`` (the validation
     loop rejected a VLM reply), ``refused`` (another input check of acquire or adapt
@@ -368,6 +380,8 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
         finally:
             if job.vlm_level != "exact":
                 vlm = _vlm_record(root, job.vlm_level)
+        if job.vlm_level != "exact":
+            vlm["checks"] = _vlm_corrected(case.skill)
         truth = load_truth(root)
         shared_scene = adapt_scene(case, "shared") if job.shared_grasp else None
     except Exception as exc:  # a failed acquisition or adaptation fails every arm of the case

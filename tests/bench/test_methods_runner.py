@@ -246,3 +246,5 @@ def test_a_real_case_at_a_vlm_level_records_what_was_injected(tmp_path: Path) ->
     assert trial["vlm_level"] == "severe" and trial["vlm"]["level"] == "severe"
     assert trial["vlm"]["injected"], "the severe level changes something in every case"
     assert trial["failure"] != "error", trial["reasons"]
+    if trial["failure"] not in ("rejected", "refused"):  # acquired: its checks are recorded
+        assert isinstance(trial["vlm"]["checks"], list)

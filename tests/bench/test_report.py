@@ -109,7 +109,11 @@ def test_ties_are_stated_and_ablation_rows_are_labelled_variants(tmp_path: Path)
 def test_vlm_tables_count_injected_rejected_and_planned(tmp_path: Path) -> None:
     from strep.bench.report import degradation_markdown, vlm_markdown
 
-    vlm_ok = {"level": "severe", "injected": ["grasp proposal 0: pointing down -> inward"]}
+    vlm_ok = {
+        "level": "severe",
+        "injected": ["grasp proposal 0: pointing down -> inward"],
+        "checks": ["phase boundary 'a' -> 'b' at frame 20: ...; moved to frame 14, where ..."],
+    }
     vlm_rej = {
         "level": "severe",
         "injected": ["DeployReply: 1 cue pixel(s) missed", "phase windows [[0, 5]] -> [[0, 10]]"],
@@ -124,8 +128,9 @@ def test_vlm_tables_count_injected_rejected_and_planned(tmp_path: Path) -> None:
     md = vlm_markdown(rows)
     line = next(x for x in md.splitlines() if x.startswith("| severe | I |"))
     cells = [c.strip() for c in line.strip("|").split("|")]
-    # cases, phase windows, cue missed, policy swapped, pointing swapped, rejected, refused, planned
-    assert cells[2:10] == ["2", "1", "1", "0", "1", "1", "0", "1"]
+    # cases, phase windows, cue missed, policy swapped, pointing swapped, rejected, refused,
+    # planned, boundary moved (by acquire's check against the motion)
+    assert cells[2:11] == ["2", "1", "1", "0", "1", "1", "0", "1", "1"]
     deg = degradation_markdown(rows, ["novaflow", "strep"], "I")
     assert "| exact | strep (ours) |" in deg and "| severe | strep (ours) |" in deg
     assert deg.index("| exact |") < deg.index("| severe |")
