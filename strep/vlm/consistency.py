@@ -6,8 +6,9 @@ between a ``transition`` phase and a ``retain_video`` phase is a place where the
 comes to rest (the transition is re-synthesised as a minimum-jerk move that ends at rest,
 so a retained phase starting mid-motion would join a moving segment to a stopped one;
 and a demonstration's phases change where the hand pauses). :func:`check_phase_windows`
-moves such a boundary that falls mid-motion to the nearest rest of the object within one
-keyframe interval, and says so in words; a boundary already at a rest is left as it is, so
+moves such a boundary that falls mid-motion to a rest of the object within one keyframe
+interval (the nearest on the side that lengthens the retained phase, if any), and says so
+in words; a boundary already at a rest is left as it is, so
 an exact reply passes unchanged.
 
 What the motion cannot decide is left alone and said: no rest within the interval (the

@@ -4,6 +4,9 @@ rest is left as it is, one with no rest near it is kept and said so."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -141,3 +144,33 @@ def test_when_in_doubt_the_retained_phase_keeps_more_of_the_demonstration() -> N
     assert final - (b - 1) < (b - 1) - pause
     got = check_phase_windows(_phases(b, len(T)), T, FPS, search_frames=14)
     assert pause < got.phases[1].frames[0] <= ends[1] + 1, got.warnings  # in the pause
+
+
+def test_acquire_moves_a_shifted_boundary_and_says_so(
+    world_case: Callable[..., Path], tmp_path: Path
+) -> None:
+    """A world case whose recorded reply puts apple placement's boundary 6 frames into the
+    descent: the skill gets the boundary back at the pause, the warning is printed and kept,
+    and the recorded reply stays as the VLM gave it."""
+    import json
+
+    from strep.skill import load_skill
+    from strep.stages.acquire import acquire, summary
+    from strep.world import load_truth
+
+    case = world_case("apple_placement")
+    true_b = load_truth(case).phases[1].frames[0]
+    path = case / "source" / "vlm" / "source.json"
+    reply = json.loads(path.read_text())
+    reply["phases"][0]["frames"][1] = true_b + 5
+    reply["phases"][1]["frames"][0] = true_b + 6
+    path.write_text(json.dumps(reply))
+    result = acquire(case / "source", tmp_path / "skill")
+    skill = load_skill(tmp_path / "skill").skill
+    assert abs(skill.phases[1].frames[0] - true_b) <= AT_REST_SLACK + 1
+    assert skill.phases[0].frames[1] == skill.phases[1].frames[0] - 1
+    (check,) = skill.provenance.motion["vlm_checks"]
+    assert f"at frame {true_b + 6}" in check and "moved to frame" in check
+    assert check in summary(result)["WARNING"]
+    kept = json.loads((tmp_path / "skill" / "source" / "vlm" / "source.json").read_text())
+    assert kept["phases"][1]["frames"][0] == true_b + 6
