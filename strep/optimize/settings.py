@@ -107,7 +107,8 @@ class JointCentringSettings(_Section):
         0.0,
         ge=0,
         description="w * sum_t,j max(0, margin - (q_j - lower_j), margin - (upper_j - q_j))^2, "
-        "[cost]/[rad^2]; 0 = off.",
+        "[cost]/[rad^2]; 0 = off (measured: 1 keeps joint 7 0.2 rad from its limits in the "
+        "bench but costs a microwave trial its retreat clearance, docs/optimizer.md).",
     )
     margin_rad: float = Field(
         0.2, ge=0, description="Joints this far or farther from both limits cost nothing, rad."
