@@ -32,11 +32,10 @@ from strep.optimize.sqp import OptimizerContext, optimize_candidate
 from strep.optimize.variants import Offset, reach
 from strep.skill.models import GraspUncertainty
 
-#: Turns about the bar tried, deg (the smallest first; both senses). Known limit: beyond
-#: about 20 deg the open jaws (8 cm apart) reach the part the bar is mounted on; on the
-#: drawer handle (1.7 cm off the front) an open finger is 0.5-0.7 mm into the front at
-#: 20 deg, 8.7 mm at 30 deg (exact finger boxes against the world's primitives). Nothing
-#: here checks the jaws against the grasped part's own mount (docs/optimizer.md).
+#: Turns about the bar tried, deg (the smallest first; both senses). Beyond about 20 deg
+#: open jaws 8 cm apart reach the part the bar is mounted on (the drawer's front beside
+#: its handle); ``accept`` (the open-gripper fit of ``strep.optimize.gripper_fit``, which
+#: also narrows the opening) vetoes such turns.
 BAR_TILTS_DEG = tuple(float(s * t) for t in range(10, 45, 5) for s in (1, -1))
 #: A bar is at most this wide across the jaws and at least this long along TCP x, m.
 BAR_MAX_WIDTH_M = 0.02

@@ -158,3 +158,36 @@ def test_a_finger_turned_into_the_grasped_drawers_front_fails(drawer: WorldTruth
     assert hits, "the turned grasp is out of reach both ways"
     for violations in hits.values():
         assert any(own in v and "beside the grasped part" in v for v in violations), hits
+
+
+def test_the_fingers_are_checked_at_the_opening_the_plan_commands(drawer: WorldTruth) -> None:
+    """Turned 25 deg about the handle, the fingers fully open (80 mm, the default) are in
+    the drawer's own front; opened to 40 mm (a plan's ``gripper`` command) they are not."""
+    from scipy.spatial.transform import Rotation
+
+    from strep.geometry.target import pose_to_matrix
+    from strep.world.tasks.base import T_tcp
+
+    name = drawer.deploy.manipulated
+    T_body = drawer.pose(name, "deploy")
+    hx = next(p for p in drawer.bodies[name].parts if p.name == "handle")
+    handle = pose_to_matrix(hx.pose)[:3, 3]
+    T_grasp = T_tcp(handle, [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0])
+    obj = np.repeat(drawer.object_frame("deploy")[None], 20, axis=0)
+    own = f"{name}/front"
+    seen = {}
+    for deg in (25.0, -25.0):
+        turn = np.eye(4)
+        turn[:3, :3] = Rotation.from_euler("x", deg, degrees=True).as_matrix()
+        ik = solve_ik_multistart(load_panda(), T_body @ T_grasp @ turn)
+        if not ik.success:
+            continue
+        t, q = _still(ik.q)
+        wide = check_scene_collisions(drawer, t, q, obj, 0, 19)
+        narrow = check_scene_collisions(drawer, t, q, obj, 0, 19, open_m=0.04)
+        seen[deg] = (
+            any(own in v for v in wide.violations),
+            any(own in v for v in narrow.violations),
+        )
+    assert seen, "the turned grasp is out of reach both ways"
+    assert all(w and not n for w, n in seen.values()), seen
