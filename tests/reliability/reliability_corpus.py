@@ -394,7 +394,7 @@ def _optimizer_key(g: Good) -> tuple[Argv, str]:
     body = {"skills": [str(g.skill)], "scenes": [str(g.deploy)]}
     body["settings"] = {"optimizer": {"lambda_pp": 1}}
     argv, _ = batch(g, json.dumps(body))
-    return argv, "unknown optimizer setting(s) lambda_pp"  # settings are checked per job
+    return argv, "unknown optimizer setting 'lambda_pp'"  # settings are checked per job
 
 
 @case("text inputs", "instruction.txt", "instruction-not-utf8")
