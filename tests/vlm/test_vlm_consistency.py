@@ -153,12 +153,14 @@ def test_acquire_moves_a_shifted_boundary_and_says_so(
     descent: the skill gets the boundary back at the pause, the warning is printed and kept,
     and the recorded reply stays as the VLM gave it."""
     import json
+    import shutil
 
     from strep.skill import load_skill
     from strep.stages.acquire import acquire, summary
     from strep.world import load_truth
 
-    case = world_case("apple_placement")
+    case = tmp_path / "case"  # a private copy: the fixture's cases are shared, read-only
+    shutil.copytree(world_case("apple_placement"), case)
     true_b = load_truth(case).phases[1].frames[0]
     path = case / "source" / "vlm" / "source.json"
     reply = json.loads(path.read_text())
