@@ -289,6 +289,18 @@ def _vlm_record(root: Path, level: str) -> dict[str, Any]:
     return record
 
 
+def _vlm_corrected(skill_dir: Path) -> list[str]:
+    """What acquire's checks against the recovered motion changed in the reply (the
+    skill's ``provenance.motion.vlm_checks``: a moved boundary, or one kept mid-motion)."""
+    from strep.skill import load_skill
+
+    try:
+        motion = load_skill(skill_dir).skill.provenance.motion or {}
+    except Exception:  # a missing or broken skill has no record to give
+        return []
+    return [str(w) for w in motion.get("vlm_checks") or []]
+
+
 def preparation_failure(exc: BaseException) -> str:
     """The failure kind of a case that could not be prepared: ``rejected`` (the validation
     loop rejected a VLM reply), ``refused`` (another input check of acquire or adapt
@@ -368,6 +380,8 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
         finally:
             if job.vlm_level != "exact":
                 vlm = _vlm_record(root, job.vlm_level)
+        if job.vlm_level != "exact":
+            vlm["checks"] = _vlm_corrected(case.skill)
         truth = load_truth(root)
         shared_scene = adapt_scene(case, "shared") if job.shared_grasp else None
     except Exception as exc:  # a failed acquisition or adaptation fails every arm of the case
@@ -406,7 +420,13 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
             outcome = check_task(truth, ex)
             robot = check_robot(ex.t, ex.q)
             scene = check_scene_collisions(
-                truth, ex.t, ex.q, ex.T_world_obj, ex.grasp_index, ex.release_index
+                truth,
+                ex.t,
+                ex.q,
+                ex.T_world_obj,
+                ex.grasp_index,
+                ex.release_index,
+                open_m=ex.gripper_open_m,
             )
             trial.success = outcome.success and robot.ok and scene.ok
             trial.reasons = outcome.reasons + robot.violations + scene.violations

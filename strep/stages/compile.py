@@ -602,6 +602,7 @@ def optimize(
         occupancy=grounded.occupancy,
         settings=inputs.optimizer,
         uncertainties=[records[i].uncertainty for i in usable_candidates(binding)],
+        check_gripper_fit=True,
         progress=on_candidate,
         on_iteration=on_iteration,
         robot=inputs.panda,
@@ -629,23 +630,39 @@ def assemble(
     """Stage ``assemble``: the complete plan of the cheapest feasible candidate whose
     approach and retreat are reachable (chosen one first, then by selection cost)."""
     from strep.plan.assemble import ApproachInfeasible, TaskMotion, assemble_plan
+    from strep.plan.release_clearance import clear_release_of
 
     out = Assembled()
     if selection is None:
         return out
     cands = selection.candidates
     for k in selection.order:  # feasible candidates, best first
+        plan_settings = s.plan.for_robot(inputs.panda)
+        if s.plan.gripper_open_m is None and cands[k].gripper_open_m is not None:
+            # the widest opening at which the open gripper fits (strep.optimize.gripper_fit)
+            plan_settings = plan_settings.model_copy(
+                update={"gripper_open_m": cands[k].gripper_open_m}
+            )
         try:
             out.plan = assemble_plan(
                 inputs.panda,
                 TaskMotion.from_candidate(cands[k]),
                 reference,
                 grounded.T_obj0,
-                settings=s.plan.for_robot(inputs.panda),
+                settings=plan_settings,
             )
         except ApproachInfeasible as exc:
             out.failures[k] = str(exc)
             continue
+        out.plan = clear_release_of(  # the open hand past the released object
+            out.plan,
+            inputs.panda,
+            TaskMotion.from_candidate(cands[k]),
+            reference,
+            grounded.T_obj0,
+            plan_settings,
+            grounded.points_obj,
+        )
         refusal = _physics(out.plan, inputs, None, grounded, s, press)["infeasible"]
         if refusal:  # physics refuses it (strep.plan.physics_needs): try the next candidate
             out.failures[k], out.plan = "; ".join(refusal), None
