@@ -458,11 +458,17 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
             trial.failure = exc.failure
             trial.info = dict(exc.info)
         except Exception as exc:
-            trial.reasons = [
-                f"error: {type(exc).__name__}: {exc}",
-                traceback.format_exc(limit=3).splitlines()[-1],
-            ]
-            trial.failure = "error"
+            kind = preparation_failure(exc)
+            if kind in ("rejected", "refused"):
+                # a method's own VLM reply (protocol II's deploy reply) or input check
+                trial.reasons = [f"{kind}: {type(exc).__name__}: {exc}"]
+                trial.failure = kind
+            else:
+                trial.reasons = [
+                    f"error: {type(exc).__name__}: {exc}",
+                    traceback.format_exc(limit=3).splitlines()[-1],
+                ]
+                trial.failure = "error"
         trial.seconds = time.perf_counter() - start
         trials.append(trial)
     if job.keep:

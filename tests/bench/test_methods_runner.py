@@ -106,6 +106,33 @@ def test_a_case_that_cannot_be_prepared_fails_every_method(tmp_path: Path) -> No
     json.dumps(trials)
 
 
+@pytest.mark.parametrize(
+    ("raised", "kind"),
+    [("reply", "rejected"), ("input", "refused"), ("bug", "error")],
+)
+def test_a_methods_own_reply_rejected_is_not_an_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, raised: str, kind: str
+) -> None:
+    """Protocol II asks the VLM per method (its deploy reply): a reply rejected there, or
+    an input check refusing it, is `rejected` / `refused` like at case preparation; only
+    a bug is an `error`."""
+    from strep.errors import StrepInputError
+    from strep.vlm.errors import ReplyInvalid
+
+    def failing(*args: object, **kwargs: object) -> None:
+        if raised == "reply":
+            raise ReplyInvalid("invalid deploy reply", ["grounding.target.point: outside"])
+        if raised == "input":
+            raise StrepInputError("no object under the cue")
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(methods, "run_method", failing)
+    job = CaseJob("I", "apple_placement", 0, 0, None, ("strep",), True, str(tmp_path))
+    (trial,) = run_case_job(job)
+    assert trial["failure"] == kind, trial["reasons"]
+    assert trial["reasons"][0].startswith(kind)
+
+
 def test_a_runner_trial_records_the_twin_and_the_joint_margins(tmp_path: Path) -> None:
     job = CaseJob("I", "apple_placement", 0, 0, None, ("dream2flow",), True, str(tmp_path))
     (trial,) = run_case_job(CaseJob(**{**job.__dict__, "twin": "plain"}))
