@@ -72,7 +72,9 @@ class MotionDiagnosis:
     ``bound_rot_deg`` (N,) the per-frame error bound of the relative motion (rotation:
     about the weakest axis); ``bound_tilt_deg``: per object-frame basis axis ``x``,
     ``y``, ``z``, the per-frame bound (N,) on that axis's tilt; ``rot_gains`` (3, 3) the
-    registration's rotation-noise gain matrix G in the object frame (:func:`rotation_gains`).
+    registration's rotation-noise gain matrix G in the object frame (:func:`rotation_gains`);
+    ``depth_refined`` (N,) bool the frames whose motion was refined on their own depth
+    (``strep.motion.surface_refine``; None when the scene has no per-frame depth).
     """
 
     model: str
@@ -90,6 +92,7 @@ class MotionDiagnosis:
     causes: list[str] = field(default_factory=list)
     bound_tilt_deg: dict[str, np.ndarray] = field(default_factory=dict)
     rot_gains: np.ndarray | None = None
+    depth_refined: np.ndarray | None = None
 
     @property
     def max_bound_pos_m(self) -> float:
@@ -122,6 +125,11 @@ class MotionDiagnosis:
                 k: r(float(np.max(v)) if v.size else 0.0, 4) for k, v in self.bound_tilt_deg.items()
             },
             "causes": list(self.causes),
+            **(
+                {}
+                if self.depth_refined is None
+                else {"depth_refined_frames": int(np.sum(self.depth_refined))}
+            ),
         }
 
     def npz_arrays(self) -> dict[str, Any]:
@@ -142,6 +150,11 @@ class MotionDiagnosis:
                 for k, v in self.bound_tilt_deg.items()
             },
             **({} if self.rot_gains is None else {"diag_rot_gains": np.asarray(self.rot_gains)}),
+            **(
+                {}
+                if self.depth_refined is None
+                else {"diag_depth_refined": np.asarray(self.depth_refined, bool)}
+            ),
         }
 
 
@@ -202,7 +215,7 @@ def error_bound(
     lever_m: float,
     bridged: np.ndarray,
     T_rel: np.ndarray,
-    rot_gain: float = 1.0,
+    rot_gain: float | np.ndarray = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame bound (N,) on the relative motion's centroid [m] and rotation [deg].
 
@@ -211,7 +224,7 @@ def error_bound(
     (N, 4, 4) the recovered relative motion (for the bridged frames' gap term);
     ``rot_gain`` multiplies the registration's rotation noise (:func:`rotation_gains`:
     1 for the isotropic bound, ``gain_full`` for the weakest axis, ``gain_tilt`` for an
-    axis's tilt).
+    axis's tilt; or one per frame (N,), as after the depth refinement).
     """
     n = np.maximum(np.asarray(inliers, dtype=float), 1.0)
     rms = np.nan_to_num(np.asarray(residual_rms_m, dtype=float), nan=0.0)

@@ -37,7 +37,8 @@ transfer rules re-instantiate. Steps:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -48,16 +49,16 @@ from strep.geometry.se3 import interpolate_trajectory, is_rigid, make_pose
 from strep.motion.alignment import AMBIGUOUS_BIC, DepthAlignment
 from strep.motion.diagnosis import (
     BASIS_AXES,
+    CALIBRATION_ROT,
     K_SIGMA,
     MotionDiagnosis,
     error_bound,
-    gain_full,
-    gain_tilt,
     rotation_gains,
     weak_axis,
 )
 from strep.motion.flow import Flow
 from strep.motion.register import refine_frames, register_frames
+from strep.motion.surface_refine import DepthRefinement, DepthRefineSettings
 from strep.scene.camera import Camera
 
 
@@ -84,6 +85,7 @@ class RecoverySettings:
     outlier_frames: bool = True
     outlier_k: float = 6.0
     outlier_min_m: float = 0.004
+    depth_refine: DepthRefineSettings = field(default_factory=DepthRefineSettings)
     seed: int = 0
 
 
@@ -114,6 +116,7 @@ class MotionRecovery:
     depth_gain: np.ndarray | None = None
     from_occluded: np.ndarray | None = None
     diagnosis: MotionDiagnosis | None = None
+    depth_refinement: DepthRefinement | None = None
 
 
 def _pixel_index(
@@ -237,6 +240,7 @@ def recover_object_motion(
     T_world_obj0: np.ndarray,
     *,
     settings: RecoverySettings | None = None,
+    depth_frames: Callable[[int], np.ndarray] | None = None,
 ) -> MotionRecovery:
     """tau^s: the manipulated object's rigid trajectory T^s(t) (N, 4, 4), world frame.
 
@@ -396,6 +400,28 @@ def recover_object_motion(
             bridged[idx[~ok]] = True
             bridge()
 
+    # 4c. Per-frame depth: each frame's motion refined on its depth, point-to-plane,
+    # weighted with the tracks' information (strep.motion.surface_refine).
+    refinement = None
+    if depth_frames is not None and s.depth_refine.enabled:
+        from strep.motion.surface_refine import refine_motion_on_depth, surface_model
+
+        skip = bridged.copy()
+        skip[0] = True
+        refinement = refine_motion_on_depth(
+            T @ np.linalg.inv(T0),
+            surface_model(mask, depth, camera, s.depth_refine),
+            depth_frames,
+            camera,
+            X0[vis[0]],
+            rms,
+            counts,
+            skip,
+            s.depth_refine,
+            calibration_rot=CALIBRATION_ROT,
+        )
+        T = refinement.A @ T0
+
     # 5. Temporal smoothing of the object's trajectory (its centroid path and rotation).
     if s.smoothing_cutoff_hz is not None:
         if s.smoothing == "butterworth":
@@ -405,7 +431,9 @@ def recover_object_motion(
         # re-anchor in the object frame (no lever arm): T^s(0) = T_world_obj0 exactly
         T = T @ (np.linalg.inv(T[0]) @ T0)
     T[0] = T0
-    diagnosis = _diagnose(alignment, T @ np.linalg.inv(T0), X0, vis, counts, rms, bridged, jumped)
+    diagnosis = _diagnose(
+        alignment, T @ np.linalg.inv(T0), X0, vis, counts, rms, bridged, jumped, refinement
+    )
     if bool(np.all(bridged[1:])) and N > 1:
         raise StrepInputError(
             "cannot recover the object's motion: no video frame after the first has "
@@ -424,7 +452,29 @@ def recover_object_motion(
         depth_gain=gain,
         from_occluded=occl,
         diagnosis=diagnosis,
+        depth_refinement=refinement,
     )
+
+
+def refined_gains(G: np.ndarray, refinement: DepthRefinement) -> np.ndarray:
+    """Per-frame rotation-noise gain matrices (N, 3, 3) after the depth refinement.
+
+    The tracks' rotation covariance of frame t is alpha_t G (``rotation_gains``'s model,
+    the same points); the fused one Sigma_t, so G_t = Sigma_t / alpha_t: G where the
+    depth did not refine the frame, smaller about the axes it constrains.
+    """
+    tr_k = np.trace(refinement.cov_rot_tracks, axis1=1, axis2=2)
+    alpha = np.where(tr_k > 0, tr_k, 1.0) / max(float(np.trace(G)), 1e-12)
+    Gt = refinement.cov_rot / alpha[:, None, None]
+    Gt[~refinement.refined] = G
+    return np.asarray(Gt)
+
+
+def _gains_tilt(Gt: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """``gain_tilt`` per frame of gain matrices Gt (N, 3, 3)."""
+    e = axis / np.linalg.norm(axis)
+    P = np.eye(3) - np.outer(e, e)
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(P @ Gt @ P)[:, -1], 0.0))
 
 
 def _deviation(A: np.ndarray, B: np.ndarray, X0: np.ndarray) -> np.ndarray:
@@ -482,16 +532,26 @@ def _diagnose(
     rms: np.ndarray,
     bridged: np.ndarray,
     jumped: np.ndarray,
+    refinement: DepthRefinement | None = None,
 ) -> MotionDiagnosis:
-    """The recovery's self-diagnosis: the depth model, its uncertainty and the error bound."""
+    """The recovery's self-diagnosis: the depth model, its uncertainty and the error bound.
+
+    With a depth ``refinement`` the rotation bound's gains are per frame: the fused
+    covariance of tracks and depth in the units of the tracks' gain matrix G.
+    """
     N = T_rel.shape[0]
     zeros = np.zeros(N)
     ok0 = vis[0]
     lever = float(np.sqrt(np.mean(np.sum((X0[ok0] - X0[ok0].mean(0)) ** 2, axis=1))))
     a = alignment
     G = rotation_gains(X0[ok0])
+    Gt = np.broadcast_to(G, (N, 3, 3))
+    refined = None
+    if refinement is not None:
+        Gt = refined_gains(G, refinement)
+        refined = refinement.refined
 
-    def bound(gain: float) -> tuple[np.ndarray, np.ndarray]:
+    def bound(gain: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return error_bound(
             a.spread_pos_m if a else zeros,
             a.spread_rot_rad if a else zeros,
@@ -505,8 +565,8 @@ def _diagnose(
             rot_gain=gain,
         )
 
-    bp, br = bound(gain_full(G))
-    tilt = {k: bound(gain_tilt(G, np.asarray(e)))[1] for k, e in BASIS_AXES.items()}
+    bp, br = bound(np.sqrt(np.linalg.eigvalsh(Gt)[:, -1]))
+    tilt = {k: bound(_gains_tilt(Gt, np.asarray(e)))[1] for k, e in BASIS_AXES.items()}
     n_vis = np.maximum(vis.sum(axis=1), 1)
     rigid_frac = float(np.mean(np.minimum(counts[1:] / n_vis[1:], 1.0))) if N > 1 else 1.0
     good = ~bridged
@@ -534,7 +594,10 @@ def _diagnose(
                 for (k, v), e in zip(f.params().items(), f.std, strict=True)
             )
             causes.append(f"the depth model {f.spec.name} ({std}) is uncertain: {what}")
-    u, g_weak, g_strong = weak_axis(G)
+    # the weak axis of the frame where it is weakest (the depth refinement's frames
+    # have their own, smaller, gains)
+    worst = int(np.argmax(np.linalg.eigvalsh(Gt)[:, -1])) if N > 1 else 0
+    u, g_weak, g_strong = weak_axis(np.asarray(Gt[max(worst, 1) if N > 1 else 0]))
     if g_weak > 2.0 * g_strong and float(np.max(br)) > 2.0:
         xc = X0[ok0] - X0[ok0].mean(axis=0)
         near = 1000.0 * float(np.sqrt(np.mean(np.sum((xc - np.outer(xc @ u, u)) ** 2, axis=1))))
@@ -542,7 +605,9 @@ def _diagnose(
             f"rotation about the object's axis [{u[0]:.2f}, {u[1]:.2f}, {u[2]:.2f}] (object "
             f"frame) is weakly observed: its tracks lie within {near:.0f} mm (RMS) of it, "
             f"{g_weak / g_strong:.1f}x the noise about the other axes (bound "
-            f"{float(np.max(br)):.1f} deg about it)"
+            f"{float(np.max(br)):.1f} deg about it"
+            + (", with the per-frame depth" if refined is not None and refined.any() else "")
+            + ")"
         )
     nj = int(jumped.sum())
     if nj:
@@ -571,6 +636,7 @@ def _diagnose(
             causes=causes,
             bound_tilt_deg=tilt,
             rot_gains=G,
+            depth_refined=refined,
         )
     f = a.fit
     return MotionDiagnosis(
@@ -596,4 +662,5 @@ def _diagnose(
         causes=causes,
         bound_tilt_deg=tilt,
         rot_gains=G,
+        depth_refined=refined,
     )

@@ -126,12 +126,14 @@ def acquire(
     force: bool = False,
     keyframes: int = DEFAULT_KEYFRAMES,
     contact: bool = False,
+    depth_refine: bool = True,
 ) -> AcquireResult:
     """Acquire a skill from ``source_scene`` into ``skill_dir`` (see the module docstring).
 
     ``keyframes`` video frames go to the VLM after the scene image, labelled with their
     frame index: one image each, or tiled into one contact sheet with ``contact`` (for
-    servers that take few images per request).
+    servers that take few images per request). ``depth_refine``: refine each frame's
+    motion on the scene's per-frame depth (``SCENE/depth_frames``) when it has one.
 
     Raises ``StrepInputError`` (exit 2) for a missing or invalid input, reply or cue.
     """
@@ -192,7 +194,17 @@ def acquire(
 
     obj = object_frame(scene, reply.grounding.manipulated)
     target = ground_target(scene, reply.geometry, reply.grounding.target)
-    motion = recover_object_motion(flow, obj.mask, scene.depth, scene.camera, obj.T_world_obj)
+    from strep.track.io import scene_depth_frames
+
+    per_frame = scene_depth_frames(scene_dir, scene.camera, n_frames) if depth_refine else None
+    motion = recover_object_motion(
+        flow,
+        obj.mask,
+        scene.depth,
+        scene.camera,
+        obj.T_world_obj,
+        depth_frames=per_frame,
+    )
     diagnosis = motion.diagnosis
     assert diagnosis is not None
     motion_record = diagnosis.record()

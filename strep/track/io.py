@@ -197,3 +197,25 @@ def read_depth(
         return _fit(data[t], camera, f"{path} {name} frame {t}", inverse)
 
     return DepthSequence(int(arr.shape[0]), load_arr, bool(metric), str(path))
+
+
+def scene_depth_frames(
+    scene_dir: Path, camera: Camera, n_frames: int
+) -> Callable[[int], np.ndarray] | None:
+    """Frame t's metric depth [m] of ``SCENE/depth_frames`` (16-bit PNGs), or None.
+
+    What motion recovery refines each frame's motion on (``strep.motion.surface_refine``):
+    an RGB-D recording's aligned depth, the world's rendered video. None when the folder
+    is absent or holds no PNGs (a video-depth model's float maps are not metric: not used).
+    A folder with another frame count than the flow is bad input.
+    """
+    d = Path(scene_dir) / "depth_frames"
+    if not d.is_dir() or not any(p.suffix.lower() == ".png" for p in d.iterdir()):
+        return None
+    seq = read_depth(d, camera, metric=True)
+    if seq.n_frames != n_frames:
+        raise StrepInputError(
+            f"{d}: {seq.n_frames} depth frames, but flow.npz has {n_frames}; the per-frame "
+            "depth must be the video's (or remove the folder)"
+        )
+    return seq.frame

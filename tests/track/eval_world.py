@@ -65,19 +65,25 @@ def rotation_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
 
 
 def acquire_error(
-    case_root: Path, skill: Path, *, relative: bool = False, reuse: bool = False
+    case_root: Path,
+    skill: Path,
+    *,
+    relative: bool = False,
+    reuse: bool = False,
+    depth_refine: bool = True,
 ) -> tuple[float, float, float, float]:
     """(median, max position error [mm], median, max rotation error [deg]) of acquire.
 
     ``relative``: of the relative motion A_t = T(t) T(0)^-1 applied to the true frame-0
     pose (the object's motion, without the frame-0 grounding offset); ``reuse``: the
-    skill acquired already.
+    skill acquired already; ``depth_refine``: acquire with the per-frame depth refinement
+    (``strep.motion.surface_refine``; the rendered cases have per-frame depth).
     """
     from strep.stages.acquire import acquire
     from strep.world import load_truth
 
     if not reuse:
-        acquire(case_root / "source", skill, force=True)
+        acquire(case_root / "source", skill, force=True, depth_refine=depth_refine)
     poses = np.load(skill / "trajectory.npz")["poses"]
     truth = np.asarray(load_truth(case_root).trajectory_array(), float)
     n = min(len(poses), len(truth))
@@ -129,6 +135,11 @@ def evaluate(task: str, cases: Path, *, demo: int, seed: int, synthetic: bool) -
     row: dict = {"task": task}
     if synthetic:
         shutil.copyfile(src / "flow_synthetic.npz", src / "flow.npz")
+        sk0 = cases / f"{task}_synthetic_norefine_skill"
+        acquire_error(root, sk0, depth_refine=False)
+        qm0, _, sm0, _ = acquire_error(root, sk0, relative=True, reuse=True)
+        row.update({"synthetic no-refine rel pos median mm": qm0})
+        row["synthetic no-refine rel rot median deg"] = sm0
         spm, _, srm, _ = acquire_error(root, cases / f"{task}_synthetic_skill")
         row.update({"synthetic pos median mm": spm, "synthetic rot median deg": srm})
         sk = cases / f"{task}_synthetic_skill"
@@ -162,6 +173,13 @@ def evaluate(task: str, cases: Path, *, demo: int, seed: int, synthetic: bool) -
             "handed over": int(rep.extra.get("handed_over", 0)),
         }
     )
+    # the ablation: the same tracked flow acquired without the per-frame depth refinement
+    sk0 = cases / f"{task}_norefine_skill"
+    acquire_error(root, sk0, depth_refine=False)
+    qm0, _, sm0, sx0 = acquire_error(root, sk0, relative=True, reuse=True)
+    row.update({"no-refine rel pos median mm": qm0, "no-refine rel rot median deg": sm0})
+    row["no-refine rel rot max deg"] = sx0
+    row.update({f"no-refine {k}": v for k, v in axis_error(root, sk0).items()})
     pm, px, rm, rx = acquire_error(root, cases / f"{task}_skill")
     row.update({"pos median mm": pm, "pos max mm": px, "rot median deg": rm, "rot max deg": rx})
     qm, qx, sm, sx = acquire_error(root, cases / f"{task}_skill", relative=True, reuse=True)
