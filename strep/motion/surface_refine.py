@@ -23,8 +23,12 @@ coordinates, x -> A_t (c + Exp(omega) (x - c) + v), minimises
 
     delta^T Lambda_k delta + sum_i w_i r_i(delta)^2 / (kappa sigma_d^2)
 
-with r_i = (R n_i) . (A x_i - y_i) the point-to-plane residual of model point i against
-the frame's depth point y_i at the pixel it projects to (projective association),
+with r_i = m_i . (A x_i - y_i) the point-to-plane residual of model point i against
+the frame's depth point y_i at the pixel it projects to (projective association) and
+m_i the frame's own surface normal there (the plane fitted to the 5 x 5 readings within
+1 cm of it: as the point slides, y_i moves in that plane, so m_i is the residual's exact
+first-order direction; the model's normal n_i would bias the fixed point when it is
+off), the model normals deciding only which points face the camera,
 Lambda_k the tracks' information about the motion (their registration noise and lever,
 calibrated like the bound: ``CALIBRATION_ROT``), sigma_d the depth residuals' robust
 spread, kappa the deflation for correlated depth noise, w_i Huber weights. So the depth
@@ -65,7 +69,7 @@ class DepthRefineSettings:
     min_cos_incidence: float = 0.3
     max_model_points: int = 2500
     iterations: int = 8
-    gate_m: float = 0.015
+    gate_m: float = 0.01
     min_gate_m: float = 0.004
     sigma_floor_m: float = 0.0005
     huber_k: float = 1.5
@@ -199,14 +203,44 @@ def increment_pose(delta: np.ndarray, c: np.ndarray) -> np.ndarray:
     return E
 
 
-def _sample(depth: np.ndarray, uv: np.ndarray) -> np.ndarray:
+def _sample(depth: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(depth (K,) at the nearest pixels of uv (K, 2), 0 outside; their u, v (K,))."""
     H, W = depth.shape
-    u = np.rint(uv[:, 0]).astype(np.int64)
-    v = np.rint(uv[:, 1]).astype(np.int64)
+    u = np.rint(np.nan_to_num(uv[:, 0], nan=-1.0)).astype(np.int64)
+    v = np.rint(np.nan_to_num(uv[:, 1], nan=-1.0)).astype(np.int64)
     inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
     z = np.zeros(len(uv))
     z[inside] = depth[v[inside], u[inside]]
-    return z
+    return z, np.clip(u, 0, W - 1), np.clip(v, 0, H - 1)
+
+
+def patch_normals(
+    depth_m: np.ndarray, camera: Camera, u: np.ndarray, v: np.ndarray, *, radius: int = 2
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (K, 3) of the depth surface at pixels (u, v) (K,) and which are valid.
+
+    Camera frame. The plane fitted (smallest covariance eigenvector) to the readings of
+    the (2 radius + 1)^2 patch within 1 cm of the centre's (the same surface: not the
+    hand's, not the background's), valid with at least 60 % of the patch and a spread
+    off the plane under 2.5 mm.
+    """
+    H, W = depth_m.shape
+    r = radius
+    du, dv = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1))
+    uu = np.clip(u[:, None] + du.ravel(), 0, W - 1)
+    vv = np.clip(v[:, None] + dv.ravel(), 0, H - 1)
+    z = depth_m[vv, uu].astype(np.float64)
+    zc = depth_m[v, u].astype(np.float64)[:, None]
+    w = (z > 0) & (np.abs(z - zc) < 0.01)
+    P = camera.pixels_to_camera(np.stack([uu, vv], -1).astype(np.float64), z)
+    n = w.sum(axis=1)
+    wf = w[..., None].astype(np.float64)
+    mean = (P * wf).sum(axis=1) / np.maximum(n, 1)[:, None]
+    D = (P - mean[:, None]) * wf
+    C = np.einsum("kpi,kpj->kij", D, D) / np.maximum(n, 1)[:, None, None]
+    evals, evecs = np.linalg.eigh(C)
+    ok = (n >= 0.6 * du.size) & (np.sqrt(np.maximum(evals[:, 0], 0.0)) < 0.0025)
+    return evecs[:, :, 0], ok
 
 
 def refine_frame(
@@ -225,7 +259,6 @@ def refine_frame(
     """
     Tcw = np.linalg.inv(camera.T_wc)
     d0 = model.points - c
-    a = np.concatenate([np.cross(d0, model.normals), model.normals], axis=1)  # (S, 6)
     delta = np.zeros(6)
     sigma = 0.002
     gate = s.gate_m
@@ -240,16 +273,23 @@ def refine_frame(
         zc = Xc[:, 2]
         front = (zc > 1e-3) & (np.einsum("ij,ij->i", Nc, Xc) < -s.min_cos_incidence * np.abs(zc))
         uv = camera.project_camera(np.where(front[:, None], Xc, 1.0))
-        zm = _sample(depth_m, uv)
+        zm, pu, pv = _sample(depth_m, uv)
         ok = front & (zm > 0) & (np.abs(zm - zc) < gate)
+        nt, good = patch_normals(depth_m, camera, pu[ok], pv[ok])
+        ok[np.flatnonzero(ok)[~good]] = False
+        nt = nt[good]
         if int(ok.sum()) < s.min_points:
             return delta, int(ok.sum()), float("nan"), np.zeros((6, 6))
-        Y = camera.pixels_to_camera(uv[ok], zm[ok])
-        r = np.einsum("ij,ij->i", Nc[ok], Xc[ok] - Y)  # point-to-plane [m]
+        Y = camera.pixels_to_camera(np.stack([pu[ok], pv[ok]], -1).astype(np.float64), zm[ok])
+        # point-to-plane on the frame's own surface (its plane at the pixel: y moves in it
+        # as the point slides, so n_t is the residual's exact first-order direction)
+        r = np.einsum("ij,ij->i", nt, Xc[ok] - Y)  # [m]
+        # d r / d(omega, v) in frame-0 coordinates: m . (omega x d + v), m = R^T n_t (world)
+        mvec = nt @ Tcw[:3, :3] @ T[:3, :3]
+        ai = np.concatenate([np.cross(d0[ok], mvec), mvec], axis=1)
         med = float(np.median(r))
         sigma = max(1.4826 * float(np.median(np.abs(r - med))), s.sigma_floor_m)
         wgt = np.minimum(1.0, s.huber_k * sigma / np.maximum(np.abs(r), 1e-12))
-        ai = a[ok]
         Hd = (ai * (wgt / (s.kappa * sigma**2))[:, None]).T @ ai
         # linearised at delta: r(delta') ~ r + a (delta' - delta)
         b = (ai * (wgt / (s.kappa * sigma**2))[:, None]).T @ (r - ai @ delta)
