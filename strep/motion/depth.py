@@ -131,6 +131,7 @@ class AlignmentData:
     sigma0: float = 0.003
     sigma_lat: float = 0.002
     sigma_rel: float = 0.004
+    pooled_frame0: bool = True
 
     @property
     def n_clusters(self) -> int:
@@ -166,49 +167,106 @@ def rigid_motions(
 
 
 def residuals(spec: ModelSpec, theta: np.ndarray, data: AlignmentData) -> np.ndarray:
-    """Stacked normalised residuals: frame-0 depth rows, then rigidity rows (t, i, xyz).
+    """Stacked normalised residuals: frame-0 depth rows, then rigidity rows (t, i, 3).
 
-    A rigidity residual (camera frame) is normalised by the noise the tracker makes at
-    that point: x, y by z sigma_lat (pixel noise grows with depth), z by
-    (dz/dd) d sigma_rel (a relative depth error of the tracker, through the model). So a
-    model cannot lower its cost by shrinking every depth (the normalised residual is
-    invariant to a global scale).
+    A rigidity residual e = R_t X_0i + p_t - X_ti (camera frame) is whitened by the noise
+    the tracker makes at both of its ends: across the viewing ray z sigma_lat (pixel
+    noise grows with depth), along it (dz/dd) d sigma_rel (a relative depth error of the
+    tracker, through the model), each end's covariance about its own ray (the frame-0
+    end's turned by R_t): e^T Sigma^-1 e with Sigma = R_t S_0 R_t^T + S_t,
+    S = z^2 sigma_lat^2 (I - u u^T) + ((dz/dd) d sigma_rel)^2 u u^T. So a model cannot
+    lower its cost by shrinking every depth (the whitened residual is invariant to a
+    global scale), nor by flattening the slope dz/dd: whitened along camera x, y, z
+    instead, the depth noise an off-axis ray puts into x and y was divided by the
+    lateral noise, and a lower slope (with a larger shift) made it cheaper (on
+    object-only flows s came out 5 % low, 5.7 of its own sigmas).
+
+    The frame-0 depth rows compare the measured depth with the track's frame-0 depth
+    pooled over the video (:func:`pooled_frame0_depth`) when ``data.pooled_frame0``.
     """
     nb = _N_BASE[spec.base]
-    r0 = (depth_map(spec.base, theta[:nb], data.d0) - data.z0) / data.sigma0
-    R, p, X, w3 = _profile_motions(spec, theta, data)
+    z0_pred = depth_map(spec.base, theta[:nb], data.d0)
+    R, p, X, L = _profile_motions(spec, theta, data)
+    if data.pooled_frame0:
+        obj = data.cluster0 < X.shape[1]
+        z0_pred = z0_pred.copy()
+        z0_pred[obj] = pooled_frame0_depth(R, p, X, data.w)[data.cluster0[obj]]
+    r0 = (z0_pred - data.z0) / data.sigma0
     pred = np.einsum("fij,mj->fmi", R, X[0]) + p[:, None, :]
-    rr = (pred - X[1:]) * np.sqrt(w3)
+    rr = _whiten(L, pred - X[1:]) * np.sqrt(data.w[1:])[..., None]
     return np.concatenate([r0, rr.ravel()])
+
+
+def _whiten(L: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """L^-1 e for lower-triangular L (..., 3, 3) and e (..., 3) (forward substitution)."""
+    y0 = e[..., 0] / L[..., 0, 0]
+    y1 = (e[..., 1] - L[..., 1, 0] * y0) / L[..., 1, 1]
+    y2 = (e[..., 2] - L[..., 2, 0] * y0 - L[..., 2, 1] * y1) / L[..., 2, 2]
+    return np.stack([y0, y1, y2], axis=-1)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """Unit vectors along ``v`` (..., 3); 0 where v is 0 (a track without a point there)."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.asarray(v / np.where(n > 0, n, 1.0))
+
+
+def _ray_cov(u: np.ndarray, lat: np.ndarray, along: np.ndarray) -> np.ndarray:
+    """Covariance (..., 3, 3) of a point with noise ``lat`` across and ``along`` its unit ray u."""
+    uu = u[..., :, None] * u[..., None, :]
+    return (lat**2)[..., None, None] * (np.eye(3) - uu) + (along**2)[..., None, None] * uu
+
+
+def pooled_frame0_depth(R: np.ndarray, p: np.ndarray, X: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Each object track's frame-0 depth from every frame it is a rigid inlier in (M,), m.
+
+    The track's point at frame t pulled back to frame 0 by that frame's rigid motion,
+    R_t^T (X_ti - p_t), averaged with its frame-0 point X_0i (weights ``w`` (F, M), row 0
+    unused: frame 0 counts once); the camera-frame z of the mean. ``R`` (F-1, 3, 3),
+    ``p`` (F-1, 3), ``X`` (F, M, 3) camera frame at frame 0. The frame-0 depth rows then
+    compare the measured depth with a track depth whose tracker noise is averaged down
+    (less error in the regressor: less regression dilution of the slope).
+    """
+    back = np.einsum("fji,fmj->fmi", R, X[1:] - p[:, None, :])
+    wt = w[1:, :, None]
+    num = X[0] + (wt * back).sum(axis=0)
+    den = 1.0 + wt.sum(axis=0)
+    return np.asarray((num / den)[:, 2])
 
 
 def _profile_motions(
     spec: ModelSpec, theta: np.ndarray, data: AlignmentData
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The per-frame rigid motions at ``theta`` and the normalisation of their residuals.
+    """The per-frame rigid motions at ``theta`` and the whitening of their residuals.
 
     Returns R (F-1, 3, 3), p (F-1, 3) (weighted Kabsch on the inliers), the points
-    X (F, M, 3) and the component weights w3 (F-1, M, 3) = inlier weight / variance, the
-    variance of a camera-frame component from both ends' noise: (z sigma_lat)^2 across
-    the view, ((dz/dd) d sigma_rel)^2 along it.
+    X (F, M, 3) and L (F-1, M, 3, 3), the Cholesky factor of each rigidity residual's
+    covariance R_t S_0 R_t^T + S_t (see :func:`residuals`).
     """
     z, dz, _ = _aligned(spec, theta, data)
     X = data.rays * z[..., None]
-    sd = np.stack([z * data.sigma_lat, z * data.sigma_lat, np.abs(dz) * data.sigma_rel], axis=-1)
-    var = np.maximum(sd[0][None] ** 2 + sd[1:] ** 2, 1e-14)  # both ends of a residual
-    w3 = data.w[1:, :, None] / var
+    u = _unit(data.rays)
+    S = _ray_cov(u, z * data.sigma_lat, np.abs(dz) * data.sigma_rel)  # (F, M, 3, 3)
     R, p = kabsch_common_source(X[0], X[1:], data.w[1:])
-    return R, p, X, w3
+    S0 = np.einsum("fij,mjk,flk->fmil", R, S[0], R)
+    cov = S0 + S[1:] + 1e-14 * np.eye(3)
+    return R, p, X, np.linalg.cholesky(cov)
 
 
 def _clusters(data: AlignmentData) -> tuple[np.ndarray, np.ndarray]:
-    """Per-row cluster ids: by track, and by frame (frame-0 depth rows: frame 0)."""
+    """Per-row cluster ids: by track, and by frame (F, M = frames, tracks).
+
+    The frame-0 depth rows are one cluster each in the by-frame clustering, not one
+    cluster "frame 0": where they are all of a parameter's evidence (the overall scale,
+    which rigidity cannot see), the summed score of that one cluster is zero at the
+    optimum and the two-way covariance of the parameter collapsed to nothing (s +- 5e-6).
+    """
     F, M = data.d.shape
     rig = np.broadcast_to(np.arange(M)[None, :, None], (F - 1, M, 3)).ravel()
     frm = np.broadcast_to(np.arange(1, F)[:, None, None], (F - 1, M, 3)).ravel()
     return (
         np.concatenate([data.cluster0, rig]),
-        np.concatenate([np.zeros(data.cluster0.size, dtype=np.int64), frm]),
+        np.concatenate([F + np.arange(data.cluster0.size, dtype=np.int64), frm]),
     )
 
 
@@ -238,20 +296,32 @@ def two_way_cluster_cov(
 
 
 def set_scales(spec: ModelSpec, theta: np.ndarray, data: AlignmentData) -> None:
-    """Robust spreads (1.4826 MAD) of the depth and rigidity residuals at ``theta``."""
+    """Robust spreads (1.4826 MAD) of the depth and rigidity residuals at ``theta``.
+
+    The rigidity residual's components across frame t's viewing ray, over z (both ends'
+    in quadrature), give sigma_lat; along it, over (dz/dd) d, sigma_rel.
+    """
     data.sigma0, data.sigma_lat, data.sigma_rel = 1.0, 1.0, 1.0
     r = residuals(spec, theta, data)
     k0 = data.d0.size
     r0 = r[:k0]
-    rr = r[k0:].reshape(-1, 3)
-    on = data.w[1:].ravel() > 0
+    z, dz, _ = _aligned(spec, theta, data)
+    R, p, X = rigid_motions(spec, theta, data)
+    e = np.einsum("fij,mj->fmi", R, X[0]) + p[:, None, :] - X[1:]
+    u = _unit(data.rays[1:])
+    along = np.einsum("fmi,fmi->fm", e, u)
+    across = np.linalg.norm(e - along[..., None] * u, axis=-1) / np.sqrt(2.0)
+    across = across / np.sqrt(z[:1] ** 2 + z[1:] ** 2)
+    along = along / np.maximum(np.sqrt(dz[:1] ** 2 + dz[1:] ** 2), 1e-9)
+    on = data.w[1:] > 0
 
     def mad(x: np.ndarray, floor: float) -> float:
         return max(1.4826 * float(np.median(np.abs(x))), floor) if x.size else 1.0
 
     data.sigma0 = mad(r0 - np.median(r0), 1e-4) if k0 else 1.0
-    data.sigma_lat = mad(rr[on, :2].ravel(), 1e-5)
-    data.sigma_rel = mad(rr[on, 2], 1e-5)
+    # |across| / sqrt(2) of a 2D Gaussian: its median is 0.833 sigma (Rayleigh), not 0.674
+    data.sigma_lat = max(float(np.median(across[on])) / 0.8326, 1e-5) if on.any() else 1.0
+    data.sigma_rel = mad(along[on], 1e-5)
 
 
 @dataclass

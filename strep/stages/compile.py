@@ -619,6 +619,38 @@ class Assembled:
     failures: dict[int, str] = field(default_factory=dict)
 
 
+def first_complete_plan(order: Any, build: Callable[[int], tuple[Any, str | None]]) -> Assembled:
+    """The plan of the first candidate of ``order`` that ``build`` completes.
+
+    ``build(k)`` returns (plan, None) or (None, why candidate k has no plan). A plan whose
+    open gripper sweeps into the released object with every retreat tried
+    (``plan.lines["retreat"]["released_object_link"]`` set, :mod:`strep.plan.release_clearance`)
+    is set aside for the next candidate and used only when no later candidate completes
+    (its contact then stays reported in ``plan.lines["retreat"]``): the other 180-deg twin
+    of a grasp often leaves a door it has let go of with the hand on the open side.
+    """
+    out = Assembled()
+    swept: tuple[int, Any] | None = None  # the first plan that does not clear the release
+    for k in order:  # feasible candidates, best first
+        plan, why = build(k)
+        if plan is None:
+            out.failures[k] = str(why)
+            continue
+        retreat = plan.lines.get("retreat", {})
+        if retreat.get("released_object_link") is not None:
+            if swept is None:
+                swept = (k, plan)
+            note = retreat.get("released_object_note", "the open gripper enters the object")
+            out.failures[k] = f"retreat: {note}"
+            continue
+        out.plan, out.position = plan, k
+        return out
+    if swept is not None:  # none clears the released object: the first such plan
+        out.position, out.plan = swept
+        out.failures.pop(swept[0], None)
+    return out
+
+
 def assemble(
     selection: Any,
     reference: Any,
@@ -628,15 +660,16 @@ def assemble(
     press: Any = None,
 ) -> Assembled:
     """Stage ``assemble``: the complete plan of the cheapest feasible candidate whose
-    approach and retreat are reachable (chosen one first, then by selection cost)."""
+    approach and retreat are reachable and whose open gripper clears the released object
+    (chosen one first, then by selection cost; :func:`first_complete_plan`)."""
     from strep.plan.assemble import ApproachInfeasible, TaskMotion, assemble_plan
     from strep.plan.release_clearance import clear_release_of
 
-    out = Assembled()
     if selection is None:
-        return out
+        return Assembled()
     cands = selection.candidates
-    for k in selection.order:  # feasible candidates, best first
+
+    def build(k: int) -> tuple[Any, str | None]:
         plan_settings = s.plan.for_robot(inputs.panda)
         if s.plan.gripper_open_m is None and cands[k].gripper_open_m is not None:
             # the widest opening at which the open gripper fits (strep.optimize.gripper_fit)
@@ -644,7 +677,7 @@ def assemble(
                 update={"gripper_open_m": cands[k].gripper_open_m}
             )
         try:
-            out.plan = assemble_plan(
+            plan = assemble_plan(
                 inputs.panda,
                 TaskMotion.from_candidate(cands[k]),
                 reference,
@@ -652,10 +685,9 @@ def assemble(
                 settings=plan_settings,
             )
         except ApproachInfeasible as exc:
-            out.failures[k] = str(exc)
-            continue
-        out.plan = clear_release_of(  # the open hand past the released object
-            out.plan,
+            return None, str(exc)
+        plan = clear_release_of(  # the open hand past the released object
+            plan,
             inputs.panda,
             TaskMotion.from_candidate(cands[k]),
             reference,
@@ -663,12 +695,12 @@ def assemble(
             plan_settings,
             grounded.points_obj,
         )
-        refusal = _physics(out.plan, inputs, None, grounded, s, press)["infeasible"]
+        refusal = _physics(plan, inputs, None, grounded, s, press)["infeasible"]
         if refusal:  # physics refuses it (strep.plan.physics_needs): try the next candidate
-            out.failures[k], out.plan = "; ".join(refusal), None
-            continue
-        out.position = k
-        break
+            return None, "; ".join(refusal)
+        return plan, None
+
+    out = first_complete_plan(selection.order, build)
     if out.plan is not None and grounded.occupancy is not None:
         _report_lines_in_scene(out.plan, grounded.occupancy, inputs)
     return out
