@@ -95,8 +95,13 @@ def generalization_jobs(
     n: int = N_TRIALS,
     seed: int = BASE_SEED,
     tasks: Sequence[str] | None = None,
+    indices: Sequence[int] | None = None,
 ) -> list[GenJob]:
-    """``n`` trials, tasks in turn, every other axis fixed by ``seed`` (deterministic)."""
+    """``n`` trials, tasks in turn, every other axis fixed by ``seed`` (deterministic).
+
+    ``indices``: only these trials of the ``n`` (each exactly as in the full protocol: a
+    failing trial is re-run by its index); an index outside ``0..n-1`` is an input error.
+    """
     from strep.world import ALL_TASKS
 
     tasks = tuple(tasks or ALL_TASKS)
@@ -126,6 +131,16 @@ def generalization_jobs(
                 depth_model=depth_model,
             )
         )
+    if indices is not None:
+        from strep.errors import StrepInputError
+
+        bad = [i for i in indices if not 0 <= i < n]
+        if bad:
+            raise StrepInputError(
+                f"--trial-index {bad[0]}: the protocol has trials 0..{n - 1} (--trials {n})"
+            )
+        wanted = set(indices)
+        jobs = [j for j in jobs if j.index in wanted]
     return jobs
 
 
@@ -148,9 +163,12 @@ def _generate(job: GenJob, root: Path) -> None:
     )
 
 
-def run_generalization_job(job: GenJob) -> list[dict[str, Any]]:
+def run_generalization_job(job: GenJob, *, keep: bool = False) -> list[dict[str, Any]]:
     """Generate the case, run strep on it, check it: ``[record]``, a JSON-safe
-    :class:`GenTrial` (a list, like the other protocols' jobs, one per method)."""
+    :class:`GenTrial` (a list, like the other protocols' jobs, one per method).
+
+    ``keep``: leave the trial's case and strep's output in ``work_dir/name`` (to inspect
+    a failure) instead of removing them."""
     from strep.bench.checks import check_task
     from strep.bench.methods import CaseDirs, MethodFailed, run_method
     from strep.bench.robot_checks import check_robot
@@ -185,7 +203,8 @@ def run_generalization_job(job: GenJob) -> list[dict[str, Any]]:
     except Exception as exc:
         trial.reasons = [f"case preparation failed: {type(exc).__name__}: {exc}"]
         trial.seconds = time.perf_counter() - start
-        shutil.rmtree(root, ignore_errors=True)
+        if not keep:
+            shutil.rmtree(root, ignore_errors=True)
         return [asdict(trial)]
     try:
         ex = run_method("strep", case, root / "out_strep", grasp=None)
@@ -203,7 +222,8 @@ def run_generalization_job(job: GenJob) -> list[dict[str, Any]]:
             traceback.format_exc(limit=3).splitlines()[-1],
         ]
     trial.seconds = time.perf_counter() - start
-    shutil.rmtree(root, ignore_errors=True)
+    if not keep:
+        shutil.rmtree(root, ignore_errors=True)
     return [asdict(trial)]
 
 
@@ -213,15 +233,17 @@ def run_generalization(
     n: int = N_TRIALS,
     seed: int = BASE_SEED,
     tasks: Sequence[str] | None = None,
+    indices: Sequence[int] | None = None,
     executor: Any = "process",
     progress: Any = None,
 ) -> list[dict[str, Any]]:
-    """Run the protocol's trials (see the module docstring) and return their records."""
+    """Run the protocol's trials (see the module docstring) and return their records;
+    ``indices`` only those trials (:func:`generalization_jobs`)."""
     from strep.batch.executors import run_jobs
 
     work = out_dir / "work_generalization"
+    jobs = generalization_jobs(work, n=n, seed=seed, tasks=tasks, indices=indices)
     work.mkdir(parents=True, exist_ok=True)
-    jobs = generalization_jobs(work, n=n, seed=seed, tasks=tasks)
     results = run_jobs(
         jobs, run_generalization_job, executor=executor, retries=1, progress=progress
     )

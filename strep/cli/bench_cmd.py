@@ -109,6 +109,14 @@ def register(app: typer.Typer) -> None:
             int, typer.Option("--trials", min=1, help="generalization: number of trials")
         ] = 44,
         seed: Annotated[int, typer.Option("--seed", help="generalization: base seed")] = 1000,
+        trial_index: Annotated[
+            list[int] | None,
+            typer.Option(
+                "--trial-index",
+                help="generalization: run only this trial of the protocol (as in the full "
+                "run: same seed and axes; repeatable)",
+            ),
+        ] = None,
         flow: Annotated[
             str,
             typer.Option(
@@ -150,6 +158,14 @@ def register(app: typer.Typer) -> None:
         unknown = [t for t in task if t not in known]
         if unknown:
             raise StrepInputError(f"unknown task {unknown[0]!r}: choose from {', '.join(known)}")
+        if trial_index and not generalization:
+            raise StrepInputError("--trial-index selects trials of --generalization only")
+        bad_i = [i for i in trial_index or [] if not 0 <= i < n_trials]
+        if bad_i:
+            raise StrepInputError(
+                f"--trial-index {bad_i[0]}: the protocol has trials 0..{n_trials - 1} "
+                f"(--trials {n_trials})"
+            )
         from strep.world import world_noise
 
         world_noise(tracker, depth_model)  # a bad name is an input error before any work
@@ -231,6 +247,7 @@ def register(app: typer.Typer) -> None:
                 n=n_trials,
                 seed=seed,
                 tasks=tuple(task) or None,
+                indices=trial_index,
                 executor=executor,
                 progress=progress,
             )

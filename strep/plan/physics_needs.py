@@ -31,6 +31,8 @@ GRIP_FORCE_N = 70.0
 #: Half extents of a finger pad around the TCP, m: along the TCP x (pad width) and z
 #: (pad height); object points inside this slab are what the jaws close on.
 PAD_HALF_X_M, PAD_HALF_Z_M = 0.01, 0.012
+#: Points a bin of the contact profile needs to count (contact_tilt).
+MIN_BIN_POINTS = 3
 #: Length of the Panda's fingers above the TCP, m (what the open jaws must clear).
 FINGER_LENGTH_M = 0.045
 #: Labels of parts on a fixture's joint (the joint carries their weight, not the hand).
@@ -176,7 +178,10 @@ def contact_tilt(points_tcp: np.ndarray, bin_m: float = 0.002) -> float:
     (|x| <= PAD_HALF_X_M). Where that is inside the pad the surface there is parallel
     to it (tilt 0); at the pad's edge, the pads close on a chord off the object's widest
     section and the normal leans by |dh/dx| there (a round cap gripped off its axis; a
-    flat face has dh/dx = 0). Returns 0 when too few bins are filled to tell.
+    flat face has dh/dx = 0). A bin counts as filled only with ``MIN_BIN_POINTS`` points
+    (the max of one or two noisy points is no profile: a 2 mm depth noise on a sparse
+    cloud, e.g. a door handle's ~15 points in a 2000-point door, made "leans" of 60-70
+    deg out of a centred grasp). Returns 0 when too few bins are filled to tell.
     """
     p = np.asarray(points_tcp, float)
     p = p[np.abs(p[:, 2]) <= PAD_HALF_Z_M]
@@ -188,7 +193,9 @@ def contact_tilt(points_tcp: np.ndarray, bin_m: float = 0.002) -> float:
     idx = np.clip(np.digitize(p[:, 0], edges) - 1, 0, len(edges) - 2)
     h = np.full(len(edges) - 1, np.nan)
     for k in np.unique(idx):
-        h[k] = np.abs(p[idx == k, 1]).max()
+        in_bin = idx == k
+        if int(in_bin.sum()) >= MIN_BIN_POINTS:
+            h[k] = np.abs(p[in_bin, 1]).max()
     centres = (edges[:-1] + edges[1:]) / 2
     pad = np.abs(centres) <= PAD_HALF_X_M
     if np.count_nonzero(pad & np.isfinite(h)) < 2:

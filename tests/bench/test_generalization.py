@@ -72,3 +72,21 @@ def test_cli_rejects_an_unknown_task_with_exit_2(tmp_path: Path) -> None:
     )
     assert res.returncode == 2 and "unknown task 'juggling'" in res.stderr
     assert "Traceback" not in res.stderr and not (tmp_path / "g").exists()
+
+
+def test_a_trial_is_selected_by_its_index_with_its_own_axes(tmp_path: Path) -> None:
+    full = generalization_jobs(tmp_path, seed=5)
+    some = generalization_jobs(tmp_path, seed=5, indices=[4, 37])
+    assert some == [full[4], full[37]]
+
+
+def test_cli_rejects_a_trial_index_outside_the_protocol_with_exit_2(tmp_path: Path) -> None:
+    args = ["bench", "--generalization", "--trial-index", "44", "-o", str(tmp_path / "g")]
+    res = subprocess.run(
+        [sys.executable, "-c", "from strep.cli import main; main()", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 2 and "trials 0..43" in res.stderr
+    assert "Traceback" not in res.stderr and not (tmp_path / "g").exists()

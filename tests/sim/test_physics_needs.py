@@ -220,3 +220,21 @@ def test_a_round_cap_gripped_off_its_axis_is_refused_centred_it_holds() -> None:
     T_box = _top_grasp(0.09)
     T_box[0, 3] = 0.02  # off-centre on a flat face: no lean
     assert pn.grasp_needs(box, 0.0, T_box, _still(0.09), 0.01).values["contact_tilt_tan"] == 0.0
+
+
+def test_a_sparse_cloud_of_a_centred_handle_grasp_shows_no_lean() -> None:
+    """The grounded cloud is a 2000-point sample of the whole object: a door keeps ~1 point
+    per 2 mm bin on its handle. The max of one or two points with 2 mm of depth noise is no
+    profile; it made 'leans' of 60-70 deg and refused centred grasps (generalization trial
+    #4, docs/benchmark.md). A dense off-axis cap is still refused (the test above)."""
+    rng = np.random.default_rng(0)
+    z_app, y_jaw = np.array([-1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    R = np.column_stack([np.cross(y_jaw, z_app), y_jaw, z_app])  # TCP x along the handle
+    tilts = []
+    for _ in range(50):
+        # the visible half of a vertical 11 mm bar, 17 cm long, centred on the TCP
+        a, h = rng.uniform(-np.pi / 2, np.pi / 2, 80), rng.uniform(-0.085, 0.085, 80)
+        pts = np.c_[0.011 * np.cos(a), 0.011 * np.sin(a), h]
+        pts[:, 0] += rng.normal(0.0, 0.002, len(pts))  # depth noise along the view
+        tilts.append(pn.contact_tilt(pts @ R))
+    assert max(tilts) <= pn.FRICTION_RANGE[1], max(tilts)
