@@ -51,7 +51,7 @@ import numpy as np
 from strep.optimize.gripper_fit import FitSearch, best_opening, gripper_hulls, openings
 from strep.optimize.parallel import candidate_workers, optimize_parallel
 from strep.optimize.problem import grasp_transform
-from strep.optimize.result import CandidateResult, Selection
+from strep.optimize.result import CandidateResult, Selection, Status
 from strep.optimize.robot import RobotModel
 from strep.optimize.scene_variants import BAR_TILTS_DEG as BAR_TILTS
 from strep.optimize.scene_variants import grasp_penetration, is_bar, turn_about_bar
@@ -366,9 +366,35 @@ def _gripper_rejected(
             else "; the gripped part is not a bar, so the grasp is not turned"
         )
     )
+    return _rejected(
+        ctx,
+        pose,
+        T0,
+        index,
+        t_start,
+        status="gripper_collision",
+        why=why,
+        variant=info,
+        gripper_fit={"fits": False, "tried": [f.as_dict() for f in found.tried]},
+    )
+
+
+def _rejected(
+    ctx: OptimizerContext,
+    pose: np.ndarray,
+    T0: np.ndarray,
+    index: int,
+    t_start: float,
+    *,
+    status: Status,
+    why: str,
+    variant: dict[str, Any],
+    **extra: Any,
+) -> CandidateResult:
+    """A candidate rejected before optimizing (``status``, ``why``): no plan, no cost."""
     return CandidateResult(
         grasp_index=index,
-        status="gripper_collision",
+        status=status,
         feasible=False,
         violations=[why],
         iterations=0,
@@ -382,8 +408,8 @@ def _gripper_rejected(
         knot_time_s=ctx.schedule.time_s.copy(),
         T_tcp_obj=grasp_transform(pose, T0),
         T_world_tcp_grasp=pose,
-        variant=info,
-        gripper_fit={"fits": False, "tried": [f.as_dict() for f in found.tried]},
+        variant=variant,
+        **extra,
     )
 
 
@@ -400,24 +426,16 @@ def _optimize_reachable(
     found = search_variant(ctx.panda, pose, unc)
     info = found.as_dict()
     if found.pose is None:
-        return CandidateResult(
-            grasp_index=index,
+        return _rejected(
+            ctx,
+            pose,
+            T0,
+            index,
+            t_start,
             status="grasp_unreachable",
-            feasible=False,
-            violations=[str(found.reason)],
-            iterations=0,
-            time_per_iteration_s=0.0,
-            solve_time_s=time.perf_counter() - t_start,
-            term_costs={},
-            selection_cost=float("inf"),
-            phase_tracking={},
-            q=np.zeros((0, ctx.panda.nq)),
-            knot_sample_index=ctx.schedule.sample_index.copy(),
-            knot_time_s=ctx.schedule.time_s.copy(),
-            T_tcp_obj=grasp_transform(pose, T0),
-            T_world_tcp_grasp=pose,
-            notes=list(found.notes),
+            why=str(found.reason),
             variant=info,
+            notes=list(found.notes),
         )
     res = _optimize_fitting(ctx, pose, found, T0, unc, index, step, fitter, info, t_start)
     if fitter is not None and res.feasible and res.gripper_open_m is None:
