@@ -2,8 +2,9 @@
 does the plan pass that arm's robot checks, and does it do the task?
 
 For every task one world case (deployment variant 1, demonstration 0, seed 0) is made and
-its skill acquired; arms whose description places the world differently
-(``strep world --robot``, e.g. the SO-101's scaled world) get their own case. Each
+its skill acquired; arms whose world differs (``strep world --robot``: the SO-101's scaled
+world, the UR5's objects sized to its jaws, the xArm7's layouts moved into its reach) get
+their own case. Each
 (task, robot) is compiled with the default settings (as ``strep compile --robot R``), then
 checked by :func:`strep.bench.robot_checks.check_robot` with that robot's description
 (joint limits, velocity limits, exact-mesh self-collision, table) and by the bench's task
@@ -28,11 +29,9 @@ def _case(root: Path, task: str, robot: str) -> tuple[Path, Path]:
     """(skill dir, deployment scene) of the task's case for ``robot``'s world."""
     from strep.stages.acquire import acquire
     from strep.world import generate_case
-    from strep.world.reach import world_scale
 
-    key = "scaled" if world_scale(robot) != 1.0 else "panda"
-    case = root / f"{task}_{key}"
-    if not (case / "skill" / "skill.yaml").is_file():
+    case = root / f"{task}_{robot}"
+    if not (case / "skill" / "skill.yaml").is_file():  # the arm's own world (strep world --robot)
         generate_case(task, case, variant=1, demo=0, seed=0, robot=robot)
         acquire(case / "source", case / "skill", force=True)
     return case / "skill", case / "deploy"

@@ -141,6 +141,9 @@ class RobotDescription(_Strict):
     #: factor the synthetic world is scaled by about the base for this arm
     #: (``strep world --robot``): 1 for Panda-sized arms, < 1 for small ones
     world_scale: float = Field(1.0, gt=0.0, le=1.0)
+    #: factor the world's free manipulated objects are scaled by for this arm (arms with
+    #: the Panda's reach but narrower jaws; ``strep.world.jaws``)
+    world_object_scale: float = Field(1.0, gt=0.0, le=1.0)
     #: IK accepts a pose within this rotation error at least, rad: 0 for 6+ joint arms; a
     #: 5-joint arm meets a 6D pose only up to the tilt its wrist cannot produce
     ik_rotation_tolerance_rad: float = Field(0.0, ge=0.0, le=0.2)

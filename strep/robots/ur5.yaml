@@ -38,6 +38,10 @@ collision:
   disabled_pairs:
     - [upper_arm_link, wrist_1_link]   # SRDF-adjacent through the elbow's offset
 reach_m: 0.85
+# the fixed 55 mm gap is narrower than the Panda's 80 mm jaws the world's objects are made
+# for (the sponge is 62 mm across): strep world --robot ur5 makes the free objects
+# 55 / 80 times smaller (strep.world.jaws); the layouts stay (within the 0.85 m reach)
+world_object_scale: 0.6875
 wrist_joint: 5
 ik_seeds:
   - [0.0, -1.2, 1.9, -2.27, -1.5708, 0.0]     # elbow higher, tool down

@@ -263,6 +263,59 @@ def _camera(
     return camera
 
 
+def _fit_reach(
+    spec: Task,
+    tid: int,
+    variant: int,
+    demo: int,
+    seed: int,
+    reuse: str | None,
+    noise: WorldNoise,
+    robot: str,
+    axes: dict,
+) -> Task:
+    """The task with its deployment layout moved towards the base until the robot's IK
+    reaches the task's TCP poses there (:func:`strep.world.reach.nominal_tcp_poses`: the
+    good grasp and the retained motion); the move is recorded in ``axes``; exit 2 if
+    ``MAX_SHIFT_M`` does not do it."""
+    from strep.optimize.robot import load_robot
+    from strep.world.reach import (
+        MAX_SHIFT_M,
+        SHIFT_STEP_M,
+        first_unreachable,
+        nominal_tcp_poses,
+        world_scale,
+    )
+
+    model, s = load_robot(robot), world_scale(robot)
+    if model.nq < 6:  # which poses a 5-joint arm meets depends on the orientation policy:
+        return spec  # compile judges that and says why (docs/robots.md)
+    cam = default_camera()
+    p0 = spec.layout(variant, reuse=reuse, deploy=True)
+    p = p0.poses[p0.manipulated][:2, 3]
+    u = p / max(float(np.linalg.norm(p)), 1e-9)
+    first = None
+    for k in range(round(MAX_SHIFT_M / SHIFT_STEP_M) + 1):
+        dxy = -k * SHIFT_STEP_M * u
+        cand = spec if k == 0 else spec.with_configs({variant: spec.shifted_config(variant, dxy)})
+        src = cand.layout(0)
+        run = cand.demo(src, demo, _rng(seed, tid, 1, demo), tremor=noise.tremor)
+        dep = cand.layout(variant, reuse=reuse, deploy=True)
+        grasp = cand.grasps(dep, toward_camera(cam, dep))[0]
+        poses = nominal_tcp_poses(cand, src, run, dep, grasp)
+        poses[:, :3, 3] *= s  # the world is scaled about the base afterwards
+        why = first_unreachable(model, poses)
+        if why is None:
+            if k:
+                axes["reach_shift_m"] = [round(float(v) * s, 4) for v in dxy]
+            return cand
+        first = first or why
+    raise StrepInputError(
+        f"{spec.name} for {robot}: out of the arm's reach in the deployment scene: {first}; "
+        f"moving the layout up to {MAX_SHIFT_M:.2f} m towards the base does not reach it"
+    )
+
+
 def check_args(
     task: str,
     variant: int,
@@ -328,6 +381,10 @@ def generate_case(
     replacing an existing ``out_dir`` (a failure leaves the old one untouched).
     """
     spec = check_args(task, variant, demo, reuse, camera, poses)
+    if robot is not None:
+        from strep.world.jaws import object_scale, with_object_scale
+
+        spec = with_object_scale(spec, object_scale(robot))
     if flow not in FLOW_SOURCES:
         raise StrepInputError(f"unknown flow {flow!r}; choose one of {', '.join(FLOW_SOURCES)}")
     noise = noise if noise is not None else WorldNoise()
@@ -350,6 +407,7 @@ def generate_case(
             poses=poses,
             video=video or flow == "tracked",
             flow=flow,
+            robot=robot,
         )
         if robot is not None:
             from strep.world.reach import fit_case_to_robot
@@ -383,6 +441,7 @@ def _generate(
     poses: str = "fixed",
     video: bool = False,
     flow: str = "synthetic",
+    robot: str | None = None,
 ) -> WorldTruth:
     """Write source/, deploy/ and truth.json into ``out``; return the truth."""
     tid = ALL_TASKS.index(task)
@@ -393,6 +452,8 @@ def _generate(
         cfg_dep = cfg_src if variant == 0 else spec.sample_config(_rng(seed, tid, 11, variant))
         spec = spec.with_configs({0: cfg_src, variant: cfg_dep})
         axes["configs"] = {"source": list(cfg_src), "deploy": list(cfg_dep)}
+    if robot is not None:
+        spec = _fit_reach(spec, tid, variant, demo, seed, reuse, noise, robot, axes)
 
     # ---------------------------------------------------------------- source scene
     src = spec.layout(0)

@@ -108,3 +108,128 @@ def fit_case_to_robot(case_dir: Path, truth: Any, robot: str) -> None:
     if problems:
         raise StrepInputError(f"{truth.task} for {robot}: " + "; ".join(problems))
     scale_case(case_dir, s)
+
+
+# ------------------------------------------------------------------ the arm's wrist reach
+
+#: how far the deployment layout may be moved towards the base, in steps, m
+SHIFT_STEP_M = 0.02
+MAX_SHIFT_M = 0.12
+#: frames of the retained task motion whose TCP poses are tested (besides the grasp)
+N_MOTION_POSES = 12
+
+
+def nominal_tcp_poses(spec: Any, src: Any, demo_run: Any, dep: Any, grasp: Any) -> np.ndarray:
+    """TCP poses (K, 4, 4) the robot must reach in the deployment scene, world frame:
+    the ``grasp`` proposal (a :class:`~strep.world.tasks.base.GraspSpec`) on the object at
+    rest, then the demonstration's retained phases (grasp to release) carried to the
+    deployment's target (``T_dep_target T_src_target^-1 T_world_body(t) T_body_tcp``),
+    as the compiled skill re-targets them."""
+    from strep.vocab import MotionSource
+
+    T_body_tcp = np.asarray(grasp.T_body_tcp, dtype=float)
+    M = dep.poses[dep.target] @ np.linalg.inv(src.poses[src.target])
+    retained = {p.name for p in spec.phase_policies() if p.motion == MotionSource.retain_video}
+    g, r = demo_run.grasp_frame, demo_run.release_frame
+    frames = [
+        t
+        for name, a, b in demo_run.phases
+        if name in retained
+        for t in range(max(a, g), min(b, r) + 1)
+    ]
+    pick = np.unique(np.linspace(0, len(frames) - 1, N_MOTION_POSES).round().astype(int))
+    poses = [dep.poses[dep.manipulated] @ T_body_tcp]
+    poses += [M @ demo_run.T_world_body[frames[i]] @ T_body_tcp for i in pick] if frames else []
+    return np.stack(poses)
+
+
+def flange_point(robot: Any, T_world_tcp: np.ndarray) -> np.ndarray:
+    """The arm's flange (the last arm joint's origin) when its TCP is at ``T_world_tcp``:
+    the gripper length back from the TCP (a constant offset in the TCP frame), world."""
+    import pinocchio as pin
+
+    from strep.optimize.robot import tcp_pose
+
+    d = robot.new_data()
+    pin.forwardKinematics(robot.model, d, robot.q_ready)
+    T_tcp = tcp_pose(robot, robot.q_ready, d)
+    p_last = d.oMi[robot.model.njoints - 1].translation
+    offset = np.linalg.inv(T_tcp) @ np.r_[p_last, 1.0]
+    return (T_world_tcp @ offset)[:3]
+
+
+def first_unreachable(robot: Any, poses: np.ndarray) -> str | None:
+    """None when the arm's IK reaches every TCP pose of ``poses`` (K, 4, 4), else which
+    pose is not reached and where its flange is, in words."""
+    from strep.optimize.ik import default_seeds
+
+    seeds = default_seeds(robot)
+    tests = [(0, T) for T in grasp_margin_poses(poses[0])] + list(enumerate(poses))[1:]
+    for i, T in tests:
+        res = _reach_one(robot, T, seeds)
+        if not res.success:
+            f = flange_point(robot, T)
+            tilt = _angle_deg(T[:3, 2], poses[0][:3, 2]) if i == 0 else 0.0
+            what = (
+                f"the grasp (its approach tilted {tilt:.0f} deg)"
+                if i == 0 and tilt > 0.5
+                else "the grasp"
+                if i == 0
+                else f"task-motion pose {i}/{len(poses) - 1}"
+            )
+            return (
+                f"{what}: no IK solution (closest {res.position_error_m * 1000:.0f} mm / "
+                f"{np.degrees(res.rotation_error_rad):.1f} deg away); TCP at "
+                f"{np.round(T[:3, 3], 3).tolist()} m, flange at {np.round(f, 3).tolist()} m "
+                f"({np.hypot(f[0], f[1]):.2f} m out)"
+            )
+        seeds = [res.q, *default_seeds(robot)]
+    return None
+
+
+#: the grasp must stay reachable with its approach tilted this much about the TCP x and
+#: y axes, deg: grounding's approach comes out this far off the nominal one (the
+#: microwave handle's grasp on variant 1: 10.6 deg, docs/robots.md)
+GRASP_TILT_DEG = 12.0
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(np.dot(a, b), -1.0, 1.0))))
+
+
+def grasp_margin_poses(T: np.ndarray) -> list[np.ndarray]:
+    """The grasp TCP pose ``T`` and it tilted by +-GRASP_TILT_DEG about its x and y axes."""
+    from scipy.spatial.transform import Rotation
+
+    out = [T]
+    for axis in ("x", "y"):
+        for sign in (-1.0, 1.0):
+            Tt = T.copy()
+            Tt[:3, :3] = (
+                T[:3, :3]
+                @ Rotation.from_euler(axis, sign * GRASP_TILT_DEG, degrees=True).as_matrix()
+            )
+            out.append(Tt)
+    return out
+
+
+#: turns of a TCP pose about its approach tried, deg: the jaws are symmetric (compile
+#: tries each grasp flipped too)
+APPROACH_TURNS_DEG = (0, 180)
+
+
+def _reach_one(robot: Any, T: np.ndarray, seeds: list[np.ndarray]) -> Any:
+    """IK of ``T`` or of it turned about its approach (the first success, else the closest)."""
+    from scipy.spatial.transform import Rotation
+
+    from strep.optimize.ik import solve_ik_multistart
+
+    best = None
+    for deg in APPROACH_TURNS_DEG:
+        Tt = T.copy()
+        Tt[:3, :3] = T[:3, :3] @ Rotation.from_euler("z", deg, degrees=True).as_matrix()
+        res = solve_ik_multistart(robot, Tt, seeds)
+        if res.success:
+            return res
+        best = res if best is None or res.position_error_m < best.position_error_m else best
+    return best

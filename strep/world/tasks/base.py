@@ -249,6 +249,18 @@ class Task:
         five fixed variants); same meaning as an entry of ``configs``."""
         raise NotImplementedError
 
+    #: indices i of ``configs`` entries whose (i, i + 1) are a world (x, y) position [m]
+    xy_slots: ClassVar[tuple[int, ...]] = (0,)
+
+    def shifted_config(self, variant: int, dxy: np.ndarray) -> tuple[float, ...]:
+        """``configs[variant]`` with every (x, y) position of ``xy_slots`` moved by ``dxy``
+        (2,) [m]: the whole layout translated on the table."""
+        cfg = list(self.configs[variant])
+        for i in self.xy_slots:
+            cfg[i] += float(dxy[0])
+            cfg[i + 1] += float(dxy[1])
+        return tuple(cfg)
+
     def with_configs(self, updates: dict[int, tuple[float, ...]]) -> Task:
         """A copy of this task whose ``configs[k]`` are replaced by ``updates[k]``."""
         out = copy.copy(self)

@@ -152,6 +152,7 @@ class TabletopTask(Task):
     target_name: ClassVar[str]
     #: (object x, y, yaw, target x, y, yaw) for variant 0 (source) and 1..5 (deployment)
     configs: ClassVar[list[tuple[float, ...]]]
+    xy_slots: ClassVar[tuple[int, ...]] = (0, 3)
     #: height of the object frame origin above its contact face
     rest_height: ClassVar[float] = 0.0
     target_height: ClassVar[float] = 0.0
