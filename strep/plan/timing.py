@@ -366,6 +366,10 @@ def _retime(
 # --------------------------------------------------------------------------- rest to rest
 
 
+LIMIT_RATIO_RTOL = 1e-9
+"""Relative excess over a limit that :func:`rest_to_rest` reads as rounding noise."""
+
+
 def rest_to_rest(
     waypoints: np.ndarray,
     v_max: np.ndarray,
@@ -408,7 +412,9 @@ def rest_to_rest(
     for _ in range(50):
         _, v, a = seg.evaluate(np.linspace(0.0, seg.duration, 401))
         ratio = max(float(np.max(np.abs(v) / v_lim)), float(np.sqrt(np.max(np.abs(a) / a_lim))))
-        if ratio <= 1.0:
+        # The analytic T puts a peak exactly at its limit; evaluated, that peak is
+        # 1 +- a few ulp. Rounding noise must not buy a 2 % stretch.
+        if ratio <= 1.0 + LIMIT_RATIO_RTOL:
             break
         seg = seg.stretched(seg.duration * max(ratio, 1.02))
     return seg

@@ -7,7 +7,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from strep.optimize.robot import load_panda
-from strep.plan.timing import minjerk, rest_to_rest, retime_knots, round_up, spline_peaks
+from strep.plan.timing import (
+    MINJERK_PEAK_VEL,
+    minjerk,
+    rest_to_rest,
+    retime_knots,
+    round_up,
+    spline_peaks,
+)
 
 PANDA = load_panda()
 
@@ -103,6 +110,22 @@ def test_rest_to_rest_is_within_limits_and_at_rest_at_both_ends() -> None:
     seg2 = rest_to_rest(W, PANDA.v_max, PANDA.a_max, min_duration=5.0)
     assert seg2.duration >= 5.0
     assert np.allclose(seg2.evaluate(np.array([seg2.duration / 2]))[0][0], W[1])
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(0.01, 2.5), min_size=7, max_size=7),
+    st.floats(0.5, 2.5),
+)
+def test_straight_move_takes_exactly_the_analytic_time(distances: list[float], v: float) -> None:
+    """A straight two-waypoint move peaks exactly at its velocity limit at the analytic T;
+    its evaluated peak, 1 +- a few ulp of the limit, must not lengthen it by a 2 % step
+    (before the fix 11 of 300 random moves were stretched on rounding noise)."""
+    d = np.asarray(distances)
+    W = np.stack([np.zeros(7), d])
+    seg = rest_to_rest(W, np.full(7, v), np.full(7, 1.0e3))
+    T = MINJERK_PEAK_VEL * float(d.max()) / v
+    assert abs(seg.duration / T - 1.0) < 1e-6
 
 
 def test_round_up_only_lengthens() -> None:
