@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from functools import cache
 from typing import Any
 
 import numpy as np
@@ -95,9 +94,14 @@ class _ScaledObject:
         return [scale_grasp(g, self.object_scale, self._contact()) for g in specs]
 
 
-@cache
+_SCALED: dict[type, type] = {}
+
+
 def _scaled_class(cls: type) -> type:
-    return type(f"{cls.__name__}ScaledObject", (_ScaledObject, cls), {})
+    """The task class with the :class:`_ScaledObject` mixin in front (one per class)."""
+    if cls not in _SCALED:
+        _SCALED[cls] = type(f"{cls.__name__}ScaledObject", (_ScaledObject, cls), {})
+    return _SCALED[cls]
 
 
 def with_object_scale(spec: Task, k: float) -> Task:
