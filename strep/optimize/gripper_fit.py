@@ -47,6 +47,7 @@ import numpy as np
 if TYPE_CHECKING:
     from strep.grounding.occupancy import SceneOccupancy
     from strep.optimize.robot import RobotModel
+    from strep.optimize.scene_collision import Clusters
     from strep.skill.models import GraspUncertainty
 
 #: Clearance kept on each side of the gripped part at the narrowest opening, m.
@@ -74,7 +75,10 @@ class GripperHulls:
     ``A[k]`` (F_k, 3) unit outward face normals and ``b[k]`` (F_k,) offsets, m (inside:
     ``A x <= b``); ``side`` (K,) 0 for the hand, +1 / -1 for a jaw on TCP +y / -y;
     ``link`` (K,) the link each belongs to; ``jaw_max_m`` the opening they are given at;
-    ``surface[k]`` (P_k, 3) points on the exact primitive (its mesh or box), TCP frame.
+    ``surface[k]`` (P_k, 3) points on the exact primitive (its mesh or box), TCP frame;
+    ``clusters`` those points (in :meth:`surface_at`'s order) grouped into balls per
+    primitive (:func:`strep.optimize.scene_collision.make_clusters`, ``joint`` = the
+    primitive), for skipping the balls provably clear of the scene in :func:`check_fit`.
     """
 
     A: tuple[np.ndarray, ...]
@@ -83,6 +87,7 @@ class GripperHulls:
     link: tuple[str, ...]
     jaw_max_m: float
     surface: tuple[np.ndarray, ...] = ()
+    clusters: Clusters | None = None
 
     def jaw_shift(self, k: int, width_m: float) -> np.ndarray:
         """Translation (3,) of primitive k from the jaw maximum to opening ``width_m``."""
@@ -129,6 +134,26 @@ def inside_depth(A: np.ndarray, b: np.ndarray, points: np.ndarray) -> np.ndarray
     return np.maximum(slack.min(axis=1), 0.0)
 
 
+#: Directions of the faces :func:`screen_faces` picks (the box around a polytope).
+_SCREEN_DIRS = np.vstack([np.eye(3), -np.eye(3)])
+
+
+def screen_faces(A: np.ndarray) -> np.ndarray:
+    """Indices of the faces of ``A x <= b`` whose normals are closest to +-x, +-y, +-z:
+    a point outside any of them is outside the polytope (for :func:`penetration`)."""
+    return np.unique(np.argmax(A @ _SCREEN_DIRS.T, axis=0))
+
+
+def _candidates(A: np.ndarray, b: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """The points (M, 3) of ``pts`` that may lie inside ``A x <= b``: those inside the
+    faces of :func:`screen_faces` (the others are outside, at depth 0). Only worth it
+    for a polytope with many faces (a mesh hull); a box is returned whole."""
+    if A.shape[0] <= 2 * _SCREEN_DIRS.shape[0] or pts.shape[0] == 0:
+        return pts
+    f = screen_faces(A)
+    return pts[np.all(pts @ A[f].T <= b[f], axis=1)]
+
+
 def penetration(
     polytopes: list[tuple[np.ndarray, np.ndarray]],
     points_tcp: np.ndarray,
@@ -139,13 +164,15 @@ def penetration(
 
     With ``side`` (K,) and ``open_m``: a jaw polytope (side +-1) counts only the points
     on its own side beyond the jaw's inner face (``side * y >= open_m / 2``); the points
-    between the jaws are the gripped part."""
+    between the jaws are the gripped part. Points outside a few of a polytope's faces
+    (:func:`screen_faces`) are left out before its depths are computed: they are at
+    depth 0, which never raises the deepest, so the result is the same."""
     best, where = 0.0, None
     for k, (A, b) in enumerate(polytopes):
         pts = points_tcp
         if side is not None and open_m is not None and side[k] != 0:
             pts = pts[side[k] * pts[:, 1] >= 0.5 * open_m]
-        d = inside_depth(A, b, pts)
+        d = inside_depth(A, b, _candidates(A, b, pts))
         if d.size and float(d.max()) > best:
             best, where = float(d.max()), k
     return best, where
@@ -234,11 +261,7 @@ def check_fit(
             own, own_k = d, k
     scene, scene_k = 0.0, None
     if occupancy is not None and hulls.surface:
-        pts, idx = hulls.surface_at(open_m)
-        sdf, _ = occupancy.distance(pts @ T[:3, :3].T + T[:3, 3], gradient=False)
-        k = int(np.argmin(sdf))
-        if float(sdf[k]) < 0.0:
-            scene, scene_k = -float(sdf[k]), int(idx[k])
+        scene, scene_k = _scene_penetration(hulls, T, open_m, occupancy)
     own_bad = own > own_tol_m
     scene_bad = scene > scene_tol_m
     return GripperFit(
@@ -249,6 +272,53 @@ def check_fit(
         scene_link=hulls.link[scene_k] if scene_bad and scene_k is not None else None,
         fits=not (own_bad or scene_bad),
     )
+
+
+def _scene_penetration(
+    hulls: GripperHulls,
+    T: np.ndarray,
+    open_m: float,
+    occupancy: SceneOccupancy,
+    *,
+    hand_only: bool = False,
+) -> tuple[float, int | None]:
+    """(deepest point of the gripper's surface in the occupancy at ``T``, m; its
+    primitive or None): -min of the signed distance at the surface points, when negative.
+    ``hand_only``: the primitives that are not jaws (their points do not depend on
+    ``open_m``).
+
+    A ball of points whose centre is farther from the scene than the field's Lipschitz
+    constant times its radius (:attr:`SceneOccupancy.lipschitz`) holds no point inside
+    the scene and is not looked up; the distance is per point, so the deepest point and
+    its index are those of the look-up of every point."""
+    pts, idx = hulls.surface_at(open_m)
+    world = pts @ T[:3, :3].T + T[:3, 3]
+    cl = hulls.clusters
+    L = occupancy.lipschitz
+    if cl is not None and cl.radius.size and np.isfinite(L):
+        shift = np.zeros((cl.joint.size, 3))
+        shift[:, 1] = hulls.side[cl.joint] * 0.5 * (open_m - hulls.jaw_max_m)  # jaw_shift
+        centres = (cl.centre + shift) @ T[:3, :3].T + T[:3, 3]
+        dc, _ = occupancy.distance(centres, gradient=False)
+        near = ~(dc - L * cl.radius > 1e-9)
+        if hand_only:
+            near &= hulls.side[cl.joint] == 0
+        picked = np.nonzero(near)[0]
+        if picked.size == 0:
+            return 0.0, None
+        _, members = cl.members(np.zeros(picked.size, int), picked)
+        keep = np.sort(members)
+        world, idx = world[keep], idx[keep]
+    elif hand_only:
+        keep = np.nonzero(hulls.side[idx] == 0)[0]
+        world, idx = world[keep], idx[keep]
+    if world.shape[0] == 0:
+        return 0.0, None
+    sdf, _ = occupancy.distance(world, gradient=False)
+    k = int(np.argmin(sdf))
+    if float(sdf[k]) < 0.0:
+        return -float(sdf[k]), int(idx[k])
+    return 0.0, None
 
 
 @dataclass
@@ -283,6 +353,36 @@ def best_opening(
     return out
 
 
+def fits_any(
+    hulls: GripperHulls,
+    T_world_tcp: np.ndarray,
+    widths: list[float],
+    own_points_world: np.ndarray,
+    occupancy: SceneOccupancy | None,
+    *,
+    approach_m: float = 0.1,
+    own_tol_m: float = OWN_TOL_M,
+    scene_tol_m: float = 0.005,
+) -> bool:
+    """``best_opening(...).fit is not None``, decided sooner when the hand alone does
+    not fit: the hand's primitives (not jaws) do not move with the opening and are not
+    grown, so a hand in the scene or in the own cloud beyond the tolerance fails every
+    opening (for screening poses; :func:`best_opening` says why)."""
+    T = np.asarray(T_world_tcp, float)
+    if occupancy is not None and hulls.surface:
+        hand, _ = _scene_penetration(hulls, T, float(widths[0]), occupancy, hand_only=True)
+        if hand > scene_tol_m:
+            return False
+    polys = [(A, b) for A, b, s in zip(hulls.A, hulls.b, hulls.side, strict=True) if s == 0]
+    for s in np.linspace(0.0, approach_m, APPROACH_STEPS):
+        Ts = T.copy()
+        Ts[:3, 3] = T[:3, 3] - s * T[:3, 2]
+        if penetration(polys, to_tcp(Ts, own_points_world))[0] > own_tol_m:
+            return False
+    kw = dict(approach_m=approach_m, own_tol_m=own_tol_m, scene_tol_m=scene_tol_m)
+    return any(check_fit(hulls, T, w, own_points_world, occupancy, **kw).fits for w in widths)
+
+
 def gripper_hulls(robot: RobotModel) -> GripperHulls:
     """The (cached per process and robot) :class:`GripperHulls` of ``robot``."""
     desc = robot.description
@@ -293,6 +393,7 @@ def gripper_hulls(robot: RobotModel) -> GripperHulls:
 @lru_cache(maxsize=4)
 def _gripper_hulls(key: str, robot: RobotModel) -> GripperHulls:
     from strep.optimize.collision import box_surface, collision_geometry, triangle_samples
+    from strep.optimize.scene_collision import make_clusters
 
     desc = robot.description
     model = robot.model
@@ -336,6 +437,7 @@ def _gripper_hulls(key: str, robot: RobotModel) -> GripperHulls:
         names.append(link)
     if not A:
         raise ValueError(f"{robot.name}: no gripper collision geometry on the last joint")
+    primitive = np.concatenate([np.full(len(p), k) for k, p in enumerate(surface)])
     return GripperHulls(
         tuple(A),
         tuple(b),
@@ -343,4 +445,5 @@ def _gripper_hulls(key: str, robot: RobotModel) -> GripperHulls:
         tuple(names),
         float(robot.gripper_max_opening),
         tuple(surface),
+        make_clusters(primitive, np.vstack(surface)),
     )

@@ -95,13 +95,15 @@ def turn_about_bar(
             break
         off = Offset(tilt_x_deg=tilt)
         Tv = off.apply(T)
-        r = reach(ctx.panda, Tv)
         tried += 1
+        # the three tests, cheapest first (the same turns pass: all three must hold); the
+        # fit needs no IK, the IK of a pose without joint margin tries every seed
+        if accept is not None and not accept(Tv):
+            continue
+        r = reach(ctx.panda, Tv)
         if not r.with_margin:
             continue
         if grasp_penetration(ctx, Tv, r.ik.q, T_world_obj0) > ctx.settings.scene_tol_m:
-            continue
-        if accept is not None and not accept(Tv):
             continue
         res = optimize_candidate(
             ctx, Tv, T_world_obj0, grasp_index=index, on_iteration=step, q_grasp=r.ik.q

@@ -48,7 +48,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from strep.optimize.gripper_fit import FitSearch, best_opening, gripper_hulls, openings
+from strep.optimize.gripper_fit import (
+    FitSearch,
+    best_opening,
+    fits_any,
+    gripper_hulls,
+    openings,
+)
 from strep.optimize.parallel import candidate_workers, optimize_parallel
 from strep.optimize.problem import grasp_transform
 from strep.optimize.result import CandidateResult, Selection
@@ -328,7 +334,20 @@ class GripperFitter:
         )
 
     def accepts(self, unc: GraspUncertainty | None) -> Callable[[np.ndarray], bool]:
-        return lambda T: self.search(T, unc).fit is not None
+        """Does some opening fit at a pose (``search(T, unc).fit is not None``, the hand
+        checked first: :func:`strep.optimize.gripper_fit.fits_any`)."""
+        noise = unc.depth_noise_m if unc is not None else 0.0
+        widths = openings(unc, self.hulls.jaw_max_m)
+        own_tol = max(0.001, 2.0 * noise)
+        return lambda T: fits_any(
+            self.hulls,
+            T,
+            widths,
+            self.own,
+            self.occupancy,
+            own_tol_m=own_tol,
+            scene_tol_m=self.scene_tol_m,
+        )
 
 
 def _with_fit(res: CandidateResult, found: FitSearch, jaw_max_m: float) -> CandidateResult:

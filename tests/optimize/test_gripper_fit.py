@@ -16,6 +16,7 @@ from strep.optimize.gripper_fit import (
     gripper_hulls,
     inside_depth,
     openings,
+    penetration,
 )
 from strep.optimize.robot import load_panda
 from strep.optimize.select import select_grasp
@@ -177,3 +178,102 @@ def test_the_open_hand_sweeping_into_the_released_object_is_found_and_a_longer_r
     kept = clear_release(_Plan(through.tcp[:, 0, 3]), lambda o: through, 0.1, sweep)  # type: ignore[arg-type]
     assert kept.lines["retreat"]["released_object_link"] is not None
     assert kept.lines["retreat"]["released_object_note"].startswith("no retreat tried")
+
+
+# --- the screens that make the check cheap give the check's own answer ------------------
+
+
+def _brute_penetration(polytopes, points_tcp, side, open_m):
+    """:func:`penetration` without the face screen (every point's depth)."""
+    best, where = 0.0, None
+    for k, (A, b) in enumerate(polytopes):
+        pts = points_tcp
+        if side[k] != 0:
+            pts = pts[side[k] * pts[:, 1] >= 0.5 * open_m]
+        d = inside_depth(A, b, pts)
+        if d.size and float(d.max()) > best:
+            best, where = float(d.max()), k
+    return best, where
+
+
+def _brute_scene(hulls, T, open_m, occupancy):
+    """The scene part of :func:`check_fit` with every surface point looked up."""
+    pts, idx = hulls.surface_at(open_m)
+    sdf, _ = occupancy.distance(pts @ T[:3, :3].T + T[:3, 3], gradient=False)
+    k = int(np.argmin(sdf))
+    return (-float(sdf[k]), int(idx[k])) if sdf[k] < 0 else (0.0, None)
+
+
+def _pose(rng: np.random.Generator, near: np.ndarray, spread: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
+    T[:3, 3] = near + rng.uniform(-spread, spread, 3)
+    return T
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.02, 0.08))
+def test_the_face_screen_leaves_the_penetration_unchanged(hulls, seed, open_m) -> None:
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-0.12, 0.12, (3000, 3)) * [1.0, 1.0, 1.5]
+    polys = hulls.at_opening(open_m)
+    assert penetration(polys, pts, hulls.side, open_m) == _brute_penetration(
+        polys, pts, hulls.side, open_m
+    )
+
+
+def _scene(rng: np.random.Generator):
+    from strep.grounding.occupancy import distance_field
+
+    box = _plane([0.5, 0.0, 0.05], 2, (0.2, 0.2), step=0.01)
+    wall = _plane([0.62, 0.0, 0.2], 0, (0.2, 0.15), step=0.01)
+    clutter = rng.uniform([0.4, -0.1, 0.05], [0.6, 0.1, 0.25], (12, 3))
+    return distance_field(np.vstack([box, wall, clutter]), voxel_m=0.01)
+
+
+def test_the_clear_balls_skipped_leave_the_scene_penetration_unchanged(hulls) -> None:
+    from strep.optimize.gripper_fit import _scene_penetration
+
+    rng = np.random.default_rng(7)
+    occ = _scene(rng)
+    cl = hulls.clusters
+    inside, skipped = 0, 0
+    for _ in range(60):
+        T = _pose(rng, np.array([0.5, 0.0, 0.2]), 0.15)
+        w = float(rng.uniform(0.02, hulls.jaw_max_m))
+        got = _scene_penetration(hulls, T, w, occ)
+        assert got == _brute_scene(hulls, T, w, occ)
+        inside += got[1] is not None
+        dc, _ = occ.distance(to_world(T, cl.centre), gradient=False)
+        skipped += int(np.sum(dc - occ.lipschitz * cl.radius > 0.01))
+    assert 5 < inside < 55  # both outcomes were exercised
+    assert skipped > 0.1 * 60 * cl.radius.size  # and balls were skipped
+
+
+def test_fits_any_answers_as_the_search_over_openings(hulls) -> None:
+    from strep.optimize.gripper_fit import best_opening, fits_any
+
+    rng = np.random.default_rng(3)
+    occ = _scene(rng)
+    unc = GraspUncertainty(
+        opening_sigma_deg=3.0,
+        approach_sigma_deg=2.0,
+        position_sigma_m=0.002,
+        depth_noise_m=0.001,
+        width_m=0.016,
+        width_worst_m=0.018,
+    )
+    widths = openings(unc, hulls.jaw_max_m)
+    assert len(widths) > 1
+    outcomes = set()
+    for _ in range(40):
+        T = _pose(rng, np.array([0.5, 0.0, 0.2]), 0.12)
+        own = to_world(T, _drawer(float(rng.uniform(0.015, 0.04))))
+        want = best_opening(hulls, T, widths, own, occ, scene_tol_m=0.005).fit is not None
+        assert fits_any(hulls, T, widths, own, occ, scene_tol_m=0.005) == want
+        outcomes.add(want)
+    assert outcomes == {True, False}
+
+
+def to_world(T: np.ndarray, points_tcp: np.ndarray) -> np.ndarray:
+    return points_tcp @ T[:3, :3].T + T[:3, 3]
