@@ -7,8 +7,10 @@ the image x axis level (roll-free :func:`strep.scene.camera.look_at`), never beh
 back wall nor inside the robot's working volume. It is accepted only when, in the scene
 it films, the manipulated object and the target are in the image, sizeable and mostly
 unoccluded, and the points a VLM has to mark (target cues, the grasp anchors) are seen
-directly (:func:`visibility`, a ray cast at a quarter of the image resolution). World
-frame = Panda base, metres.
+directly (:func:`visibility`, a ray cast at a quarter of the image resolution): not
+hidden, and not on a face seen at a grazing angle (|cos incidence| below the sensor's
+``GRAZING_COS``, where the world's depth sensor drops most readings and lifting a cue
+pixel is ill-conditioned). World frame = Panda base, metres.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from strep.scene import Camera
-from strep.world.render import look_at_camera
+from strep.world.render import GRAZING_COS, look_at_camera
 from strep.world.tasks.base import Layout, Task
 
 #: Sampling ranges of a mount (a person's tripod or wall mount around the table).
@@ -105,14 +107,23 @@ class Visibility:
 
 
 def _cast(scene: object, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    t, gid, _ = _cast_normals(scene, origin, dirs)
+    return t, gid
+
+
+def _cast_normals(
+    scene: object, origin: np.ndarray, dirs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(hit distance along each ray, geometry id, unit surface normal there)."""
     from strep._open3d import o3d
 
     rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], -1).astype(np.float32)
     hit = scene.cast_rays(o3d.core.Tensor(rays))  # type: ignore[attr-defined]
     t = hit["t_hit"].numpy().astype(float)
     gid = hit["geometry_ids"].numpy().astype(np.int64)
+    nrm = hit["primitive_normals"].numpy().astype(float)
     ok = np.isfinite(t) & (gid != o3d.t.geometry.RaycastingScene.INVALID_ID)
-    return np.where(ok, t, np.inf), np.where(ok, gid, -1)
+    return np.where(ok, t, np.inf), np.where(ok, gid, -1), nrm
 
 
 def key_points(task: Task, layout: Layout, camera: Camera) -> dict[str, np.ndarray]:
@@ -172,9 +183,13 @@ def visibility(task: Task, layout: Layout, camera: Camera) -> Visibility:
             continue
         ray = p - origin
         dist = float(np.linalg.norm(ray))
-        t, _ = _cast(scene, origin, (ray / dist)[None])
+        t, _, nrm = _cast_normals(scene, origin, (ray / dist)[None])
         if t[0] < dist - SEEN_TOL_M:
             unseen.append(what)
+        elif np.isfinite(t[0]) and abs(float(nrm[0] @ ray)) / dist < GRAZING_COS:
+            # a face seen edge-on: the sensor drops most readings there and a pixel of
+            # pointing error moves the lifted point by centimetres along the ray
+            unseen.append(f"{what} (grazing view)")
     return Visibility(
         object_px=counts["object"][0],
         target_px=counts["target"][0],

@@ -226,6 +226,11 @@ def to_uint8(
     return np.clip(np.round(img * 255.0), 0, 255).astype(np.uint8)
 
 
+#: |cos| of the incidence below which the sensor sees a surface at a grazing angle (and
+#: drops most of its readings there, :func:`sensor_depth`).
+GRAZING_COS = 0.2
+
+
 def sensor_depth(
     frame: Frame,
     rng: np.random.Generator,
@@ -233,7 +238,7 @@ def sensor_depth(
     sigma_at_1m: float = 0.0015,
     edge_jump: float = 0.015,
     edge_dropout: float = 0.55,
-    grazing_cos: float = 0.2,
+    grazing_cos: float = GRAZING_COS,
     grazing_dropout: float = 0.85,
     dark_luminance: float = 0.12,
     dark_dropout: float = 0.6,
