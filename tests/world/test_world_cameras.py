@@ -101,3 +101,23 @@ def test_bad_camera_or_poses_argument_is_a_clear_input_error(tmp_path: Path) -> 
     with pytest.raises(StrepInputError, match="unknown poses 'wild'"):
         generate_case("bar_tapping", tmp_path / "x", poses="wild")
     assert not (tmp_path / "x").exists()
+
+
+def test_a_mount_seeing_the_cue_face_edge_on_is_rejected() -> None:
+    """Generalization trial #4's former source mount: the microwave door's front, where the
+    hinge cue is drawn, seen at |cos incidence| 0.18 (the sensor drops 85 % of readings
+    below 0.2); its hinge cue lifted 2-6 cm toward the camera and the skill's hinge came
+    out 8.5 deg / 5 cm off. The acceptance test now says why it refuses the mount."""
+    from strep.world.cameras import Mount
+
+    spec = ALL_TASK_DEFS["microwave_opening"]
+    layout = spec.with_configs({0: (0.5383, 0.2502, -1.5002)}).layout(0)
+    mount = Mount(
+        -29.932131652768035, 58.34779101628548, 1.251772234407001, (0.47437, 0.33241, 0.11981)
+    )
+    vis = visibility(spec, layout, mount.camera())
+    assert not vis.ok
+    assert any("hinge cue" in p and "grazing" in p for p in vis.unseen_points), vis.why_not()
+    # the same door seen from in front of it passes
+    front = Mount(-86.0, 40.0, 1.0, (0.47437, 0.33241, 0.11981))
+    assert visibility(spec, layout, front.camera()).ok
