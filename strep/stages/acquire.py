@@ -212,6 +212,9 @@ def acquire(
         rot_axis=phase_rotation_axis(phases),
     )
     warnings += windows.warnings
+    hinge = _hinge_check(reply, target, motion.T_world_obj, obj, tol_pos)
+    if hinge is not None:
+        warnings.append(hinge)
     if windows.warnings:
         motion_record["vlm_checks"] = list(windows.warnings)
 
@@ -279,6 +282,28 @@ def acquire(
         mean_inliers=float(np.mean(motion.inlier_count)),
         bridged_frames=int(np.count_nonzero(motion.bridged)),
         warnings=warnings,
+    )
+
+
+def _hinge_check(
+    reply: SourceReply, target: Any, T_world_obj: np.ndarray, obj: Any, tol_pos: float
+) -> str | None:
+    """An articulated skill's grounded axis against the axis the video's motion turns
+    about (:mod:`strep.motion.hinge_check`): a warning, or None."""
+    from strep.motion.hinge_check import hinge_warning
+    from strep.skill.geometries import get as get_geometry
+
+    direction = getattr(target, "direction", None)
+    if direction is None or not get_geometry(reply.geometry).articulated:
+        return None
+    T0 = obj.T_world_obj
+    points = np.asarray(obj.points_obj) @ T0[:3, :3].T + T0[:3, 3]
+    return hinge_warning(
+        np.asarray(direction, float),
+        np.asarray(T_world_obj),
+        points,
+        tol_pos_m=tol_pos,
+        label=f"{reply.grounding.target.label!r} axis",
     )
 
 
