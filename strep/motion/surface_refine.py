@@ -31,7 +31,11 @@ first-order direction; the model's normal n_i would bias the fixed point when it
 off), the model normals deciding only which points face the camera,
 Lambda_k the tracks' information about the motion (their registration noise and lever,
 calibrated like the bound: ``CALIBRATION_ROT``), sigma_d the depth residuals' robust
-spread, kappa the deflation for correlated depth noise, w_i Huber weights. So the depth
+spread, kappa = 12 the deflation of the depth's information (its errors are not
+independent from pixel to pixel: the sensor's low-frequency offset, the 5 x 5 normals;
+and the tracks are lifted through the same depth; kappa 4 let the depth turn the
+apple, a sphere whose rotation no depth sees, by 1.5 deg on the synthetic flow: 0.78 deg
+without; docs/track.md), w_i Huber weights. So the depth
 moves the motion only along what the tracks see poorly. Gauss-Newton, re-associating each
 iteration. A correspondence is used only when the measured depth is within a gate of the
 predicted one (``gate_m``, then 3 sigma_d, at least ``min_gate_m``): what lies in front of
@@ -73,9 +77,10 @@ class DepthRefineSettings:
     min_gate_m: float = 0.004
     sigma_floor_m: float = 0.0005
     huber_k: float = 1.5
-    kappa: float = 4.0
+    kappa: float = 12.0
     min_points: int = 40
     max_chi2: float = 30.0
+    patch_radius: int = 2
     seed: int = 0
 
 
@@ -275,7 +280,7 @@ def refine_frame(
         uv = camera.project_camera(np.where(front[:, None], Xc, 1.0))
         zm, pu, pv = _sample(depth_m, uv)
         ok = front & (zm > 0) & (np.abs(zm - zc) < gate)
-        nt, good = patch_normals(depth_m, camera, pu[ok], pv[ok])
+        nt, good = patch_normals(depth_m, camera, pu[ok], pv[ok], radius=s.patch_radius)
         ok[np.flatnonzero(ok)[~good]] = False
         nt = nt[good]
         if int(ok.sum()) < s.min_points:
