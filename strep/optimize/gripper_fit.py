@@ -38,6 +38,7 @@ that clearance; a real user opens a gripper just wider than what it will close o
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
@@ -324,15 +325,24 @@ def _gripper_hulls(key: str, robot: RobotModel) -> GripperHulls:
             local = box_surface(np.asarray(g.halfSide, float), SURFACE_STEP_M)
         else:
             raw = np.asarray(g.vertices(), float)
+            local = np.vstack([raw, triangle_samples(g, SURFACE_STEP_M)])
+            n_slabs = desc.gripper.fit_slabs.get(link, 1) if desc is not None else 1
+            if n_slabs > 1:  # a concave mesh: one hull per slab of its surface samples
+                for piece in slab_pieces(local @ T[:3, :3].T + T[:3, 3], n_slabs):
+                    Ak, bk = hull_polytope(piece)
+                    A.append(Ak)
+                    b.append(bk)
+                    side.append(_jaw_side(link, piece.mean(axis=0), pads, links))
+                    names.append(link)
+                    surface.append(piece)
+                continue
             v = raw @ T[:3, :3].T + T[:3, 3]
             Ak, bk = hull_polytope(v)
             centre = v.mean(axis=0)
-            local = np.vstack([raw, triangle_samples(g, SURFACE_STEP_M)])
         surface.append(local @ T[:3, :3].T + T[:3, 3])
-        jaw = (link in pads or (links and link != links[0])) and abs(centre[1]) > JAW_OFFSET_M
         A.append(Ak)
         b.append(bk)
-        side.append(int(np.sign(centre[1])) if jaw else 0)
+        side.append(_jaw_side(link, centre, pads, links))
         names.append(link)
     if not A:
         raise ValueError(f"{robot.name}: no gripper collision geometry on the last joint")
@@ -344,3 +354,26 @@ def _gripper_hulls(key: str, robot: RobotModel) -> GripperHulls:
         float(robot.gripper_max_opening),
         tuple(surface),
     )
+
+
+def _jaw_side(link: str, centre: np.ndarray, pads: set[str], links: list[str]) -> int:
+    """+1 / -1 for a jaw primitive on TCP +y / -y (a pad, or on a gripper link other than
+    the first, its centre off the TCP's x-z plane by > JAW_OFFSET_M), 0 for the hand."""
+    jaw = (link in pads or (links and link != links[0])) and abs(centre[1]) > JAW_OFFSET_M
+    return int(np.sign(centre[1])) if jaw else 0
+
+
+def slab_pieces(points: np.ndarray, n: int) -> list[np.ndarray]:
+    """``points`` (P, 3) in ``n`` slabs of equal length along their principal axis, each
+    slab extended by ``SURFACE_STEP_M`` on both sides (so that the hulls of neighbouring
+    slabs overlap where the surface crosses from one to the other)."""
+    c = points - points.mean(axis=0)
+    axis = np.linalg.svd(c, full_matrices=False)[2][0]
+    t = c @ axis
+    edges = np.linspace(t.min(), t.max(), n + 1)
+    out = []
+    for lo, hi in itertools.pairwise(edges):
+        m = (t >= lo - SURFACE_STEP_M) & (t <= hi + SURFACE_STEP_M)
+        if m.sum() >= 4:
+            out.append(points[m])
+    return out

@@ -77,6 +77,9 @@ class GripperSpec(_Strict):
     #: links that may touch the table plane (no safety margin), e.g. hand and fingers
     links: list[str] = Field(default_factory=list)
     pads: list[PadBox] = Field(default_factory=list)
+    #: gripper links whose (concave) mesh the open-gripper fit check covers by this many
+    #: convex hulls, one per slab along the mesh's principal axis (default one hull)
+    fit_slabs: dict[str, Annotated[int, Field(ge=1, le=32)]] = Field(default_factory=dict)
 
     @model_validator(mode="after")
     def _range(self) -> GripperSpec:

@@ -19,6 +19,10 @@ gripper:
   jaw_max_m: 0.035
   locked_joints: {gripper: 0.42}
   links: [gripper_link, moving_jaw_so101_v1_link]
+  # gripper_link is L-shaped (servo body + fixed jaw): its one convex hull takes in up to
+  # 7 mm of the space between the jaws (tests/robots/test_robot_models.py); the
+  # open-gripper fit check covers it by one hull per slab instead
+  fit_slabs: {gripper_link: 6}
 limits:
   # Feetech STS3215 servos: ~ 6 rad/s no-load at 12 V; the URDF's 10 rad/s is above it.
   # No acceleration or jerk limits are published: assumed.

@@ -111,3 +111,41 @@ def test_unreachable_everywhere_is_exit_2(tmp_path: Path, monkeypatch: pytest.Mo
     short.write_text(text.replace("name: xarm7", "name: short").replace("0.172]", "0.5]"))
     with pytest.raises(StrepInputError, match=r"out of the arm's reach.*flange at"):
         _fit("microwave_opening", str(short))
+
+
+def test_so101_fit_hulls_leave_the_jaw_gap_free_and_cover_the_mesh() -> None:
+    import dataclasses
+
+    from strep.optimize import gripper_fit as gf
+
+    r = load_robot("so101")
+    between = np.array(  # the gripped part's place: between the jaws, near the TCP
+        [
+            [x, y, z]
+            for x in (-0.01, 0, 0.01)
+            for y in np.linspace(-0.012, 0.015, 10)
+            for z in (-0.02, 0.0)
+        ]
+    )
+
+    def depth(robot: object) -> float:
+        h = gf.gripper_hulls(robot)  # type: ignore[arg-type]
+        return max(
+            float(gf.inside_depth(A, b, between).max())
+            for A, b, link in zip(h.A, h.b, h.link, strict=True)
+            if link == "gripper_link"
+        )
+
+    one = r.description.gripper.model_copy(update={"fit_slabs": {}})
+    single = dataclasses.replace(r, description=r.description.model_copy(update={"gripper": one}))
+    assert depth(single) > 0.005  # one convex hull of the L-shaped link fills the jaw gap
+    assert depth(r) == 0.0  # the shipped description's slabs do not
+    h = gf.gripper_hulls(r)
+    rng = np.random.default_rng(0)
+    for k, surf in enumerate(h.surface):  # surface samples lie in some hull of their link
+        pts = surf[rng.choice(len(surf), size=min(200, len(surf)), replace=False)]
+        inside = np.zeros(len(pts), bool)
+        for A, b, link in zip(h.A, h.b, h.link, strict=True):
+            if link == h.link[k]:
+                inside |= (b[None, :] - pts @ A.T).min(axis=1) >= -1e-9
+        assert inside.all()
