@@ -1,0 +1,134 @@
+"""Where one strep failure of the bench comes from: grounding, reference or the optimizer.
+
+One bench case (``-p II -t drawer_matching --variant 2``, or protocol I with ``--demo``),
+the pipeline as the bench runs it (acquire, adapt with our grasp grounding, compile with
+the tracking acceptance lifted), and the same compile offering one grasp candidate at a
+time (``--each-candidate``). For every compile it prints the task check twice:
+
+- on the **reference** (``trajectory.npz`` ``object_reference``: what the transfer asked
+  the robot to do; a failure here is the grounding's or the transfer's),
+- on the **achieved** object motion (``object_achieved``: what the optimizer made of it; a
+  failure only here is the optimizer's),
+
+with the chosen candidate, its selection cost, the smallest joint margin over the held
+motion and its joint. First, the grounded target axis (Gamma_g, ``axis`` geometry) of the
+source (``skill.yaml``) and the deployment (``deployment.yaml``) against the truth:
+direction error (deg) and the origin's distance from the true axis line (mm).
+
+    .venv/bin/python benchmarks/strep_case_diag.py -p II -t microwave_opening --variant 2 \
+        --each-candidate [--skill-ablation orientation-free]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _axis_error(est: dict, true: dict) -> str:
+    if not est.get("direction") or not true.get("direction"):
+        return "no axis"
+    a, b = np.asarray(est["direction"], float), np.asarray(true["direction"], float)
+    ang = np.degrees(np.arccos(np.clip(abs(a @ b) / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
+    d = np.asarray(est["origin"], float) - np.asarray(true["origin"], float)
+    b = b / np.linalg.norm(b)
+    off = np.linalg.norm(d - (d @ b) * b)
+    return f"direction {ang:.2f} deg off, origin {off * 1000:.1f} mm from the true axis"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-p", "--protocol", default="II", choices=("I", "II"))
+    ap.add_argument("-t", "--task", required=True)
+    ap.add_argument("--demo", type=int, default=0)
+    ap.add_argument("--variant", type=int, default=None)
+    ap.add_argument("--tracker", default="dense")
+    ap.add_argument("--skill-ablation", default=None)
+    ap.add_argument("--each-candidate", action="store_true")
+    ap.add_argument("--work", type=Path, default=Path("/tmp/strep_case_diag"))
+    args = ap.parse_args()
+
+    from strep.bench import methods as M
+    from strep.bench.checks import Execution, check_task, execution_from_npz
+    from strep.bench.robot_checks import joint_margin_metrics
+    from strep.skill import load_binding, load_skill
+    from strep.world import load_truth
+
+    variant = args.variant if args.variant is not None else (0 if args.protocol == "I" else 1)
+    root = args.work / f"{args.protocol}_{args.task}_d{args.demo}_v{variant}"
+    case = M.prepare_case(
+        root,
+        args.task,
+        variant=variant,
+        demo=args.demo,
+        seed=0,
+        reuse=None,
+        tracker=args.tracker,
+    )
+    truth = load_truth(root)
+    skill = load_skill(case.skill / "skill.yaml").skill
+    scene = M.adapt_scene(case, "diag")
+    binding = load_binding(scene)
+    src_true = truth.source.target_geometry.model_dump(exclude_none=True)
+    dep_true = truth.deploy.target_geometry.model_dump(exclude_none=True)
+    print(f"{root.name}: phases " + ", ".join(f"{p.name} {p.frames}" for p in skill.phases))
+    print(" source axis:", _axis_error(skill.source.target.model_dump(exclude_none=True), src_true))
+    print(" deploy axis:", _axis_error(binding.target.model_dump(exclude_none=True), dep_true))
+    usable = [i for i, c in enumerate(binding.grasp_candidates) if c.feasible and c.pose]
+    offers: list[tuple[str, tuple[int, ...] | None]] = [("own selection", None)]
+    if args.each_candidate:
+        offers += [(f"only candidate {i}", (i,)) for i in usable]
+    print("| offered | chosen | selection cost | reference | achieved | held joint margin |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for label, grasp in offers:
+        out = root / f"out_{'own' if grasp is None else grasp[0]}"
+        start = time.process_time()
+        try:
+            if args.skill_ablation:
+                ex = M.run_skill_variant(case, out, args.skill_ablation, grasp=grasp)
+            else:
+                ex = M.run_strep(case, out, grasp=grasp)
+        except M.MethodFailed as exc:
+            print(f"| {label} | no plan | | {str(exc)[:160]} | | |")
+            continue
+        cpu = time.process_time() - start
+        data = np.load(out / "trajectory.npz")
+        ref = execution_from_npz(data)
+        ref = Execution(
+            ref.t,
+            ref.q,
+            np.asarray(data["object_reference"], float),
+            ref.grasp_index,
+            ref.release_index,
+            ref.phase,
+        )
+        on_ref, on_ach = check_task(truth, ref), check_task(truth, ex)
+        margins = joint_margin_metrics(ex.q, ex.grasp_index, ex.release_index)
+        plan = json.loads((out / "plan.json").read_text(encoding="utf-8"))
+        chosen = plan.get("chosen")
+        cost = next(
+            (c.get("selection_cost") for c in plan["candidates"] if c["index"] == chosen), None
+        )
+
+        def verdict(o):  # type: ignore[no-untyped-def]
+            keys = [k for k in o.metrics if k.endswith(("_m", "_deg")) and "required" not in k]
+            vals = ", ".join(
+                f"{k} {o.metrics[k] * 1000:.1f}" if k.endswith("_m") else f"{k} {o.metrics[k]:.1f}"
+                for k in keys
+            )
+            return ("pass" if o.success else "FAIL") + f" ({vals})"
+
+        print(
+            f"| {label} | {chosen} | {cost:.3f} | {verdict(on_ref)} | {verdict(on_ach)} | "
+            f"{margins['min_joint_margin_held_rad']:.3f} rad, joint "
+            f"{margins['min_joint_margin_held_joint']:.0f} | ({cpu:.0f} CPU-s)",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
