@@ -9,8 +9,9 @@ opening at release, deviation from the hinge circle) for:
 - the rigid motion of the baseline's own input particles (Kabsch from frame 0, applied to
   the object's frame-0 pose): what a planner that tracked its input exactly would do;
 - the Dream2Flow-style planner as the baseline, each bench variant
-  (:data:`strep.bench.baselines.dream2flow.VARIANTS`), and two probes that are not bench
-  variants: the smoothness and rate variants together, and 1000 LM iterations.
+  (:data:`strep.bench.baselines.dream2flow.VARIANTS`), and probes that are not bench
+  variants: 1000 LM iterations, the smoothness and rate variants together, and those
+  two with the orientation term.
 
 With the mean particle error each planner leaves and its CPU seconds, so a failure can be
 told apart as the input's (the rigid fit fails too) or the planner's (the fit passes).
@@ -45,7 +46,11 @@ def main() -> None:
     ap.add_argument("-t", "--task", required=True, choices=tuple(KEYS))
     ap.add_argument("--demo", type=int, default=0)
     ap.add_argument("--work", type=Path, default=Path("/tmp/d2f_articulated"))
-    ap.add_argument("--quick", action="store_true", help="only the rigid fit and the baseline")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="the rigid fit, the baseline and the two combined variants only",
+    )
     args = ap.parse_args()
 
     from strep.bench import methods as M
@@ -73,16 +78,13 @@ def main() -> None:
     print(f"{args.task} demo {args.demo}, window {win}, {P.shape[1]} particles")
     for label, got in (("source demonstration (truth)", truth_ok), ("input, rigid fit", fit_ok)):
         print(f"| {label} | {got.success} | {_fmt(got.metrics, args.task)} | - | - |")
+    both = {**D.VARIANTS["d2f-smooth-low"], **D.VARIANTS["d2f-full-rate"]}
     runs: list[tuple[str, dict]] = [("baseline", {})]
     if not args.quick:
         runs += [(name, dict(opts)) for name, opts in D.VARIANTS.items()]
-        runs.append(
-            (
-                "smooth-low + full-rate",
-                {**D.VARIANTS["d2f-smooth-low"], **D.VARIANTS["d2f-full-rate"]},
-            )
-        )
         runs.append(("1000 LM iterations", {"iterations": 1000}))
+    runs.append(("smooth-low + full-rate", both))
+    runs.append(("orientation + smooth-low + full-rate", {**both, "orientation": True}))
     print("| planner | passes | metrics | mean particle error (mm) | CPU s |")
     print("| --- | --- | --- | --- | --- |")
     for i, (name, opts) in enumerate(runs):

@@ -49,6 +49,12 @@ def main() -> None:
     ap.add_argument("--tracker", default="dense")
     ap.add_argument("--skill-ablation", default=None)
     ap.add_argument("--each-candidate", action="store_true")
+    ap.add_argument(
+        "--opt",
+        action="append",
+        default=[],
+        help="an optimizer setting KEY=VALUE on top of the bench's (e.g. scene_collision=false)",
+    )
     ap.add_argument("--work", type=Path, default=Path("/tmp/strep_case_diag"))
     args = ap.parse_args()
 
@@ -58,6 +64,9 @@ def main() -> None:
     from strep.skill import load_binding, load_skill
     from strep.world import load_truth
 
+    for item in args.opt:
+        key, _, value = item.partition("=")
+        M.EXECUTE_ANYWAY[key] = json.loads(value)
     variant = args.variant if args.variant is not None else (0 if args.protocol == "I" else 1)
     root = args.work / f"{args.protocol}_{args.task}_d{args.demo}_v{variant}"
     case = M.prepare_case(
@@ -75,7 +84,10 @@ def main() -> None:
     binding = load_binding(scene)
     src_true = truth.source.target_geometry.model_dump(exclude_none=True)
     dep_true = truth.deploy.target_geometry.model_dump(exclude_none=True)
-    print(f"{root.name}: phases " + ", ".join(f"{p.name} {p.frames}" for p in skill.phases))
+    print(
+        f"{root.name} (optimizer {M.EXECUTE_ANYWAY}): phases "
+        + ", ".join(f"{p.name} {p.frames}" for p in skill.phases)
+    )
     print(" source axis:", _axis_error(skill.source.target.model_dump(exclude_none=True), src_true))
     print(" deploy axis:", _axis_error(binding.target.model_dump(exclude_none=True), dep_true))
     usable = [i for i, c in enumerate(binding.grasp_candidates) if c.feasible and c.pose]

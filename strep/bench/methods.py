@@ -228,11 +228,17 @@ EXECUTE_ANYWAY = {
 
 
 def _compile(
-    skill: Path, scene: Path, out: Path, *, plots: bool = False, plan: dict | None = None
+    skill: Path,
+    scene: Path,
+    out: Path,
+    *,
+    plots: bool = False,
+    plan: dict | None = None,
+    optimizer: dict | None = None,
 ) -> Execution:
     from strep.stages.compile import compile_skill
 
-    settings: dict = {"plots": plots, "optimizer": dict(EXECUTE_ANYWAY)}
+    settings: dict = {"plots": plots, "optimizer": {**EXECUTE_ANYWAY, **(optimizer or {})}}
     if plan:
         settings["plan"] = dict(plan)
     try:
@@ -257,19 +263,27 @@ def run_strep(
     plots: bool = False,
     plan: dict | None = None,
     skill_ablation: str | None = None,
+    optimizer: dict | None = None,
 ) -> Execution:
     """Ours: compile the acquired skill; with ``grasp`` only those candidates are offered
     (protocol I: the shared proposal's twins, chosen between by the optimizer's cost).
     ``skill_ablation``: a name of :data:`strep.bench.ablations.SKILL_ABLATIONS`, the
-    skill transformed so before compile (the representation ablations)."""
+    skill transformed so before compile (the representation ablations); ``optimizer``:
+    optimizer settings changed (an ablation)."""
     if skill_ablation is not None:
         return run_skill_variant(
-            case, out, skill_ablation, grasp=grasp, plan=plan, label=f"strep_{skill_ablation}"
+            case,
+            out,
+            skill_ablation,
+            grasp=grasp,
+            plan=plan,
+            label=f"strep_{skill_ablation}",
+            optimizer=optimizer,
         )
     scene = adapt_scene(case, "strep")
     if grasp is not None:
         keep_only_grasp(scene, grasp)
-    return _compile(case.skill, scene, out, plots=plots, plan=plan)
+    return _compile(case.skill, scene, out, plots=plots, plan=plan, optimizer=optimizer)
 
 
 def variant_skill(case: CaseDirs, name: str, label: str) -> tuple[Path, Path, list[str]]:
@@ -306,6 +320,7 @@ def run_skill_variant(
     grasp: tuple[int, ...] | None,
     plan: dict | None = None,
     label: str | None = None,
+    optimizer: dict | None = None,
 ) -> Execution:
     """Compile the skill transformed by ``name`` (see :func:`variant_skill`) with the
     same optimizer, limits and plan assembly as ours; ``info.skill_changes`` says what
@@ -314,7 +329,7 @@ def run_skill_variant(
     if grasp is not None:
         keep_only_grasp(scene, grasp)
     try:
-        ex = _compile(skill_dir, scene, out, plan=plan)
+        ex = _compile(skill_dir, scene, out, plan=plan, optimizer=optimizer)
     except MethodFailed as exc:
         exc.info["skill_changes"] = changes
         raise
@@ -323,11 +338,19 @@ def run_skill_variant(
 
 
 def run_novaflow(
-    case: CaseDirs, out: Path, *, grasp: tuple[int, ...] | None, plan: dict | None = None
+    case: CaseDirs,
+    out: Path,
+    *,
+    grasp: tuple[int, ...] | None,
+    plan: dict | None = None,
+    optimizer: dict | None = None,
 ) -> Execution:
     """NovaFlow-style: full 6D tracking of the recovered trajectory, same optimizer
     (:func:`strep.bench.ablations.novaflow_representation`)."""
-    return run_skill_variant(case, out, "novaflow", grasp=grasp, plan=plan)
+    label = "novaflow" if not optimizer else "novaflow_opt"
+    return run_skill_variant(
+        case, out, "novaflow", grasp=grasp, plan=plan, label=label, optimizer=optimizer
+    )
 
 
 def dream2flow_particles(case: CaseDirs) -> tuple[np.ndarray, np.ndarray, float, list[int]]:
@@ -476,20 +499,28 @@ def run_method(
     plan: dict | None = None,
     skill_ablation: str | None = None,
     d2f_variant: str | None = None,
+    optimizer: dict | None = None,
 ) -> Execution:
     """Run one method on a prepared case; raises :class:`MethodFailed` without a plan.
 
     ``grasp``: the candidates offered (protocol I's shared proposal), ``None`` for our
     grasp selection; ``plan``: :class:`~strep.plan.assemble.PlanSettings` overrides
     (the retreat ablation); ``skill_ablation``: strep's skill transformed
-    (:mod:`strep.bench.ablations`); ``d2f_variant``: a Dream2Flow-style variant.
+    (:mod:`strep.bench.ablations`); ``d2f_variant``: a Dream2Flow-style variant;
+    ``optimizer``: compile's optimizer settings changed (strep and NovaFlow-style only).
     """
     if method == "strep":
         return run_strep(
-            case, out, grasp=grasp, plots=plots, plan=plan, skill_ablation=skill_ablation
+            case,
+            out,
+            grasp=grasp,
+            plots=plots,
+            plan=plan,
+            skill_ablation=skill_ablation,
+            optimizer=optimizer,
         )
     if method == "novaflow":
-        return run_novaflow(case, out, grasp=grasp, plan=plan)
+        return run_novaflow(case, out, grasp=grasp, plan=plan, optimizer=optimizer)
     if method == "dream2flow":
         if grasp is None:
             raise MethodFailed("the Dream2Flow-style baseline has no grasp selection")

@@ -115,7 +115,9 @@ class Ablation:
     plan assembly's joint-space retreat fallback; ``skill``: a representation ablation of
     strep (:data:`strep.bench.ablations.SKILL_ABLATIONS`); ``d2f``: a Dream2Flow-style
     variant (:data:`strep.bench.baselines.dream2flow.VARIANTS`) -- a variant, never the
-    baseline's own row; ``protocols``: where it runs.
+    baseline's own row; ``optimizer``: compile's optimizer settings changed (flat keys of
+    :mod:`strep.optimize.settings`, on top of the bench's lifted tracking tolerances);
+    ``protocols``: where it runs.
     """
 
     methods: tuple[str, ...]
@@ -125,6 +127,7 @@ class Ablation:
     skill: str | None = None
     d2f: str | None = None
     protocols: tuple[str, ...] = ("I",)
+    optimizer: tuple[tuple[str, Any], ...] = ()
 
 
 #: The bench's ablations (``strep bench -a NAME``), each a protocol run with one thing changed.
@@ -160,6 +163,12 @@ ABLATIONS: dict[str, Ablation] = {
         skill="orientation-free",
         protocols=("I", "II"),
     ),
+    "scene-term-off": Ablation(
+        ("strep",),
+        "compile's scene-collision term off (the bench's exact-mesh scene check unchanged)",
+        optimizer=(("scene_collision", False),),
+        protocols=("I", "II"),
+    ),
     "d2f-per-particle": Ablation(
         ("dream2flow",),
         "per-particle residuals instead of one scalar mean",
@@ -187,6 +196,7 @@ class Arm:
     joint_space_retreat: bool = True
     skill: str | None = None
     d2f: str | None = None
+    optimizer: tuple[tuple[str, Any], ...] = ()
 
     @property
     def out_name(self) -> str:
@@ -207,13 +217,24 @@ def job_arms(job: CaseJob) -> list[Arm]:
                     job.joint_space_retreat,
                     own.skill if own is not None and m in own.methods else None,
                     own.d2f if own is not None and m in own.methods else None,
+                    own.optimizer if own is not None and m in own.methods else (),
                 )
             )
     for name in job.ablations:
         abl = ABLATIONS[name]
         for m in abl.methods:
             if m in job.methods or not job.base:
-                arms.append(Arm(m, name, abl.twin, abl.joint_space_retreat, abl.skill, abl.d2f))
+                arms.append(
+                    Arm(
+                        m,
+                        name,
+                        abl.twin,
+                        abl.joint_space_retreat,
+                        abl.skill,
+                        abl.d2f,
+                        abl.optimizer,
+                    )
+                )
     return arms
 
 
@@ -415,8 +436,11 @@ def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
                 plan=plan,
                 skill_ablation=arm.skill,
                 d2f_variant=arm.d2f,
+                optimizer=dict(arm.optimizer) or None,
             )
             trial.info = dict(ex.info)
+            if arm.optimizer:
+                trial.info["optimizer"] = dict(arm.optimizer)
             outcome = check_task(truth, ex)
             robot = check_robot(ex.t, ex.q)
             scene = check_scene_collisions(

@@ -187,6 +187,34 @@ def test_arms_of_a_job_with_ablations() -> None:
     ]
 
 
+def test_the_scene_term_ablation_changes_compiles_optimizer_only(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``scene-term-off``: strep's arm carries the optimizer change, the method's own arm
+    none, and compile receives it on top of the bench's lifted tracking tolerances."""
+    (job,) = with_ablations(
+        protocol_jobs(("II",), Path("w"), demos=1, variants=1, tasks=("drawer_matching",)),
+        ("scene-term-off",),
+    )
+    own, abl = job_arms(job)
+    assert (own.ablation, own.optimizer) == (None, ())
+    assert (abl.method, abl.ablation) == ("strep", "scene-term-off")
+    assert dict(abl.optimizer) == {"scene_collision": False}
+    assert own.out_name != abl.out_name
+    seen: list[dict] = []
+
+    def fake_compile(skill, scene, out, *, settings, force):  # type: ignore[no-untyped-def]
+        seen.append(settings["optimizer"])
+        raise methods.PlanInfeasible("stop here")
+
+    monkeypatch.setattr("strep.stages.compile.compile_skill", fake_compile)
+    for optimizer in (None, dict(abl.optimizer)):
+        with pytest.raises(MethodFailed):
+            methods._compile(Path("s"), Path("d"), Path("/nonexistent/out"), optimizer=optimizer)
+    assert seen[0] == methods.EXECUTE_ANYWAY
+    assert seen[1] == {**methods.EXECUTE_ANYWAY, "scene_collision": False}
+
+
 def test_preparation_failures_name_who_refused() -> None:
     from strep.errors import StrepInputError
     from strep.vlm.errors import ReplyInvalid
