@@ -40,6 +40,51 @@ def _axis_error(est: dict, true: dict) -> str:
     return f"direction {ang:.2f} deg off, origin {off * 1000:.1f} mm from the true axis"
 
 
+def reach_chain(out: Path, n_random: int = 40) -> str:
+    """How far the reference's TCP path is continuously reachable from each IK branch of
+    the plan's grasp pose: damped-least-squares IK sample to sample (every 2nd sample of
+    the held motion, a step over 0.3 rad counts as a break), from every distinct solution
+    of the grasp pose over the default seeds and ``n_random`` random ones."""
+    from strep.optimize.ik import default_seeds, solve_ik
+    from strep.optimize.robot import load_panda, tcp_pose
+
+    panda = load_panda()
+    z = np.load(out / "trajectory.npz")
+    q, ref, ach = z["q"], z["object_reference"], z["object_achieved"]
+    g, r = int(z["grasp_index"]), int(z["release_index"])
+    T_obj_tcp = np.linalg.inv(np.linalg.inv(tcp_pose(panda, q[g])) @ ach[g])
+    lo, hi = panda.q_lower, panda.q_upper
+    rng = np.random.default_rng(0)
+    seeds = list(default_seeds(panda)) + [lo + (hi - lo) * rng.random(7) for _ in range(n_random)]
+    branches: list[np.ndarray] = []
+    best = (g, 0, 0.0)
+    for seed in seeds:
+        res = solve_ik(panda, ref[g] @ T_obj_tcp, seed, max_iters=300)
+        if not res.success or any(np.abs(res.q - b).max() < 0.05 for b in branches):
+            continue
+        branches.append(res.q)
+        prev, last = res.q, g
+        for i in range(g, r + 1, 2):
+            step = solve_ik(panda, ref[i] @ T_obj_tcp, prev, max_iters=300)
+            if not step.success or np.abs(step.q - prev).max() > 0.3:
+                break
+            prev, last = step.q, i
+        margin = np.minimum(prev - lo, hi - prev)
+        if last > best[0]:
+            best = (last, int(margin.argmin()) + 1, float(margin.min()))
+    frac = (best[0] - g) / max(r - g, 1)
+    end = (
+        "the whole held motion"
+        if best[0] >= r - 1
+        else (
+            f"{frac:.0%} of the held motion (t = {z['t'][best[0]]:.2f} s of "
+            f"{z['t'][g]:.2f}-{z['t'][r]:.2f} s), joint {best[1]} nearest its limit "
+            f"there ({best[2]:.3f} rad)"
+        )
+    )
+    return f"reference reachable continuously from the best of {len(branches)} IK branches: {end}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-p", "--protocol", default="II", choices=("I", "II"))
@@ -49,6 +94,7 @@ def main() -> None:
     ap.add_argument("--tracker", default="dense")
     ap.add_argument("--skill-ablation", default=None)
     ap.add_argument("--each-candidate", action="store_true")
+    ap.add_argument("--reach", action="store_true", help="also the reference's IK reach")
     ap.add_argument(
         "--opt",
         action="append",
@@ -140,6 +186,8 @@ def main() -> None:
             f"{margins['min_joint_margin_held_joint']:.0f} | ({cpu:.0f} CPU-s)",
             flush=True,
         )
+        if args.reach:
+            print(f"|   | {reach_chain(out)} |", flush=True)
 
 
 if __name__ == "__main__":

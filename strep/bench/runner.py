@@ -183,6 +183,11 @@ ABLATIONS: dict[str, Ablation] = {
     "d2f-full-rate": Ablation(
         ("dream2flow",), "every frame instead of 50 subsampled steps", d2f="d2f-full-rate"
     ),
+    "d2f-orientation-dense": Ablation(
+        ("dream2flow",),
+        "the orientation term, smoothness weight 1 and every frame, together",
+        d2f="d2f-orientation-dense",
+    ),
 }
 
 

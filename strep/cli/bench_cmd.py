@@ -62,8 +62,8 @@ def register(app: typer.Typer) -> None:
                 "-a",
                 help="ablations to add (each runs in its protocols, on the same cases): "
                 "twin-plain, twin-flipped, no-joint-retreat, phases-merged, target-ref-off, "
-                "orientation-full, orientation-free, d2f-per-particle, d2f-orientation, "
-                "d2f-smooth-low, d2f-full-rate; "
+                "orientation-full, orientation-free, scene-term-off, d2f-per-particle, "
+                "d2f-orientation, d2f-smooth-low, d2f-full-rate, d2f-orientation-dense; "
                 "'all' for every one",
             ),
         ] = None,

@@ -25,7 +25,9 @@ Two *variants* (not the baseline; the bench's ablations ``d2f-per-particle`` and
   log(R_tcp(q_t) R*_t^T) weighted ``W_ORIENT / sqrt(T)``, with R*_t = R_t R_tcp(0) and
   R_t the Kabsch rotation of the step's valid particles from their frame-0 positions;
 - ``w_smooth=1``: the smoothness weight a tenth of the baseline's 10;
-- ``max_steps`` beyond the flow's length: every frame, not 50 subsampled steps.
+- ``max_steps`` beyond the flow's length: every frame, not 50 subsampled steps;
+- ``d2f-orientation-dense``: the last three together (three things changed, so its row
+  tells whether they suffice together, not which one is needed).
 """
 
 from __future__ import annotations
@@ -52,6 +54,8 @@ VARIANTS: dict[str, dict[str, object]] = {
     "d2f-orientation": {"orientation": True},
     "d2f-smooth-low": {"w_smooth": 1.0},
     "d2f-full-rate": {"max_steps": 100_000},
+    # the three together: what the drawer and door need (benchmarks/d2f_articulated.py)
+    "d2f-orientation-dense": {"orientation": True, "w_smooth": 1.0, "max_steps": 100_000},
 }
 
 
