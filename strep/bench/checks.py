@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from strep.bench.physics import settle
+from strep.geometry.se3 import rotation_about
 from strep.geometry.target import pose_to_matrix
 from strep.world.truth import WorldTruth
 
@@ -224,8 +225,15 @@ def check_door(truth: WorldTruth, ex: Execution) -> TaskOutcome:
     radial = p - axial[:, None] * a
     r = np.linalg.norm(radial, axis=1)
     r0 = radial[0]
-    ang = np.arctan2(np.cross(r0, radial) @ a, radial @ r0) * float(s.get("opening_sign", 1.0))
+    turn = np.arctan2(np.cross(r0, radial) @ a, radial @ r0)  # signed, about a
+    ang = turn * float(s.get("opening_sign", 1.0))
     opened = float(ang[-1])  # at release (the held slice ends at the release sample)
+    # the held handle turns with the door: R(t) R(0)^T against R(a, turn(t)); recorded,
+    # not judged (a hand that does not turn with the handle fights the door)
+    R = ex.T_world_obj[ex.held, :3, :3]
+    E = np.swapaxes(rotation_about(a, turn), 1, 2) @ R @ R[0].T  # R(a, turn)^T R(t) R(0)^T
+    cos = (np.einsum("nii->n", E) - 1.0) / 2.0
+    turn_error = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max())
     demonstrated = float(truth.demo_params.get("opening_angle_rad", 1.0))
     need = float(s["required_fraction"]) * demonstrated
     radius_dev = float(np.abs(r - r[0]).max())
@@ -238,6 +246,7 @@ def check_door(truth: WorldTruth, ex: Execution) -> TaskOutcome:
             "required_deg": float(np.degrees(need)),
             "radius_deviation_m": radius_dev,
             "axial_deviation_m": axial_dev,
+            "handle_turn_error_deg": turn_error,
         },
     )
     if opened < need:

@@ -1,6 +1,7 @@
 """The stricter rules of the task checks, each seen rejecting a plan that breaks it:
 the bar's final placement is not a tap, the sponge may not be pressed through its foam,
-the door is judged where it is at release, a drawer's handle does not turn."""
+the door is judged where it is at release, a drawer's handle does not turn; the door's
+handle turn error is measured (recorded, not judged)."""
 
 from __future__ import annotations
 
@@ -89,3 +90,20 @@ def test_drawer_handle_that_turns_fails(truths: dict[str, WorldTruth]) -> None:
     outcome = check_task(truth, edited(ex, T))
     assert not outcome.success and "turns" in outcome.reasons[-1]
     assert outcome.metrics["max_handle_rotation_deg"] == pytest.approx(12.0, abs=0.5)
+
+
+def test_door_handle_that_does_not_turn_is_measured(truths: dict[str, WorldTruth]) -> None:
+    """The demonstrated door turns its handle with it (error ~0); the same handle path
+    with the handle's orientation frozen at the grasp has an error of the whole opening."""
+    truth = truths["microwave_opening"]
+    ex = demonstrated(truth)
+    own = check_task(truth, ex)
+    assert own.success and own.metrics["handle_turn_error_deg"] < 0.5
+    T = ex.T_world_obj.copy()
+    g, r = ex.grasp_index, ex.release_index
+    T[g : r + 1, :3, :3] = T[g, :3, :3]
+    frozen = check_task(truth, edited(ex, T))
+    assert frozen.success  # position on the circle only: the rotation is not judged yet
+    assert frozen.metrics["handle_turn_error_deg"] == pytest.approx(
+        abs(frozen.metrics["max_opening_deg"]), abs=1.0
+    )
