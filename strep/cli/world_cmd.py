@@ -91,7 +91,8 @@ def world(
         typer.Option(
             "--robot",
             help="Robot the case is for (name or description file): the world is scaled by "
-            "its world_scale and its tasks checked to be within its reach (docs/robots.md).",
+            "its world_scale, its free objects by its world_object_scale, and the "
+            "deployment layout moved within its IK reach (docs/robots.md).",
         ),
     ] = None,
 ) -> None:
