@@ -9,14 +9,16 @@ bench's optimizer settings (tracking acceptance lifted) and ``candidate_workers:
 every candidate is timed alone:
 
     .venv/bin/python benchmarks/bench_tail_cases.py --work DIR [--json OUT.json]
-        [--profile OUT.prof] [--case drawer_matching:1 ...]
+        [--profile OUT.prof] [--case drawer_matching:1 ...] [--set qp_solver='"piqp"']
 
 Printed per candidate: CPU ms of the whole candidate (variant and turned-grasp search
 included: ``solve_cpu_s`` of ``plan.json``), SQP iterations, feasible, selection cost;
 per case the chosen candidate, its largest retain_video position error and a digest of
-``trajectory.npz``'s arrays (equal digests: bit-identical plans). ``--json`` writes all
-of it, for comparing two trees (``--compare A.json B.json``). ``DIR`` keeps the prepared
-cases between runs (they are reused when present).
+``trajectory.npz``'s arrays (equal digests: bit-identical plans). ``--split``: CPU
+seconds and calls of the gripper-fit check, the variant and turned-grasp searches, the
+IK and the optimizer (:data:`SPLIT`). ``--json`` writes all of it, for comparing two
+trees (``--compare A.json B.json``). ``DIR`` keeps the prepared cases between runs
+(they are reused when present).
 """
 
 from __future__ import annotations
@@ -70,12 +72,15 @@ def _digest(npz: Path) -> str:
     return h.hexdigest()[:16]
 
 
-def _compile(skill: Path, scene: Path, out: Path) -> dict[str, Any]:
+def _compile(
+    skill: Path, scene: Path, out: Path, extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
     from strep.bench.methods import EXECUTE_ANYWAY
     from strep.errors import PlanInfeasible, StrepError
     from strep.stages.compile import compile_skill
 
-    settings = {"plots": False, "optimizer": {**EXECUTE_ANYWAY, "candidate_workers": 1}}
+    opt = {**EXECUTE_ANYWAY, "candidate_workers": 1, **(extra or {})}
+    settings = {"plots": False, "optimizer": opt}
     c0 = time.process_time()
     outcome = "ok"
     try:
@@ -112,6 +117,44 @@ def _compile(skill: Path, scene: Path, out: Path) -> dict[str, Any]:
     }
 
 
+#: (module, function) pairs whose calls ``--split`` times (CPU s, calls); a function a
+#: tree does not have is skipped, so two trees can be compared.
+SPLIT = (
+    ("strep.optimize.gripper_fit", "check_fit"),
+    ("strep.plan.release_clearance", "check_fit"),
+    ("strep.optimize.select", "search_variant"),
+    ("strep.optimize.select", "turn_about_bar"),
+    ("strep.optimize.scene_variants", "reach"),
+    ("strep.optimize.select", "optimize_candidate"),
+    ("strep.optimize.scene_variants", "optimize_candidate"),
+)
+
+
+def _install_split() -> dict[str, list[float]]:
+    """Wrap the :data:`SPLIT` functions where they are called; returns {name: [s, n]}."""
+    import importlib
+
+    acc: dict[str, list[float]] = {}
+    for mod_name, fn in SPLIT:
+        mod = importlib.import_module(mod_name)
+        inner = getattr(mod, fn, None)
+        if inner is None:
+            continue
+        key = f"{mod_name.rsplit('.', 1)[-1]}.{fn}"
+        acc[key] = [0.0, 0]
+
+        def timed(*a: Any, _f: Any = inner, _k: str = key, **k: Any) -> Any:
+            c0 = time.process_time()
+            try:
+                return _f(*a, **k)
+            finally:
+                acc[_k][0] += time.process_time() - c0
+                acc[_k][1] += 1
+
+        setattr(mod, fn, timed)
+    return acc
+
+
 def _percentile(values: list[float], p: float) -> float:
     s = sorted(values)
     k = (len(s) - 1) * p / 100.0
@@ -128,6 +171,8 @@ def report(data: dict[str, Any]) -> None:
             f"{'-' if err is None else f'{err:.3f}'} mm, digest {r['digest']}, "
             f"compile CPU {r['compile_cpu_s']:.2f} s"
         )
+        for k, (sec, n) in (r.get("split") or {}).items():
+            print(f"   {k}: {sec:.2f} s CPU in {int(n)} calls")
         for c in r["candidates"]:
             ms = 1000 * (c["cpu_s"] or 0.0)
             allc.append(ms)
@@ -164,7 +209,15 @@ def main() -> None:
     ap.add_argument("--case", action="append", default=None, help="task:variant")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--profile", type=Path, default=None, help="cProfile the compiles")
+    ap.add_argument("--split", action="store_true", help="CPU s in the SPLIT functions")
     ap.add_argument("--compare", type=Path, nargs=2, default=None, help="two --json outputs")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
+        help="an optimizer setting for every compile, e.g. qp_solver='\"piqp\"'",
+    )
     args = ap.parse_args()
     if args.compare:
         a, b = (json.loads(p.read_text()) for p in args.compare)
@@ -172,16 +225,23 @@ def main() -> None:
         return
     if args.work is None:
         ap.error("--work is required")
+    extra = {k: json.loads(v) for k, v in (a.split("=", 1) for a in args.set)}
     specs = args.case or list(CASES)
     args.work.mkdir(parents=True, exist_ok=True)
     prepared = {s: _prepare(args.work, s) for s in specs}
+    split = _install_split() if args.split else None
     prof = cProfile.Profile() if args.profile else None
-    data: dict[str, Any] = {"cases": {}}
+    data: dict[str, Any] = {"cases": {}, "settings": extra}
     for spec, (skill, scene) in prepared.items():
         out = args.work / f"out_{spec.replace(':', '_v')}"
         if prof is not None:
             prof.enable()
-        data["cases"][spec] = _compile(skill, scene, out)
+        if split is not None:
+            for v in split.values():
+                v[:] = [0.0, 0]
+        data["cases"][spec] = _compile(skill, scene, out, extra)
+        if split is not None:
+            data["cases"][spec]["split"] = {k: list(v) for k, v in split.items()}
         if prof is not None:
             prof.disable()
     if prof is not None:

@@ -38,6 +38,7 @@ that clearance; a real user opens a gripper just wider than what it will close o
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
@@ -92,6 +93,16 @@ class GripperHulls:
     def jaw_shift(self, k: int, width_m: float) -> np.ndarray:
         """Translation (3,) of primitive k from the jaw maximum to opening ``width_m``."""
         return np.array([0.0, self.side[k] * 0.5 * (width_m - self.jaw_max_m), 0.0])
+
+    @functools.cached_property
+    def surface_all(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """(every primitive's surface points at the jaw maximum (P, 3), primitive (P,),
+        the largest distance of a point of any primitive from the TCP, m: the vertices
+        of every hull and box are among the points)."""
+        pts = np.vstack(self.surface) if self.surface else np.zeros((0, 3))
+        idx = np.concatenate([np.full(len(p), k) for k, p in enumerate(self.surface)])
+        radius = float(np.max(np.linalg.norm(pts, axis=1), initial=0.0))
+        return pts, idx.astype(int), radius
 
     def surface_at(self, width_m: float) -> tuple[np.ndarray, np.ndarray]:
         """(points (P, 3) on every primitive at opening ``width_m``, primitive index (P,))."""
@@ -252,11 +263,12 @@ def check_fit(
         (A, b + (jaw_margin_m if s else 0.0)) for (A, b), s in zip(polys, hulls.side, strict=True)
     ]
     T = np.asarray(T_world_tcp, float)
+    own_pts = _near_approach(hulls, T, approach_m, own_points_world, jaw_margin_m)
     own, own_k = 0.0, None
     for s in np.linspace(0.0, approach_m, APPROACH_STEPS):
         Ts = T.copy()
         Ts[:3, 3] = T[:3, 3] - s * T[:3, 2]
-        d, k = penetration(grown, to_tcp(Ts, own_points_world), hulls.side, open_m)
+        d, k = penetration(grown, to_tcp(Ts, own_pts), hulls.side, open_m)
         if d > own:
             own, own_k = d, k
     scene, scene_k = 0.0, None
@@ -272,6 +284,28 @@ def check_fit(
         scene_link=hulls.link[scene_k] if scene_bad and scene_k is not None else None,
         fits=not (own_bad or scene_bad),
     )
+
+
+def _near_approach(
+    hulls: GripperHulls,
+    T: np.ndarray,
+    approach_m: float,
+    points_world: np.ndarray,
+    jaw_margin_m: float,
+) -> np.ndarray:
+    """The points (M, 3) of ``points_world`` that may lie inside the gripper at some pose
+    of the approach (the TCP at ``T`` moved back along its z by up to ``approach_m``): those
+    within the gripper's radius of that segment. The radius bounds every primitive at
+    every opening (the surface points' largest distance from the TCP, plus half the jaw
+    range the jaws move by and a grown box's corner, sqrt(3) times the margin); a point
+    farther is outside at every pose (depth 0), so leaving it out changes no depth."""
+    p = np.asarray(points_world, float).reshape(-1, 3)
+    radius = hulls.surface_all[2] + 0.5 * hulls.jaw_max_m + np.sqrt(3.0) * jaw_margin_m + 1e-6
+    a, z = T[:3, 3], -T[:3, 2]
+    rel = p - a
+    along = np.clip(rel @ z, 0.0, max(approach_m, 0.0))
+    gap = rel - along[:, None] * z[None]
+    return p[np.einsum("ij,ij->i", gap, gap) <= radius * radius]
 
 
 def _scene_penetration(
@@ -291,8 +325,7 @@ def _scene_penetration(
     constant times its radius (:attr:`SceneOccupancy.lipschitz`) holds no point inside
     the scene and is not looked up; the distance is per point, so the deepest point and
     its index are those of the look-up of every point."""
-    pts, idx = hulls.surface_at(open_m)
-    world = pts @ T[:3, :3].T + T[:3, 3]
+    surf, idx, _ = hulls.surface_all
     cl = hulls.clusters
     L = occupancy.lipschitz
     if cl is not None and cl.radius.size and np.isfinite(L):
@@ -308,13 +341,14 @@ def _scene_penetration(
             return 0.0, None
         _, members = cl.members(np.zeros(picked.size, int), picked)
         keep = np.sort(members)
-        world, idx = world[keep], idx[keep]
-    elif hand_only:
-        keep = np.nonzero(hulls.side[idx] == 0)[0]
-        world, idx = world[keep], idx[keep]
-    if world.shape[0] == 0:
+    else:
+        keep = np.nonzero(hulls.side[idx] == 0)[0] if hand_only else np.arange(idx.size)
+    if keep.size == 0:
         return 0.0, None
-    sdf, _ = occupancy.distance(world, gradient=False)
+    idx = idx[keep]
+    pts = surf[keep]  # = surface_at(open_m)[0][keep]: the jaws moved along TCP y
+    pts[:, 1] += hulls.side[idx] * 0.5 * (open_m - hulls.jaw_max_m)
+    sdf, _ = occupancy.distance(pts @ T[:3, :3].T + T[:3, 3], gradient=False)
     k = int(np.argmin(sdf))
     if float(sdf[k]) < 0.0:
         return -float(sdf[k]), int(idx[k])
@@ -374,10 +408,11 @@ def fits_any(
         if hand > scene_tol_m:
             return False
     polys = [(A, b) for A, b, s in zip(hulls.A, hulls.b, hulls.side, strict=True) if s == 0]
+    own = _near_approach(hulls, T, approach_m, own_points_world, JAW_MARGIN_M)
     for s in np.linspace(0.0, approach_m, APPROACH_STEPS):
         Ts = T.copy()
         Ts[:3, 3] = T[:3, 3] - s * T[:3, 2]
-        if penetration(polys, to_tcp(Ts, own_points_world))[0] > own_tol_m:
+        if penetration(polys, to_tcp(Ts, own))[0] > own_tol_m:
             return False
     kw = dict(approach_m=approach_m, own_tol_m=own_tol_m, scene_tol_m=scene_tol_m)
     return any(check_fit(hulls, T, w, own_points_world, occupancy, **kw).fits for w in widths)

@@ -277,3 +277,35 @@ def test_fits_any_answers_as_the_search_over_openings(hulls) -> None:
 
 def to_world(T: np.ndarray, points_tcp: np.ndarray) -> np.ndarray:
     return points_tcp @ T[:3, :3].T + T[:3, 3]
+
+
+def test_the_points_left_out_of_the_approach_change_no_depth(hulls) -> None:
+    """check_fit's own-cloud depth (only the points near the approach are transformed)
+    against every point at every approach pose."""
+    from strep.optimize.gripper_fit import APPROACH_STEPS, JAW_MARGIN_M, to_tcp
+
+    rng = np.random.default_rng(11)
+    seen = 0
+    for _ in range(25):
+        T = _pose(rng, np.zeros(3), 0.0)
+        cloud = np.vstack(
+            [_drawer(float(rng.uniform(0.0, 0.05))), rng.uniform(-0.4, 0.4, (1500, 3))]
+        )
+        own = to_world(T, cloud)
+        w = float(rng.uniform(0.02, hulls.jaw_max_m))
+        grown = [
+            (A, b + (JAW_MARGIN_M if s else 0.0))
+            for (A, b), s in zip(hulls.at_opening(w), hulls.side, strict=True)
+        ]
+        want, want_k = 0.0, None
+        for s in np.linspace(0.0, 0.1, APPROACH_STEPS):
+            Ts = T.copy()
+            Ts[:3, 3] = T[:3, 3] - s * T[:3, 2]
+            d, k = _brute_penetration(grown, to_tcp(Ts, own), hulls.side, w)
+            if d > want:
+                want, want_k = d, k
+        fit = check_fit(hulls, T, w, own, None)
+        assert fit.own_m == want
+        assert (fit.own_link is None) == (want <= 0.001 or want_k is None)
+        seen += want > 0
+    assert seen > 5
