@@ -126,12 +126,14 @@ def acquire(
     force: bool = False,
     keyframes: int = DEFAULT_KEYFRAMES,
     contact: bool = False,
+    depth_refine: bool = True,
 ) -> AcquireResult:
     """Acquire a skill from ``source_scene`` into ``skill_dir`` (see the module docstring).
 
     ``keyframes`` video frames go to the VLM after the scene image, labelled with their
     frame index: one image each, or tiled into one contact sheet with ``contact`` (for
-    servers that take few images per request).
+    servers that take few images per request). ``depth_refine``: refine each frame's
+    motion on the scene's per-frame depth (``SCENE/depth_frames``) when it has one.
 
     Raises ``StrepInputError`` (exit 2) for a missing or invalid input, reply or cue.
     """
@@ -192,7 +194,17 @@ def acquire(
 
     obj = object_frame(scene, reply.grounding.manipulated)
     target = ground_target(scene, reply.geometry, reply.grounding.target)
-    motion = recover_object_motion(flow, obj.mask, scene.depth, scene.camera, obj.T_world_obj)
+    from strep.track.io import scene_depth_frames
+
+    per_frame = scene_depth_frames(scene_dir, scene.camera, n_frames) if depth_refine else None
+    motion = recover_object_motion(
+        flow,
+        obj.mask,
+        scene.depth,
+        scene.camera,
+        obj.T_world_obj,
+        depth_frames=per_frame,
+    )
     diagnosis = motion.diagnosis
     assert diagnosis is not None
     motion_record = diagnosis.record()
@@ -212,6 +224,9 @@ def acquire(
         rot_axis=phase_rotation_axis(phases),
     )
     warnings += windows.warnings
+    hinge = _hinge_check(reply, target, motion.T_world_obj, obj, tol_pos)
+    if hinge is not None:
+        warnings.append(hinge)
     if windows.warnings:
         motion_record["vlm_checks"] = list(windows.warnings)
 
@@ -279,6 +294,28 @@ def acquire(
         mean_inliers=float(np.mean(motion.inlier_count)),
         bridged_frames=int(np.count_nonzero(motion.bridged)),
         warnings=warnings,
+    )
+
+
+def _hinge_check(
+    reply: SourceReply, target: Any, T_world_obj: np.ndarray, obj: Any, tol_pos: float
+) -> str | None:
+    """An articulated skill's grounded axis against the axis the video's motion turns
+    about (:mod:`strep.motion.hinge_check`): a warning, or None."""
+    from strep.motion.hinge_check import hinge_warning
+    from strep.skill.geometries import get as get_geometry
+
+    direction = getattr(target, "direction", None)
+    if direction is None or not get_geometry(reply.geometry).articulated:
+        return None
+    T0 = obj.T_world_obj
+    points = np.asarray(obj.points_obj) @ T0[:3, :3].T + T0[:3, 3]
+    return hinge_warning(
+        np.asarray(direction, float),
+        np.asarray(T_world_obj),
+        points,
+        tol_pos_m=tol_pos,
+        label=f"{reply.grounding.target.label!r} axis",
     )
 
 
