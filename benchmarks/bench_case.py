@@ -30,6 +30,12 @@ def main() -> None:
     ap.add_argument("-a", "--ablation", action="append", default=[])
     ap.add_argument("--no-base", action="store_true", help="run only the ablations")
     ap.add_argument("--tracker", default="dense")
+    ap.add_argument(
+        "--flow",
+        default="synthetic",
+        choices=("synthetic", "tracked"),
+        help="the source flow: the world's tracker model or the classical tracker (docs/track.md)",
+    )
     ap.add_argument("--out", type=Path, required=True, help="jsonl file the records go to")
     args = ap.parse_args()
 
@@ -52,6 +58,7 @@ def main() -> None:
             args.protocol == "I",
             work,
             tracker=args.tracker,
+            flow=args.flow,
             ablations=tuple(args.ablation),
             base=not args.no_base,
         )
