@@ -92,6 +92,12 @@ def main() -> None:
     ap.add_argument("--demo", type=int, default=0)
     ap.add_argument("--variant", type=int, default=None)
     ap.add_argument("--tracker", default="dense")
+    ap.add_argument(
+        "--flow",
+        default="synthetic",
+        choices=("synthetic", "tracked"),
+        help="the source flow: the world's tracker model or the classical tracker (docs/track.md)",
+    )
     ap.add_argument("--skill-ablation", default=None)
     ap.add_argument("--each-candidate", action="store_true")
     ap.add_argument("--reach", action="store_true", help="also the reference's IK reach")
@@ -123,6 +129,7 @@ def main() -> None:
         seed=0,
         reuse=None,
         tracker=args.tracker,
+        flow=args.flow,
     )
     truth = load_truth(root)
     skill = load_skill(case.skill / "skill.yaml").skill
