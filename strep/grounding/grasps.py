@@ -94,10 +94,6 @@ ILL_POSED_SIGMA_DEG = 15.0
 MAX_SIGMA_DEG = 90.0
 #: Normal of a patch too small to fit (the camera direction stands in) [deg].
 UNFITTED_NORMAL_SIGMA_DEG = 30.0
-#: Support radii over which the face behind a protruding anchor is sought [m], and how
-#: close to the anchor's foot on that face its nearest point must be [m].
-FACE_SUPPORT_M = (0.05, 0.08, 0.12)
-FACE_FOOT_M = 0.03
 #: Slide along the gripped part considered at most [m].
 MAX_ALONG_M = 0.03
 
@@ -595,35 +591,23 @@ def _face_behind(
     """Normal of the larger face a protruding anchor stands on (a handle on a door) and its
     tilt sigma [deg], or None.
 
-    The dominant plane (RANSAC, 4 mm) of the object points within a support radius of
-    p_i, the radius growing over ``FACE_SUPPORT_M`` (5, 8, 12 cm) until a plane is found
-    that p_i lies more than 1 cm in front of (toward the camera) and that extends behind
-    it (an inlier within ``FACE_FOOT_M`` of p_i's foot on the plane). Then the anchor is on
-    a protrusion and "inward" means into that face, not into the protrusion's own curved
-    surface: a handle standing 5.6 cm off a door has no door points within 5 cm, and
-    the 1-2 cm of handle the camera sees gives a normal tilted toward the camera. A
-    convex body never lies in front of its own planes this way, at any radius.
+    The dominant plane (RANSAC, 4 mm) of the object points within 5 cm of p_i; when
+    p_i lies more than 1 cm in front of it (toward the camera), the anchor is on a
+    protrusion and "inward" means into that face, not into the protrusion's own
+    curved surface. A convex body never lies in front of its own planes this way.
     """
-    pts_all = world_image(scene)[mask & (scene.depth > 0)]
-    dist = np.linalg.norm(pts_all - p, axis=1)
-    for radius in FACE_SUPPORT_M:
-        pts = pts_all[dist < radius]
-        if len(pts) < 50:
-            continue
-        fit = fit_plane_ransac(pts, threshold=0.004, iterations=200, seed=1)
-        if fit.inliers.mean() < 0.3:
-            continue
-        n = fit.normal
-        n = n if float(n @ (camera_position(scene) - fit.point)) > 0 else -n
-        front = float(n @ (p - fit.point))
-        if front <= 0.01:
-            continue
-        foot = p - front * n
-        inl = pts[fit.inliers]
-        if float(np.min(np.linalg.norm(inl - foot, axis=1))) > FACE_FOOT_M:
-            continue  # a plane beside the anchor (another arm of the body), not behind it
-        return n, _normal_sigma_deg(inl, noise)
-    return None
+    pts = world_image(scene)[mask & (scene.depth > 0)]
+    pts = pts[np.linalg.norm(pts - p, axis=1) < 0.05]
+    if len(pts) < 50:
+        return None
+    fit = fit_plane_ransac(pts, threshold=0.004, iterations=200, seed=1)
+    if fit.inliers.mean() < 0.3:
+        return None
+    n = fit.normal
+    n = n if float(n @ (camera_position(scene) - fit.point)) > 0 else -n
+    if float(n @ (p - fit.point)) <= 0.01:
+        return None
+    return n, _normal_sigma_deg(pts[fit.inliers], noise)
 
 
 def _extent(values: np.ndarray) -> tuple[float | None, float]:

@@ -46,6 +46,13 @@ def handle_scene(tmp_path_factory):
     return r, T_door, hx
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="the growing face search (5, 8, 12 cm) that passed this was reverted: it made "
+    "Table I's microwave fail (demos 0 and 1, strep and NovaFlow-style: the handle leaves "
+    "its circle by 23 mm, 10/10 -> 6/10; docs/grounding.md). A handle standing off its "
+    "door still gets the approach of its own visible surface.",
+)
 def test_inward_grasp_on_a_standing_off_handle_goes_into_the_door(handle_scene) -> None:
     r, T_door, hx = handle_scene
     R = T_door[:3, :3]
