@@ -46,7 +46,11 @@ class HandoverSettings:
     trigger_fraction: float = 0.6
     min_turn_deg: float = 25.0  # faces turn away only once the object has turned
     every_frames: int = 1
-    min_tracks: int = 20
+    min_tracks: int = 20  # frame-0 object tracks to start from; new tracks per round
+    #: visible object tracks the chain's motion A_t is estimated from (RANSAC + Kabsch,
+    #: 1 cm inliers): a door turning 5 deg per frame leaves 10-19 tracks for a few
+    #: frames between its front face going edge-on and its inner face showing
+    min_motion_tracks: int = 8
     max_rounds: int = 12
     slab_out_m: float = 0.01
     slab_in_m: float = 0.06
@@ -161,7 +165,7 @@ def hand_over(
         if (
             m is None
             or sel.sum() >= s.trigger_fraction * n0
-            or sel.sum() < s.min_tracks
+            or sel.sum() < s.min_motion_tracks
             or t - last < s.every_frames
             or rounds >= s.max_rounds
             or t >= T - 2

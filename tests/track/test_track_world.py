@@ -53,14 +53,20 @@ def test_world_tracked_flow_acquires_the_true_motion(tmp_path: Path) -> None:
     assert np.median(dp) < 0.005 and np.median(dr) < 2.0
 
 
-@pytest.mark.timeout(3600)  # renders 87 frames: minutes on a loaded machine
-def test_microwave_door_is_followed_past_edge_on_by_the_hand_over(tmp_path: Path) -> None:
+@pytest.mark.timeout(3600)  # renders 77-87 frames: minutes on a loaded machine
+@pytest.mark.parametrize("demo", [0, 1])
+def test_microwave_door_is_followed_past_edge_on_by_the_hand_over(
+    tmp_path: Path, demo: int
+) -> None:
     """The door's front face turns edge-on at ~45 deg; without the hand-over every track is
-    lost by frame 40 and the recovered door stops there (71 mm / 19 deg median error)."""
+    lost by frame 40 and the recovered door stops there (71 mm / 19 deg median error).
+    Demo 1's door turns 5 deg per frame: 10-19 object tracks stay visible over frames
+    43-46, and with the chain's motion gated at 20 tracks the door stopped at 38 deg
+    (55.6 deg max error; ``HandoverSettings.min_motion_tracks``)."""
     from strep.world import load_truth
 
     case = tmp_path / "microwave"
-    _run("world", "microwave_opening", "--flow", "tracked", "-o", str(case))
+    _run("world", "microwave_opening", "--demo", str(demo), "--flow", "tracked", "-o", str(case))
     out = _run("track", str(case / "source"), "-o", str(tmp_path / "again.npz"), "--force")
     assert "handed over" in out
     _run("acquire", str(case / "source"), "-o", str(tmp_path / "skill"))
