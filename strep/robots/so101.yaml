@@ -1,17 +1,20 @@
 # The SO-101 arm (TheRobotStudio SO-ARM100 project; example-robot-data so101.urdf): five
 # arm joints and a one-joint gripper (a fixed jaw and a jaw swinging about the "gripper"
 # joint). For planning the gripper joint is locked at 0.42 rad, which opens the jaw
-# tips 0.035 m apart. The URDF's gripper_frame_link sits at the fixed jaw's tip with its
-# z axis along the approach; the TCP is added between the two jaw tips, 8 mm back,
-# turned 90 deg about z so that its y axis is the jaws' opening direction. There is no
-# SRDF: links joined by a joint are not checked against each other.
+# tips 0.035 m apart. The URDF's gripper_frame_link (the maker's gripper frame) sits near
+# the fixed jaw's tip with its z axis along the approach; the TCP is added between the two
+# jaws at its height, turned 90 deg about z so that its y axis is the jaws' opening
+# direction. The jaw meshes then reach 6.3 mm past the TCP (Panda fingers 9.5 mm, xArm7
+# pads 8 mm, UR5 10 mm); 8 mm further back (14.3 mm) a top-down grasp at half the height
+# of the SO-101 world's 15 mm sponge put the jaws 6.6 mm into the table (docs/robots.md).
+# There is no SRDF: links joined by a joint are not checked against each other.
 name: so101
 urdf: so_arm_description/urdf/so101.urdf
 arm_joints: [shoulder_pan, shoulder_lift, elbow_flex, wrist_flex, wrist_roll]
 tcp:
   frame: strep_tcp
   parent: gripper_frame_link
-  xyz: [-0.0175, 0.0, -0.008]
+  xyz: [-0.0175, 0.0, 0.0]
   rpy: [0.0, 0.0, 1.5707963267948966]
 ready: [0.0, -0.3, 0.3, 1.5, 0.0]
 gripper:

@@ -593,7 +593,7 @@ def optimize(
     from strep.optimize.select import select_grasp
 
     on_candidate, on_iteration = _progress_hooks(progress, len(poses))
-    return select_grasp(
+    selection = select_grasp(
         reference,
         poses,
         grounded.T_obj0,
@@ -606,6 +606,15 @@ def optimize(
         progress=on_candidate,
         on_iteration=on_iteration,
         robot=inputs.panda,
+    )
+    from strep.robots.explain import explain_selection  # why each failed candidate fails
+
+    return explain_selection(
+        selection,
+        reference,
+        robot=inputs.panda,
+        table_z=grounded.table_z,
+        tolerances=inputs.optimizer.tolerances,
     )
 
 
@@ -664,6 +673,7 @@ def assemble(
     (chosen one first, then by selection cost; :func:`first_complete_plan`)."""
     from strep.plan.assemble import ApproachInfeasible, TaskMotion, assemble_plan
     from strep.plan.release_clearance import clear_release_of
+    from strep.robots.explain import line_note
 
     if selection is None:
         return Assembled()
@@ -684,8 +694,14 @@ def assemble(
                 grounded.T_obj0,
                 settings=plan_settings,
             )
-        except ApproachInfeasible as exc:
-            return None, str(exc)
+        except ApproachInfeasible as exc:  # + the joints at a bound at the line's fixed end
+            if str(exc).startswith("retreat"):
+                note = line_note(
+                    inputs.panda, cands[k].q[-1], "release", plan_settings.retreat_offset_m
+                )
+            else:
+                note = line_note(inputs.panda, cands[k].q[0], "grasp")
+            return None, str(exc) + note
         plan = clear_release_of(  # the open hand past the released object
             plan,
             inputs.panda,
