@@ -1,26 +1,32 @@
-"""How close to straight down can the SO-101 point its approach at a given TCP position?
+"""How close to straight down can the SO-101 point its approach, by TCP position?
 
-For each TCP position (the bottle_placement deployment's plate, variant 1, in the
-SO-101's scaled world: plate centre (0.62, 0.04) m x 0.4375; heights of the cap's TCP at
-the placement and 2 and 6 cm above it, x 0.4375), the smallest angle between the TCP's
-z axis and world -z over the arm's five joints with the TCP exactly there (SLSQP with
-the position as an equality constraint, 40 random starts within the joint limits).
-A bottle grasped top-down on its cap has its axis along the approach, so this is the
-smallest axis error the place phase's axis_constrained policy can reach there.
+For TCP positions on a grid of horizontal distances from the base (in the arm's x-z
+plane) and heights above the table, the smallest angle between the TCP's z axis and world
+-z over the arm's five joints with the TCP exactly there (SLSQP with the position as an
+equality constraint, ``--starts`` random starts within the joint limits). A bottle
+grasped top-down on its cap has its axis along the approach, so this is the smallest axis
+error the bottle's place phase can reach there; a retreat straight up from a top-down
+release needs the vertical approach at every height it passes. Then the ablation: the
+same with the wrist_flex range widened to +-2.5 rad (the URDF's is +-1.658 rad), at
+0.24 m out.
 
-Run:  python benchmarks/so101_vertical_reach.py
+Run:  python benchmarks/so101_vertical_reach.py [--starts 20]
 """
 
 from __future__ import annotations
+
+import argparse
+from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
 
 from strep.optimize.robot import load_robot, tcp_pose
 
-S = 0.4375  # so101 world_scale
-PLATE = np.array([0.62, 0.04]) * S
-CAP_TCP_Z = 0.215 + 0.014 - 0.012  # bottle height + plate top - the grasp's TCP depth
+RADII_M = (0.16, 0.20, 0.24, 0.26, 0.28)
+HEIGHTS_M = (0.03, 0.076, 0.10, 0.13, 0.176)
+#: the ablation's wrist_flex range, rad
+WIDE_WRIST_RAD = 2.5
 
 
 def min_tilt_deg(robot: object, p: np.ndarray, starts: int = 40, seed: int = 0) -> float:
@@ -45,13 +51,37 @@ def min_tilt_deg(robot: object, p: np.ndarray, starts: int = 40, seed: int = 0) 
     return best
 
 
+class _Limits:
+    """The robot with one joint's range replaced (the ablation)."""
+
+    def __init__(self, robot: Any, joint: int, half_range: float) -> None:
+        self._robot = robot
+        self.q_lower, self.q_upper = robot.q_lower.copy(), robot.q_upper.copy()
+        self.q_lower[joint], self.q_upper[joint] = -half_range, half_range
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._robot, name)
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--starts", type=int, default=20)
+    args = ap.parse_args()
     robot = load_robot("so101")
-    for above in (0.0, 0.02, 0.06):
-        p = np.array([PLATE[0], PLATE[1], (CAP_TCP_Z + above) * S])
+    print("| TCP out \\ height | " + " | ".join(f"{z:.3f} m" for z in HEIGHTS_M) + " |")
+    print("| --- |" + " --- |" * len(HEIGHTS_M))
+    for r in RADII_M:
+        row = [min_tilt_deg(robot, np.array([r, 0.0, z]), args.starts) for z in HEIGHTS_M]
+        print(f"| {r:.2f} m | " + " | ".join(f"{t:.1f}" for t in row) + " |", flush=True)
+    wrist = robot.joint_names.index("wrist_flex")
+    for name, rr in (
+        ("URDF limits", robot),
+        (f"wrist_flex +-{WIDE_WRIST_RAD} rad", _Limits(robot, wrist, WIDE_WRIST_RAD)),
+    ):
+        row = [min_tilt_deg(rr, np.array([0.24, 0.0, z]), args.starts) for z in HEIGHTS_M[2:]]
         print(
-            f"TCP at {np.round(p, 3).tolist()} m ({np.hypot(p[0], p[1]):.3f} m out): "
-            f"approach at best {min_tilt_deg(robot, p):.1f} deg from vertical"
+            f"0.24 m out, {name}: "
+            + ", ".join(f"{z:.3f} m: {t:.1f} deg" for z, t in zip(HEIGHTS_M[2:], row, strict=True))
         )
 
 
