@@ -119,12 +119,14 @@ def test_so101_fit_hulls_leave_the_jaw_gap_free_and_cover_the_mesh() -> None:
     from strep.optimize import gripper_fit as gf
 
     r = load_robot("so101")
-    between = np.array(  # the gripped part's place: between the jaws, near the TCP
+    # the gripped part's place: between the jaws, 8-28 mm behind the TCP (the TCP sits at
+    # gripper_frame_link's height, the jaw meshes reach 6.3 mm past it)
+    between = np.array(
         [
             [x, y, z]
             for x in (-0.01, 0, 0.01)
             for y in np.linspace(-0.012, 0.015, 10)
-            for z in (-0.02, 0.0)
+            for z in (-0.028, -0.008)
         ]
     )
 
