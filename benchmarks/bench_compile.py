@@ -16,6 +16,9 @@ Per task, ``--repeat`` rounds of:
 * **recompile**: the same command again (the binding is reused: the scene's, or the one
   the first compile kept in its output).
 
+Each pair gets an empty ``STREP_CACHE_DIR`` (``strep.cache``): the first compile computes
+everything, the recompile may read what the first one stored.
+
 Each is ``strep compile SKILL SCENE -o OUT --json`` in a fresh process (plots on, the
 default). Reported (medians): the process's wall time; "plan published", the wall time
 until the plan's files are in place (the process wall time minus the plots drawn after
@@ -60,7 +63,7 @@ def _env(tree: Path) -> dict[str, str]:
     ``PYTHONDONTWRITEBYTECODE`` — with it (set in some sandboxes) every command compiles
     strep's modules from source again, 0.1-0.2 s CPU that an installed strep never pays
     (``prepare`` byte-compiles each tree first, as pip does for an install)."""
-    drop = ("STREP_DEBUG", "PYTHONDONTWRITEBYTECODE")
+    drop = ("STREP_DEBUG", "PYTHONDONTWRITEBYTECODE", "STREP_CACHE", "STREP_CACHE_DIR")
     env = {k: v for k, v in os.environ.items() if k not in drop}
     env["PYTHONPATH"] = str(tree)
     return env
@@ -153,6 +156,9 @@ def compile_pair(tree: Path, skill: Path, scene: Path, tmp: Path) -> list[dict[s
     shutil.copytree(scene, work_scene)
     out = tmp / "out"
     env = _env(tree)
+    # a cache of its own per pair: the first compile starts cold, the recompile may read
+    # what the first one stored (strep.cache), as a user's recompile does
+    env["STREP_CACHE_DIR"] = str(tmp / "cache")
     rows = []
     for _ in ("first", "recompile"):
         cmd = [*_strep(tree), "compile", str(skill), str(work_scene), "-o", str(out), "--json"]

@@ -151,6 +151,9 @@ def compile_command(
     ] = "panda",
 ) -> None:
     """Stage 3: compile a skill for a deployment scene into a robot plan (runs adapt if needed)."""
+    from strep.cli.startup import skip_scipy_doc_notes
+
+    skip_scipy_doc_notes()
     from strep.plan.assemble import PlanSettings
     from strep.robots.description import load_description
     from strep.stages.compile import CompileInfeasible, CompileSettings, compile_skill

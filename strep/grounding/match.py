@@ -11,6 +11,8 @@ imports. Matches are restricted to the two object masks.
 
 from __future__ import annotations
 
+import contextlib
+import importlib
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
@@ -42,12 +44,28 @@ def register_matcher(name: str, factory: Callable[[], Matcher]) -> None:
     _REGISTRY[name] = factory
 
 
+def _load_optional_backends() -> None:
+    """Register the optional learned backend (:mod:`strep.grounding.match_loftr`) where its
+    libraries import; once per process, on the first look-up of a backend."""
+    global _OPTIONAL_LOADED
+    if _OPTIONAL_LOADED:
+        return
+    _OPTIONAL_LOADED = True
+    with contextlib.suppress(ImportError):
+        importlib.import_module("strep.grounding.match_loftr")
+
+
+_OPTIONAL_LOADED = False
+
+
 def available_matchers() -> list[str]:
+    _load_optional_backends()
     return sorted(_REGISTRY)
 
 
 def get_matcher(name: str) -> Matcher:
     """A new instance of the backend ``name``."""
+    _load_optional_backends()
     if name not in _REGISTRY:
         hint = " (install 'kornia' and 'torch' to enable it)" if name == "loftr" else ""
         raise GroundingError(

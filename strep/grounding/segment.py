@@ -20,6 +20,8 @@ The result is an (H, W) bool mask in the pixel grid of the scene.
 
 from __future__ import annotations
 
+import contextlib
+import importlib
 from collections.abc import Callable, Sequence
 from typing import Protocol, runtime_checkable
 
@@ -55,12 +57,28 @@ def register_segmenter(name: str, factory: Callable[[], Segmenter]) -> None:
     _REGISTRY[name] = factory
 
 
+def _load_optional_backends() -> None:
+    """Register the optional learned backend (:mod:`strep.grounding.segment_sam2`) where its
+    libraries import; once per process, on the first look-up of a backend."""
+    global _OPTIONAL_LOADED
+    if _OPTIONAL_LOADED:
+        return
+    _OPTIONAL_LOADED = True
+    with contextlib.suppress(ImportError):
+        importlib.import_module("strep.grounding.segment_sam2")
+
+
+_OPTIONAL_LOADED = False
+
+
 def available_segmenters() -> list[str]:
+    _load_optional_backends()
     return sorted(_REGISTRY)
 
 
 def get_segmenter(name: str) -> Segmenter:
     """A new instance of the backend ``name``; StrepInputError-style error if unknown."""
+    _load_optional_backends()
     if name not in _REGISTRY:
         hint = " (install the 'sam2' package to enable it)" if name == "sam2" else ""
         raise GroundingError(

@@ -430,9 +430,7 @@ class QpSolver:
         if self.backend == "piqp":
             return self._piqp_solve(problem, t0)
         if self._solver is None:
-            import osqp  # only when a QP needs it (its import pulls in jinja2)
-
-            self._solver = osqp.OSQP()
+            self._solver = import_osqp().OSQP()  # only when a QP needs it
             self._solver.setup(
                 problem.P, problem.q, problem.A, problem.l, problem.u, **self.settings
             )
@@ -469,6 +467,44 @@ class QpSolver:
 #: QP solvers behind :class:`QpSolver` (after the direct path): OSQP (ADMM, first order,
 #: warm-started), PIQP (proximal interior point: an iteration count that does not grow
 #: with the number of active bounds), or OSQP capped at ``HYBRID_OSQP_ITER`` iterations
+def import_osqp() -> Any:
+    """The ``osqp`` module, imported without jinja2 when jinja2 is not loaded yet.
+
+    ``osqp.interface`` imports ``Environment``, ``PackageLoader`` and
+    ``select_autoescape`` from jinja2 at import time for its C code generator only
+    (``OSQP.codegen``), which strep never calls; jinja2's import is about 0.03-0.04 s
+    CPU, paid in every candidate worker. During the import a stand-in module supplies
+    the three names as forwarders that import the real jinja2 when first called; it is
+    removed right after, so any later ``import jinja2`` gets the real package.
+    """
+    import sys
+    import types
+
+    if "osqp" in sys.modules or "jinja2" in sys.modules:
+        import osqp
+
+        return osqp
+
+    def forward(name: str) -> Any:
+        def call(*args: Any, **kwargs: Any) -> Any:
+            import importlib
+
+            return getattr(importlib.import_module("jinja2"), name)(*args, **kwargs)
+
+        return call
+
+    stand_in = types.ModuleType("jinja2")
+    for name in ("Environment", "PackageLoader", "select_autoescape"):
+        setattr(stand_in, name, forward(name))
+    sys.modules["jinja2"] = stand_in
+    try:
+        import osqp
+    finally:
+        if sys.modules.get("jinja2") is stand_in:
+            del sys.modules["jinja2"]
+    return osqp
+
+
 #: with PIQP for the QPs it does not finish ("osqp+piqp").
 QP_BACKENDS = ("osqp", "piqp", "osqp+piqp")
 HYBRID_OSQP_ITER = 200

@@ -21,6 +21,7 @@ import shutil
 import uuid
 import zipfile
 from collections.abc import Callable
+from json.encoder import encode_basestring_ascii  # type: ignore[attr-defined]
 from pathlib import Path
 from typing import Any
 
@@ -98,6 +99,8 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
+        if _finite_floats(obj):  # the common leaf (a joint vector): nothing to convert
+            return list(obj)
         return [to_jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
         return to_jsonable(obj.tolist())
@@ -115,8 +118,59 @@ def to_jsonable(obj: Any) -> Any:
     return obj
 
 
+def _finite_floats(seq: list[Any] | tuple[Any, ...]) -> bool:
+    """True when every item is a plain finite ``float`` (a sum that overflows only means
+    "not sure": the caller then takes the item-by-item path)."""
+    return all(type(v) is float for v in seq) and math.isfinite(sum(seq))
+
+
+def _scalar_json(v: Any) -> str:
+    """json's text of one JSON-safe scalar (its C string encoder, ``float.__repr__``)."""
+    t = type(v)
+    if t is str:
+        return encode_basestring_ascii(v)
+    if t is float and math.isfinite(v):
+        return float.__repr__(v)
+    if t is int:
+        return int.__repr__(v)
+    if v is None:
+        return "null"
+    if t is bool:
+        return "true" if v else "false"
+    return json.dumps(v, allow_nan=False)  # anything else: json's own text or its error
+
+
+def dumps_indented(obj: Any, level: int = 0) -> str:
+    """``json.dumps(obj, indent=2, allow_nan=False)``, the same text, for a JSON-safe
+    ``obj`` (the output of :func:`to_jsonable`: dicts with str keys, lists, str, int,
+    finite float, bool, None). Lists of floats are joined in one pass instead of through
+    json's pure-Python indenting encoder, which took most of the time of a 1 MB
+    ``joint_trajectory.json``."""
+    t = type(obj)
+    if t is not dict and t is not list:
+        return _scalar_json(obj)
+    if not obj:
+        return "{}" if t is dict else "[]"
+    inner = "\n" + "  " * (level + 1)
+    if t is dict:
+        if not all(type(k) is str for k in obj):
+            raise TypeError("dumps_indented: dict keys must be str")
+        parts = [
+            encode_basestring_ascii(k) + ": " + dumps_indented(v, level + 1) for k, v in obj.items()
+        ]
+        opening, closing = "{", "}"
+    else:
+        if _finite_floats(obj):
+            parts = list(map(float.__repr__, obj))
+        else:
+            parts = [dumps_indented(v, level + 1) for v in obj]
+        opening, closing = "[", "]"
+    return opening + inner + ("," + inner).join(parts) + "\n" + "  " * level + closing
+
+
 def write_json(path: Path, obj: Any) -> None:
-    path.write_text(json.dumps(to_jsonable(obj), indent=2, allow_nan=False) + "\n", "utf-8")
+    """``obj`` as indented JSON (2 spaces, key order kept, NaN/inf written as null)."""
+    path.write_text(dumps_indented(to_jsonable(obj)) + "\n", "utf-8")
 
 
 def read_plan_status(out_dir: Path) -> str | None:

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 from pydantic import ValidationError
 
 from strep.errors import StrepInputError
@@ -89,6 +88,8 @@ def read_image(
     (PIL's own decompression-bomb limit included). Raises :class:`SceneError` naming the
     file for a missing, truncated, corrupt, oversize or wrongly sized image.
     """
+    from PIL import Image  # here: a compile that reuses its scene results reads no image
+
     try:
         with Image.open(path) as im:
             w, h = im.size
@@ -159,6 +160,7 @@ def write_scene(
     instruction: str | None = None,
 ) -> Path:
     """Write rgb.png, depth.png (quantised by ``camera.depth_scale``) and camera.yaml."""
+    from PIL import Image
     from ruamel.yaml import YAML
 
     root = Path(path)

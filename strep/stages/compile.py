@@ -447,12 +447,16 @@ def ground(scene_dir: Path, bound: ResolvedBinding, out_dir: Path) -> Grounded:
     from strep.geometry.target import pose_to_matrix
 
     T0 = pose_to_matrix(bound.binding.object_pose)
+    key = occupancy_key(bound)
     previous = _previous_grounding(out_dir, bound, T0)
     if previous is not None:
         from dataclasses import replace
 
-        return replace(previous, occupancy=_ground_scene(scene_dir, bound.binding, T0).occupancy)
-    return _ground_scene(scene_dir, bound.binding, T0)
+        occupancy = _cached_occupancy(key)
+        if occupancy is None:
+            occupancy = _ground_scene(scene_dir, bound.binding, T0, key).occupancy
+        return replace(previous, occupancy=occupancy)
+    return _ground_scene(scene_dir, bound.binding, T0, key)
 
 
 def _previous_grounding(out_dir: Path, bound: ResolvedBinding, T0: np.ndarray) -> Grounded | None:
@@ -481,7 +485,7 @@ def _previous_grounding(out_dir: Path, bound: ResolvedBinding, T0: np.ndarray) -
         return None
 
 
-def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray) -> Grounded:
+def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray, key: str) -> Grounded:
     from strep.grounding.frames import contact_offset, object_cloud, subsample
     from strep.grounding.occupancy import scene_occupancy
     from strep.grounding.segment import segment_object
@@ -495,6 +499,11 @@ def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray) -> Grounded:
     pts = object_cloud(scene, mask, cue=name)
     local = (pts - T0[:3, 3]) @ T0[:3, :3]
     plane = table_plane(scene)
+    occupancy = _cached_occupancy(key)
+    if occupancy is None:
+        planes = _contact_planes(binding, plane)
+        occupancy = scene_occupancy(scene, exclude=mask, table=plane, contact_planes=planes)
+        _store_occupancy(key, occupancy)
     table_z = float(
         plane.point[2] - (plane.normal[:2] @ (T0[:2, 3] - plane.point[:2])) / plane.normal[2]
     )
@@ -503,10 +512,56 @@ def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray) -> Grounded:
         points_obj=subsample(local),
         contact_offset_m=contact_offset(scene, T0[:3, 3], pts),
         table_z=table_z,
-        occupancy=scene_occupancy(
-            scene, exclude=mask, table=plane, contact_planes=_contact_planes(binding, plane)
-        ),
+        occupancy=occupancy,
     )
+
+
+#: What the occupancy is computed by (:func:`occupancy_key`): strep's modules on that path
+#: (scene loading, segmentation, table plane, the occupancy, this module's contact planes)
+#: and the libraries whose release could change it.
+_OCCUPANCY_CODE = (
+    ("grounding", "scene", "geometry", "skill/geometries", "stages/compile.py"),
+    ("numpy", "scipy", "opencv-python", "opencv-python-headless", "opencv-contrib-python"),
+)
+
+
+def occupancy_key(bound: ResolvedBinding) -> str:
+    """The cache key of the deployment scene's occupancy (``strep.cache``, kind
+    ``occupancy``): sha256 over the scene's content (``scene_sha256``), the binding's
+    bytes (the manipulated object's cue is excluded, the target's plane may be) and
+    the fingerprint of the code that computes it."""
+    import hashlib
+
+    from strep.cache import code_fingerprint
+
+    h = hashlib.sha256()
+    for part in (bound.scene_sha256, bound.text, code_fingerprint(*_OCCUPANCY_CODE)):
+        h.update(part.encode("utf-8") + b"\0")
+    return h.hexdigest()
+
+
+def _cached_occupancy(key: str) -> Any:
+    """The occupancy stored under ``key``, bit for bit as computed, or None."""
+    from dataclasses import fields
+
+    from strep.cache import load_arrays
+    from strep.grounding.occupancy import SceneOccupancy
+
+    z = load_arrays("occupancy", key)
+    names = [f.name for f in fields(SceneOccupancy)]
+    if z is None or set(z) != set(names):
+        return None
+    values: dict[str, Any] = {n: z[n].item() if z[n].ndim == 0 else z[n] for n in names}
+    return SceneOccupancy(**values)
+
+
+def _store_occupancy(key: str, occupancy: Any) -> None:
+    """Store ``occupancy`` (a ``SceneOccupancy``) under ``key``."""
+    from dataclasses import fields
+
+    from strep.cache import store_arrays
+
+    store_arrays("occupancy", key, {f.name: getattr(occupancy, f.name) for f in fields(occupancy)})
 
 
 def _contact_planes(binding: Any, table: Any) -> tuple[Any, ...]:

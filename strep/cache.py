@@ -1,0 +1,112 @@
+"""An on-disk cache of deterministic, expensive intermediate results (numpy archives).
+
+What goes in is a pure function of its key: the key is a sha256 over the inputs' bytes
+and a fingerprint of the code and libraries that compute the result
+(:func:`code_fingerprint`), so a changed input, a changed strep module or another numpy
+/ scipy / OpenCV release is a miss, never a stale hit. Arrays are stored uncompressed
+with ``np.save``'s format and read back bit for bit.
+
+Location: ``$STREP_CACHE_DIR``, else ``$XDG_CACHE_HOME/strep``, else
+``~/.cache/strep``; ``STREP_CACHE=0`` turns the cache off (every lookup misses and
+nothing is written). Each kind keeps its :data:`MAX_ENTRIES` most recently written
+entries. Writes go to a temporary file renamed into place, so concurrent processes
+never read a partial entry; an unreadable entry is a miss.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import hashlib
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Entries kept per kind (the oldest written are removed beyond this).
+MAX_ENTRIES = 64
+#: strep's own package directory.
+_STREP = Path(__file__).resolve().parent
+
+
+def cache_dir() -> Path | None:
+    """The cache's root directory, or None when ``STREP_CACHE=0``."""
+    if os.environ.get("STREP_CACHE", "1").strip() in ("0", "false", "no", "off"):
+        return None
+    explicit = os.environ.get("STREP_CACHE_DIR")
+    if explicit:
+        return Path(explicit)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "strep"
+
+
+@functools.cache
+def code_fingerprint(modules: tuple[str, ...], libraries: tuple[str, ...]) -> str:
+    """sha256 over the source bytes of strep's ``modules`` (paths relative to the
+    package, a directory meaning all its ``.py`` files) and the versions of the
+    installed ``libraries`` (distribution names; ``-`` when not installed)."""
+    from importlib import metadata
+
+    h = hashlib.sha256()
+    for rel in modules:
+        path = _STREP / rel
+        files = sorted(path.glob("*.py")) if path.is_dir() else [path]
+        for f in files:
+            h.update(f.relative_to(_STREP).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    for lib in libraries:
+        try:
+            version = metadata.version(lib)
+        except metadata.PackageNotFoundError:
+            version = "-"
+        h.update(f"{lib}={version}\0".encode())
+    return h.hexdigest()
+
+
+def _entry(kind: str, key: str) -> Path | None:
+    root = cache_dir()
+    return None if root is None else root / kind / f"{key}.npz"
+
+
+def load_arrays(kind: str, key: str) -> dict[str, np.ndarray] | None:
+    """The arrays stored under ``kind``/``key``, or None (a miss, a disabled cache, or
+    an unreadable entry)."""
+    path = _entry(kind, key)
+    if path is None or not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {name: z[name] for name in z.files}
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
+
+
+def store_arrays(kind: str, key: str, arrays: Mapping[str, np.ndarray]) -> None:
+    """Store ``arrays`` under ``kind``/``key`` (atomically) and prune the kind to
+    :data:`MAX_ENTRIES`; a cache that cannot be written is skipped silently."""
+    path = _entry(kind, key)
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                payload: dict[str, Any] = {k: np.asarray(v) for k, v in arrays.items()}
+                np.savez(fh, **payload)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        _prune(path.parent)
+    except OSError:
+        return
+
+
+def _prune(folder: Path) -> None:
+    entries = sorted(folder.glob("*.npz"), key=lambda p: p.stat().st_mtime, reverse=True)
+    for old in entries[MAX_ENTRIES:]:
+        with contextlib.suppress(OSError):
+            old.unlink()
