@@ -10,8 +10,11 @@ from outside (``getrusage``): the bare interpreter (``python -c pass``), the
 interpreter's teardown after those imports (normal exit minus ``os._exit``), pydantic's
 plugin scan (the entry points of every installed distribution) and the strep modules
 compiled from source (``PYTHONDONTWRITEBYTECODE`` with no bytecode cache) against their
-cached bytecode. Medians; CPU seconds, so a loaded machine inflates them less than wall
-times (the load average is printed).
+cached bytecode. After the imports, the Panda model a compile builds is timed step by
+step (URDF parse, collision spheres, hand surface points, gripper hulls). A tree with
+``strep.cli.startup`` gets its trims first, as ``strep compile`` does. Medians; CPU
+seconds, so a loaded machine inflates them less than wall times (the load average is
+printed).
 """
 
 from __future__ import annotations
@@ -47,19 +50,45 @@ GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "strep.optimize.select",
             "strep.plan.assemble",
             "strep.plan.outputs",
+            "strep.grounding.occupancy",
         ),
     ),
-    ("osqp (+ jinja2)", ("osqp",)),
+    ("osqp (+ jinja2 unless the tree imports it without)", ("osqp",)),
+)
+#: Timed after the imports, each on its own: the robot model a compile builds (Panda).
+ROBOT_STEPS = (
+    ("robot: URDF parse + reduced model (load_robot)", "R = robot.load_robot('panda')"),
+    ("robot: self-collision spheres (meshes read)", "collision.load_sphere_model(R)"),
+    ("robot: hand surface points (scene term)", "scene_collision.surface_points(R)"),
+    ("robot: open-gripper hulls (fit check)", "gripper_fit.gripper_hulls(R)"),
 )
 
 PROBE = """
 import importlib, json, sys, time
-groups = json.loads(sys.argv[1])
+groups, robot_steps = json.loads(sys.argv[1]), json.loads(sys.argv[2])
 out = []
+try:  # what `strep compile` does before its imports, in trees that have it
+    from strep.cli.startup import skip_scipy_doc_notes
+    skip_scipy_doc_notes()
+except ImportError:
+    pass
 for label, mods in groups:
     c = time.process_time()
     for m in mods:
+        if m == "osqp":
+            try:
+                from strep.optimize.qp import import_osqp
+                import_osqp()
+            except ImportError:
+                importlib.import_module(m)
         importlib.import_module(m)
+    out.append(time.process_time() - c)
+from strep.optimize import collision, gripper_fit, robot, scene_collision
+env = dict(robot=robot, collision=collision, scene_collision=scene_collision)
+env["gripper_fit"] = gripper_fit
+for label, stmt in robot_steps:
+    c = time.process_time()
+    exec(stmt, env)
     out.append(time.process_time() - c)
 print(json.dumps(out))
 """
@@ -95,7 +124,7 @@ def main() -> None:
     bare, normal, fast, scan, no_scan = [], [], [], [], []
     for _ in range(args.repeats):
         proc = subprocess.run(
-            [*py, "-c", PROBE, json.dumps(groups)],
+            [*py, "-c", PROBE, json.dumps(groups), json.dumps(ROBOT_STEPS)],
             check=True,
             env=env,
             capture_output=True,
@@ -112,7 +141,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "tree"
         shutil.copytree(tree / "strep", src / "strep", ignore=shutil.ignore_patterns("__pycache__"))
-        strep_mods = "import " + ", ".join(GROUPS[-2][1])
+        strep_mods = "import " + ", ".join(GROUPS[-2][1][:-1])
         cold, warm = [], []
         for _ in range(args.repeats):
             cold.append(_child_cpu([*py, "-c", strep_mods], _env(src, PYTHONDONTWRITEBYTECODE="1")))
@@ -131,9 +160,11 @@ def main() -> None:
         v = med(r[k] for r in rows)
         total += v
         print(f"| {label} | {v:.3f} |")
+    for k, (label, _) in enumerate(ROBOT_STEPS):
+        print(f"| {label} | {med(r[len(GROUPS) + k] for r in rows):.3f} |")
     teardown = med(normal) - med(fast)
     print(f"| teardown after these imports (the fast exit skips it) | {teardown:.3f} |")
-    print(f"| sum (imports + interpreter, without teardown) | {total:.3f} |")
+    print(f"| sum (imports + interpreter, without teardown and robot) | {total:.3f} |")
     print(
         f"\npydantic's plugin scan (first model, PYDANTIC_DISABLE_PLUGINS unset minus set): "
         f"{med(scan) - med(no_scan):.3f} s"

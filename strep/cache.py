@@ -2,8 +2,8 @@
 
 What goes in is a pure function of its key: the key is a sha256 over the inputs' bytes
 and a fingerprint of the code and libraries that compute the result
-(:func:`code_fingerprint`), so a changed input, a changed strep module or another numpy
-/ scipy / OpenCV release is a miss, never a stale hit. Arrays are stored uncompressed
+(:func:`code_fingerprint`), so a changed input, a changed strep module or another
+installed numpy / scipy / OpenCV is a miss, never a stale hit. Arrays are stored uncompressed
 with ``np.save``'s format and read back bit for bit.
 
 Location: ``$STREP_CACHE_DIR``, else ``$XDG_CACHE_HOME/strep``, else
@@ -46,10 +46,8 @@ def cache_dir() -> Path | None:
 @functools.cache
 def code_fingerprint(modules: tuple[str, ...], libraries: tuple[str, ...]) -> str:
     """sha256 over the source bytes of strep's ``modules`` (paths relative to the
-    package, a directory meaning all its ``.py`` files) and the versions of the
-    installed ``libraries`` (distribution names; ``-`` when not installed)."""
-    from importlib import metadata
-
+    package, a directory meaning all its ``.py`` files) and the installed release of
+    each of ``libraries`` (import names; :func:`_library_release`)."""
     h = hashlib.sha256()
     for rel in modules:
         path = _STREP / rel
@@ -57,12 +55,28 @@ def code_fingerprint(modules: tuple[str, ...], libraries: tuple[str, ...]) -> st
         for f in files:
             h.update(f.relative_to(_STREP).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
     for lib in libraries:
-        try:
-            version = metadata.version(lib)
-        except metadata.PackageNotFoundError:
-            version = "-"
-        h.update(f"{lib}={version}\0".encode())
+        h.update(f"{lib}={_library_release(lib)}\0".encode())
     return h.hexdigest()
+
+
+def _library_release(name: str) -> str:
+    """What identifies the installed ``name``: its package file's path, size and
+    modification time (a reinstall rewrites it), the same whether or not it is imported
+    yet, and found without importing it; ``-`` when it is not installed. (Reading the
+    distributions' metadata instead costs ~10 ms per library.)"""
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None or spec.origin is None:
+        return "-"
+    try:
+        st = os.stat(spec.origin)
+    except OSError:
+        return "-"
+    return f"{spec.origin}:{st.st_size}:{st.st_mtime_ns}"
 
 
 def _entry(kind: str, key: str) -> Path | None:

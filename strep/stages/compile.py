@@ -521,7 +521,7 @@ def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray, key: str) -> Gr
 #: and the libraries whose release could change it.
 _OCCUPANCY_CODE = (
     ("grounding", "scene", "geometry", "skill/geometries", "stages/compile.py"),
-    ("numpy", "scipy", "opencv-python", "opencv-python-headless", "opencv-contrib-python"),
+    ("numpy", "scipy", "cv2"),
 )
 
 

@@ -66,4 +66,19 @@ def test_code_fingerprint_follows_the_sources(tmp_path: Path) -> None:
     a = cache.code_fingerprint(("grounding", "scene"), ("numpy",))
     assert a == cache.code_fingerprint(("grounding", "scene"), ("numpy",))
     assert a != cache.code_fingerprint(("grounding",), ("numpy",))
-    assert a != cache.code_fingerprint(("grounding", "scene"), ("numpy", "no-such-dist"))
+    assert a != cache.code_fingerprint(("grounding", "scene"), ("numpy", "no_such_module"))
+    assert a != cache.code_fingerprint(("grounding", "scene"), ("scipy",))
+
+
+def test_library_release_without_importing(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    imported = cache._library_release("numpy")
+    monkeypatch.delitem(sys.modules, "cv2", raising=False)
+    release = cache._library_release("cv2")
+    assert "cv2" not in sys.modules and release.count(":") >= 2
+    import cv2  # noqa: F401
+
+    assert cache._library_release("cv2") == release  # the same key once it is imported
+    assert imported == cache._library_release("numpy") and imported != release
+    assert cache._library_release("no_such_module") == "-"
