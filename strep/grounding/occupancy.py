@@ -37,7 +37,7 @@ Rules (frames: world = Panda base, metres):
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -61,7 +61,9 @@ class SceneOccupancy:
     ``sdf`` (nx, ny, nz) float signed distance at voxel centres, m (negative inside);
     ``n_points`` surface points used; ``unknown_fraction`` of the workspace pixels with
     no depth reading after hole filling; ``points`` (N, 3) the occupied voxel centres
-    (for plots and the plan stage's line checks).
+    (for plots and the plan stage's line checks); ``cloud`` (M, 3) the occupied points
+    themselves, before voxelisation (the readings and their occlusion samples: the scene
+    term's exact near-surface distance, :mod:`strep.optimize.scene_distance`).
     """
 
     origin: np.ndarray
@@ -70,6 +72,7 @@ class SceneOccupancy:
     n_points: int
     unknown_fraction: float
     points: np.ndarray
+    cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -192,7 +195,7 @@ def distance_field(
     sdf = np.where(occ, -(inside - v), outside) - half_diag
     centres = lo + np.argwhere(occ) * v
     return SceneOccupancy(
-        lo, v, sdf.astype(float), int(pts.shape[0]), float(unknown_fraction), centres
+        lo, v, sdf.astype(float), int(pts.shape[0]), float(unknown_fraction), centres, pts
     )
 
 

@@ -4,7 +4,8 @@ against the deployment scene's occupancy from depth (:mod:`strep.grounding.occup
     E_scene = w_sc * ( sum_{t, s} max(0, m_s + rho_s - phi(c_s(q_t)))^2
                      + sum_{t, k} max(0, b_{t,k} - phi(T_world_obj(q_t) x_k))^2 )
 
-phi(.) the occupancy's signed distance (m, negative inside), c_s(q_t) the world centre of
+phi(.) the occupancy's signed distance (m, negative inside; exact near the surface,
+:mod:`strep.optimize.scene_distance`, with ``scene_exact_near``), c_s(q_t) the world centre of
 robot element s at knot t, rho_s its radius, m_s the wanted clearance, x_k the held
 object's points (object frame) and b_{t,k} their bound. Jacobians: d phi / dq =
 grad phi(c)^T J_c(q) with J_c the point Jacobian of the element (or the object point,
@@ -61,6 +62,7 @@ from strep.optimize.terms import Residual, _ranges, _rowwise_point_jacobian
 
 if TYPE_CHECKING:
     from strep.grounding.occupancy import SceneOccupancy
+    from strep.optimize.scene_distance import NearSurfaceField
 
 #: Gripper links whose geometry lies within this of the TCP are the jaws (exempt near the
 #: grasp: they close on the grasped part), m.
@@ -256,13 +258,16 @@ class SceneClearance:
     points of ``surface``; ``bound`` (E,) m_s + rho_s, m; ``radius`` (E,) rho_s;
     ``exempt`` (T, E) bool. ``points_obj`` (K, 3) held points checked (object frame);
     ``point_bound`` (T, K) b_{t,k}, m; ``held_clusters`` those points in balls (object
-    frame); ``T_tcp_obj`` the rigid grasp.
+    frame); ``T_tcp_obj`` the rigid grasp. ``field`` phi (the voxel field of ``occupancy``
+    made exact near the surface, :mod:`strep.optimize.scene_distance`; None: the voxel
+    field itself).
 
     Only what can be active is evaluated point by point: a ball of surface or held points
     whose centre is farther from the scene than the field's Lipschitz constant times its
     radius plus its points' largest bound is skipped at that knot (no point of it can be
     active or inside), so the residuals, Jacobians and penetrations are the same, bit for
-    bit, as evaluating every point (``gaps(..., cull=False)``).
+    bit, as evaluating every point (``gaps(..., cull=False)``). The test uses the voxel
+    field: phi is never below it, so what it proves clear is clear under phi.
     """
 
     occupancy: SceneOccupancy
@@ -278,8 +283,19 @@ class SceneClearance:
     T_tcp_obj: np.ndarray
     weight: float
     tol: float
+    field: NearSurfaceField | None = None
     name: str = "scene"
     kind: TermKind = "cost"
+
+    def phi(
+        self, p: np.ndarray, bound: np.ndarray, *, gradient: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """phi (N,) m and its gradient (N, 3) at world points ``p`` (N, 3) whose bounds are
+        ``bound`` (N,) m; where the voxel field already reads the bound or more, the voxel
+        field (phi is never below it: inactive either way, and no k-d tree look-up)."""
+        if self.field is not None:
+            return self.field.distance(p, gradient=gradient, upto=bound)
+        return self.occupancy.distance(p, gradient=gradient)
 
     @property
     def link(self) -> tuple[str, ...]:
@@ -343,7 +359,8 @@ class SceneClearance:
         M = kin.oMi[t_idx, sf.joint[p_idx]]  # (N, 4, 4)
         sp = (M[:, :3, :3] @ sf.point_joint[p_idx][:, :, None])[..., 0] + M[:, :3, 3]
         pos = np.concatenate([cs, sp])
-        d, g = self.occupancy.distance(pos, gradient=gradient)
+        b = np.concatenate([np.tile(self.bound[:S], T), self.bound[S + p_idx]])
+        d, g = self.phi(pos, b, gradient=gradient)
         slot = np.full((T, E), -1, int)
         slot[:, :S] = np.arange(T * S).reshape(T, S)
         slot[t_idx, S + p_idx] = T * S + np.arange(t_idx.size)
@@ -371,7 +388,7 @@ class SceneClearance:
             tk, kk = self._near(cl, cc, cl.upper(self.point_bound))
         else:
             tk, kk = np.repeat(np.arange(T), K), np.tile(np.arange(K), T)
-        dk, gk = self.occupancy.distance(pts[tk, kk], gradient=gradient)
+        dk, gk = self.phi(pts[tk, kk], self.point_bound[tk, kk], gradient=gradient)
         point_gap = np.full((T, K), -np.inf)
         point_grad = np.zeros((T, K, 3))
         point_gap[tk, kk] = self.point_bound[tk, kk] - dk
@@ -463,6 +480,11 @@ def scene_clearance(
     """The term for one candidate: exemptions and bounds from the reference poses
     ``T_ref`` (T, 4, 4) at the knots, the grasp ``T_tcp_obj`` and the held points (K, 3)."""
     s = settings
+    field = None
+    if s.scene_exact_near:
+        from strep.optimize.scene_distance import near_surface_field
+
+        field = near_surface_field(occupancy, margin_m=s.scene_exact_margin_m)
     skip = spheres.base_links | set(surface.link)
     idx = np.array([i for i, link in enumerate(spheres.link) if link not in skip], int)
     radius = np.concatenate([spheres.radius[idx], np.zeros(len(surface.link))])
@@ -502,6 +524,7 @@ def scene_clearance(
         T_tcp_obj=T_tcp_obj,
         weight=s.w_scene,
         tol=s.scene_tol_m,
+        field=field,
     )
 
 

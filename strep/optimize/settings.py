@@ -209,6 +209,18 @@ class SceneSettings(_Section):
         description="Reported as violated when a sphere or held point is deeper in the "
         "scene than its bound by more, m.",
     )
+    exact_near: bool = Field(
+        True,
+        description="Near the surface, use the exact distance to the occupancy's points "
+        "(minus exact_margin_m) instead of the conservative voxel field, which reads 1-2 cm "
+        "short there (strep.optimize.scene_distance); far away the voxel field stays.",
+    )
+    exact_margin_m: float = Field(
+        0.003,
+        ge=0,
+        description="The exact near-surface distance is lowered by this sensor margin (the "
+        "surface between two neighbouring depth samples can be nearer than either), m.",
+    )
 
 
 class LimitSettings(_Section):
@@ -377,6 +389,8 @@ FLAT_KEYS: dict[str, tuple[str, ...]] = {
     "scene_grasp_exempt_m": ("terms", "scene", "grasp_exempt_m"),
     "scene_contact_detect_m": ("terms", "scene", "contact_detect_m"),
     "scene_tol_m": ("terms", "scene", "tol_m"),
+    "scene_exact_near": ("terms", "scene", "exact_near"),
+    "scene_exact_margin_m": ("terms", "scene", "exact_margin_m"),
     "velocity_limit_fraction": ("limits", "velocity_limit_fraction"),
     "auto_time_scale": ("limits", "auto_time_scale"),
     "time_scale_margin": ("limits", "time_scale_margin"),

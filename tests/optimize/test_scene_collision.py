@@ -412,14 +412,36 @@ def test_plan_goes_around_a_box_in_its_path(panda) -> None:
     from strep.optimize.robot import tcp_pose
     from strep.optimize.scene_collision import line_penetrations
 
+    # retreat: the robot only (the held box is not checked on a line); the straight plan's
+    # links clear the wall (the box goes through it, the exact meshes of the links do not
+    # touch it), and clear a wall 30 cm tall they do not
+    tall = (np.array([0.50, -0.1, 0.15]), np.array([0.015, 0.12, 0.15]))
+    occ_tall = scene_occupancy(
+        _scene(CAMERA, _render(CAMERA, [tall])[0]), exclude=None, table=TABLE
+    )
+    far = np.tile(np.eye(4), (len(without.best.q), 1, 1))
+    far[:, :3, 3] = 5.0  # the held box out of the way: the links alone
     deep = {}
-    for name, sel in (("straight", without), ("around", with_term)):
+    for name, sel, o in (
+        ("straight", without, occ),
+        ("around", with_term, occ),
+        ("straight, tall wall", without, occ_tall),
+    ):
         q = sel.best.q
         tcp = np.stack([tcp_pose(panda, qi) for qi in q])
-        rec = line_penetrations(panda, occ, q, tcp, {"retreat": (0, len(q))}, settings=s)
+        rec = line_penetrations(panda, o, q, tcp, {"retreat": (0, len(q))}, settings=s)
         deep[name] = rec["retreat"]["scene_penetration_m"]
-    # (the straight plan's held box goes deep into the wall; the hand above it only brushes it)
-    assert deep["straight"] > 0.001 and deep["around"] == 0.0, deep
+    assert _exact_penetration(panda, without.best.q, far, wall) == 0.0
+    assert _exact_penetration(panda, without.best.q, far, tall) > 0.02
+    assert deep["straight"] == 0.0 and deep["around"] == 0.0, deep
+    assert deep["straight, tall wall"] > 0.02, deep
+    # the voxel field alone (before the exact near-surface distance) saw the straight
+    # plan's finger 2.6 mm in the wall its exact mesh clears
+    voxel = OptimizerSettings(max_iterations=40, scene_exact_near=False)
+    q = without.best.q
+    tcp = np.stack([tcp_pose(panda, qi) for qi in q])
+    rec = line_penetrations(panda, occ, q, tcp, {"retreat": (0, len(q))}, settings=voxel)
+    assert rec["retreat"]["scene_penetration_m"] > 0.001
 
 
 def panda_tcp(panda, q):
