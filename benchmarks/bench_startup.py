@@ -36,6 +36,7 @@ REPO = Path(__file__).resolve().parents[1]
 GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("typer + rich + pydantic (the CLI)", ("typer", "rich.console", "pydantic")),
     ("strep.cli", ("strep.cli",)),
+    ("compile's start-up trim where the tree has it (imports numpy, scipy's base)", ("TRIM",)),
     ("numpy", ("numpy",)),
     ("scipy.sparse", ("scipy.sparse",)),
     ("scipy.spatial.transform", ("scipy.spatial.transform",)),
@@ -67,13 +68,15 @@ PROBE = """
 import importlib, json, sys, time
 groups, robot_steps = json.loads(sys.argv[1]), json.loads(sys.argv[2])
 out = []
-try:  # what `strep compile` does before its imports, in trees that have it
-    from strep.cli.startup import skip_scipy_doc_notes
-    skip_scipy_doc_notes()
-except ImportError:
-    pass
 for label, mods in groups:
     c = time.process_time()
+    if mods == ["TRIM"]:  # what `strep compile` does first, in trees that have it
+        try:
+            from strep.cli.startup import skip_scipy_doc_notes
+            skip_scipy_doc_notes()  # imports numpy and scipy's base: counted here
+        except ImportError:
+            pass
+        mods = []
     for m in mods:
         if m == "osqp":
             try:
@@ -93,7 +96,7 @@ for label, stmt in robot_steps:
 print(json.dumps(out))
 """
 
-ALL_MODULES = "import " + ", ".join(m for _, mods in GROUPS for m in mods)
+ALL_MODULES = "import " + ", ".join(m for _, mods in GROUPS for m in mods if m != "TRIM")
 
 
 def _env(tree: Path, **extra: str) -> dict[str, str]:
