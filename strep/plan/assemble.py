@@ -485,9 +485,36 @@ def joint_space_retreat(
                 yaw_d, tilt_d = np.degrees(yaw), np.degrees(tilt)
                 what = f"joint_space (yaw {yaw_d:.0f} deg, tilt {tilt_d:.0f} deg)"
                 return np.stack([q0, res.q]), what
+    if q0.shape[0] < 6:
+        found = _least_tilted_retreat(panda, q0, distance, blend)
+        if found is not None:
+            return found
     raise RetreatInfeasible(
         f"retreat: no joint-space retreat rises {distance:.3f} m inside the clearance cone"
     )
+
+
+def _least_tilted_retreat(
+    robot: RobotModel, q0: np.ndarray, distance: float, blend: np.ndarray
+) -> tuple[np.ndarray, str] | None:
+    """On an arm with fewer than six joints: the TCP raised ``distance`` m along world +z
+    with only its position fixed, the approach axis tilted from the release's as little as
+    the arm allows (roll free), if its minimum-jerk joint path :func:`retreat_clears`.
+
+    A 5-joint arm cannot hold a full pose while it rises (the SO-101 releasing the bar at
+    7.5 cm has its wrist_flex at its limit: every full-pose target misses by 19-57 deg,
+    ``benchmarks/so101_retreat_diag.py``); the open gripper only needs to leave upward.
+    """
+    from strep.robots.explain import least_tilted_rise
+
+    tilt, q1 = least_tilted_rise(robot, q0, distance)
+    if not np.isfinite(tilt):
+        return None
+    data = robot.new_data()
+    path = q0 + blend[:, None] * (q1 - q0)
+    if not retreat_clears(np.stack([tcp_pose(robot, q, data) for q in path])):
+        return None
+    return np.stack([q0, q1]), f"joint_space, position only (approach tilted {tilt:.0f} deg)"
 
 
 # --------------------------------------------------------------------------- assembly

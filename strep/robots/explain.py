@@ -74,6 +74,13 @@ def line_note(robot: Any, q_fixed: np.ndarray, where: str, rise_m: float | None 
 def retreat_tilt(robot: Any, q_release: np.ndarray, rise_m: float) -> float:
     """Smallest angle, deg, between the TCP approach (z) and the release's over the
     configurations with the TCP ``rise_m`` above the release TCP (world +z), roll free."""
+    return least_tilted_rise(robot, q_release, rise_m)[0]
+
+
+def least_tilted_rise(robot: Any, q_release: np.ndarray, rise_m: float) -> tuple[float, np.ndarray]:
+    """(smallest approach tilt, deg; its joints (nq,)) with the TCP ``rise_m`` straight
+    above the release TCP (world +z, within 0.1 mm), roll free; (inf, q_release) when no
+    start reaches the position (:func:`axis_limit`)."""
     from types import SimpleNamespace
 
     from strep.optimize.robot import tcp_pose
@@ -87,7 +94,7 @@ def retreat_tilt(robot: Any, q_release: np.ndarray, rise_m: float) -> float:
         relation=Relation.aligned,
     )
     p = T0[:3, 3] + np.array([0.0, 0.0, rise_m])
-    return axis_limit(robot, approach, q_release, np.eye(4), p, AT_REFERENCE_M)[0]
+    return axis_limit(robot, approach, q_release, np.eye(4), p, AT_REFERENCE_M)
 
 
 def grasp_below_table(robot: Any, T_world_tcp: np.ndarray, table_z: float) -> str | None:

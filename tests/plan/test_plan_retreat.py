@@ -94,3 +94,27 @@ def test_joint_space_retreat_refuses_when_nothing_rises() -> None:
     panda = load_panda()
     with pytest.raises(RetreatInfeasible, match="joint-space retreat"):
         joint_space_retreat(panda, Q_WRIST_AT_LIMIT, 2.0)  # 2 m up is out of reach
+
+
+#: The SO-101 releasing the tapped bar 7.5 cm above the table (bar_tapping in its own
+#: world, ``strep world bar_tapping --robot so101``): wrist_flex at its limit, so no
+#: target with the full TCP pose fixed (raised, turned and tilted as for the Panda) has
+#: an IK solution on five joints.
+Q_SO101_BAR_RELEASE = np.array([-0.04071, 0.31241, -0.41304, 1.65803, 0.07774])
+
+
+def test_a_five_joint_arm_retreats_by_position_with_the_least_tilt() -> None:
+    from strep.optimize.robot import load_robot
+
+    so101 = load_robot("so101")
+    W, how = joint_space_retreat(so101, Q_SO101_BAR_RELEASE, 0.10)
+    assert how.startswith("joint_space, position only"), how
+    d = so101.new_data()
+    T0, T1 = tcp_pose(so101, W[0], d), tcp_pose(so101, W[-1], d)
+    assert np.allclose(T1[:3, 3] - T0[:3, 3], [0.0, 0.0, 0.10], atol=2e-4)
+    s = np.linspace(0.0, 1.0, 21)[:, None]
+    path = W[0] + (10 * s**3 - 15 * s**4 + 6 * s**5) * (W[-1] - W[0])
+    assert retreat_clears(np.stack([tcp_pose(so101, q, d) for q in path]))
+    tilt = np.degrees(np.arccos(np.clip(T0[:3, 2] @ T1[:3, 2], -1.0, 1.0)))
+    assert 10.0 < tilt < 45.0  # 27.5 deg: the least this arm's wrist allows here
+    assert f"tilted {tilt:.0f} deg" in how
