@@ -6,11 +6,21 @@ session cache and every test gets its own copy (tests may write bindings and out
 
 from __future__ import annotations
 
+import atexit
+import os
 import shutil
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+
+# The compile's on-disk cache (strep.cache) of this test session, inherited by the CLI
+# subprocesses: tests neither read a cache an earlier session or another checkout left in
+# ~/.cache/strep nor leave one behind there.
+if "STREP_CACHE_DIR" not in os.environ:
+    os.environ["STREP_CACHE_DIR"] = tempfile.mkdtemp(prefix="strep-test-cache-")
+    atexit.register(shutil.rmtree, os.environ["STREP_CACHE_DIR"], ignore_errors=True)
 
 
 @pytest.fixture(scope="session")
