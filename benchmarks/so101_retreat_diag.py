@@ -12,14 +12,10 @@ stages up to the optimizer run as ``strep compile`` runs them; then, for the rel
 4. a 5-joint target: the TCP ``rise`` m straight up with the approach tilted as little as
    possible, roll free (:func:`strep.robots.explain.axis_limit`), and whether the
    joint-space minimum-jerk path to it passes :func:`strep.plan.assemble.retreat_clears`.
-
-With ``--ablate-out DIR`` it then compiles the case (as ``strep compile --robot``) with the
-plan's joint-space retreat replaced, for an arm with fewer than six joints, by step 4's
-target (the ablation of the proposed fix; ``strep.plan`` itself is unchanged), and checks
-the plan with :func:`strep.bench.robot_checks.check_robot`.
+   The plan's joint-space retreat now uses this target on an arm with fewer than six
+   joints (the ``--ablate-out`` mode that measured it before is at cc6a29d).
 
 Run:  python benchmarks/so101_retreat_diag.py CASE_DIR [--robot so101] [--rise 0.10]
-      [--ablate-out DIR]
       (CASE_DIR holds skill/ and deploy/, e.g. benchmarks/robots_matrix.py's
       OUT/bar_tapping_so101)
 """
@@ -29,7 +25,6 @@ from __future__ import annotations
 import argparse
 import tempfile
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -104,90 +99,19 @@ def joint_space_grid(r: Any, q0: np.ndarray, rise: float) -> None:
 
 
 def five_joint_target(r: Any, q0: np.ndarray, rise: float) -> None:
-    """The least-tilted approach with the TCP ``rise`` straight up, and its joint path."""
+    """The least-tilted approach with the TCP ``rise`` straight up, and whether its joint
+    path clears (what the plan's 5-joint retreat, ``_least_tilted_retreat``, asks for)."""
     from strep.optimize.robot import tcp_pose
     from strep.plan.assemble import retreat_clears
-    from strep.robots.explain import AT_REFERENCE_M, axis_limit
-    from strep.vocab import Relation
+    from strep.robots.explain import least_tilted_rise
 
     d = r.new_data()
-    T0 = tcp_pose(r, q0, d)
-    spec = SimpleNamespace(
-        name="retreat",
-        axis_object=np.array([0.0, 0.0, 1.0]),
-        axis_world=T0[:3, 2],
-        relation=Relation.aligned,
-    )
     for h in (0.02, 0.05, rise):
-        tilt, q1 = axis_limit(r, spec, q0, np.eye(4), T0[:3, 3] + [0.0, 0.0, h], AT_REFERENCE_M)
+        tilt, q1 = least_tilted_rise(r, q0, h)
         s = np.linspace(0.0, 1.0, 21)
         path = q0 + (10 * s**3 - 15 * s**4 + 6 * s**5)[:, None] * (q1 - q0)
         clears = retreat_clears(np.stack([tcp_pose(r, q, d) for q in path]))
         print(f"  5-joint target {h:.2f} m up: approach tilt {tilt:.1f} deg, path clears {clears}")
-
-
-def five_joint_retreat(
-    robot: Any, q_release: np.ndarray, distance: float
-) -> tuple[np.ndarray, str]:
-    """A joint-space retreat to step 4's target (the ablation's replacement of
-    ``strep.plan.assemble.joint_space_retreat`` on an arm with fewer than six joints)."""
-    import strep.plan.assemble as A
-    from strep.optimize.robot import tcp_pose
-    from strep.robots.explain import AT_REFERENCE_M, axis_limit
-    from strep.vocab import Relation
-
-    q0 = np.asarray(q_release, float)
-    d = robot.new_data()
-    T0 = tcp_pose(robot, q0, d)
-    spec = SimpleNamespace(
-        name="retreat",
-        axis_object=np.array([0.0, 0.0, 1.0]),
-        axis_world=T0[:3, 2],
-        relation=Relation.aligned,
-    )
-    p = T0[:3, 3] + [0.0, 0.0, distance]
-    tilt, q1 = axis_limit(robot, spec, q0, np.eye(4), p, AT_REFERENCE_M)
-    s = np.linspace(0.0, 1.0, 21)
-    path = q0 + (10 * s**3 - 15 * s**4 + 6 * s**5)[:, None] * (q1 - q0)
-    if np.isfinite(tilt) and A.retreat_clears(np.stack([tcp_pose(robot, q, d) for q in path])):
-        return np.stack([q0, q1]), f"joint_space 5-joint (tilt {tilt:.0f} deg)"
-    raise A.RetreatInfeasible("retreat: no 5-joint retreat rises inside the clearance cone")
-
-
-def ablate(case: Path, robot: str, out: Path) -> None:
-    """Compile the case with :func:`five_joint_retreat` standing in (module docstring)."""
-    import json
-
-    import strep.plan.assemble as A
-    from strep.bench.checks import execution_from_npz
-    from strep.bench.robot_checks import check_robot
-    from strep.errors import PlanInfeasible
-    from strep.stages.compile import compile_skill
-
-    original = A.joint_space_retreat
-
-    def patched(panda: Any, q_release: np.ndarray, distance: float, **kw: Any) -> Any:
-        if panda.nq >= 6:
-            return original(panda, q_release, distance, **kw)
-        return five_joint_retreat(panda, q_release, distance)
-
-    A.joint_space_retreat = patched  # type: ignore[assignment]
-    settings = {"robot": robot, "plots": False}
-    try:
-        compile_skill(case / "skill", case / "deploy", out, settings=settings, force=True)
-    except PlanInfeasible as exc:
-        print(f"ablation: no plan: {str(exc)[-300:]}")
-        return
-    finally:
-        A.joint_space_retreat = original  # type: ignore[assignment]
-    ex = execution_from_npz(np.load(out / "trajectory.npz"))
-    rc = check_robot(ex.t, ex.q, robot=robot)
-    retreat = json.loads((out / "plan.json").read_text())["plan"]["lines"]["retreat"]
-    print(
-        f"ablation: compiled, retreat {retreat['direction']}; robot checks "
-        f"{'pass' if rc.ok else 'FAIL ' + '; '.join(rc.violations)}, min link height "
-        f"{rc.min_link_height_m * 1000:.1f} mm, velocity ratio {rc.max_velocity_ratio:.2f}"
-    )
 
 
 def main() -> None:
@@ -198,7 +122,6 @@ def main() -> None:
     ap.add_argument("case", type=Path)
     ap.add_argument("--robot", default="so101")
     ap.add_argument("--rise", type=float, default=0.10)
-    ap.add_argument("--ablate-out", type=Path, default=None)
     args = ap.parse_args()
     r = load_robot(args.robot)
     for c in optimized_candidates(args.case, args.robot):
@@ -216,8 +139,6 @@ def main() -> None:
         line_steps(r, q0, np.array([0.0, 0.0, 1.0]), "world_+z")
         joint_space_grid(r, q0, args.rise)
         five_joint_target(r, q0, args.rise)
-    if args.ablate_out is not None:
-        ablate(args.case, args.robot, args.ablate_out)
 
 
 if __name__ == "__main__":
