@@ -343,6 +343,27 @@ def check_args(
     return ALL_TASK_DEFS[task]
 
 
+def _case_spec(
+    task: str,
+    variant: int,
+    demo: int,
+    reuse: str | None,
+    camera: str,
+    poses: str,
+    flow: str,
+    robot: str | None,
+) -> Task:
+    """The checked task definition, its free objects scaled for ``robot`` (when given)."""
+    spec = check_args(task, variant, demo, reuse, camera, poses)
+    if robot is not None:
+        from strep.world.jaws import object_scale, with_object_scale
+
+        spec = with_object_scale(spec, object_scale(robot))
+    if flow not in FLOW_SOURCES:
+        raise StrepInputError(f"unknown flow {flow!r}; choose one of {', '.join(FLOW_SOURCES)}")
+    return spec
+
+
 def generate_case(
     task: str,
     out_dir: Path,
@@ -380,13 +401,7 @@ def generate_case(
     The case is built in a temporary sibling directory and moved into place when complete,
     replacing an existing ``out_dir`` (a failure leaves the old one untouched).
     """
-    spec = check_args(task, variant, demo, reuse, camera, poses)
-    if robot is not None:
-        from strep.world.jaws import object_scale, with_object_scale
-
-        spec = with_object_scale(spec, object_scale(robot))
-    if flow not in FLOW_SOURCES:
-        raise StrepInputError(f"unknown flow {flow!r}; choose one of {', '.join(FLOW_SOURCES)}")
+    spec = _case_spec(task, variant, demo, reuse, camera, poses, flow, robot)
     noise = noise if noise is not None else WorldNoise()
     final = Path(out_dir)
     if final.exists() and not final.is_dir():
@@ -427,6 +442,98 @@ def generate_case(
     )
 
 
+@dataclass(frozen=True)
+class _CaseId:
+    """What names one case: its task (and that task's index in ``ALL_TASKS``), seed, demo,
+    deployment variant and reuse; every noise stream of the case is keyed by these."""
+
+    task: str
+    tid: int
+    seed: int
+    demo: int
+    variant: int
+    reuse: str | None
+
+    @property
+    def rid(self) -> int:
+        """0 without reuse, else 1 + the reuse's index in ``REUSES``."""
+        return 0 if self.reuse is None else 1 + list(REUSES).index(self.reuse)
+
+    def rng(self, *key: int) -> np.random.Generator:
+        """The generator of stream ``key`` of this case: ``_rng(seed, tid, *key)``."""
+        return _rng(self.seed, self.tid, *key)
+
+
+@dataclass(frozen=True)
+class _Source:
+    """The source scene as rendered and written: what the deployment and the truth use.
+
+    ``T_body_obj`` (4, 4) the object frame (visible centroid, body axes) in the body
+    frame; ``traj`` (N, 4, 4) the object frame's world trajectory; ``reply`` the oracle
+    VLM's exact source reply.
+    """
+
+    layout: Layout
+    camera: Camera
+    demo: Demo
+    hand: Body
+    frame0: Frame
+    rgb0: np.ndarray
+    depth0: np.ndarray
+    T_body_obj: np.ndarray
+    traj: np.ndarray
+    reply: Any
+    sdir: Path
+
+    @property
+    def mi(self) -> int:
+        """Index of the manipulated body in the source layout's body list."""
+        return self.layout.index(self.layout.manipulated)
+
+
+@dataclass(frozen=True)
+class _Deploy:
+    """The deployment scene as rendered and written, with the oracle's exact replies.
+
+    ``T_obj`` (4, 4) the object frame in the world; ``grasps`` the task's grasp specs of
+    the deployment layout (body frame).
+    """
+
+    layout: Layout
+    camera: Camera
+    frame: Frame
+    T_obj: np.ndarray
+    reply: Any
+    grasp_reply: Any
+    grasps: list
+    ddir: Path
+
+
+def _configure(
+    spec: Task, case: _CaseId, poses: str, noise: WorldNoise, robot: str | None, axes: dict
+) -> Task:
+    """The task with its sampled layouts (``poses="random"``) and fitted to the robot's
+    reach (``robot``), both recorded in ``axes``."""
+    if poses == "random":
+        cfg_src = spec.sample_config(case.rng(10))
+        cfg_dep = cfg_src if case.variant == 0 else spec.sample_config(case.rng(11, case.variant))
+        spec = spec.with_configs({0: cfg_src, case.variant: cfg_dep})
+        axes["configs"] = {"source": list(cfg_src), "deploy": list(cfg_dep)}
+    if robot is not None:
+        spec = _fit_reach(
+            spec,
+            case.tid,
+            case.variant,
+            case.demo,
+            case.seed,
+            case.reuse,
+            noise,
+            robot,
+            axes,
+        )
+    return spec
+
+
 def _generate(
     spec: Task,
     task: str,
@@ -444,28 +551,38 @@ def _generate(
     robot: str | None = None,
 ) -> WorldTruth:
     """Write source/, deploy/ and truth.json into ``out``; return the truth."""
-    tid = ALL_TASKS.index(task)
-    rid = 0 if reuse is None else 1 + list(REUSES).index(reuse)
+    case = _CaseId(task, ALL_TASKS.index(task), seed, demo, variant, reuse)
     axes: dict = {"camera": camera_mode, "poses": poses}
-    if poses == "random":
-        cfg_src = spec.sample_config(_rng(seed, tid, 10))
-        cfg_dep = cfg_src if variant == 0 else spec.sample_config(_rng(seed, tid, 11, variant))
-        spec = spec.with_configs({0: cfg_src, variant: cfg_dep})
-        axes["configs"] = {"source": list(cfg_src), "deploy": list(cfg_dep)}
-    if robot is not None:
-        spec = _fit_reach(spec, tid, variant, demo, seed, reuse, noise, robot, axes)
+    spec = _configure(spec, case, poses, noise, robot, axes)
+    src = _render_source(spec, case, out, noise, camera_mode, video, axes)
+    flow_info = _write_source_flow(src, spec, case, noise, video, flow)
+    dep = _render_deploy(spec, case, out, src, noise, camera_mode, axes)
+    vlm_log = _imperfect_vlm(src, dep, case, noise)
+    truth = _world_truth(spec, case, src, dep, noise, vlm_log, flow_info, axes)
+    _write_json(out / "truth.json", truth.model_dump(mode="json"))
+    return truth
 
-    # ---------------------------------------------------------------- source scene
+
+def _render_source(
+    spec: Task,
+    case: _CaseId,
+    out: Path,
+    noise: WorldNoise,
+    camera_mode: str,
+    video: bool,
+    axes: dict,
+) -> _Source:
+    """Script the demonstration, render and write the source scene (its keyframes unless
+    the whole ``video`` follows) and the oracle's source reply."""
     src = spec.layout(0)
-    camera = _camera(spec, src, camera_mode, _rng(seed, tid, 7), axes, "source_mount")
+    camera = _camera(spec, src, camera_mode, case.rng(7), axes, "source_mount")
     mi = src.index(src.manipulated)
-    demo_run = spec.demo(src, demo, _rng(seed, tid, 1, demo), tremor=noise.tremor)
+    demo_run = spec.demo(src, case.demo, case.rng(1, case.demo), tremor=noise.tremor)
     grasps_src = spec.grasps(src, toward_camera(camera, src))
     T_body_tcp = grasps_src[0].T_body_tcp
     T_hand, present = _hand_track(demo_run, T_body_tcp)
     demo_run.T_world_hand, demo_run.hand_present = T_hand, present
-    r_src = _rng(seed, tid, 2, demo)
-    frame0, rgb0, depth0 = _render_scene(camera, src, r_src, noise)
+    frame0, rgb0, depth0 = _render_scene(camera, src, case.rng(2, case.demo), noise)
     c0, _ = _visible_centroid(frame0, mi)
     T_wb0 = demo_run.T_world_body[0]
     T_body_obj = np.linalg.inv(T_wb0) @ np.block(
@@ -476,155 +593,231 @@ def _generate(
     sdir = out / "source"
     write_scene(sdir, rgb0, depth0, camera, instruction=src.instruction)
     hand = hand_body()
-    keys = np.unique(np.round(np.linspace(0, demo_run.n_frames - 1, N_KEYFRAMES)).astype(int))
     (sdir / "frames").mkdir(parents=True, exist_ok=True)
+    if not video:  # the whole video overwrites the keyframes
+        _write_keyframes(sdir, camera, src, demo_run, hand, frame0)
+    pointer = Pointer(camera, frame0, case.rng(4, case.demo), noise.cue_pixel_sigma)
+    reply = source_reply(spec, src, demo_run, pointer)
+    _write_json(sdir / "vlm" / "source.json", reply.model_dump(mode="json", exclude_none=True))
+    return _Source(
+        layout=src,
+        camera=camera,
+        demo=demo_run,
+        hand=hand,
+        frame0=frame0,
+        rgb0=rgb0,
+        depth0=depth0,
+        T_body_obj=T_body_obj,
+        traj=traj,
+        reply=reply,
+        sdir=sdir,
+    )
+
+
+def _write_keyframes(
+    sdir: Path, camera: Camera, src: Layout, demo_run: Demo, hand: Body, frame0: Frame
+) -> None:
+    """``N_KEYFRAMES`` frames of the demonstration (noise-free RGB) into ``sdir/frames``."""
     from PIL import Image
 
-    for t in keys if not video else ():  # the whole video overwrites the keyframes
+    mi = src.index(src.manipulated)
+    keys = np.unique(np.round(np.linspace(0, demo_run.n_frames - 1, N_KEYFRAMES)).astype(int))
+    for t in keys:
         if t == 0:  # the video's first frame is the source image itself
             shutil.copyfile(sdir / "rgb.png", sdir / "frames" / f"{t:06d}.png")
             continue
-        else:
-            key_poses = src.pose_list()
-            key_poses[mi] = demo_run.T_world_body[t]
-            static = tuple(i for i in range(len(key_poses)) if i != mi)
-            f = render(
-                camera, [*src.bodies, hand], [*key_poses, T_hand[t]], reuse=frame0, static=static
-            )
-            img = to_uint8(f.rgb)
+        key_poses = src.pose_list()
+        key_poses[mi] = demo_run.T_world_body[t]
+        static = tuple(i for i in range(len(key_poses)) if i != mi)
+        f = render(
+            camera,
+            [*src.bodies, hand],
+            [*key_poses, demo_run.T_world_hand[t]],
+            reuse=frame0,
+            static=static,
+        )
+        img = to_uint8(f.rgb)
         Image.fromarray(img).save(sdir / "frames" / f"{t:06d}.png", compress_level=3)
-    pointer = Pointer(camera, frame0, _rng(seed, tid, 4, demo), noise.cue_pixel_sigma)
-    reply = source_reply(spec, src, demo_run, pointer)
-    _write_json(sdir / "vlm" / "source.json", reply.model_dump(mode="json", exclude_none=True))
+
+
+def _write_source_flow(
+    src: _Source, spec: Task, case: _CaseId, noise: WorldNoise, video: bool, flow: str
+) -> dict[str, Any]:
+    """Render the whole ``video`` (when asked) and write ``flow.npz``: synthetic or tracked
+    on that video (``flow``); returns how the flow was made (for truth.json)."""
+    s, run = src, src.demo
     rendered = None
     if video:
         from strep.world.video import render_video, write_video
 
         rendered = render_video(
-            camera,
-            src.bodies,
-            src.pose_list(),
-            mi,
-            demo_run.T_world_body,
-            hand,
-            T_hand,
-            present,
-            frame0,
-            rgb0,
-            depth0,
+            s.camera,
+            s.layout.bodies,
+            s.layout.pose_list(),
+            s.mi,
+            run.T_world_body,
+            s.hand,
+            run.T_world_hand,
+            run.hand_present,
+            s.frame0,
+            s.rgb0,
+            s.depth0,
             spec.fps,
-            lambda t: _rng(seed, tid, 20, demo, t),
+            lambda t: case.rng(20, case.demo, t),
             rgb_sigma=noise.rgb_sigma,
             depth_sigma_at_1m=noise.depth_sigma_at_1m,
             depth_noise=noise.depth,
         )
-        write_video(sdir, rendered, camera)
+        write_video(s.sdir, rendered, s.camera)
     if flow == "tracked":
         assert rendered is not None
-        arrays, flow_info = _tracked_flow(sdir, rendered, reply)
+        arrays, flow_info = _tracked_flow(s.sdir, rendered, s.reply)
     else:
         arrays, flow_info = synthesize_flow(
-            camera,
-            src.bodies,
-            src.pose_list(),
-            frame0,
-            mi,
-            demo_run.T_world_body,
-            T_hand,
-            present,
-            hand,
-            demo_run.grasp_frame,
+            s.camera,
+            s.layout.bodies,
+            s.layout.pose_list(),
+            s.frame0,
+            s.mi,
+            run.T_world_body,
+            run.T_world_hand,
+            run.hand_present,
+            s.hand,
+            run.grasp_frame,
             spec.fps,
-            _rng(seed, tid, 3, demo),
+            case.rng(3, case.demo),
             noise.flow,
         )
-    save_npz(sdir / "flow.npz", arrays)
+    save_npz(s.sdir / "flow.npz", arrays)
+    return flow_info
 
-    # ---------------------------------------------------------------- deployment scene
-    dep = spec.layout(variant, reuse=reuse, deploy=True)
+
+def _render_deploy(
+    spec: Task,
+    case: _CaseId,
+    out: Path,
+    src: _Source,
+    noise: WorldNoise,
+    camera_mode: str,
+    axes: dict,
+) -> _Deploy:
+    """Render and write the deployment scene and the oracle's deploy and grasp replies."""
+    dep = spec.layout(case.variant, reuse=case.reuse, deploy=True)
     di = dep.index(dep.manipulated)
-    r_cam = _rng(seed, tid, 8, variant, rid)
+    r_cam = case.rng(8, case.variant, case.rid)
     camera_d = _camera(spec, dep, camera_mode, r_cam, axes, "deploy_mount")
-    r_dep = _rng(seed, tid, 5, variant, rid)
+    r_dep = case.rng(5, case.variant, case.rid)
     frame_d, rgb_d, depth_d = _render_scene(camera_d, dep, r_dep, noise)
-    if dep.manipulated == src.manipulated:
-        T_obj_d = dep.poses[dep.manipulated] @ T_body_obj
+    if dep.manipulated == src.layout.manipulated:
+        T_obj_d = dep.poses[dep.manipulated] @ src.T_body_obj
     else:  # another object: its own visible centroid, world axes
         cd, _ = _visible_centroid(frame_d, di)
         T_obj_d = np.eye(4)
         T_obj_d[:3, 3] = cd
     ddir = out / "deploy"
     write_scene(ddir, rgb_d, depth_d, camera_d, instruction=dep.instruction)
-    pointer_d = Pointer(camera_d, frame_d, _rng(seed, tid, 6, variant, rid), noise.cue_pixel_sigma)
-    dreply = deploy_reply(spec, dep, pointer_d, reuse)
+    r_cue = case.rng(6, case.variant, case.rid)
+    pointer_d = Pointer(camera_d, frame_d, r_cue, noise.cue_pixel_sigma)
+    dreply = deploy_reply(spec, dep, pointer_d, case.reuse)
     _write_json(ddir / "vlm" / "deploy.json", dreply.model_dump(mode="json", exclude_none=True))
     specs_d = spec.grasps(dep, toward_camera(camera_d, dep))
     greply = grasp_reply(dep, specs_d, pointer_d)
     _write_json(ddir / "vlm" / "grasps.json", greply.model_dump(mode="json", exclude_none=True))
-    vlm_log: list[str] = []
-    if noise.vlm != "exact":  # an imperfect VLM: the replies as it would give them
-        from strep.world.vlm_errors import VLM_LEVELS, perturb
+    return _Deploy(
+        layout=dep,
+        camera=camera_d,
+        frame=frame_d,
+        T_obj=T_obj_d,
+        reply=dreply,
+        grasp_reply=greply,
+        grasps=specs_d,
+        ddir=ddir,
+    )
 
-        if noise.vlm not in VLM_LEVELS:
-            raise StrepInputError(
-                f"unknown VLM error level {noise.vlm!r}; choose one of {', '.join(VLM_LEVELS)}"
-            )
-        reply, dreply, greply, vlm_log = perturb(
-            reply,
-            dreply,
-            greply,
-            VLM_LEVELS[noise.vlm],
-            _rng(seed, tid, 12, demo, variant, rid),
-            n_frames=demo_run.n_frames,
-            image_size=(camera_d.width, camera_d.height),
-            source_size=(camera.width, camera.height),
+
+def _imperfect_vlm(src: _Source, dep: _Deploy, case: _CaseId, noise: WorldNoise) -> list[str]:
+    """With an imperfect VLM (``noise.vlm`` other than "exact"): rewrite the three replies
+    as it would give them; returns what changed in words (empty for the exact VLM)."""
+    if noise.vlm == "exact":
+        return []
+    from strep.world.vlm_errors import VLM_LEVELS, perturb
+
+    if noise.vlm not in VLM_LEVELS:
+        raise StrepInputError(
+            f"unknown VLM error level {noise.vlm!r}; choose one of {', '.join(VLM_LEVELS)}"
         )
-        for path, r in (
-            (sdir / "vlm" / "source.json", reply),
-            (ddir / "vlm" / "deploy.json", dreply),
-            (ddir / "vlm" / "grasps.json", greply),
-        ):
-            _write_json(path, r.model_dump(mode="json", exclude_none=True))
+    reply, dreply, greply, vlm_log = perturb(
+        src.reply,
+        dep.reply,
+        dep.grasp_reply,
+        VLM_LEVELS[noise.vlm],
+        case.rng(12, case.demo, case.variant, case.rid),
+        n_frames=src.demo.n_frames,
+        image_size=(dep.camera.width, dep.camera.height),
+        source_size=(src.camera.width, src.camera.height),
+    )
+    for path, r in (
+        (src.sdir / "vlm" / "source.json", reply),
+        (dep.ddir / "vlm" / "deploy.json", dreply),
+        (dep.ddir / "vlm" / "grasps.json", greply),
+    ):
+        _write_json(path, r.model_dump(mode="json", exclude_none=True))
+    return vlm_log
 
-    # ---------------------------------------------------------------- truth
-    Td = dep.poses[dep.manipulated]
-    all_bodies = {b.name: b for b in [*src.bodies, *dep.bodies, hand]}
-    truth = WorldTruth(
-        task=task,
+
+def _grasps_truth(T_world_body: np.ndarray, grasps: list) -> list[GraspTruth]:
+    """The deployment grasps in the world (body pose ``T_world_body`` (4, 4))."""
+    Td = T_world_body
+    return [
+        GraspTruth(
+            index=i,
+            quality=s.quality,
+            anchor=[round(float(x), 9) for x in Td[:3, :3] @ s.anchor + Td[:3, 3]],
+            tcp=pose(Td @ s.T_body_tcp),
+            width=float(s.width),
+            note=s.note,
+        )
+        for i, s in enumerate(grasps)
+    ]
+
+
+def _world_truth(
+    spec: Task,
+    case: _CaseId,
+    src: _Source,
+    dep: _Deploy,
+    noise: WorldNoise,
+    vlm_log: list[str],
+    flow_info: dict[str, Any],
+    axes: dict,
+) -> WorldTruth:
+    """The case's ground truth (truth.json)."""
+    run, d = src.demo, dep.layout
+    all_bodies = {b.name: b for b in [*src.layout.bodies, *d.bodies, src.hand]}
+    return WorldTruth(
+        task=case.task,
         geometry=spec.geometry,
-        variant=variant,
-        demo=demo,
-        seed=seed,
-        reuse=reuse,
+        variant=case.variant,
+        demo=case.demo,
+        seed=case.seed,
+        reuse=case.reuse,
         fps=spec.fps,
-        n_frames=demo_run.n_frames,
-        phases=[PhaseTruth(name=n, frames=[a, b]) for n, a, b in demo_run.phases],
-        grasp_frame=demo_run.grasp_frame,
-        release_frame=demo_run.release_frame,
+        n_frames=run.n_frames,
+        phases=[PhaseTruth(name=n, frames=[a, b]) for n, a, b in run.phases],
+        grasp_frame=run.grasp_frame,
+        release_frame=run.release_frame,
         demo_params=(
-            {**demo_run.params, "vlm_level": noise.vlm, "vlm_errors": vlm_log}
+            {**run.params, "vlm_level": noise.vlm, "vlm_errors": vlm_log}
             if noise.vlm != "exact"
-            else demo_run.params
+            else run.params
         ),
-        T_body_obj=pose(T_body_obj),
-        trajectory=matrices(traj),
-        body_trajectory=matrices(demo_run.T_world_body),
+        T_body_obj=pose(src.T_body_obj),
+        trajectory=matrices(src.traj),
+        body_trajectory=matrices(run.T_world_body),
         flow=flow_info,
-        source=_scene_truth(src, frame0, traj[0]),
-        deploy=_scene_truth(dep, frame_d, T_obj_d),
-        grasps=[
-            GraspTruth(
-                index=i,
-                quality=s.quality,
-                anchor=[round(float(x), 9) for x in Td[:3, :3] @ s.anchor + Td[:3, 3]],
-                tcp=pose(Td @ s.T_body_tcp),
-                width=float(s.width),
-                note=s.note,
-            )
-            for i, s in enumerate(specs_d)
-        ],
+        source=_scene_truth(src.layout, src.frame0, src.traj[0]),
+        deploy=_scene_truth(d, dep.frame, dep.T_obj),
+        grasps=_grasps_truth(d.poses[d.manipulated], dep.grasps),
         bodies=_bodies_truth(list(all_bodies.values())),
         axes=axes,
     )
-    _write_json(out / "truth.json", truth.model_dump(mode="json"))
-    return truth

@@ -208,34 +208,49 @@ def _visible(
     return (t >= 1.0 - tol / np.maximum(dist, 1e-9)) & camera.in_image(uv) & in_front
 
 
-def synthesize_flow(
-    camera: Camera,
-    bodies: list[Body],
-    body_poses: list[np.ndarray],
+@dataclass(frozen=True)
+class _Queries:
+    """Where the tracker's queries sit at frame 0.
+
+    ``p_obj_w0`` (n_obj, 3) object surface points, world frame; ``p_obj_b`` the same in
+    the manipulated body's frame; ``p_bg_w`` (n_bg, 3) background points, world frame;
+    ``p_hand_h`` (n_hand, 3) hand surface points, hand frame (metres).
+    """
+
+    p_obj_w0: np.ndarray
+    p_obj_b: np.ndarray
+    p_bg_w: np.ndarray
+    p_hand_h: np.ndarray
+
+    @property
+    def n_obj(self) -> int:
+        return len(self.p_obj_w0)
+
+    @property
+    def n_bg(self) -> int:
+        return len(self.p_bg_w)
+
+    @property
+    def n_hand(self) -> int:
+        return len(self.p_hand_h)
+
+
+def _query_points(
     frame0: Frame,
     manipulated: int,
-    T_world_body: np.ndarray,
-    T_world_hand: np.ndarray,
-    hand_present: np.ndarray,
+    T_world_body0: np.ndarray,
     hand: Body,
-    grasp_frame: int,
-    fps: float,
     rng: np.random.Generator,
     noise: FlowNoise,
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The arrays of flow.npz and a description of how they were made (for truth.json).
-
-    ``body_poses`` are the frame-0 poses; body ``manipulated`` follows ``T_world_body``
-    (N, 4, 4); the hand follows ``T_world_hand`` where ``hand_present``.
-    """
-    N = T_world_body.shape[0]
-    _H, _W = frame0.label.shape
+) -> _Queries:
+    """Sample the queries: on the eroded object mask, on the background (half of them
+    within 140 px of the object's pixel centroid) and on the hand's surface."""
     obj_mask = binary_erosion(frame0.label == manipulated, iterations=1)
     vs, us = np.nonzero(obj_mask)
     n_obj = min(noise.object_tracks, len(vs))
     pick = rng.choice(len(vs), n_obj, replace=False)
     p_obj_w0 = frame0.points[vs[pick], us[pick]]
-    T0inv = np.linalg.inv(T_world_body[0])
+    T0inv = np.linalg.inv(T_world_body0)
     p_obj_b = p_obj_w0 @ T0inv[:3, :3].T + T0inv[:3, 3]
 
     bg_mask = (frame0.label >= 0) & (frame0.label != manipulated)
@@ -256,8 +271,36 @@ def synthesize_flow(
     p_hand_h = (
         hand.surface_samples(max(n_hand * 3, 1), rng)[:n_hand] if n_hand else np.zeros((0, 3))
     )
+    return _Queries(p_obj_w0, p_obj_b, p_bg_w, p_hand_h)
 
-    # roles of object tracks: some stick to the background, some get dragged by the hand
+
+@dataclass(frozen=True)
+class _Failures:
+    """Object tracks the tracker gets wrong: ``stuck`` (indices) stop at frames
+    ``stuck_at`` and stay on the background; ``dragged`` follow the hand from frame
+    ``drag_at`` (``n_drag`` of them asked for). ``roles`` (P,) the role code of every
+    track."""
+
+    roles: np.ndarray
+    stuck: np.ndarray
+    stuck_at: Any
+    dragged: np.ndarray
+    drag_at: int
+    n_drag: int
+
+
+def _track_failures(
+    q: _Queries,
+    T_world_body: np.ndarray,
+    T_world_hand: np.ndarray,
+    grasp_frame: int,
+    rng: np.random.Generator,
+    noise: FlowNoise,
+) -> _Failures:
+    """Pick the stuck object tracks (at random, stopping while the object moves) and the
+    dragged ones (those nearest the hand at the grasp)."""
+    N = T_world_body.shape[0]
+    n_obj, n_bg, n_hand = q.n_obj, q.n_bg, q.n_hand
     roles = np.array([ROLE_OBJECT] * n_obj + [ROLE_BACKGROUND] * n_bg + [ROLE_HAND] * n_hand)
     moving = np.nonzero(np.linalg.norm(np.diff(T_world_body[:, :3, 3], axis=0), axis=1) > 1e-4)[0]
     first_move = int(moving[0]) if len(moving) else N // 2
@@ -267,29 +310,45 @@ def synthesize_flow(
     idx = rng.permutation(n_obj)
     stuck = idx[:n_stuck]
     g_world = T_world_hand[min(grasp_frame, N - 1), :3, 3]
-    by_dist = np.argsort(np.linalg.norm(p_obj_w0 - g_world, axis=1))
+    by_dist = np.argsort(np.linalg.norm(q.p_obj_w0 - g_world, axis=1))
     dragged = np.array([i for i in by_dist if i not in set(stuck.tolist())][:n_drag], dtype=int)
     roles[stuck] = ROLE_STUCK
     roles[dragged] = ROLE_DRAGGED
     stuck_at: Any = (
         rng.integers(first_move, max(first_move + 1, last_move), size=n_stuck) if n_stuck else []
     )
-    drag_at = max(grasp_frame - 2, 1)
+    return _Failures(roles, stuck, stuck_at, dragged, max(grasp_frame - 2, 1), n_drag)
 
-    P = n_obj + n_bg + n_hand
-    world = np.zeros((N, P, 3))
+
+def _world_tracks(
+    q: _Queries,
+    fail: _Failures,
+    T_world_body: np.ndarray,
+    T_world_hand: np.ndarray,
+    fps: float,
+    rng: np.random.Generator,
+    noise: FlowNoise,
+) -> np.ndarray:
+    """Where every track truly is (N, P, 3), world frame: the object's rigidly with the
+    body, the background's static, the hand's with the hand plus a wiggle; stuck tracks
+    stop, dragged ones follow the hand (with a larger wiggle)."""
+    N = T_world_body.shape[0]
+    n_obj, n_bg, n_hand = q.n_obj, q.n_bg, q.n_hand
+    n_drag = fail.n_drag
+    world = np.zeros((N, n_obj + n_bg + n_hand, 3))
     phase = rng.uniform(0, 2 * np.pi, (n_hand + n_drag, 3))
     wig_freq = rng.uniform(0.5, 1.5, (n_hand + n_drag, 1))
     t_s = np.arange(N) / fps
     for t in range(N):
         Tb, Th = T_world_body[t], T_world_hand[t]
-        world[t, :n_obj] = p_obj_b @ Tb[:3, :3].T + Tb[:3, 3]
-        world[t, n_obj : n_obj + n_bg] = p_bg_w
+        world[t, :n_obj] = q.p_obj_b @ Tb[:3, :3].T + Tb[:3, 3]
+        world[t, n_obj : n_obj + n_bg] = q.p_bg_w
         wig = noise.hand_wiggle * np.sin(2 * np.pi * wig_freq * t_s[t] + phase)
-        world[t, n_obj + n_bg :] = p_hand_h @ Th[:3, :3].T + Th[:3, 3] + wig[:n_hand]
-    for k, i in enumerate(stuck):
-        world[stuck_at[k] :, i] = world[stuck_at[k], i]
+        world[t, n_obj + n_bg :] = q.p_hand_h @ Th[:3, :3].T + Th[:3, 3] + wig[:n_hand]
+    for k, i in enumerate(fail.stuck):
+        world[fail.stuck_at[k] :, i] = world[fail.stuck_at[k], i]
     if n_drag:
+        drag_at, dragged = fail.drag_at, fail.dragged
         Th0 = T_world_hand[drag_at]
         p_h = (world[drag_at, dragged] - Th0[:3, 3]) @ Th0[:3, :3]
         for t in range(drag_at, N):
@@ -300,7 +359,22 @@ def synthesize_flow(
                 * np.sin(2 * np.pi * wig_freq[n_hand:] * t_s[t] + phase[n_hand:])
             )
             world[t, dragged] = p_h @ Th[:3, :3].T + Th[:3, 3] + wig
+    return world
 
+
+def _ray_cast_visibility(
+    camera: Camera,
+    bodies: list[Body],
+    body_poses: list[np.ndarray],
+    manipulated: int,
+    T_world_body: np.ndarray,
+    T_world_hand: np.ndarray,
+    hand_present: np.ndarray,
+    hand: Body,
+    world: np.ndarray,
+) -> np.ndarray:
+    """(N, P) whether each track's true point is the first surface its camera ray hits."""
+    N, P = world.shape[:2]
     visible = np.zeros((N, P), bool)
     all_bodies = [*bodies, hand]
     for t in range(N):
@@ -310,7 +384,21 @@ def synthesize_flow(
             visible[t] = _visible(camera, all_bodies, [*poses, T_world_hand[t]], world[t])
         else:
             visible[t] = _visible(camera, bodies, poses, world[t])
-    # the tracker loses some tracks for a while
+    return visible
+
+
+def _tracker_visibility(
+    visible: np.ndarray,
+    world: np.ndarray,
+    q: _Queries,
+    rng: np.random.Generator,
+    noise: FlowNoise,
+) -> np.ndarray:
+    """The tracker's visibility flags (N, P) from the true ``visible`` (changed in place):
+    bursts of lost object tracks and a few wrong flags. Hand tracks (the last ``q.n_hand``
+    columns) are queried where the hand first shows: ``world`` holds them there before."""
+    N, P = visible.shape
+    n_obj = q.n_obj
     n_burst = round(noise.burst_fraction * n_obj)
     for i in rng.choice(n_obj, n_burst, replace=False) if n_burst else []:
         start = int(rng.integers(0, N))
@@ -319,13 +407,25 @@ def synthesize_flow(
         flip = rng.random((N, P)) < noise.flag_errors
         flip[0] = False
         visible ^= flip
-    if n_hand:  # hand tracks are queried where the hand first shows; invisible before
-        hand_cols = np.arange(n_obj + n_bg, P)
+    if q.n_hand:  # hand tracks are queried where the hand first shows; invisible before
+        hand_cols = np.arange(n_obj + q.n_bg, P)
         for c in hand_cols:
             seen = np.nonzero(visible[:, c])[0]
             if len(seen):
                 world[: seen[0], c] = world[seen[0], c]
+    return visible
 
+
+def _tracker_measurements(
+    camera: Camera,
+    world: np.ndarray,
+    visible: np.ndarray,
+    rng: np.random.Generator,
+    noise: FlowNoise,
+) -> tuple[np.ndarray, np.ndarray, DepthError]:
+    """The tracker's pixels (N, P, 2) (noise and drift, larger where it cannot see), its
+    points (N, P, 3) in the source camera frame at its depth, and the depth error drawn."""
+    N, P = visible.shape
     cam = np.stack([camera.world_to_camera(world[t]) for t in range(N)])
     uv = np.stack([camera.project_camera(cam[t]) for t in range(N)])
     if noise.uv_sigma > 0 or noise.uv_drift > 0:
@@ -342,18 +442,13 @@ def synthesize_flow(
         else 0.0
     )
     z_est = err.apply(z) * (1.0 + zn)
-    points = camera.pixels_to_camera(uv, z_est)
+    return uv, camera.pixels_to_camera(uv, z_est), err
 
-    perm = rng.permutation(P)
-    arrays = {
-        "uv": uv[:, perm].astype(np.float32),
-        "points": points[:, perm].astype(np.float32),
-        "visible": visible[:, perm],
-        "fps": np.float64(fps),
-        "metric": np.bool_(noise.metric),
-    }
-    info = {
-        "roles": "".join(roles[perm].tolist()),
+
+def _flow_info(roles: np.ndarray, err: DepthError, noise: FlowNoise, n_tracks: int) -> dict:
+    """How the flow was made (truth.json ``flow``): every track's role and the depth error."""
+    return {
+        "roles": "".join(roles.tolist()),
         "role_codes": {
             ROLE_OBJECT: "object",
             ROLE_STUCK: "object track stuck to the background",
@@ -369,6 +464,55 @@ def synthesize_flow(
         "depth_gain_range": [float(err.gain.min()), float(err.gain.max())],
         "tracker": noise.profile,
         "metric": bool(noise.metric),
-        "n_tracks": int(P),
+        "n_tracks": int(n_tracks),
     }
-    return arrays, info
+
+
+def synthesize_flow(
+    camera: Camera,
+    bodies: list[Body],
+    body_poses: list[np.ndarray],
+    frame0: Frame,
+    manipulated: int,
+    T_world_body: np.ndarray,
+    T_world_hand: np.ndarray,
+    hand_present: np.ndarray,
+    hand: Body,
+    grasp_frame: int,
+    fps: float,
+    rng: np.random.Generator,
+    noise: FlowNoise,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The arrays of flow.npz and a description of how they were made (for truth.json).
+
+    ``body_poses`` are the frame-0 poses; body ``manipulated`` follows ``T_world_body``
+    (N, 4, 4); the hand follows ``T_world_hand`` where ``hand_present``. ``rng`` is drawn
+    in a fixed order (queries, failures, wiggle, lost tracks, pixel noise, depth error,
+    depth noise, the track order), so a seed gives the same flow.
+    """
+    q = _query_points(frame0, manipulated, T_world_body[0], hand, rng, noise)
+    fail = _track_failures(q, T_world_body, T_world_hand, grasp_frame, rng, noise)
+    world = _world_tracks(q, fail, T_world_body, T_world_hand, fps, rng, noise)
+    visible = _ray_cast_visibility(
+        camera,
+        bodies,
+        body_poses,
+        manipulated,
+        T_world_body,
+        T_world_hand,
+        hand_present,
+        hand,
+        world,
+    )
+    visible = _tracker_visibility(visible, world, q, rng, noise)
+    uv, points, err = _tracker_measurements(camera, world, visible, rng, noise)
+    P = world.shape[1]
+    perm = rng.permutation(P)
+    arrays = {
+        "uv": uv[:, perm].astype(np.float32),
+        "points": points[:, perm].astype(np.float32),
+        "visible": visible[:, perm],
+        "fps": np.float64(fps),
+        "metric": np.bool_(noise.metric),
+    }
+    return arrays, _flow_info(fail.roles[perm], err, noise, P)

@@ -131,37 +131,28 @@ def _part_cache(
     return _CACHE[key]
 
 
-def render(
+def _shade_inputs(
     camera: Camera,
     bodies: list[Body],
     poses: list[np.ndarray],
-    *,
-    reuse: Frame | None = None,
-    static: tuple[int, ...] = (),
-) -> Frame:
-    """Render the bodies at ``poses`` (T_world_body each) into an exact RGB-D frame.
+    ids: list[tuple[int, int]],
+    gid_flat: np.ndarray,
+    points: np.ndarray,
+    fn: np.ndarray,
+    reuse: Frame | None,
+    static: tuple[int, ...],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Label (H, W), world normal and albedo (H, W, 3) of every hit pixel, part by part.
 
-    ``reuse``: an earlier frame of the same camera in which the bodies ``static`` had the
-    same poses and geometry ids; their shading inputs are copied where the same part is
-    hit again (video keyframes re-texture only what moved).
+    ``gid_flat`` (H, W) the geometry id hit (-1 = miss), ``points`` (H, W, 3) the world
+    hit points, ``fn`` (H, W, 3) the hit triangles' world normals; cacheable bodies are
+    looked up in their part cache, the ``static`` ones copied from ``reuse`` where the
+    same part is hit, the rest evaluated in each part's body frame.
     """
-    from strep._open3d import o3d
-
-    scene, ids = build_raycaster(bodies, poses)
-    origin, dirs = camera_rays(camera)
     H, W = camera.height, camera.width
-    rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], -1).astype(np.float32)
-    hit = scene.cast_rays(o3d.core.Tensor(rays))  # type: ignore[attr-defined]
-    t = hit["t_hit"].numpy().astype(float)
-    gid = hit["geometry_ids"].numpy().astype(np.int64)
-    fn = hit["primitive_normals"].numpy().astype(float)
-    ok = np.isfinite(t) & (gid != o3d.t.geometry.RaycastingScene.INVALID_ID)
-    depth = np.where(ok, t, 0.0)
-    points = np.where(ok[..., None], origin + dirs * np.where(ok, t, 0.0)[..., None], np.nan)
     label = np.full((H, W), -1, dtype=np.int64)
     normal = np.zeros((H, W, 3))
     albedo = np.zeros((H, W, 3))
-    gid_flat = np.where(ok, gid, -1)
     for g, (bi, pi) in enumerate(ids):
         sel = gid_flat == g
         if not sel.any():
@@ -195,6 +186,39 @@ def render(
         normal[sel] = nb @ T[:3, :3].T
         albedo[sel] = part.texture.albedo(pb)
         label[sel] = bi
+    return label, normal, albedo
+
+
+def render(
+    camera: Camera,
+    bodies: list[Body],
+    poses: list[np.ndarray],
+    *,
+    reuse: Frame | None = None,
+    static: tuple[int, ...] = (),
+) -> Frame:
+    """Render the bodies at ``poses`` (T_world_body each) into an exact RGB-D frame.
+
+    ``reuse``: an earlier frame of the same camera in which the bodies ``static`` had the
+    same poses and geometry ids; their shading inputs are copied where the same part is
+    hit again (video keyframes re-texture only what moved).
+    """
+    from strep._open3d import o3d
+
+    scene, ids = build_raycaster(bodies, poses)
+    origin, dirs = camera_rays(camera)
+    rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], -1).astype(np.float32)
+    hit = scene.cast_rays(o3d.core.Tensor(rays))  # type: ignore[attr-defined]
+    t = hit["t_hit"].numpy().astype(float)
+    gid = hit["geometry_ids"].numpy().astype(np.int64)
+    fn = hit["primitive_normals"].numpy().astype(float)
+    ok = np.isfinite(t) & (gid != o3d.t.geometry.RaycastingScene.INVALID_ID)
+    depth = np.where(ok, t, 0.0)
+    points = np.where(ok[..., None], origin + dirs * np.where(ok, t, 0.0)[..., None], np.nan)
+    gid_flat = np.where(ok, gid, -1)
+    label, normal, albedo = _shade_inputs(
+        camera, bodies, poses, ids, gid_flat, points, fn, reuse, static
+    )
     ray_unit = dirs / np.linalg.norm(dirs, axis=-1, keepdims=True)
     # make normals face the camera (thin parts are hit from either side)
     facing = np.sum(normal * ray_unit, -1)
