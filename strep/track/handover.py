@@ -121,6 +121,104 @@ def _offset(depth: DepthSequence, t0: int) -> Callable[[int], np.ndarray]:
     return lambda i: depth.frame(t0 + i)
 
 
+def _turn_deg(R: np.ndarray) -> float:
+    """Rotation angle of R (3, 3) [deg]."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def _seed_region(
+    D: np.ndarray,
+    camera: Camera,
+    slab: _Slab,
+    R: np.ndarray,
+    p: np.ndarray,
+    uv_tracked: np.ndarray,
+) -> np.ndarray:
+    """(H, W) uint8 region where new tracks are seeded at frame t: pixels of the depth
+    ``D`` (H, W) [m] whose point, mapped back to frame 0 by A_t^-1 (A_t = (R, p), camera
+    frame), lies in the ``slab``; holes closed, and ``uv_tracked`` (K, 2), the pixels of
+    the object tracks still visible, cut out."""
+    import cv2
+
+    vv, uu = np.nonzero(D > 0)
+    Y = camera.pixels_to_camera(np.c_[uu, vv].astype(float), D[vv, uu].astype(float))
+    inside = slab.contains((Y - p) @ R)  # A_t^-1 Y = R^T (Y - p)
+    region: np.ndarray = np.zeros(D.shape, np.uint8)
+    region[vv[inside], uu[inside]] = 1
+    # close the depth's holes; the sub-tracker erodes by its seed margin itself
+    region = cv2.morphologyEx(region, cv2.MORPH_CLOSE, np.ones((7, 7), np.uint8))
+    for u, v in np.rint(uv_tracked).astype(int):
+        cv2.circle(region, (int(u), int(v)), 3, 0, -1)
+    return region
+
+
+def _chained_tracks(
+    X0: np.ndarray,
+    motions: list[tuple[np.ndarray, np.ndarray] | None],
+    f_sub: Flow,
+    good: np.ndarray,
+    t: int,
+    T: int,
+    K: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(uv (T, k, 2), points (T, k, 3), visible (T, k)) of the ``good`` new tracks seeded
+    at frame ``t`` of ``T``: before t their frame-0 points ``X0`` (k, 3) moved by each
+    frame's motion (frame 0's where a frame has none), flagged visible at frame 0 only;
+    from t on the sub-tracker's ``f_sub`` (camera frame, intrinsics ``K``)."""
+    k_new = int(good.sum())
+    new_uv = np.zeros((T, k_new, 2), np.float32)
+    new_pts = np.zeros((T, k_new, 3), np.float32)
+    new_vis = np.zeros((T, k_new), bool)
+    for f in range(t):
+        mf = motions[f] if motions[f] is not None else motions[0]
+        assert mf is not None
+        P = X0 @ mf[0].T + mf[1]
+        new_pts[f] = P
+        q = P @ K.T
+        new_uv[f] = q[:, :2] / np.maximum(q[:, 2:3], 1e-9)
+    new_vis[0] = True
+    new_uv[t:], new_pts[t:] = f_sub.uv[:, good], f_sub.points[:, good]
+    new_vis[t:] = f_sub.visible[:, good]
+    return new_uv, new_pts, new_vis
+
+
+def _handover_at(
+    t: int,
+    T: int,
+    frames: np.ndarray,
+    depth: DepthSequence,
+    camera: Camera,
+    sub_tracker: Callable[..., Tracks2D],
+    slab: _Slab,
+    motion: tuple[np.ndarray, np.ndarray],
+    uv_tracked: np.ndarray,
+    fps: float,
+    s: HandoverSettings,
+) -> tuple[np.ndarray, Flow, np.ndarray] | None:
+    """New object tracks seeded at frame ``t`` (of ``T``) in the slab and tracked forward:
+    (their frame-0 points X0 (k, 3), their lifted flow from t, which of its tracks are
+    kept), or None when the region or the tracks that stay in the slab are too few."""
+    from strep.track.lift import lift_tracks
+
+    R, p = motion
+    region = _seed_region(depth.frame(t), camera, slab, R, p, uv_tracked)
+    if int(region.sum()) < 20:
+        return None
+    try:
+        sub = sub_tracker(frames[t:], region.astype(bool))
+    except StrepInputError:  # too few features in the region: no hand-over here
+        return None
+    keep = sub.on_object
+    seq = DepthSequence(n_frames=T - t, load=_offset(depth, t), metric=True, origin="")
+    f_sub = lift_tracks(sub.uv[:, keep], sub.visible[:, keep], seq, camera, fps)
+    Yt = f_sub.points[0].astype(float)
+    X0 = (Yt - p) @ R
+    good = f_sub.visible[0] & slab.contains(X0)
+    if good.sum() < s.min_tracks:
+        return None
+    return X0[good], f_sub, good
+
+
 def hand_over(
     frames: np.ndarray,
     tracks: Tracks2D,
@@ -136,9 +234,6 @@ def hand_over(
     ``tracker``: the LK tracker (an ``LKTracker``) used for the new tracks. Returns the
     inputs unchanged when the depth is not metric or no frame needs a hand-over.
     """
-    import cv2
-
-    from strep.track.lift import lift_tracks
     from strep.track.lk import LKTracker
 
     s = settings if settings is not None else HandoverSettings()
@@ -157,7 +252,6 @@ def hand_over(
     on = tracks.on_object.copy()
     motions: list[tuple[np.ndarray, np.ndarray] | None] = [(np.eye(3), np.zeros(3))]
     last, rounds, added = -(10**6), 0, 0
-    K = camera.K
     for t in range(1, T):
         sel = on & vis[t]
         m = _rigid(pts[0, on], pts[t, on], vis[t, on], s.inlier_m) if sel.sum() >= 3 else None
@@ -171,54 +265,20 @@ def hand_over(
             or t >= T - 2
         ):
             continue
-        R, p = m
-        turn = np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
-        if turn < s.min_turn_deg:  # tracks lost to occlusion or blur: re-acquisition's job
+        if _turn_deg(m[0]) < s.min_turn_deg:  # tracks lost to occlusion or blur:
+            continue  # re-acquisition's job
+        new = _handover_at(
+            t, T, frames, depth, camera, sub_tracker, slab, m, uv[t, sel], flow.fps, s
+        )
+        if new is None:
             continue
-        D = depth.frame(t)
-        vv, uu = np.nonzero(D > 0)
-        Y = camera.pixels_to_camera(np.c_[uu, vv].astype(float), D[vv, uu].astype(float))
-        inside = slab.contains((Y - p) @ R)  # A_t^-1 Y = R^T (Y - p)
-        region: np.ndarray = np.zeros(D.shape, np.uint8)
-        region[vv[inside], uu[inside]] = 1
-        # close the depth's holes; the sub-tracker erodes by its seed margin itself
-        region = cv2.morphologyEx(region, cv2.MORPH_CLOSE, np.ones((7, 7), np.uint8))
-        for u, v in np.rint(uv[t, sel]).astype(int):
-            cv2.circle(region, (int(u), int(v)), 3, 0, -1)
-        if int(region.sum()) < 20:
-            continue
-        try:
-            sub = sub_tracker(frames[t:], region.astype(bool))
-        except StrepInputError:  # too few features in the region: no hand-over here
-            continue
-        keep = sub.on_object
-        seq = DepthSequence(n_frames=T - t, load=_offset(depth, t), metric=True, origin="")
-        f_sub = lift_tracks(sub.uv[:, keep], sub.visible[:, keep], seq, camera, flow.fps)
-        Yt = f_sub.points[0].astype(float)
-        X0 = (Yt - p) @ R
-        good = f_sub.visible[0] & slab.contains(X0)
-        if good.sum() < s.min_tracks:
-            continue
-        X0 = X0[good]
-        k_new = int(good.sum())
-        new_uv = np.zeros((T, k_new, 2), np.float32)
-        new_pts = np.zeros((T, k_new, 3), np.float32)
-        new_vis = np.zeros((T, k_new), bool)
-        for f in range(t):
-            mf = motions[f] if motions[f] is not None else motions[0]
-            assert mf is not None
-            P = X0 @ mf[0].T + mf[1]
-            new_pts[f] = P
-            q = P @ K.T
-            new_uv[f] = q[:, :2] / np.maximum(q[:, 2:3], 1e-9)
-        new_vis[0] = True
-        new_uv[t:], new_pts[t:] = f_sub.uv[:, good], f_sub.points[:, good]
-        new_vis[t:] = f_sub.visible[:, good]
+        X0, f_sub, good = new
+        new_uv, new_pts, new_vis = _chained_tracks(X0, motions, f_sub, good, t, T, camera.K)
         uv = np.concatenate([uv, new_uv], axis=1)
         pts = np.concatenate([pts, new_pts], axis=1)
         vis = np.concatenate([vis, new_vis], axis=1)
-        on = np.r_[on, np.ones(k_new, bool)]
-        last, rounds, added = t, rounds + 1, added + k_new
+        on = np.r_[on, np.ones(len(X0), bool)]
+        last, rounds, added = t, rounds + 1, added + len(X0)
     if not added:
         return flow, tracks
     out = Flow(uv=uv, points=pts, visible=vis, fps=flow.fps, metric=flow.metric)
