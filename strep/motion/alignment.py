@@ -102,34 +102,19 @@ def _rays(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.where(ok[..., None], P / zs[..., None], 0.0), np.where(ok, z, 1.0), ok
 
 
-def align_depth(
-    P: np.ndarray,
-    vis: np.ndarray,
-    z_meas0: np.ndarray,
+def _frame_gain(
     background: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    centroid_cam: np.ndarray,
-    settings: RegistrationSettings,
-    rng: np.random.Generator,
+    n_frames: int,
     *,
-    measure_gain: bool = True,
-    static_px: float = 2.0,
-    min_background_tracks: int = 20,
-    max_frames: int = 61,
-    max_tracks: int = 300,
-    max_background_rows: int = 300,
-    candidates: tuple[str, ...] = BASE_MODELS,
-) -> DepthAlignment:
-    """Fit the depth model of the object tracks ``P`` (N, M, 3), camera frame, tracker depth.
-
-    ``vis`` (N, M) visibility; ``z_meas0`` (M,) measured frame-0 depth at each track's
-    pixel [m] (0 = missing); ``background`` = (uv (N, B, 2), tracker depth (N, B),
-    visible (N, B), measured frame-0 depth (B,)) of the tracks outside the object mask;
-    ``centroid_cam`` (3,) the object's frame-0 centroid in the camera frame [m].
-    Raises ``ValueError`` when there is nothing to fit on.
-    """
-    N = vis.shape[0]
-    uv_b, z_b, vis_b, zm_b = background
-    gain = np.ones(N)
+    measure_gain: bool,
+    static_px: float,
+    min_background_tracks: int,
+) -> tuple[np.ndarray, str, int, int]:
+    """(gain (N,), its source, background tracks, drift terms to fit): the per-frame gain
+    measured on static background tracks when at least half the frames have enough of
+    them (5 per frame will do when there are few); otherwise ``DRIFT_TERMS`` drift terms."""
+    uv_b, z_b, vis_b, _ = background
+    gain = np.ones(n_frames)
     gain_source = "none"
     n_bg = 0
     drift = 0
@@ -144,7 +129,27 @@ def align_depth(
             gain, gain_source = g, "background"
         else:
             drift, gain_source = DRIFT_TERMS, "drift"
-    # rows: a subset of frames (frame 0 first) and of the object tracks seen most
+    return gain, gain_source, n_bg, drift
+
+
+def _alignment_rows(
+    P: np.ndarray,
+    vis: np.ndarray,
+    z_meas0: np.ndarray,
+    background: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    gain: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    max_frames: int,
+    max_tracks: int,
+    max_background_rows: int,
+) -> tuple[AlignmentData, np.ndarray, np.ndarray]:
+    """(the rows, their frames (F,), their object tracks (M,)): up to ``max_frames``
+    frames (frame 0 first), up to ``max_tracks`` object tracks seen at frame 0 and in
+    another, and for frame 0 the tracks with a measured depth (object tracks first, then
+    up to ``max_background_rows`` background tracks)."""
+    N = vis.shape[0]
+    _, z_b, vis_b, zm_b = background
     frames = np.unique(np.round(np.linspace(0, N - 1, min(N, max_frames))).astype(int))
     seen = vis[frames].sum(axis=0)
     usable = np.flatnonzero(vis[0] & (seen >= 2))
@@ -177,8 +182,23 @@ def align_depth(
     )
     if data.d0.size < 3:
         raise ValueError("fewer than 3 tracks have a measured frame-0 depth")
+    return data, frames, usable
+
+
+def _fit_candidates(
+    data: AlignmentData,
+    drift: int,
+    candidates: tuple[str, ...],
+    settings: RegistrationSettings,
+    rng: np.random.Generator,
+) -> tuple[list[ModelFit], ModelFit]:
+    """(every candidate's fit, the one chosen by BIC) on the same rows and rigid inliers.
+
+    Two rounds find the inliers: RANSAC at the pure scale, then at a first robust fit of
+    the richest model (affine, with ``drift`` terms); the robust scales are set at each.
+    """
     s0 = float(np.median(data.z0 / data.d0))
-    w_vis = w.copy()
+    w_vis = data.w.copy()
 
     def inliers(spec: ModelSpec, theta: np.ndarray) -> None:
         from strep.motion.depth import points
@@ -187,8 +207,6 @@ def align_depth(
         _, _, inl, _ = register_frames(X[0], X[1:], w_vis[1:] > 0, settings, rng)
         data.w = np.concatenate([w_vis[:1], inl.astype(float)])
 
-    # two rounds: inliers at the pure scale, a first robust fit of the richest model,
-    # inliers again there; then every candidate on the same rows
     scale = ModelSpec("scale")
     inliers(scale, scale.initial(s0))
     set_scales(scale, scale.initial(s0), data)
@@ -198,16 +216,73 @@ def align_depth(
     set_scales(rich, first.theta, data)
     specs = [ModelSpec(b, k) for b in candidates for k in sorted({0, drift})]
     fits = [fit_model(sp, data, s0) for sp in specs]
-    best = select_model(fits)
-    ref = best.theta
-    sp_p, sp_r = motion_spread(best.spec, sigma_points(best), ref, data, centroid_cam)
-    amb_p = np.zeros(frames.size)
-    amb_r = np.zeros(frames.size)
+    return fits, select_model(fits)
+
+
+def _ambiguity(
+    best: ModelFit, fits: list[ModelFit], data: AlignmentData, centroid_cam: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Largest difference (position [m], rotation [rad]) per row frame (F,) of the motion
+    under a candidate within ``AMBIGUOUS_BIC`` of ``best``; zeros when none is."""
+    F = data.d.shape[0]
+    amb_p = np.zeros(F)
+    amb_r = np.zeros(F)
     for f in fits:
         if f is best or f.bic - best.bic >= AMBIGUOUS_BIC:
             continue
-        dp, dr = motion_difference(best.spec, ref, f.spec, f.theta, data, centroid_cam)
+        dp, dr = motion_difference(best.spec, best.theta, f.spec, f.theta, data, centroid_cam)
         amb_p, amb_r = np.maximum(amb_p, dp), np.maximum(amb_r, dr)
+    return amb_p, amb_r
+
+
+def align_depth(
+    P: np.ndarray,
+    vis: np.ndarray,
+    z_meas0: np.ndarray,
+    background: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    centroid_cam: np.ndarray,
+    settings: RegistrationSettings,
+    rng: np.random.Generator,
+    *,
+    measure_gain: bool = True,
+    static_px: float = 2.0,
+    min_background_tracks: int = 20,
+    max_frames: int = 61,
+    max_tracks: int = 300,
+    max_background_rows: int = 300,
+    candidates: tuple[str, ...] = BASE_MODELS,
+) -> DepthAlignment:
+    """Fit the depth model of the object tracks ``P`` (N, M, 3), camera frame, tracker depth.
+
+    ``vis`` (N, M) visibility; ``z_meas0`` (M,) measured frame-0 depth at each track's
+    pixel [m] (0 = missing); ``background`` = (uv (N, B, 2), tracker depth (N, B),
+    visible (N, B), measured frame-0 depth (B,)) of the tracks outside the object mask;
+    ``centroid_cam`` (3,) the object's frame-0 centroid in the camera frame [m].
+    Raises ``ValueError`` when there is nothing to fit on.
+    """
+    N = vis.shape[0]
+    gain, gain_source, n_bg, drift = _frame_gain(
+        background,
+        N,
+        measure_gain=measure_gain,
+        static_px=static_px,
+        min_background_tracks=min_background_tracks,
+    )
+    data, frames, usable = _alignment_rows(
+        P,
+        vis,
+        z_meas0,
+        background,
+        gain,
+        rng,
+        max_frames=max_frames,
+        max_tracks=max_tracks,
+        max_background_rows=max_background_rows,
+    )
+    fits, best = _fit_candidates(data, drift, candidates, settings, rng)
+    ref = best.theta
+    sp_p, sp_r = motion_spread(best.spec, sigma_points(best), ref, data, centroid_cam)
+    amb_p, amb_r = _ambiguity(best, fits, data, centroid_cam)
     full_gain = gain.copy()
     if best.spec.drift_terms:
         nb = best.spec.n_params - best.spec.drift_terms
