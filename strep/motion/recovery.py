@@ -39,7 +39,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -232,6 +232,245 @@ def lowpass_poses(T: np.ndarray, fps: float, *, cutoff_hz: float, order: int = 4
     return _from_channels(filtfilt(b, a, _quat_channels(T), axis=0, padlen=padlen))
 
 
+def _checked_inputs(
+    object_mask: np.ndarray, depth_m: np.ndarray, camera: Camera, T_world_obj0: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mask (H, W) bool, depth (H, W) float [m], T0 (4, 4)), or a StrepInputError saying
+    which does not fit the camera image or is not a rigid transform."""
+    Hh, Ww = camera.height, camera.width
+    mask = np.asarray(object_mask)
+    depth = np.asarray(depth_m, dtype=float)
+    if mask.shape != (Hh, Ww):
+        raise StrepInputError(
+            f"object mask has shape {mask.shape}, but the camera image is (H, W) = {(Hh, Ww)}"
+        )
+    if depth.shape != (Hh, Ww):
+        raise StrepInputError(
+            f"depth image has shape {depth.shape}, but the camera image is (H, W) = {(Hh, Ww)}"
+        )
+    T0 = np.asarray(T_world_obj0, dtype=float)
+    if T0.shape != (4, 4) or not is_rigid(T0, atol=1e-4):
+        raise StrepInputError("T_world_obj0 must be a (4, 4) rigid transform")
+    return mask.astype(bool), depth, T0
+
+
+def _object_tracks(
+    flow: Flow, mask: np.ndarray, camera: Camera, s: RecoverySettings
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Step 1: (row, col, inside, sel) of every track's frame-0 pixel: its nearest pixel,
+    whether that is in the image, and whether the track is the object's (visible at
+    frame 0, its pixel in the mask); a StrepInputError when too few are."""
+    uv0 = np.nan_to_num(flow.uv[0].astype(float), nan=-1.0)
+    row, col, inside = _pixel_index(uv0, camera.width, camera.height)
+    sel = flow.visible[0] & inside & mask[row, col]
+    n_obj = int(sel.sum())
+    if n_obj < s.min_object_tracks:
+        raise StrepInputError(
+            f"object mask selects {n_obj} tracks visible at frame 0 "
+            f"(of {flow.n_tracks}); at least {s.min_object_tracks} are needed. "
+            "Check that the mask is the manipulated object's segment in the video's first frame."
+        )
+    return row, col, inside, sel
+
+
+def _align_tracker_depth(
+    flow: Flow,
+    P: np.ndarray,
+    vis: np.ndarray,
+    depth: np.ndarray,
+    mask: np.ndarray,
+    pixels: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    centroid_cam: np.ndarray,
+    s: RecoverySettings,
+    rng: np.random.Generator,
+) -> tuple[DepthAlignment, float, float]:
+    """Step 2 on a non-metric flow: (the depth alignment chosen by evidence, its scale and
+    shift at the median tracker depth); moves every point of ``P`` (N, M, 3), the object
+    tracks in the camera frame, along its viewing ray to the aligned depth (in place).
+
+    ``pixels`` = ``_object_tracks``'s (row, col, inside, sel); ``depth`` the measured
+    frame-0 depth [m]. StrepInputError when there is nothing to fit on or the fit diverged.
+    """
+    from strep.motion.alignment import align_depth
+
+    row, col, inside, sel = pixels
+    z_meas = np.where(np.isfinite(depth[row, col]) & inside, depth[row, col], 0.0)
+    z_trk = flow.points[0, :, 2].astype(float)
+    fit = flow.visible[0] & inside & (z_meas > 0) & (z_trk > 1e-6)
+    if int(fit.sum()) < s.min_object_tracks:
+        raise StrepInputError(
+            f"only {int(fit.sum())} tracks have a measured frame-0 depth; cannot align "
+            "the tracker's depth to depth.png (is the depth image empty?)"
+        )
+    bg = flow.visible[0] & inside & ~_dilate(mask, s.mask_margin_px)[row, col]
+    try:
+        alignment = align_depth(
+            P,
+            vis,
+            z_meas[sel],
+            (flow.uv[:, bg], flow.points[:, bg, 2], flow.visible[:, bg], z_meas[bg]),
+            centroid_cam,
+            s,
+            rng,
+            measure_gain=s.per_frame_depth_gain,
+            static_px=s.static_px,
+            min_background_tracks=s.min_background_tracks,
+        )
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise StrepInputError(
+            f"cannot recover the object's motion: the depth alignment has nothing to "
+            f"fit on ({exc}); check flow 'points' and 'visible'"
+        ) from None
+    if not np.all(np.isfinite(alignment.fit.theta)):
+        raise StrepInputError("cannot recover the object's motion: the depth fit diverged")
+    scale, shift = alignment.fit.scale_shift(float(np.median(z_trk[fit])))
+    # every tracker point moves along its own viewing ray to the aligned depth
+    z = P[..., 2]
+    ok = np.isfinite(z) & (z > 1e-6)
+    z_al = alignment.metric_depth(np.where(ok, z, 1.0))
+    P *= np.where(ok, z_al / np.where(ok, z, 1.0), 0.0)[..., None]
+    return alignment, scale, shift
+
+
+def _register_all(
+    X: np.ndarray,
+    vis: np.ndarray,
+    has_pos: np.ndarray,
+    n_obj: int,
+    s: RecoverySettings,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Step 3: every frame t >= 1 registered to frame 0 on the visible tracks ``vis`` of X
+    (N, M, 3), world frame, in chunks; frames short of ``min_inliers`` retried on the
+    tracker's predictions for occluded tracks (``has_pos``), accepted when enough of them
+    agree on one rigid motion. Returns (R (N, 3, 3), p (N, 3), inlier counts (N,), RMS
+    residual (N,) [m], frames registered on the occluded predictions (N,))."""
+    N = X.shape[0]
+    R = np.tile(np.eye(3), (N, 1, 1))
+    p = np.zeros((N, 3))
+    counts = np.zeros(N, dtype=np.int64)
+    rms = np.full(N, np.nan)
+    counts[0] = n_obj
+    rms[0] = 0.0
+    X0 = X[0]
+    for a in range(1, N, s.frame_chunk):
+        b = min(a + s.frame_chunk, N)
+        R[a:b], p[a:b], inl, rms[a:b] = register_frames(X0, X[a:b], vis[a:b], s, rng)
+        counts[a:b] = inl.sum(axis=1)
+
+    occl = np.zeros(N, dtype=bool)
+    low = np.flatnonzero(counts < s.min_inliers)
+    low = low[low > 0]
+    if s.use_occluded_tracks and low.size:
+        need = max(s.min_inliers, int(np.ceil(s.occluded_min_fraction * n_obj)))
+        for a in range(0, low.size, s.frame_chunk):
+            idx = low[a : a + s.frame_chunk]
+            R_o, p_o, inl_o, rms_o = register_frames(X0, X[idx], has_pos[idx], s, rng)
+            okf = inl_o.sum(axis=1) >= need
+            sel_f = idx[okf]
+            R[sel_f], p[sel_f], rms[sel_f] = R_o[okf], p_o[okf], rms_o[okf]
+            counts[sel_f] = inl_o.sum(axis=1)[okf]
+            occl[sel_f] = True
+    return R, p, counts, rms, occl
+
+
+def _bridge(T: np.ndarray, bridged: np.ndarray, rms: np.ndarray) -> None:
+    """Step 4: poses of the ``bridged`` frames interpolated on SE(3) between the others
+    (in place; their residual becomes NaN)."""
+    frames = np.arange(T.shape[0], dtype=float)
+    good = np.flatnonzero(~bridged)
+    if bridged.any():
+        T[bridged] = interpolate_trajectory(frames[good], T[good], frames[bridged])
+        rms[bridged] = np.nan
+
+
+def _fix_jumped_frames(
+    T: np.ndarray,
+    T0: np.ndarray,
+    X: np.ndarray,
+    vis: np.ndarray,
+    counts: np.ndarray,
+    rms: np.ndarray,
+    bridged: np.ndarray,
+    fps: float,
+    s: RecoverySettings,
+) -> np.ndarray:
+    """Step 4b: the frames (N,) whose registration jumps away from its neighbours (a wrong
+    rigid consensus among few inliers: stuck or dragged tracks agreeing with each other),
+    re-registered from the smoothed motion's pose, or bridged when that finds too few
+    (``T``, ``counts``, ``rms``, ``bridged`` updated in place)."""
+    X0 = X[0]
+    jumped, T_hat = _jumped_frames(T @ np.linalg.inv(T0), X0, ~bridged, fps, s)
+    idx = np.flatnonzero(jumped)
+    if idx.size:
+        A_hat = T_hat[idx]
+        R_r, p_r, inl_r, rms_r = refine_frames(
+            X0, X[idx], vis[idx], A_hat[:, :3, :3], A_hat[:, :3, 3], s
+        )
+        # accepted when enough tracks agree near the prediction, and that motion is
+        # not the jumped one again (the refinement can slide back to it) unless the
+        # frame was right all along (a neighbour of a wild frame the smoothing followed)
+        ok = inl_r.sum(axis=1) >= s.min_inliers
+        dev_new = _deviation(make_pose(R_r, p_r), A_hat, X0)
+        dev_old = _deviation(T[idx] @ np.linalg.inv(T0), A_hat, X0)
+        same = _deviation(make_pose(R_r, p_r), T[idx] @ np.linalg.inv(T0), X0)
+        ok &= (dev_new < 0.5 * dev_old) | (same < 0.25 * s.inlier_threshold_m)
+        T[idx[ok]] = make_pose(R_r[ok], p_r[ok]) @ T0
+        rms[idx[ok]] = rms_r[ok]
+        counts[idx] = inl_r.sum(axis=1)
+        bridged[idx[~ok]] = True
+        _bridge(T, bridged, rms)
+    return jumped
+
+
+def _refine_on_depth(
+    T: np.ndarray,
+    T0: np.ndarray,
+    mask: np.ndarray,
+    depth: np.ndarray,
+    camera: Camera,
+    depth_frames: Callable[[int], np.ndarray],
+    X0: np.ndarray,
+    rms: np.ndarray,
+    counts: np.ndarray,
+    bridged: np.ndarray,
+    s: RecoverySettings,
+) -> DepthRefinement:
+    """Step 4c: each registered frame's motion refined on its own depth, point-to-plane,
+    weighted with the tracks' information (``strep.motion.surface_refine``); ``X0`` the
+    frame-0 points visible there (world frame)."""
+    from strep.motion.surface_refine import refine_motion_on_depth, surface_model
+
+    skip = bridged.copy()
+    skip[0] = True
+    return refine_motion_on_depth(
+        T @ np.linalg.inv(T0),
+        surface_model(mask, depth, camera, s.depth_refine),
+        depth_frames,
+        camera,
+        X0,
+        rms,
+        counts,
+        skip,
+        s.depth_refine,
+        calibration_rot=CALIBRATION_ROT,
+    )
+
+
+def _smoothed(T: np.ndarray, T0: np.ndarray, fps: float, s: RecoverySettings) -> np.ndarray:
+    """Step 5 and 6: the trajectory smoothed (its centroid path and rotation), re-anchored
+    so that T^s(0) = ``T0`` exactly."""
+    if s.smoothing_cutoff_hz is not None:
+        if s.smoothing == "butterworth":
+            T = lowpass_poses(T, fps, cutoff_hz=s.smoothing_cutoff_hz, order=s.smoothing_order)
+        else:
+            T = smooth_poses(T, fps, min_cutoff_hz=s.smoothing_cutoff_hz)
+        # re-anchor in the object frame (no lever arm): T^s(0) = T_world_obj0 exactly
+        T = T @ (np.linalg.inv(T[0]) @ T0)
+    T[0] = T0
+    return T
+
+
 def recover_object_motion(
     flow: Flow,
     object_mask: np.ndarray,
@@ -251,188 +490,46 @@ def recover_object_motion(
     T_world_obj[0] == T_world_obj0. See the module docstring for the steps.
     """
     s = settings if settings is not None else RecoverySettings()
-    Hh, Ww = camera.height, camera.width
-    mask = np.asarray(object_mask)
-    depth = np.asarray(depth_m, dtype=float)
-    if mask.shape != (Hh, Ww):
-        raise StrepInputError(
-            f"object mask has shape {mask.shape}, but the camera image is (H, W) = {(Hh, Ww)}"
-        )
-    if depth.shape != (Hh, Ww):
-        raise StrepInputError(
-            f"depth image has shape {depth.shape}, but the camera image is (H, W) = {(Hh, Ww)}"
-        )
-    T0 = np.asarray(T_world_obj0, dtype=float)
-    if T0.shape != (4, 4) or not is_rigid(T0, atol=1e-4):
-        raise StrepInputError("T_world_obj0 must be a (4, 4) rigid transform")
-    mask = mask.astype(bool)
-
-    # 1. Object tracks: visible at frame 0, frame-0 pixel inside the mask.
-    row, col, inside = _pixel_index(np.nan_to_num(flow.uv[0].astype(float), nan=-1.0), Ww, Hh)
-    sel = flow.visible[0] & inside & mask[row, col]
+    mask, depth, T0 = _checked_inputs(object_mask, depth_m, camera, T_world_obj0)
+    pixels = _object_tracks(flow, mask, camera, s)  # 1.
+    sel = pixels[3]
     n_obj = int(sel.sum())
-    if n_obj < s.min_object_tracks:
-        raise StrepInputError(
-            f"object mask selects {n_obj} tracks visible at frame 0 "
-            f"(of {flow.n_tracks}); at least {s.min_object_tracks} are needed. "
-            "Check that the mask is the manipulated object's segment in the video's first frame."
-        )
 
     # 2. Depth alignment: the depth model chosen by evidence (strep.motion.alignment).
     P = flow.points[:, sel].astype(float)  # (N, M, 3) camera frame, object tracks only
     vis = flow.visible[:, sel].copy()
-    gain: np.ndarray | None = None
-    alignment = None
-    scale, shift = 1.0, 0.0
+    alignment, scale, shift = None, 1.0, 0.0
     Twc = camera.T_wc
     Tcw = np.linalg.inv(Twc)
     centroid_cam = Tcw[:3, :3] @ T0[:3, 3] + Tcw[:3, 3]
     rng = np.random.default_rng(s.seed)
     if not flow.metric:
-        from strep.motion.alignment import align_depth
-
-        z_meas = np.where(np.isfinite(depth[row, col]) & inside, depth[row, col], 0.0)
-        z_trk = flow.points[0, :, 2].astype(float)
-        fit = flow.visible[0] & inside & (z_meas > 0) & (z_trk > 1e-6)
-        if int(fit.sum()) < s.min_object_tracks:
-            raise StrepInputError(
-                f"only {int(fit.sum())} tracks have a measured frame-0 depth; cannot align "
-                "the tracker's depth to depth.png (is the depth image empty?)"
-            )
-        bg = flow.visible[0] & inside & ~_dilate(mask, s.mask_margin_px)[row, col]
-        try:
-            alignment = align_depth(
-                P,
-                vis,
-                z_meas[sel],
-                (flow.uv[:, bg], flow.points[:, bg, 2], flow.visible[:, bg], z_meas[bg]),
-                centroid_cam,
-                s,
-                rng,
-                measure_gain=s.per_frame_depth_gain,
-                static_px=s.static_px,
-                min_background_tracks=s.min_background_tracks,
-            )
-        except (ValueError, np.linalg.LinAlgError) as exc:
-            raise StrepInputError(
-                f"cannot recover the object's motion: the depth alignment has nothing to "
-                f"fit on ({exc}); check flow 'points' and 'visible'"
-            ) from None
-        if not np.all(np.isfinite(alignment.fit.theta)):
-            raise StrepInputError("cannot recover the object's motion: the depth fit diverged")
-        gain = alignment.gain
-        scale, shift = alignment.fit.scale_shift(float(np.median(z_trk[fit])))
-        # every tracker point moves along its own viewing ray to the aligned depth
-        z = P[..., 2]
-        ok = np.isfinite(z) & (z > 1e-6)
-        z_al = alignment.metric_depth(np.where(ok, z, 1.0))
-        P *= np.where(ok, z_al / np.where(ok, z, 1.0), 0.0)[..., None]
+        alignment, scale, shift = _align_tracker_depth(
+            flow, P, vis, depth, mask, pixels, centroid_cam, s, rng
+        )
     has_pos = np.isfinite(P).all(axis=-1) & (P[..., 2] > 1e-6)  # invisible ones: predictions
     vis &= has_pos
     X = P @ Twc[:3, :3].T + Twc[:3, 3]  # world frame
 
-    # 3. Register every frame t >= 1 to frame 0.
-    N = flow.n_frames
-    R = np.tile(np.eye(3), (N, 1, 1))
-    p = np.zeros((N, 3))
-    counts = np.zeros(N, dtype=np.int64)
-    rms = np.full(N, np.nan)
-    counts[0] = n_obj
-    rms[0] = 0.0
-    X0 = X[0]
-    for a in range(1, N, s.frame_chunk):
-        b = min(a + s.frame_chunk, N)
-        R[a:b], p[a:b], inl, rms[a:b] = register_frames(X0, X[a:b], vis[a:b], s, rng)
-        counts[a:b] = inl.sum(axis=1)
-
-    # 3b. Frames with too few visible inliers: try the tracker's predictions for the
-    # occluded tracks; accept when enough of them agree on one rigid motion.
-    occl = np.zeros(N, dtype=bool)
-    low = np.flatnonzero(counts < s.min_inliers)
-    low = low[low > 0]
-    if s.use_occluded_tracks and low.size:
-        need = max(s.min_inliers, int(np.ceil(s.occluded_min_fraction * n_obj)))
-        for a in range(0, low.size, s.frame_chunk):
-            idx = low[a : a + s.frame_chunk]
-            R_o, p_o, inl_o, rms_o = register_frames(X0, X[idx], has_pos[idx], s, rng)
-            okf = inl_o.sum(axis=1) >= need
-            sel_f = idx[okf]
-            R[sel_f], p[sel_f], rms[sel_f] = R_o[okf], p_o[okf], rms_o[okf]
-            counts[sel_f] = inl_o.sum(axis=1)[okf]
-            occl[sel_f] = True
-
+    R, p, counts, rms, occl = _register_all(X, vis, has_pos, n_obj, s, rng)  # 3.
     # 4. T^s(t) = A_t T^s(0); bridge the frames still without enough inliers.
+    N = flow.n_frames
     bridged = (counts < s.min_inliers) & ~occl
     bridged[0] = False
     T = make_pose(R, p) @ T0
-    frames = np.arange(N, dtype=float)
-
-    def bridge() -> None:
-        good = np.flatnonzero(~bridged)
-        if bridged.any():
-            T[bridged] = interpolate_trajectory(frames[good], T[good], frames[bridged])
-            rms[bridged] = np.nan
-
-    bridge()
-    # 4b. Frames whose registration jumps away from its neighbours (a wrong rigid
-    # consensus among few inliers: stuck or dragged tracks agreeing with each other) are
-    # re-registered from the smoothed motion's pose, or bridged when that finds too few.
+    _bridge(T, bridged, rms)
     jumped = np.zeros(N, dtype=bool)
     if s.outlier_frames and s.smoothing_cutoff_hz is not None and N >= 7:
-        jumped, T_hat = _jumped_frames(T @ np.linalg.inv(T0), X0, ~bridged, flow.fps, s)
-        idx = np.flatnonzero(jumped)
-        if idx.size:
-            A_hat = T_hat[idx]
-            R_r, p_r, inl_r, rms_r = refine_frames(
-                X0, X[idx], vis[idx], A_hat[:, :3, :3], A_hat[:, :3, 3], s
-            )
-            # accepted when enough tracks agree near the prediction, and that motion is
-            # not the jumped one again (the refinement can slide back to it) unless the
-            # frame was right all along (a neighbour of a wild frame the smoothing followed)
-            ok = inl_r.sum(axis=1) >= s.min_inliers
-            dev_new = _deviation(make_pose(R_r, p_r), A_hat, X0)
-            dev_old = _deviation(T[idx] @ np.linalg.inv(T0), A_hat, X0)
-            same = _deviation(make_pose(R_r, p_r), T[idx] @ np.linalg.inv(T0), X0)
-            ok &= (dev_new < 0.5 * dev_old) | (same < 0.25 * s.inlier_threshold_m)
-            T[idx[ok]] = make_pose(R_r[ok], p_r[ok]) @ T0
-            rms[idx[ok]] = rms_r[ok]
-            counts[idx] = inl_r.sum(axis=1)
-            bridged[idx[~ok]] = True
-            bridge()
-
-    # 4c. Per-frame depth: each frame's motion refined on its depth, point-to-plane,
-    # weighted with the tracks' information (strep.motion.surface_refine).
+        jumped = _fix_jumped_frames(T, T0, X, vis, counts, rms, bridged, flow.fps, s)
     refinement = None
     if depth_frames is not None and s.depth_refine.enabled:
-        from strep.motion.surface_refine import refine_motion_on_depth, surface_model
-
-        skip = bridged.copy()
-        skip[0] = True
-        refinement = refine_motion_on_depth(
-            T @ np.linalg.inv(T0),
-            surface_model(mask, depth, camera, s.depth_refine),
-            depth_frames,
-            camera,
-            X0[vis[0]],
-            rms,
-            counts,
-            skip,
-            s.depth_refine,
-            calibration_rot=CALIBRATION_ROT,
+        refinement = _refine_on_depth(
+            T, T0, mask, depth, camera, depth_frames, X[0][vis[0]], rms, counts, bridged, s
         )
         T = refinement.A @ T0
-
-    # 5. Temporal smoothing of the object's trajectory (its centroid path and rotation).
-    if s.smoothing_cutoff_hz is not None:
-        if s.smoothing == "butterworth":
-            T = lowpass_poses(T, flow.fps, cutoff_hz=s.smoothing_cutoff_hz, order=s.smoothing_order)
-        else:
-            T = smooth_poses(T, flow.fps, min_cutoff_hz=s.smoothing_cutoff_hz)
-        # re-anchor in the object frame (no lever arm): T^s(0) = T_world_obj0 exactly
-        T = T @ (np.linalg.inv(T[0]) @ T0)
-    T[0] = T0
+    T = _smoothed(T, T0, flow.fps, s)
     diagnosis = _diagnose(
-        alignment, T @ np.linalg.inv(T0), X0, vis, counts, rms, bridged, jumped, refinement
+        alignment, T @ np.linalg.inv(T0), X[0], vis, counts, rms, bridged, jumped, refinement
     )
     if bool(np.all(bridged[1:])) and N > 1:
         raise StrepInputError(
@@ -449,7 +546,7 @@ def recover_object_motion(
         depth_shift_m=float(shift),
         n_object_tracks=n_obj,
         fps=float(flow.fps),
-        depth_gain=gain,
+        depth_gain=alignment.gain if alignment is not None else None,
         from_occluded=occl,
         diagnosis=diagnosis,
         depth_refinement=refinement,
@@ -523,33 +620,19 @@ def _jumped_frames(
     return jumped, A_hat
 
 
-def _diagnose(
-    alignment: DepthAlignment | None,
+def _error_bounds(
+    a: DepthAlignment | None,
     T_rel: np.ndarray,
-    X0: np.ndarray,
-    vis: np.ndarray,
-    counts: np.ndarray,
     rms: np.ndarray,
+    counts: np.ndarray,
+    lever: float,
     bridged: np.ndarray,
-    jumped: np.ndarray,
-    refinement: DepthRefinement | None = None,
-) -> MotionDiagnosis:
-    """The recovery's self-diagnosis: the depth model, its uncertainty and the error bound.
-
-    With a depth ``refinement`` the rotation bound's gains are per frame: the fused
-    covariance of tracks and depth in the units of the tracks' gain matrix G.
-    """
-    N = T_rel.shape[0]
-    zeros = np.zeros(N)
-    ok0 = vis[0]
-    lever = float(np.sqrt(np.mean(np.sum((X0[ok0] - X0[ok0].mean(0)) ** 2, axis=1))))
-    a = alignment
-    G = rotation_gains(X0[ok0])
-    Gt = np.broadcast_to(G, (N, 3, 3))
-    refined = None
-    if refinement is not None:
-        Gt = refined_gains(G, refinement)
-        refined = refinement.refined
+    Gt: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """(position bound (N,) [m], rotation bound (N,) [deg] about the weakest axis, tilt
+    bound (N,) [deg] per object-frame basis axis) of the relative motion ``T_rel``, with the
+    per-frame rotation gains ``Gt`` (N, 3, 3) (:func:`strep.motion.diagnosis.error_bound`)."""
+    zeros = np.zeros(T_rel.shape[0])
 
     def bound(gain: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return error_bound(
@@ -567,48 +650,62 @@ def _diagnose(
 
     bp, br = bound(np.sqrt(np.linalg.eigvalsh(Gt)[:, -1]))
     tilt = {k: bound(_gains_tilt(Gt, np.asarray(e)))[1] for k, e in BASIS_AXES.items()}
-    n_vis = np.maximum(vis.sum(axis=1), 1)
-    rigid_frac = float(np.mean(np.minimum(counts[1:] / n_vis[1:], 1.0))) if N > 1 else 1.0
-    good = ~bridged
-    good[0] = False
-    rig_rms = float(np.sqrt(np.nanmean(rms[good] ** 2))) if good.any() else float("nan")
+    return bp, br, tilt
+
+
+def _depth_causes(a: DepthAlignment) -> list[str]:
+    """Why the depth model leaves the motion uncertain: rival models that move the object
+    differently, or a chosen model whose parameters the tracks constrain weakly."""
     causes: list[str] = []
-    if a is not None:
-        f = a.fit
-        amb = float(a.ambiguity_pos_m.max())
-        spread = float(K_SIGMA * a.spread_pos_m.max())
-        if amb > 0.5 * max(spread, 1e-9) and amb > 0.002:
-            rivals = [c.spec.name for c in a.fits if c is not f and c.bic - f.bic < AMBIGUOUS_BIC]
-            causes.append(
-                f"depth models {f.spec.name} and {', '.join(rivals)} explain the flow about "
-                f"equally well but move the object differently (up to {amb * 1000:.0f} mm)"
-            )
-        if spread > 0.002:
-            what = (
-                "only the object's own tracks constrain it (no static background)"
-                if a.gain_source != "background"
-                else "the tracks constrain it weakly"
-            )
-            std = ", ".join(
-                f"{k} {v:.4g} +- {e:.2g}"
-                for (k, v), e in zip(f.params().items(), f.std, strict=True)
-            )
-            causes.append(f"the depth model {f.spec.name} ({std}) is uncertain: {what}")
-    # the weak axis of the frame where it is weakest (the depth refinement's frames
-    # have their own, smaller, gains)
+    f = a.fit
+    amb = float(a.ambiguity_pos_m.max())
+    spread = float(K_SIGMA * a.spread_pos_m.max())
+    if amb > 0.5 * max(spread, 1e-9) and amb > 0.002:
+        rivals = [c.spec.name for c in a.fits if c is not f and c.bic - f.bic < AMBIGUOUS_BIC]
+        causes.append(
+            f"depth models {f.spec.name} and {', '.join(rivals)} explain the flow about "
+            f"equally well but move the object differently (up to {amb * 1000:.0f} mm)"
+        )
+    if spread > 0.002:
+        what = (
+            "only the object's own tracks constrain it (no static background)"
+            if a.gain_source != "background"
+            else "the tracks constrain it weakly"
+        )
+        std = ", ".join(
+            f"{k} {v:.4g} +- {e:.2g}" for (k, v), e in zip(f.params().items(), f.std, strict=True)
+        )
+        causes.append(f"the depth model {f.spec.name} ({std}) is uncertain: {what}")
+    return causes
+
+
+def _weak_axis_causes(
+    Gt: np.ndarray, X0_vis: np.ndarray, br: np.ndarray, refined: np.ndarray | None
+) -> list[str]:
+    """The rotation axis the tracks ``X0_vis`` (K, 3) barely observe, when its gain is more
+    than twice the others' and its bound ``br`` (N,) [deg] exceeds 2 deg: judged at the
+    frame where it is weakest (the depth refinement's frames have their own, smaller,
+    gains ``Gt`` (N, 3, 3))."""
+    N = Gt.shape[0]
     worst = int(np.argmax(np.linalg.eigvalsh(Gt)[:, -1])) if N > 1 else 0
     u, g_weak, g_strong = weak_axis(np.asarray(Gt[max(worst, 1) if N > 1 else 0]))
-    if g_weak > 2.0 * g_strong and float(np.max(br)) > 2.0:
-        xc = X0[ok0] - X0[ok0].mean(axis=0)
-        near = 1000.0 * float(np.sqrt(np.mean(np.sum((xc - np.outer(xc @ u, u)) ** 2, axis=1))))
-        causes.append(
-            f"rotation about the object's axis [{u[0]:.2f}, {u[1]:.2f}, {u[2]:.2f}] (object "
-            f"frame) is weakly observed: its tracks lie within {near:.0f} mm (RMS) of it, "
-            f"{g_weak / g_strong:.1f}x the noise about the other axes (bound "
-            f"{float(np.max(br)):.1f} deg about it"
-            + (", with the per-frame depth" if refined is not None and refined.any() else "")
-            + ")"
-        )
+    if not (g_weak > 2.0 * g_strong and float(np.max(br)) > 2.0):
+        return []
+    xc = X0_vis - X0_vis.mean(axis=0)
+    near = 1000.0 * float(np.sqrt(np.mean(np.sum((xc - np.outer(xc @ u, u)) ** 2, axis=1))))
+    return [
+        f"rotation about the object's axis [{u[0]:.2f}, {u[1]:.2f}, {u[2]:.2f}] (object "
+        f"frame) is weakly observed: its tracks lie within {near:.0f} mm (RMS) of it, "
+        f"{g_weak / g_strong:.1f}x the noise about the other axes (bound "
+        f"{float(np.max(br)):.1f} deg about it"
+        + (", with the per-frame depth" if refined is not None and refined.any() else "")
+        + ")"
+    ]
+
+
+def _frame_causes(jumped: np.ndarray, bridged: np.ndarray) -> list[str]:
+    """The frames that jumped (re-registered or bridged) and those bridged, in words."""
+    causes: list[str] = []
     nj = int(jumped.sum())
     if nj:
         nr = int((jumped & ~bridged).sum())
@@ -619,31 +716,27 @@ def _diagnose(
     nb = int(bridged.sum())
     if nb:
         causes.append(f"{nb} frame(s) bridged by interpolation (too few rigid inliers)")
+    return causes
+
+
+def _depth_model_fields(a: DepthAlignment | None) -> dict[str, Any]:
+    """The depth model's fields of :class:`MotionDiagnosis` (``metric`` without one)."""
     if a is None:
-        return MotionDiagnosis(
-            model="metric",
-            params={},
-            param_std={},
-            candidates=[],
-            gain_source="none",
-            rigidity_rms_m=rig_rms,
-            depth_rms_m=float("nan"),
-            depth_inlier_fraction=float("nan"),
-            rigid_inlier_fraction=rigid_frac,
-            bridged_frames=nb,
-            bound_pos_m=bp,
-            bound_rot_deg=br,
-            causes=causes,
-            bound_tilt_deg=tilt,
-            rot_gains=G,
-            depth_refined=refined,
-        )
+        return {
+            "model": "metric",
+            "params": {},
+            "param_std": {},
+            "candidates": [],
+            "gain_source": "none",
+            "depth_rms_m": float("nan"),
+            "depth_inlier_fraction": float("nan"),
+        }
     f = a.fit
-    return MotionDiagnosis(
-        model=f.spec.name,
-        params=f.params(),
-        param_std=f.param_std(),
-        candidates=[
+    return {
+        "model": f.spec.name,
+        "params": f.params(),
+        "param_std": f.param_std(),
+        "candidates": [
             {
                 "model": c.spec.name,
                 "bic": round(float(c.bic), 3),
@@ -651,12 +744,54 @@ def _diagnose(
             }
             for c in a.fits
         ],
-        gain_source=a.gain_source,
+        "gain_source": a.gain_source,
+        "depth_rms_m": f.depth_rms_m,
+        "depth_inlier_fraction": f.depth_inlier_fraction,
+    }
+
+
+def _diagnose(
+    alignment: DepthAlignment | None,
+    T_rel: np.ndarray,
+    X0: np.ndarray,
+    vis: np.ndarray,
+    counts: np.ndarray,
+    rms: np.ndarray,
+    bridged: np.ndarray,
+    jumped: np.ndarray,
+    refinement: DepthRefinement | None = None,
+) -> MotionDiagnosis:
+    """The recovery's self-diagnosis: the depth model, its uncertainty and the error bound.
+
+    With a depth ``refinement`` the rotation bound's gains are per frame: the fused
+    covariance of tracks and depth in the units of the tracks' gain matrix G.
+    """
+    N = T_rel.shape[0]
+    ok0 = vis[0]
+    lever = float(np.sqrt(np.mean(np.sum((X0[ok0] - X0[ok0].mean(0)) ** 2, axis=1))))
+    a = alignment
+    G = rotation_gains(X0[ok0])
+    Gt = np.broadcast_to(G, (N, 3, 3))
+    refined = None
+    if refinement is not None:
+        Gt = refined_gains(G, refinement)
+        refined = refinement.refined
+    bp, br, tilt = _error_bounds(a, T_rel, rms, counts, lever, bridged, Gt)
+    n_vis = np.maximum(vis.sum(axis=1), 1)
+    rigid_frac = float(np.mean(np.minimum(counts[1:] / n_vis[1:], 1.0))) if N > 1 else 1.0
+    good = ~bridged
+    good[0] = False
+    rig_rms = float(np.sqrt(np.nanmean(rms[good] ** 2))) if good.any() else float("nan")
+    causes = [
+        *(_depth_causes(a) if a is not None else []),
+        *_weak_axis_causes(Gt, X0[ok0], br, refined),
+        *_frame_causes(jumped, bridged),
+    ]
+    return MotionDiagnosis(
+        **_depth_model_fields(a),
         rigidity_rms_m=rig_rms,
-        depth_rms_m=f.depth_rms_m,
-        depth_inlier_fraction=f.depth_inlier_fraction,
         rigid_inlier_fraction=rigid_frac,
-        bridged_frames=nb,
+        bridged_frames=int(bridged.sum()),
         bound_pos_m=bp,
         bound_rot_deg=br,
         causes=causes,
