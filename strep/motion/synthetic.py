@@ -139,38 +139,11 @@ def _bursts(
     return occ
 
 
-def make_synthetic_flow(
-    *,
-    n_frames: int = 200,
-    n_tracks: int = 1000,
-    fps: float = 30.0,
-    shape: Literal["box", "cylinder"] = "box",
-    hand_fraction: float = 0.3,
-    background_fraction: float = 0.15,
-    gross_outlier_fraction: float = 0.03,
-    noise_m: float = 0.002,
-    occlusion_fraction: float = 0.2,
-    full_occlusion: tuple[int, int] | None = (120, 123),
-    depth_scale: float = 1.07,
-    depth_shift_m: float = 0.03,
-    depth_drift: float = 0.0,
-    depth_jitter: float = 0.0,
-    occluded_noise_m: float = 0.01,
-    metric: bool = False,
-    seed: int = 0,
-) -> SyntheticFlow:
-    """A flow of a rigid object moving on ``scripted_motion`` with the stated corruptions.
-
-    Of the object-mask tracks, ``hand_fraction`` belong to the hand (they start on the
-    object surface, then drift non-rigidly by up to ~5 cm). Tracker depth is
-    z_trk = g_t (``depth_scale`` z_true + ``depth_shift_m``) (unless ``metric``), points
-    moved along their rays, with a per-frame gain g_t = 1 + ``depth_drift`` t/T + jitter
-    (sigma ``depth_jitter``), g_0 = 1. ``full_occlusion`` hides every object track over
-    those frames (inclusive) to exercise bridging. Occluded tracks carry the tracker's
-    guess: the truth plus noise ``occluded_noise_m`` and a random-walk drift.
-    """
-    rng = np.random.default_rng(seed)
-    cam = look_at_camera([1.25, -0.35, 0.55], [0.5, 0.05, 0.05])
+def _object_surface(
+    shape: Literal["box", "cylinder"], rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """(points (K, 3), outward normals (K, 3), half height [m]) of the object's dense
+    surface in the object frame (centroid origin, turned 20 deg about world z)."""
     yaw = Rotation.from_euler("z", 20, degrees=True).as_matrix()
     if shape == "box":
         size = np.array([0.08, 0.06, 0.12])
@@ -179,15 +152,16 @@ def make_synthetic_flow(
     else:
         body, body_n = _cylinder_surface(0.035, 0.12, 120_000, rng)
         half_h = 0.06
-    # Object at rest on the table, centroid at c0; object frame world-parallel at frame 0.
-    c0 = np.array([0.5, 0.05, half_h])
-    pts_obj = body @ yaw.T
-    nrm_obj = body_n @ yaw.T
-    T0 = make_pose(np.eye(3), c0)
-    A = scripted_motion(n_frames, fps)
-    T_true = T0 @ A  # A is the motion of the object frame, about its centroid
+    return body @ yaw.T, body_n @ yaw.T, half_h
 
-    # Depth image and mask at frame 0: table plane z = 0, object splatted with a z-buffer.
+
+def _frame0_view(
+    cam: Camera, pts_obj: np.ndarray, nrm_obj: np.ndarray, c0: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(depth (H, W) float32 [m], object mask (H, W), indices of the surface points seen)
+    at frame 0: the table plane z = 0 and the object at centroid ``c0`` splatted with a
+    z-buffer; a point is seen when it faces the camera and is within 4 mm of the
+    z-buffer at its pixel."""
     H, W = cam.height, cam.width
     v, u = np.mgrid[0:H, 0:W]
     rays_c = np.stack(
@@ -222,29 +196,24 @@ def make_synthetic_flow(
             < 0.004
         )
     )
-    cand = np.flatnonzero(seen)
-    n_bg = round(background_fraction * n_tracks)
-    n_mask = n_tracks - n_bg
-    n_hand = round(hand_fraction * n_mask)
-    n_obj = n_mask - n_hand
-    pick = rng.choice(cand, size=n_mask, replace=False)
-    obj_idx, hand_idx = pick[:n_obj], pick[n_obj:]
+    return depth, mask, np.flatnonzero(seen)
 
-    N = n_frames
-    X = np.zeros((N, n_tracks, 3))
-    X[:, :n_obj] = transform_points(T_true, pts_obj[obj_idx])
-    # Hand: rigid with the object plus a smooth non-rigid drift d(t), d(0) = 0.
-    t = np.arange(N) / fps
-    k = np.arange(n_hand)
+
+def _hand_drift(n_hand: int, n_frames: int, fps: float, rng: np.random.Generator) -> np.ndarray:
+    """The hand tracks' smooth non-rigid drift d(t) (N, n_hand, 3) [m], d(0) = 0: a sine
+    per track and axis of amplitude 2-5 cm and 0.2-1.5 Hz."""
+    t = np.arange(n_frames) / fps
     amp = rng.uniform(0.02, 0.05, size=(n_hand, 3)) * rng.choice([-1, 1], size=(n_hand, 3))
     freq = rng.uniform(0.2, 1.5, size=(n_hand, 1))
     phase = rng.uniform(0, 2 * np.pi, size=(n_hand, 1))
     drift = np.sin(2 * np.pi * freq * t[None, :] + phase) - np.sin(phase)  # (n_hand, N)
-    X[:, n_obj : n_obj + n_hand] = transform_points(T_true, pts_obj[hand_idx]) + np.einsum(
-        "kn,kj->nkj", drift, amp
-    )
-    del k
-    # Background: static table points visible at frame 0 (not behind the object).
+    return np.einsum("kn,kj->nkj", drift, amp)
+
+
+def _table_points(cam: Camera, mask: np.ndarray, n_bg: int, rng: np.random.Generator) -> np.ndarray:
+    """Up to ``n_bg`` static table points (world, z = 0) in the image and not behind the
+    object (``mask``) at frame 0."""
+    H, W = cam.height, cam.width
     bg = np.stack(
         [rng.uniform(0.3, 0.75, 4 * n_bg), rng.uniform(-0.25, 0.35, 4 * n_bg), np.zeros(4 * n_bg)],
         axis=1,
@@ -253,38 +222,140 @@ def make_synthetic_flow(
     bc, br = np.rint(bg_px[:, 0]).astype(int), np.rint(bg_px[:, 1]).astype(int)
     inside = (bc >= 0) & (bc < W) & (br >= 0) & (br < H)
     shown = inside & ~mask[np.clip(br, 0, H - 1), np.clip(bc, 0, W - 1)]
-    bg = bg[shown][:n_bg]
-    X[:, n_obj + n_hand :] = bg
-    # Gross outliers: random tracks jump to random positions on random frames.
-    n_gross = round(gross_outlier_fraction * n_tracks)
+    return bg[shown][:n_bg]
+
+
+def _add_gross_outliers(X: np.ndarray, n_mask: int, n_gross: int, rng: np.random.Generator) -> None:
+    """``n_gross`` of the first ``n_mask`` tracks of X (N, P, 3) jump 5 cm (sigma) on a
+    fifth of the frames after the first (in place)."""
+    N = X.shape[0]
     g_tr = rng.choice(n_mask, size=n_gross, replace=False)
     for j in g_tr:
         frames = rng.choice(np.arange(1, N), size=max(N // 5, 1), replace=False)
         X[frames, j] += rng.normal(0, 0.05, size=(frames.size, 3))
 
-    visible = ~_bursts(N, n_tracks, occlusion_fraction, rng)
-    visible[0] = True
-    if full_occlusion is not None:
-        visible[full_occlusion[0] : full_occlusion[1] + 1, :n_mask] = False
 
+def _tracker_guess(
+    X: np.ndarray,
+    visible: np.ndarray,
+    noise_m: float,
+    occluded_noise_m: float,
+    rng: np.random.Generator,
+) -> None:
+    """Noise ``noise_m`` on every point of X (N, P, 3), and where a track is not visible
+    the tracker's guess: noisier (``occluded_noise_m``) and drifting (in place)."""
     X += rng.normal(0, noise_m, size=X.shape)
-    # The tracker still reports a guess for occluded tracks: noisier, and drifting.
     guess = rng.normal(0, occluded_noise_m, size=X.shape)
     guess += np.cumsum(rng.normal(0, occluded_noise_m / 4, size=X.shape), axis=0)
     X += np.where(visible[..., None], 0.0, guess)
+
+
+def _true_tracks(
+    cam: Camera,
+    T_true: np.ndarray,
+    pts_obj: np.ndarray,
+    cand: np.ndarray,
+    mask: np.ndarray,
+    counts: tuple[int, int, int],
+    fps: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """True track points X (N, P, 3), world frame, for ``counts`` = (object, hand,
+    background) tracks in that order: the object's on surface points ``pts_obj[cand]``
+    moving with ``T_true`` (N, 4, 4), the hand's rigid with the object plus a smooth
+    non-rigid drift, the background's static table points."""
+    n_obj, n_hand, n_bg = counts
+    pick = rng.choice(cand, size=n_obj + n_hand, replace=False)
+    obj_idx, hand_idx = pick[:n_obj], pick[n_obj:]
+    X = np.zeros((T_true.shape[0], n_obj + n_hand + n_bg, 3))
+    X[:, :n_obj] = transform_points(T_true, pts_obj[obj_idx])
+    # Hand: rigid with the object plus a smooth non-rigid drift d(t), d(0) = 0.
+    X[:, n_obj : n_obj + n_hand] = transform_points(T_true, pts_obj[hand_idx]) + _hand_drift(
+        n_hand, T_true.shape[0], fps, rng
+    )
+    # Background: static table points visible at frame 0 (not behind the object).
+    X[:, n_obj + n_hand :] = _table_points(cam, mask, n_bg, rng)
+    return X
+
+
+def _tracker_depth(
+    Pc: np.ndarray,
+    depth_scale: float,
+    depth_shift_m: float,
+    depth_drift: float,
+    depth_jitter: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(points (N, P, 3) moved along their rays to the tracker depth
+    z_trk = g_t (``depth_scale`` z + ``depth_shift_m``), the gain g_t (N,), g_0 = 1)."""
+    N = Pc.shape[0]
+    z = Pc[..., 2]
+    gain = 1.0 + depth_drift * np.linspace(0.0, 1.0, N) + rng.normal(0, depth_jitter, N)
+    gain[0] = 1.0
+    return Pc * ((depth_scale * z + depth_shift_m) * gain[:, None] / z)[..., None], gain
+
+
+def make_synthetic_flow(
+    *,
+    n_frames: int = 200,
+    n_tracks: int = 1000,
+    fps: float = 30.0,
+    shape: Literal["box", "cylinder"] = "box",
+    hand_fraction: float = 0.3,
+    background_fraction: float = 0.15,
+    gross_outlier_fraction: float = 0.03,
+    noise_m: float = 0.002,
+    occlusion_fraction: float = 0.2,
+    full_occlusion: tuple[int, int] | None = (120, 123),
+    depth_scale: float = 1.07,
+    depth_shift_m: float = 0.03,
+    depth_drift: float = 0.0,
+    depth_jitter: float = 0.0,
+    occluded_noise_m: float = 0.01,
+    metric: bool = False,
+    seed: int = 0,
+) -> SyntheticFlow:
+    """A flow of a rigid object moving on ``scripted_motion`` with the stated corruptions.
+
+    Of the object-mask tracks, ``hand_fraction`` belong to the hand (they start on the
+    object surface, then drift non-rigidly by up to ~5 cm). Tracker depth is
+    z_trk = g_t (``depth_scale`` z_true + ``depth_shift_m``) (unless ``metric``), points
+    moved along their rays, with a per-frame gain g_t = 1 + ``depth_drift`` t/T + jitter
+    (sigma ``depth_jitter``), g_0 = 1. ``full_occlusion`` hides every object track over
+    those frames (inclusive) to exercise bridging. Occluded tracks carry the tracker's
+    guess: the truth plus noise ``occluded_noise_m`` and a random-walk drift.
+    """
+    rng = np.random.default_rng(seed)
+    cam = look_at_camera([1.25, -0.35, 0.55], [0.5, 0.05, 0.05])
+    pts_obj, nrm_obj, half_h = _object_surface(shape, rng)
+    # Object at rest on the table, centroid at c0; object frame world-parallel at frame 0.
+    c0 = np.array([0.5, 0.05, half_h])
+    T0 = make_pose(np.eye(3), c0)
+    A = scripted_motion(n_frames, fps)
+    T_true = T0 @ A  # A is the motion of the object frame, about its centroid
+    depth, mask, cand = _frame0_view(cam, pts_obj, nrm_obj, c0)
+    n_bg = round(background_fraction * n_tracks)
+    n_mask = n_tracks - n_bg
+    n_hand = round(hand_fraction * n_mask)
+    n_obj = n_mask - n_hand
+    X = _true_tracks(cam, T_true, pts_obj, cand, mask, (n_obj, n_hand, n_bg), fps, rng)
+    # Gross outliers: random tracks jump to random positions on random frames.
+    _add_gross_outliers(X, n_mask, round(gross_outlier_fraction * n_tracks), rng)
+
+    visible = ~_bursts(n_frames, n_tracks, occlusion_fraction, rng)
+    visible[0] = True
+    if full_occlusion is not None:
+        visible[full_occlusion[0] : full_occlusion[1] + 1, :n_mask] = False
+    # The tracker still reports a guess for occluded tracks: noisier, and drifting.
+    _tracker_guess(X, visible, noise_m, occluded_noise_m, rng)
     Pc = cam.world_to_camera(X)
     uv = cam.project_camera(Pc)
     gain = None
     if not metric:
-        z = Pc[..., 2]
-        gain = 1.0 + depth_drift * np.linspace(0.0, 1.0, N) + rng.normal(0, depth_jitter, N)
-        gain[0] = 1.0
-        Pc = Pc * ((depth_scale * z + depth_shift_m) * gain[:, None] / z)[..., None]
+        Pc, gain = _tracker_depth(Pc, depth_scale, depth_shift_m, depth_drift, depth_jitter, rng)
 
-    is_obj = np.zeros(n_tracks, dtype=bool)
-    is_obj[:n_obj] = True
-    is_hand = np.zeros(n_tracks, dtype=bool)
-    is_hand[n_obj:n_mask] = True
+    track = np.arange(n_tracks)  # object tracks first, then the hand's, then the table's
+    is_obj, is_hand = track < n_obj, (track >= n_obj) & (track < n_mask)
     flow = Flow(
         uv=uv.astype(np.float32),
         points=Pc.astype(np.float32),
