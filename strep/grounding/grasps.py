@@ -238,6 +238,50 @@ def _grasp(
     *,
     cue: str,
 ) -> tuple[np.ndarray, float | None, np.ndarray, np.ndarray, GraspUncertainty]:
+    """(T_world_tcp (4, 4), width across the jaws m or None, p_i, n_i, uncertainty) of one
+    proposal (the module docstring's construction); raises :class:`_Reject`."""
+    uv, z_anchor, p, h = _anchor(scene, prop, mask, plane, cue=cue)
+    noise = max(float(plane.noise_m), 1e-4)  # the scene's depth noise [m]
+    n, n_sigma = _local_normal(scene, uv, mask, p, noise)  # n_i, toward the camera
+    down = prop.pointing is Pointing.down
+    z = np.array([0.0, 0.0, -1.0]) if down else -n  # z_i
+    y = _jaw_axis(scene, prop, p, z, n, cue=cue)
+    fr = _JawFrame(p=p, x=np.cross(y, z), y=y, z=z, rel=cloud - p)
+    width, mid, depth, band = _pads(fr, h, down)
+    T = _tcp_pose(fr, p + depth * z + mid * y, plane)
+
+    # --- how well the cues determine this grasp
+    opening_sigma, sep_px = _opening_sigma(scene, prop, p, z, n, y, n_sigma, noise, cue=cue)
+    f = 0.5 * (scene.camera.fx + scene.camera.fy)
+    unc = _uncertainty(
+        opening_sigma=opening_sigma,
+        approach_sigma=0.0 if down else n_sigma,
+        position_sigma=float(np.hypot(noise, CUE_NOISE_PX * float(z_anchor) / f)),
+        sep_px=sep_px,
+        noise=noise,
+        width=width,
+        width_worst=_worst_width(fr, band, width, opening_sigma),
+        along=_along_range(fr.rel - mid * y, fr.x, y, band, width),
+    )
+    if width is not None and width > MAX_WIDTH_M:
+        raise _Reject(
+            f"{cue}: the object is {width:.3f} m wide across the opening direction, beyond the "
+            f"{MAX_WIDTH_M:.2f} m jaws",
+            T=T,
+            width=width,
+            p=p,
+            n=n,
+            unc=unc,
+        )
+    return T, width, p, n, unc
+
+
+def _anchor(
+    scene: Scene, prop: GraspProposal, mask: np.ndarray, plane: TablePlane, *, cue: str
+) -> tuple[np.ndarray, float, np.ndarray, float]:
+    """(pixel snapped onto the object, its depth m, p_i world, p_i's height above the
+    table m); rejects an anchor off the image or the object, without depth or on the
+    table."""
     try:
         uv = check_pixel(scene, prop.anchor, cue=f"{cue}.anchor")
     except GroundingError as exc:
@@ -253,84 +297,83 @@ def _grasp(
             f"{cue}.anchor: lies on the table plane (height {h * 1000:.1f} mm), not on the object",
             p=p,
         )
-    noise = max(float(plane.noise_m), 1e-4)  # the scene's depth noise [m]
-    n, n_sigma = _local_normal(scene, uv, mask, p, noise)  # n_i, toward the camera
-    down = prop.pointing is Pointing.down
-    z = np.array([0.0, 0.0, -1.0]) if down else -n  # z_i
-    y = _jaw_axis(scene, prop, p, z, n, cue=cue)
-    x = np.cross(y, z)
-    R = np.column_stack([x, y, z])  # R_i = [y x z, y, z]
-    rel = cloud - p
-    az = rel @ z
+    return uv, z_anchor, p, h
+
+
+@dataclass(frozen=True)
+class _JawFrame:
+    """The grasp's axes at the anchor p_i (world): x_i, y_i (jaw opening), z_i (approach),
+    and the object cloud relative to p_i, ``rel`` (K, 3) m."""
+
+    p: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    rel: np.ndarray
 
     def extent_across(
-        xx: np.ndarray, yy: np.ndarray, band: np.ndarray
+        self, xx: np.ndarray, yy: np.ndarray, band: np.ndarray
     ) -> tuple[float | None, float]:
-        # the object between the finger pads (slab of +-PAD_HALF_M along x)
+        """(extent, midpoint) along ``yy`` of the object between the finger pads (the slab
+        of +-PAD_HALF_M along ``xx``) within ``band``."""
+        rel = self.rel
         return _extent((rel @ yy)[(np.abs(rel @ xx) < PAD_HALF_M) & band])
 
+
+def _pads(fr: _JawFrame, h: float, down: bool) -> tuple[float | None, float, float, np.ndarray]:
+    """(width across the jaws m or None, its midpoint along y_i m, depth of the grasp
+    centre along z_i m, the cloud points along the finger length): a down grasp goes
+    ``min(DOWN_DEPTH_M, h / 2)`` below the anchor, an inward one half the width."""
+    az = fr.rel @ fr.z
     if down:
         depth = min(DOWN_DEPTH_M, 0.5 * h)
         # from the anchor's surface down to the pads: the top face shows the full width
         band = (az > -0.005) & (az < depth + 0.01)
-        width, mid = extent_across(x, y, band)
+        width, mid = fr.extent_across(fr.x, fr.y, band)
     else:
         # the visible cloud has no back side: take the depth from the width, as for a
         # cylinder or handle, whose axis lies half its width behind the anchor
         depth = 0.0
         band = (az > 0.005 - PAD_LENGTH_M) & (az < 0.015)
-        width, mid = extent_across(x, y, band)
+        width, mid = fr.extent_across(fr.x, fr.y, band)
         for _ in range(2):
             if width is None:
                 break
             depth = min(0.5 * min(width, MAX_WIDTH_M), MAX_INWARD_DEPTH_M)
             band = (az > depth - PAD_LENGTH_M) & (az < depth + 0.01)
-            width, mid = extent_across(x, y, band)
-    centre = p + depth * z + mid * y
-    # keep the fingertips above the table
+            width, mid = fr.extent_across(fr.x, fr.y, band)
+    return width, mid, depth, band
+
+
+def _tcp_pose(fr: _JawFrame, centre: np.ndarray, plane: TablePlane) -> np.ndarray:
+    """T_world_tcp (4, 4): R_i = [x_i, y_i, z_i] at ``centre``, moved back along z_i to
+    keep the fingertips 4 mm above the table."""
+    z = fr.z
     lift = 0.004 - float(plane.height(centre))
     if lift > 0 and abs(float(z @ plane.normal)) > 1e-6:
         centre = centre - z * lift / max(abs(float(z @ plane.normal)), 1e-6)
     T = np.eye(4)
-    T[:3, :3] = R
+    T[:3, :3] = np.column_stack([fr.x, fr.y, z])  # R_i = [y x z, y, z]
     T[:3, 3] = centre
+    return T
 
-    # --- how well the cues determine this grasp
-    opening_sigma, sep_px = _opening_sigma(scene, prop, p, z, n, y, n_sigma, noise, cue=cue)
-    approach_sigma = 0.0 if down else n_sigma
-    f = 0.5 * (scene.camera.fx + scene.camera.fy)
-    position_sigma = float(np.hypot(noise, CUE_NOISE_PX * float(z_anchor) / f))
+
+def _worst_width(
+    fr: _JawFrame, band: np.ndarray, width: float | None, opening_sigma: float
+) -> float | None:
+    """The widest extent across the jaws with y_i turned about z_i by up to 2 sigma of
+    the opening (at most 45 deg), m; None when no width was measured."""
     width_worst = width
     if width is not None:
         turn = min(2.0 * opening_sigma, 45.0)
+        x, y = fr.x, fr.y
         for a in np.radians(np.linspace(-turn, turn, 5)):
             xr = np.cos(a) * x + np.sin(a) * y  # R_i rotated by a about z_i
             yr = -np.sin(a) * x + np.cos(a) * y
-            w, _ = extent_across(xr, yr, band)
+            w, _ = fr.extent_across(xr, yr, band)
             if w is not None and width_worst is not None:
                 width_worst = max(width_worst, w)
-    along = _along_range(rel - mid * y, x, y, band, width)
-    unc = _uncertainty(
-        opening_sigma=opening_sigma,
-        approach_sigma=approach_sigma,
-        position_sigma=position_sigma,
-        sep_px=sep_px,
-        noise=noise,
-        width=width,
-        width_worst=width_worst,
-        along=along,
-    )
-    if width is not None and width > MAX_WIDTH_M:
-        raise _Reject(
-            f"{cue}: the object is {width:.3f} m wide across the opening direction, beyond the "
-            f"{MAX_WIDTH_M:.2f} m jaws",
-            T=T,
-            width=width,
-            p=p,
-            n=n,
-            unc=unc,
-        )
-    return T, width, p, n, unc
+    return width_worst
 
 
 def _jaw_axis(

@@ -71,85 +71,35 @@ def solve_ik(
     removed from the step. Never raises on an unreachable target: it returns the
     closest configuration found with ``success=False``.
     """
-    import pinocchio as pin
-
-    model = panda.model
-    fid = panda.tcp_frame_id
-    d = data if data is not None else model.createData()
     T_target = np.asarray(T_world_tcp, dtype=float)
     if T_target.shape != (4, 4) or not np.all(np.isfinite(T_target)):
         raise ValueError("solve_ik: T_world_tcp must be a finite (4, 4) matrix")
-    oMdes = pin.SE3(T_target[:3, :3], T_target[:3, 3])
     w_rot = 1.0
     if panda.description is not None:  # a 5-joint arm: the description's floor and weight
         tol_rot = max(tol_rot, panda.description.ik_rotation_tolerance_rad)
         w_rot = panda.description.ik_rotation_weight
-    W = np.array([1.0, 1.0, 1.0, w_rot, w_rot, w_rot]) if w_rot != 1.0 else None
+    res = _PoseResidual(panda, T_target, data, w_rot)
     lo, hi = panda.q_lower, panda.q_upper
     q = np.clip(np.asarray(q_init, dtype=float).copy(), lo, hi)
     if not np.all(np.isfinite(q)):
         q = panda.q_ready.copy()
-
-    p_target = T_target[:3, 3]
-
-    def error(qq: np.ndarray) -> tuple[np.ndarray, Any]:
-        pin.framesForwardKinematics(model, d, qq)
-        iMd = d.oMf[fid].actInv(oMdes)
-        e = pin.log6(iMd).vector
-        return (e if W is None else W * e), iMd
-
-    def pose_err(e: np.ndarray) -> tuple[float, float]:
-        # |log3| of the relative rotation is the rotation angle; distance from translations
-        dpos = d.oMf[fid].translation - p_target
-        er = e[3:] if W is None else e[3:] / w_rot
-        return math.sqrt(float(dpos @ dpos)), math.sqrt(float(er @ er))
-
-    err, iMd = error(q)
+    err, iMd = res.error(q)
     enorm = math.sqrt(float(err @ err))
     it = 0
-    eye6 = np.eye(6)
     for it in range(1, max_iters + 1):
-        dp, dr = pose_err(err)
+        dp, dr = res.pose_err(err)
         if dp < tol_pos and dr < tol_rot:
             it -= 1
             break
-        J_local = pin.computeFrameJacobian(model, d, q, fid, pin.LOCAL)
-        J = pin.Jlog6(iMd.inverse()) @ J_local  # d e / d q  (e = log6(T^-1 T_des))
-        if W is not None:
-            J = W[:, None] * J
+        J = res.jacobian(q, iMd)
         mu = damping + 1e-2 * enorm**2
-        nj = q.shape[0]
-        free = np.ones(nj, dtype=bool)
-        dq = J.T @ np.linalg.solve(J @ J.T + mu * eye6, err)
-        for _ in range(3):  # active set on the joint bounds
-            blocked = ((q <= lo + 1e-9) & (dq < 0)) | ((q >= hi - 1e-9) & (dq > 0))
-            if not np.any(blocked & free):
-                break
-            free &= ~blocked
-            if not np.any(free):
-                dq = np.zeros(nj)
-                break
-            Jf = J[:, free]
-            dq = np.zeros(nj)
-            dq[free] = Jf.T @ np.linalg.solve(Jf @ Jf.T + mu * eye6, err)
-        biggest = float(np.max(np.abs(dq)))
-        if biggest > max_step:
-            dq *= max_step / biggest
-        alpha = 1.0
-        accepted = False
-        for _ in range(6):
-            q_new = np.clip(q + alpha * dq, lo, hi)
-            err_new, iMd_new = error(q_new)
-            en = math.sqrt(float(err_new @ err_new))
-            if en < enorm:
-                q, err, iMd, enorm = q_new, err_new, iMd_new, en
-                accepted = True
-                break
-            alpha *= 0.5
-        if not accepted:
-            err, iMd = error(q)  # restore the kinematics of the current iterate
+        dq = _bounded_step(J, err, q, lo, hi, mu, max_step)
+        step = _line_search(res, q, dq, lo, hi, enorm)
+        if step is None:
+            err, iMd = res.error(q)  # restore the kinematics of the current iterate
             break
-    dp, dr = pose_err(err)
+        q, err, iMd, enorm = step
+    dp, dr = res.pose_err(err)
     return IkResult(
         q=q,
         success=bool(dp < tol_pos and dr < tol_rot),
@@ -157,6 +107,101 @@ def solve_ik(
         rotation_error_rad=dr,
         iterations=it,
     )
+
+
+class _PoseResidual:
+    """The IK error e = W log6(T_tcp^-1 T_target) (6,) of one solve, in the current TCP
+    frame, with W = diag(1, 1, 1, w_rot, w_rot, w_rot); Pinocchio ``data`` holds the
+    kinematics of the last configuration evaluated."""
+
+    def __init__(self, panda: RobotModel, T_target: np.ndarray, data: Any | None, w_rot: float):
+        import pinocchio as pin
+
+        self.pin = pin
+        self.model = panda.model
+        self.fid = panda.tcp_frame_id
+        self.d = data if data is not None else self.model.createData()
+        self.oMdes = pin.SE3(T_target[:3, :3], T_target[:3, 3])
+        self.p_target = T_target[:3, 3]
+        self.w_rot = w_rot
+        self.W = np.array([1.0, 1.0, 1.0, w_rot, w_rot, w_rot]) if w_rot != 1.0 else None
+
+    def error(self, qq: np.ndarray) -> tuple[np.ndarray, Any]:
+        """(e (6,), T_tcp^-1 T_target) at ``qq``; updates the kinematics."""
+        pin = self.pin
+        pin.framesForwardKinematics(self.model, self.d, qq)
+        iMd = self.d.oMf[self.fid].actInv(self.oMdes)
+        e = pin.log6(iMd).vector
+        return (e if self.W is None else self.W * e), iMd
+
+    def pose_err(self, e: np.ndarray) -> tuple[float, float]:
+        """(position error m, rotation error rad) of the last evaluated configuration."""
+        # |log3| of the relative rotation is the rotation angle; distance from translations
+        dpos = self.d.oMf[self.fid].translation - self.p_target
+        er = e[3:] if self.W is None else e[3:] / self.w_rot
+        return math.sqrt(float(dpos @ dpos)), math.sqrt(float(er @ er))
+
+    def jacobian(self, q: np.ndarray, iMd: Any) -> np.ndarray:
+        """d e / d q (6, nj) at ``q`` (e = W log6(T^-1 T_des))."""
+        pin = self.pin
+        J_local = pin.computeFrameJacobian(self.model, self.d, q, self.fid, pin.LOCAL)
+        J = pin.Jlog6(iMd.inverse()) @ J_local
+        return J if self.W is None else self.W[:, None] * J
+
+
+_EYE6 = np.eye(6)
+
+
+def _bounded_step(
+    J: np.ndarray,
+    err: np.ndarray,
+    q: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    mu: float,
+    max_step: float,
+) -> np.ndarray:
+    """The damped least-squares step dq (nj,) over the joints not pushed past a bound (an
+    active set, re-solved up to 3 times), scaled so no joint moves more than ``max_step``."""
+    nj = q.shape[0]
+    free = np.ones(nj, dtype=bool)
+    dq = J.T @ np.linalg.solve(J @ J.T + mu * _EYE6, err)
+    for _ in range(3):  # active set on the joint bounds
+        blocked = ((q <= lo + 1e-9) & (dq < 0)) | ((q >= hi - 1e-9) & (dq > 0))
+        if not np.any(blocked & free):
+            break
+        free &= ~blocked
+        if not np.any(free):
+            dq = np.zeros(nj)
+            break
+        Jf = J[:, free]
+        dq = np.zeros(nj)
+        dq[free] = Jf.T @ np.linalg.solve(Jf @ Jf.T + mu * _EYE6, err)
+    biggest = float(np.max(np.abs(dq)))
+    if biggest > max_step:
+        dq *= max_step / biggest
+    return dq
+
+
+def _line_search(
+    res: _PoseResidual,
+    q: np.ndarray,
+    dq: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    enorm: float,
+) -> tuple[np.ndarray, np.ndarray, Any, float] | None:
+    """The first of ``q + dq``, ``q + dq / 2``, ... (6 tries, clipped to the bounds) that
+    lowers ||e|| below ``enorm``: (q, e, T_tcp^-1 T_target, ||e||), or None."""
+    alpha = 1.0
+    for _ in range(6):
+        q_new = np.clip(q + alpha * dq, lo, hi)
+        err_new, iMd_new = res.error(q_new)
+        en = math.sqrt(float(err_new @ err_new))
+        if en < enorm:
+            return q_new, err_new, iMd_new, en
+        alpha *= 0.5
+    return None
 
 
 def default_seeds(panda: RobotModel) -> list[np.ndarray]:

@@ -220,24 +220,7 @@ def select_grasp(
     iteration of candidate i. ``robot``: the arm (default the Panda).
     """
     settings = settings if settings is not None else OptimizerSettings()
-    poses = [np.asarray(p, dtype=float) for p in grasp_poses]
-    if not poses:
-        raise ValueError("select_grasp: no grasp candidates")
-    if len(poses) > MAX_CANDIDATES:
-        raise ValueError(f"select_grasp: {len(poses)} grasp candidates, at most {MAX_CANDIDATES}")
-    for i, p in enumerate(poses):
-        if p.shape != (4, 4) or not np.all(np.isfinite(p)):
-            raise ValueError(f"select_grasp: grasp candidate {i} is not a finite (4, 4) pose")
-    uncs: list[GraspUncertainty | None] = (
-        list(uncertainties) if uncertainties is not None else [None] * len(poses)
-    )
-    if len(uncs) != len(poses):
-        raise ValueError(
-            f"select_grasp: {len(uncs)} uncertainties for {len(poses)} grasp candidates"
-        )
-    T0 = np.asarray(T_world_obj0, dtype=float)
-    if T0.shape != (4, 4) or not np.all(np.isfinite(T0)):
-        raise ValueError("select_grasp: T_world_obj0 is not a finite (4, 4) pose")
+    poses, uncs, T0 = _checked_candidates(grasp_poses, uncertainties, T_world_obj0)
     ctx = OptimizerContext.create(
         reference,
         settings=settings,
@@ -246,13 +229,7 @@ def select_grasp(
         occupancy=occupancy,
         panda=robot,
     )
-
-    fitter = None
-    if check_gripper_fit and object_points_obj is not None and len(object_points_obj):
-        pts = np.asarray(object_points_obj, float)
-        fitter = GripperFitter(
-            ctx.panda, pts @ T0[:3, :3].T + T0[:3, 3], occupancy, ctx.settings.scene_tol_m
-        )
+    fitter = _gripper_fitter(ctx, object_points_obj, T0, occupancy) if check_gripper_fit else None
 
     def one(i: int, step: Callable[[int, float, bool], None] | None = None) -> CandidateResult:
         c0 = time.process_time()
@@ -279,6 +256,50 @@ def select_grasp(
         order=order,
         ranking=ranking,
         tie_band_rel=tie_band_rel,
+    )
+
+
+def _checked_candidates(
+    grasp_poses: Sequence[np.ndarray],
+    uncertainties: Sequence[GraspUncertainty | None] | None,
+    T_world_obj0: np.ndarray,
+) -> tuple[list[np.ndarray], list[GraspUncertainty | None], np.ndarray]:
+    """(poses, one uncertainty or None per pose, T^d(0)) as float arrays; ValueError
+    when there are no poses or more than ``MAX_CANDIDATES``, or one is not a finite pose."""
+    poses = [np.asarray(p, dtype=float) for p in grasp_poses]
+    if not poses:
+        raise ValueError("select_grasp: no grasp candidates")
+    if len(poses) > MAX_CANDIDATES:
+        raise ValueError(f"select_grasp: {len(poses)} grasp candidates, at most {MAX_CANDIDATES}")
+    for i, p in enumerate(poses):
+        if p.shape != (4, 4) or not np.all(np.isfinite(p)):
+            raise ValueError(f"select_grasp: grasp candidate {i} is not a finite (4, 4) pose")
+    uncs: list[GraspUncertainty | None] = (
+        list(uncertainties) if uncertainties is not None else [None] * len(poses)
+    )
+    if len(uncs) != len(poses):
+        raise ValueError(
+            f"select_grasp: {len(uncs)} uncertainties for {len(poses)} grasp candidates"
+        )
+    T0 = np.asarray(T_world_obj0, dtype=float)
+    if T0.shape != (4, 4) or not np.all(np.isfinite(T0)):
+        raise ValueError("select_grasp: T_world_obj0 is not a finite (4, 4) pose")
+    return poses, uncs, T0
+
+
+def _gripper_fitter(
+    ctx: OptimizerContext,
+    object_points_obj: np.ndarray | None,
+    T0: np.ndarray,
+    occupancy: SceneOccupancy | None,
+) -> GripperFitter | None:
+    """The open-gripper fit check against the object's cloud placed at ``T0`` (world
+    frame) and the occupancy; None without object points."""
+    if object_points_obj is None or not len(object_points_obj):
+        return None
+    pts = np.asarray(object_points_obj, float)
+    return GripperFitter(
+        ctx.panda, pts @ T0[:3, :3].T + T0[:3, 3], occupancy, ctx.settings.scene_tol_m
     )
 
 

@@ -542,34 +542,8 @@ def assemble_plan(
     data = panda.new_data()
     T_grasp = tcp_pose(panda, q_knots[0], data)
     T_release = tcp_pose(panda, q_knots[-1], data)
-
-    # approach: waypoints solved outward from the grasp, then reversed (pre-grasp first)
-    app = _find_line(
-        panda,
-        T_grasp,
-        q_knots[0],
-        [("tcp_-z", -T_grasp[:3, 2])],
-        s.pregrasp_offset_m,
-        s,
-        "approach",
-    )
-    ret_dirs = [("tcp_-z", -T_release[:3, 2])]
-    if s.retreat_fallback_world_up:
-        ret_dirs.append(("world_+z", np.array([0.0, 0.0, 1.0])))
-    try:
-        ret = _find_line(panda, T_release, q_knots[-1], ret_dirs, s.retreat_offset_m, s, "retreat")
-    except ApproachInfeasible as exc:
-        if not s.retreat_fallback_joint_space:
-            raise RetreatInfeasible(str(exc)) from None
-        try:
-            W, how = joint_space_retreat(panda, q_knots[-1], s.retreat_offset_m)
-        except RetreatInfeasible as exc2:
-            raise RetreatInfeasible(f"{exc}; {exc2}") from None
-        ret = _Line(W, 0.0, how, s.retreat_offset_m, [str(exc).split(": ", 1)[-1]])
-    W_app = app.waypoints[::-1]
-    W_ret = ret.waypoints
-    q_pre, q_after = W_app[0], W_ret[-1]
-
+    app = _approach_line(panda, T_grasp, q_knots[0], s)
+    ret = _retreat_line(panda, T_release, q_knots[-1], s)
     task = retime_knots(
         q_knots,
         motion.knot_time_s,
@@ -580,6 +554,82 @@ def assemble_plan(
         q_lower=panda.q_lower,
         q_upper=panda.q_upper,
     )
+    timed = _timed(_plan_segments(panda, q_knots, q_start, app, ret, task, s), dt)
+    sm = _sample_segments(timed, dt, panda.nq, motion, reference)
+    tcp = np.stack([tcp_pose(panda, qq, data) for qq in sm.q])
+    achieved, obj_ref = _object_poses(sm, tcp, motion, reference, T_world_obj0)
+    return Plan(
+        t=sm.t,
+        q=sm.q,
+        qd=sm.qd,
+        qdd=sm.qdd,
+        gripper=sm.gripper,
+        tcp=tcp,
+        object_reference=obj_ref,
+        object_achieved=achieved,
+        phase=sm.phase,
+        grasp=T_grasp,
+        grasp_index=int(sm.grasp_index),
+        release_index=int(sm.release_index),
+        rate_hz=float(s.rate_hz),
+        events=_events(sm, reference, return_to_start=s.return_to_start),
+        segments=_segment_info(timed, sm.t, sm.starts, dt),
+        retiming=task.report,
+        limits=limit_usage(panda, sm.q, sm.qd, sm.qdd, dt=dt),
+        lines=_lines_record(tcp, sm.starts, sm.grasp_index, app, ret, s),
+    )
+
+
+def _approach_line(
+    panda: RobotModel, T_grasp: np.ndarray, q_grasp: np.ndarray, s: PlanSettings
+) -> _Line:
+    """The approach line, its waypoints solved outward from the grasp (grasp first)."""
+    return _find_line(
+        panda,
+        T_grasp,
+        q_grasp,
+        [("tcp_-z", -T_grasp[:3, 2])],
+        s.pregrasp_offset_m,
+        s,
+        "approach",
+    )
+
+
+def _retreat_line(
+    panda: RobotModel, T_release: np.ndarray, q_release: np.ndarray, s: PlanSettings
+) -> _Line:
+    """The retreat from the release: a straight line along TCP -z (or world +z), else the
+    joint-space retreat (:func:`joint_space_retreat`); :class:`RetreatInfeasible` when
+    none clears the scene."""
+    ret_dirs = [("tcp_-z", -T_release[:3, 2])]
+    if s.retreat_fallback_world_up:
+        ret_dirs.append(("world_+z", np.array([0.0, 0.0, 1.0])))
+    try:
+        return _find_line(panda, T_release, q_release, ret_dirs, s.retreat_offset_m, s, "retreat")
+    except ApproachInfeasible as exc:
+        if not s.retreat_fallback_joint_space:
+            raise RetreatInfeasible(str(exc)) from None
+        try:
+            W, how = joint_space_retreat(panda, q_release, s.retreat_offset_m)
+        except RetreatInfeasible as exc2:
+            raise RetreatInfeasible(f"{exc}; {exc2}") from None
+        return _Line(W, 0.0, how, s.retreat_offset_m, [str(exc).split(": ", 1)[-1]])
+
+
+def _plan_segments(
+    panda: RobotModel,
+    q_knots: np.ndarray,
+    q_start: np.ndarray,
+    app: _Line,
+    ret: _Line,
+    task: TaskSpline,
+    s: PlanSettings,
+) -> list[tuple[Segment, int, float]]:
+    """The plan's segments in order, each with its phase label and gripper command (m):
+    to_pregrasp, approach, close, task, release, retreat and (optionally) to_ready."""
+    W_app = app.waypoints[::-1]  # pre-grasp first
+    W_ret = ret.waypoints
+    q_pre, q_after = W_app[0], W_ret[-1]
     g_open = float(s.gripper_open_m) if s.gripper_open_m is not None else 0.0
     plan_segments: list[tuple[Segment, int, float]] = [  # (segment, phase label, gripper)
         (_joint_move("to_pregrasp", q_start, q_pre, panda, s), PHASE_APPROACH, g_open),
@@ -601,20 +651,61 @@ def assemble_plan(
         plan_segments.append(
             (_joint_move("to_ready", q_after, q_start, panda, s), PHASE_RELEASE, g_open)
         )
+    return plan_segments
 
-    # durations rounded up to whole control periods (only ever slows a motion down)
+
+def _timed(
+    plan_segments: list[tuple[Segment, int, float]], dt: float
+) -> list[tuple[Segment, int, float, int]]:
+    """Each segment with its duration rounded up to whole control periods (only ever
+    slows a motion down), and its number of control periods."""
     timed: list[tuple[Segment, int, float, int]] = []
     for seg, label, grip in plan_segments:
         d = round_up(seg.duration, dt)
         seg_r = seg if np.isclose(d, seg.duration, atol=1e-12) else seg.stretched(d)
         timed.append((seg_r, label, grip, round(d / dt)))
+    return timed
 
+
+@dataclass(frozen=True)
+class _Samples:
+    """The timed segments sampled every ``dt`` s (M samples): ``t`` (M,) s, ``q``, ``qd``,
+    ``qdd`` (M, nj), ``gripper`` (M,) m, ``phase`` (M,) labels, ``ref_sample`` (M,) the
+    fractional reference sample during the task motion (NaN elsewhere), ``starts`` each
+    segment's first sample (and ``end``)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    gripper: np.ndarray
+    phase: np.ndarray
+    ref_sample: np.ndarray
+    starts: dict[str, int]
+
+    @property
+    def grasp_index(self) -> int:
+        return self.starts["close"]
+
+    @property
+    def release_index(self) -> int:
+        return self.starts["release"]
+
+
+def _sample_segments(
+    timed: list[tuple[Segment, int, float, int]],
+    dt: float,
+    nq: int,
+    motion: TaskMotion,
+    reference: ObjectReference,
+) -> _Samples:
+    """Every segment evaluated at its control samples, back to back; during the task
+    motion the phase label is the skill phase of the reference sample being tracked."""
     M = sum(n for *_, n in timed) + 1
-    idx = np.arange(M)
-    t = idx * dt
-    q = np.zeros((M, panda.nq))
-    qd = np.zeros((M, panda.nq))
-    qdd = np.zeros((M, panda.nq))
+    t = np.arange(M) * dt
+    q = np.zeros((M, nq))
+    qd = np.zeros((M, nq))
+    qdd = np.zeros((M, nq))
     gripper = np.zeros(M)
     phase = np.zeros(M, dtype=np.int64)
     ref_sample = np.full(M, np.nan)  # fractional reference sample during the task motion
@@ -638,45 +729,71 @@ def assemble_plan(
                 phase[sel] = ph
         start += n
     starts["end"] = M - 1
+    return _Samples(t, q, qd, qdd, gripper, phase, ref_sample, starts)
 
-    grasp_index = starts["close"]
-    release_index = starts["release"]
 
-    # kinematics and object poses
-    tcp = np.stack([tcp_pose(panda, qq, data) for qq in q])
+def _object_poses(
+    sm: _Samples,
+    tcp: np.ndarray,
+    motion: TaskMotion,
+    reference: ObjectReference,
+    T_world_obj0: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(achieved, reference) object poses (M, 4, 4), world frame: the resting pose until
+    the grasp; while grasped FK composed with ``T_tcp_obj`` / the reference on the plan
+    clock; from the release on the pose at release / the final reference pose."""
+    M = sm.t.shape[0]
+    idx = np.arange(M)
+    grasp_index, release_index = sm.grasp_index, sm.release_index
     T_obj0 = np.asarray(T_world_obj0, dtype=float)
     attached = (idx >= grasp_index) & (idx < release_index)
     achieved = np.repeat(T_obj0[None], M, axis=0)
     achieved[attached] = tcp[attached] @ motion.T_tcp_obj
     achieved[idx >= release_index] = tcp[release_index] @ motion.T_tcp_obj
     obj_ref = np.repeat(T_obj0[None], M, axis=0)
-    in_task = np.isfinite(ref_sample)
+    in_task = np.isfinite(sm.ref_sample)
     if np.any(in_task):
-        obj_ref[in_task] = sample_poses(reference.T_world_obj, ref_sample[in_task])
+        obj_ref[in_task] = sample_poses(reference.T_world_obj, sm.ref_sample[in_task])
     last_ref = sample_poses(reference.T_world_obj, np.array([motion.knot_sample_index[-1]]))[0]
     obj_ref[idx >= release_index] = last_ref
+    return achieved, obj_ref
 
+
+def _events(sm: _Samples, reference: ObjectReference, *, return_to_start: bool) -> list[Event]:
+    """The plan's named instants (SPEC section 7), sorted by sample: start, pre-grasp,
+    grasp, task start, the first sample of each skill phase, release, retreat, end."""
+    t, starts = sm.t, sm.starts
+    M = t.shape[0]
     events = [
         Event("start", 0.0, 0),
         Event("pregrasp_reached", float(t[starts["approach"]]), starts["approach"]),
-        Event("grasp", float(t[grasp_index]), grasp_index),
+        Event("grasp", float(t[sm.grasp_index]), sm.grasp_index),
         Event("task_start", float(t[starts["task"]]), starts["task"]),
     ]
-    task_sel = np.flatnonzero(in_task)
+    task_sel = np.flatnonzero(np.isfinite(sm.ref_sample))
     for k, spec in enumerate(reference.phases):
-        hit = task_sel[phase[task_sel] == k]
+        hit = task_sel[sm.phase[task_sel] == k]
         if hit.size:
             events.append(Event(f"phase:{spec.name}", float(t[hit[0]]), int(hit[0])))
     events += [
-        Event("release", float(t[release_index]), release_index),
+        Event("release", float(t[sm.release_index]), sm.release_index),
         Event("retreat_start", float(t[starts["retreat"]]), starts["retreat"]),
     ]
-    if s.return_to_start:
+    if return_to_start:
         events.append(Event("retreat_end", float(t[starts["to_ready"]]), starts["to_ready"]))
     events.append(Event("end", float(t[-1]), M - 1))
     events.sort(key=lambda e: (e.index, e.time_s))
+    return events
 
-    seg_info: list[dict[str, object]] = [
+
+def _segment_info(
+    timed: list[tuple[Segment, int, float, int]],
+    t: np.ndarray,
+    starts: dict[str, int],
+    dt: float,
+) -> list[dict[str, object]]:
+    """plan.json's ``segments``: name, start (s), duration (s), samples and phase label."""
+    return [
         {
             "name": seg.name,
             "start_s": round(float(t[starts[seg.name]]), 9),
@@ -686,6 +803,19 @@ def assemble_plan(
         }
         for seg, label, _, n in timed
     ]
+
+
+def _lines_record(
+    tcp: np.ndarray,
+    starts: dict[str, int],
+    grasp_index: int,
+    app: _Line,
+    ret: _Line,
+    s: PlanSettings,
+) -> dict[str, dict[str, Any]]:
+    """``Plan.lines``: how straight the sampled approach and retreat are, and which line
+    (direction, fallbacks, the attempts out of reach) each used."""
+    M = tcp.shape[0]
     lines = {
         "approach": _line_report(tcp[starts["approach"] : grasp_index + 1], s.pregrasp_offset_m),
         "retreat": _line_report(
@@ -699,26 +829,7 @@ def assemble_plan(
             fallback=bool(line.tried),
             not_reachable=line.tried,
         )
-    return Plan(
-        t=t,
-        q=q,
-        qd=qd,
-        qdd=qdd,
-        gripper=gripper,
-        tcp=tcp,
-        object_reference=obj_ref,
-        object_achieved=achieved,
-        phase=phase,
-        grasp=T_grasp,
-        grasp_index=int(grasp_index),
-        release_index=int(release_index),
-        rate_hz=float(s.rate_hz),
-        events=events,
-        segments=seg_info,
-        retiming=task.report,
-        limits=limit_usage(panda, q, qd, qdd, dt=dt),
-        lines=lines,
-    )
+    return lines
 
 
 def _line_report(tcp: np.ndarray, length: float) -> dict[str, Any]:

@@ -264,21 +264,7 @@ def grasp_needs(
     p_tcp = points_world @ T_tcp_world[:3, :3].T + T_tcp_world[:3, 3]
     visible, width, n_between = jaw_width(p_tcp)
     tilt = contact_tilt(p_tcp)
-    vol, centroid = hull_volume(points_world, table_z)
-    m_lo, m_hi = (d * vol for d in DENSITY_RANGE)
-    mu_lo, mu_hi = FRICTION_RANGE
-    acc = 0.0
-    if tcp_held.shape[0] >= 3:
-        a = np.diff(np.asarray(tcp_held, float), n=2, axis=0) / dt**2
-        acc = float(np.percentile(np.linalg.norm(a, axis=1), 99))
-    f_hi = m_hi * (G + acc) / (2.0 * mu_lo)
-    f_lo = m_lo * (G + acc) / (2.0 * mu_hi)
-    c_tcp = T_tcp_world[:3, :3] @ centroid + T_tcp_world[:3, 3]
-    y_world = T_world_tcp[:3, 1]
-    # torque of gravity about the jaw axis: |y . (r x m g)|, r from the axis to the centroid
-    r = T_world_tcp[:3, :3] @ np.array([c_tcp[0], 0.0, c_tcp[2]])
-    torque_per_kg = abs(float(y_world @ np.cross(r, [0.0, 0.0, -G])))
-    torque_cap = 2.0 * (2.0 / 3.0) * mu_lo * GRIP_FORCE_N * PATCH_RADIUS_M
+    load = _grasp_load(points_world, table_z, T_world_tcp, T_tcp_world, tcp_held, dt)
     out.values = {
         "width_m": width,
         "width_visible_m": visible,
@@ -286,19 +272,89 @@ def grasp_needs(
         "points_between_jaws": n_between,
         "open_m": open_m,
         "margin_m": open_m - width,
-        "volume_m3": vol,
-        "mass_range_kg": [m_lo, m_hi],
-        "acceleration_p99_mps2": acc,
-        "grip_force_needed_n": [f_lo, f_hi],
+        "volume_m3": load.volume_m3,
+        "mass_range_kg": [load.m_lo, load.m_hi],
+        "acceleration_p99_mps2": load.acc,
+        "grip_force_needed_n": [load.f_lo, load.f_hi],
         "grip_force_available_n": GRIP_FORCE_N,
-        "grip_torque_needed_nm": torque_per_kg * m_hi,
-        "grip_torque_available_nm": torque_cap,
+        "grip_torque_needed_nm": load.torque_per_kg * load.m_hi,
+        "grip_torque_available_nm": load.torque_cap,
         "assumed": {
             "density_kg_m3": list(DENSITY_RANGE),
             "friction": list(FRICTION_RANGE),
             "patch_radius_m": PATCH_RADIUS_M,
         },
     }
+    if not _jaw_checks(out, label, open_m, visible, width, tilt):
+        return out
+    if not carried:
+        out.values["carried"] = False
+        return out
+    _weight_checks(out, label, load)
+    return out
+
+
+@dataclass(frozen=True)
+class _GraspLoad:
+    """What holding the object asks of the hand, at the ends of the assumed ranges: hull
+    volume (m^3), mass range (kg), 99th-percentile TCP acceleration a (m/s^2), squeeze
+    range F (N), gravity torque about the jaw axis per kg of mass (N m / kg) with its
+    lever r (world, m), and the pads' torsional friction cap (N m)."""
+
+    volume_m3: float
+    m_lo: float
+    m_hi: float
+    acc: float
+    f_lo: float
+    f_hi: float
+    torque_per_kg: float
+    lever: np.ndarray
+    torque_cap: float
+
+
+def _grasp_load(
+    points_world: np.ndarray,
+    table_z: float,
+    T_world_tcp: np.ndarray,
+    T_tcp_world: np.ndarray,
+    tcp_held: np.ndarray,
+    dt: float,
+) -> _GraspLoad:
+    """The :class:`_GraspLoad` of a grasp (formulas in :func:`grasp_needs`)."""
+    vol, centroid = hull_volume(points_world, table_z)
+    m_lo, m_hi = (d * vol for d in DENSITY_RANGE)
+    mu_lo, mu_hi = FRICTION_RANGE
+    acc = 0.0
+    if tcp_held.shape[0] >= 3:
+        a = np.diff(np.asarray(tcp_held, float), n=2, axis=0) / dt**2
+        acc = float(np.percentile(np.linalg.norm(a, axis=1), 99))
+    f_hi = m_hi * (G + acc) / (2.0 * mu_lo)  # F = m (g + a) / (2 mu)
+    f_lo = m_lo * (G + acc) / (2.0 * mu_hi)
+    c_tcp = T_tcp_world[:3, :3] @ centroid + T_tcp_world[:3, 3]
+    y_world = T_world_tcp[:3, 1]
+    # torque of gravity about the jaw axis: |y . (r x m g)|, r from the axis to the centroid
+    r = T_world_tcp[:3, :3] @ np.array([c_tcp[0], 0.0, c_tcp[2]])
+    torque_per_kg = abs(float(y_world @ np.cross(r, [0.0, 0.0, -G])))
+    torque_cap = 2.0 * (2.0 / 3.0) * mu_lo * GRIP_FORCE_N * PATCH_RADIUS_M
+    return _GraspLoad(
+        vol,
+        m_lo,
+        m_hi,
+        acc,
+        f_hi=f_hi,
+        f_lo=f_lo,
+        torque_per_kg=torque_per_kg,
+        lever=r,
+        torque_cap=torque_cap,
+    )
+
+
+def _jaw_checks(
+    out: Needs, label: str, open_m: float, visible: float, width: float, tilt: float
+) -> bool:
+    """The jaws against the object's width and contact profile: warnings into ``out``, or
+    ``out.infeasible`` and False when the jaws cannot hold it at all."""
+    mu_lo, mu_hi = FRICTION_RANGE
     if width == 0.0:
         out.warnings.append(
             f"physics: no point of the {label}'s cloud lies between the fingers: the jaws "
@@ -309,14 +365,14 @@ def grasp_needs(
             f"physics: the {label} is {visible * 1000:.0f} mm wide across the jaws at the "
             f"grasp; they open {open_m * 1000:.0f} mm"
         )
-        return out
+        return False
     if tilt > mu_hi:
         out.infeasible = (
             f"physics: the jaws close on a chord off the {label}'s widest section: the "
             f"contact normals lean {np.degrees(np.arctan(tilt)):.0f} deg from the jaw axis, "
             f"outside the friction cone (mu <= {mu_hi}); it would squirt out"
         )
-        return out
+        return False
     if tilt > mu_lo:
         out.warnings.append(
             f"physics: the {label} may squirt out of the jaws: the contact normals lean "
@@ -328,27 +384,32 @@ def grasp_needs(
             f"physics: the open jaws clear the {label} ({width * 1000:.0f} mm) by only "
             f"{(open_m - width) * 1000:.1f} mm (want {2 * JAW_CLEARANCE_M * 1000:.0f} mm)"
         )
-    if not carried:
-        out.values["carried"] = False
-        return out
-    if f_lo > GRIP_FORCE_N:
+    return True
+
+
+def _weight_checks(out: Needs, label: str, load: _GraspLoad) -> None:
+    """Squeeze and torque needed to carry the object against what the hand gives:
+    ``out.infeasible`` when even the lightest object slips, warnings otherwise."""
+    mu_lo = FRICTION_RANGE[0]
+    acc, m_lo, m_hi = load.acc, load.m_lo, load.m_hi
+    if load.f_lo > GRIP_FORCE_N:
         out.infeasible = (
             f"physics: holding the {label} (>= {m_lo:.2f} kg at {acc:.1f} m/s^2) needs >= "
-            f"{f_lo:.0f} N of squeeze; the hand gives {GRIP_FORCE_N:.0f} N"
+            f"{load.f_lo:.0f} N of squeeze; the hand gives {GRIP_FORCE_N:.0f} N"
         )
-    elif f_hi > GRIP_FORCE_N:
+    elif load.f_hi > GRIP_FORCE_N:
         out.warnings.append(
             f"physics: the {label} may slip: up to {m_hi:.2f} kg at {acc:.1f} m/s^2 with "
-            f"friction {mu_lo} needs {f_hi:.0f} N of squeeze (the hand gives "
+            f"friction {mu_lo} needs {load.f_hi:.0f} N of squeeze (the hand gives "
             f"{GRIP_FORCE_N:.0f} N)"
         )
-    if torque_per_kg * m_hi > torque_cap:
+    torque = load.torque_per_kg * m_hi
+    if torque > load.torque_cap:
         out.warnings.append(
-            f"physics: the {label} may turn in the jaws: its weight {np.linalg.norm(r) * 1000:.0f}"
-            f" mm off the jaw axis needs up to {torque_per_kg * m_hi:.2f} N m; the pads hold "
-            f"{torque_cap:.2f} N m"
+            f"physics: the {label} may turn in the jaws: its weight "
+            f"{np.linalg.norm(load.lever) * 1000:.0f} mm off the jaw axis needs up to "
+            f"{torque:.2f} N m; the pads hold {load.torque_cap:.2f} N m"
         )
-    return out
 
 
 # --------------------------------------------------------------------------- compliance

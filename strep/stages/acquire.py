@@ -137,30 +137,46 @@ def acquire(
 
     Raises ``StrepInputError`` (exit 2) for a missing or invalid input, reply or cue.
     """
-    from strep.grounding import ground_target, object_frame
-    from strep.motion.diagnosis import motion_warnings, phase_rotation_axis, phase_tolerances
-    from strep.motion.flow import load_flow
-    from strep.motion.recovery import recover_object_motion
-    from strep.optimize.settings import OptimizerSettings
-    from strep.skill import load_skill, save_skill, skill_dir_files
-    from strep.vlm.clients import save_reply
-    from strep.vlm.consistency import check_phase_windows, keyframe_interval
-    from strep.vlm.keyframes import (
-        contact_sheet,
-        label_frame,
-        load_keyframes,
-        png_bytes,
-        video_frame_count,
-    )
-    from strep.vlm.prompts import render_source
-    from strep.vlm.validation import ReplyContext
-
     options = vlm if vlm is not None else VLMOptions()
     scene_dir = Path(source_scene)
     out = Path(skill_dir)
     _check_target(out, scene_dir, force=force)
     scene: Scene = load_scene_input(scene_dir, role="source")
     text = resolve_instruction(instruction, scene)
+    flow = _load_source_flow(scene, scene_dir)
+    asked = _ask_source(scene, scene_dir, text, flow, options, keyframes=keyframes, contact=contact)
+    rec = _recover_source(scene, scene_dir, asked.reply, flow, keyframes, depth_refine)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    clean_stale_siblings(out)  # what a killed acquire left beside the skill
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-{os.getpid()}-", dir=out.parent))
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a skill is an ordinary folder
+        _copy_scene(scene_dir, tmp / "source")
+        _save_source_files(tmp, asked, rec)
+        skill = _make_skill(tmp, skill_name(out, name), text, scene_dir, asked, rec)
+        _publish(skill, tmp, out, scene_dir, force=force)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return AcquireResult(
+        skill_dir=out,
+        skill=skill,
+        reply=asked.reply,
+        vlm_origin=asked.got.origin,
+        attempts=asked.got.attempts,
+        n_frames=flow.n_frames,
+        mean_inliers=float(np.mean(rec.motion.inlier_count)),
+        bridged_frames=int(np.count_nonzero(rec.motion.bridged)),
+        warnings=rec.warnings,
+    )
+
+
+def _load_source_flow(scene: Scene, scene_dir: Path) -> Any:
+    """The source video's flow (``strep.motion.flow.Flow``), checked against the video's
+    frame count."""
+    from strep.motion.flow import load_flow
+    from strep.vlm.keyframes import video_frame_count
+
     if not scene.flow_path.is_file():
         raise StrepInputError(f"{scene.flow_path}: missing; a source scene needs the video's flow")
     flow = load_flow(scene.flow_path)
@@ -171,6 +187,37 @@ def acquire(
             f"{scene_dir}: the video has {n_video} frames but flow.npz has {n_frames}; phase "
             "windows would not match the trajectory"
         )
+    return flow
+
+
+@dataclass(frozen=True)
+class _Asked:
+    """The source prompt, the VLM client it went to and the validated answer
+    (``got.model`` is ``reply``)."""
+
+    prompt: Any
+    client: Any
+    got: Any
+    reply: SourceReply
+
+
+def _ask_source(
+    scene: Scene,
+    scene_dir: Path,
+    text: str,
+    flow: Any,
+    options: VLMOptions,
+    *,
+    keyframes: int,
+    contact: bool,
+) -> _Asked:
+    """The source prompt with the scene image and ``keyframes`` labelled video frames (or
+    one contact sheet of them), asked until the reply validates."""
+    from strep.vlm.keyframes import contact_sheet, label_frame, load_keyframes, png_bytes
+    from strep.vlm.prompts import render_source
+    from strep.vlm.validation import ReplyContext
+
+    n_frames = flow.n_frames
     # frame 0 is image 1 itself (rgb.png), so keyframes start after it
     frames = [f for f in load_keyframes(scene_dir, count=keyframes) if 0 < f.index < n_frames]
     prompt = render_source(
@@ -191,24 +238,49 @@ def acquire(
     got = ask(client, prompt, images, ctx, options=options, scene_dir=scene_dir)
     reply = got.model
     assert isinstance(reply, SourceReply)
+    return _Asked(prompt, client, got, reply)
 
+
+@dataclass(frozen=True)
+class _Recovered:
+    """What grounding and motion recovery made of the reply: the object frame, the target
+    Gamma_g^s, the motion tau^s, the checked phases, the motion record and warnings."""
+
+    obj: Any
+    target: Any
+    motion: Any
+    phases: list[Any]
+    motion_record: dict[str, Any]
+    warnings: list[str]
+
+
+def _recover_source(
+    scene: Scene,
+    scene_dir: Path,
+    reply: SourceReply,
+    flow: Any,
+    keyframes: int,
+    depth_refine: bool,
+) -> _Recovered:
+    """Ground T^s(0) and Gamma_g^s, recover tau^s from the flow and check the reply's phase
+    boundaries against it (:mod:`strep.vlm.consistency`), with the motion's warnings."""
+    from strep.grounding import ground_target, object_frame
+    from strep.motion.diagnosis import motion_warnings, phase_rotation_axis, phase_tolerances
+    from strep.motion.recovery import recover_object_motion
+    from strep.optimize.settings import OptimizerSettings
+    from strep.track.io import scene_depth_frames
+    from strep.vlm.consistency import check_phase_windows, keyframe_interval
+
+    n_frames = flow.n_frames
     obj = object_frame(scene, reply.grounding.manipulated)
     target = ground_target(scene, reply.geometry, reply.grounding.target)
-    from strep.track.io import scene_depth_frames
-
     per_frame = scene_depth_frames(scene_dir, scene.camera, n_frames) if depth_refine else None
     motion = recover_object_motion(
-        flow,
-        obj.mask,
-        scene.depth,
-        scene.camera,
-        obj.T_world_obj,
-        depth_frames=per_frame,
+        flow, obj.mask, scene.depth, scene.camera, obj.T_world_obj, depth_frames=per_frame
     )
     diagnosis = motion.diagnosis
     assert diagnosis is not None
     motion_record = diagnosis.record()
-    # the reply's phase boundaries against the recovered motion (strep.vlm.consistency)
     windows = check_phase_windows(
         reply.phases,
         motion.T_world_obj,
@@ -229,72 +301,75 @@ def acquire(
         warnings.append(hinge)
     if windows.warnings:
         motion_record["vlm_checks"] = list(windows.warnings)
+    return _Recovered(obj, target, motion, phases, motion_record, warnings)
 
-    from strep.geometry.target import matrix_to_pose
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    clean_stale_siblings(out)  # what a killed acquire left beside the skill
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-{os.getpid()}-", dir=out.parent))
-    try:
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a skill is an ordinary folder
-        _copy_scene(scene_dir, tmp / "source")
-        save_reply(tmp / "source", "source", got.data)
-        np.savez(
-            tmp / "trajectory.npz",
-            poses=np.asarray(motion.T_world_obj, dtype=np.float64),
-            fps=np.float64(motion.fps),
-            inlier_count=np.asarray(motion.inlier_count),
-            residual_rms_m=np.asarray(motion.residual_rms_m, dtype=np.float64),
-            bridged=np.asarray(motion.bridged, dtype=bool),
-            depth_scale=np.float64(motion.depth_scale),
-            depth_shift_m=np.float64(motion.depth_shift_m),
-            n_object_tracks=np.int64(motion.n_object_tracks),
-            points_obj=np.asarray(obj.points_obj, dtype=np.float32),
-            contact_offset_m=np.float64(obj.contact_offset_m),
-            **diagnosis.npz_arrays(),
-        )
-        skill = Skill(
-            strep=FORMAT_VERSION,
-            name=skill_name(out, name),
-            version="1.0.0",
-            instruction=text,
-            objects={
-                "manipulated": reply.grounding.manipulated.label,
-                "target": reply.grounding.target.label,
-            },  # type: ignore[arg-type]
-            geometry=reply.geometry,
-            phases=phases,
-            source=SourceRecord(
-                target=target.to_model(),
-                object_pose=matrix_to_pose(obj.T_world_obj),
-                files=skill_dir_files(tmp),
-            ),
-            provenance=Provenance(
-                created=now_iso(),
-                vlm=client.model,
-                prompts={prompt.template: prompt.sha256},
-                video=_video_name(scene_dir),
-                motion={**motion_record, "warnings": warnings},
-            ),
-        )
-        save_skill(skill, tmp / "skill.yaml")
-        load_skill(tmp, strict=True)  # the whole directory, hashes included, before publishing
-        _check_target(out, scene_dir, force=force)
-        replace_dir(tmp, out)  # an old skill there is replaced, not lost
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return AcquireResult(
-        skill_dir=out,
-        skill=skill,
-        reply=reply,
-        vlm_origin=got.origin,
-        attempts=got.attempts,
-        n_frames=n_frames,
-        mean_inliers=float(np.mean(motion.inlier_count)),
-        bridged_frames=int(np.count_nonzero(motion.bridged)),
-        warnings=warnings,
+def _save_source_files(tmp: Path, asked: _Asked, rec: _Recovered) -> None:
+    """The reply into ``source/vlm/`` and ``trajectory.npz`` (tau^s (N, 4, 4) world frame,
+    fps, the recovery's diagnostics, the object's points and contact offset)."""
+    from strep.vlm.clients import save_reply
+
+    motion, obj = rec.motion, rec.obj
+    save_reply(tmp / "source", "source", asked.got.data)
+    np.savez(
+        tmp / "trajectory.npz",
+        poses=np.asarray(motion.T_world_obj, dtype=np.float64),
+        fps=np.float64(motion.fps),
+        inlier_count=np.asarray(motion.inlier_count),
+        residual_rms_m=np.asarray(motion.residual_rms_m, dtype=np.float64),
+        bridged=np.asarray(motion.bridged, dtype=bool),
+        depth_scale=np.float64(motion.depth_scale),
+        depth_shift_m=np.float64(motion.depth_shift_m),
+        n_object_tracks=np.int64(motion.n_object_tracks),
+        points_obj=np.asarray(obj.points_obj, dtype=np.float32),
+        contact_offset_m=np.float64(obj.contact_offset_m),
+        **motion.diagnosis.npz_arrays(),
     )
+
+
+def _make_skill(
+    tmp: Path, name: str, text: str, scene_dir: Path, asked: _Asked, rec: _Recovered
+) -> Skill:
+    """The ``Skill`` of the directory ``tmp`` (its files hashed as they are now)."""
+    from strep.geometry.target import matrix_to_pose
+    from strep.skill import skill_dir_files
+
+    reply = asked.reply
+    return Skill(
+        strep=FORMAT_VERSION,
+        name=name,
+        version="1.0.0",
+        instruction=text,
+        objects={
+            "manipulated": reply.grounding.manipulated.label,
+            "target": reply.grounding.target.label,
+        },  # type: ignore[arg-type]
+        geometry=reply.geometry,
+        phases=rec.phases,
+        source=SourceRecord(
+            target=rec.target.to_model(),
+            object_pose=matrix_to_pose(rec.obj.T_world_obj),
+            files=skill_dir_files(tmp),
+        ),
+        provenance=Provenance(
+            created=now_iso(),
+            vlm=asked.client.model,
+            prompts={asked.prompt.template: asked.prompt.sha256},
+            video=_video_name(scene_dir),
+            motion={**rec.motion_record, "warnings": rec.warnings},
+        ),
+    )
+
+
+def _publish(skill: Skill, tmp: Path, out: Path, scene_dir: Path, *, force: bool) -> None:
+    """Save ``skill.yaml`` into ``tmp``, validate the whole directory (hashes included) and
+    rename it to ``out``, replacing an old skill there."""
+    from strep.skill import load_skill, save_skill
+
+    save_skill(skill, tmp / "skill.yaml")
+    load_skill(tmp, strict=True)  # the whole directory, hashes included, before publishing
+    _check_target(out, scene_dir, force=force)
+    replace_dir(tmp, out)  # an old skill there is replaced, not lost
 
 
 def _hinge_check(

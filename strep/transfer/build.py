@@ -20,7 +20,7 @@ Entry poses T_hat^d(t_start) of ``phase_initial`` phases:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -190,6 +190,34 @@ def build_reference(
             press_depth_m=press_depth_m,
         )
 
+    segments = _phase_segments(T_src, T0_dep, phases, target_rule)
+    specs = tuple(
+        resolve_phase_spec(ph, pol, geometry, target_dep, seg[0, :3, :3])
+        for ph, pol, seg in zip(phases, policies, segments, strict=True)
+    )
+    T_ref = np.concatenate(segments, axis=0)
+    phase_idx = np.concatenate(
+        [np.full(ph.frames[1] - ph.frames[0] + 1, k, dtype=np.int64) for k, ph in enumerate(phases)]
+    )
+    return ObjectReference(
+        T_world_obj=T_ref,
+        phase=phase_idx,
+        phases=specs,
+        fps=float(fps),
+        first_frame=int(phases[0].frames[0]),
+    )
+
+
+def _phase_segments(
+    T_src: np.ndarray,
+    T0_dep: np.ndarray,
+    phases: Sequence[Phase],
+    target_rule: Callable[[int, int], np.ndarray],
+) -> list[np.ndarray]:
+    """Each phase's reference segment (frames a..b, (b - a + 1, 4, 4), world frame), in
+    order: ``target_rule(a, b)`` for a ``target`` phase, ``phase_initial`` from the entry
+    pose of the module docstring otherwise; a transition is built together with the
+    phase it leads into (its goal is that phase's first pose)."""
     segments: list[np.ndarray | None] = [None] * len(phases)
     prev_end: np.ndarray | None = None
     for k, ph in enumerate(phases):
@@ -217,19 +245,4 @@ def build_reference(
         assert seg is not None
         segments[k] = seg
         prev_end = seg[-1]
-
-    specs = tuple(
-        resolve_phase_spec(ph, pol, geometry, target_dep, seg[0, :3, :3])  # type: ignore[index]
-        for ph, pol, seg in zip(phases, policies, segments, strict=True)
-    )
-    T_ref = np.concatenate([s for s in segments if s is not None], axis=0)
-    phase_idx = np.concatenate(
-        [np.full(ph.frames[1] - ph.frames[0] + 1, k, dtype=np.int64) for k, ph in enumerate(phases)]
-    )
-    return ObjectReference(
-        T_world_obj=T_ref,
-        phase=phase_idx,
-        phases=specs,
-        fps=float(fps),
-        first_frame=int(phases[0].frames[0]),
-    )
+    return [seg for seg in segments if seg is not None]
