@@ -20,11 +20,19 @@ from __future__ import annotations
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from strep.bench.checks import Execution, execution_from_npz
 from strep.errors import PlanInfeasible, StrepError
+
+if TYPE_CHECKING:
+    from strep.bench.baselines.dream2flow import Dream2FlowResult
+    from strep.optimize.robot import PandaModel
+    from strep.plan.assemble import Plan, TaskMotion
+    from strep.skill.models import DeploymentBinding
+    from strep.transfer.reference import ObjectReference
 
 METHODS = ("strep", "novaflow", "dream2flow")
 
@@ -390,6 +398,94 @@ def dream2flow_particles(case: CaseDirs) -> tuple[np.ndarray, np.ndarray, float,
     return X[sl], flow.visible[sl, :][:, sel], float(flow.fps), window
 
 
+def _dream2flow_twins(
+    panda: PandaModel,
+    binding: DeploymentBinding,
+    grasp: tuple[int, ...],
+    particles: np.ndarray,
+    valid: np.ndarray,
+    options: dict,
+    info: dict,
+) -> list[tuple[float, int, str, Dream2FlowResult]]:
+    """(final LM cost, candidate index, twin name, result) of each offered twin with an IK
+    solution, planned by :func:`plan_dream2flow` with ``options``; each twin's cost, or
+    why it has none, goes into ``info``."""
+    from strep.bench.baselines.dream2flow import plan_dream2flow
+    from strep.geometry.target import pose_to_matrix
+    from strep.optimize.ik import solve_ik_multistart
+
+    tried: list[tuple[float, int, str, Dream2FlowResult]] = []
+    for index in grasp:
+        record = binding.grasp_candidates[index]
+        assert record.pose is not None
+        name = "flipped" if record.flipped else "plain"
+        ik = solve_ik_multistart(panda, pose_to_matrix(record.pose))
+        if not ik.success:
+            info["twin_violations"][name] = ["the grasp pose has no IK solution"]
+            continue
+        result = plan_dream2flow(panda, particles, valid, ik.q, **options)
+        info["twin_costs"][name] = float(result.final_cost)
+        tried.append((float(result.final_cost), index, name, result))
+    return tried
+
+
+def _dream2flow_motion(
+    panda: PandaModel, result: Dream2FlowResult, T_obj0: np.ndarray, n_frames: int, fps: float
+) -> tuple[TaskMotion, ObjectReference]:
+    """The LM joints as a task motion (object rigidly held from the first knot) and the
+    object poses they achieve as a one-phase reference over ``n_frames`` flow frames (the
+    first achieved pose held until the first knot, world frame)."""
+    from strep.optimize.robot import tcp_pose
+    from strep.plan.assemble import TaskMotion
+    from strep.transfer.reference import ObjectReference, PhaseSpec
+    from strep.vocab import MotionSource, OrientationMode
+
+    T_tcp_obj = np.linalg.inv(tcp_pose(panda, result.q[0])) @ T_obj0
+    motion = TaskMotion(
+        q=result.q,
+        knot_time_s=result.sample_index / fps,
+        knot_sample_index=result.sample_index,
+        T_tcp_obj=T_tcp_obj,
+    )
+    achieved = np.stack([tcp_pose(panda, q) @ T_tcp_obj for q in result.q])
+    full = np.repeat(achieved[:1], n_frames, axis=0)
+    full[result.sample_index] = achieved
+    reference = ObjectReference(
+        T_world_obj=full,
+        phase=np.zeros(n_frames, dtype=int),
+        phases=(PhaseSpec("track", MotionSource.retain_video, OrientationMode.free),),
+        fps=fps,
+    )
+    return motion, reference
+
+
+def _save_dream2flow_plan(
+    out: Path, plan_: Plan, result: Dream2FlowResult, info: dict
+) -> Execution:
+    """Write the assembled plan to ``out/trajectory.npz`` (with the LM's mean particle
+    error, m) and return it as an :class:`Execution` carrying ``info``."""
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez(
+        out / "trajectory.npz",
+        t=plan_.t,
+        q=plan_.q,
+        object_achieved=plan_.object_achieved,
+        grasp_index=plan_.grasp_index,
+        release_index=plan_.release_index,
+        phase=plan_.phase,
+        particle_error_m=result.mean_particle_error_m,
+    )
+    return Execution(
+        t=plan_.t,
+        q=plan_.q,
+        T_world_obj=plan_.object_achieved,
+        grasp_index=plan_.grasp_index,
+        release_index=plan_.release_index,
+        phase=plan_.phase,
+        info=info,
+    )
+
+
 def run_dream2flow(
     case: CaseDirs,
     out: Path,
@@ -405,14 +501,11 @@ def run_dream2flow(
     rule as compile's). ``variant``: a name of
     :data:`strep.bench.baselines.dream2flow.VARIANTS` (an ablation, not the baseline).
     """
-    from strep.bench.baselines.dream2flow import VARIANTS, Dream2FlowResult, plan_dream2flow
+    from strep.bench.baselines.dream2flow import VARIANTS
     from strep.geometry.target import pose_to_matrix
-    from strep.optimize.ik import solve_ik_multistart
-    from strep.optimize.robot import load_panda, tcp_pose
-    from strep.plan.assemble import ApproachInfeasible, PlanSettings, TaskMotion, assemble_plan
+    from strep.optimize.robot import load_panda
+    from strep.plan.assemble import ApproachInfeasible, PlanSettings, assemble_plan
     from strep.skill import load_binding
-    from strep.transfer.reference import ObjectReference, PhaseSpec
-    from strep.vocab import MotionSource, OrientationMode
 
     if variant is not None and variant not in VARIANTS:
         raise ValueError(f"unknown Dream2Flow variant {variant!r}; known: {', '.join(VARIANTS)}")
@@ -422,43 +515,16 @@ def run_dream2flow(
     binding = load_binding(scene)
     particles, valid, fps, _window = dream2flow_particles(case)
     T_obj0 = pose_to_matrix(binding.object_pose)
-    tried: list[tuple[float, int, str, Dream2FlowResult]] = []
     info: dict = {"criterion": "final LM cost", "twin_costs": {}, "twin_violations": {}}
     if variant is not None:
         info["variant"] = {"name": variant, **options}
-    for index in grasp:
-        record = binding.grasp_candidates[index]
-        assert record.pose is not None
-        name = "flipped" if record.flipped else "plain"
-        ik = solve_ik_multistart(panda, pose_to_matrix(record.pose))
-        if not ik.success:
-            info["twin_violations"][name] = ["the grasp pose has no IK solution"]
-            continue
-        result = plan_dream2flow(panda, particles, valid, ik.q, **options)  # type: ignore[arg-type]
-        info["twin_costs"][name] = float(result.final_cost)
-        tried.append((float(result.final_cost), index, name, result))
+    tried = _dream2flow_twins(panda, binding, grasp, particles, valid, options, info)
     if not tried:
         raise MethodFailed("the shared grasp pose has no IK solution", info=info)
     settings = PlanSettings(**plan) if plan else None
     failures: list[str] = []
     for _cost, index, name, result in sorted(tried, key=lambda x: x[0]):
-        T_tcp_obj = np.linalg.inv(tcp_pose(panda, result.q[0])) @ T_obj0
-        motion = TaskMotion(
-            q=result.q,
-            knot_time_s=result.sample_index / fps,
-            knot_sample_index=result.sample_index,
-            T_tcp_obj=T_tcp_obj,
-        )
-        achieved = np.stack([tcp_pose(panda, q) @ T_tcp_obj for q in result.q])
-        n = particles.shape[0]
-        full = np.repeat(achieved[:1], n, axis=0)
-        full[result.sample_index] = achieved
-        reference = ObjectReference(
-            T_world_obj=full,
-            phase=np.zeros(n, dtype=int),
-            phases=(PhaseSpec("track", MotionSource.retain_video, OrientationMode.free),),
-            fps=fps,
-        )
+        motion, reference = _dream2flow_motion(panda, result, T_obj0, particles.shape[0], fps)
         try:
             plan_ = assemble_plan(panda, motion, reference, T_obj0, settings=settings)
         except ApproachInfeasible as exc:
@@ -466,26 +532,7 @@ def run_dream2flow(
             failures.append(str(exc))
             continue
         info.update(candidate=index, twin=name, retreat=plan_.lines["retreat"]["direction"])
-        out.mkdir(parents=True, exist_ok=True)
-        np.savez(
-            out / "trajectory.npz",
-            t=plan_.t,
-            q=plan_.q,
-            object_achieved=plan_.object_achieved,
-            grasp_index=plan_.grasp_index,
-            release_index=plan_.release_index,
-            phase=plan_.phase,
-            particle_error_m=result.mean_particle_error_m,
-        )
-        return Execution(
-            t=plan_.t,
-            q=plan_.q,
-            T_world_obj=plan_.object_achieved,
-            grasp_index=plan_.grasp_index,
-            release_index=plan_.release_index,
-            phase=plan_.phase,
-            info=info,
-        )
+        return _save_dream2flow_plan(out, plan_, result, info)
     raise MethodFailed("; ".join(failures), info=info)
 
 

@@ -431,41 +431,34 @@ def load_trials(paths: Sequence[Path]) -> list[dict[str, Any]]:
     return list(merged.values())
 
 
-def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: str) -> Path:
-    """Write ``results.json``, ``report.md`` and the bar charts; returns the report path."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "results.json").write_text(json.dumps(list(trials), indent=1) + "\n")
-    three = ["novaflow", "dream2flow", "strep"]
-    parts = [
-        "# strep bench",
-        "",
-        f"Command: `{command}`",
-        "",
-        "Synthetic-world results of this project. The rows marked *paper, real robot* are "
-        "the V2-STRep paper's published real-robot results, shown for reference only. Rows "
-        "*strep vs X* give strep's successes minus X's: *tie* where they are equal.",
-    ]
-    exact = [t for t in trials if t.get("vlm_level", "exact") == "exact"]
+def _table_i_section(out_dir: Path, exact: Sequence[dict[str, Any]], three: list[str]) -> list[str]:
+    """Table I (protocol I, the methods' own rows) with its chart, breakdown and collisions."""
     t1 = [t for t in exact if t["protocol"] == "I" and not t.get("ablation")]
-    if t1:
-        bar_chart(out_dir / "table1.png", t1, three, "Protocol I: baseline comparison")
-        parts += [
-            "",
-            "## Table I — baseline comparison (same demos, same grasp, reset scene)",
-            "",
-            table_markdown(t1, three, PAPER_TABLE_I),
-            "",
-            "![Table I](table1.png)",
-            "",
-            "Failures by kind (a *retreat* failure: the task motion was found, no retreat "
-            "clears it) and the 180-deg twin each method chose:",
-            "",
-            breakdown_markdown(t1, three),
-            "",
-            "Scene collisions of the executed plans:",
-            "",
-            collisions_markdown(t1, three),
-        ]
+    if not t1:
+        return []
+    bar_chart(out_dir / "table1.png", t1, three, "Protocol I: baseline comparison")
+    return [
+        "",
+        "## Table I — baseline comparison (same demos, same grasp, reset scene)",
+        "",
+        table_markdown(t1, three, PAPER_TABLE_I),
+        "",
+        "![Table I](table1.png)",
+        "",
+        "Failures by kind (a *retreat* failure: the task motion was found, no retreat "
+        "clears it) and the 180-deg twin each method chose:",
+        "",
+        breakdown_markdown(t1, three),
+        "",
+        "Scene collisions of the executed plans:",
+        "",
+        collisions_markdown(t1, three),
+    ]
+
+
+def _ablation_sections(exact: Sequence[dict[str, Any]], three: list[str]) -> list[str]:
+    """One section per protocol (I, II) that ran ablations: their rows beside the own."""
+    parts: list[str] = []
     for proto, methods_ in (("I", three), ("II", ["strep"])):
         abl = [t for t in exact if t["protocol"] == proto and t.get("ablation")]
         if not abl:
@@ -486,22 +479,34 @@ def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: st
             "",
             collisions_markdown(rows, methods_, arms=True),
         ]
+    return parts
+
+
+def _table_ii_section(out_dir: Path, exact: Sequence[dict[str, Any]]) -> list[str]:
+    """Table II (protocol II, strep's own rows) with its chart, breakdown and collisions."""
     t2 = [t for t in exact if t["protocol"] == "II" and not t.get("ablation")]
-    if t2:
-        bar_chart(out_dir / "table2.png", t2, ["strep"], "Protocol II: cross-scene transfer")
-        parts += [
-            "",
-            "## Table II — cross-scene transfer (one demo, five deployment configurations)",
-            "",
-            table_markdown(t2, ["strep"], {"strep": PAPER_TABLE_II}),
-            "",
-            "![Table II](table2.png)",
-            "",
-            breakdown_markdown(t2, ["strep"]),
-            "",
-            collisions_markdown(t2, ["strep"]),
-        ]
+    if not t2:
+        return []
+    bar_chart(out_dir / "table2.png", t2, ["strep"], "Protocol II: cross-scene transfer")
+    return [
+        "",
+        "## Table II — cross-scene transfer (one demo, five deployment configurations)",
+        "",
+        table_markdown(t2, ["strep"], {"strep": PAPER_TABLE_II}),
+        "",
+        "![Table II](table2.png)",
+        "",
+        breakdown_markdown(t2, ["strep"]),
+        "",
+        collisions_markdown(t2, ["strep"]),
+    ]
+
+
+def _vlm_sections(trials: Sequence[dict[str, Any]], three: list[str]) -> list[str]:
+    """The imperfect-VLM degradation curve and one section per level (none if every
+    trial ran with the exact VLM)."""
     levels = [lv for lv in _levels(trials) if lv != "exact"]
+    parts: list[str] = []
     if levels:
         parts += [
             "",
@@ -533,15 +538,44 @@ def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: st
                 parts += [f"Protocol {proto}:", "", table_markdown(rows, methods_, None), ""]
                 parts += [breakdown_markdown(rows, methods_), ""]
                 parts += [collisions_markdown(rows, methods_), ""]
+    return parts
+
+
+def _reuse_section(exact: Sequence[dict[str, Any]]) -> list[str]:
+    """Protocol III's instruction-conditioned reuse cases, one table row each."""
     t3 = [t for t in exact if t["protocol"] == "III"]
-    if t3:
-        parts += ["", "## Instruction-conditioned reuse", "", "| case | result | notes |"]
-        parts.append("| --- | --- | --- |")
-        for t in t3:
-            pic = f"reuse/{t['task']}_{t['reuse']}/"
-            result = "pass" if t["success"] else "fail"
-            notes = "; ".join(t["reasons"]).replace("|", "/")[:300]
-            parts.append(f"| {t['task']} / {t['reuse']} ([plots]({pic})) | {result} | {notes} |")
+    if not t3:
+        return []
+    parts = ["", "## Instruction-conditioned reuse", "", "| case | result | notes |"]
+    parts.append("| --- | --- | --- |")
+    for t in t3:
+        pic = f"reuse/{t['task']}_{t['reuse']}/"
+        result = "pass" if t["success"] else "fail"
+        notes = "; ".join(t["reasons"]).replace("|", "/")[:300]
+        parts.append(f"| {t['task']} / {t['reuse']} ([plots]({pic})) | {result} | {notes} |")
+    return parts
+
+
+def write_report(out_dir: Path, trials: Sequence[dict[str, Any]], *, command: str) -> Path:
+    """Write ``results.json``, ``report.md`` and the bar charts; returns the report path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "results.json").write_text(json.dumps(list(trials), indent=1) + "\n")
+    three = ["novaflow", "dream2flow", "strep"]
+    parts = [
+        "# strep bench",
+        "",
+        f"Command: `{command}`",
+        "",
+        "Synthetic-world results of this project. The rows marked *paper, real robot* are "
+        "the V2-STRep paper's published real-robot results, shown for reference only. Rows "
+        "*strep vs X* give strep's successes minus X's: *tie* where they are equal.",
+    ]
+    exact = [t for t in trials if t.get("vlm_level", "exact") == "exact"]
+    parts += _table_i_section(out_dir, exact, three)
+    parts += _ablation_sections(exact, three)
+    parts += _table_ii_section(out_dir, exact)
+    parts += _vlm_sections(trials, three)
+    parts += _reuse_section(exact)
     parts += ["", "## Failures", "", failures_markdown(trials), ""]
     report = out_dir / "report.md"
     report.write_text("\n".join(parts) + "\n", encoding="utf-8")

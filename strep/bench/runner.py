@@ -18,9 +18,17 @@ import shutil
 import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from strep.world import TASKS
+
+if TYPE_CHECKING:
+    from strep.bench.checks import Execution
+    from strep.bench.methods import CaseDirs, MethodFailed
+    from strep.world.truth import WorldTruth
+
+#: A prepared case: its folders, the world truth, the shared grasp's adapted scene or None
+Prepared = tuple["CaseDirs", "WorldTruth", "Path | None"]
 
 REUSE_CASES = (
     ("apple_placement", "lemon"),
@@ -341,171 +349,229 @@ def preparation_failure(exc: BaseException) -> str:
     return "planning"
 
 
-def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
-    """Prepare the case and run each arm (:func:`job_arms`) on it; JSON-safe trial records."""
-    import time
-
-    from strep.bench.checks import check_task
-    from strep.bench.methods import (
-        MethodFailed,
-        adapt_scene,
-        prepare_case,
-        run_method,
-        shared_grasp,
+def _new_trial(
+    job: CaseJob, arm: Arm, vlm: dict[str, Any], reasons: list[str] | None = None
+) -> Trial:
+    """A failed trial of ``arm`` on the job's case (``vlm``: the case's VLM record, copied
+    into the trial at imperfect-VLM levels)."""
+    trial = Trial(
+        job.protocol,
+        job.task,
+        job.demo,
+        job.variant,
+        job.reuse,
+        arm.method,
+        False,
+        list(reasons or []),
+        ablation=arm.ablation,
+        vlm_level=job.vlm_level,
     )
-    from strep.bench.robot_checks import check_robot, joint_margin_metrics
-    from strep.bench.scene_collisions import check_scene_collisions
+    if job.vlm_level != "exact":
+        trial.vlm = dict(vlm)
+    return trial
+
+
+def _failed_all(
+    job: CaseJob, arms: list[Arm], vlm: dict[str, Any], reason: str, kind: str
+) -> list[dict[str, Any]]:
+    """Every arm's record for a case that could not be prepared, failed for ``reason``."""
+    out = []
+    for arm in arms:
+        trial = _new_trial(job, arm, vlm, [reason])
+        trial.failure = kind
+        out.append(asdict(trial))
+    return out
+
+
+def _prepare_job_case(job: CaseJob, root: Path, vlm: dict[str, Any]) -> Prepared:
+    """The job's case under ``root``: (case dirs, world truth, the shared grasp's adapted
+    scene or None). At imperfect-VLM levels ``vlm`` is updated in place with what the
+    error model injected (even when preparation fails) and what acquire corrected."""
+    from strep.bench.methods import adapt_scene, prepare_case
     from strep.world import load_truth
 
+    try:
+        case = prepare_case(
+            root,
+            job.task,
+            variant=job.variant,
+            demo=job.demo,
+            seed=job.seed,
+            reuse=job.reuse,
+            flow=job.flow,
+            tracker=job.tracker,
+            depth_model=job.depth_model,
+            vlm_level=job.vlm_level,
+        )
+    finally:
+        if job.vlm_level != "exact":
+            vlm.update(_vlm_record(root, job.vlm_level))
+    if job.vlm_level != "exact":
+        vlm["checks"] = _vlm_corrected(case.skill)
+    truth = load_truth(root)
+    shared_scene = adapt_scene(case, "shared") if job.shared_grasp else None
+    return case, truth, shared_scene
+
+
+def _arm_grasp(
+    shared_scene: Path | None, arm: Arm, grasps: dict[str, tuple[int, ...] | MethodFailed]
+) -> tuple[int, ...] | None:
+    """The shared grasp proposal for the arm's twin policy (None without a shared
+    grasp), computed once per twin policy and kept in ``grasps``; raises the proposal's
+    :class:`~strep.bench.methods.MethodFailed` for every arm that needs it."""
+    from strep.bench.methods import MethodFailed, shared_grasp
+
+    if shared_scene is None:
+        return None
+    if arm.twin not in grasps:
+        try:
+            grasps[arm.twin] = shared_grasp(shared_scene, arm.twin)
+        except MethodFailed as exc:
+            grasps[arm.twin] = exc
+    got = grasps[arm.twin]
+    if isinstance(got, MethodFailed):
+        raise got
+    return got
+
+
+def _score_execution(trial: Trial, truth: WorldTruth, ex: Execution) -> list[str]:
+    """Judge the execution ``ex`` into ``trial``: the task check, the robot checks and the
+    scene collisions (success, reasons, metrics, failure kind); returns the robot checks'
+    violations."""
+    from strep.bench.checks import check_task
+    from strep.bench.robot_checks import check_robot, joint_margin_metrics
+    from strep.bench.scene_collisions import check_scene_collisions
+
+    outcome = check_task(truth, ex)
+    robot = check_robot(ex.t, ex.q)
+    scene = check_scene_collisions(
+        truth,
+        ex.t,
+        ex.q,
+        ex.T_world_obj,
+        ex.grasp_index,
+        ex.release_index,
+        open_m=ex.gripper_open_m,
+    )
+    trial.success = outcome.success and robot.ok and scene.ok
+    trial.reasons = outcome.reasons + robot.violations + scene.violations
+    trial.metrics = dict(outcome.metrics)
+    trial.metrics["max_velocity_ratio"] = robot.max_velocity_ratio
+    trial.metrics.update(
+        scene_robot_samples=float(scene.robot_samples),
+        scene_object_samples=float(scene.object_samples),
+        scene_max_penetration_m=scene.max_penetration_m,
+    )
+    trial.metrics.update(joint_margin_metrics(ex.q, ex.grasp_index, ex.release_index))
+    if not outcome.success:
+        trial.failure = "task"
+    elif not robot.ok:
+        trial.failure = "robot"
+    elif not scene.ok:
+        trial.failure = "collision"
+    return robot.violations
+
+
+def _record_error(trial: Trial, exc: Exception) -> None:
+    """An arm's unexpected exception into ``trial``: ``rejected`` / ``refused`` for a
+    method's own VLM reply or input check (protocol II's deploy reply), else ``error``
+    with the last traceback line."""
+    kind = preparation_failure(exc)
+    if kind in ("rejected", "refused"):
+        trial.reasons = [f"{kind}: {type(exc).__name__}: {exc}"]
+        trial.failure = kind
+    else:
+        trial.reasons = [
+            f"error: {type(exc).__name__}: {exc}",
+            traceback.format_exc(limit=3).splitlines()[-1],
+        ]
+        trial.failure = "error"
+
+
+def _run_arm(
+    job: CaseJob,
+    arm: Arm,
+    prepared: Prepared,
+    root: Path,
+    grasps: dict[str, tuple[int, ...] | MethodFailed],
+    vlm: dict[str, Any],
+) -> Trial:
+    """Run one arm on the prepared case (``prepared``: :func:`_prepare_job_case`'s value),
+    judge it and (``job.physics``) execute it on the simulated Panda; a failure is a
+    trial with its reasons and kind, never an exception."""
+    import time
+
+    from strep.bench.methods import MethodFailed, run_method
+
+    case, truth, shared_scene = prepared
+    start = time.perf_counter()
+    trial = _new_trial(job, arm, vlm)
+    plan = None if arm.joint_space_retreat else {"retreat_fallback_joint_space": False}
+    try:
+        grasp = _arm_grasp(shared_scene, arm, grasps)
+        ex = run_method(
+            arm.method,
+            case,
+            root / arm.out_name,
+            grasp=grasp,
+            plots=job.keep and arm.ablation is None,
+            plan=plan,
+            skill_ablation=arm.skill,
+            d2f_variant=arm.d2f,
+            optimizer=dict(arm.optimizer) or None,
+        )
+        trial.info = dict(ex.info)
+        if arm.optimizer:
+            trial.info["optimizer"] = dict(arm.optimizer)
+        robot_violations = _score_execution(trial, truth, ex)
+        if job.physics:
+            from strep.sim.bench import physical_trial
+
+            trial.physics = physical_trial(
+                truth,
+                root / arm.out_name,
+                kinematic_success=trial.success,
+                robot_violations=robot_violations,
+            )
+    except MethodFailed as exc:
+        trial.reasons = [str(exc)]
+        trial.failure = exc.failure
+        trial.info = dict(exc.info)
+    except Exception as exc:
+        _record_error(trial, exc)
+    trial.seconds = time.perf_counter() - start
+    return trial
+
+
+def _keep_reuse_plots(job: CaseJob, root: Path) -> None:
+    """Copy strep's plots of a protocol III case to ``work_dir/reuse/TASK_REUSE``."""
+    plots = root / "out_strep" / "plots"
+    if plots.is_dir():
+        dest = Path(job.work_dir) / "reuse" / f"{job.task}_{job.reuse}"
+        shutil.rmtree(dest, ignore_errors=True)
+        shutil.copytree(plots, dest)
+
+
+def run_case_job(job: CaseJob) -> list[dict[str, Any]]:
+    """Prepare the case and run each arm (:func:`job_arms`) on it; JSON-safe trial records."""
     root = Path(job.work_dir) / job.name
     if root.exists():
         shutil.rmtree(root)
-    trials: list[Trial] = []
     arms = job_arms(job)
     vlm: dict[str, Any] = {"level": job.vlm_level, "injected": []}
-
-    def new_trial(arm: Arm, reasons: list[str] | None = None) -> Trial:
-        trial = Trial(
-            job.protocol,
-            job.task,
-            job.demo,
-            job.variant,
-            job.reuse,
-            arm.method,
-            False,
-            list(reasons or []),
-            ablation=arm.ablation,
-            vlm_level=job.vlm_level,
-        )
-        if job.vlm_level != "exact":
-            trial.vlm = dict(vlm)
-        return trial
-
-    def failed_all(reason: str, kind: str) -> list[dict[str, Any]]:
-        out = []
-        for arm in arms:
-            trial = new_trial(arm, [reason])
-            trial.failure = kind
-            out.append(asdict(trial))
-        return out
-
     try:
-        try:
-            case = prepare_case(
-                root,
-                job.task,
-                variant=job.variant,
-                demo=job.demo,
-                seed=job.seed,
-                reuse=job.reuse,
-                flow=job.flow,
-                tracker=job.tracker,
-                depth_model=job.depth_model,
-                vlm_level=job.vlm_level,
-            )
-        finally:
-            if job.vlm_level != "exact":
-                vlm = _vlm_record(root, job.vlm_level)
-        if job.vlm_level != "exact":
-            vlm["checks"] = _vlm_corrected(case.skill)
-        truth = load_truth(root)
-        shared_scene = adapt_scene(case, "shared") if job.shared_grasp else None
+        prepared = _prepare_job_case(job, root, vlm)
     except Exception as exc:  # a failed acquisition or adaptation fails every arm of the case
         kind = preparation_failure(exc)
         if job.vlm_level != "exact":
             vlm["rejected"] = {"kind": kind, "error": f"{type(exc).__name__}: {exc}"[:600]}
-        return failed_all(f"case preparation failed: {type(exc).__name__}: {exc}", kind)
+        return _failed_all(
+            job, arms, vlm, f"case preparation failed: {type(exc).__name__}: {exc}", kind
+        )
     grasps: dict[str, tuple[int, ...] | MethodFailed] = {}
-    for arm in arms:
-        start = time.perf_counter()
-        trial = new_trial(arm)
-        plan = None if arm.joint_space_retreat else {"retreat_fallback_joint_space": False}
-        try:
-            grasp: tuple[int, ...] | None = None
-            if shared_scene is not None:
-                if arm.twin not in grasps:
-                    try:
-                        grasps[arm.twin] = shared_grasp(shared_scene, arm.twin)
-                    except MethodFailed as exc:
-                        grasps[arm.twin] = exc
-                got = grasps[arm.twin]
-                if isinstance(got, MethodFailed):
-                    raise got
-                grasp = got
-            ex = run_method(
-                arm.method,
-                case,
-                root / arm.out_name,
-                grasp=grasp,
-                plots=job.keep and arm.ablation is None,
-                plan=plan,
-                skill_ablation=arm.skill,
-                d2f_variant=arm.d2f,
-                optimizer=dict(arm.optimizer) or None,
-            )
-            trial.info = dict(ex.info)
-            if arm.optimizer:
-                trial.info["optimizer"] = dict(arm.optimizer)
-            outcome = check_task(truth, ex)
-            robot = check_robot(ex.t, ex.q)
-            scene = check_scene_collisions(
-                truth,
-                ex.t,
-                ex.q,
-                ex.T_world_obj,
-                ex.grasp_index,
-                ex.release_index,
-                open_m=ex.gripper_open_m,
-            )
-            trial.success = outcome.success and robot.ok and scene.ok
-            trial.reasons = outcome.reasons + robot.violations + scene.violations
-            trial.metrics = dict(outcome.metrics)
-            trial.metrics["max_velocity_ratio"] = robot.max_velocity_ratio
-            trial.metrics.update(
-                scene_robot_samples=float(scene.robot_samples),
-                scene_object_samples=float(scene.object_samples),
-                scene_max_penetration_m=scene.max_penetration_m,
-            )
-            trial.metrics.update(joint_margin_metrics(ex.q, ex.grasp_index, ex.release_index))
-            if not outcome.success:
-                trial.failure = "task"
-            elif not robot.ok:
-                trial.failure = "robot"
-            elif not scene.ok:
-                trial.failure = "collision"
-            if job.physics:
-                from strep.sim.bench import physical_trial
-
-                trial.physics = physical_trial(
-                    truth,
-                    root / arm.out_name,
-                    kinematic_success=trial.success,
-                    robot_violations=robot.violations,
-                )
-        except MethodFailed as exc:
-            trial.reasons = [str(exc)]
-            trial.failure = exc.failure
-            trial.info = dict(exc.info)
-        except Exception as exc:
-            kind = preparation_failure(exc)
-            if kind in ("rejected", "refused"):
-                # a method's own VLM reply (protocol II's deploy reply) or input check
-                trial.reasons = [f"{kind}: {type(exc).__name__}: {exc}"]
-                trial.failure = kind
-            else:
-                trial.reasons = [
-                    f"error: {type(exc).__name__}: {exc}",
-                    traceback.format_exc(limit=3).splitlines()[-1],
-                ]
-                trial.failure = "error"
-        trial.seconds = time.perf_counter() - start
-        trials.append(trial)
+    trials = [_run_arm(job, arm, prepared, root, grasps, vlm) for arm in arms]
     if job.keep:
-        plots = root / "out_strep" / "plots"
-        if plots.is_dir():
-            dest = Path(job.work_dir) / "reuse" / f"{job.task}_{job.reuse}"
-            shutil.rmtree(dest, ignore_errors=True)
-            shutil.copytree(plots, dest)
+        _keep_reuse_plots(job, root)
     shutil.rmtree(root, ignore_errors=True)
     return [asdict(t) for t in trials]
 
@@ -556,6 +622,28 @@ def bench_jobs(
             for j in jobs
         ]
     return jobs
+
+
+def _job_failed_trials(job: CaseJob, reason: str | None) -> list[dict[str, Any]]:
+    """Every arm's record of a job the executor could not run (``reason``: why)."""
+    return [
+        asdict(
+            Trial(
+                job.protocol,
+                job.task,
+                job.demo,
+                job.variant,
+                job.reuse,
+                arm.method,
+                False,
+                [f"job failed: {reason}"],
+                failure="error",
+                ablation=arm.ablation,
+                vlm_level=job.vlm_level,
+            )
+        )
+        for arm in job_arms(job)
+    ]
 
 
 def run_bench(
@@ -627,24 +715,7 @@ def run_bench(
         if res.value is not None:
             trials.extend(res.value)
         else:
-            for arm in job_arms(job):
-                trials.append(
-                    asdict(
-                        Trial(
-                            job.protocol,
-                            job.task,
-                            job.demo,
-                            job.variant,
-                            job.reuse,
-                            arm.method,
-                            False,
-                            [f"job failed: {res.reason}"],
-                            failure="error",
-                            ablation=arm.ablation,
-                            vlm_level=job.vlm_level,
-                        )
-                    )
-                )
+            trials.extend(_job_failed_trials(job, res.reason))
     reuse = work / "reuse"
     if reuse.is_dir():
         shutil.rmtree(out_dir / "reuse", ignore_errors=True)

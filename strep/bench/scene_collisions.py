@@ -202,6 +202,92 @@ def _own_parts(
     return [p for j, p in enumerate(body_parts) if j != grasped]
 
 
+def _manipulated_parts(truth: WorldTruth) -> list[tuple[str, Any, np.ndarray]]:
+    """(``body/part``, shape, T_obj_part) of every part of the manipulated body, in the
+    deployment object frame."""
+    name = truth.deploy.manipulated
+    T_obj_body = np.linalg.inv(truth.object_frame("deploy")) @ truth.pose(name, "deploy")
+    return [
+        (f"{name}/{p.name}", primitive_shape(p), T_obj_body @ pose_to_matrix(p.pose))
+        for p in truth.bodies[name].parts
+    ]
+
+
+def _robot_hits(
+    out: SceneCollisions,
+    first: dict[str, str],
+    hulls: list[tuple[int, str, Any, Any]],
+    placed: dict[int, np.ndarray],
+    scene: list[tuple[str, Any, Any]],
+    own_now: list[tuple[str, Any, Any]],
+    t_s: float,
+) -> bool:
+    """Whether a link at its placement ``placed`` penetrates a static part (``scene``) or
+    a part of the grasped body beside the grasped one (``own_now``) by more than the
+    tolerance at time ``t_s``; records the deepest penetration in ``out`` and the first
+    hit of each kind (``robot``, ``own``) in ``first``."""
+    hit = False
+    for g, link, shape, mesh in hulls:
+        T_link = _tf(placed[g])
+        for kind, parts in (("robot", scene), ("own", own_now)):
+            for part_name, sshape, Ts in parts:
+                d = _signed_distance(shape, T_link, sshape, Ts)
+                if d < -SCENE_TOLERANCE_M and mesh is not None:
+                    d = -_mesh_depth(mesh, T_link, sshape, Ts)
+                if d >= -SCENE_TOLERANCE_M:
+                    continue
+                hit = True
+                out.max_penetration_m = max(out.max_penetration_m, -d)
+                beside = (
+                    ", a part of the grasped body beside the grasped part" if kind == "own" else ""
+                )
+                first.setdefault(
+                    kind, f"{link} / {part_name}{beside} ({-d * 1000:.0f} mm) at t={t_s:.2f} s"
+                )
+    return hit
+
+
+def _object_hits(
+    out: SceneCollisions,
+    first: dict[str, str],
+    held: str,
+    held_parts: list[tuple[Any, np.ndarray]],
+    T_world_obj: np.ndarray,
+    scene: list[tuple[str, Any, Any]],
+    t_s: float,
+) -> bool:
+    """Whether a part of the held object (``held_parts``: shape, T_obj_part; object frame
+    ``T_world_obj`` (4, 4)) penetrates a static part by more than the tolerance at time
+    ``t_s``; records the deepest penetration and the first ``object`` hit."""
+    hit = False
+    for oshape, T_obj_part in held_parts:
+        T_o = _tf(T_world_obj @ T_obj_part)
+        for part_name, sshape, Ts in scene:
+            d = _signed_distance(oshape, T_o, sshape, Ts)
+            if d < -SCENE_TOLERANCE_M:
+                hit = True
+                out.max_penetration_m = max(out.max_penetration_m, -d)
+                first.setdefault(
+                    "object",
+                    f"held {held} / {part_name} ({-d * 1000:.0f} mm) at t={t_s:.2f} s",
+                )
+    return hit
+
+
+def _add_violations(out: SceneCollisions, first: dict[str, str]) -> None:
+    """The first hit of each kind as ``out``'s readable violations."""
+    if "robot" in first:
+        out.violations.append(
+            f"scene collision: {first['robot']} ({out.robot_samples} checked samples)"
+        )
+    if "own" in first:
+        out.violations.append(f"scene collision: {first['own']}")
+    if "object" in first:
+        out.violations.append(
+            f"scene collision: {first['object']} ({out.object_samples} checked samples)"
+        )
+
+
 def check_scene_collisions(
     truth: WorldTruth,
     t: np.ndarray,
@@ -229,12 +315,7 @@ def check_scene_collisions(
     data = model.createData()
     gdata = pin.GeometryData(geom)
     articulated = "T_world_fixture" in truth.deploy.success
-    name = truth.deploy.manipulated
-    T_obj_body = np.linalg.inv(truth.object_frame("deploy")) @ truth.pose(name, "deploy")
-    body_parts = [
-        (f"{name}/{p.name}", primitive_shape(p), T_obj_body @ pose_to_matrix(p.pose))
-        for p in truth.bodies[name].parts
-    ]
+    body_parts = _manipulated_parts(truth)
     held_parts = [] if articulated else [(s, T) for _, s, T in body_parts]
     own = _own_parts(
         body_parts, hulls, model, data, geom, gdata, q, T_world_obj, grasp_index, open_m
@@ -244,50 +325,14 @@ def check_scene_collisions(
     out.checked_samples = len(samples)
     for i in samples:
         placed = _placements(model, data, geom, gdata, hulls, q[i], open_m)
-        hit_robot = hit_object = False
         own_now = [(n, sh, _tf(T_world_obj[i] @ T)) for n, sh, T in own]
-        for g, link, shape, mesh in hulls:
-            T_link = _tf(placed[g])
-            for kind, parts in (("robot", scene), ("own", own_now)):
-                for part_name, sshape, Ts in parts:
-                    d = _signed_distance(shape, T_link, sshape, Ts)
-                    if d < -SCENE_TOLERANCE_M and mesh is not None:
-                        d = -_mesh_depth(mesh, T_link, sshape, Ts)
-                    if d >= -SCENE_TOLERANCE_M:
-                        continue
-                    hit_robot = True
-                    out.max_penetration_m = max(out.max_penetration_m, -d)
-                    beside = (
-                        ", a part of the grasped body beside the grasped part"
-                        if kind == "own"
-                        else ""
-                    )
-                    first.setdefault(
-                        kind, f"{link} / {part_name}{beside} ({-d * 1000:.0f} mm) at t={t[i]:.2f} s"
-                    )
+        hit_robot = _robot_hits(out, first, hulls, placed, scene, own_now, t[i])
+        hit_object = False
         if held_parts and grasp_index <= i <= release_index:
-            for oshape, T_obj_part in held_parts:
-                T_o = _tf(T_world_obj[i] @ T_obj_part)
-                for part_name, sshape, Ts in scene:
-                    d = _signed_distance(oshape, T_o, sshape, Ts)
-                    if d < -SCENE_TOLERANCE_M:
-                        hit_object = True
-                        out.max_penetration_m = max(out.max_penetration_m, -d)
-                        first.setdefault(
-                            "object",
-                            f"held {truth.deploy.manipulated} / {part_name} "
-                            f"({-d * 1000:.0f} mm) at t={t[i]:.2f} s",
-                        )
+            hit_object = _object_hits(
+                out, first, truth.deploy.manipulated, held_parts, T_world_obj[i], scene, t[i]
+            )
         out.robot_samples += int(hit_robot)
         out.object_samples += int(hit_object)
-    if "robot" in first:
-        out.violations.append(
-            f"scene collision: {first['robot']} ({out.robot_samples} checked samples)"
-        )
-    if "own" in first:
-        out.violations.append(f"scene collision: {first['own']}")
-    if "object" in first:
-        out.violations.append(
-            f"scene collision: {first['object']} ({out.object_samples} checked samples)"
-        )
+    _add_violations(out, first)
     return out

@@ -33,6 +33,7 @@ Two *variants* (not the baseline; the bench's ablations ``d2f-per-particle`` and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -154,9 +155,8 @@ class _Problem:
         """Residuals r and (with ``jacobian``) J = dr/dQ; rows: start joints (7), tracking
         (:attr:`n_track_rows`), smoothness, joint-limit hinges, orientation (variant).
         The per-particle variant always forms J (its condensed rows need it)."""
-        pin, panda, T = self.pin, self.panda, self.T
+        T = self.T
         nq = 7
-        lo, hi = panda.q_lower, panda.q_upper
         per_particle = self.residual == "per_particle"
         n_rot = 3 * T if self.orientation else 0
         n_res = nq + self.n_track_rows + nq * (T - 1) + 2 * nq * T + n_rot
@@ -170,30 +170,52 @@ class _Problem:
         if J is not None:
             J[row : row + nq, 0:nq] = W_START * np.eye(nq)
         row += nq
-        # particle tracking: one scalar residual (the baseline) or per particle (variant)
-        track_row = row
+        poses, jac_w = self._tracking_rows(Q, r, J, row, need_J=need_J)
+        row += self.n_track_rows
+        row = self._smoothness_rows(Q, r, J, row)
+        row = self._limit_rows(Q, r, J, row)
+        if self.orientation:
+            self._orientation_rows(poses, jac_w, r, J, row)
+        return r, (J if jacobian else None)
+
+    def _tcp_at(self, q: np.ndarray, *, need_J: bool) -> tuple[Any, np.ndarray | None]:
+        """T_world_tcp at ``q`` (a pinocchio SE3 of :attr:`data`, valid until the next
+        kinematics call) and (with ``need_J``) the TCP frame Jacobian (6, 7),
+        LOCAL_WORLD_ALIGNED (rows: linear, then angular velocity in the world frame)."""
+        pin, panda = self.pin, self.panda
+        pin.computeJointJacobians(panda.model, self.data, q)
+        pin.updateFramePlacements(panda.model, self.data)
+        M = self.data.oMf[panda.tcp_frame_id]
+        Jf = (
+            pin.getFrameJacobian(
+                panda.model, self.data, panda.tcp_frame_id, pin.LOCAL_WORLD_ALIGNED
+            )
+            if need_J
+            else None
+        )
+        return M, Jf
+
+    def _tracking_rows(
+        self, Q: np.ndarray, r: np.ndarray, J: np.ndarray | None, row: int, *, need_J: bool
+    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Fill the particle-tracking rows from ``row``: one scalar residual (the baseline)
+        or per particle (variant). Returns each step's TCP pose (4, 4) and angular
+        Jacobian (3, 7), which the orientation variant reuses."""
+        nq = 7
+        per_particle = self.residual == "per_particle"
         track = 0.0
-        grad = np.zeros((T, nq))
+        grad = np.zeros((self.T, nq))
         poses: list[np.ndarray] = []
         jac_w: list[np.ndarray] = []
-        for t in range(T):
+        for t in range(self.T):
             mask = self.valid[t]
             need_frame = mask.any() or self.orientation
             if not need_frame:
                 poses.append(np.eye(4))
                 jac_w.append(np.zeros((3, nq)))
                 continue
-            pin.computeJointJacobians(panda.model, self.data, Q[t])
-            pin.updateFramePlacements(panda.model, self.data)
-            M = self.data.oMf[panda.tcp_frame_id]
+            M, Jf = self._tcp_at(Q[t], need_J=need_J)
             R, p = np.array(M.rotation), np.array(M.translation)
-            Jf = (
-                pin.getFrameJacobian(
-                    panda.model, self.data, panda.tcp_frame_id, pin.LOCAL_WORLD_ALIGNED
-                )
-                if need_J
-                else None
-            )
             poses.append(np.array(M.homogeneous))
             jac_w.append(Jf[3:] if Jf is not None else np.zeros((3, nq)))
             if not mask.any():
@@ -204,20 +226,7 @@ class _Problem:
             lever = pred - p
             if per_particle:
                 assert Jf is not None and J is not None
-                # r_ti = c diff_ti, c^2 = w^2 / (n_t * steps): sum r^2 = w^2 mean_t mean_i d^2
-                c = self.w_track / np.sqrt(n * self.steps_with_data)
-                # d pred_i = Jv dq + omega x lever_i = (Jv - [lever_i]x Jw) dq
-                A = np.repeat(Jf[None, :3], n, axis=0) - np.cross(
-                    lever[:, :, None], Jf[None, 3:], axis=1
-                )
-                A = c * A.reshape(3 * n, nq)
-                b = c * diff.reshape(-1)
-                # condensed to 7 rows with the same J^T J, J^T r and (with the offset) cost
-                Qm, Rm = np.linalg.qr(A)
-                rc = Qm.T @ b
-                self._offset += float(b @ b - rc @ rc)
-                r[track_row + nq * t : track_row + nq * (t + 1)] = rc
-                J[track_row + nq * t : track_row + nq * (t + 1), nq * t : nq * (t + 1)] = Rm
+                self._per_particle_rows(t, diff, lever, Jf, r, J, row)
                 continue
             dist = np.linalg.norm(diff, axis=1)
             track += float(dist.mean())
@@ -229,17 +238,52 @@ class _Problem:
             r[row] = self.w_track * track / norm
             if J is not None:
                 J[row] = self.w_track * grad.reshape(-1) / norm
-        row += self.n_track_rows
-        # smoothness
-        for t in range(T - 1):
+        return poses, jac_w
+
+    def _per_particle_rows(
+        self,
+        t: int,
+        diff: np.ndarray,
+        lever: np.ndarray,
+        Jf: np.ndarray,
+        r: np.ndarray,
+        J: np.ndarray,
+        track_row: int,
+    ) -> None:
+        """The per-particle variant's rows of step ``t``: the step's 3-vector residuals
+        (``diff`` (n, 3) predicted minus observed, ``lever`` (n, 3) from the TCP, m)
+        condensed to 7 rows with the same J^T J, J^T r and (with the offset) cost."""
+        nq = 7
+        n = diff.shape[0]
+        # r_ti = c diff_ti, c^2 = w^2 / (n_t * steps): sum r^2 = w^2 mean_t mean_i d^2
+        c = self.w_track / np.sqrt(n * self.steps_with_data)
+        # d pred_i = Jv dq + omega x lever_i = (Jv - [lever_i]x Jw) dq
+        A = np.repeat(Jf[None, :3], n, axis=0) - np.cross(lever[:, :, None], Jf[None, 3:], axis=1)
+        A = c * A.reshape(3 * n, nq)
+        b = c * diff.reshape(-1)
+        Qm, Rm = np.linalg.qr(A)
+        rc = Qm.T @ b
+        self._offset += float(b @ b - rc @ rc)
+        r[track_row + nq * t : track_row + nq * (t + 1)] = rc
+        J[track_row + nq * t : track_row + nq * (t + 1), nq * t : nq * (t + 1)] = Rm
+
+    def _smoothness_rows(self, Q: np.ndarray, r: np.ndarray, J: np.ndarray | None, row: int) -> int:
+        """Fill the smoothness rows w_smooth (q_t+1 - q_t) from ``row``; returns the next row."""
+        nq = 7
+        for t in range(self.T - 1):
             r[row : row + nq] = self.w_smooth * (Q[t + 1] - Q[t])
             if J is not None:
                 J[row : row + nq, nq * (t + 1) : nq * (t + 2)] = self.w_smooth * np.eye(nq)
                 J[row : row + nq, nq * t : nq * (t + 1)] = -self.w_smooth * np.eye(nq)
             row += nq
-        # joint limits (hinges)
-        over = Q - hi
-        under = lo - Q
+        return row
+
+    def _limit_rows(self, Q: np.ndarray, r: np.ndarray, J: np.ndarray | None, row: int) -> int:
+        """Fill the joint-limit hinge rows (above the upper, then below the lower limits,
+        rad) from ``row``; returns the next row."""
+        nq, T = 7, self.T
+        over = Q - self.panda.q_upper
+        under = self.panda.q_lower - Q
         r[row : row + nq * T] = W_LIMITS * np.maximum(over, 0).reshape(-1)
         if J is not None:
             J[row : row + nq * T, :] = W_LIMITS * np.diag((over > 0).reshape(-1).astype(float))
@@ -247,23 +291,30 @@ class _Problem:
         r[row : row + nq * T] = W_LIMITS * np.maximum(under, 0).reshape(-1)
         if J is not None:
             J[row : row + nq * T, :] = -W_LIMITS * np.diag((under > 0).reshape(-1).astype(float))
-        row += nq * T
-        # orientation (variant): phi_t = log(R_tcp(q_t) R*_t^T), world frame
-        if self.orientation:
-            from scipy.spatial.transform import Rotation
+        return row + nq * T
 
-            w = W_ORIENT / np.sqrt(T)
-            for t in range(T):
-                E = poses[t][:3, :3] @ self.R_target[t].T
-                phi = Rotation.from_matrix(E).as_rotvec()
-                r[row : row + 3] = w * phi
-                if J is not None:
-                    # a world-frame twist omega moves E to exp(omega) E: d phi = Jl^-1(phi) omega
-                    J[row : row + 3, nq * t : nq * (t + 1)] = (
-                        w * _so3_left_jacobian_inv(phi) @ jac_w[t]
-                    )
-                row += 3
-        return r, (J if jacobian else None)
+    def _orientation_rows(
+        self,
+        poses: list[np.ndarray],
+        jac_w: list[np.ndarray],
+        r: np.ndarray,
+        J: np.ndarray | None,
+        row: int,
+    ) -> None:
+        """Fill the orientation variant's rows from ``row``: phi_t = log(R_tcp(q_t) R*_t^T),
+        world frame, rad, weighted W_ORIENT / sqrt(T)."""
+        from scipy.spatial.transform import Rotation
+
+        nq, T = 7, self.T
+        w = W_ORIENT / np.sqrt(T)
+        for t in range(T):
+            E = poses[t][:3, :3] @ self.R_target[t].T
+            phi = Rotation.from_matrix(E).as_rotvec()
+            r[row : row + 3] = w * phi
+            if J is not None:
+                # a world-frame twist omega moves E to exp(omega) E: d phi = Jl^-1(phi) omega
+                J[row : row + 3, nq * t : nq * (t + 1)] = w * _so3_left_jacobian_inv(phi) @ jac_w[t]
+            row += 3
 
 
 def _so3_left_jacobian_inv(phi: np.ndarray) -> np.ndarray:
