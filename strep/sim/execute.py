@@ -13,6 +13,7 @@ MuJoCo is deterministic: the same plan and scene give the same record, bit for b
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -136,6 +137,127 @@ def _contacts(
     return grip, hand, support, collide
 
 
+@dataclass(frozen=True)
+class _Timeline:
+    """When things happen, s: ``sample_times`` (K,) the recorded samples (the plan's knots,
+    then settling at the plan's median period), ``steps_before`` (K,) the simulation steps
+    before each sample, ``step_times`` the reference time of every step (the preroll's
+    ``n_pre`` steps hold the first knot)."""
+
+    t0: float
+    sample_times: np.ndarray
+    steps_before: np.ndarray
+    step_times: np.ndarray
+    n_pre: int
+
+
+def _timeline(stream: PlanStream, dt: float, settle_s: float, preroll_s: float) -> _Timeline:
+    """The samples and simulation steps of ``stream`` at time step ``dt`` (s)."""
+    t0 = float(stream.t[0])
+    period = float(np.median(np.diff(stream.t)))
+    n_settle = round(settle_s / period)
+    sample_times = np.concatenate([stream.t, stream.t[-1] + period * np.arange(1, n_settle + 1)])
+    # steps before sample i: those at t0 + k dt < t_i (k = 0, 1, ...)
+    steps_before = np.maximum(np.ceil((sample_times - t0 - 1e-9) / dt), 0).astype(int)
+    n_pre = round(preroll_s / dt)
+    n_steps = int(steps_before[-1])
+    step_times = np.concatenate([np.full(n_pre, t0), t0 + dt * np.arange(n_steps)])
+    return _Timeline(t0, sample_times, steps_before, step_times, n_pre)
+
+
+def _controller(
+    scene: SimScene, data: Any, stream: PlanStream, step_times: np.ndarray, tau: np.ndarray
+) -> Callable[[int], bool]:
+    """The simulation step with the joint and gripper controllers: ``step(k)`` runs step
+    ``k`` (index into ``step_times``) and returns True if a torque limit clipped the
+    command. The reference, its speed limit and the gripper targets are tabled per step
+    beforehand (:func:`strep.sim.control.reference_table`); ``tau`` (7,) N m holds the
+    last commanded torque (the rate limit's start) and is updated in place."""
+    import mujoco
+
+    model = scene.model
+    dt = float(model.opt.timestep)
+    grip_act = model.nu - 1
+    mass = np.zeros(model.nv)
+    acc = np.zeros(model.nv)
+    q_ref, qd_ref, qdd_ref, opening = reference_table(stream, step_times)
+    q_cmd, qd_cmd, qdd_cmd = speed_limited_table(q_ref, qd_ref, qdd_ref, load_panda().v_max, dt)
+    finger_goal = np.clip(opening / 2.0, 0.0, 0.04)  # finger_target, per step
+    has_acc = np.any(qdd_cmd != 0.0, axis=1)
+    rate = TORQUE_RATE_LIMIT * dt
+    kp, kd, tau_max = JOINT_KP, JOINT_KD, TORQUE_LIMITS
+    qpos, qvel, bias, ctrl = data.qpos, data.qvel, data.qfrc_bias, data.ctrl
+    band, v_finger = FINGER_BAND_M, FINGER_SPEED_MPS
+    step1, step2, mul_m = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_mulM
+
+    def step(k: int) -> bool:
+        """One simulation step with the controller of step ``k``; True if a limit clipped."""
+        step1(model, data)
+        if has_acc[k]:
+            acc[:7] = qdd_cmd[k]
+            mul_m(model, data, mass, acc)
+            ff = mass[:7] + bias[:7]
+        else:
+            ff = bias[:7].copy()
+        raw = ff + kp * (q_cmd[k] - qpos[:7]) + kd * (qd_cmd[k] - qvel[:7])
+        lim = np.minimum(np.maximum(raw, tau - rate), tau + rate)
+        lim = np.minimum(np.maximum(lim, -tau_max), tau_max)
+        tau[:] = lim
+        ctrl[:7] = lim
+        v = (finger_goal[k] - qpos[7]) / band * v_finger
+        ctrl[grip_act] = v_finger if v > v_finger else (-v_finger if v < -v_finger else v)
+        step2(model, data)
+        return bool(np.any(np.abs(lim - raw) > 1e-9))
+
+    return step
+
+
+def _empty_record(K: int, q_ref: np.ndarray) -> dict[str, np.ndarray]:
+    """The :class:`SimRecord` arrays for ``K`` samples, zeros but the reference ``q_ref``."""
+    return {
+        "q": np.zeros((K, 7)),
+        "qd": np.zeros((K, 7)),
+        "q_ref": q_ref,
+        "tau": np.zeros((K, 7)),
+        "saturated": np.zeros(K, bool),
+        "finger": np.zeros(K),
+        "tcp": np.zeros((K, 4, 4)),
+        "body": np.zeros((K, 4, 4)),
+        "joint": np.zeros(K),
+        "grip_force": np.zeros(K),
+        "hand_force": np.zeros((K, 3)),
+        "support_force": np.zeros(K),
+        "collision_force": np.zeros(K),
+        "compression": np.zeros(K),
+    }
+
+
+def _record_sample(
+    rec: dict[str, np.ndarray],
+    i: int,
+    scene: SimScene,
+    data: Any,
+    tau: np.ndarray,
+    touched: set[str],
+) -> None:
+    """Sample ``i`` of the record from the simulated state (after ``mj_forward``): joints,
+    torque, fingers, TCP and body poses, the body's joint and foam, contact forces."""
+    qpos, qvel = data.qpos, data.qvel
+    site = scene.model.site("tcp").id
+    rec["q"][i] = qpos[:7]
+    rec["qd"][i] = qvel[:7]
+    rec["tau"][i] = tau
+    rec["finger"][i] = qpos[7] + qpos[8]
+    rec["tcp"][i] = _pose(data.site_xpos[site], data.site_xmat[site])
+    rec["body"][i] = _pose(data.xpos[scene.body_id], data.xmat[scene.body_id])
+    rec["joint"][i] = qpos[scene.qpos_adr] if scene.kind != "free" else 0.0
+    if scene.foam_qpos_adr >= 0:
+        rec["compression"][i] = qpos[scene.foam_qpos_adr]
+    g, h, s, c = _contacts(scene, data, touched)
+    rec["grip_force"][i], rec["hand_force"][i] = g / 2.0, h
+    rec["support_force"][i], rec["collision_force"][i] = s, c
+
+
 def simulate(
     scene: SimScene,
     stream: PlanStream,
@@ -155,103 +277,33 @@ def simulate(
 
     model = scene.model
     data = mujoco.MjData(model)
-    dt = float(model.opt.timestep)
-    grip_act = model.nu - 1
     data.qpos[:7] = stream.q[0]
     data.qpos[7:9] = finger_target(float(stream.gripper[0]))
     mujoco.mj_forward(model, data)
     tau = np.asarray(data.qfrc_bias[:7], float).copy()
-    site = model.site("tcp").id
-    mass = np.zeros(model.nv)
-    acc = np.zeros(model.nv)
-
-    t0 = float(stream.t[0])
-    M = stream.t.shape[0]
-    period = float(np.median(np.diff(stream.t)))
-    n_settle = round(settle_s / period)
-    sample_times = np.concatenate([stream.t, stream.t[-1] + period * np.arange(1, n_settle + 1)])
-    K = sample_times.shape[0]
-    # steps before sample i: those at t0 + k dt < t_i (k = 0, 1, ...)
-    steps_before = np.maximum(np.ceil((sample_times - t0 - 1e-9) / dt), 0).astype(int)
-    n_pre = round(preroll_s / dt)
-    n_steps = int(steps_before[-1])
-    step_times = np.concatenate([np.full(n_pre, t0), t0 + dt * np.arange(n_steps)])
-    q_ref, qd_ref, qdd_ref, opening = reference_table(stream, step_times)
-    q_cmd, qd_cmd, qdd_cmd = speed_limited_table(q_ref, qd_ref, qdd_ref, load_panda().v_max, dt)
-    finger_goal = np.clip(opening / 2.0, 0.0, 0.04)  # finger_target, per step
-    has_acc = np.any(qdd_cmd != 0.0, axis=1)
-    rate = TORQUE_RATE_LIMIT * dt
-    kp, kd, tau_max = JOINT_KP, JOINT_KD, TORQUE_LIMITS
-    qpos, qvel, bias, ctrl = data.qpos, data.qvel, data.qfrc_bias, data.ctrl
-    band, v_finger = FINGER_BAND_M, FINGER_SPEED_MPS
-    step1, step2, mul_m = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_mulM
-
-    def step(k: int) -> bool:
-        """One simulation step with the controller of step ``k``; True if a limit clipped."""
-        nonlocal tau
-        step1(model, data)
-        if has_acc[k]:
-            acc[:7] = qdd_cmd[k]
-            mul_m(model, data, mass, acc)
-            ff = mass[:7] + bias[:7]
-        else:
-            ff = bias[:7].copy()
-        raw = ff + kp * (q_cmd[k] - qpos[:7]) + kd * (qd_cmd[k] - qvel[:7])
-        lim = np.minimum(np.maximum(raw, tau - rate), tau + rate)
-        lim = np.minimum(np.maximum(lim, -tau_max), tau_max)
-        tau = lim
-        ctrl[:7] = lim
-        v = (finger_goal[k] - qpos[7]) / band * v_finger
-        ctrl[grip_act] = v_finger if v > v_finger else (-v_finger if v < -v_finger else v)
-        step2(model, data)
-        return bool(np.any(np.abs(lim - raw) > 1e-9))
-
-    for k in range(n_pre):
+    line = _timeline(stream, float(model.opt.timestep), settle_s, preroll_s)
+    step = _controller(scene, data, stream, line.step_times, tau)
+    for k in range(line.n_pre):
         step(k)
     data.time = 0.0
-    rec: dict[str, np.ndarray] = {
-        "q": np.zeros((K, 7)),
-        "qd": np.zeros((K, 7)),
-        "q_ref": reference_table(stream, sample_times)[0],
-        "tau": np.zeros((K, 7)),
-        "saturated": np.zeros(K, bool),
-        "finger": np.zeros(K),
-        "tcp": np.zeros((K, 4, 4)),
-        "body": np.zeros((K, 4, 4)),
-        "joint": np.zeros(K),
-        "grip_force": np.zeros(K),
-        "hand_force": np.zeros((K, 3)),
-        "support_force": np.zeros(K),
-        "collision_force": np.zeros(K),
-        "compression": np.zeros(K),
-    }
+    K = line.sample_times.shape[0]
+    rec = _empty_record(K, reference_table(stream, line.sample_times)[0])
     touched: set[str] = set()
     k = 0
     for i in range(K):
         clipped_since = False
-        while k < steps_before[i]:
-            clipped_since |= step(n_pre + k)
+        while k < line.steps_before[i]:
+            clipped_since |= step(line.n_pre + k)
             k += 1
         mujoco.mj_forward(model, data)
-        rec["q"][i] = qpos[:7]
-        rec["qd"][i] = qvel[:7]
-        rec["tau"][i] = tau
+        _record_sample(rec, i, scene, data, tau, touched)
         rec["saturated"][i] = clipped_since
-        rec["finger"][i] = qpos[7] + qpos[8]
-        rec["tcp"][i] = _pose(data.site_xpos[site], data.site_xmat[site])
-        rec["body"][i] = _pose(data.xpos[scene.body_id], data.xmat[scene.body_id])
-        rec["joint"][i] = qpos[scene.qpos_adr] if scene.kind != "free" else 0.0
-        if scene.foam_qpos_adr >= 0:
-            rec["compression"][i] = qpos[scene.foam_qpos_adr]
-        g, h, s, c = _contacts(scene, data, touched)
-        rec["grip_force"][i], rec["hand_force"][i] = g / 2.0, h
-        rec["support_force"][i], rec["collision_force"][i] = s, c
         if progress is not None and i % 100 == 0:
             progress(i, K)
     return SimRecord(
-        t=sample_times - t0,
+        t=line.sample_times - line.t0,
         collision_with=tuple(sorted(touched)),
-        plan_samples=M,
+        plan_samples=stream.t.shape[0],
         sim_steps=k,
         **rec,
     )

@@ -96,6 +96,131 @@ def task_start(stream: PlanStream) -> int:
     return int(idx[0]) if idx.size else stream.grasp_index
 
 
+def _fail(out: PhysicalOutcome, reason: str) -> None:
+    """Mark ``out`` failed for ``reason`` (appended to its reasons)."""
+    out.success = False
+    out.reasons.append(reason)
+
+
+def _check_divergence(out: PhysicalOutcome, rec: SimRecord, M: int, tol: PhysicsTolerances) -> None:
+    """Joint speed over the plan's ``M`` samples against the rated speed: a simulation
+    beyond ``diverged_speed_ratio`` lost the arm, its reason goes first."""
+    from strep.optimize.robot import load_panda
+
+    speed = float(np.max(np.abs(rec.qd[:M]) / load_panda().v_max))
+    out.metrics["joint_speed_max_ratio"] = speed
+    out.metrics["sim_diverged"] = float(speed > tol.diverged_speed_ratio)
+    if speed > tol.diverged_speed_ratio:
+        out.success = False
+        out.reasons.insert(
+            0,
+            f"simulation diverged: a joint moved at {speed:.1f}x its rated speed (the arm "
+            "was lost after a collision; not a verdict on the plan)",
+        )
+
+
+def _check_tracking(
+    out: PhysicalOutcome,
+    rec: SimRecord,
+    planned_tcp: np.ndarray,
+    M: int,
+    tol: PhysicsTolerances,
+) -> None:
+    """Tracking lag: the simulated TCP position against the planned one (m), and the
+    fraction of samples where a torque limit clipped the command."""
+    err = np.linalg.norm(rec.tcp[:M, :3, 3] - planned_tcp[:M, :3, 3], axis=1)
+    k = int(err.argmax())
+    out.metrics["tcp_error_max_m"] = float(err.max())
+    out.metrics["tcp_error_rms_m"] = float(np.sqrt(np.mean(err**2)))
+    out.metrics["torque_saturated_fraction"] = float(rec.saturated[:M].mean())
+    if err.max() > tol.tracking_tol_m:
+        _fail(
+            out,
+            f"tracking lag: the TCP is {err.max() * 1000:.0f} mm off the plan at t = "
+            f"{rec.t[k]:.2f} s (torque limits hit on {rec.saturated[:M].mean() * 100:.0f}% "
+            "of the samples)",
+        )
+
+
+def _check_slip(
+    out: PhysicalOutcome, rec: SimRecord, held: slice, start: int, tol: PhysicsTolerances
+) -> None:
+    """Slip: the object's pose in the hand over the ``held`` samples, relative to the
+    first (m, deg), and the grip force (N)."""
+    T_tcp_obj = np.linalg.inv(rec.tcp[held]) @ rec.body[held]
+    d = np.linalg.norm(T_tcp_obj[:, :3, 3] - T_tcp_obj[0, :3, 3], axis=1)
+    ang = np.array([_rotation_deg(T_tcp_obj[0, :3, :3].T @ T[:3, :3]) for T in T_tcp_obj])
+    out.metrics["slip_max_m"] = float(d.max())
+    out.metrics["slip_max_deg"] = float(ang.max())
+    grip = rec.grip_force[held]
+    out.metrics["grip_force_min_n"] = float(grip.min())
+    out.metrics["grip_force_median_n"] = float(np.median(grip))
+    if d.max() > tol.slip_tol_m or ang.max() > tol.slip_tol_deg:
+        lost = np.flatnonzero(grip < 0.5)
+        where = f"; the fingers lost it at t = {rec.t[start + lost[0]]:.2f} s" if lost.size else ""
+        _fail(
+            out,
+            f"slip: the object moved {d.max() * 1000:.0f} mm / {ang.max():.0f} deg in the "
+            f"hand{where}",
+        )
+
+
+def _check_fixture(
+    out: PhysicalOutcome,
+    scene: SimScene,
+    rec: SimRecord,
+    held: slice,
+    start: int,
+    tol: PhysicsTolerances,
+) -> None:
+    """An articulated part fighting the hand: the hand's force across the joint's motion
+    (N) over the ``held`` samples."""
+    F = rec.hand_force[held]
+    across = _across_joint(scene, rec, held, F)
+    out.metrics["fixture_force_across_max_n"] = float(across.max())
+    if across.max() > tol.fight_tol_n:
+        i = int(across.argmax())
+        _fail(
+            out,
+            f"the {scene.manipulated.replace('_', ' ')} fights the hand: "
+            f"{across.max():.0f} N across its {scene.kind} at t = {rec.t[start + i]:.2f} s",
+        )
+
+
+def _check_wipe(
+    out: PhysicalOutcome,
+    scene: SimScene,
+    rec: SimRecord,
+    planned_object: np.ndarray | None,
+    start: int,
+    release: int,
+    tol: PhysicsTolerances,
+) -> None:
+    """A wipe's contact: the sponge's support force (N) on the samples after ``start``
+    up to ``release`` where the plan puts it on the table; lost contact or too light."""
+    wiping = np.flatnonzero(intended_contact(scene, planned_object))
+    wiping = wiping[(wiping > start) & (wiping <= release)]
+    pressed = rec.support_force[wiping] >= tol.wipe_force_n
+    frac = float(pressed.mean()) if wiping.size else 0.0
+    out.metrics["wipe_contact_fraction"] = frac
+    out.metrics["wipe_force_median_n"] = (
+        float(np.median(rec.support_force[wiping])) if wiping.size else 0.0
+    )
+    if frac < 0.5:
+        _fail(
+            out,
+            f"lost contact: the sponge presses on the table with >= {tol.wipe_force_n:.0f} N "
+            f"during only {frac * 100:.0f}% of the wipe",
+        )
+    elif out.metrics["wipe_force_median_n"] < tol.wipe_scrub_force_n:
+        _fail(
+            out,
+            "too light a wipe: the sponge presses with "
+            f"{out.metrics['wipe_force_median_n']:.1f} N (median), below the "
+            f"{tol.wipe_scrub_force_n:.0f} N a wipe needs to scrub",
+        )
+
+
 def judge(
     scene: SimScene,
     stream: PlanStream,
@@ -116,92 +241,21 @@ def judge(
     task = check_task(truth, ex)
     out = PhysicalOutcome(success=task.success, reasons=list(task.reasons), task=task)
     out.metrics.update({f"sim_{k}": v for k, v in task.metrics.items()})
-    from strep.optimize.robot import load_panda
-
-    speed = float(np.max(np.abs(rec.qd[:M]) / load_panda().v_max))
-    out.metrics["joint_speed_max_ratio"] = speed
-    out.metrics["sim_diverged"] = float(speed > tol.diverged_speed_ratio)
-    if speed > tol.diverged_speed_ratio:
-        out.success = False
-        out.reasons.insert(
-            0,
-            f"simulation diverged: a joint moved at {speed:.1f}x its rated speed (the arm "
-            "was lost after a collision; not a verdict on the plan)",
-        )
-
-    err = np.linalg.norm(rec.tcp[:M, :3, 3] - planned_tcp[:M, :3, 3], axis=1)
-    k = int(err.argmax())
-    out.metrics["tcp_error_max_m"] = float(err.max())
-    out.metrics["tcp_error_rms_m"] = float(np.sqrt(np.mean(err**2)))
-    out.metrics["torque_saturated_fraction"] = float(rec.saturated[:M].mean())
-    if err.max() > tol.tracking_tol_m:
-        out.success = False
-        out.reasons.append(
-            f"tracking lag: the TCP is {err.max() * 1000:.0f} mm off the plan at t = "
-            f"{rec.t[k]:.2f} s (torque limits hit on {rec.saturated[:M].mean() * 100:.0f}% "
-            "of the samples)"
-        )
-
+    _check_divergence(out, rec, M, tol)
+    _check_tracking(out, rec, planned_tcp, M, tol)
     start, release = task_start(stream), stream.release_index
     held = slice(start, release + 1)
-    T_tcp_obj = np.linalg.inv(rec.tcp[held]) @ rec.body[held]
-    d = np.linalg.norm(T_tcp_obj[:, :3, 3] - T_tcp_obj[0, :3, 3], axis=1)
-    ang = np.array([_rotation_deg(T_tcp_obj[0, :3, :3].T @ T[:3, :3]) for T in T_tcp_obj])
-    out.metrics["slip_max_m"] = float(d.max())
-    out.metrics["slip_max_deg"] = float(ang.max())
-    grip = rec.grip_force[held]
-    out.metrics["grip_force_min_n"] = float(grip.min())
-    out.metrics["grip_force_median_n"] = float(np.median(grip))
-    if d.max() > tol.slip_tol_m or ang.max() > tol.slip_tol_deg:
-        lost = np.flatnonzero(grip < 0.5)
-        where = f"; the fingers lost it at t = {rec.t[start + lost[0]]:.2f} s" if lost.size else ""
-        out.success = False
-        out.reasons.append(
-            f"slip: the object moved {d.max() * 1000:.0f} mm / {ang.max():.0f} deg in the "
-            f"hand{where}"
-        )
-
+    _check_slip(out, rec, held, start, tol)
     if scene.kind != "free":
-        F = rec.hand_force[held]
-        across = _across_joint(scene, rec, held, F)
-        out.metrics["fixture_force_across_max_n"] = float(across.max())
-        if across.max() > tol.fight_tol_n:
-            i = int(across.argmax())
-            out.success = False
-            out.reasons.append(
-                f"the {scene.manipulated.replace('_', ' ')} fights the hand: "
-                f"{across.max():.0f} N across its {scene.kind} at t = {rec.t[start + i]:.2f} s"
-            )
-
+        _check_fixture(out, scene, rec, held, start, tol)
     if truth.task == "table_wiping":
-        wiping = np.flatnonzero(intended_contact(scene, planned_object))
-        wiping = wiping[(wiping > start) & (wiping <= release)]
-        pressed = rec.support_force[wiping] >= tol.wipe_force_n
-        frac = float(pressed.mean()) if wiping.size else 0.0
-        out.metrics["wipe_contact_fraction"] = frac
-        out.metrics["wipe_force_median_n"] = (
-            float(np.median(rec.support_force[wiping])) if wiping.size else 0.0
-        )
-        if frac < 0.5:
-            out.success = False
-            out.reasons.append(
-                f"lost contact: the sponge presses on the table with >= {tol.wipe_force_n:.0f} N "
-                f"during only {frac * 100:.0f}% of the wipe"
-            )
-        elif out.metrics["wipe_force_median_n"] < tol.wipe_scrub_force_n:
-            out.success = False
-            out.reasons.append(
-                "too light a wipe: the sponge presses with "
-                f"{out.metrics['wipe_force_median_n']:.1f} N (median), below the "
-                f"{tol.wipe_scrub_force_n:.0f} N a wipe needs to scrub"
-            )
-
+        _check_wipe(out, scene, rec, planned_object, start, release, tol)
     coll = float(rec.collision_force[:M].max())
     out.metrics["collision_force_max_n"] = coll
     if coll > tol.collision_tol_n:
-        out.success = False
-        out.reasons.append(
-            f"collision: the robot pushes on {', '.join(rec.collision_with)} with {coll:.0f} N"
+        _fail(
+            out,
+            f"collision: the robot pushes on {', '.join(rec.collision_with)} with {coll:.0f} N",
         )
     return out
 

@@ -212,12 +212,11 @@ def _add_foam_layer(spec_body: Any, body: BodyTruth, layer: FoamLayer) -> tuple[
     return j.name, k
 
 
-def build_scene(truth: WorldTruth) -> SimScene:
-    """Robot + deployment scene of ``truth`` as a compiled MuJoCo model."""
+def _add_table_and_statics(world: Any, truth: WorldTruth) -> None:
+    """The table plane z = 0 and every static body of the deployment scene (all but the
+    manipulated body and the table), each at its deployment pose."""
     import mujoco
 
-    spec = panda_spec()
-    world = spec.worldbody
     table = world.add_geom()
     table.name = "table"
     table.type = mujoco.mjtGeom.mjGEOM_PLANE
@@ -235,40 +234,62 @@ def build_scene(truth: WorldTruth) -> SimScene:
         b.pos = T[:3, 3].tolist()
         b.quat = _quat_wxyz(T[:3, :3])
         _add_geoms(b, truth.bodies[other], friction=STATIC_FRICTION, condim=4)
+
+
+def _add_fixture_part(spec: Any, body: Any, truth: WorldTruth, fixture: Fixture) -> None:
+    """The articulated part on ``body``: its slide or hinge joint, its geoms (the
+    fixture's mass split by volume) and no contact with its carcass and neighbours."""
+    import mujoco
+
+    name = truth.deploy.manipulated
+    j = body.add_joint()
+    j.name = f"{name}_joint"
+    j.type = mujoco.mjtJoint.mjJNT_SLIDE if fixture.kind == "slide" else mujoco.mjtJoint.mjJNT_HINGE
+    j.axis = list(fixture.axis_body)
+    j.limited = True
+    j.range = list(fixture.range)
+    j.damping = [fixture.damping, 0.0, 0.0]
+    j.frictionloss = fixture.frictionloss
+    _add_geoms(
+        body, truth.bodies[name], friction=STATIC_FRICTION, condim=4, mass_kg=fixture.mass_kg
+    )
+    for other in FIXTURE_EXCLUDES[truth.task]:
+        if other in truth.deploy.poses:
+            ex = spec.add_exclude()
+            ex.bodyname1, ex.bodyname2 = name, other
+
+
+def _add_manipulated(spec: Any, truth: WorldTruth) -> tuple[Kind, str | None, float]:
+    """The manipulated body at its deployment pose: a free body (with its foam layer if
+    it is compliant) or an articulated fixture part. Returns its kind, the foam joint's
+    name (None: rigid) and the foam's stiffness, N/m."""
+    name = truth.deploy.manipulated
     T0 = truth.pose(name, "deploy")
-    body = world.add_body()
+    body = spec.worldbody.add_body()
     body.name = name
     body.pos = T0[:3, 3].tolist()
     body.quat = _quat_wxyz(T0[:3, :3])
     fixture = FIXTURES.get(truth.task)
     layer = COMPLIANT.get(truth.bodies[name].label)
     foam_joint, foam_k = None, 0.0
-    if fixture is None:
-        body.add_freejoint()
-        if layer is not None:
-            foam_joint, foam_k = _add_foam_layer(body, truth.bodies[name], layer)
-        else:
-            _add_geoms(body, truth.bodies[name], friction=FREE_FRICTION, condim=6)
-        kind: Kind = "free"
+    if fixture is not None:
+        _add_fixture_part(spec, body, truth, fixture)
+        return fixture.kind, foam_joint, foam_k
+    body.add_freejoint()
+    if layer is not None:
+        foam_joint, foam_k = _add_foam_layer(body, truth.bodies[name], layer)
     else:
-        j = body.add_joint()
-        j.name = f"{name}_joint"
-        j.type = (
-            mujoco.mjtJoint.mjJNT_SLIDE if fixture.kind == "slide" else mujoco.mjtJoint.mjJNT_HINGE
-        )
-        j.axis = list(fixture.axis_body)
-        j.limited = True
-        j.range = list(fixture.range)
-        j.damping = [fixture.damping, 0.0, 0.0]
-        j.frictionloss = fixture.frictionloss
-        _add_geoms(
-            body, truth.bodies[name], friction=STATIC_FRICTION, condim=4, mass_kg=fixture.mass_kg
-        )
-        for other in FIXTURE_EXCLUDES[truth.task]:
-            if other in truth.deploy.poses:
-                ex = spec.add_exclude()
-                ex.bodyname1, ex.bodyname2 = name, other
-        kind = fixture.kind
+        _add_geoms(body, truth.bodies[name], friction=FREE_FRICTION, condim=6)
+    return "free", foam_joint, foam_k
+
+
+def build_scene(truth: WorldTruth) -> SimScene:
+    """Robot + deployment scene of ``truth`` as a compiled MuJoCo model."""
+    spec = panda_spec()
+    _add_table_and_statics(spec.worldbody, truth)
+    kind, foam_joint, foam_k = _add_manipulated(spec, truth)
+    name = truth.deploy.manipulated
+    T0 = truth.pose(name, "deploy")
     model = spec.compile()
     bid = model.body(name).id
     jid = model.body_jntadr[bid]
