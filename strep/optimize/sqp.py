@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -250,6 +250,34 @@ def initial_guess(
     return Q, ok
 
 
+@dataclass(frozen=True)
+class _Box:
+    """The joint bounds the SQP keeps its iterates in: ``lo``/``hi`` (nj,) [rad], the
+    limits minus the margin; ``v_step`` (T-1, nj) [rad], the largest joint change
+    between consecutive knots the velocity limits allow at the scaled knot spacing."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    v_step: np.ndarray
+
+
+@dataclass
+class _SqpState:
+    """The SQP loop's iterate (``Q`` (T, nj) [rad] and its evaluation) and its
+    globalisation: Levenberg-Marquardt damping ``mu``, the l1 merit's penalty ``rho``,
+    the QP's warm-start duals, whether the trust box is off after a failed QP."""
+
+    Q: np.ndarray
+    ev: _Evaluation
+    mu: float
+    rho: float
+    y_warm: np.ndarray | None = None
+    box_off: bool = False
+    iterations: int = 0
+    status: Status = "max_iterations"
+    qp_iters: list[int] = field(default_factory=list)
+
+
 def optimize_candidate(
     ctx: OptimizerContext,
     T_world_tcp_grasp: np.ndarray,
@@ -277,7 +305,6 @@ def optimize_candidate(
     ctx.solver.reset()  # the result must not depend on the candidate solved before
     T_grasp = np.asarray(T_world_tcp_grasp, dtype=float)
     T_tcp_obj = grasp_transform(T_grasp, np.asarray(T_world_obj0, dtype=float))
-    sched = ctx.schedule
     notes: list[str] = []
 
     ik0: IkResult = (
@@ -293,33 +320,83 @@ def optimize_candidate(
         )
         return _rejected(ctx, grasp_index, "grasp_unreachable", [msg], T_tcp_obj, T_grasp, t_start)
 
+    Q, ik_ok = _initial_knots(ctx, ik0.q, T_tcp_obj, q_init, notes)
+    time_scale = _time_scale(ctx, Q, ik_ok, notes)
+    dt = ctx.schedule.dt * time_scale
+    box = _Box(
+        lo=ctx.panda.q_lower + s.limits.joint_limit_margin_rad,
+        hi=ctx.panda.q_upper - s.limits.joint_limit_margin_rad,
+        v_step=velocity_step_bounds(dt, ctx.panda.v_max, s.limits.velocity_limit_fraction),
+    )
+    Q = np.clip(Q, box.lo, box.hi)
+
+    terms = _candidate_terms(ctx, T_tcp_obj, T_grasp, dt)
+    ev = _evaluate(ctx, terms, Q, box.v_step)
+    st = _SqpState(Q=Q, ev=ev, mu=s.sqp.damping_init, rho=s.sqp.merit_penalty)
+    t_loop = time.perf_counter()
+    while st.iterations < s.sqp.max_iterations:
+        st.iterations += 1
+        if _sqp_iteration(ctx, terms, st, box, notes, trace, on_iteration):
+            break
+    loop_time = time.perf_counter() - t_loop
+    return _finish(
+        ctx,
+        terms,
+        st,
+        box,
+        loop_time=loop_time,
+        t_start=t_start,
+        grasp_index=grasp_index,
+        T_tcp_obj=T_tcp_obj,
+        T_grasp=T_grasp,
+        time_scale=time_scale,
+        notes=notes,
+    )
+
+
+def _initial_knots(
+    ctx: OptimizerContext,
+    q0: np.ndarray,
+    T_tcp_obj: np.ndarray,
+    q_init: np.ndarray | None,
+    notes: list[str],
+) -> tuple[np.ndarray, np.ndarray]:
+    """The SQP's starting knots (T, nj) [rad] and where IK reached its target (T,) bool:
+    ``q_init`` clipped to the joint limits with knot 0 at the grasp IK ``q0``, else the
+    per-knot IK guess (:func:`initial_guess`); a note when IK missed knots."""
+    sched = ctx.schedule
     if q_init is not None:
         Q = np.clip(
             np.asarray(q_init, dtype=float).reshape(sched.n_knots, ctx.panda.nq),
             ctx.panda.q_lower,
             ctx.panda.q_upper,
         )
-        Q[0] = ik0.q
-        n_failed = 0
-        ik_ok = np.ones(sched.n_knots, dtype=bool)
-    else:
-        Q, ik_ok = initial_guess(ctx, ik0.q, T_tcp_obj)
-        n_failed = int(np.sum(~ik_ok))
+        Q[0] = q0
+        return Q, np.ones(sched.n_knots, dtype=bool)
+    Q, ik_ok = initial_guess(ctx, q0, T_tcp_obj)
+    n_failed = int(np.sum(~ik_ok))
     if n_failed:
         notes.append(
             f"initial guess: IK missed the tracking target at {n_failed} of {sched.n_knots} knots"
         )
+    return Q, ik_ok
 
+
+def _time_scale(ctx: OptimizerContext, Q: np.ndarray, ik_ok: np.ndarray, notes: list[str]) -> float:
+    """How much slower than the reference's own timing the knots are spaced (>= 1): the
+    guess's joint-velocity demand over consecutive knots both reached by IK, against the
+    limits' usable fraction, times the margin, capped at :data:`MAX_TIME_SCALE` (1 when
+    ``auto_time_scale`` is off; a note says what is needed either way)."""
+    lim = ctx.settings.limits
     v_max = ctx.panda.v_max
     time_scale = 1.0
-    # velocity demand of the guess, over consecutive knots both reached by IK
     both = ik_ok[1:] & ik_ok[:-1]
-    ratio_v = np.abs(np.diff(Q, axis=0)) / (sched.dt[:, None] * v_max[None])
+    ratio_v = np.abs(np.diff(Q, axis=0)) / (ctx.schedule.dt[:, None] * v_max[None])
     demand = float(np.max(ratio_v[both])) if np.any(both) else 0.0
-    if demand > s.limits.velocity_limit_fraction:
-        needed = demand / s.limits.velocity_limit_fraction
-        if s.limits.auto_time_scale:
-            time_scale = float(min(needed * s.limits.time_scale_margin, MAX_TIME_SCALE))
+    if demand > lim.velocity_limit_fraction:
+        needed = demand / lim.velocity_limit_fraction
+        if lim.auto_time_scale:
+            time_scale = float(min(needed * lim.time_scale_margin, MAX_TIME_SCALE))
             notes.append(
                 f"time_scale: the reference at its own timing needs {demand:.2f}x the "
                 f"{ctx.panda.name}'s joint velocity limits; knots are spaced "
@@ -330,138 +407,155 @@ def optimize_candidate(
                 f"time_scale: the reference needs {demand:.2f}x the joint velocity limits; "
                 f"the plan must slow down by at least {needed:.2f}x"
             )
-    dt = sched.dt * time_scale
-    v_step = velocity_step_bounds(dt, v_max, s.limits.velocity_limit_fraction)
-    lo = ctx.panda.q_lower + s.limits.joint_limit_margin_rad
-    hi = ctx.panda.q_upper - s.limits.joint_limit_margin_rad
-    Q = np.clip(Q, lo, hi)
+    return time_scale
 
-    terms = _candidate_terms(ctx, T_tcp_obj, T_grasp, dt)
-    ev = _evaluate(ctx, terms, Q, v_step)
-    mu = s.sqp.damping_init
-    iterations = 0
-    status: Status = "max_iterations"
-    qp_iters: list[int] = []
-    y_warm: np.ndarray | None = None
-    n = ctx.pattern.n_vars
-    t_loop = time.perf_counter()
-    box_off = False
-    rho = s.sqp.merit_penalty
-    while iterations < s.sqp.max_iterations:
-        iterations += 1
-        # the trust box must not make the linear constraints infeasible: while the iterate
-        # violates them (e.g. an initial guess faster than the velocity limits), only the
-        # damping limits the step
-        max_step = 1e3 if (box_off or ev.violation > 1e-9) else s.sqp.max_step_rad
-        problem = build_qp(
-            ctx.pattern,
-            ev.residuals,
-            Q,
-            q_lower=lo,
-            q_upper=hi,
-            dq_velocity_max=v_step,
-            damping=mu,
-            max_step=max_step,
-        )
-        warm = (np.zeros(n), y_warm) if y_warm is not None else None
-        sol = ctx.solver.solve(problem, warm_start=warm)
-        qp_iters.append(sol.iterations)
-        if not sol.solved and sol.status not in ("maximum iterations reached",):
-            notes.append(f"QP of iteration {iterations}: OSQP status {sol.status!r}")
-            y_warm = None
-            if box_off:
-                status = "qp_failed"
-                break
-            box_off = True
-            continue
-        dx = sol.x
-        y_warm = sol.y
-        # exact-penalty weight: above the multipliers of the constraint rows (not the
-        # bounds, which clipping enforces exactly)
-        y_cons = sol.y[ctx.pattern.n_bound_rows :]
-        if y_cons.size:
-            rho = max(rho, 2.0 * float(np.max(np.abs(y_cons))))
-        dQ = dx.reshape(-1, Q.shape[1])
-        Q_new = np.clip(Q + dQ, lo, hi)
-        ev_new = _evaluate(ctx, terms, Q_new, v_step)
-        if ev_new.merit(rho) > ev.merit(rho):
-            # second-order correction: the linear step leaves the curved tracking manifold
-            # by O(|dq|^2); a per-knot Gauss-Newton projection on the cost terms at the
-            # trial point pulls it back before the step is judged
-            Q_soc = _project(Q_new, ev_new, lo, hi, mu)
-            ev_soc = _evaluate(ctx, terms, Q_soc, v_step)
-            if ev_soc.merit(rho) < ev_new.merit(rho):
-                Q_new, ev_new = Q_soc, ev_soc
-        # predicted decrease of the Gauss-Newton model (without the damping term)
-        pred = -(problem.objective(dx) - 0.5 * mu * float(dx @ dx))
-        pred += rho * ev.violation  # the linearised constraints are met
-        merit_old = ev.merit(rho)
-        actual = merit_old - ev_new.merit(rho)
-        ratio = actual / pred if pred > 1e-16 else (1.0 if actual >= 0 else -1.0)
-        step = float(np.max(np.abs(dQ)))
-        accepted = actual > -1e-12 * abs(merit_old)
-        if on_iteration is not None:
-            on_iteration(iterations, float(ev_new.merit(rho)), bool(accepted))
-        if trace is not None:
-            trace.append(
-                dict(
-                    iteration=iterations,
-                    merit=merit_old,
-                    merit_new=ev_new.merit(rho),
-                    rho=rho,
-                    violation_new=ev_new.violation,
-                    ratio=ratio,
-                    damping=mu,
-                    step=step,
-                    accepted=accepted,
-                    qp_status=sol.status,
-                    qp_iterations=sol.iterations,
-                    costs={r.name: r.cost() for r in ev_new.residuals if r.kind == "cost"},
-                )
-            )
-        if accepted:
-            rel = actual / max(abs(merit_old), 1e-12)
-            Q, ev = Q_new, ev_new
-            if ratio > 0.75:
-                mu = max(mu / 5.0, s.sqp.damping_min)
-            elif ratio < 0.25:
-                mu = min(mu * 2.0, s.sqp.damping_max)
-            if (
-                step < s.sqp.tol_step_rad
-                or 0 <= rel < s.sqp.tol_cost_rel
-                or 0 <= actual < s.sqp.tol_cost_abs
-            ):
-                status = "converged"
-                break
-        else:
-            mu = min(mu * 8.0, s.sqp.damping_max)
-            if step < s.sqp.tol_step_rad:
-                status = "converged"
-                break
-            if mu >= s.sqp.damping_max:
-                status = "stalled"
-                break
-    loop_time = time.perf_counter() - t_loop
-    return _finish(
-        ctx,
-        terms,
-        ev,
-        Q=Q,
-        dt=dt,
-        v_step=v_step,
-        lo=lo,
-        hi=hi,
-        status=status,
-        iterations=iterations,
-        loop_time=loop_time,
-        t_start=t_start,
-        grasp_index=grasp_index,
-        T_tcp_obj=T_tcp_obj,
-        T_grasp=T_grasp,
-        time_scale=time_scale,
-        notes=notes,
-        qp_iters=qp_iters,
+
+def _sqp_iteration(
+    ctx: OptimizerContext,
+    terms: Sequence[Term],
+    st: _SqpState,
+    box: _Box,
+    notes: list[str],
+    trace: list[dict[str, Any]] | None,
+    on_iteration: Callable[[int, float, bool], None] | None,
+) -> bool:
+    """One SQP iteration on ``st``: the QP at ``st.Q``, the trial point, its judgement
+    against the l1 merit; True when the loop is done (converged, stalled, QP failed)."""
+    s = ctx.settings
+    # the trust box must not make the linear constraints infeasible: while the iterate
+    # violates them (e.g. an initial guess faster than the velocity limits), only the
+    # damping limits the step
+    max_step = 1e3 if (st.box_off or st.ev.violation > 1e-9) else s.sqp.max_step_rad
+    problem = build_qp(
+        ctx.pattern,
+        st.ev.residuals,
+        st.Q,
+        q_lower=box.lo,
+        q_upper=box.hi,
+        dq_velocity_max=box.v_step,
+        damping=st.mu,
+        max_step=max_step,
     )
+    warm = (np.zeros(ctx.pattern.n_vars), st.y_warm) if st.y_warm is not None else None
+    sol = ctx.solver.solve(problem, warm_start=warm)
+    st.qp_iters.append(sol.iterations)
+    if not sol.solved and sol.status not in ("maximum iterations reached",):
+        notes.append(f"QP of iteration {st.iterations}: OSQP status {sol.status!r}")
+        st.y_warm = None
+        if st.box_off:
+            st.status = "qp_failed"
+            return True
+        st.box_off = True
+        return False
+    dx = sol.x
+    st.y_warm = sol.y
+    # exact-penalty weight: above the multipliers of the constraint rows (not the
+    # bounds, which clipping enforces exactly)
+    y_cons = sol.y[ctx.pattern.n_bound_rows :]
+    if y_cons.size:
+        st.rho = max(st.rho, 2.0 * float(np.max(np.abs(y_cons))))
+    dQ = dx.reshape(-1, st.Q.shape[1])
+    Q_new, ev_new = _trial_point(ctx, terms, st, box, dQ)
+    # predicted decrease of the Gauss-Newton model (without the damping term)
+    pred = -(problem.objective(dx) - 0.5 * st.mu * float(dx @ dx))
+    pred += st.rho * st.ev.violation  # the linearised constraints are met
+    merit_old = st.ev.merit(st.rho)
+    actual = merit_old - ev_new.merit(st.rho)
+    ratio = actual / pred if pred > 1e-16 else (1.0 if actual >= 0 else -1.0)
+    step = float(np.max(np.abs(dQ)))
+    accepted = actual > -1e-12 * abs(merit_old)
+    if on_iteration is not None:
+        on_iteration(st.iterations, float(ev_new.merit(st.rho)), bool(accepted))
+    if trace is not None:
+        trace.append(_trace_entry(st, ev_new, merit_old, ratio, step, accepted, sol))
+    if accepted:
+        return _accept(ctx.settings, st, Q_new, ev_new, ratio, actual, merit_old, step)
+    return _reject(ctx.settings, st, step)
+
+
+def _trial_point(
+    ctx: OptimizerContext, terms: Sequence[Term], st: _SqpState, box: _Box, dQ: np.ndarray
+) -> tuple[np.ndarray, _Evaluation]:
+    """``st.Q + dQ`` clipped to the box, and its evaluation; when it does not lower the
+    merit, its second-order correction instead if that does."""
+    Q_new = np.clip(st.Q + dQ, box.lo, box.hi)
+    ev_new = _evaluate(ctx, terms, Q_new, box.v_step)
+    if ev_new.merit(st.rho) > st.ev.merit(st.rho):
+        # second-order correction: the linear step leaves the curved tracking manifold
+        # by O(|dq|^2); a per-knot Gauss-Newton projection on the cost terms at the
+        # trial point pulls it back before the step is judged
+        Q_soc = _project(Q_new, ev_new, box.lo, box.hi, st.mu)
+        ev_soc = _evaluate(ctx, terms, Q_soc, box.v_step)
+        if ev_soc.merit(st.rho) < ev_new.merit(st.rho):
+            Q_new, ev_new = Q_soc, ev_soc
+    return Q_new, ev_new
+
+
+def _trace_entry(
+    st: _SqpState,
+    ev_new: _Evaluation,
+    merit_old: float,
+    ratio: float,
+    step: float,
+    accepted: bool,
+    sol: Any,
+) -> dict[str, Any]:
+    """One SQP iteration's record for ``optimize_candidate(trace=...)``."""
+    return dict(
+        iteration=st.iterations,
+        merit=merit_old,
+        merit_new=ev_new.merit(st.rho),
+        rho=st.rho,
+        violation_new=ev_new.violation,
+        ratio=ratio,
+        damping=st.mu,
+        step=step,
+        accepted=accepted,
+        qp_status=sol.status,
+        qp_iterations=sol.iterations,
+        costs={r.name: r.cost() for r in ev_new.residuals if r.kind == "cost"},
+    )
+
+
+def _accept(
+    s: OptimizerSettings,
+    st: _SqpState,
+    Q_new: np.ndarray,
+    ev_new: _Evaluation,
+    ratio: float,
+    actual: float,
+    merit_old: float,
+    step: float,
+) -> bool:
+    """Take the step; adapt the damping from the gain ``ratio``; True when converged
+    (step, relative or absolute merit decrease below the tolerances)."""
+    rel = actual / max(abs(merit_old), 1e-12)
+    st.Q, st.ev = Q_new, ev_new
+    if ratio > 0.75:
+        st.mu = max(st.mu / 5.0, s.sqp.damping_min)
+    elif ratio < 0.25:
+        st.mu = min(st.mu * 2.0, s.sqp.damping_max)
+    if (
+        step < s.sqp.tol_step_rad
+        or 0 <= rel < s.sqp.tol_cost_rel
+        or 0 <= actual < s.sqp.tol_cost_abs
+    ):
+        st.status = "converged"
+        return True
+    return False
+
+
+def _reject(s: OptimizerSettings, st: _SqpState, step: float) -> bool:
+    """Refuse the step and raise the damping; True when the step was already below the
+    tolerance (converged) or the damping reached its cap (stalled)."""
+    st.mu = min(st.mu * 8.0, s.sqp.damping_max)
+    if step < s.sqp.tol_step_rad:
+        st.status = "converged"
+        return True
+    if st.mu >= s.sqp.damping_max:
+        st.status = "stalled"
+        return True
+    return False
 
 
 def _candidate_terms(
@@ -609,15 +703,9 @@ def phase_tracking(
 def _finish(
     ctx: OptimizerContext,
     terms: Sequence[Term],
-    ev: _Evaluation,
+    st: _SqpState,
+    box: _Box,
     *,
-    Q: np.ndarray,
-    dt: np.ndarray,
-    v_step: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    status: Status,
-    iterations: int,
     loop_time: float,
     t_start: float,
     grasp_index: int,
@@ -625,52 +713,16 @@ def _finish(
     T_grasp: np.ndarray,
     time_scale: float,
     notes: list[str],
-    qp_iters: list[int],
 ) -> CandidateResult:
-    s = ctx.settings
-    kin = ev.kin
-    violations: list[str] = []
-    for t in terms:
-        violations += t.violations(kin)
-    names = ctx.panda.joint_names
-    violations += joint_limit_violations(Q, ctx.panda.q_lower, ctx.panda.q_upper, names=names)
-    violations += velocity_violations(
-        Q, v_step / s.limits.velocity_limit_fraction, tol=1e-4, names=names
-    )
-    T_obj = kin.T_world_tcp @ T_tcp_obj
+    """The candidate's result at the SQP's last iterate: its violations (the terms', the
+    joint and velocity limits', the per-phase tracking tolerances), notes on what held
+    the motion back, the terms' costs."""
+    Q, ev = st.Q, st.ev
+    T_obj = ev.kin.T_world_tcp @ T_tcp_obj
     tracking = phase_tracking(ctx.reference, ctx.schedule, T_obj)
-    for spec in ctx.reference.phases:
-        pt = tracking.get(spec.name)
-        if pt is None or spec.motion != MotionSource.retain_video:
-            continue
-        if pt.position_max_m > s.tolerances.tracking_pos_m:
-            violations.append(
-                f"E_pos[{spec.name}]: object position error up to "
-                f"{pt.position_max_m * 1000:.1f} mm > {s.tolerances.tracking_pos_m * 1000:.1f} mm"
-            )
-        if pt.orientation_max_deg is not None:
-            tol = (
-                s.tolerances.tracking_axis_deg
-                if pt.orientation_measure == "axis"
-                else s.tolerances.tracking_full_deg
-            )
-            if pt.orientation_max_deg > tol:
-                violations.append(
-                    f"E_ori[{spec.name}] ({spec.mode}): {pt.orientation_measure} error up to "
-                    f"{pt.orientation_max_deg:.1f} deg > {tol:.1f} deg"
-                )
+    violations = _limit_violations(ctx, terms, ev, Q, box) + _tracking_violations(ctx, tracking)
     if violations:
-        for r in ev.residuals:
-            if r.hinge and r.r.shape[0]:
-                pressed = r.knots[r.r[:, 0] > 1e-4]
-                if pressed.size:
-                    notes.append(
-                        f"{r.name} penalty active at knots {_ranges(pressed)}: it "
-                        f"holds the motion back from the reference there"
-                    )
-        at_bound = _active_joint_bounds(Q, lo, hi, names=ctx.panda.joint_names)
-        if at_bound:
-            notes.append("joint bounds active: " + "; ".join(at_bound))
+        notes += _what_held_back(ev, Q, box, ctx.panda.joint_names)
     if not np.all(np.isfinite(Q)):
         violations.append("numerical: non-finite joint values")
     term_costs: dict[str, float] = {}
@@ -680,11 +732,11 @@ def _finish(
     selection_cost = float(sum(term_costs.values()))
     return CandidateResult(
         grasp_index=grasp_index,
-        status=status,
+        status=st.status,
         feasible=not violations,
         violations=violations,
-        iterations=iterations,
-        time_per_iteration_s=loop_time / max(iterations, 1),
+        iterations=st.iterations,
+        time_per_iteration_s=loop_time / max(st.iterations, 1),
         solve_time_s=time.perf_counter() - t_start,
         term_costs=term_costs,
         selection_cost=selection_cost,
@@ -696,8 +748,70 @@ def _finish(
         T_world_tcp_grasp=T_grasp,
         time_scale=time_scale,
         notes=notes,
-        qp_iterations=qp_iters,
+        qp_iterations=st.qp_iters,
     )
+
+
+def _limit_violations(
+    ctx: OptimizerContext, terms: Sequence[Term], ev: _Evaluation, Q: np.ndarray, box: _Box
+) -> list[str]:
+    """The terms' own violations at the final kinematics, then the joint position and
+    velocity limits' (Q (T, nj) [rad])."""
+    violations: list[str] = []
+    for t in terms:
+        violations += t.violations(ev.kin)
+    names = ctx.panda.joint_names
+    violations += joint_limit_violations(Q, ctx.panda.q_lower, ctx.panda.q_upper, names=names)
+    violations += velocity_violations(
+        Q, box.v_step / ctx.settings.limits.velocity_limit_fraction, tol=1e-4, names=names
+    )
+    return violations
+
+
+def _tracking_violations(ctx: OptimizerContext, tracking: dict[str, PhaseTracking]) -> list[str]:
+    """The retain_video phases whose object position [m] or orientation [deg] error
+    exceeds the settings' tracking tolerances."""
+    tol_s = ctx.settings.tolerances
+    violations: list[str] = []
+    for spec in ctx.reference.phases:
+        pt = tracking.get(spec.name)
+        if pt is None or spec.motion != MotionSource.retain_video:
+            continue
+        if pt.position_max_m > tol_s.tracking_pos_m:
+            violations.append(
+                f"E_pos[{spec.name}]: object position error up to "
+                f"{pt.position_max_m * 1000:.1f} mm > {tol_s.tracking_pos_m * 1000:.1f} mm"
+            )
+        if pt.orientation_max_deg is not None:
+            tol = (
+                tol_s.tracking_axis_deg
+                if pt.orientation_measure == "axis"
+                else tol_s.tracking_full_deg
+            )
+            if pt.orientation_max_deg > tol:
+                violations.append(
+                    f"E_ori[{spec.name}] ({spec.mode}): {pt.orientation_measure} error up to "
+                    f"{pt.orientation_max_deg:.1f} deg > {tol:.1f} deg"
+                )
+    return violations
+
+
+def _what_held_back(ev: _Evaluation, Q: np.ndarray, box: _Box, names: tuple[str, ...]) -> list[str]:
+    """Notes for an infeasible candidate: the hinge penalties pressed at which knots, and
+    the joints that sit at their bounds."""
+    notes: list[str] = []
+    for r in ev.residuals:
+        if r.hinge and r.r.shape[0]:
+            pressed = r.knots[r.r[:, 0] > 1e-4]
+            if pressed.size:
+                notes.append(
+                    f"{r.name} penalty active at knots {_ranges(pressed)}: it "
+                    f"holds the motion back from the reference there"
+                )
+    at_bound = _active_joint_bounds(Q, box.lo, box.hi, names=names)
+    if at_bound:
+        notes.append("joint bounds active: " + "; ".join(at_bound))
+    return notes
 
 
 def _active_joint_bounds(
