@@ -40,7 +40,8 @@ class Registration:
     ``rmse_m`` is the RMS 3D distance of the inlier correspondences under the final
     ``T_dep_src``; ``icp_fitness`` the overlap fraction of the surface refinement (0
     when it was not used); ``method`` "features" (matches + RANSAC) or "geometric"
-    (the shape + colour fallback for weakly textured objects).
+    (the shape + colour fallback for weakly textured objects); ``n_second_body`` the
+    inliers of the loose fit that moved as another rigid body and were dropped.
     """
 
     T_dep_src: np.ndarray
@@ -50,6 +51,8 @@ class Registration:
     icp_fitness: float = 0.0
     icp_used: bool = False
     method: Literal["features", "geometric"] = "features"
+    #: Matches set aside as a second rigid motion (:func:`split_two_bodies`), 0 if none.
+    n_second_body: int = 0
 
 
 def kabsch(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -146,6 +149,8 @@ def register_masks(
         return geometric_registration(
             src_scene, src_mask, dep_scene, dep_mask, P, Q, cue=cue, why=str(exc)
         )
+    n_loose = int(inl.sum())
+    T, inl = split_two_bodies(P, Q, T, inl)
     n_inl = int(inl.sum())
     rmse = _rmse(T, P[inl], Q[inl])
     fitness, used = 0.0, False
@@ -175,7 +180,53 @@ def register_masks(
         rmse_m=rmse,
         icp_fitness=fitness,
         icp_used=used,
+        n_second_body=n_loose - n_inl,
     )
+
+
+#: Tight consensus threshold [m] of the two-body check (ransac_rigid's own floor).
+SPLIT_THRESHOLD_M = 0.004
+#: A second body: at least this share of the inliers, this share of it coherent, and
+#: the one-motion fit this many times worse (RMS) than either body's own.
+SPLIT_MIN_SHARE = 0.2
+SPLIT_COHERENCE = 0.7
+SPLIT_RMSE_RATIO = 2.0
+
+
+def split_two_bodies(
+    P: np.ndarray, Q: np.ndarray, T: np.ndarray, inl: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(T, inliers) of the larger of two rigid motions when the inlier matches move as two.
+
+    ``P``, ``Q`` (N, 3) matched world points [m] (source, deployment), ``T`` the loose
+    fit ``Q ~ T P`` with inlier mask ``inl`` (N,). A mask that spills over a neighbouring
+    part (a drawer's box taking in the cabinet frame around it) gives matches of two
+    rigid motions; when they differ by less than the loose RANSAC threshold (10 mm)
+    both are inliers and their Kabsch fit is a compromise that tilts (generalization
+    trial #14: 89 drawer and 54 cabinet matches 13 mm apart along the slide, fitted
+    with a 5.3 deg tilt neither body has). Test: a tight (4 mm) RANSAC over the inliers
+    gives body A; the rest, if >= 20 % of the inliers and >= ``MIN_INLIERS``, is a
+    second body when >= 70 % of it has its own tight consensus B and the loose fit's
+    RMS is >= 2x that of A and of B. Then the larger of A and B is returned (the
+    object's own matches outnumber those of the part its mask spilled onto);
+    otherwise ``(T, inl)`` unchanged.
+    """
+    idx = np.flatnonzero(inl)
+    Pl, Ql = P[idx], Q[idx]
+    T_a, a = ransac_rigid(Pl, Ql, threshold=SPLIT_THRESHOLD_M)
+    rest = np.flatnonzero(~a)
+    if a.sum() < MIN_INLIERS or len(rest) < max(MIN_INLIERS, SPLIT_MIN_SHARE * len(idx)):
+        return T, inl
+    T_b, b = ransac_rigid(Pl[rest], Ql[rest], threshold=SPLIT_THRESHOLD_M)
+    if b.sum() < SPLIT_COHERENCE * len(rest):
+        return T, inl
+    rms_a, rms_b = _rmse(T_a, Pl[a], Ql[a]), _rmse(T_b, Pl[rest[b]], Ql[rest[b]])
+    if _rmse(T, Pl, Ql) < SPLIT_RMSE_RATIO * max(rms_a, rms_b):
+        return T, inl
+    keep, T_keep = (rest[b], T_b) if b.sum() > a.sum() else (np.flatnonzero(a), T_a)
+    out = np.zeros_like(inl)
+    out[idx[keep]] = True
+    return T_keep, out
 
 
 def _feature_fit(
@@ -230,24 +281,70 @@ def geometric_registration(
     source's visible centroid closest to the deployment's. The chosen one is refined
     jointly with its matches. Raises :class:`GroundingError` (with ``why``, the feature
     failure) when its overlap stays below 0.5 (source) or 0.3 (deployment).
+    ``P``, ``Q`` (N, 3): the lifted feature matches (world, metres) of both scenes.
     """
     from scipy.spatial import cKDTree
-
-    from strep._open3d import o3d
 
     S, Sc = _cloud_colours(src_scene, src_mask)
     D, Dc = _cloud_colours(dep_scene, dep_mask)
     if len(S) < 50 or len(D) < 50:
         raise GroundingError(cue, f"{why}; and too few depth points for shape registration")
-    src = _pcd(S, Sc, 0.004)
-    dep = _pcd(D, Dc, 0.004)
+    src, dep = _pcd(S, Sc, 0.004), _pcd(D, Dc, 0.004)
+    hyps = _yaw_hypotheses(src, dep, P, Q)
+    fitness, _, _, _, T, votes = _choose_hypothesis(hyps)
+    # overlap both ways: a small object also "fits" on a face of a large one
+    Sd, Dd = np.asarray(src.points), np.asarray(dep.points)
+    back, _ = cKDTree(Sd @ T[:3, :3].T + T[:3, 3]).query(Dd, distance_upper_bound=0.006)
+    coverage = float(np.isfinite(back).mean())
+    if fitness < FALLBACK_MIN_FITNESS or coverage < FALLBACK_MIN_COVERAGE:
+        raise GroundingError(
+            cue,
+            f"{why}; and shape registration found no good overlap (source {fitness:.2f}, "
+            f"deployment {coverage:.2f}; need {FALLBACK_MIN_FITNESS} and {FALLBACK_MIN_COVERAGE})",
+        )
+    n_inl = int(votes.sum())
+    if n_inl >= 3:
+        noise = max(table_plane(src_scene).noise_m, table_plane(dep_scene).noise_m)
+        T, fitness = joint_refine(
+            T, P[votes], Q[votes], S, D, sigma_match=0.004, sigma_surface=max(2 * noise, 0.002)
+        )
+    rmse = _rmse(T, P[votes], Q[votes]) if n_inl else float("nan")
+    return Registration(
+        T_dep_src=T,
+        n_matches=len(P),
+        n_inliers=n_inl,
+        rmse_m=rmse,
+        icp_fitness=fitness,
+        icp_used=True,
+        method="geometric",
+    )
+
+
+#: One yaw hypothesis of the fallback: (overlap, colour distance, feature votes,
+#: centroid shift [m], T_dep_src (4, 4), vote mask (N,)).
+_Hypothesis = tuple[float, float, int, float, np.ndarray, np.ndarray]
+
+
+def _yaw_hypotheses(src, dep, P: np.ndarray, Q: np.ndarray) -> list[_Hypothesis]:
+    """Every 15 deg yaw about world z, centroids aligned, refined by point-to-point ICP.
+
+    ``src``, ``dep``: the voxelled open3d clouds (world frame, with colours); ``dep``
+    gets its normals here. Each hypothesis is scored by its overlap (source points
+    within 6 mm of the deployment cloud), the chromaticity distance of those pairs,
+    the feature matches it explains within 15 mm, and the shift of the source's
+    visible centroid from the deployment's.
+    """
+    from scipy.spatial import cKDTree
+
+    from strep._open3d import o3d
+
     dep.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.015, max_nn=30))
     Sd, Sdc = np.asarray(src.points), _chroma(np.asarray(src.colors))
     Dd, Ddc = np.asarray(dep.points), _chroma(np.asarray(dep.colors))
     tree = cKDTree(Dd)
     cs, cd = Sd.mean(axis=0), Dd.mean(axis=0)
     reg = o3d.pipelines.registration
-    hyps: list[tuple[float, float, int, float, np.ndarray, np.ndarray]] = []
+    hyps: list[_Hypothesis] = []
     for yaw in np.arange(0.0, 360.0, FALLBACK_YAW_STEP_DEG):
         T0 = np.eye(4)
         c, s = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
@@ -274,44 +371,24 @@ def geometric_registration(
         )
         shift = float(np.linalg.norm(T[:3, :3] @ cs + T[:3, 3] - cd))
         hyps.append((float(ok.mean()), colour, int(votes.sum()), shift, T, votes))
-    # Hypotheses that fit the shape about equally well are its symmetries; texture (a
-    # few matches, then colour) picks among them; when neither does, the one carrying
-    # the source's visible centroid onto the deployment's: the spin a symmetric shape
-    # does not show is then chosen so that the object frame lands where it is seen.
+    return hyps
+
+
+def _choose_hypothesis(hyps: list[_Hypothesis]) -> _Hypothesis:
+    """Among the hypotheses within 90 % of the best overlap, the one texture picks.
+
+    Hypotheses that fit the shape about equally well are its symmetries; texture (a
+    few matches, then colour) picks among them; when neither does, the one carrying
+    the source's visible centroid onto the deployment's: the spin a symmetric shape
+    does not show is then chosen so that the object frame lands where it is seen.
+    """
     top = max(h[0] for h in hyps)
     tied = [h for h in hyps if h[0] >= 0.9 * top]
     if max(h[2] for h in tied) >= 3:
-        chosen = max(tied, key=lambda h: (h[2], h[0]))
-    else:
-        colours = np.array([h[1] for h in tied])
-        clear = colours.min() < 0.8 * np.median(colours)
-        chosen = tied[int(np.argmin(colours))] if clear else min(tied, key=lambda h: h[3])
-    fitness, _, _, _, T, votes = chosen
-    # overlap both ways: a small object also "fits" on a face of a large one
-    back, _ = cKDTree(Sd @ T[:3, :3].T + T[:3, 3]).query(Dd, distance_upper_bound=0.006)
-    coverage = float(np.isfinite(back).mean())
-    if fitness < FALLBACK_MIN_FITNESS or coverage < FALLBACK_MIN_COVERAGE:
-        raise GroundingError(
-            cue,
-            f"{why}; and shape registration found no good overlap (source {fitness:.2f}, "
-            f"deployment {coverage:.2f}; need {FALLBACK_MIN_FITNESS} and {FALLBACK_MIN_COVERAGE})",
-        )
-    n_inl = int(votes.sum())
-    if n_inl >= 3:
-        noise = max(table_plane(src_scene).noise_m, table_plane(dep_scene).noise_m)
-        T, fitness = joint_refine(
-            T, P[votes], Q[votes], S, D, sigma_match=0.004, sigma_surface=max(2 * noise, 0.002)
-        )
-    rmse = _rmse(T, P[votes], Q[votes]) if n_inl else float("nan")
-    return Registration(
-        T_dep_src=T,
-        n_matches=len(P),
-        n_inliers=n_inl,
-        rmse_m=rmse,
-        icp_fitness=fitness,
-        icp_used=True,
-        method="geometric",
-    )
+        return max(tied, key=lambda h: (h[2], h[0]))
+    colours = np.array([h[1] for h in tied])
+    clear = colours.min() < 0.8 * np.median(colours)
+    return tied[int(np.argmin(colours))] if clear else min(tied, key=lambda h: h[3])
 
 
 def _cloud_colours(scene: Scene, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
