@@ -673,6 +673,34 @@ def optimize(
     )
 
 
+def hold_unreachable_tail(
+    reference: Any,
+    selection: Any,
+    binding: Any,
+    grounded: Grounded,
+    inputs: CompileInputs,
+    progress: ProgressFn | None,
+) -> tuple[Any, Any, list[str]]:
+    """(reference, selection, warnings): an articulated (``axis``) skill whose chosen
+    candidate cannot follow the end of its last phase (``strep.optimize.reach_tail``) is
+    re-optimized once with the reference held where the arm still follows; the first
+    result is kept when that finds no feasible candidate. The candidate examined is
+    the chosen one, else the cheapest that fails on its tracking alone."""
+    if selection is None or inputs.skill.geometry != "axis":
+        return reference, selection, []
+    from strep.optimize.reach_tail import hold_from, tail_candidate, unreachable_tail
+
+    examined = tail_candidate(selection)
+    cut = unreachable_tail(examined, reference, inputs.panda) if examined else None
+    if cut is None:
+        return reference, selection, []
+    held = hold_from(reference, cut.sample)
+    again = optimize(held, binding, grounded, inputs, progress)
+    if again is None or again.best is None:
+        return reference, selection, []
+    return held, again, [cut.warning()]
+
+
 @dataclass
 class Assembled:
     """The plan (None when no candidate completes), its position among the optimized
@@ -994,6 +1022,9 @@ def compile_skill(
         reference = make_reference(inputs, bound.binding, grounded, s_ref)
     with clock.stage("optimize"):
         selection = optimize(reference, bound.binding, grounded, inputs, progress)
+        reference, selection, reach_warnings = hold_unreachable_tail(
+            reference, selection, bound.binding, grounded, inputs, progress
+        )
     with clock.stage("assemble"):
         assembled = assemble(selection, reference, grounded, inputs, s, press)
     candidates = candidate_table(bound.binding, selection, assembled, s)
@@ -1002,6 +1033,7 @@ def compile_skill(
     reasons = _reasons(assembled.plan, bound.binding, candidates)
     record = plan_record(inputs, bound, grounded, reference, s, candidates, chosen, reasons)
     record["physics"] = _physics(assembled.plan, inputs, bound, grounded, s, press)
+    record["reference_warnings"] = reach_warnings
     with clock.stage("write"):
         written = write_outputs(
             out_dir,
@@ -1062,7 +1094,9 @@ def _report(
         ],
         reasons=record["reasons"],
         adapted=bound.adapted,
-        warnings=list(record["source_motion_warnings"]) + record["physics"]["warnings"],
+        warnings=list(record["source_motion_warnings"])
+        + list(record.get("reference_warnings", []))
+        + record["physics"]["warnings"],
     )
     if plan is not None:
         report.duration_s = plan.duration
@@ -1162,8 +1196,10 @@ def write_outputs(
             record["tracking"] = None
             record["files"] = {}
         atomic_write_text(tmp / "deployment.yaml", bound.text)
-        record["warnings"] = list(record["source_motion_warnings"]) + list(
-            record.get("physics", {}).get("warnings", [])
+        record["warnings"] = (
+            list(record["source_motion_warnings"])
+            + list(record.get("reference_warnings", []))
+            + list(record.get("physics", {}).get("warnings", []))
         )
         record["timings"] = (
             {k: round(v, 6) for k, v in clock.seconds.items()} if s.record_timings else None
