@@ -673,19 +673,24 @@ def optimize(
     )
 
 
-def hold_unreachable_tail(
+def optimize_held(
     reference: Any,
-    selection: Any,
-    binding: Any,
+    bound: ResolvedBinding,
     grounded: Grounded,
     inputs: CompileInputs,
     progress: ProgressFn | None,
 ) -> tuple[Any, Any, list[str]]:
-    """(reference, selection, warnings): an articulated (``axis``) skill whose chosen
-    candidate cannot follow the end of its last phase (``strep.optimize.reach_tail``) is
-    re-optimized once with the reference held where the arm still follows; the first
-    result is kept when that finds no feasible candidate. The candidate examined is
-    the chosen one, else the cheapest that fails on its tracking alone."""
+    """Stage ``optimize`` (:func:`optimize`) with the reach check of articulated skills:
+    (reference, selection, warnings).
+
+    An ``axis`` skill whose chosen candidate cannot follow the end of its last phase
+    (``strep.optimize.reach_tail``) is optimized once more with the reference held where
+    the arm still follows (that reference is returned, with the warning); the first
+    result is kept when that finds no feasible candidate. The candidate examined is the
+    chosen one, else the cheapest that fails on its tracking alone.
+    """
+    binding = bound.binding
+    selection = optimize(reference, binding, grounded, inputs, progress)
     if selection is None or inputs.skill.geometry != "axis":
         return reference, selection, []
     from strep.optimize.reach_tail import hold_from, tail_candidate, unreachable_tail
@@ -1021,10 +1026,7 @@ def compile_skill(
         s_ref = s.model_copy(update={"press_depth_m": press.values["depth_m"]})
         reference = make_reference(inputs, bound.binding, grounded, s_ref)
     with clock.stage("optimize"):
-        selection = optimize(reference, bound.binding, grounded, inputs, progress)
-        reference, selection, reach_warnings = hold_unreachable_tail(
-            reference, selection, bound.binding, grounded, inputs, progress
-        )
+        reference, selection, reach = optimize_held(reference, bound, grounded, inputs, progress)
     with clock.stage("assemble"):
         assembled = assemble(selection, reference, grounded, inputs, s, press)
     candidates = candidate_table(bound.binding, selection, assembled, s)
@@ -1033,7 +1035,7 @@ def compile_skill(
     reasons = _reasons(assembled.plan, bound.binding, candidates)
     record = plan_record(inputs, bound, grounded, reference, s, candidates, chosen, reasons)
     record["physics"] = _physics(assembled.plan, inputs, bound, grounded, s, press)
-    record["reference_warnings"] = reach_warnings
+    record["reference_warnings"] = reach
     with clock.stage("write"):
         written = write_outputs(
             out_dir,
