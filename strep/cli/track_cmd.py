@@ -15,6 +15,7 @@ import typer
 
 if TYPE_CHECKING:
     from strep.motion.flow import Flow
+    from strep.track.pipeline import TrackReport
 
 
 def register(app: typer.Typer) -> None:
@@ -22,49 +23,63 @@ def register(app: typer.Typer) -> None:
     app.command("track")(track)
 
 
+SceneArg = Annotated[Path, typer.Argument(help="Source scene directory (rgb, depth, camera).")]
+VideoOpt = Annotated[
+    Path | None,
+    typer.Option(help="Video file or folder of frames (default SCENE/frames or video.mp4)."),
+]
+DepthOpt = Annotated[
+    Path | None,
+    typer.Option(
+        help="Depth per frame: folder of 16-bit PNGs (metric), folder of .npy, or one "
+        ".npy/.npz (T, H, W) array (default SCENE/depth_frames)."
+    ),
+]
+FromOpt = Annotated[
+    tuple[str, Path] | None,
+    typer.Option(
+        "--from",
+        help="Import a learned tracker's output instead: FORMAT FILE, FORMAT one of "
+        "cotracker, cotracker3, spatracker2, tapip3d.",
+    ),
+]
+BoxOpt = Annotated[
+    tuple[int, int, int, int] | None,
+    typer.Option(help="Object box U0 V0 U1 V1 (default: vlm/source.json manipulated box)."),
+]
+FpsOpt = Annotated[float | None, typer.Option(help="Frame rate (default: the video's).")]
+MetricOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--metric/--no-metric",
+        help="Whether the depth is metric and aligned to depth.png (default: 16-bit PNG "
+        "depth is, float arrays and imported 3D tracks are not).",
+    ),
+]
+InverseDepthOpt = Annotated[
+    bool, typer.Option("--inverse-depth", help="The depth files hold inverse depth.")
+]
+TrackerOpt = Annotated[str, typer.Option(help="Tracker backend.")]
+SegmenterOpt = Annotated[str, typer.Option(help="Object segmenter backend.")]
+OutputOpt = Annotated[
+    Path | None, typer.Option("-o", "--output", help="Flow file (default SCENE/flow.npz).")
+]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Replace an existing flow file.")]
+
+
 def track(
-    scene: Annotated[Path, typer.Argument(help="Source scene directory (rgb, depth, camera).")],
-    video: Annotated[
-        Path | None,
-        typer.Option(help="Video file or folder of frames (default SCENE/frames or video.mp4)."),
-    ] = None,
-    depth: Annotated[
-        Path | None,
-        typer.Option(
-            help="Depth per frame: folder of 16-bit PNGs (metric), folder of .npy, or one "
-            ".npy/.npz (T, H, W) array (default SCENE/depth_frames)."
-        ),
-    ] = None,
-    from_: Annotated[
-        tuple[str, Path] | None,
-        typer.Option(
-            "--from",
-            help="Import a learned tracker's output instead: FORMAT FILE, FORMAT one of "
-            "cotracker, cotracker3, spatracker2, tapip3d.",
-        ),
-    ] = None,
-    box: Annotated[
-        tuple[int, int, int, int] | None,
-        typer.Option(help="Object box U0 V0 U1 V1 (default: vlm/source.json manipulated box)."),
-    ] = None,
-    fps: Annotated[float | None, typer.Option(help="Frame rate (default: the video's).")] = None,
-    metric: Annotated[
-        bool | None,
-        typer.Option(
-            "--metric/--no-metric",
-            help="Whether the depth is metric and aligned to depth.png (default: 16-bit PNG "
-            "depth is, float arrays and imported 3D tracks are not).",
-        ),
-    ] = None,
-    inverse_depth: Annotated[
-        bool, typer.Option("--inverse-depth", help="The depth files hold inverse depth.")
-    ] = False,
-    tracker: Annotated[str, typer.Option(help="Tracker backend.")] = "lk",
-    segmenter: Annotated[str, typer.Option(help="Object segmenter backend.")] = "box_depth",
-    output: Annotated[
-        Path | None, typer.Option("-o", "--output", help="Flow file (default SCENE/flow.npz).")
-    ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing flow file.")] = False,
+    scene: SceneArg,
+    video: VideoOpt = None,
+    depth: DepthOpt = None,
+    from_: FromOpt = None,
+    box: BoxOpt = None,
+    fps: FpsOpt = None,
+    metric: MetricOpt = None,
+    inverse_depth: InverseDepthOpt = False,
+    tracker: TrackerOpt = "lk",
+    segmenter: SegmenterOpt = "box_depth",
+    output: OutputOpt = None,
+    force: ForceOpt = False,
 ) -> None:
     """Track the scene's video and write flow.npz (SPEC section 4)."""
     from rich.console import Console
@@ -117,7 +132,13 @@ def track(
             progress=progress,
         )
     save_flow(out, flow)
-    typer.echo(
+    typer.echo(_tracked_summary(out, rep))
+
+
+def _tracked_summary(out: Path, rep: TrackReport) -> str:
+    """The lines ``strep track`` prints for a tracked flow: tracks, visibility,
+    re-acquisitions, hand-overs, whether metric, and the video and depth used."""
+    return (
         f"{out}: {rep.n_tracks} tracks ({rep.object_tracks} seeded on the object) over "
         f"{rep.n_frames} frames at {rep.fps:g} fps; object tracks visible "
         f"{rep.object_visible_fraction:.0%} of frames, {rep.object_kept_fraction:.0%} at the "

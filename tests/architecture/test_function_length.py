@@ -1,0 +1,125 @@
+"""Every function in ``strep/`` is at most 80 lines (STYLE / HELPERS: small functions).
+
+Length = ``end_lineno - lineno + 1`` of the ``def`` (signature and docstring included;
+decorators not). The functions still too long are listed in :data:`ALLOWED` with the
+length they had when listed: a listed function may shrink but not grow, an unlisted one
+may not pass 80 lines, and a listed one that is split (now <= 80 lines, or gone) must be
+removed from the list, so the list only ever shrinks.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+from collections.abc import Iterator
+from pathlib import Path
+
+MAX_LINES = 80
+ROOT = Path(__file__).resolve().parents[2]
+PACKAGE = ROOT / "strep"
+
+#: "path::qualified.name" -> its length (lines) when it was listed. Only ever remove entries.
+ALLOWED: dict[str, int] = {
+    "strep/bench/baselines/dream2flow.py::_Problem.residuals": 114,
+    "strep/bench/methods.py::run_dream2flow": 97,
+    "strep/bench/report.py::write_report": 115,
+    "strep/bench/runner.py::run_bench": 93,
+    "strep/bench/runner.py::run_case_job": 167,
+    "strep/bench/scene_collisions.py::check_scene_collisions": 89,
+    "strep/batch/plan.py::plan_jobs": 85,
+    "strep/cli/compile_cmd.py::compile_command": 91,
+    "strep/grounding/grasps.py::_grasp": 102,
+    "strep/grounding/register.py::geometric_registration": 105,
+    "strep/motion/alignment.py::align_depth": 124,
+    "strep/motion/recovery.py::_diagnose": 141,
+    "strep/motion/recovery.py::recover_object_motion": 222,
+    "strep/motion/synthetic.py::make_synthetic_flow": 165,
+    "strep/optimize/ik.py::solve_ik": 107,
+    "strep/optimize/select.py::select_grasp": 96,
+    "strep/optimize/sqp.py::_finish": 92,
+    "strep/optimize/sqp.py::optimize_candidate": 212,
+    "strep/plan/assemble.py::assemble_plan": 199,
+    "strep/plan/physics_needs.py::grasp_needs": 110,
+    "strep/plan/viewer.py::build_viewer": 101,
+    "strep/sim/execute.py::simulate": 119,
+    "strep/sim/judge.py::judge": 108,
+    "strep/sim/scene.py::build_scene": 93,
+    "strep/skill/diff.py::_orientation_changes": 102,
+    "strep/skill/diff.py::diff_skills": 95,
+    "strep/stages/acquire.py::acquire": 179,
+    "strep/track/handover.py::hand_over": 105,
+    "strep/transfer/build.py::build_reference": 82,
+    "strep/world/case.py::_generate": 201,
+    "strep/world/case.py::generate_case": 82,
+    "strep/world/flow.py::synthesize_flow": 164,
+    "strep/world/render.py::render": 83,
+}
+
+
+def _functions(tree: ast.AST, prefix: str = "") -> Iterator[tuple[str, int]]:
+    """(qualified name, length in lines) of every function and method under ``tree``."""
+    for node in ast.iter_child_nodes(tree):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            name = prefix + node.name
+            assert node.end_lineno is not None
+            yield name, node.end_lineno - node.lineno + 1
+            yield from _functions(node, name + ".")
+        elif isinstance(node, ast.ClassDef):
+            yield from _functions(node, prefix + node.name + ".")
+        else:
+            yield from _functions(node, prefix)
+
+
+@functools.cache
+def function_lengths(package: Path = PACKAGE) -> dict[str, int]:
+    """ "path::qualified.name" -> length in lines, for every function of ``package``."""
+    out: dict[str, int] = {}
+    for path in sorted(package.rglob("*.py")):
+        rel = path.relative_to(package.parent).as_posix()
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for name, n in _functions(tree):
+            out[f"{rel}::{name}"] = max(n, out.get(f"{rel}::{name}", 0))
+    return out
+
+
+def test_no_new_long_functions() -> None:
+    lengths = function_lengths()
+    offenders = {k: n for k, n in lengths.items() if n > MAX_LINES and k not in ALLOWED}
+    assert not offenders, (
+        f"functions over {MAX_LINES} lines (split them by meaning):\n"
+        + "\n".join(f"  {n:4d} {k}" for k, n in sorted(offenders.items(), key=lambda kv: -kv[1]))
+    )
+
+
+def test_listed_long_functions_do_not_grow() -> None:
+    lengths = function_lengths()
+    grown = {k: (lengths[k], n) for k, n in ALLOWED.items() if lengths.get(k, 0) > n}
+    assert not grown, "allow-listed functions grew (they may only shrink):\n" + "\n".join(
+        f"  {k}: {now} lines, listed at {was}" for k, (now, was) in sorted(grown.items())
+    )
+
+
+def test_allow_list_has_no_stale_entries() -> None:
+    lengths = function_lengths()
+    stale = sorted(k for k in ALLOWED if lengths.get(k, 0) <= MAX_LINES)
+    assert not stale, (
+        f"split or gone (now <= {MAX_LINES} lines): remove from ALLOWED in {__file__}:\n"
+        + "\n".join(f"  {k} ({lengths.get(k, 'gone')})" for k in stale)
+    )
+
+
+def test_the_measure_counts_the_signature_and_nested_functions(tmp_path: Path) -> None:
+    pkg = tmp_path / "strep"
+    pkg.mkdir()
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_LINES - 2))
+    (pkg / "m.py").write_text(
+        "def short(\n    a: int,\n) -> None:\n" + body + "\n\n"
+        "class C:\n    def method(self) -> None:\n        def inner() -> None:\n"
+        + body.replace("    ", "            ")
+        + "\n",
+        encoding="utf-8",
+    )
+    lengths = function_lengths(pkg)
+    assert lengths["strep/m.py::short"] == MAX_LINES + 1  # 3 signature lines + 78
+    assert lengths["strep/m.py::C.method.inner"] == MAX_LINES - 1
+    assert lengths["strep/m.py::C.method"] == MAX_LINES
