@@ -156,44 +156,60 @@ def plan_jobs(manifest: BatchManifest, base: Path, out_root: Path) -> list[PairJ
         raise StrepInputError(
             f"settings: not plain data (numbers, strings, lists, maps): {exc}"
         ) from None
-
-    triples: list[tuple[Path, Path, str | None]] = []
     if manifest.pairing is Pairing.explicit:
-        for i, pair in enumerate(manifest.pairs):
-            (skill,) = expand(
-                [pair.skill],
-                base,
-                kind="skill",
-                marker="skill.yaml",
-                field_name=f"pairs[{i}].skill",
-            )
-            (scene,) = expand(
-                [pair.scene],
-                base,
-                kind="scene",
-                marker="camera.yaml",
-                field_name=f"pairs[{i}].scene",
-            )
-            instr = pair.instruction if pair.instruction is not None else manifest.instruction
-            triples.append((skill, scene, instr))
+        triples = _explicit_triples(manifest, base)
     else:
-        skills = expand(
-            manifest.skills, base, kind="skill", marker="skill.yaml", field_name="skills"
-        )
-        scenes = expand(
-            manifest.scenes, base, kind="scene", marker="camera.yaml", field_name="scenes"
-        )
-        if manifest.pairing is Pairing.zip:
-            if len(skills) != len(scenes):
-                raise StrepInputError(
-                    f"pairing: zip needs as many skills as scenes; the manifest gives "
-                    f"{len(skills)} skills and {len(scenes)} scenes"
-                )
-            pairs = list(zip(skills, scenes, strict=True))
-        else:
-            pairs = [(sk, sc) for sk in skills for sc in scenes]
-        triples = [(sk, sc, manifest.instruction) for sk, sc in pairs]
+        triples = _crossed_triples(manifest, base)
+    return _keyed_jobs(triples, settings, out_root)
 
+
+def _explicit_triples(manifest: BatchManifest, base: Path) -> list[tuple[Path, Path, str | None]]:
+    """(skill, scene, instruction) of every listed pair (``pairing: explicit``); a pair's
+    own instruction wins over the manifest's."""
+    triples: list[tuple[Path, Path, str | None]] = []
+    for i, pair in enumerate(manifest.pairs):
+        (skill,) = expand(
+            [pair.skill],
+            base,
+            kind="skill",
+            marker="skill.yaml",
+            field_name=f"pairs[{i}].skill",
+        )
+        (scene,) = expand(
+            [pair.scene],
+            base,
+            kind="scene",
+            marker="camera.yaml",
+            field_name=f"pairs[{i}].scene",
+        )
+        instr = pair.instruction if pair.instruction is not None else manifest.instruction
+        triples.append((skill, scene, instr))
+    return triples
+
+
+def _crossed_triples(manifest: BatchManifest, base: Path) -> list[tuple[Path, Path, str | None]]:
+    """(skill, scene, instruction) of the skill and scene lists, zipped (``pairing: zip``,
+    equal lengths) or every skill with every scene, with the manifest's instruction."""
+    skills = expand(manifest.skills, base, kind="skill", marker="skill.yaml", field_name="skills")
+    scenes = expand(manifest.scenes, base, kind="scene", marker="camera.yaml", field_name="scenes")
+    if manifest.pairing is Pairing.zip:
+        if len(skills) != len(scenes):
+            raise StrepInputError(
+                f"pairing: zip needs as many skills as scenes; the manifest gives "
+                f"{len(skills)} skills and {len(scenes)} scenes"
+            )
+        pairs = list(zip(skills, scenes, strict=True))
+    else:
+        pairs = [(sk, sc) for sk in skills for sc in scenes]
+    return [(sk, sc, manifest.instruction) for sk, sc in pairs]
+
+
+def _keyed_jobs(
+    triples: list[tuple[Path, Path, str | None]], settings: dict[str, Any], out_root: Path
+) -> list[PairJob]:
+    """One :class:`PairJob` per (skill, scene, instruction), keyed by content (each
+    directory hashed once); a pair listed twice or two jobs sharing an output name are
+    input errors."""
     digests: dict[Path, str] = {}
 
     def digest(d: Path) -> str:

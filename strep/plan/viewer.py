@@ -238,80 +238,108 @@ def build_viewer(
     gdata = pin.GeometryData(visual)
     server = viser.ViserServer(host=host, port=port, verbose=False)
     try:
-        server.scene.set_up_direction("+z")
-        server.scene.add_grid(
-            "/table", width=1.6, height=1.6, position=(0.5, 0.0, 0.0), cell_size=0.1
-        )
-        look = traj["object_achieved"][0, :3, 3]
-        eye = np.array([1.6, -0.8, 0.9])
-        if scene_dir is not None:
-            from strep.scene.io import load_camera
-            from strep.skill import load_binding
-
-            points, colours = scene_cloud(scene_dir)
-            server.scene.add_point_cloud(
-                "/scene/cloud", points=points, colors=colours, point_size=0.003
-            )
-            eye = load_camera(scene_dir / "camera.yaml").T_wc[:3, 3]
-            if (scene_dir / "deployment.yaml").is_file():
-                _add_target(server, load_binding(scene_dir).target)
-        server.initial_camera.position = np.asarray(eye, dtype=float)
-        server.initial_camera.look_at = np.asarray(look, dtype=float)
-        server.initial_camera.up = (0.0, 0.0, 1.0)
+        _add_stage(server, traj, scene_dir)
         mesh_dir = panda.package_dir / "panda_description" / "meshes" / "collision"
         handles = _add_robot(server, "/panda", visual, mesh_dir, (235, 235, 240), 1.0)
-        ref = traj["object_reference"][:, :3, 3]
-        ach = traj["object_achieved"][:, :3, 3]
-        paths = [("reference", ref, (90, 90, 90)), ("achieved", ach, (200, 60, 60))]
-        if sim_arrays is not None:
-            T_bo = _sim_T_body_obj(sim_arrays, traj)
-            paths.append(("simulated", (sim_arrays["body"] @ T_bo)[:, :3, 3], (40, 110, 230)))
-        for name, pts, colour in paths:
-            if pts.shape[0] >= 2:
-                seg = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
-                server.scene.add_line_segments(
-                    f"/paths/{name}", points=seg, colors=colour, thickness=2.0
-                )
-        if "grasp" in traj:
-            G = traj["grasp"]
-            server.scene.add_frame(
-                "/grasp",
-                wxyz=_wxyz(G[:3, :3]),
-                position=tuple(G[:3, 3]),
-                axes_length=0.06,
-                axes_radius=0.003,
-            )
-        obj = server.scene.add_frame("/object", axes_length=0.08, axes_radius=0.004)
-        has_points = "object_points" in traj and traj["object_points"].shape[0]
-        if has_points:
-            server.scene.add_point_cloud(
-                "/object/points",
-                points=traj["object_points"].astype(np.float32),
-                colors=(255, 170, 0),
-                point_size=0.004,
-            )
+        _add_paths(server, traj, sim_arrays)
+        obj, has_points = _add_object_frames(server, traj)
         viewer = PlanViewer(server, traj, model, data, visual, gdata, handles, obj)
         if sim_arrays is not None:
-            viewer.sim = sim_arrays
-            viewer._sim_T_body_obj = _sim_T_body_obj(sim_arrays, traj)
-            viewer._sim_handles = _add_robot(
-                server, "/simulated", visual, mesh_dir, (120, 160, 255), 0.45
-            )
-            viewer._sim_object = server.scene.add_frame(
-                "/simulated_object", axes_length=0.06, axes_radius=0.003
-            )
-            if has_points:
-                server.scene.add_point_cloud(
-                    "/simulated_object/points",
-                    points=traj["object_points"].astype(np.float32),
-                    colors=(40, 110, 230),
-                    point_size=0.004,
-                )
+            _add_simulated(viewer, sim_arrays, visual, mesh_dir, has_points)
         viewer.show(0)
         return viewer
     except BaseException:
         server.stop()
         raise
+
+
+def _add_stage(server: Any, traj: dict[str, np.ndarray], scene_dir: Path | None) -> None:
+    """The table grid; with a scene, its point cloud and grounded target; the initial
+    camera at the deployment camera (or a fixed eye) looking at the object's first pose."""
+    server.scene.set_up_direction("+z")
+    server.scene.add_grid("/table", width=1.6, height=1.6, position=(0.5, 0.0, 0.0), cell_size=0.1)
+    look = traj["object_achieved"][0, :3, 3]
+    eye = np.array([1.6, -0.8, 0.9])
+    if scene_dir is not None:
+        from strep.scene.io import load_camera
+        from strep.skill import load_binding
+
+        points, colours = scene_cloud(scene_dir)
+        server.scene.add_point_cloud(
+            "/scene/cloud", points=points, colors=colours, point_size=0.003
+        )
+        eye = load_camera(scene_dir / "camera.yaml").T_wc[:3, 3]
+        if (scene_dir / "deployment.yaml").is_file():
+            _add_target(server, load_binding(scene_dir).target)
+    server.initial_camera.position = np.asarray(eye, dtype=float)
+    server.initial_camera.look_at = np.asarray(look, dtype=float)
+    server.initial_camera.up = (0.0, 0.0, 1.0)
+
+
+def _add_paths(
+    server: Any, traj: dict[str, np.ndarray], sim_arrays: dict[str, np.ndarray] | None
+) -> None:
+    """The object's reference and achieved paths (and the simulated one) as polylines."""
+    ref = traj["object_reference"][:, :3, 3]
+    ach = traj["object_achieved"][:, :3, 3]
+    paths = [("reference", ref, (90, 90, 90)), ("achieved", ach, (200, 60, 60))]
+    if sim_arrays is not None:
+        T_bo = _sim_T_body_obj(sim_arrays, traj)
+        paths.append(("simulated", (sim_arrays["body"] @ T_bo)[:, :3, 3], (40, 110, 230)))
+    for name, pts, colour in paths:
+        if pts.shape[0] >= 2:
+            seg = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
+            server.scene.add_line_segments(
+                f"/paths/{name}", points=seg, colors=colour, thickness=2.0
+            )
+
+
+def _add_object_frames(server: Any, traj: dict[str, np.ndarray]) -> tuple[Any, bool]:
+    """The grasp frame (when the plan has one) and the moving object frame with its
+    grounded points; returns the object frame's handle and whether it has points."""
+    if "grasp" in traj:
+        G = traj["grasp"]
+        server.scene.add_frame(
+            "/grasp",
+            wxyz=_wxyz(G[:3, :3]),
+            position=tuple(G[:3, 3]),
+            axes_length=0.06,
+            axes_radius=0.003,
+        )
+    obj = server.scene.add_frame("/object", axes_length=0.08, axes_radius=0.004)
+    has_points = "object_points" in traj and traj["object_points"].shape[0]
+    if has_points:
+        server.scene.add_point_cloud(
+            "/object/points",
+            points=traj["object_points"].astype(np.float32),
+            colors=(255, 170, 0),
+            point_size=0.004,
+        )
+    return obj, has_points
+
+
+def _add_simulated(
+    viewer: PlanViewer,
+    sim_arrays: dict[str, np.ndarray],
+    visual: Any,
+    mesh_dir: Path,
+    has_points: bool,
+) -> None:
+    """The simulated execution as a second, translucent blue robot and object frame."""
+    server, traj = viewer.server, viewer.traj
+    viewer.sim = sim_arrays
+    viewer._sim_T_body_obj = _sim_T_body_obj(sim_arrays, traj)
+    viewer._sim_handles = _add_robot(server, "/simulated", visual, mesh_dir, (120, 160, 255), 0.45)
+    viewer._sim_object = server.scene.add_frame(
+        "/simulated_object", axes_length=0.06, axes_radius=0.003
+    )
+    if has_points:
+        server.scene.add_point_cloud(
+            "/simulated_object/points",
+            points=traj["object_points"].astype(np.float32),
+            colors=(40, 110, 230),
+            point_size=0.004,
+        )
 
 
 def serve(

@@ -13,7 +13,14 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from strep.skill.models import OrientationPolicy, Phase, Pose, Skill, TargetGeometry
+from strep.skill.models import (
+    AxisConstraint,
+    OrientationPolicy,
+    Phase,
+    Pose,
+    Skill,
+    TargetGeometry,
+)
 
 #: Lengths below this (metres) and angles below this (degrees) count as equal.
 LENGTH_TOL = 1e-9
@@ -166,72 +173,78 @@ def _orientation_changes(
                 _value(b.residual),
             )
         )
-    xa, xb = a.axis, b.axis
+    out += _axis_changes(a.axis, b.axis, f"{path}.axis")
+    return out
+
+
+def _axis_changes(xa: AxisConstraint | None, xb: AxisConstraint | None, path: str) -> list[Change]:
+    """The axis constraint of an orientation policy: added or removed, its object axis
+    (degrees), reference, relation and world direction."""
     if (xa is None) != (xb is None):
-        out.append(
+        return [
             Change(
                 "orientation",
-                f"{path}.axis",
+                path,
                 "axis constraint added" if xa is None else "axis constraint removed",
                 None if xa is None else xa.model_dump(mode="json"),
                 None if xb is None else xb.model_dump(mode="json"),
             )
+        ]
+    if xa is None or xb is None:
+        return []
+    out = []
+    turned = _angle_deg(xa.object_axis, xb.object_axis)
+    if turned > ANGLE_TOL_DEG:
+        out.append(
+            Change(
+                "rotated",
+                f"{path}.object_axis",
+                f"object axis rotated by {turned:.2f} deg",
+                xa.object_axis,
+                xb.object_axis,
+            )
         )
-    elif xa is not None and xb is not None:
-        turned = _angle_deg(xa.object_axis, xb.object_axis)
-        if turned > ANGLE_TOL_DEG:
-            out.append(
-                Change(
-                    "rotated",
-                    f"{path}.axis.object_axis",
-                    f"object axis rotated by {turned:.2f} deg",
-                    xa.object_axis,
-                    xb.object_axis,
-                )
+    if xa.reference != xb.reference:
+        out.append(
+            Change(
+                "orientation",
+                f"{path}.reference",
+                f"axis reference {xa.reference.value} -> {xb.reference.value}",
+                xa.reference.value,
+                xb.reference.value,
             )
-        if xa.reference != xb.reference:
-            out.append(
-                Change(
-                    "orientation",
-                    f"{path}.axis.reference",
-                    f"axis reference {xa.reference.value} -> {xb.reference.value}",
-                    xa.reference.value,
-                    xb.reference.value,
-                )
+        )
+    if xa.relation != xb.relation:
+        out.append(
+            Change(
+                "orientation",
+                f"{path}.relation",
+                f"axis relation {xa.relation.value} -> {xb.relation.value}",
+                xa.relation.value,
+                xb.relation.value,
             )
-        if xa.relation != xb.relation:
-            out.append(
-                Change(
-                    "orientation",
-                    f"{path}.axis.relation",
-                    f"axis relation {xa.relation.value} -> {xb.relation.value}",
-                    xa.relation.value,
-                    xb.relation.value,
-                )
-            )
-        if xa.direction is not None and xb.direction is not None:
-            turned = _angle_deg(xa.direction, xb.direction)
-            if turned > ANGLE_TOL_DEG:
-                out.append(
-                    Change(
-                        "rotated",
-                        f"{path}.axis.direction",
-                        f"world direction rotated by {turned:.2f} deg",
-                        xa.direction,
-                        xb.direction,
-                    )
-                )
-        elif (xa.direction is None) != (xb.direction is None):
-            out.append(
-                Change(
-                    "orientation",
-                    f"{path}.axis.direction",
-                    "world direction added" if xa.direction is None else "world direction removed",
-                    xa.direction,
-                    xb.direction,
-                )
-            )
+        )
+    out += _direction_changes(xa.direction, xb.direction, f"{path}.direction")
     return out
+
+
+def _direction_changes(da: list[float] | None, db: list[float] | None, path: str) -> list[Change]:
+    """The world direction of an axis constraint: rotated (degrees), added or removed."""
+    if da is not None and db is not None:
+        turned = _angle_deg(da, db)
+        if turned > ANGLE_TOL_DEG:
+            return [Change("rotated", path, f"world direction rotated by {turned:.2f} deg", da, db)]
+    elif (da is None) != (db is None):
+        return [
+            Change(
+                "orientation",
+                path,
+                "world direction added" if da is None else "world direction removed",
+                da,
+                db,
+            )
+        ]
+    return []
 
 
 def _phase_changes(a: Phase, b: Phase, path: str) -> list[Change]:
@@ -288,6 +301,16 @@ def _match_phases(
 
 def diff_skills(a: Skill, b: Skill) -> list[Change]:
     """Every semantic difference from skill ``a`` to skill ``b`` (empty when equivalent)."""
+    return (
+        _header_changes(a, b)
+        + _phase_list_changes(a.phases, b.phases)
+        + _source_changes(a, b)
+        + _provenance_changes(a, b)
+    )
+
+
+def _header_changes(a: Skill, b: Skill) -> list[Change]:
+    """Format, name, version, instruction, the two object names and the geometry."""
     out: list[Change] = []
     for key in ("strep", "name", "version", "instruction"):
         va, vb = getattr(a, key), getattr(b, key)
@@ -310,14 +333,20 @@ def diff_skills(a: Skill, b: Skill) -> list[Change]:
                 b.geometry,
             )
         )
-    pairs, removed, added = _match_phases(a.phases, b.phases)
+    return out
+
+
+def _phase_list_changes(a: list[Phase], b: list[Phase]) -> list[Change]:
+    """Phases removed, added, reordered and renamed, then each matched phase's changes."""
+    out: list[Change] = []
+    pairs, removed, added = _match_phases(a, b)
     for i in removed:
         out.append(
             Change(
                 "phase_removed",
                 f"phases[{i}]",
-                f"phase '{a.phases[i].name}' removed",
-                a.phases[i].model_dump(mode="json"),
+                f"phase '{a[i].name}' removed",
+                a[i].model_dump(mode="json"),
                 None,
             )
         )
@@ -326,19 +355,19 @@ def diff_skills(a: Skill, b: Skill) -> list[Change]:
             Change(
                 "phase_added",
                 f"phases[{j}]",
-                f"phase '{b.phases[j].name}' added",
+                f"phase '{b[j].name}' added",
                 None,
-                b.phases[j].model_dump(mode="json"),
+                b[j].model_dump(mode="json"),
             )
         )
-    order_a = [a.phases[i].name for i, _ in sorted(pairs, key=lambda p: p[0])]
-    order_b = [a.phases[i].name for i, _ in sorted(pairs, key=lambda p: p[1])]
+    order_a = [a[i].name for i, _ in sorted(pairs, key=lambda p: p[0])]
+    order_b = [a[i].name for i, _ in sorted(pairs, key=lambda p: p[1])]
     if order_a != order_b:
         out.append(
             Change("phase_order", "phases", f"phase order {order_a} -> {order_b}", order_a, order_b)
         )
     for i, j in pairs:
-        pa, pb = a.phases[i], b.phases[j]
+        pa, pb = a[i], b[j]
         label = f"phases[{pb.name}]"
         if pa.name != pb.name:
             out.append(
@@ -351,7 +380,12 @@ def diff_skills(a: Skill, b: Skill) -> list[Change]:
                 )
             )
         out += _phase_changes(pa, pb, label)
-    out += _target_changes(a.source.target, b.source.target, "source.target")
+    return out
+
+
+def _source_changes(a: Skill, b: Skill) -> list[Change]:
+    """The source's target geometry, object pose and recorded files."""
+    out = _target_changes(a.source.target, b.source.target, "source.target")
     out += _pose_changes(
         a.source.object_pose, b.source.object_pose, "source.object_pose", "source object pose"
     )
@@ -368,6 +402,12 @@ def diff_skills(a: Skill, b: Skill) -> list[Change]:
                     fb.get(rel),
                 )
             )
+    return out
+
+
+def _provenance_changes(a: Skill, b: Skill) -> list[Change]:
+    """Every provenance field that differs."""
+    out: list[Change] = []
     pa_, pb_ = a.provenance.model_dump(mode="json"), b.provenance.model_dump(mode="json")
     for key in pa_:
         if pa_[key] != pb_[key]:
