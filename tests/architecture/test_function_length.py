@@ -35,8 +35,6 @@ ALLOWED: dict[str, int] = {
     "strep/motion/synthetic.py::make_synthetic_flow": 165,
     "strep/optimize/ik.py::solve_ik": 107,
     "strep/optimize/select.py::select_grasp": 96,
-    "strep/optimize/sqp.py::_finish": 92,
-    "strep/optimize/sqp.py::optimize_candidate": 212,
     "strep/plan/assemble.py::assemble_plan": 199,
     "strep/plan/physics_needs.py::grasp_needs": 110,
     "strep/sim/execute.py::simulate": 119,
