@@ -20,12 +20,6 @@ PACKAGE = ROOT / "strep"
 
 #: "path::qualified.name" -> its length (lines) when it was listed. Only ever remove entries.
 ALLOWED: dict[str, int] = {
-    "strep/bench/baselines/dream2flow.py::_Problem.residuals": 114,
-    "strep/bench/methods.py::run_dream2flow": 97,
-    "strep/bench/report.py::write_report": 115,
-    "strep/bench/runner.py::run_bench": 93,
-    "strep/bench/runner.py::run_case_job": 167,
-    "strep/bench/scene_collisions.py::check_scene_collisions": 89,
     "strep/cli/compile_cmd.py::compile_command": 91,
     "strep/grounding/grasps.py::_grasp": 102,
     "strep/grounding/register.py::geometric_registration": 105,
@@ -37,9 +31,6 @@ ALLOWED: dict[str, int] = {
     "strep/optimize/select.py::select_grasp": 96,
     "strep/plan/assemble.py::assemble_plan": 199,
     "strep/plan/physics_needs.py::grasp_needs": 110,
-    "strep/sim/execute.py::simulate": 119,
-    "strep/sim/judge.py::judge": 108,
-    "strep/sim/scene.py::build_scene": 93,
     "strep/stages/acquire.py::acquire": 179,
     "strep/track/handover.py::hand_over": 105,
     "strep/transfer/build.py::build_reference": 82,
