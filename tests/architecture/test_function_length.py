@@ -21,15 +21,6 @@ PACKAGE = ROOT / "strep"
 #: "path::qualified.name" -> its length (lines) when it was listed. Only ever remove entries.
 ALLOWED: dict[str, int] = {
     "strep/cli/compile_cmd.py::compile_command": 91,
-    "strep/motion/alignment.py::align_depth": 124,
-    "strep/motion/recovery.py::_diagnose": 141,
-    "strep/motion/recovery.py::recover_object_motion": 222,
-    "strep/motion/synthetic.py::make_synthetic_flow": 165,
-    "strep/track/handover.py::hand_over": 105,
-    "strep/world/case.py::_generate": 201,
-    "strep/world/case.py::generate_case": 82,
-    "strep/world/flow.py::synthesize_flow": 164,
-    "strep/world/render.py::render": 83,
 }
 
 
