@@ -62,6 +62,7 @@ from strep.grounding.fitting import fit_plane_ransac
 from strep.grounding.frames import object_cloud
 from strep.grounding.lift import camera_position, check_pixel, lift_pixel, pixel_depth, world_image
 from strep.grounding.table import TablePlane, table_plane
+from strep.optimize.robot import GRIPPER_MAX_OPENING
 from strep.scene import Scene
 from strep.skill.models import (
     GraspCandidateRecord,
@@ -72,8 +73,8 @@ from strep.skill.models import (
 )
 from strep.vocab import Pointing
 
-#: Panda jaw opening [m].
-MAX_WIDTH_M = 0.08
+#: Panda jaw opening [m] (the Panda's, in its one home: strep.optimize.robot).
+MAX_WIDTH_M = GRIPPER_MAX_OPENING
 #: How far a down grasp goes below the anchor at most [m].
 DOWN_DEPTH_M = 0.02
 #: Deepest inward grasp centre [m].

@@ -26,6 +26,9 @@ JOINT_NAMES = tuple(f"panda_joint{i}" for i in range(1, 8))
 TCP_FRAME = "panda_hand_tcp"
 #: Franka Emika Panda data sheet, rad/s^2.
 ACCELERATION_LIMITS = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+#: Franka Emika Panda data sheet jerk limits, rad/s^3 (the plan reports them, it does not
+#: enforce them); a described robot has its own (``RobotModel.j_max``).
+JERK_LIMITS = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
 #: The SRDF "default" state: a comfortable ready pose in front of the base.
 Q_READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])
 #: Maximum jaw opening of the Panda hand, metres.

@@ -45,7 +45,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from strep.errors import StrepError, StrepInputError
 from strep.optimize.ik import solve_ik
-from strep.optimize.robot import RobotModel, tcp_pose
+from strep.optimize.robot import JERK_LIMITS, RobotModel, tcp_pose
 from strep.plan.timing import (
     Hold,
     RestToRest,
@@ -57,10 +57,6 @@ from strep.plan.timing import (
     round_up,
 )
 from strep.transfer.reference import ObjectReference
-
-#: Franka Emika Panda data sheet jerk limits, rad/s^3 (reported, not enforced); other
-#: robots: their description's ``limits.jerk`` (``RobotModel.j_max``).
-JERK_LIMITS = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
 
 #: Per-sample phase labels outside the task motion (SPEC section 7).
 PHASE_APPROACH = -1
