@@ -22,7 +22,6 @@ PACKAGE = ROOT / "strep"
 ALLOWED: dict[str, int] = {
     "strep/cli/compile_cmd.py::compile_command": 91,
     "strep/grounding/grasps.py::_grasp": 102,
-    "strep/grounding/register.py::geometric_registration": 105,
     "strep/motion/alignment.py::align_depth": 124,
     "strep/motion/recovery.py::_diagnose": 141,
     "strep/motion/recovery.py::recover_object_motion": 222,
