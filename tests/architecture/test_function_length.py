@@ -21,18 +21,11 @@ PACKAGE = ROOT / "strep"
 #: "path::qualified.name" -> its length (lines) when it was listed. Only ever remove entries.
 ALLOWED: dict[str, int] = {
     "strep/cli/compile_cmd.py::compile_command": 91,
-    "strep/grounding/grasps.py::_grasp": 102,
     "strep/motion/alignment.py::align_depth": 124,
     "strep/motion/recovery.py::_diagnose": 141,
     "strep/motion/recovery.py::recover_object_motion": 222,
     "strep/motion/synthetic.py::make_synthetic_flow": 165,
-    "strep/optimize/ik.py::solve_ik": 107,
-    "strep/optimize/select.py::select_grasp": 96,
-    "strep/plan/assemble.py::assemble_plan": 199,
-    "strep/plan/physics_needs.py::grasp_needs": 110,
-    "strep/stages/acquire.py::acquire": 179,
     "strep/track/handover.py::hand_over": 105,
-    "strep/transfer/build.py::build_reference": 82,
     "strep/world/case.py::_generate": 201,
     "strep/world/case.py::generate_case": 82,
     "strep/world/flow.py::synthesize_flow": 164,
