@@ -14,6 +14,8 @@ known offset in front of the hinge line, and the transfer's offsets cancel.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 #: The motion must turn at least this much for its axis to be determined [deg].
@@ -73,6 +75,44 @@ def _perp(axis: np.ndarray) -> np.ndarray:
     u = np.cross(axis, e)
     u /= np.linalg.norm(u)
     return np.column_stack([u, np.cross(axis, u)])
+
+
+@dataclass(frozen=True)
+class HingeCheck:
+    """The outcome of :func:`check_hinge`: the warning (None when the axes agree within
+    the tolerance) and the direction to use (world, unit; the grounded one when they
+    agree, the motion's, signed like the grounded one, when they do not)."""
+
+    warning: str | None
+    direction: np.ndarray
+    corrected: bool
+
+
+def check_hinge(
+    direction: np.ndarray,
+    T_world_obj: np.ndarray,
+    points_world: np.ndarray,
+    *,
+    tol_pos_m: float,
+    label: str = "axis",
+) -> HingeCheck:
+    """The grounded axis checked against the demonstrated turn; when they disagree by more
+    than the phase tolerance allows, the motion's rotation axis replaces the cue's
+    direction (a hinge turns about one axis, and a large turn fixes its direction to a
+    fraction of a degree, while a few cue pixels lifted with depth near an edge do not).
+    Only the direction: the line's point stays the cue's (the module docstring)."""
+    d = np.asarray(direction, dtype=float)
+    d = d / np.linalg.norm(d)
+    warning = hinge_warning(d, T_world_obj, points_world, tol_pos_m=tol_pos_m, label=label)
+    got = motion_rotation_axis(T_world_obj) if warning is not None else None
+    if warning is None or got is None:
+        return HingeCheck(warning, d, False)
+    axis = got[0] * (1.0 if float(got[0] @ d) >= 0 else -1.0)
+    return HingeCheck(
+        f"{warning}; the skill uses the motion's axis direction instead (the cue's origin kept)",
+        axis,
+        True,
+    )
 
 
 def hinge_warning(

@@ -297,8 +297,12 @@ def _recover_source(
     )
     warnings += windows.warnings
     hinge = _hinge_check(reply, target, motion.T_world_obj, obj, tol_pos)
-    if hinge is not None:
-        warnings.append(hinge)
+    if hinge is not None and hinge.warning is not None:
+        warnings.append(hinge.warning)
+        if hinge.corrected:
+            from dataclasses import replace
+
+            target = replace(target, direction=hinge.direction)
     if windows.warnings:
         motion_record["vlm_checks"] = list(windows.warnings)
     return _Recovered(obj, target, motion, phases, motion_record, warnings)
@@ -374,10 +378,10 @@ def _publish(skill: Skill, tmp: Path, out: Path, scene_dir: Path, *, force: bool
 
 def _hinge_check(
     reply: SourceReply, target: Any, T_world_obj: np.ndarray, obj: Any, tol_pos: float
-) -> str | None:
+) -> Any:
     """An articulated skill's grounded axis against the axis the video's motion turns
-    about (:mod:`strep.motion.hinge_check`): a warning, or None."""
-    from strep.motion.hinge_check import hinge_warning
+    about (:func:`strep.motion.hinge_check.check_hinge`), or None when there is no axis."""
+    from strep.motion.hinge_check import check_hinge
     from strep.skill.geometries import get as get_geometry
 
     direction = getattr(target, "direction", None)
@@ -385,7 +389,7 @@ def _hinge_check(
         return None
     T0 = obj.T_world_obj
     points = np.asarray(obj.points_obj) @ T0[:3, :3].T + T0[:3, 3]
-    return hinge_warning(
+    return check_hinge(
         np.asarray(direction, float),
         np.asarray(T_world_obj),
         points,
