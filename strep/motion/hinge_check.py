@@ -21,6 +21,11 @@ import numpy as np
 #: The motion must turn at least this much for its axis to be determined [deg].
 MIN_TURN_DEG = 15.0
 
+#: The share of the phase tolerance a deployment hinge cue may spend on its own before
+#: the registered source axis replaces it: the axis is one error source among several
+#: (registration, tracking), so it gets half of the budget, not all of it.
+DEPLOY_AXIS_BUDGET = 0.5
+
 
 def motion_rotation_axis(T_world_obj: np.ndarray) -> tuple[np.ndarray, float] | None:
     """(unit rotation axis (3,) world, largest turn [deg]) of a trajectory (N, 4, 4), or None
@@ -61,12 +66,16 @@ def hinge_disagreement(
     d = np.asarray(direction, dtype=float)
     d = d / np.linalg.norm(d)
     delta = float(np.degrees(np.arccos(min(1.0, abs(float(axis @ d))))))
-    pts = np.asarray(points_world, dtype=float)
-    # the lever r: the cloud's largest extent across the axis (a door hinged at its edge
-    # turns its far edge at about its width)
-    r = float(np.ptp(pts @ _perp(axis), axis=0).max()) if len(pts) else 0.0
-    err = 2.0 * r * np.sin(np.radians(turn) / 2) * np.sin(np.radians(delta))
+    err = 2.0 * _lever(points_world, axis) * np.sin(np.radians(turn) / 2)
+    err *= np.sin(np.radians(delta))
     return delta, turn, float(err)
+
+
+def _lever(points_world: np.ndarray, axis: np.ndarray) -> float:
+    """The lever r [m]: the cloud's largest extent across the axis (a door hinged at its
+    edge turns its far edge at about its width)."""
+    pts = np.asarray(points_world, dtype=float)
+    return float(np.ptp(pts @ _perp(axis), axis=0).max()) if len(pts) else 0.0
 
 
 def _perp(axis: np.ndarray) -> np.ndarray:
@@ -137,4 +146,46 @@ def hinge_warning(
         f"motion would leave its path by ~{err * 1000:.0f} mm (tolerance "
         f"{tol_pos_m * 1000:.0f} mm); the cue's depth is suspect (a face seen at a grazing "
         "angle, or the cue off the part)"
+    )
+
+
+def check_deployment_axis(
+    cue_direction: np.ndarray,
+    registered_direction: np.ndarray,
+    T_world_obj_src: np.ndarray,
+    points_world_src: np.ndarray,
+    *,
+    tol_pos_m: float,
+    label: str = "axis",
+) -> HingeCheck:
+    """The deployment's axis from its cue pixels against the skill's source axis carried
+    over by the registration of the hinged body (both world, unit). When replaying the
+    source turn (``T_world_obj_src`` (N, 4, 4), its cloud ``points_world_src`` (K, 3) at
+    frame 0) about one instead of the other would move the path by more than
+    ``DEPLOY_AXIS_BUDGET * tol_pos_m`` (the module docstring's ``2 r sin(theta / 2) sin(delta)``), the
+    registered direction is used: hundreds of registered points fix it better than a few
+    cue pixels lifted with depth near the body's edge."""
+    d = np.asarray(cue_direction, dtype=float)
+    d = d / np.linalg.norm(d)
+    reg = np.asarray(registered_direction, dtype=float)
+    reg = reg / np.linalg.norm(reg)
+    got = motion_rotation_axis(T_world_obj_src)
+    if got is None or not np.isfinite(tol_pos_m):
+        return HingeCheck(None, d, False)
+    axis, turn = got
+    delta = float(np.degrees(np.arccos(min(1.0, abs(float(reg @ d))))))
+    # e = 2 r sin(theta / 2) sin(delta)
+    err = 2.0 * _lever(points_world_src, axis) * np.sin(np.radians(turn) / 2)
+    err *= np.sin(np.radians(delta))
+    if err <= DEPLOY_AXIS_BUDGET * tol_pos_m:
+        return HingeCheck(None, d, False)
+    signed = reg * (1.0 if float(reg @ d) >= 0 else -1.0)
+    return HingeCheck(
+        f"the deployment {label} grounded from the cue pixels is {delta:.1f} deg off the "
+        f"skill's source axis carried over by registration: replaying the {turn:.0f} deg "
+        f"turn about it would move the path by ~{err * 1000:.0f} mm (more than half the "
+        f"{tol_pos_m * 1000:.0f} mm tolerance); the registered direction is used (the cue's origin "
+        "kept)",
+        signed,
+        True,
     )

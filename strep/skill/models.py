@@ -200,6 +200,11 @@ class Provenance(StrictModel):
         "parameters and their std, candidates' BIC, rigidity residual, inlier fractions, "
         "bridged frames, the per-frame error bound's maximum and its causes",
     )
+    grounding: list[str] | None = Field(
+        default=None,
+        description="what grounding checked and changed, in words (e.g. a deployment "
+        "hinge cue replaced by the skill's source axis carried over by registration)",
+    )
 
 
 class Skill(StrictModel):

@@ -144,6 +144,9 @@ def bind(
     target, obj, how, candidates = _ground_deployment(
         skill, src_scene, src_reply, scene, replies.deploy.model, replies.grasps.model
     )
+    target, checks = _checked_axis(
+        root, skill, src_scene, src_reply, scene, replies.deploy.model, target
+    )
     binding = DeploymentBinding(
         strep=BINDING_FORMAT_VERSION,
         skill=SkillRef(name=skill.name, version=skill.version, sha256=loaded.sha256),
@@ -155,7 +158,9 @@ def bind(
         target=target.to_model(),
         object_pose=matrix_to_pose(obj.T_world_obj),
         grasp_candidates=[c.to_record() for c in candidates],
-        provenance=Provenance(created=now_iso(), vlm=client.model, prompts=replies.prompts),
+        provenance=Provenance(
+            created=now_iso(), vlm=client.model, prompts=replies.prompts, grounding=checks or None
+        ),
     )
     return AdaptResult(
         path=None,
@@ -250,6 +255,63 @@ def _ground_deployment(
     return target, obj, how, grasp_candidates(scene, grasps, obj.mask)
 
 
+def _checked_axis(
+    root: Path,
+    skill: Skill,
+    src_scene: Any,
+    src_reply: SourceReply,
+    scene: Any,
+    reply: DeployReply,
+    target: Any,
+) -> tuple[Any, list[str]]:
+    """An articulated skill's deployment axis Gamma_g^d (from the deployment cue pixels)
+    against the skill's source axis carried over by registering the hinged body (the
+    target's box in both scenes): :func:`strep.motion.hinge_check.check_deployment_axis`.
+    Returns the target to use and what the check found, in words."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from strep.skill.geometries import get as get_geometry
+
+    src_cue, dep_cue = src_reply.grounding.target, reply.grounding.target
+    if target.direction is None or not get_geometry(skill.geometry).articulated:
+        return target, []
+    from strep.geometry.target import Target
+    from strep.grounding.errors import GroundingError
+    from strep.grounding.register import register_masks
+    from strep.grounding.segment import segment_object
+    from strep.motion.diagnosis import phase_tolerances
+    from strep.motion.hinge_check import check_deployment_axis
+    from strep.optimize.settings import OptimizerSettings
+
+    label = f"{dep_cue.label!r} axis"
+    try:
+        src_mask = segment_object(src_scene, src_cue.box, point=src_cue.point, cue="target.box")
+        dep_mask = segment_object(scene, dep_cue.box, point=dep_cue.point, cue="target.box")
+        reg = register_masks(src_scene, src_mask, scene, dep_mask, label=dep_cue.label)
+        with np.load(root / "trajectory.npz", allow_pickle=False) as z:
+            poses = np.asarray(z["poses"], dtype=float)
+            points_obj = np.asarray(z["points_obj"], dtype=float)
+    except (GroundingError, OSError, KeyError, ValueError) as exc:
+        return target, [f"the deployment {label} was not checked against the skill's: {exc}"]
+    source = Target.from_model(skill.geometry, skill.source.target)
+    assert source.direction is not None
+    points = points_obj @ poses[0, :3, :3].T + poses[0, :3, 3]
+    checked = check_deployment_axis(
+        target.direction,
+        reg.T_dep_src[:3, :3] @ source.direction,
+        poses,
+        points,
+        tol_pos_m=phase_tolerances(skill.phases, OptimizerSettings())[0],
+        label=label,
+    )
+    if not checked.corrected:
+        return target, []
+    assert checked.warning is not None
+    return replace(target, direction=checked.direction), [checked.warning]
+
+
 def summary(result: AdaptResult) -> dict[str, Any]:
     """A short, printable account of an adaptation."""
     b = result.binding
@@ -265,4 +327,9 @@ def summary(result: AdaptResult) -> dict[str, Any]:
         "orientation": policies,
         "grasp candidates": f"{feasible} feasible of {len(b.grasp_candidates)}",
         "vlm": f"{b.provenance.vlm} ({result.deploy_origin})",
+        **(
+            {"grounding checks": "; ".join(b.provenance.grounding)}
+            if b.provenance.grounding
+            else {}
+        ),
     }

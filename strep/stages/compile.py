@@ -960,6 +960,11 @@ def plan_record(
             "table_z_m": grounded.table_z,
             "object_points": int(grounded.points_obj.shape[0]),
             "reused": grounded.reused,
+            **(
+                {"checks": list(binding.provenance.grounding)}
+                if binding.provenance.grounding
+                else {}
+            ),
         },
         "reference": _reference_section(reference, grounded.T_obj0),
         "robot": _robot_section(inputs.panda, s.robot),
@@ -1097,6 +1102,7 @@ def _report(
         reasons=record["reasons"],
         adapted=bound.adapted,
         warnings=list(record["source_motion_warnings"])
+        + list((record.get("grounding") or {}).get("checks", []))
         + list(record.get("reference_warnings", []))
         + record["physics"]["warnings"],
     )
@@ -1200,6 +1206,7 @@ def write_outputs(
         atomic_write_text(tmp / "deployment.yaml", bound.text)
         record["warnings"] = (
             list(record["source_motion_warnings"])
+            + list((record.get("grounding") or {}).get("checks", []))
             + list(record.get("reference_warnings", []))
             + list(record.get("physics", {}).get("warnings", []))
         )

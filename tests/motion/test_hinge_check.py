@@ -5,11 +5,18 @@ lifted 8.7 deg off and nothing said so."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from strep.motion.hinge_check import hinge_disagreement, hinge_warning, motion_rotation_axis
+from strep.motion.hinge_check import (
+    check_deployment_axis,
+    check_hinge,
+    hinge_disagreement,
+    hinge_warning,
+    motion_rotation_axis,
+)
 
 
 def _door(axis: np.ndarray, turn_deg: float, n: int = 60) -> tuple[np.ndarray, np.ndarray]:
@@ -57,3 +64,44 @@ def test_a_tilted_cue_axis_warns_with_the_path_error_it_implies() -> None:
     assert hinge_warning(z, poses, cloud, tol_pos_m=0.02) is None
     still, _ = _door(z, 5.0)
     assert hinge_disagreement(tilted, still, cloud) is None
+
+
+@settings(max_examples=20, deadline=None)
+@given(tilt=st.floats(4.0, 20.0), about=st.floats(0, 2 * np.pi), flip=st.booleans())
+def test_a_tilted_source_cue_takes_the_motions_axis_with_its_own_sign(
+    tilt: float, about: float, flip: bool
+) -> None:
+    z = np.array([0.0, 0.0, 1.0])
+    poses, cloud = _door(z, 80.0)
+    lean = np.array([np.cos(about), np.sin(about), 0.0])
+    cue = Rotation.from_rotvec(lean * np.radians(tilt)).apply(z) * (-1.0 if flip else 1.0)
+    got = check_hinge(cue, poses, cloud, tol_pos_m=0.02, label="door hinge")
+    assert got.corrected and got.warning is not None and "motion's axis" in got.warning
+    assert float(got.direction @ z) == pytest.approx(-1.0 if flip else 1.0, abs=1e-9)
+
+
+def test_an_agreeing_source_cue_is_kept_bit_for_bit() -> None:
+    z = np.array([0.0, 0.0, 1.0])
+    poses, cloud = _door(z, 80.0)
+    small = Rotation.from_euler("y", 1.0, degrees=True).apply(z)
+    got = check_hinge(small, poses, cloud, tol_pos_m=0.02)
+    assert not got.corrected and got.warning is None
+    assert np.array_equal(got.direction, small / np.linalg.norm(small))
+
+
+def test_a_deployment_cue_off_the_registered_axis_takes_the_registered_one() -> None:
+    z = np.array([0.0, 0.0, 1.0])
+    poses, cloud = _door(z, 80.0)
+    registered = Rotation.from_euler("z", 30.0, degrees=True).apply(
+        Rotation.from_euler("x", 0.5, degrees=True).apply(z)
+    )
+    cue = Rotation.from_euler("x", 6.0, degrees=True).apply(z)
+    got = check_deployment_axis(cue, -registered, poses, cloud, tol_pos_m=0.02, label="hinge")
+    assert got.corrected and got.warning is not None and "registered direction" in got.warning
+    # the registered direction, signed like the cue (first -> last along pixel)
+    assert np.allclose(got.direction, registered / np.linalg.norm(registered))
+    near = Rotation.from_euler("x", 1.0, degrees=True).apply(registered)
+    kept = check_deployment_axis(near, registered, poses, cloud, tol_pos_m=0.02)
+    assert not kept.corrected and kept.warning is None and np.allclose(kept.direction, near)
+    still, _ = _door(z, 5.0)  # a turn too small to weigh the two: the cue is kept
+    assert not check_deployment_axis(cue, registered, still, cloud, tol_pos_m=0.02).corrected
