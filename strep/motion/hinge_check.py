@@ -162,9 +162,10 @@ def check_deployment_axis(
     over by the registration of the hinged body (both world, unit). When replaying the
     source turn (``T_world_obj_src`` (N, 4, 4), its cloud ``points_world_src`` (K, 3) at
     frame 0) about one instead of the other would move the path by more than
-    ``DEPLOY_AXIS_BUDGET * tol_pos_m`` (the module docstring's ``2 r sin(theta / 2) sin(delta)``), the
-    registered direction is used: hundreds of registered points fix it better than a few
-    cue pixels lifted with depth near the body's edge."""
+    ``DEPLOY_AXIS_BUDGET * tol_pos_m`` (the module docstring's
+    ``2 r sin(theta / 2) sin(delta)``), the registered direction is used: hundreds of
+    registered points fix it better than a few cue pixels lifted with depth near the
+    body's edge."""
     d = np.asarray(cue_direction, dtype=float)
     d = d / np.linalg.norm(d)
     reg = np.asarray(registered_direction, dtype=float)

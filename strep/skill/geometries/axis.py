@@ -4,7 +4,8 @@ Gamma_g = (o, a) (file keys ``origin``, ``direction``; the Target's ``point`` an
 ``direction``). Grounding: a RANSAC/PCA line through the lifted ``along`` pixels, its sign
 from the first to the last, the origin pixel projected onto it. Transfer:
 R_g^{s->d} = R(a^d, theta) R_min(a^s, a^d) (theta from the initial object positions about
-the axis, :func:`strep.transfer.rules.axis_alignment`), P_g^s = I. The moved object is a
+the axis, :func:`strep.transfer.rules.axis_alignment`), P_g^s = I, with p_g^x the foot of
+the initial object position on the axis (the origin's place along the line is arbitrary). The moved object is a
 part on the fixture's joint: compliance is planned.
 """
 
@@ -54,9 +55,24 @@ class Axis(GeometryType):
             raise StrepInputError("the axis rule needs the initial object positions p0_src, p0_dep")
         a_s = need(src, "direction", "source")
         a_d = need(dep, "direction", "deployment")
-        p_s, p_d = self.reference_point(src), self.reference_point(dep)
+        # A point's place along the axis is arbitrary (an axis is a line, and the origin
+        # pixel is as noisy as any cue): p_g is taken as the foot of the initial object
+        # position on each line, so a cue moved along the line cannot shift the motion
+        # along it; theta and R_sd do not depend on it.
+        p_s = _foot(self.reference_point(src), a_s, inputs.p0_src)
+        p_d = _foot(self.reference_point(dep), a_d, inputs.p0_dep)
         R_sd, _ = axis_alignment(a_s, a_d, p_s, p_d, inputs.p0_src, inputs.p0_dep)
         return target_transfer(T_src, R_sd, np.eye(3), p_s, p_d)
+
+
+def _foot(point: np.ndarray, direction: np.ndarray, p0: np.ndarray) -> np.ndarray:
+    """The foot of ``p0`` on the line through ``point`` along ``direction`` (world, m)."""
+    import numpy as np
+
+    a = np.asarray(direction, dtype=float)
+    a = a / np.linalg.norm(a)
+    o = np.asarray(point, dtype=float)
+    return o + a * float(a @ (np.asarray(p0, dtype=float) - o))
 
 
 register(Axis())
