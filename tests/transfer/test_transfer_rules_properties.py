@@ -151,9 +151,39 @@ def test_axis_rule_rotates_about_the_hinge_by_the_initial_angular_offset() -> No
     dep = Target("axis", point=np.zeros(3), direction=z)
     T = make_pose(np.eye(3), [[0.5, 0, 0.1], [0.45, 0.2, 0.1]])
     out = transfer_to_target("axis", T, src, dep, p0_src=[0.5, 0, 0.1], p0_dep=[0, 0.5, 0.3])
-    np.testing.assert_allclose(out[0, :3, 3], [0, 0.5, 0.1], atol=1e-12)  # p0 rotated 90 deg
-    np.testing.assert_allclose(out[1, :3, 3], [-0.2, 0.45, 0.1], atol=1e-12)
+    # p0 rotated 90 deg, at the deployment object's own height along the hinge (a part on
+    # a hinge cannot move along it; the origin's place on the line carries no information)
+    np.testing.assert_allclose(out[0, :3, 3], [0, 0.5, 0.3], atol=1e-12)
+    np.testing.assert_allclose(out[1, :3, 3], [-0.2, 0.45, 0.3], atol=1e-12)
     assert rotation_angle(out[0, :3, :3], rotation_about(z, np.pi / 2)) < 1e-9
+
+
+@FAST
+@given(trajectories(), unit_vectors(), unit_vectors(), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5))
+def test_an_axis_origin_moved_along_its_line_changes_nothing(
+    T: np.ndarray, a_s: np.ndarray, a_d: np.ndarray, shift_s: float, shift_d: float
+) -> None:
+    """A noisy origin pixel lifts to another point on the same line: the transferred motion
+    is the same, and it starts at the deployment object's own place along the axis."""
+    o_s, o_d = np.array([0.3, -0.1, 0.0]), np.array([0.4, 0.2, 0.05])
+    p0s, p0d = T[0, :3, 3], np.array([0.6, 0.1, 0.2])
+    kw = {"p0_src": p0s, "p0_dep": p0d}
+    base = transfer_to_target(
+        "axis",
+        T,
+        Target("axis", point=o_s, direction=a_s),
+        Target("axis", point=o_d, direction=a_d),
+        **kw,
+    )
+    moved = transfer_to_target(
+        "axis",
+        T,
+        Target("axis", point=o_s + shift_s * a_s, direction=a_s),
+        Target("axis", point=o_d + shift_d * a_d, direction=a_d),
+        **kw,
+    )
+    np.testing.assert_allclose(moved, base, atol=1e-9)
+    assert abs(float(a_d @ (base[0, :3, 3] - p0d))) < 1e-9
 
 
 @FAST

@@ -5,8 +5,8 @@ Gamma_g = (o, a) (file keys ``origin``, ``direction``; the Target's ``point`` an
 from the first to the last, the origin pixel projected onto it. Transfer:
 R_g^{s->d} = R(a^d, theta) R_min(a^s, a^d) (theta from the initial object positions about
 the axis, :func:`strep.transfer.rules.axis_alignment`), P_g^s = I, with p_g^x the foot of
-the initial object position on the axis (the origin's place along the line is arbitrary). The moved object is a
-part on the fixture's joint: compliance is planned.
+the initial object position on the axis (the origin's place along the line is arbitrary).
+The moved object is a part on the fixture's joint: compliance is planned.
 """
 
 from __future__ import annotations
