@@ -31,6 +31,13 @@ start is also measured on its own: ``strep --version`` (interpreter + CLI import
 (``compileall``, as an installed package is), and the children run without
 ``PYTHONDONTWRITEBYTECODE``.
 
+``--server`` also runs every compile of each tree through a resident compile server of
+that tree (``strep serve``, started once before the runs, its start-up time printed;
+``strep.server``), interleaved with the in-process runs (``STREP_SERVER=0``); the server
+rows' ``cpu`` is the client's plus the forked worker's (the server logs each worker's
+``wait4`` CPU), their ``startup`` the wall time outside the stages (client start,
+request, fork, exit).
+
 ``--ref TREE`` runs a second strep source tree (e.g. the main checkout, for a before /
 after comparison) with ``PYTHONPATH=TREE``, interleaved run by run with this tree, so
 both see the same machine load. The machine's load average is printed with the table.
@@ -147,8 +154,42 @@ def prepare(work: Path, trees: list[tuple[str, Path]]) -> list[tuple[str, dict[s
     return cases
 
 
-def compile_pair(tree: Path, skill: Path, scene: Path, tmp: Path) -> list[dict[str, float]]:
-    """A first compile (adapt inside) then a recompile; one row of seconds each."""
+class Server:
+    """A ``strep serve`` of one tree on a socket in the work directory."""
+
+    def __init__(self, tree: Path, work: Path, name: str) -> None:
+        self.sock = work / f"{name}.sock"
+        self.log_path = work / f"{name}.serve.log"
+        self.log = self.log_path.open("w")
+        t0 = time.perf_counter()
+        self.proc = subprocess.Popen(
+            [*_strep(tree), "serve", "--socket", str(self.sock)],
+            env=_env(tree),
+            stdout=subprocess.DEVNULL,
+            stderr=self.log,
+        )
+        while "listening at" not in self.log_path.read_text():
+            if self.proc.poll() is not None:
+                raise SystemExit(f"{tree}: strep serve failed: {self.log_path.read_text()}")
+            time.sleep(0.05)
+        self.ready_s = time.perf_counter() - t0
+
+    def last_worker_cpu(self) -> float:
+        """CPU seconds of the last worker that ended (``strep.server`` logs them)."""
+        lines = [x for x in self.log_path.read_text().splitlines() if "(cpu " in x]
+        return float(lines[-1].rsplit("(cpu ", 1)[1].split()[0])
+
+    def stop(self) -> None:
+        self.proc.send_signal(2)
+        self.proc.wait(timeout=60)
+        self.log.close()
+
+
+def compile_pair(
+    tree: Path, skill: Path, scene: Path, tmp: Path, server: Server | None = None
+) -> list[dict[str, float]]:
+    """A first compile (adapt inside) then a recompile; one row of seconds each; through
+    ``server`` when given, else in-process (``STREP_SERVER=0``)."""
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
@@ -159,10 +200,18 @@ def compile_pair(tree: Path, skill: Path, scene: Path, tmp: Path) -> list[dict[s
     # a cache of its own per pair: the first compile starts cold, the recompile may read
     # what the first one stored (strep.cache), as a user's recompile does
     env["STREP_CACHE_DIR"] = str(tmp / "cache")
+    if server is None:
+        env["STREP_SERVER"] = "0"
+    else:
+        env["STREP_SERVER_SOCKET"] = str(server.sock)
     rows = []
     for _ in ("first", "recompile"):
         cmd = [*_strep(tree), "compile", str(skill), str(work_scene), "-o", str(out), "--json"]
+        if server is not None:
+            cmd.append("--server")
         proc, wall, cpu = _timed(cmd, env)
+        if server is not None and proc.returncode == 0:
+            cpu += server.last_worker_cpu()
         if proc.returncode != 0:
             raise SystemExit(
                 f"{tree}: strep compile failed ({proc.returncode}): {proc.stderr[-2000:]}"
@@ -190,9 +239,16 @@ def _median(rows: list[dict[str, float]], key: str) -> float:
     return statistics.median(r[key] for r in rows)
 
 
-def print_table(results: dict[str, Any], trees: list[tuple[str, Path]]) -> None:
+def print_table(
+    results: dict[str, Any], trees: list[tuple[str, Path]], variants: list[str]
+) -> None:
     load = os.getloadavg()
     print(f"\nload average {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} on {os.cpu_count()} CPUs")
+    seen = results.get("load") or []
+    if seen:
+        print(
+            f"1-min load average at the start of each round: {', '.join(f'{x:.1f}' for x in seen)}"
+        )
     for name, _ in trees:
         st = results["start"][name]
         print(
@@ -204,7 +260,7 @@ def print_table(results: dict[str, Any], trees: list[tuple[str, Path]]) -> None:
     for title, cols in (("wall seconds", wall_cols), ("CPU seconds per stage", cpu_cols)):
         print(f"\n{title}\n\n| tree | task | compile | " + " | ".join(cols) + " |")
         print("| --- | --- | --- | " + " | ".join("---" for _ in cols) + " |")
-        for name, _ in trees:
+        for name in variants:
             for label, per_kind in results["runs"][name].items():
                 for kind, rows in per_kind.items():
                     vals = " | ".join(f"{_median(rows, c):.2f}" for c in cols)
@@ -217,27 +273,56 @@ def main() -> None:
     ap.add_argument("--ref", type=Path, default=None, help="another strep tree to compare")
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--tasks", type=int, default=3, help="the first N tasks only")
+    ap.add_argument("--server", action="store_true", help="also through a compile server")
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="strep-bench-compile-"))
     work.mkdir(parents=True, exist_ok=True)
     trees = [("this", REPO)] + ([("ref", args.ref.resolve())] if args.ref else [])
     cases = prepare(work, trees)[: args.tasks]
+    servers = {n: Server(t, work, n) for n, t in trees} if args.server else {}
+    for n, srv in servers.items():
+        print(f"compile server of {n}: ready in {srv.ready_s:.2f} s (wall)")
+    variants: list[tuple[str, Path, Server | None]] = [(n, t, None) for n, t in trees]
+    variants += [(f"{n}+server", t, servers[n]) for n, t in trees if n in servers]
+    try:
+        results = _run_all(args.repeat, work, trees, variants, cases)
+    finally:
+        for srv in servers.values():
+            srv.stop()
+    print(f"work dir: {work}; medians of {args.repeat} runs, seconds")
+    print_table(results, trees, [v[0] for v in variants])
+    (work / "bench_compile.json").write_text(json.dumps(results, indent=1))
+
+
+def _run_all(
+    repeat: int,
+    work: Path,
+    trees: list[tuple[str, Path]],
+    variants: list[tuple[str, Path, Server | None]],
+    cases: list[tuple[str, dict[str, Path], Path]],
+) -> dict[str, Any]:
+    """``repeat`` rounds; in each, process start per tree, then every variant's pairs."""
     results: dict[str, Any] = {
         "start": {n: [] for n, _ in trees},
         "runs": {
-            n: {label: {"first": [], "recompile": []} for label, _, _ in cases} for n, _ in trees
+            v: {label: {"first": [], "recompile": []} for label, _, _ in cases}
+            for v, _, _ in variants
         },
+        "load": [],
     }
-    for _ in range(args.repeat):
-        for name, tree in trees:  # interleaved: both trees see the same load
+    for _ in range(repeat):
+        results["load"].append(os.getloadavg()[0])
+        for name, tree in trees:
             results["start"][name].append(process_start(tree))
+        for vname, tree, server in variants:  # interleaved: all see the same load
+            tree_name = vname.removesuffix("+server")
             for label, skills, scene in cases:
-                first, again = compile_pair(tree, skills[name], scene, work / f"run_{name}")
-                results["runs"][name][label]["first"].append(first)
-                results["runs"][name][label]["recompile"].append(again)
-    print(f"work dir: {work}; medians of {args.repeat} runs, seconds")
-    print_table(results, trees)
-    (work / "bench_compile.json").write_text(json.dumps(results, indent=1))
+                first, again = compile_pair(
+                    tree, skills[tree_name], scene, work / f"run_{tree_name}", server
+                )
+                results["runs"][vname][label]["first"].append(first)
+                results["runs"][vname][label]["recompile"].append(again)
+    return results
 
 
 if __name__ == "__main__":

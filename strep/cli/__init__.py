@@ -5,6 +5,10 @@ libraries (Pinocchio, open3d, OpenCV) are imported inside command bodies only, s
 ``strep --help`` and ``strep validate`` start fast. Errors of the project's own kind
 become a message on stderr and an exit code, never a traceback: 2 for bad input, 1
 for an infeasible plan.
+
+``strep compile`` is handed to a running compile server (``strep serve``,
+:mod:`strep.server`) when one answers, before anything heavy is imported here
+(:mod:`strep.cli.client`; ``--no-server`` or ``STREP_SERVER=0``: never).
 """
 
 from __future__ import annotations
@@ -16,9 +20,22 @@ import sys
 # points of every installed distribution for plugins (0.05 s CPU per command here)
 os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
 
-import typer
 
-from strep.errors import StrepError
+def _is_console_script() -> bool:
+    """True when this process is the installed ``strep`` script (``bin/strep``), not a
+    test or a program that calls :func:`main` and goes on afterwards."""
+    main_file = getattr(sys.modules.get("__main__"), "__file__", None) or ""
+    return os.path.basename(main_file) in ("strep", "strep.exe")
+
+
+if len(sys.argv) > 1 and sys.argv[1] == "compile" and _is_console_script():
+    from strep.cli.client import maybe_forward
+
+    maybe_forward(sys.argv)  # ends the process when a compile server ran the command
+
+import typer  # noqa: E402 - after the compile server's client, which must not wait for it
+
+from strep.errors import StrepError  # noqa: E402
 
 app = typer.Typer(
     name="strep",
@@ -51,6 +68,7 @@ def _register_all() -> None:
         batch_cmd,
         bench_cmd,
         compile_cmd,
+        serve_cmd,
         sim_cmd,
         skill_cmds,
         stages,
@@ -64,6 +82,7 @@ def _register_all() -> None:
         track_cmd,
         stages,
         compile_cmd,
+        serve_cmd,
         bench_cmd,
         batch_cmd,
         sim_cmd,
@@ -109,24 +128,35 @@ def _run() -> None:
         sys.exit(3)
 
 
-def _is_console_script() -> bool:
-    """True when this process is the installed ``strep`` script (``bin/strep``), not a
-    test or a program that calls :func:`main` and goes on afterwards."""
-    main_file = getattr(sys.modules.get("__main__"), "__file__", None) or ""
-    return os.path.basename(main_file) in ("strep", "strep.exe")
+def run_and_exit() -> None:
+    """Run the command in ``sys.argv`` and end the process as the console script does
+    (a compile server's worker, :func:`strep.server.run_worker`): threads the command
+    left running are joined first, then :func:`_exit_now`. Never returns."""
+    import threading
+
+    code: object = None
+    try:
+        _run()
+    except SystemExit as exc:
+        code = exc.code
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and not thread.daemon:
+            thread.join()
+    _exit_now(code, force=True)
 
 
-def _exit_now(code: object) -> None:
+def _exit_now(code: object, *, force: bool = False) -> None:
     """End the process with ``code`` as ``sys.exit`` would, without interpreter teardown.
 
     ``atexit`` handlers still run (temporary directories, logging, multiprocessing) and
     stdout/stderr are flushed; skipped is only the finalisation of modules and objects.
-    With other threads still running the normal exit (which joins them) is kept.
+    With other threads still running the normal exit (which joins them) is kept,
+    unless ``force``.
     """
     import atexit
     import threading
 
-    if threading.active_count() > 1:
+    if threading.active_count() > 1 and not force:
         return
     if code is None:
         status = 0

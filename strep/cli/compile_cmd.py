@@ -108,73 +108,131 @@ def _summary_table(console: Any, report: dict[str, Any]) -> None:
         console.print(line)
 
 
+SkillDirArg = Annotated[Path, typer.Argument(help="Skill directory (with skill.yaml).")]
+SceneDirArg = Annotated[Path, typer.Argument(help="Deployment scene directory.")]
+OutDirOpt = Annotated[Path, typer.Option("-o", "--out", help="Output directory to write.")]
+InstructionOpt = Annotated[
+    str | None,
+    typer.Option("-i", "--instruction", help="Deployment instruction (re-adapts when it differs)."),
+]
+RateOpt = Annotated[float, typer.Option("--rate", help="Control rate of the plan, Hz.")]
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress, no table.")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
+ForceOpt = Annotated[
+    bool,
+    typer.Option(
+        "--force", help="Replace OUT_DIR even if it is not a strep output or holds a good plan."
+    ),
+]
+NoPlotsOpt = Annotated[
+    bool,
+    typer.Option(
+        "--no-plots",
+        help="Do not draw plots/ (drawn after the plan is published; later: strep plot OUT).",
+    ),
+]
+NoTimingsOpt = Annotated[
+    bool,
+    typer.Option(
+        "--no-timings", help="Leave wall-clock timings out of plan.json (bit-identical reruns)."
+    ),
+]
+RobotOpt = Annotated[
+    str,
+    typer.Option(
+        "--robot",
+        help="Robot: a shipped name (panda, ur5, xarm7, so101) or a description YAML file.",
+    ),
+]
+ServerOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--server/--no-server",
+        help="Run on the compile server (`strep serve`; error when none answers) or in this "
+        "process. Default: the server when one answers, else this process.",
+    ),
+]
+
+
 def compile_command(
-    skill_dir: Annotated[Path, typer.Argument(help="Skill directory (with skill.yaml).")],
-    scene_dir: Annotated[Path, typer.Argument(help="Deployment scene directory.")],
-    out_dir: Annotated[Path, typer.Option("-o", "--out", help="Output directory to write.")],
-    instruction: Annotated[
-        str | None,
-        typer.Option(
-            "-i", "--instruction", help="Deployment instruction (re-adapts when it differs)."
-        ),
-    ] = None,
-    rate: Annotated[float, typer.Option("--rate", help="Control rate of the plan, Hz.")] = 100.0,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress, no table.")] = False,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print a JSON summary on stdout.")
-    ] = False,
-    force: Annotated[
-        bool,
-        typer.Option(
-            "--force", help="Replace OUT_DIR even if it is not a strep output or holds a good plan."
-        ),
-    ] = False,
-    no_plots: Annotated[
-        bool,
-        typer.Option(
-            "--no-plots",
-            help="Do not draw plots/ (drawn after the plan is published; later: strep plot OUT).",
-        ),
-    ] = False,
-    no_timings: Annotated[
-        bool,
-        typer.Option(
-            "--no-timings", help="Leave wall-clock timings out of plan.json (bit-identical reruns)."
-        ),
-    ] = False,
-    robot: Annotated[
-        str,
-        typer.Option(
-            "--robot",
-            help="Robot: a shipped name (panda, ur5, xarm7, so101) or a description YAML file.",
-        ),
-    ] = "panda",
+    skill_dir: SkillDirArg,
+    scene_dir: SceneDirArg,
+    out_dir: OutDirOpt,
+    instruction: InstructionOpt = None,
+    rate: RateOpt = 100.0,
+    quiet: QuietOpt = False,
+    as_json: JsonOpt = False,
+    force: ForceOpt = False,
+    no_plots: NoPlotsOpt = False,
+    no_timings: NoTimingsOpt = False,
+    robot: RobotOpt = "panda",
+    server: ServerOpt = None,
 ) -> None:
     """Stage 3: compile a skill for a deployment scene into a robot plan (runs adapt if needed)."""
+    if server:  # the `strep` script's client (strep.cli.client) forwards before this
+        raise StrepInputError(
+            "--server: no compile server ran this command (start one with `strep serve`; "
+            "only the installed `strep` command hands compiles to it)"
+        )
+    settings = _compile_settings(rate, robot, plots=not no_plots, timings=not no_timings)
+    console = _console()
+    report, error = _run_compile(
+        skill_dir,
+        scene_dir,
+        out_dir,
+        settings=settings,
+        instruction=instruction,
+        force=force,
+        progress_console=None if quiet else console,
+    )
+    if as_json:
+        sys.stdout.write(json.dumps(report, indent=2) + "\n")
+    elif not quiet:
+        _summary_table(console, report)
+    if error is not None:
+        raise error
+
+
+def _compile_settings(rate: float, robot: str, *, plots: bool, timings: bool) -> Any:
+    """The ``CompileSettings`` of ``strep compile``'s options; a bad ``--rate`` [Hz] or
+    ``--robot`` is refused here, before any work (exit 2). Trims scipy's import first
+    (:mod:`strep.cli.startup`)."""
     from strep.cli.startup import skip_scipy_doc_notes
 
     skip_scipy_doc_notes()
     from strep.plan.assemble import PlanSettings
     from strep.robots.description import load_description
-    from strep.stages.compile import CompileInfeasible, CompileSettings, compile_skill
+    from strep.stages.compile import CompileSettings
 
     if not (0.0 < rate <= 10000.0):
         raise StrepInputError(f"--rate must be in (0, 10000] Hz, got {rate}")
-    load_description(robot)  # a bad --robot is refused before any work (exit 2)
-    settings = CompileSettings(
+    load_description(robot)
+    return CompileSettings(
         plan=PlanSettings(rate_hz=rate),
-        plots=not no_plots,
-        record_timings=not no_timings,
+        plots=plots,
+        record_timings=timings,
         robot=robot,
     )
-    console = _console()
-    report: dict[str, Any] | None = None
-    error: PlanInfeasible | None = None
 
-    def run(progress: Any) -> None:
-        nonlocal report, error
+
+def _run_compile(
+    skill_dir: Path,
+    scene_dir: Path,
+    out_dir: Path,
+    *,
+    settings: Any,
+    instruction: str | None,
+    force: bool,
+    progress_console: Any | None,
+) -> tuple[dict[str, Any], PlanInfeasible | None]:
+    """``compile_skill`` with a rich status line on ``progress_console`` (None: none);
+    returns the report's dict and, for an infeasible plan, the error to raise after the
+    report is shown."""
+    from strep.stages.compile import CompileInfeasible, compile_skill
+
+    def run(progress: Any) -> tuple[dict[str, Any], PlanInfeasible | None]:
         try:
-            report = compile_skill(
+            result = compile_skill(
                 skill_dir,
                 scene_dir,
                 out_dir,
@@ -182,23 +240,15 @@ def compile_command(
                 instruction=instruction,
                 progress=progress,
                 force=force,
-            ).as_dict()
+            )
         except CompileInfeasible as exc:
-            report = exc.report.as_dict()
-            error = exc
+            return exc.report.as_dict(), exc
+        return result.as_dict(), None
 
-    if quiet:
-        run(None)
-    else:
-        with _RichProgress(console) as progress:
-            run(progress)
-    assert report is not None
-    if as_json:
-        sys.stdout.write(json.dumps(report, indent=2) + "\n")
-    elif not quiet:
-        _summary_table(console, report)
-    if error is not None:
-        raise error
+    if progress_console is None:
+        return run(None)
+    with _RichProgress(progress_console) as progress:
+        return run(progress)
 
 
 def _posedness(unc: dict[str, Any] | None, sel: dict[str, Any] | None) -> str:

@@ -1,0 +1,308 @@
+"""The compile server (``strep serve``) and its client: same outputs as in-process.
+
+A real server runs in a subprocess on a socket in the test's directory; ``strep
+compile`` runs as the installed console script would (a file named ``strep`` with
+pip's template), so the client in ``strep.cli`` decides whether to forward. Every
+comparison is against the same command with ``--no-server`` (in-process).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from strep.cli.client import forwarded_argv, server_mode
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLE = REPO / "examples" / "bottle_placement"
+SCRIPT = (
+    f"#!{sys.executable}\nimport sys\nfrom strep.cli import main\n"
+    "if __name__ == '__main__':\n    sys.exit(main())\n"
+)
+
+
+class Server:
+    """A ``strep serve`` subprocess and the lines it logged."""
+
+    def __init__(self, script: Path, sock: Path, env: dict[str, str]) -> None:
+        self.sock = sock
+        self.lines: list[str] = []
+        self.proc = subprocess.Popen(
+            [sys.executable, str(script), "serve", "--socket", str(sock)],
+            env=env,
+            stderr=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            text=True,
+        )
+        threading.Thread(target=self._read, daemon=True).start()
+        self.wait_for("listening at", timeout=600)
+
+    def _read(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.lines.append(line)
+
+    def wait_for(self, text: str, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while not any(text in line for line in self.lines):
+            assert self.proc.poll() is None, "".join(self.lines)
+            assert time.monotonic() < end, f"no {text!r} in: {''.join(self.lines)}"
+            time.sleep(0.05)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            self.proc.wait(timeout=60)
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, Path, dict[str, str]]]:
+    """(console script, acquired bottle skill, environment of the clients)."""
+    from strep.stages.acquire import acquire
+
+    root = tmp_path_factory.mktemp("server")
+    script = root / "bin" / "strep"
+    script.parent.mkdir()
+    script.write_text(SCRIPT)
+    script.chmod(0o755)
+    skill = root / "skill"
+    acquire(EXAMPLE / "source", skill, name="bottle_placement")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("STREP_")}
+    env["PYTHONPATH"] = str(REPO)
+    env["STREP_CACHE_DIR"] = str(root / "cache")
+    env["STREP_SERVER_SOCKET"] = str(root / "s.sock")
+    yield script, skill, env
+
+
+@pytest.fixture(scope="module")
+def server(setup: tuple[Path, Path, dict[str, str]]) -> Iterator[Server]:
+    script, _, env = setup
+    srv = Server(script, Path(env["STREP_SERVER_SOCKET"]), env)
+    yield srv
+    srv.stop()
+
+
+def _strep(
+    script: Path, args: list[str], env: dict[str, str], cwd: Path
+) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, str(script), *args],
+        env=env,
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+
+
+def _workdir(base: Path, name: str) -> Path:
+    """A directory with a fresh copy of the deployment scene at ``scene``."""
+    d = base / name
+    d.mkdir()
+    shutil.copytree(EXAMPLE / "deploy", d / "scene")
+    (d / "scene" / "deployment.yaml").unlink(missing_ok=True)
+    return d
+
+
+def _report(stdout: str, workdir: Path) -> dict[str, object]:
+    """The --json report without its wall/CPU stage timings, paths relative to workdir."""
+    report: dict[str, object] = json.loads(stdout.replace(str(workdir), "D"))
+    report.pop("timings", None)
+    report.pop("cpu_timings", None)
+    return report
+
+
+def test_server_mode_and_forwarded_argv() -> None:
+    assert server_mode(["strep", "compile", "a", "b"]) == "auto"
+    assert server_mode(["strep", "compile", "a", "--server"]) == "require"
+    assert server_mode(["strep", "compile", "--server", "--no-server"]) == "off"
+    assert server_mode(["strep", "validate", "--server"]) == "off"
+    assert server_mode(["strep", "compile", "--", "--server"]) == "auto"
+    assert forwarded_argv(["strep", "compile", "--server", "x", "--", "--no-server"]) == [
+        "strep",
+        "compile",
+        "x",
+        "--",
+        "--no-server",
+    ]
+
+
+def test_socket_is_private(server: Server) -> None:
+    st = os.stat(server.sock)
+    assert stat.S_ISSOCK(st.st_mode)
+    assert stat.S_IMODE(st.st_mode) == 0o600
+    assert st.st_uid == os.getuid()
+
+
+def test_first_compile_through_the_server_is_byte_identical(
+    setup: tuple[Path, Path, dict[str, str]], server: Server, tmp_path: Path
+) -> None:
+    script, skill, env = setup
+    args = ["compile", str(skill), "scene", "-o", "out", "--json", "--no-timings"]
+    runs = {}
+    for name, flag in (("served", "--server"), ("local", "--no-server")):
+        d = _workdir(tmp_path, name)
+        runs[name] = (d, _strep(script, [*args, flag], env, d))
+    (d_srv, srv), (d_loc, loc) = runs["served"], runs["local"]
+    assert srv.returncode == loc.returncode == 0, srv.stderr[-2000:] + loc.stderr[-2000:]
+    assert _report(srv.stdout, d_srv) == _report(loc.stdout, d_loc)
+    assert json.loads(srv.stdout)["status"] == "ok"
+    for f in ("trajectory.npz", "trajectory.csv", "joint_trajectory.json"):
+        assert (d_srv / "out" / f).read_bytes() == (d_loc / "out" / f).read_bytes(), f
+    assert sorted(p.name for p in (d_srv / "out" / "plots").iterdir()) == sorted(
+        p.name for p in (d_loc / "out" / "plots").iterdir()
+    )
+    assert any("exit 0" in line for line in server.lines)  # the server ran it
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["compile", "no_such_skill", "scene", "-o", "out"],
+        ["compile", "SKILL", "scene", "-o", "out", "--rate", "0"],
+        ["compile", "SKILL", "scene", "-o", "out", "--robot", "no_such_robot"],
+        ["compile", "SKILL"],
+    ],
+)
+def test_bad_input_gives_the_same_exit_code_and_message(
+    setup: tuple[Path, Path, dict[str, str]], server: Server, tmp_path: Path, args: list[str]
+) -> None:
+    script, skill, env = setup
+    d = _workdir(tmp_path, "w")
+    args = [str(skill) if a == "SKILL" else a for a in args]
+    n_before = sum("exit" in line for line in server.lines)
+    srv = _strep(script, [*args, "--server"], env, d)
+    loc = _strep(script, [*args, "--no-server"], env, d)
+    assert srv.returncode == loc.returncode == 2
+    assert (srv.stdout, srv.stderr) == (loc.stdout, loc.stderr)
+    assert "Traceback" not in srv.stderr
+    assert sum("exit" in line for line in server.lines) == n_before + 1
+
+
+def test_concurrent_clients(
+    setup: tuple[Path, Path, dict[str, str]], server: Server, tmp_path: Path
+) -> None:
+    script, skill, env = setup
+    args = ["compile", str(skill), "scene", "-o", "out", "--json", "--no-plots", "--no-timings"]
+    dirs = [_workdir(tmp_path, f"c{i}") for i in range(3)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, str(script), *args, "--server"],
+            env=env,
+            cwd=d,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for d in dirs[:2]
+    ]
+    outs = [p.communicate(timeout=900) for p in procs]
+    local = _strep(script, [*args, "--no-server"], env, dirs[2])
+    for d, p, (out, err) in zip(dirs, procs, outs, strict=False):
+        assert p.returncode == 0, err[-2000:]
+        assert _report(out, d) == _report(local.stdout, dirs[2])
+    want = (dirs[2] / "out" / "trajectory.npz").read_bytes()
+    for d in dirs[:2]:
+        assert (d / "out" / "trajectory.npz").read_bytes() == want
+
+
+def test_an_interrupted_client_interrupts_its_compile(
+    setup: tuple[Path, Path, dict[str, str]], server: Server, tmp_path: Path
+) -> None:
+    script, skill, env = setup
+    got = {}
+    for flag in ("--server", "--no-server"):
+        d = _workdir(tmp_path, flag.strip("-"))
+        n_started = sum("] compile" in line for line in server.lines)
+        proc = subprocess.Popen(
+            [sys.executable, str(script), "compile", str(skill), "scene", "-o", "out", flag],
+            env=env,
+            cwd=d,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        end = time.monotonic() + 120
+        while flag == "--server" and sum("] compile" in x for x in server.lines) == n_started:
+            assert time.monotonic() < end and proc.poll() is None
+            time.sleep(0.05)
+        time.sleep(3.0)
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+        got[flag] = (proc.returncode, out, err)
+        assert not (d / "out" / "trajectory.npz").exists()
+    assert got["--server"] == got["--no-server"]
+    assert got["--server"][0] == 130
+
+
+def test_a_refused_client_compiles_in_process(
+    setup: tuple[Path, Path, dict[str, str]], server: Server, tmp_path: Path
+) -> None:
+    script, _, env = setup
+    other = dict(env, PYTHONHASHSEED="123")  # read at start-up: the server must refuse
+    args = ["compile", "no_such_skill", "scene", "-o", "out"]
+    required = _strep(script, [*args, "--server"], other, tmp_path)
+    assert required.returncode == 2
+    assert "--server: the compile server at" in required.stderr
+    assert "another PYTHONHASHSEED" in required.stderr
+    auto = _strep(script, args, other, tmp_path)
+    local = _strep(script, [*args, "--no-server"], other, tmp_path)
+    assert (auto.returncode, auto.stderr) == (local.returncode, local.stderr)
+
+
+def test_a_server_killed_mid_compile(
+    setup: tuple[Path, Path, dict[str, str]], tmp_path: Path
+) -> None:
+    script, skill, env = setup
+    env = dict(env, STREP_SERVER_SOCKET=str(tmp_path / "k.sock"))
+    srv = Server(script, tmp_path / "k.sock", env)
+    d = _workdir(tmp_path, "k")
+    proc = subprocess.Popen(
+        [sys.executable, str(script), "compile", str(skill), "scene", "-o", "out"],
+        env=env,
+        cwd=d,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    srv.wait_for("] compile", timeout=120)
+    worker = int(next(x for x in srv.lines if "] compile" in x).split("[")[1].split("]")[0])
+    time.sleep(1.0)
+    srv.proc.kill()
+    srv.proc.wait()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 3
+    assert "the compile server at" in err and "stopped before the compile ended" in err
+    end = time.monotonic() + 30
+    while _alive(worker):  # the worker dies with its server
+        assert time.monotonic() < end, "the worker outlived its server"
+        time.sleep(0.1)
+    # the socket file is left behind, nobody answers: auto compiles in-process,
+    # --server is an error
+    args = ["compile", "no_such_skill", "scene", "-o", "out"]
+    auto = _strep(script, args, env, d)
+    local = _strep(script, [*args, "--no-server"], env, d)
+    assert (auto.returncode, auto.stderr) == (local.returncode, local.stderr) == (2, local.stderr)
+    required = _strep(script, [*args, "--server"], env, d)
+    assert required.returncode == 2
+    assert "--server: no compile server answers at" in required.stderr
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[-1][:1] != "Z"
+    except FileNotFoundError:
+        return False
