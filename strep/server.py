@@ -32,6 +32,7 @@ import signal
 import socket
 import struct
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -108,6 +109,9 @@ IMPORT_TIME_ENV = (
     "VECLIB_MAXIMUM_THREADS",
     "MPLBACKEND",
     "MPLCONFIGDIR",
+    "MATPLOTLIBRC",
+    "HOME",
+    "XDG_CONFIG_HOME",
     "PYDANTIC_DISABLE_PLUGINS",
     "OPENCV_IO_ENABLE_OPENEXR",
 )
@@ -178,8 +182,8 @@ def refusal(request: dict[str, Any], code_at_start: tuple[tuple[str, int, int], 
         return f"another interpreter ({request.get('executable')}, server: {sys.executable})"
     if request.get("sys_path") != sys.path:
         return "another sys.path"
-    if request.get("flags") != list(sys.flags):
-        return "other interpreter flags"
+    if request.get("flags") != list(sys.flags) or request.get("xoptions") != _xoptions():
+        return "other interpreter flags or -X / -W options"
     env = request.get("env")
     if not isinstance(env, dict):
         return "no environment"
@@ -189,6 +193,11 @@ def refusal(request: dict[str, Any], code_at_start: tuple[tuple[str, int, int], 
     if code_state() != code_at_start:
         return "strep's sources changed since the server started (it restarts)"
     return None
+
+
+def _xoptions() -> list[Any]:
+    """The interpreter's ``-X`` and ``-W`` options, as the client reports them."""
+    return [sorted(f"{k}={v}" for k, v in sys._xoptions.items()), list(sys.warnoptions)]
 
 
 def recv_request(conn: socket.socket) -> tuple[dict[str, Any], list[int]]:
@@ -430,6 +439,8 @@ def run_worker(
         _reopen_streams(request.get("streams") or {})
         os.environ.clear()
         os.environ.update(request["env"])
+        time.tzset()  # the client's TZ for local times
+        tempfile.tempdir = None  # the client's TMPDIR, on first use
         os.chdir(request["cwd"])
         os.umask(int(request["umask"]))
         sys.argv = list(request["argv"])

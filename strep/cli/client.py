@@ -181,6 +181,7 @@ def _request(argv: list[str]) -> dict[str, Any]:
         "sys_path": list(sys.path),
         "executable": sys.executable,
         "flags": list(sys.flags),
+        "xoptions": [sorted(f"{k}={v}" for k, v in sys._xoptions.items()), list(sys.warnoptions)],
         "ignored_signals": [
             int(sig) for sig in FORWARDED_SIGNALS if signal.getsignal(sig) == signal.SIG_IGN
         ],

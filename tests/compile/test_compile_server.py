@@ -306,3 +306,27 @@ def _alive(pid: int) -> bool:
             return f.read().split(") ")[-1][:1] != "Z"
     except FileNotFoundError:
         return False
+
+
+def test_refusals() -> None:
+    """What the server refuses (the client then compiles in its own process)."""
+    from strep.server import IMPORT_TIME_ENV, code_state, refusal
+
+    code = code_state()
+    ok = {
+        "protocol": 1,
+        "argv": ["strep", "compile", "a", "b", "-o", "c"],
+        "executable": sys.executable,
+        "sys_path": list(sys.path),
+        "flags": list(sys.flags),
+        "env": dict(os.environ),
+    }
+    assert refusal(ok, code) is None
+    assert "protocol" in str(refusal(dict(ok, protocol=2), code))
+    assert "compile` only" in str(refusal(dict(ok, argv=["strep", "bench"]), code))
+    assert "interpreter" in str(refusal(dict(ok, executable="/usr/bin/python0"), code))
+    assert "sys.path" in str(refusal(dict(ok, sys_path=["/elsewhere"]), code))
+    assert "sources changed" in str(refusal(ok, code[1:]))
+    assert "OMP_NUM_THREADS" in IMPORT_TIME_ENV
+    env = dict(os.environ, OMP_NUM_THREADS=str(int(os.environ.get("OMP_NUM_THREADS", "1")) + 1))
+    assert "another OMP_NUM_THREADS" in str(refusal(dict(ok, env=env), code))
