@@ -377,13 +377,13 @@ class CompileServer:
         os.close(session.pidfd)
         with contextlib.suppress(KeyError, ValueError):
             self.selector.unregister(session.conn)
-        session.conn.setblocking(True)
-        _send(session.conn, {"signal": -code} if code < 0 else {"exit": code})
-        session.conn.close()
-        del self.sessions[session.pid]
         took = time.perf_counter() - session.started
         cpu = usage.ru_utime + usage.ru_stime  # the worker's and its reaped children's
         self.log(f"[{session.pid}] exit {code} in {took:.2f} s (cpu {cpu:.2f} s)")
+        session.conn.setblocking(True)  # logged first: the client may be gone right after
+        _send(session.conn, {"signal": -code} if code < 0 else {"exit": code})
+        session.conn.close()
+        del self.sessions[session.pid]
 
 
 def _listen(path: str) -> socket.socket:

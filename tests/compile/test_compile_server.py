@@ -319,6 +319,7 @@ def test_refusals() -> None:
         "executable": sys.executable,
         "sys_path": list(sys.path),
         "flags": list(sys.flags),
+        "xoptions": [sorted(f"{k}={v}" for k, v in sys._xoptions.items()), list(sys.warnoptions)],
         "env": dict(os.environ),
     }
     assert refusal(ok, code) is None
@@ -326,6 +327,7 @@ def test_refusals() -> None:
     assert "compile` only" in str(refusal(dict(ok, argv=["strep", "bench"]), code))
     assert "interpreter" in str(refusal(dict(ok, executable="/usr/bin/python0"), code))
     assert "sys.path" in str(refusal(dict(ok, sys_path=["/elsewhere"]), code))
+    assert "-X" in str(refusal(dict(ok, xoptions=[["importtime=True"], []]), code))
     assert "sources changed" in str(refusal(ok, code[1:]))
     assert "OMP_NUM_THREADS" in IMPORT_TIME_ENV
     env = dict(os.environ, OMP_NUM_THREADS=str(int(os.environ.get("OMP_NUM_THREADS", "1")) + 1))
