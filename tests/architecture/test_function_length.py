@@ -20,7 +20,6 @@ PACKAGE = ROOT / "strep"
 
 #: "path::qualified.name" -> its length (lines) when it was listed. Only ever remove entries.
 ALLOWED: dict[str, int] = {
-    "strep/cli/compile_cmd.py::compile_command": 91,
 }
 
 
