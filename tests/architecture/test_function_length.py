@@ -19,8 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = ROOT / "strep"
 
 #: "path::qualified.name" -> its length (lines) when it was listed. Only ever remove entries.
-ALLOWED: dict[str, int] = {
-}
+ALLOWED: dict[str, int] = {}
 
 
 def _functions(tree: ast.AST, prefix: str = "") -> Iterator[tuple[str, int]]:
