@@ -19,9 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = ROOT / "strep"
 
 #: "path::qualified.name" -> its length (lines) when it was listed. Only ever remove entries.
-ALLOWED: dict[str, int] = {
-    "strep/cli/compile_cmd.py::compile_command": 91,
-}
+ALLOWED: dict[str, int] = {}
 
 
 def _functions(tree: ast.AST, prefix: str = "") -> Iterator[tuple[str, int]]:
