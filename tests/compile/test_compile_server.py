@@ -237,7 +237,9 @@ def test_an_interrupted_client_interrupts_its_compile(
         while flag == "--server" and sum("] compile" in x for x in server.lines) == n_started:
             assert time.monotonic() < end and proc.poll() is None
             time.sleep(0.05)
-        time.sleep(3.0)
+        # a warm server finishes a compile in about 2-3 s on a quiet machine: interrupt it
+        # soon after it starts; the in-process compile first pays its imports
+        time.sleep(0.5 if flag == "--server" else 3.0)
         assert proc.poll() is None
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=120)
