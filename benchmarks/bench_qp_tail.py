@@ -15,6 +15,7 @@ iterations, the share of QPs that needed the iterative solver, and the chosen
 candidate's cost and retain_video position error (max, mm).
 
     .venv/bin/python benchmarks/bench_qp_tail.py [--knots 100] [--repeats 3]
+        [--solvers osqp piqp osqp+piqp]
 """
 
 from __future__ import annotations
@@ -88,6 +89,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--knots", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument(
+        "--solvers", nargs="+", default=["osqp", "piqp", "osqp+piqp"], help="QP solvers to run"
+    )
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f}; T = {args.knots} knots, CPU seconds")
     print(
@@ -96,7 +100,7 @@ def main() -> None:
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, (T0, ref, extra) in scenarios(args.knots).items():
-        for solver in ("osqp", "piqp", "osqp+piqp"):
+        for solver in args.solvers:
             r = run(name, T0, ref, extra, solver, args.repeats)
             cost = "-" if r["cost"] is None else f"{r['cost']:.5g}"
             err = "-" if r["err_mm"] is None else f"{r['err_mm']:.2f}"

@@ -286,6 +286,13 @@ class SqpSettings(_Section):
         description="Stop when the merit decreases by less than this, [cost] (1e-5 ~ the "
         "cost of 0.03 mm of retain_video position error).",
     )
+    tol_violation: float = Field(
+        1e-4,
+        gt=0,
+        description="The merit tests above stop the loop only when the iterate's l1 "
+        "constraint violation (grasp rows [m, rad] and velocity rows [rad] summed) is "
+        "at most this.",
+    )
     damping_init: float = Field(
         1e-2, ge=0, description="Initial Levenberg-Marquardt damping mu, [cost]/[rad^2]."
     )
@@ -293,6 +300,12 @@ class SqpSettings(_Section):
     damping_max: float = Field(1e8, gt=0, description="Give up when mu exceeds this.")
     max_step_rad: float = Field(
         0.5, gt=0, description="Trust-region box |dq| <= this per joint and knot, rad."
+    )
+    soc_passes: int = Field(
+        2,
+        ge=0,
+        description="Second-order corrections of a trial point that raises the merit, at "
+        "most (each a per-knot Gauss-Newton projection and one evaluation; 0 = none).",
     )
     merit_penalty: float = Field(
         1.0,
@@ -311,7 +324,7 @@ class QpSettings(_Section):
         "OSQP runs only when a bound, velocity limit or trust box would be violated.",
     )
     active_set_rounds: int = Field(
-        0,
+        20,
         ge=0,
         description="Active-set rounds of the direct solve before falling back to OSQP "
         "(0 = equality-only check). Measured: when many velocity rows are active the "

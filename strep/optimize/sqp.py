@@ -477,17 +477,22 @@ def _trial_point(
     ctx: OptimizerContext, terms: Sequence[Term], st: _SqpState, box: _Box, dQ: np.ndarray
 ) -> tuple[np.ndarray, _Evaluation]:
     """``st.Q + dQ`` clipped to the box, and its evaluation; when it does not lower the
-    merit, its second-order correction instead if that does."""
+    merit, up to ``sqp.soc_passes`` second-order corrections of it, each kept while it
+    lowers the trial point's merit (stop once the merit is below ``st``'s)."""
     Q_new = np.clip(st.Q + dQ, box.lo, box.hi)
     ev_new = _evaluate(ctx, terms, Q_new, box.v_step)
-    if ev_new.merit(st.rho) > st.ev.merit(st.rho):
+    merit_old = st.ev.merit(st.rho)
+    for _ in range(ctx.settings.sqp.soc_passes):
+        if ev_new.merit(st.rho) <= merit_old:
+            break
         # second-order correction: the linear step leaves the curved tracking manifold
-        # by O(|dq|^2); a per-knot Gauss-Newton projection on the cost terms at the
-        # trial point pulls it back before the step is judged
+        # (and the grasp constraint's) by O(|dq|^2); a per-knot Gauss-Newton projection
+        # at the trial point pulls it back before the step is judged
         Q_soc = _project(Q_new, ev_new, box.lo, box.hi, st.mu)
         ev_soc = _evaluate(ctx, terms, Q_soc, box.v_step)
-        if ev_soc.merit(st.rho) < ev_new.merit(st.rho):
-            Q_new, ev_new = Q_soc, ev_soc
+        if ev_soc.merit(st.rho) >= ev_new.merit(st.rho):
+            break
+        Q_new, ev_new = Q_soc, ev_soc
     return Q_new, ev_new
 
 
@@ -535,7 +540,7 @@ def _accept(
         st.mu = max(st.mu / 5.0, s.sqp.damping_min)
     elif ratio < 0.25:
         st.mu = min(st.mu * 2.0, s.sqp.damping_max)
-    if (
+    if st.ev.violation <= s.sqp.tol_violation and (
         step < s.sqp.tol_step_rad
         or 0 <= rel < s.sqp.tol_cost_rel
         or 0 <= actual < s.sqp.tol_cost_abs
@@ -582,14 +587,41 @@ def _project(
     Q: np.ndarray, ev: _Evaluation, lo: np.ndarray, hi: np.ndarray, damping: float
 ) -> np.ndarray:
     """One block-diagonal Gauss-Newton step per knot on the cost terms that couple no
-    knots (width 1; knot 0 fixed)."""
+    knots (width 1), with Q (T, nj) [rad]. At a knot with equality rows of a per-knot
+    constraint term (the grasp at knot 0) the step also restores their linearisation
+    (``r + J dq = r_target``, r_target = r clipped into [lower, upper]); every other
+    knot with a constraint row stays fixed."""
     from strep.optimize.qp import accumulate_residuals
 
-    H, g, _ = accumulate_residuals(ev.residuals, Q.shape[0], Q.shape[1])
+    H, g, cons = accumulate_residuals(ev.residuals, Q.shape[0], Q.shape[1])
     H = H + (damping + 1e-9) * np.eye(Q.shape[1])[None]
     dQ = -np.linalg.solve(H, g[:, :, None])[:, :, 0]
     dQ[0] = 0.0
+    for res in cons:
+        if res.width != 1 or res.J is None or res.lower is None or res.upper is None:
+            continue
+        for i, t in enumerate(res.knots):
+            dQ[t] = _constrained_knot_step(
+                H[t], g[t], res.J[i], np.clip(res.r[i], res.lower[i], res.upper[i]) - res.r[i]
+            )
     return np.asarray(np.clip(Q + dQ, lo, hi))
+
+
+def _constrained_knot_step(
+    H: np.ndarray, g: np.ndarray, J: np.ndarray, target: np.ndarray
+) -> np.ndarray:
+    """argmin_dq 1/2 dq' H dq + g' dq  s.t.  J dq = target, by its KKT system: H (nj, nj)
+    the damped Gauss-Newton block of one knot, g (nj,), J (m, nj), target (m,)."""
+    m, nj = J.shape
+    K = np.zeros((nj + m, nj + m))
+    K[:nj, :nj] = H
+    K[:nj, nj:] = J.T
+    K[nj:, :nj] = J
+    try:
+        sol = np.linalg.solve(K, np.concatenate([-g, target]))
+    except np.linalg.LinAlgError:
+        return np.zeros(nj)
+    return sol[:nj]
 
 
 def candidate_problem(
