@@ -371,12 +371,14 @@ class QpSolver:
         direct_first: bool = True,
         active_set_rounds: int = 0,
         backend: str = "osqp",
+        active_set_max_rows: int = 400,
     ):
         if backend not in QP_BACKENDS:
             raise ValueError(f"QpSolver: backend {backend!r} is not one of {QP_BACKENDS}")
         self.pattern = pattern
         self.direct_first = direct_first
         self.active_set_rounds = active_set_rounds
+        self.active_set_max_rows = active_set_max_rows
         self.backend = backend
         if backend == "osqp+piqp":
             max_iter = min(max_iter, HYBRID_OSQP_ITER)
@@ -394,6 +396,9 @@ class QpSolver:
             check_termination=5,
         )
         self._solver: Any = None
+        #: multipliers of the last QP solved (nonzero: the rows it held active), the warm
+        #: start of the next active-set solve; None after :meth:`reset`
+        self._y_active: np.ndarray | None = None
         self._spd: _SpdSolver | None = None
         self.n_setups = 0
 
@@ -405,6 +410,7 @@ class QpSolver:
         condition for optimizing them in parallel, ``strep.optimize.parallel``).
         """
         self._solver = None
+        self._y_active = None
 
     def solve(
         self, problem: QpProblem, *, warm_start: tuple[np.ndarray, np.ndarray] | None
@@ -414,9 +420,15 @@ class QpSolver:
             if self._spd is None:
                 self._spd = _SpdSolver(self.pattern)
             direct = solve_active_set_qp(
-                problem, self.pattern, max_rounds=self.active_set_rounds, spd=self._spd
+                problem,
+                self.pattern,
+                max_rounds=self.active_set_rounds,
+                max_active=self.active_set_max_rows,
+                spd=self._spd,
+                warm=self._y_active if self.active_set_rounds > 0 else None,
             )
             if direct is not None:
+                self._y_active = direct[1]
                 self.n_direct += 1
                 return QpSolution(
                     x=direct[0],
@@ -450,6 +462,7 @@ class QpSolver:
             y = np.zeros(problem.l.shape)
         if self.backend == "osqp+piqp" and status == "maximum iterations reached":
             return self._piqp_solve(problem, t0)
+        self._y_active = _active_rows(y, problem.l, problem.u, self.settings["eps_abs"])
         return QpSolution(
             x=x,
             y=y,
@@ -622,6 +635,15 @@ class _SpdSolver:
         return np.asarray(sla.cho_solve_banded((self._cho, False), b, check_finite=False))
 
 
+def _active_rows(y: np.ndarray, l: np.ndarray, u: np.ndarray, eps: float) -> np.ndarray:
+    """OSQP's multipliers y (m,) with those below ``eps`` (relative to the largest) zeroed:
+    the rows an ADMM solution holds at a bound, for warm-starting the active set."""
+    scale = max(float(np.max(np.abs(y))) if y.size else 0.0, 1e-12)
+    out = np.where(np.abs(y) > eps * scale, y, 0.0)
+    out[l == u] = 0.0
+    return np.asarray(out)
+
+
 def solve_equality_qp(
     problem: QpProblem,
     pattern: QpPattern,
@@ -647,10 +669,15 @@ def solve_active_set_qp(
     max_active: int = 400,
     tol: float = 1e-9,
     spd: _SpdSolver | None = None,
+    warm: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """The QP's exact solution by a few rounds of a primal-dual active-set method, or None.
 
-    Round 0 is the equality-constrained solve (only the l == u rows). Each further round
+    Round 0 is the equality-constrained solve (only the l == u rows), or with ``warm``
+    (m,), the multipliers of a previous solution of a QP with the same rows, that solve
+    with the rows whose multiplier is nonzero held at the side its sign says (a warm
+    start: the active set of one SQP step is mostly the one of the step before; the
+    solution, if found, is the same). Each further round
     adds the violated inequality rows as equalities at the violated side and drops the
     active rows whose multiplier has the wrong sign, then re-solves
     ``x = x0 - Y lam`` with ``Y = P^-1 A_W'`` (one factorisation of P, cached solves)
@@ -668,6 +695,9 @@ def solve_active_set_qp(
     except (np.linalg.LinAlgError, ValueError, RuntimeError):
         return None
     side = np.zeros(l.size, dtype=np.int8)  # 0 free, +1 upper, -1 lower, 2 equality
+    if warm is not None and warm.shape == l.shape:
+        side[warm > 0] = 1
+        side[warm < 0] = -1
     side[l == u] = 2
     cache: dict[int, np.ndarray] = {}
     for round_ in range(max_rounds + 1):

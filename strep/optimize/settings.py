@@ -326,9 +326,15 @@ class QpSettings(_Section):
     active_set_rounds: int = Field(
         20,
         ge=0,
-        description="Active-set rounds of the direct solve before falling back to OSQP "
-        "(0 = equality-only check). Measured: when many velocity rows are active the "
-        "rounds cycle and cost more than they save, hence off by default.",
+        description="Active-set rounds of the direct solve before falling back to the "
+        "solver below (0 = the equality-only check), warm-started from the previous "
+        "QP's active rows; its solution is exact (KKT checked), OSQP's is not.",
+    )
+    active_set_max_rows: int = Field(
+        100,
+        ge=1,
+        description="The active-set rounds give up (to the solver below) when more rows "
+        "than this would be active (each round solves a dense system of that size).",
     )
     solver: Literal["osqp", "piqp", "osqp+piqp"] = Field(
         "osqp",

@@ -113,6 +113,7 @@ class OptimizerContext:
             max_iter=qp.max_iter,
             direct_first=qp.direct_first,
             active_set_rounds=qp.active_set_rounds,
+            active_set_max_rows=qp.active_set_max_rows,
             backend=qp.solver,
         )
         return cls(
