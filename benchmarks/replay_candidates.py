@@ -1,0 +1,143 @@
+"""Replay the optimize stage of bench compiles alone: every candidate timed, per setting.
+
+    .venv/bin/python benchmarks/replay_candidates.py capture DIR [--protocol I ...]
+    .venv/bin/python benchmarks/replay_candidates.py replay DIR OUT.json [--set sqp.soc_passes=1]
+
+``capture`` runs ``strep bench --quick`` (strep only, in this process, one trial after
+another; ``--protocol`` limits it) and pickles the inputs of every ``select_grasp`` call
+into ``DIR`` (one file per trial; they do not depend on the optimizer, so a capture made
+by one tree replays in another). ``replay`` runs ``select_grasp`` on each file with
+candidates in sequence and the settings the bench gave (this tree's defaults for the
+rest), ``--set part.field=JSON`` applied, and prints per candidate its SQP iterations, CPU ms
+(``solve_cpu_s``: variant and gripper-fit searches included), selection cost and
+feasibility, the chosen candidate per trial, and p50 / p95 / max over all candidates;
+OUT.json keeps it all (with the chosen knots) for comparing two runs. Run with
+``OMP_NUM_THREADS=1`` for CPU times comparable to a bench worker's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pickle
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def capture(directory: Path, protocols: tuple[str, ...]) -> None:
+    import strep.bench.methods as methods
+    import strep.optimize.select as select
+    from strep.bench.runner import run_bench
+
+    directory.mkdir(parents=True, exist_ok=True)
+    inner, inner_compile = select.select_grasp, methods._compile
+    name = {"trial": "trial"}
+
+    def captured(*a: Any, **k: Any) -> Any:
+        keep = {kk: v for kk, v in k.items() if kk not in ("progress", "on_iteration", "robot")}
+        with open(directory / f"{name['trial']}.pkl", "wb") as f:
+            pickle.dump((a, keep), f)
+        return inner(*a, **k)
+
+    def compiled(skill: Any, scene: Any, out: Any, *a: Any, **k: Any) -> Any:
+        p = Path(out)
+        name["trial"] = f"{p.parent.parent.name}_{p.parent.name}"
+        return inner_compile(skill, scene, out, *a, **k)
+
+    select.select_grasp = captured  # type: ignore[assignment]
+    methods._compile = compiled  # type: ignore[assignment]
+    out = directory / "bench"
+    res = run_bench(out, quick=True, protocols=protocols, executor="sequential", methods=("strep",))
+    print(f"{len(res)} trials captured in {directory}")
+
+
+def _settings(captured: Any, sets: list[str]) -> Any:
+    """The settings the bench set explicitly, on this tree's defaults, ``sets`` applied."""
+    from strep.optimize.settings import OptimizerSettings
+
+    data = captured.model_dump(exclude_unset=True)
+    data.setdefault("problem", {})["candidate_workers"] = 1
+    for s in sets:
+        key, value = s.split("=", 1)
+        part, field = key.split(".")
+        data.setdefault(part, {})[field] = json.loads(value)
+    return OptimizerSettings.model_validate(data)
+
+
+def _percentile(values: list[float], p: float) -> float:
+    s = sorted(values)
+    k = (len(s) - 1) * p / 100.0
+    lo, hi = int(k), min(int(k) + 1, len(s) - 1)
+    return s[lo] + (s[hi] - s[lo]) * (k - lo)
+
+
+def replay(directory: Path, out: Path, sets: list[str]) -> None:
+    from strep.optimize.select import select_grasp
+
+    res: dict[str, Any] = {}
+    for f in sorted(directory.glob("*.pkl")):
+        with open(f, "rb") as fh:
+            a, k = pickle.load(fh)
+        k["settings"] = _settings(k["settings"], sets)
+        c0 = time.process_time()
+        sel = select_grasp(*a, **k)
+        cands = [
+            dict(
+                i=c.grasp_index,
+                it=c.iterations,
+                cpu=c.solve_cpu_s,
+                cost=c.selection_cost,
+                feasible=c.feasible,
+            )
+            for c in sel.candidates
+        ]
+        best = sel.best
+        res[f.stem] = dict(
+            cpu=time.process_time() - c0,
+            chosen=None if best is None else best.grasp_index,
+            q=None if best is None else best.q.tolist(),
+            cands=cands,
+        )
+        print(
+            f"{f.stem}: chosen {res[f.stem]['chosen']} | "
+            + " ".join(
+                f"[{c['i']}: {c['it']} it {1000 * (c['cpu'] or 0):.0f} ms {c['cost']:.6g}"
+                f"{'' if c['feasible'] else ' infeasible'}]"
+                for c in cands
+            ),
+            flush=True,
+        )
+    ms = [1000 * (c["cpu"] or 0) for r in res.values() for c in r["cands"]]
+    its = [c["it"] for r in res.values() for c in r["cands"]]
+    print(
+        f"{len(ms)} candidates: p50 / p95 / max CPU ms {_percentile(ms, 50):.0f} / "
+        f"{_percentile(ms, 95):.0f} / {max(ms):.0f}, sum {sum(ms) / 1000:.2f} s; SQP "
+        f"iterations sum {sum(its)}, max {max(its)} (load average {os.getloadavg()[0]:.1f})"
+    )
+    out.write_text(json.dumps(res))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("capture")
+    c.add_argument("dir", type=Path)
+    c.add_argument("--protocol", action="append", default=None)
+    r = sub.add_parser("replay")
+    r.add_argument("dir", type=Path)
+    r.add_argument("out", type=Path)
+    r.add_argument("--set", nargs="*", default=[])
+    args = ap.parse_args()
+    if args.cmd == "capture":
+        capture(args.dir, tuple(args.protocol or ("I", "II", "III")))
+    else:
+        replay(args.dir, args.out, args.set)
+
+
+if __name__ == "__main__":
+    main()
