@@ -86,6 +86,17 @@ PRELOAD = (
     "strep.plan.plots",
     "strep.grounding.overlay",
     "PIL.Image",
+    # what the worker's command path imports besides: the rich status line and summary
+    # (0.05 s), the process pool of the parallel candidates, a pydantic TypeAdapter
+    "rich.console",
+    "rich.status",
+    "rich.table",
+    "concurrent.futures.process",
+    "multiprocessing.connection",
+    "multiprocessing.popen_fork",
+    "multiprocessing.queues",
+    "multiprocessing.synchronize",
+    "pydantic.type_adapter",
 )
 
 #: Environment variables read when modules are imported (by the interpreter, numpy's
@@ -127,7 +138,8 @@ _REPLACED: list[Any] = []
 
 def preload(robots: Sequence[str] = ("panda",), log: Callable[[str], None] | None = None) -> None:
     """Import :data:`PRELOAD` (the scipy docstring trim first, as ``strep compile``
-    does) and build each robot's model and per-process caches."""
+    does), build the CLI's click command (:func:`strep.cli.build_command`) and each
+    robot's model and per-process caches."""
     from strep.cli.startup import skip_scipy_doc_notes
 
     skip_scipy_doc_notes()
@@ -138,6 +150,9 @@ def preload(robots: Sequence[str] = ("panda",), log: Callable[[str], None] | Non
 
     import_osqp()
     _plt()
+    from strep.cli import build_command
+
+    build_command()
     for robot in robots:
         warm_robot(robot)
         if log is not None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import sys
+from typing import Any
 
 # strep uses no pydantic plugin; without this, pydantic's first model scans the entry
 # points of every installed distribution for plugins (0.05 s CPU per command here)
@@ -109,9 +110,35 @@ def main() -> None:
         raise
 
 
+#: The click command of :data:`app`, built once by :func:`build_command` (the compile
+#: server does, so its forked workers skip typer's 0.03 s of building it per command).
+_COMMAND: list[Any] = []
+
+
+def build_command() -> None:
+    """Build :data:`app`'s click command now (what ``app()`` builds on every call)."""
+    from typer.main import get_command
+
+    _COMMAND[:] = [get_command(app)]
+
+
+def _invoke() -> None:
+    """``app(standalone_mode=True)``, with the command :func:`build_command` built if any
+    (typer's ``Typer.__call__`` otherwise: the same command, built now; its exception
+    decoration only matters to typer's pretty tracebacks, which ``app`` disables)."""
+    if not _COMMAND:
+        app(standalone_mode=True)
+        return
+    from typer.main import except_hook
+
+    if sys.excepthook != except_hook:
+        sys.excepthook = except_hook
+    _COMMAND[0](standalone_mode=True)
+
+
 def _run() -> None:
     try:
-        app(standalone_mode=True)
+        _invoke()
     except StrepError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(exc.exit_code)

@@ -84,11 +84,43 @@ def joint_trajectory_message(plan: Plan, joint_names: tuple[str, ...]) -> dict[s
                 "time_from_start": {"sec": ns_total // 10**9, "nanosec": ns_total % 10**9},
             }
         )
-    return {
-        "header": {"frame_id": "panda_link0"},
-        "joint_names": list(joint_names),
-        "points": points,
-    }
+    return {**_message_head(joint_names), "points": points}
+
+
+def _message_head(joint_names: tuple[str, ...]) -> dict[str, Any]:
+    """The fields of a ``JointTrajectory`` message before its points."""
+    return {"header": {"frame_id": "panda_link0"}, "joint_names": list(joint_names)}
+
+
+def joint_trajectory_text(plan: Plan, joint_names: tuple[str, ...]) -> str:
+    """``joint_trajectory.json``'s text: the same characters as
+    ``dumps_indented(to_jsonable(joint_trajectory_message(plan, joint_names)))``, built
+    row by row from the arrays (``ndarray.tolist`` and ``float.__repr__``, what the
+    message's ``float(x)`` and json write) instead of through a dict per sample and the
+    recursive encoder (0.05 s CPU for a 1400-sample plan). A plan with a non-finite value
+    (written as null) or no joints takes the general path."""
+    q, qd, qdd = plan.q, plan.qd, plan.qdd
+    rows = (q, qd, qdd)
+    if q.shape[0] == 0 or q.shape[1] == 0 or not all(np.isfinite(a).all() for a in rows):
+        return dumps_indented(to_jsonable(joint_trajectory_message(plan, joint_names)))
+    text = dumps_indented(
+        to_jsonable(_message_head(joint_names))
+    )  # "{\n  ...\n}": the points go before "}"
+    item, key, close = "\n" + " " * 8, "\n" + " " * 6, "\n" + " " * 6 + "]"
+    points = []
+    lists = [[("," + item).join(map(float.__repr__, r)) for r in a.tolist()] for a in rows]
+    for k, t in enumerate(plan.t.tolist()):
+        ns_total = round(float(t) * 1e9)
+        points.append(
+            "    {"
+            f'{key}"positions": [{item}{lists[0][k]}{close},'
+            f'{key}"velocities": [{item}{lists[1][k]}{close},'
+            f'{key}"accelerations": [{item}{lists[2][k]}{close},'
+            f'{key}"time_from_start": {{{item}"sec": {ns_total // 10**9},'
+            f'{item}"nanosec": {ns_total % 10**9}{key}}}'
+            "\n    }"
+        )
+    return text[:-2] + ',\n  "points": [\n' + ",\n".join(points) + "\n  ]\n}"
 
 
 # --------------------------------------------------------------------------- json
@@ -296,7 +328,9 @@ def write_trajectory_files(
         arrays.update(extra)
     write_npz(out / "trajectory.npz", arrays)
     write_csv(out / "trajectory.csv", plan)
-    write_json(out / "joint_trajectory.json", joint_trajectory_message(plan, joint_names))
+    (out / "joint_trajectory.json").write_text(
+        joint_trajectory_text(plan, joint_names) + "\n", "utf-8"
+    )
     return {
         name: sha256_bytes(out / name)
         for name in ("trajectory.npz", "trajectory.csv", "joint_trajectory.json")

@@ -154,3 +154,38 @@ def test_out_dir_that_is_not_a_plan_is_protected(tmp_path) -> None:
         check_out_dir(other, force=False)
     check_out_dir(other, force=True)
     check_out_dir(tmp_path / "new", force=False)
+
+
+def _generic_joint_text(plan) -> str:
+    from strep.plan.outputs import dumps_indented, to_jsonable
+
+    return dumps_indented(to_jsonable(joint_trajectory_message(plan, PANDA.joint_names)))
+
+
+def test_joint_trajectory_text_is_the_messages_json(case) -> None:
+    from strep.plan.outputs import joint_trajectory_text
+
+    _, plan = case
+    assert joint_trajectory_text(plan, PANDA.joint_names) == _generic_joint_text(plan)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_joint_trajectory_text_matches_on_odd_values(seed: int) -> None:
+    """Negative zeros, tiny and huge magnitudes, odd times; a non-finite value (null)."""
+    from types import SimpleNamespace
+
+    from strep.plan.outputs import joint_trajectory_text
+
+    rng = np.random.default_rng(seed)
+    odd = SimpleNamespace()  # the fields the message reads
+    n = 5 + seed
+    odd.t = np.cumsum(rng.uniform(0.0, 3.7, n))
+    scale = 10.0 ** rng.integers(-300, 300, (n, 7))
+    odd.q = rng.normal(0.0, 1.0, (n, 7)) * scale
+    odd.q[0, :3] = [-0.0, 0.0, 5e-324]
+    odd.qd = rng.normal(0.0, 1.0, (n, 7))
+    odd.qdd = rng.normal(0.0, 1e5, (n, 7))
+    assert joint_trajectory_text(odd, PANDA.joint_names) == _generic_joint_text(odd)
+    odd.qd[1, 2] = np.nan if seed % 2 else np.inf
+    assert joint_trajectory_text(odd, PANDA.joint_names) == _generic_joint_text(odd)
+    assert "null" in joint_trajectory_text(odd, PANDA.joint_names)
