@@ -33,6 +33,7 @@ from strep.skill import migrations, models, rules
 from strep.skill.issues import FieldPath, Issue, SkillValidationError, format_path
 from strep.skill.models import (
     BINDING_FORMAT_VERSION,
+    FORMAT_VERSION,
     DeploymentBinding,
     DeployReply,
     GraspReply,
@@ -108,13 +109,30 @@ class LoadedSkill:
 
     skill: Skill
     path: Path
-    doc: CommentedMap
     sha256: str
     warnings: list[str] = field(default_factory=list)
+    #: the file's bytes and origin, from which ``doc`` is parsed on first use when the
+    #: skill came from the parse cache (:func:`_load_skill_clean`)
+    _bytes: tuple[bytes, str] | None = field(default=None, repr=False, compare=False)
+    _doc: CommentedMap | None = field(default=None, repr=False, compare=False)
 
     @property
     def skill_dir(self) -> Path:
         return self.path.parent
+
+    @property
+    def doc(self) -> CommentedMap:
+        """The round-trip document (parsed now if the skill came from the parse cache:
+        the same document the full load makes, format upgrade included)."""
+        if self._doc is None:
+            if self._bytes is None:
+                raise ValueError("LoadedSkill without a document or its bytes")
+            self._doc = _skill_document(*self._bytes)
+        return self._doc
+
+    @doc.setter
+    def doc(self, value: CommentedMap) -> None:
+        self._doc = value
 
 
 # --------------------------------------------------------------------------- pydantic errors
@@ -193,6 +211,48 @@ def _validate(model: type[M], plain: Any, doc: Any, origin: str) -> tuple[M | No
 def _sorted(issues: list[Issue]) -> list[Issue]:
     unique = list(dict.fromkeys(issues))
     return sorted(unique, key=lambda i: (i.line or 0, i.col or 0))
+
+
+# --------------------------------------------------------------------------- parse cache
+
+#: ``strep.cache`` kind of the parse cache: a file's plain data (``to_plain`` of its
+#: document after a format check that changed nothing) as JSON, keyed by its bytes.
+PARSE_CACHE = "yaml-plain"
+_SKILL_KIND = f"skill-format-{FORMAT_VERSION}"
+_BINDING_KIND = f"binding-format-{BINDING_FORMAT_VERSION}"
+#: The code that turns bytes into plain data (parsing, limits, alias expansion, format
+#: check) and the YAML library: part of the cache key (:func:`strep.cache.code_fingerprint`).
+PARSE_CODE = (("skill/yamlio.py", "skill/migrations.py"), ("ruamel.yaml",))
+
+
+def _plain_key(kind: str, raw: bytes) -> str:
+    from strep.cache import code_fingerprint
+
+    h = hashlib.sha256()
+    for part in (kind.encode("utf-8"), raw, code_fingerprint(*PARSE_CODE).encode("utf-8")):
+        h.update(hashlib.sha256(part).digest())
+    return h.hexdigest()
+
+
+def _cached_plain(kind: str, raw: bytes) -> Any | None:
+    """The plain data stored for ``raw`` by an earlier full load of a file of ``kind``, or
+    None. JSON gives back the same dicts (key order), lists, str, int, float (``repr``
+    round-trips; NaN and infinities as their JSON extensions), bool and None."""
+    from strep.cache import load_text
+
+    text = load_text(PARSE_CACHE, _plain_key(kind, raw))
+    if text is None:
+        return None
+    try:
+        return json.loads(text)
+    except ValueError:
+        return None
+
+
+def _store_plain(kind: str, raw: bytes, plain: Any) -> None:
+    from strep.cache import store_text
+
+    store_text(PARSE_CACHE, _plain_key(kind, raw), json.dumps(plain, allow_nan=True))
 
 
 # --------------------------------------------------------------------------- skill files
@@ -358,8 +418,62 @@ def load_skill_bytes(
     strict: bool = False,
 ) -> LoadedSkill:
     """Validate a skill file's content. ``skill_dir`` (the directory holding trajectory.npz
-    and source/) enables the file checks; ``strict`` turns missing files into errors."""
+    and source/) enables the file checks; ``strict`` turns missing files into errors.
+
+    A file whose bytes were parsed before (the parse cache, :func:`_cached_plain`) and
+    that is clean (valid, no warning but a missing modeline) is validated from the cached
+    data, its ``doc`` parsed on first use; any other goes the full way, whose messages
+    carry line and column."""
     raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    clean = _load_skill_clean(raw, origin, skill_dir, strict)
+    if clean is not None:
+        return clean
+    return _load_skill_full(raw, origin, skill_dir, strict)
+
+
+def _skill_document(raw: bytes, origin: str) -> CommentedMap:
+    """The round-trip document of a clean skill file's bytes (format upgrade applied)."""
+    doc = _parse_document(raw, origin)
+    migrations.upgrade(doc)
+    return doc
+
+
+def _modeline_warnings(raw: bytes, origin: str) -> list[str]:
+    if _has_modeline(raw):
+        return []
+    return [f"{origin}:1:1: <file>: line 1 should be the modeline '{SKILL_MODELINE}'"]
+
+
+def _load_skill_clean(
+    raw: bytes, origin: str, skill_dir: Path | None, strict: bool
+) -> LoadedSkill | None:
+    """The skill of ``raw`` from the parse cache when the file is clean: the model
+    validates, no rule or file check finds anything, no vector is normalised (and the
+    cached data was stored after a format check that upgraded nothing). None otherwise:
+    the full load then reports what it finds, positioned, exactly as without a cache."""
+    plain = _cached_plain(_SKILL_KIND, raw)
+    if plain is None:
+        return None
+    skill, issues = _validate(Skill, plain, None, origin)
+    if skill is None or issues or list(rules.skill_rules(plain)):
+        return None
+    if list(rules.near_unit_vectors(plain)):  # (a generator)
+        return None
+    if skill_dir is not None:
+        file_issues, file_warnings = _file_checks(plain, None, origin, skill_dir, strict=strict)
+        if file_issues or file_warnings:
+            return None
+    return LoadedSkill(
+        skill=skill,
+        path=Path(origin),
+        sha256=sha256_bytes(raw),
+        warnings=_modeline_warnings(raw, origin),
+        _bytes=(raw, origin),
+    )
+
+
+def _load_skill_full(raw: bytes, origin: str, skill_dir: Path | None, strict: bool) -> LoadedSkill:
+    """Parse, upgrade, validate and check ``raw``; every problem positioned."""
     doc = _parse_document(raw, origin)
     warnings: list[str] = []
     issues: list[Issue] = []
@@ -374,6 +488,7 @@ def load_skill_bytes(
         if problem.fatal:
             raise SkillValidationError(origin, [issue]) from None
         issues.append(issue)
+    upgraded_nothing = not warnings and not issues
     plain = _to_plain(doc, origin)
     skill, shape_issues = _validate(Skill, plain, doc, origin)
     issues += [
@@ -384,27 +499,19 @@ def load_skill_bytes(
     issues += positioned(doc, origin, rules.skill_rules(plain))
     for path, norm in rules.near_unit_vectors(plain):
         line, col = position_of(doc, path)
-        warnings.append(
-            str(
-                Issue(
-                    origin,
-                    format_path(path),
-                    f"norm {norm:.6f}: normalised to unit length",
-                    line,
-                    col,
-                )
-            )
-        )
-    if not _has_modeline(raw):
-        warnings.append(f"{origin}:1:1: <file>: line 1 should be the modeline '{SKILL_MODELINE}'")
+        message = f"norm {norm:.6f}: normalised to unit length"
+        warnings.append(str(Issue(origin, format_path(path), message, line, col)))
+    warnings += _modeline_warnings(raw, origin)
     if skill_dir is not None:
         file_issues, file_warnings = _file_checks(plain, doc, origin, skill_dir, strict=strict)
         issues += file_issues
         warnings += file_warnings
     if issues or skill is None:
         raise SkillValidationError(origin, _sorted(issues))
+    if upgraded_nothing:
+        _store_plain(_SKILL_KIND, raw, plain)
     return LoadedSkill(
-        skill=skill, path=Path(origin), doc=doc, sha256=sha256_bytes(raw), warnings=warnings
+        skill=skill, path=Path(origin), sha256=sha256_bytes(raw), warnings=warnings, _doc=doc
     )
 
 
@@ -488,8 +595,19 @@ def save_skill(obj: LoadedSkill | Skill, path: str | Path | None = None) -> str:
 
 
 def load_binding_bytes(data: bytes | str, *, origin: str = "<deployment>") -> DeploymentBinding:
-    """Validate the content of a ``deployment.yaml``."""
+    """Validate the content of a ``deployment.yaml`` (from the parse cache when its bytes
+    were parsed before and it is valid: :func:`load_skill_bytes`)."""
     raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    plain = _cached_plain(_BINDING_KIND, raw)
+    if plain is not None:
+        binding, issues = _validate(DeploymentBinding, plain, None, origin)
+        if binding is not None and not issues and not list(rules.binding_rules(plain)):
+            return binding
+    return _load_binding_full(raw, origin)
+
+
+def _load_binding_full(raw: bytes, origin: str) -> DeploymentBinding:
+    """Parse, check the format of and validate a binding's bytes; problems positioned."""
     doc = _parse_document(raw, origin)
     issues: list[Issue] = []
     try:
@@ -508,6 +626,7 @@ def load_binding_bytes(data: bytes | str, *, origin: str = "<deployment>") -> De
     issues += positioned(doc, origin, rules.binding_rules(plain))
     if issues or binding is None:
         raise SkillValidationError(origin, _sorted(issues))
+    _store_plain(_BINDING_KIND, raw, plain)  # valid: its format check changed nothing
     return binding
 
 
