@@ -455,7 +455,7 @@ def _load_skill_clean(
     if plain is None:
         return None
     skill, issues = _validate(Skill, plain, None, origin)
-    if skill is None or issues or list(rules.skill_rules(plain)):
+    if skill is None or issues or rules.skill_rules(plain):
         return None
     if list(rules.near_unit_vectors(plain)):  # (a generator)
         return None
@@ -601,7 +601,7 @@ def load_binding_bytes(data: bytes | str, *, origin: str = "<deployment>") -> De
     plain = _cached_plain(_BINDING_KIND, raw)
     if plain is not None:
         binding, issues = _validate(DeploymentBinding, plain, None, origin)
-        if binding is not None and not issues and not list(rules.binding_rules(plain)):
+        if binding is not None and not issues and not rules.binding_rules(plain):
             return binding
     return _load_binding_full(raw, origin)
 
