@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import Any
 
 # strep uses no pydantic plugin; without this, pydantic's first model scans the entry
 # points of every installed distribution for plugins (0.05 s CPU per command here)
@@ -33,6 +32,8 @@ if len(sys.argv) > 1 and sys.argv[1] == "compile" and _is_console_script():
     from strep.cli.client import maybe_forward
 
     maybe_forward(sys.argv)  # ends the process when a compile server ran the command
+
+from typing import Any  # noqa: E402 - after the client, as typer (which imports it anyway)
 
 import typer  # noqa: E402 - after the compile server's client, which must not wait for it
 

@@ -36,8 +36,11 @@ import socket
 import stat
 import struct
 import sys
-from collections.abc import Sequence
-from typing import Any
+
+TYPE_CHECKING = False  # typing is not imported: the names below are for annotations only,
+if TYPE_CHECKING:  # and importing it is 5 ms CPU of each served compile's client
+    from collections.abc import Sequence
+    from typing import Any
 
 #: Protocol version (the server refuses other versions; the client then compiles itself).
 PROTOCOL = 1
