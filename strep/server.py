@@ -23,6 +23,7 @@ and re-executes itself once idle, so it never runs stale code.
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import io
 import json
@@ -139,7 +140,8 @@ _REPLACED: list[Any] = []
 def preload(robots: Sequence[str] = ("panda",), log: Callable[[str], None] | None = None) -> None:
     """Import :data:`PRELOAD` (the scipy docstring trim first, as ``strep compile``
     does), build the CLI's click command (:func:`strep.cli.build_command`) and each
-    robot's model and per-process caches."""
+    robot's model and per-process caches; then freeze the collector's view of it all
+    (``gc.freeze``)."""
     from strep.cli.startup import skip_scipy_doc_notes
 
     skip_scipy_doc_notes()
@@ -157,6 +159,11 @@ def preload(robots: Sequence[str] = ("panda",), log: Callable[[str], None] | Non
         warm_robot(robot)
         if log is not None:
             log(f"robot {robot}: model, spheres, surface points and gripper hulls built")
+    # what is loaded now lives as long as the server: out of the collector's way, so a
+    # worker's collections neither traverse it (15 -> 2 ms of a recompile's CPU) nor
+    # write its pages shared with the server (the gc module's advice for fork)
+    gc.collect()
+    gc.freeze()
 
 
 def warm_robot(robot: str) -> None:

@@ -648,6 +648,7 @@ def optimize(
     from strep.optimize.select import select_grasp
 
     on_candidate, on_iteration = _progress_hooks(progress, len(poses))
+    _warm_scene_field(grounded.occupancy, inputs.optimizer)
     selection = select_grasp(
         reference,
         poses,
@@ -671,6 +672,19 @@ def optimize(
         table_z=grounded.table_z,
         tolerances=inputs.optimizer.tolerances,
     )
+
+
+def _warm_scene_field(occupancy: Any, opt: Any) -> None:
+    """Build the occupancy's near-surface field (``strep.optimize.scene_distance``: its
+    k-d tree, 0.04 s CPU for the bottle's scene) here, before the candidates' processes
+    fork: they inherit it instead of each building the same one, and the approach and
+    retreat line check (stage ``assemble``) finds it built. The field of the same
+    occupancy and margin as the scene term's (``opt``: the optimizer settings)."""
+    if occupancy is None or not opt.scene_exact_near:
+        return
+    from strep.optimize.scene_distance import near_surface_field
+
+    near_surface_field(occupancy, margin_m=opt.scene_exact_margin_m)
 
 
 def optimize_held(
