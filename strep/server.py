@@ -139,8 +139,9 @@ _REPLACED: list[Any] = []
 
 def preload(robots: Sequence[str] = ("panda",), log: Callable[[str], None] | None = None) -> None:
     """Import :data:`PRELOAD` (the scipy docstring trim first, as ``strep compile``
-    does), build the CLI's click command (:func:`strep.cli.build_command`) and each
-    robot's model and per-process caches; then freeze the collector's view of it all
+    does), build the CLI's click command (:func:`strep.cli.build_command`), the
+    deferred pydantic validators (:func:`build_deferred_models`) and each robot's model
+    and per-process caches; then freeze the collector's view of it all
     (``gc.freeze``)."""
     from strep.cli.startup import skip_scipy_doc_notes
 
@@ -155,6 +156,7 @@ def preload(robots: Sequence[str] = ("panda",), log: Callable[[str], None] | Non
     from strep.cli import build_command
 
     build_command()
+    build_deferred_models()
     for robot in robots:
         warm_robot(robot)
         if log is not None:
@@ -164,6 +166,29 @@ def preload(robots: Sequence[str] = ("panda",), log: Callable[[str], None] | Non
     # write its pages shared with the server (the gc module's advice for fork)
     gc.collect()
     gc.freeze()
+
+
+def build_deferred_models() -> None:
+    """Build the validators of strep's imported pydantic models that defer them to first
+    use (``defer_build``, so that ``strep validate`` builds only what it uses): a worker
+    would build each again, about 10 ms CPU each for the skill's and the binding's of
+    every compile. The same build as on first use (pydantic's ``model_rebuild``); a model
+    that cannot be built yet is left to its first use."""
+    from pydantic import BaseModel
+    from pydantic.errors import PydanticUndefinedAnnotation
+
+    for name, module in list(sys.modules.items()):
+        if name != "strep" and not name.startswith("strep."):
+            continue
+        for value in list(vars(module).values()):
+            if (
+                isinstance(value, type)
+                and issubclass(value, BaseModel)
+                and value.__module__ == name
+                and not value.__pydantic_complete__
+            ):
+                with contextlib.suppress(PydanticUndefinedAnnotation):
+                    value.model_rebuild()
 
 
 def warm_robot(robot: str) -> None:
