@@ -89,18 +89,24 @@ class SceneOccupancy:
         """A Lipschitz constant of :meth:`distance` (dimensionless, m per m): how fast the
         field can change between two points, so ``distance(p) >= distance(c) - L |p - c|``.
 
-        Inside the grid the trilinear interpolant's partial derivative along an axis is a
-        convex combination of the grid's differences along that axis over one voxel, so
-        its gradient is at most ``sqrt(Lx^2 + Ly^2 + Lz^2)`` (``La`` the largest grid
-        difference along axis a per metre: 1 for a distance transform). Clamping a query
-        to the grid does not lengthen distances, and the distance to the grid added
-        outside it is 1-Lipschitz: L = that + 1 (inf when the field is not finite).
+        The field is continuous and piecewise polynomial, so L is the largest norm of its
+        gradient. Inside the grid the trilinear interpolant's partial derivative along an
+        axis is a convex combination of the grid's differences along that axis over one
+        voxel: at most ``La`` (the largest grid difference along axis a per metre: 1 for a
+        distance transform), so the gradient is at most ``sqrt(S)``, S = Lx^2 + Ly^2 +
+        Lz^2. Outside the grid, along each clamped axis the interpolant is constant and
+        the distance to the grid's box adds a unit vector lying in the clamped axes: the
+        two parts are orthogonal, so the gradient's square is at most S - La^2 + 1 for a
+        clamped axis a. L = sqrt(max(S, S - min_a La^2 + 1)) (sqrt(3) for a distance
+        transform; inf when the field is not finite).
         """
         g = self.sdf
-        per_axis = [
-            float(np.max(np.abs(np.diff(g, axis=a)), initial=0.0)) / self.voxel_m for a in range(3)
+        sq = [
+            (float(np.max(np.abs(np.diff(g, axis=a)), initial=0.0)) / self.voxel_m) ** 2
+            for a in range(3)
         ]
-        L = float(np.sqrt(sum(x * x for x in per_axis))) + 1.0
+        S = sum(sq)
+        L = float(np.sqrt(max(S, S - min(sq) + 1.0)))
         return L if np.isfinite(L) and np.all(np.isfinite(g)) else float("inf")
 
     def distance(self, p: np.ndarray, *, gradient: bool = True) -> tuple[np.ndarray, np.ndarray]:

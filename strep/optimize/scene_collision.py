@@ -412,20 +412,32 @@ class SceneClearance:
         c_full[seen] = g.elem_pos[g.slot[seen]]
         return g.elem, g.point, g_full, g.point_grad, c_full, g.held
 
+    def _active_gradient(self, p: np.ndarray, bound: np.ndarray) -> np.ndarray:
+        """grad phi (R, 3) at the active world points ``p`` (R, 3) with bounds ``bound``
+        (R,), m: the same values, bit for bit, as the gradient of a call over all evaluated
+        points (phi and its gradient are computed point by point)."""
+        if not p.shape[0]:
+            return np.zeros((0, 3))
+        return self.phi(p, bound, gradient=True)[1]
+
     def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
-        g = self._sparse_gaps(kin, gradient=jacobian, cull=CULL)
+        # phi without its gradient at every evaluated point; the gradient only at the
+        # active rows (most evaluated points are inactive at most iterations)
+        g = self._sparse_gaps(kin, gradient=False, cull=CULL)
         te, ee = np.nonzero(g.elem > 0)
         tk, kk = np.nonzero(g.point > 0)
         knots = np.concatenate([te, tk])
         r = np.concatenate([g.elem[te, ee], g.point[tk, kk]])[:, None]
         J = None
         if jacobian:
-            rows = g.slot[te, ee]
-            Je = _rowwise_point_jacobian(kin, te, g.elem_pos[rows], self.joint[ee])  # (R, 3, 7)
+            pe = g.elem_pos[g.slot[te, ee]]
+            ge = self._active_gradient(pe, self.bound[ee])
+            gk = self._active_gradient(g.held[tk, kk], self.point_bound[tk, kk])
+            Je = _rowwise_point_jacobian(kin, te, pe, self.joint[ee])  # (R, 3, 7)
             Jk = _rowwise_point_jacobian(kin, tk, g.held[tk, kk], np.full(tk.shape, 7))
             # r = bound - phi(p): dr/dq = -grad phi^T J_p
-            Je_r = -np.einsum("ri,rij->rj", g.elem_grad[rows], Je)
-            Jk_r = -np.einsum("ri,rij->rj", g.point_grad[tk, kk], Jk)
+            Je_r = -np.einsum("ri,rij->rj", ge, Je)
+            Jk_r = -np.einsum("ri,rij->rj", gk, Jk)
             J = np.concatenate([Je_r, Jk_r])[:, None, :]
         w = np.full_like(r, self.weight)
         return Residual(self.name, self.kind, knots, r, J, w)

@@ -21,6 +21,7 @@ from strep.optimize.scene_collision import SceneClearance, scene_clearance, surf
 from strep.optimize.select import select_grasp
 from strep.optimize.settings import OptimizerSettings
 from strep.optimize.synthetic import box_points, placement_reference, top_grasps
+from strep.optimize.terms import _rowwise_point_jacobian
 from strep.scene import Camera, Scene
 
 from .test_optimize_terms_fd import check_fd
@@ -137,6 +138,20 @@ def test_distance_lipschitz_constant_bounds_the_field(seed: int, voxel: float) -
     dp, _ = occ.distance(p, gradient=False)
     dq, _ = occ.distance(q, gradient=False)
     assert np.all(np.abs(dp - dq) <= lip * np.linalg.norm(p - q, axis=1) + 1e-12)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), voxel=st.sampled_from([0.01, 0.013, 0.03]))
+def test_distance_gradient_norm_is_at_most_the_lipschitz_constant(seed: int, voxel: float) -> None:
+    """The argument behind ``lipschitz``: the field's gradient (inside the grid, clamped
+    along some axes, and beyond a corner) is never longer than L; a distance transform's
+    L is sqrt(3)."""
+    rng = np.random.default_rng(seed)
+    occ = distance_field(rng.uniform(-0.15, 0.15, (int(rng.integers(1, 80)), 3)), voxel_m=voxel)
+    lip = occ.lipschitz
+    assert lip <= np.sqrt(3.0) + 1e-9
+    _, g = occ.distance(rng.uniform(-0.6, 0.6, (20_000, 3)))
+    assert np.all(np.linalg.norm(g, axis=1) <= lip + 1e-12)
 
 
 @settings(max_examples=15, deadline=None)
@@ -313,6 +328,48 @@ def test_culled_scene_term_equals_the_exhaustive_one(panda) -> None:
     for a, b in zip(term.penetrations(kin, cull=False), term.penetrations(kin), strict=True):
         assert np.array_equal(a, b)
     assert (cull.slot >= 0).sum() < 0.9 * cull.slot.size  # points were skipped
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 10_000), exact=st.booleans())
+def test_gradient_at_the_active_rows_only_equals_the_full_pass(seed: int, exact: bool) -> None:
+    """``evaluate`` looks phi's gradient up at its active rows only: the same rows and
+    Jacobians, bit for bit, as taking them from a gradient pass over every evaluated
+    point."""
+    panda = load_panda()
+    rng = np.random.default_rng(seed)
+    Q = Q_READY[None] + rng.normal(0.0, 0.3, (10, 7))
+    kin = compute_kinematics(panda, Q)
+    c = np.asarray(kin.T_world_tcp[:, :3, 3])
+    occ = distance_field(
+        np.concatenate([c + rng.normal(0, 0.06, c.shape) for _ in range(6)]), voxel_m=0.01
+    )
+    occ = dataclasses.replace(occ, cloud=occ.points)
+    T0 = kin.T_world_tcp[0]
+    ref = placement_reference(T0, n_samples=20)
+    term = _term(panda, occ, T0, T0, ref, scene_object_margin_m=0.02, scene_exact_near=exact)
+    T = kin.n_knots
+    term = dataclasses.replace(
+        term,
+        exempt=np.zeros((T, term.bound.size), bool),
+        point_bound=np.full((T, term.points_obj.shape[0]), 0.02),
+    )
+    res = term.evaluate(kin)
+    g = term._sparse_gaps(kin, gradient=True, cull=True)
+    te, ee = np.nonzero(g.elem > 0)
+    tk, kk = np.nonzero(g.point > 0)
+    assert te.size > 5 and tk.size > 0  # the test has active rows of both kinds
+    rows = g.slot[te, ee]
+    Je = _rowwise_point_jacobian(kin, te, g.elem_pos[rows], term.joint[ee])
+    Jk = _rowwise_point_jacobian(kin, tk, g.held[tk, kk], np.full(tk.shape, 7))
+    J = np.concatenate(
+        [
+            -np.einsum("ri,rij->rj", g.elem_grad[rows], Je),
+            -np.einsum("ri,rij->rj", g.point_grad[tk, kk], Jk),
+        ]
+    )[:, None, :]
+    assert res.J is not None and np.array_equal(res.J, J)
+    assert np.array_equal(res.r[:, 0], np.concatenate([g.elem[te, ee], g.point[tk, kk]]))
 
 
 def test_grasp_penetration_at_one_configuration(panda) -> None:
