@@ -109,60 +109,64 @@ class SceneOccupancy:
         L = float(np.sqrt(max(S, S - min(sq) + 1.0)))
         return L if np.isfinite(L) and np.all(np.isfinite(g)) else float("inf")
 
+    @functools.cached_property
+    def _grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per axis as (3, 1) columns: the first and last voxel centre (m), the largest
+        cell index and the flat-index stride; (8, 1) the flat offsets of a cell's corners
+        from its first, in the order 000, 010, 001, 011, 100, 110, 101, 111 (xyz): the
+        x pairs are rows [:4] and [4:], then the y pairs of those [0::2] and [1::2]."""
+        n = np.array(self.shape)
+        lo = np.asarray(self.origin, dtype=float).reshape(3, 1)
+        hi = lo + (n.reshape(3, 1) - 1) * self.voxel_m
+        stride = np.array([n[1] * n[2], n[2], 1])
+        dx, dy, dz = stride * (n >= 2)  # a single-voxel axis: both corners the same
+        off = np.array([0, dy, dz, dy + dz, dx, dx + dy, dx + dz, dx + dy + dz])
+        return lo, hi, np.maximum(n - 2, 0).reshape(3, 1), stride.reshape(3, 1), off[:, None]
+
     def distance(self, p: np.ndarray, *, gradient: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance (N,) m and its gradient (N, 3) at world points ``p`` (N, 3).
 
         Trilinear interpolation of the voxel-centre values; the gradient is exact for
-        the interpolant (zeros when ``gradient`` is False).
+        the interpolant (zeros when ``gradient`` is False). Computed on (3, N) and (8, N)
+        arrays, one numpy call per step for all axes or corners: each value is the same,
+        bit for bit, as per axis and per corner.
         """
         p = np.asarray(p, dtype=float).reshape(-1, 3)
         v = self.voxel_m
-        flat = self._flat
-        nx, ny, nz = self.shape
-        cols = []
-        for k, n in enumerate((nx, ny, nz)):
-            lo = float(self.origin[k])
-            hi = lo + (n - 1) * v
-            pk = np.ascontiguousarray(p[:, k])
-            pck = np.minimum(np.maximum(pk, lo), hi)  # = np.clip(p, origin, hi)
-            uk = (pck - lo) / v
-            ik = np.minimum(np.maximum(np.floor(uk).astype(int), 0), max(n - 2, 0))
-            fk = np.minimum(np.maximum(uk - ik, 0.0), 1.0)
-            cols.append((pk - pck, ik, fk, 1 if n >= 2 else 0))
-        (ox, x0, fx, sx), (oy, y0, fy, sy), (oz, z0, fz, sz) = cols
+        lo, hi, top, stride, off = self._grid
+        P = np.ascontiguousarray(p.T)  # (3, N)
+        pc = np.minimum(np.maximum(P, lo), hi)  # = np.clip(p, origin, hi)
+        u = (pc - lo) / v
+        i = np.minimum(np.maximum(np.floor(u).astype(int), 0), top)
+        f = np.minimum(np.maximum(u - i, 0.0), 1.0)
+        o = P - pc
+        ox, oy, oz = o
         outside = np.sqrt(ox * ox + oy * oy + oz * oz)  # = np.linalg.norm(out, axis=1)
-        # corner (i, j, k) of the cell at flat index ((x0 + i) ny + y0 + j) nz + z0 + k
-        base = (x0 * ny + y0) * nz + z0
-        dx1, dy1, dz1 = sx * ny * nz, sy * nz, sz
-        c000, c100 = flat[base], flat[base + dx1]
-        c010, c110 = flat[base + dy1], flat[base + dx1 + dy1]
-        c001, c101 = flat[base + dz1], flat[base + dx1 + dz1]
-        c011, c111 = flat[base + dy1 + dz1], flat[base + dx1 + dy1 + dz1]
-        c00 = c000 + (c100 - c000) * fx
-        c10 = c010 + (c110 - c010) * fx
-        c01 = c001 + (c101 - c001) * fx
-        c11 = c011 + (c111 - c011) * fx
-        c0 = c00 + (c10 - c00) * fy
-        c1 = c01 + (c11 - c01) * fy
-        d = c0 + (c1 - c0) * fz + outside
+        # the cell's corners at flat index ((x0 + i) ny + y0 + j) nz + z0 + k
+        c = self._flat.take((i[0] * stride[0] + i[1] * stride[1]) + i[2] + off)  # (8, N)
+        fx, fy, fz = f
+        ex = c[4:] - c[:4]  # x differences of the y-z corners 00, 10, 01, 11
+        cx = c[:4] + ex * fx  # c00, c10, c01, c11
+        ey = cx[1::2] - cx[0::2]  # c10 - c00, c11 - c01
+        c0, c1 = cx[0::2] + ey * fy
+        gz = c1 - c0
+        d = c0 + gz * fz + outside
         grad = np.zeros_like(p)
         if gradient:
             gx = (
-                (1 - fy) * (1 - fz) * (c100 - c000)
-                + fy * (1 - fz) * (c110 - c010)
-                + (1 - fy) * fz * (c101 - c001)
-                + fy * fz * (c111 - c011)
+                (1 - fy) * (1 - fz) * ex[0]
+                + fy * (1 - fz) * ex[1]
+                + (1 - fy) * fz * ex[2]
+                + fy * fz * ex[3]
             )
-            gy = (1 - fz) * (c10 - c00) + fz * (c11 - c01)
-            gz = c1 - c0
+            gy = (1 - fz) * ey[0] + fz * ey[1]
             # clamped axes: the interpolant is constant there, the distance to the grid grows
             grad[:, 0] = gx / v * (ox == 0.0)
             grad[:, 1] = gy / v * (oy == 0.0)
             grad[:, 2] = gz / v * (oz == 0.0)
             beyond = outside > 0.0
             if beyond.any():
-                out = np.stack([ox, oy, oz], axis=1)
-                grad[beyond] += out[beyond] / outside[beyond, None]
+                grad[beyond] += o[:, beyond].T / outside[beyond, None]
         return d, grad
 
 

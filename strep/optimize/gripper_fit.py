@@ -266,7 +266,7 @@ def check_fit(
     T = np.asarray(T_world_tcp, float)
     own_pts = _near_approach(hulls, T, approach_m, own_points_world, jaw_margin_m)
     own, own_k = 0.0, None
-    for s in np.linspace(0.0, approach_m, APPROACH_STEPS):
+    for s in _approach_offsets(approach_m):
         Ts = T.copy()
         Ts[:3, 3] = T[:3, 3] - s * T[:3, 2]
         d, k = penetration(grown, to_tcp(Ts, own_pts), hulls.side, open_m)
@@ -285,6 +285,13 @@ def check_fit(
         scene_link=hulls.link[scene_k] if scene_bad and scene_k is not None else None,
         fits=not (own_bad or scene_bad),
     )
+
+
+def _approach_offsets(approach_m: float) -> list[float]:
+    """The TCP's offsets back along its z checked on the approach, m: ``APPROACH_STEPS``
+    from 0 to ``approach_m``, each once (one when ``approach_m`` is 0: the same pose six
+    times has the same deepest point)."""
+    return list(dict.fromkeys(np.linspace(0.0, approach_m, APPROACH_STEPS).tolist()))
 
 
 def _near_approach(
@@ -410,7 +417,7 @@ def fits_any(
             return False
     polys = [(A, b) for A, b, s in zip(hulls.A, hulls.b, hulls.side, strict=True) if s == 0]
     own = _near_approach(hulls, T, approach_m, own_points_world, JAW_MARGIN_M)
-    for s in np.linspace(0.0, approach_m, APPROACH_STEPS):
+    for s in _approach_offsets(approach_m):
         Ts = T.copy()
         Ts[:3, 3] = T[:3, 3] - s * T[:3, 2]
         if penetration(polys, to_tcp(Ts, own))[0] > own_tol_m:

@@ -279,9 +279,11 @@ def to_world(T: np.ndarray, points_tcp: np.ndarray) -> np.ndarray:
     return points_tcp @ T[:3, :3].T + T[:3, 3]
 
 
-def test_the_points_left_out_of_the_approach_change_no_depth(hulls) -> None:
-    """check_fit's own-cloud depth (only the points near the approach are transformed)
-    against every point at every approach pose."""
+@pytest.mark.parametrize("approach_m", [0.1, 0.0])
+def test_the_points_left_out_of_the_approach_change_no_depth(hulls, approach_m) -> None:
+    """check_fit's own-cloud depth (only the points near the approach are transformed,
+    each approach pose once: one when the approach is 0, as the release sweep asks)
+    against every point at every one of the ``APPROACH_STEPS`` poses."""
     from strep.optimize.gripper_fit import APPROACH_STEPS, JAW_MARGIN_M, to_tcp
 
     rng = np.random.default_rng(11)
@@ -298,14 +300,15 @@ def test_the_points_left_out_of_the_approach_change_no_depth(hulls) -> None:
             for (A, b), s in zip(hulls.at_opening(w), hulls.side, strict=True)
         ]
         want, want_k = 0.0, None
-        for s in np.linspace(0.0, 0.1, APPROACH_STEPS):
+        for s in np.linspace(0.0, approach_m, APPROACH_STEPS):
             Ts = T.copy()
             Ts[:3, 3] = T[:3, 3] - s * T[:3, 2]
             d, k = _brute_penetration(grown, to_tcp(Ts, own), hulls.side, w)
             if d > want:
                 want, want_k = d, k
-        fit = check_fit(hulls, T, w, own, None)
+        fit = check_fit(hulls, T, w, own, None, approach_m=approach_m)
         assert fit.own_m == want
         assert (fit.own_link is None) == (want <= 0.001 or want_k is None)
+        assert fit.own_link is None or fit.own_link == hulls.link[want_k]
         seen += want > 0
     assert seen > 5

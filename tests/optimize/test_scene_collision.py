@@ -203,6 +203,73 @@ def test_distance_flat_lookup_equals_3d_indexing(seed: int, shape) -> None:
     assert np.array_equal(d, _distance_reference(occ, q))
 
 
+def _distance_per_axis(occ, p):
+    """The look-up and its gradient per axis and per corner (the field's version of
+    ``8b8766a``), for the bit-for-bit comparison with the (3, N) / (8, N) one."""
+    v, flat = occ.voxel_m, np.ascontiguousarray(occ.sdf, dtype=float).ravel()
+    nx, ny, nz = occ.shape
+    cols = []
+    for k, n in enumerate((nx, ny, nz)):
+        lo = float(occ.origin[k])
+        hi = lo + (n - 1) * v
+        pk = np.ascontiguousarray(p[:, k])
+        pck = np.minimum(np.maximum(pk, lo), hi)
+        uk = (pck - lo) / v
+        ik = np.minimum(np.maximum(np.floor(uk).astype(int), 0), max(n - 2, 0))
+        fk = np.minimum(np.maximum(uk - ik, 0.0), 1.0)
+        cols.append((pk - pck, ik, fk, 1 if n >= 2 else 0))
+    (ox, x0, fx, sx), (oy, y0, fy, sy), (oz, z0, fz, sz) = cols
+    outside = np.sqrt(ox * ox + oy * oy + oz * oz)
+    base = (x0 * ny + y0) * nz + z0
+    dx1, dy1, dz1 = sx * ny * nz, sy * nz, sz
+    c000, c100 = flat[base], flat[base + dx1]
+    c010, c110 = flat[base + dy1], flat[base + dx1 + dy1]
+    c001, c101 = flat[base + dz1], flat[base + dx1 + dz1]
+    c011, c111 = flat[base + dy1 + dz1], flat[base + dx1 + dy1 + dz1]
+    c00, c10 = c000 + (c100 - c000) * fx, c010 + (c110 - c010) * fx
+    c01, c11 = c001 + (c101 - c001) * fx, c011 + (c111 - c011) * fx
+    c0, c1 = c00 + (c10 - c00) * fy, c01 + (c11 - c01) * fy
+    d = c0 + (c1 - c0) * fz + outside
+    gx = (
+        (1 - fy) * (1 - fz) * (c100 - c000)
+        + fy * (1 - fz) * (c110 - c010)
+        + (1 - fy) * fz * (c101 - c001)
+        + fy * fz * (c111 - c011)
+    )
+    gy = (1 - fz) * (c10 - c00) + fz * (c11 - c01)
+    grad = np.stack([gx / v * (ox == 0.0), gy / v * (oy == 0.0), (c1 - c0) / v * (oz == 0.0)], 1)
+    beyond = outside > 0.0
+    out = np.stack([ox, oy, oz], axis=1)
+    grad[beyond] += out[beyond] / outside[beyond, None]
+    return d, grad
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    shape=st.sampled_from([None, (1, 4, 3), (2, 1, 1), (3, 3, 1), (1, 1, 1)]),
+    n=st.sampled_from([0, 1, 7, 3000]),
+)
+def test_distance_on_stacked_axes_equals_the_per_axis_lookup(seed: int, shape, n: int) -> None:
+    """The (3, N) / (8, N) look-up gives the per-axis one's distances and gradients bit
+    for bit (inside, on cell faces, clamped, outside the grid)."""
+    from strep.grounding.occupancy import SceneOccupancy
+
+    rng = np.random.default_rng(seed)
+    if shape is None:
+        occ = distance_field(rng.uniform(-0.1, 0.1, (40, 3)), voxel_m=0.01)
+    else:
+        sdf = rng.normal(0.0, 0.05, shape)
+        occ = SceneOccupancy(rng.normal(0.0, 0.05, 3), 0.02, sdf, 0, 0.0, np.zeros((0, 3)))
+    q = rng.uniform(-0.3, 0.3, (n, 3))
+    q[: n // 3] = occ.origin + rng.integers(-3, 12, (n // 3, 3)) * 0.5 * occ.voxel_m
+    for gradient in (True, False):
+        d, g = occ.distance(q, gradient=gradient)
+        d_ref, g_ref = _distance_per_axis(occ, q)
+        assert np.array_equal(d, d_ref)
+        assert np.array_equal(g, g_ref if gradient else np.zeros_like(q))
+
+
 def test_occlusion_shadow_makes_a_seen_face_a_slab() -> None:
     """A wall seen from the front: just behind its face the field is negative (inside),
     so a sphere that gets through the face is pushed back toward the camera."""
