@@ -21,6 +21,7 @@ from strep.optimize.scene_collision import SceneClearance, scene_clearance, surf
 from strep.optimize.select import select_grasp
 from strep.optimize.settings import OptimizerSettings
 from strep.optimize.synthetic import box_points, placement_reference, top_grasps
+from strep.optimize.terms import _rowwise_point_jacobian
 from strep.scene import Camera, Scene
 
 from .test_optimize_terms_fd import check_fd
@@ -139,6 +140,20 @@ def test_distance_lipschitz_constant_bounds_the_field(seed: int, voxel: float) -
     assert np.all(np.abs(dp - dq) <= lip * np.linalg.norm(p - q, axis=1) + 1e-12)
 
 
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), voxel=st.sampled_from([0.01, 0.013, 0.03]))
+def test_distance_gradient_norm_is_at_most_the_lipschitz_constant(seed: int, voxel: float) -> None:
+    """The argument behind ``lipschitz``: the field's gradient (inside the grid, clamped
+    along some axes, and beyond a corner) is never longer than L; a distance transform's
+    L is sqrt(3)."""
+    rng = np.random.default_rng(seed)
+    occ = distance_field(rng.uniform(-0.15, 0.15, (int(rng.integers(1, 80)), 3)), voxel_m=voxel)
+    lip = occ.lipschitz
+    assert lip <= np.sqrt(3.0) + 1e-9
+    _, g = occ.distance(rng.uniform(-0.6, 0.6, (20_000, 3)))
+    assert np.all(np.linalg.norm(g, axis=1) <= lip + 1e-12)
+
+
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 10_000), flat=st.booleans())
 def test_inside_distance_on_the_cropped_box_equals_the_whole_grid(seed: int, flat: bool) -> None:
@@ -186,6 +201,73 @@ def test_distance_flat_lookup_equals_3d_indexing(seed: int, shape) -> None:
     q = rng.uniform(-0.3, 0.3, (500, 3))
     d, _ = occ.distance(q, gradient=True)
     assert np.array_equal(d, _distance_reference(occ, q))
+
+
+def _distance_per_axis(occ, p):
+    """The look-up and its gradient per axis and per corner (the field's version of
+    ``8b8766a``), for the bit-for-bit comparison with the (3, N) / (8, N) one."""
+    v, flat = occ.voxel_m, np.ascontiguousarray(occ.sdf, dtype=float).ravel()
+    nx, ny, nz = occ.shape
+    cols = []
+    for k, n in enumerate((nx, ny, nz)):
+        lo = float(occ.origin[k])
+        hi = lo + (n - 1) * v
+        pk = np.ascontiguousarray(p[:, k])
+        pck = np.minimum(np.maximum(pk, lo), hi)
+        uk = (pck - lo) / v
+        ik = np.minimum(np.maximum(np.floor(uk).astype(int), 0), max(n - 2, 0))
+        fk = np.minimum(np.maximum(uk - ik, 0.0), 1.0)
+        cols.append((pk - pck, ik, fk, 1 if n >= 2 else 0))
+    (ox, x0, fx, sx), (oy, y0, fy, sy), (oz, z0, fz, sz) = cols
+    outside = np.sqrt(ox * ox + oy * oy + oz * oz)
+    base = (x0 * ny + y0) * nz + z0
+    dx1, dy1, dz1 = sx * ny * nz, sy * nz, sz
+    c000, c100 = flat[base], flat[base + dx1]
+    c010, c110 = flat[base + dy1], flat[base + dx1 + dy1]
+    c001, c101 = flat[base + dz1], flat[base + dx1 + dz1]
+    c011, c111 = flat[base + dy1 + dz1], flat[base + dx1 + dy1 + dz1]
+    c00, c10 = c000 + (c100 - c000) * fx, c010 + (c110 - c010) * fx
+    c01, c11 = c001 + (c101 - c001) * fx, c011 + (c111 - c011) * fx
+    c0, c1 = c00 + (c10 - c00) * fy, c01 + (c11 - c01) * fy
+    d = c0 + (c1 - c0) * fz + outside
+    gx = (
+        (1 - fy) * (1 - fz) * (c100 - c000)
+        + fy * (1 - fz) * (c110 - c010)
+        + (1 - fy) * fz * (c101 - c001)
+        + fy * fz * (c111 - c011)
+    )
+    gy = (1 - fz) * (c10 - c00) + fz * (c11 - c01)
+    grad = np.stack([gx / v * (ox == 0.0), gy / v * (oy == 0.0), (c1 - c0) / v * (oz == 0.0)], 1)
+    beyond = outside > 0.0
+    out = np.stack([ox, oy, oz], axis=1)
+    grad[beyond] += out[beyond] / outside[beyond, None]
+    return d, grad
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    shape=st.sampled_from([None, (1, 4, 3), (2, 1, 1), (3, 3, 1), (1, 1, 1)]),
+    n=st.sampled_from([0, 1, 7, 3000]),
+)
+def test_distance_on_stacked_axes_equals_the_per_axis_lookup(seed: int, shape, n: int) -> None:
+    """The (3, N) / (8, N) look-up gives the per-axis one's distances and gradients bit
+    for bit (inside, on cell faces, clamped, outside the grid)."""
+    from strep.grounding.occupancy import SceneOccupancy
+
+    rng = np.random.default_rng(seed)
+    if shape is None:
+        occ = distance_field(rng.uniform(-0.1, 0.1, (40, 3)), voxel_m=0.01)
+    else:
+        sdf = rng.normal(0.0, 0.05, shape)
+        occ = SceneOccupancy(rng.normal(0.0, 0.05, 3), 0.02, sdf, 0, 0.0, np.zeros((0, 3)))
+    q = rng.uniform(-0.3, 0.3, (n, 3))
+    q[: n // 3] = occ.origin + rng.integers(-3, 12, (n // 3, 3)) * 0.5 * occ.voxel_m
+    for gradient in (True, False):
+        d, g = occ.distance(q, gradient=gradient)
+        d_ref, g_ref = _distance_per_axis(occ, q)
+        assert np.array_equal(d, d_ref)
+        assert np.array_equal(g, g_ref if gradient else np.zeros_like(q))
 
 
 def test_occlusion_shadow_makes_a_seen_face_a_slab() -> None:
@@ -313,6 +395,48 @@ def test_culled_scene_term_equals_the_exhaustive_one(panda) -> None:
     for a, b in zip(term.penetrations(kin, cull=False), term.penetrations(kin), strict=True):
         assert np.array_equal(a, b)
     assert (cull.slot >= 0).sum() < 0.9 * cull.slot.size  # points were skipped
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 10_000), exact=st.booleans())
+def test_gradient_at_the_active_rows_only_equals_the_full_pass(seed: int, exact: bool) -> None:
+    """``evaluate`` looks phi's gradient up at its active rows only: the same rows and
+    Jacobians, bit for bit, as taking them from a gradient pass over every evaluated
+    point."""
+    panda = load_panda()
+    rng = np.random.default_rng(seed)
+    Q = Q_READY[None] + rng.normal(0.0, 0.3, (10, 7))
+    kin = compute_kinematics(panda, Q)
+    c = np.asarray(kin.T_world_tcp[:, :3, 3])
+    occ = distance_field(
+        np.concatenate([c + rng.normal(0, 0.06, c.shape) for _ in range(6)]), voxel_m=0.01
+    )
+    occ = dataclasses.replace(occ, cloud=occ.points)
+    T0 = kin.T_world_tcp[0]
+    ref = placement_reference(T0, n_samples=20)
+    term = _term(panda, occ, T0, T0, ref, scene_object_margin_m=0.02, scene_exact_near=exact)
+    T = kin.n_knots
+    term = dataclasses.replace(
+        term,
+        exempt=np.zeros((T, term.bound.size), bool),
+        point_bound=np.full((T, term.points_obj.shape[0]), 0.02),
+    )
+    res = term.evaluate(kin)
+    g = term._sparse_gaps(kin, gradient=True, cull=True)
+    te, ee = np.nonzero(g.elem > 0)
+    tk, kk = np.nonzero(g.point > 0)
+    assert te.size > 5 and tk.size > 0  # the test has active rows of both kinds
+    rows = g.slot[te, ee]
+    Je = _rowwise_point_jacobian(kin, te, g.elem_pos[rows], term.joint[ee])
+    Jk = _rowwise_point_jacobian(kin, tk, g.held[tk, kk], np.full(tk.shape, 7))
+    J = np.concatenate(
+        [
+            -np.einsum("ri,rij->rj", g.elem_grad[rows], Je),
+            -np.einsum("ri,rij->rj", g.point_grad[tk, kk], Jk),
+        ]
+    )[:, None, :]
+    assert res.J is not None and np.array_equal(res.J, J)
+    assert np.array_equal(res.r[:, 0], np.concatenate([g.elem[te, ee], g.point[tk, kk]]))
 
 
 def test_grasp_penetration_at_one_configuration(panda) -> None:
