@@ -73,6 +73,9 @@ SURFACE_SPACING_M = 0.02
 #: The surface points are grouped into balls of at most this radius; a ball provably
 #: farther from the scene than its points' bounds is not evaluated point by point, m.
 CLUSTER_M = 0.03
+#: The balls are grouped, per frame, into balls of about this radius holding them (their
+#: centres within it of a group's centre); a group provably clear is skipped whole, m.
+GROUP_M = 0.06
 #: Skip the balls provably far from the scene (False: evaluate every point, the same
 #: result more slowly; for the ablation in ``benchmarks/scene_term_cull.py``).
 CULL = True
@@ -115,11 +118,83 @@ class Clusters:
         first = np.repeat(self.start[c] - np.cumsum(counts) + counts, counts)
         return t_idx, self.order[first + np.arange(t_idx.size)]
 
+    @functools.cached_property
+    def groups(self) -> Groups:
+        """The clusters grouped into balls per frame (:data:`GROUP_M`)."""
+        return make_groups(self)
+
     def upper(self, values: np.ndarray) -> np.ndarray:
         """Per cluster, the largest of ``values`` (..., P) over its points: (..., C)."""
         if values.shape[-1] == 0:
             return np.zeros((*values.shape[:-1], 0))
         return np.maximum.reduceat(values[..., self.order], self.start[:-1], axis=-1)
+
+
+@dataclass(frozen=True)
+class Groups:
+    """Clusters grouped into balls that hold them: group g has frame ``joint[g]``,
+    centre ``centre[g]`` (3,) in it and ``radius[g]``, m (every point of its clusters
+    lies within it); ``of`` (C,) each cluster's group."""
+
+    joint: np.ndarray
+    centre: np.ndarray
+    radius: np.ndarray
+    of: np.ndarray
+
+    @functools.cached_property
+    def _order(self) -> tuple[np.ndarray, np.ndarray]:
+        """The clusters ordered by group (C,) and where each group starts in it (G,)."""
+        order = np.argsort(self.of, kind="stable")
+        return order, np.searchsorted(self.of[order], np.arange(self.joint.size))
+
+    def upper(self, values: np.ndarray) -> np.ndarray:
+        """Per group, the largest of ``values`` (T, C) over its clusters: (T, G)."""
+        order, start = self._order
+        return np.maximum.reduceat(values[:, order], start, axis=1)
+
+
+def make_groups(cl: Clusters, radius: float = GROUP_M) -> Groups:
+    """The clusters of ``cl`` grouped per frame: group centres a farthest-point subsample
+    of the cluster centres (:func:`_thin`), each cluster to its nearest; a group's radius
+    is the largest centre distance plus cluster radius of its clusters."""
+    joint: list[int] = []
+    centres: list[np.ndarray] = []
+    radii: list[float] = []
+    of = np.zeros(cl.joint.size, int)
+    for j in np.unique(cl.joint):
+        idx = np.nonzero(cl.joint == j)[0]
+        cen = _thin(cl.centre[idx], radius)
+        near = np.argmin(np.linalg.norm(cl.centre[idx][:, None] - cen[None], axis=2), axis=1)
+        for g in range(cen.shape[0]):
+            members = idx[near == g]
+            if members.size == 0:
+                continue
+            of[members] = len(joint)
+            joint.append(int(j))
+            centres.append(cen[g])
+            dist = np.linalg.norm(cl.centre[members] - cen[g], axis=1) + cl.radius[members]
+            radii.append(float(np.max(dist)))
+    return Groups(
+        np.array(joint, int), np.array(centres, float).reshape(-1, 3), np.array(radii), of
+    )
+
+
+def frame_points(pose: np.ndarray, frame: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """(T, C, 3) world positions of points ``local`` (C, 3) given in frames ``frame``
+    (C,) of ``pose`` (T, F, 4, 4): one matrix product per frame for all knots. For the
+    culling tests only (rounded differently from the per-point products of the terms'
+    own positions, by ~1e-16 m: within the tests' 1e-9 m slack)."""
+    T, C = pose.shape[0], frame.size
+    if C and np.all(frame == frame[0]):
+        f = int(frame[0])
+        R = pose[:, f, :3, :3].reshape(3 * T, 3)
+        out = (R @ local.T).reshape(T, 3, C).transpose(0, 2, 1)
+        return out + pose[:, f, None, :3, 3]
+    out = np.empty((T, C, 3))
+    for f in np.unique(frame):
+        k = np.nonzero(frame == f)[0]
+        out[:, k] = frame_points(pose, np.full(k.size, f), local[k])
+    return out
 
 
 def _thin(points: np.ndarray, radius: float) -> np.ndarray:
@@ -250,6 +325,22 @@ class _Gaps(NamedTuple):
     held: np.ndarray
 
 
+class _Active(NamedTuple):
+    """The hinge's active rows (gap > 0): elements ``elem`` (R,) at knots ``t_elem`` with
+    gaps ``elem_gap`` and world positions ``elem_pos`` (R, 3); held points ``point`` (R',)
+    at knots ``t_point`` with gaps ``point_gap``; ``held`` (T, K, 3) every held point in
+    the world, m."""
+
+    t_elem: np.ndarray
+    elem: np.ndarray
+    elem_gap: np.ndarray
+    elem_pos: np.ndarray
+    t_point: np.ndarray
+    point: np.ndarray
+    point_gap: np.ndarray
+    held: np.ndarray
+
+
 @dataclass(frozen=True)
 class SceneClearance:
     """The scene-collision hinge (module docstring), weight [cost]/[m^2].
@@ -321,50 +412,55 @@ class SceneClearance:
         return self.surface.clusters.upper(np.maximum(self.bound, self.radius)[S:])
 
     def _near(
-        self, cl: Clusters, centres: np.ndarray, bound: np.ndarray
+        self, cl: Clusters, pose: np.ndarray, bound: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """Knot and point indices (N,) of the points in clusters that may be within their
-        bound of the scene, ordered by knot: a cluster (world centre ``centres`` (T, C,
-        3), radius R) is left out at a knot when phi(c) - L R exceeds ``bound`` (T, C) or
-        (C,), the largest bound of its points there (L the field's Lipschitz constant,
-        :attr:`SceneOccupancy.lipschitz`): none of its points can then be active."""
-        T, C = centres.shape[:2]
-        dc, _ = self.occupancy.distance(centres.reshape(-1, 3), gradient=False)
+        bound of the scene, ordered by knot. The clusters' frames at the knots are
+        ``pose`` (T, F, 4, 4) (indexed by :attr:`Clusters.joint`); ``bound`` (T, C) or
+        (C,) the largest bound of each cluster's points there. A ball (world centre c,
+        radius R) is left out at a knot when phi(c) - L R exceeds the largest bound of its
+        points (L the field's Lipschitz constant, :attr:`SceneOccupancy.lipschitz`): none
+        of its points can then be active. The groups of clusters
+        (:attr:`Clusters.groups`) are tested first, then the clusters of the groups not
+        left out."""
+        T, C = pose.shape[0], cl.joint.size
         L = self.occupancy.lipschitz
-        if np.isfinite(L):
-            near = ~(dc.reshape(T, C) - L * cl.radius > bound + 1e-9)
-        else:
-            near = np.ones((T, C), bool)
-        tn, cn = np.nonzero(near)
-        return cl.members(tn, cn)
+        bound = np.broadcast_to(bound, (T, C))
+        if not np.isfinite(L) or C == 0:
+            return cl.members(*np.nonzero(np.ones((T, C), bool)))
+        gr = cl.groups
+        dg, _ = self.occupancy.distance(
+            frame_points(pose, gr.joint, gr.centre).reshape(-1, 3), gradient=False
+        )
+        open_g = ~(dg.reshape(T, -1) - L * gr.radius > gr.upper(bound) + 1e-9)  # (T, G)
+        tn, cn = np.nonzero(open_g[:, gr.of])
+        cc = frame_points(pose, cl.joint, cl.centre)[tn, cn]
+        dc, _ = self.occupancy.distance(cc, gradient=False)
+        near = ~(dc - L * cl.radius[cn] > bound[tn, cn] + 1e-9)
+        return cl.members(tn[near], cn[near])
 
     def _element_rows(
         self, kin: TrajectoryKinematics, *, gradient: bool, cull: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The robot elements evaluated: (slot (T, E) int, row of each (t, e) in the other
-        arrays, -1 when not evaluated), distance (N,), gradient (N, 3), position (N, 3)."""
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The robot elements evaluated, one row per (knot, element): knot (N,), element
+        (N,), distance (N,), gradient (N, 3), position (N, 3) (every sphere at every
+        knot, then the surface points not culled, by knot)."""
         sf = self.surface
         T, S = kin.n_knots, self.sphere_idx.size
-        E = S + sf.joint.size
         c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))
         cs = c[:, self.sphere_idx].reshape(-1, 3)
         if cull and sf.joint.size:
-            cl = sf.clusters
-            M = kin.oMi[:, cl.joint]  # (T, C, 4, 4)
-            cc = (M[..., :3, :3] @ cl.centre[:, :, None])[..., 0] + M[..., :3, 3]
-            t_idx, p_idx = self._near(cl, cc, self._surface_bound)
+            t_idx, p_idx = self._near(sf.clusters, kin.oMi, self._surface_bound)
         else:
             t_idx = np.repeat(np.arange(T), sf.joint.size)
             p_idx = np.tile(np.arange(sf.joint.size), T)
         M = kin.oMi[t_idx, sf.joint[p_idx]]  # (N, 4, 4)
         sp = (M[:, :3, :3] @ sf.point_joint[p_idx][:, :, None])[..., 0] + M[:, :3, 3]
         pos = np.concatenate([cs, sp])
-        b = np.concatenate([np.tile(self.bound[:S], T), self.bound[S + p_idx]])
-        d, g = self.phi(pos, b, gradient=gradient)
-        slot = np.full((T, E), -1, int)
-        slot[:, :S] = np.arange(T * S).reshape(T, S)
-        slot[t_idx, S + p_idx] = T * S + np.arange(t_idx.size)
-        return slot, d, g, pos
+        t = np.concatenate([np.repeat(np.arange(T), S), t_idx])
+        e = np.concatenate([np.tile(np.arange(S), T), S + p_idx])
+        d, g = self.phi(pos, self.bound[e], gradient=gradient)
+        return t, e, d, g, pos
 
     def _held_points(self, kin: TrajectoryKinematics) -> tuple[np.ndarray, np.ndarray]:
         """(T, K, 3) the held points in the world, and (T, 4, 4) the object poses."""
@@ -374,23 +470,32 @@ class SceneClearance:
         pts = (T_obj[:, :3, :3] @ self.points_obj.T).transpose(0, 2, 1) + T_obj[:, None, :3, 3]
         return pts, T_obj
 
-    def _sparse_gaps(self, kin: TrajectoryKinematics, *, gradient: bool, cull: bool) -> _Gaps:
-        slot, de, ge, pos = self._element_rows(kin, gradient=gradient, cull=cull)
-        seen = slot >= 0
-        elem_gap = np.full(slot.shape, -np.inf)
-        elem_gap[seen] = np.broadcast_to(self.bound[None, :], slot.shape)[seen] - de[slot[seen]]
-        elem_gap[self.exempt] = -np.inf
+    def _held_rows(
+        self, kin: TrajectoryKinematics, *, gradient: bool, cull: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The held points evaluated: knot (N,), point (N,), distance (N,), gradient
+        (N, 3), and every held point in the world (T, K, 3)."""
         pts, T_obj = self._held_points(kin)
         T, K = pts.shape[:2]
         if cull and K:
             cl = self.held_clusters
-            cc = (T_obj[:, :3, :3] @ cl.centre.T).transpose(0, 2, 1) + T_obj[:, None, :3, 3]
-            tk, kk = self._near(cl, cc, cl.upper(self.point_bound))
+            tk, kk = self._near(cl, T_obj[:, None], cl.upper(self.point_bound))
         else:
             tk, kk = np.repeat(np.arange(T), K), np.tile(np.arange(K), T)
         dk, gk = self.phi(pts[tk, kk], self.point_bound[tk, kk], gradient=gradient)
-        point_gap = np.full((T, K), -np.inf)
-        point_grad = np.zeros((T, K, 3))
+        return tk, kk, dk, gk, pts
+
+    def _sparse_gaps(self, kin: TrajectoryKinematics, *, gradient: bool, cull: bool) -> _Gaps:
+        t, e, de, ge, pos = self._element_rows(kin, gradient=gradient, cull=cull)
+        T, E = kin.n_knots, self.bound.size
+        slot = np.full((T, E), -1, int)
+        slot[t, e] = np.arange(t.size)
+        elem_gap = np.full((T, E), -np.inf)
+        elem_gap[t, e] = self.bound[e] - de
+        elem_gap[self.exempt] = -np.inf
+        tk, kk, dk, gk, pts = self._held_rows(kin, gradient=gradient, cull=cull)
+        point_gap = np.full(pts.shape[:2], -np.inf)
+        point_grad = np.zeros(pts.shape)
         point_gap[tk, kk] = self.point_bound[tk, kk] - dk
         point_grad[tk, kk] = gk
         return _Gaps(elem_gap, slot, ge, pos, point_gap, point_grad, pts)
@@ -420,21 +525,34 @@ class SceneClearance:
             return np.zeros((0, 3))
         return self.phi(p, bound, gradient=True)[1]
 
+    def _active(self, kin: TrajectoryKinematics) -> _Active:
+        """The hinge's active rows, knot-major as ``np.nonzero`` of the dense gaps
+        (:meth:`_sparse_gaps`) orders them, from the evaluated rows only: elements
+        (not exempt) and held points closer than their bounds."""
+        t, e, de, _, pos = self._element_rows(kin, gradient=False, cull=CULL)
+        gap = self.bound[e] - de  # = _sparse_gaps' elem, row by row
+        ae = np.nonzero((gap > 0) & ~self.exempt[t, e])[0]
+        ae = ae[np.argsort(t[ae] * self.bound.size + e[ae], kind="stable")]
+        tk, kk, dk, _, pts = self._held_rows(kin, gradient=False, cull=CULL)
+        gap_k = self.point_bound[tk, kk] - dk
+        ak = np.nonzero(gap_k > 0)[0]
+        ak = ak[np.argsort(tk[ak] * pts.shape[1] + kk[ak], kind="stable")]
+        return _Active(t[ae], e[ae], gap[ae], pos[ae], tk[ak], kk[ak], gap_k[ak], pts)
+
     def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
         # phi without its gradient at every evaluated point; the gradient only at the
         # active rows (most evaluated points are inactive at most iterations)
-        g = self._sparse_gaps(kin, gradient=False, cull=CULL)
-        te, ee = np.nonzero(g.elem > 0)
-        tk, kk = np.nonzero(g.point > 0)
+        a = self._active(kin)
+        te, ee, tk, kk = a.t_elem, a.elem, a.t_point, a.point
         knots = np.concatenate([te, tk])
-        r = np.concatenate([g.elem[te, ee], g.point[tk, kk]])[:, None]
+        r = np.concatenate([a.elem_gap, a.point_gap])[:, None]
         J = None
         if jacobian:
-            pe = g.elem_pos[g.slot[te, ee]]
-            ge = self._active_gradient(pe, self.bound[ee])
-            gk = self._active_gradient(g.held[tk, kk], self.point_bound[tk, kk])
-            Je = _rowwise_point_jacobian(kin, te, pe, self.joint[ee])  # (R, 3, 7)
-            Jk = _rowwise_point_jacobian(kin, tk, g.held[tk, kk], np.full(tk.shape, 7))
+            pk = a.held[tk, kk]
+            ge = self._active_gradient(a.elem_pos, self.bound[ee])
+            gk = self._active_gradient(pk, self.point_bound[tk, kk])
+            Je = _rowwise_point_jacobian(kin, te, a.elem_pos, self.joint[ee])  # (R, 3, 7)
+            Jk = _rowwise_point_jacobian(kin, tk, pk, np.full(tk.shape, 7))
             # r = bound - phi(p): dr/dq = -grad phi^T J_p
             Je_r = -np.einsum("ri,rij->rj", ge, Je)
             Jk_r = -np.einsum("ri,rij->rj", gk, Jk)

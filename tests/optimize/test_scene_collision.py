@@ -400,9 +400,10 @@ def test_culled_scene_term_equals_the_exhaustive_one(panda) -> None:
 @settings(max_examples=8, deadline=None)
 @given(seed=st.integers(0, 10_000), exact=st.booleans())
 def test_gradient_at_the_active_rows_only_equals_the_full_pass(seed: int, exact: bool) -> None:
-    """``evaluate`` looks phi's gradient up at its active rows only: the same rows and
-    Jacobians, bit for bit, as taking them from a gradient pass over every evaluated
-    point."""
+    """``evaluate`` takes its active rows from the evaluated rows (no dense gaps) and
+    looks phi's gradient up there only: the same rows, in the same order, and Jacobians,
+    bit for bit, as taking them from the dense gaps of a gradient pass over every
+    evaluated point (exempt elements included)."""
     panda = load_panda()
     rng = np.random.default_rng(seed)
     Q = Q_READY[None] + rng.normal(0.0, 0.3, (10, 7))
@@ -418,7 +419,7 @@ def test_gradient_at_the_active_rows_only_equals_the_full_pass(seed: int, exact:
     T = kin.n_knots
     term = dataclasses.replace(
         term,
-        exempt=np.zeros((T, term.bound.size), bool),
+        exempt=rng.random((T, term.bound.size)) < 0.2,
         point_bound=np.full((T, term.points_obj.shape[0]), 0.02),
     )
     res = term.evaluate(kin)
@@ -436,7 +437,39 @@ def test_gradient_at_the_active_rows_only_equals_the_full_pass(seed: int, exact:
         ]
     )[:, None, :]
     assert res.J is not None and np.array_equal(res.J, J)
+    assert np.array_equal(res.knots, np.concatenate([te, tk]))
     assert np.array_equal(res.r[:, 0], np.concatenate([g.elem[te, ee], g.point[tk, kk]]))
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_groups_hold_their_clusters_and_frame_points_match_the_per_point_product(
+    seed: int,
+) -> None:
+    """The culling's first level: every point of a group's clusters lies within the group's
+    radius of its centre, and the cluster and group centres in the world
+    (``frame_points``, one product per frame) are the per-point products to 1e-12 m."""
+    from strep.optimize.scene_collision import frame_points, make_clusters
+
+    rng = np.random.default_rng(seed)
+    joint = rng.integers(0, 3, 400)
+    pts = rng.uniform(-0.15, 0.15, (400, 3))
+    cl = make_clusters(joint, pts)
+    gr = cl.groups
+    for c in range(cl.joint.size):
+        members = cl.order[cl.start[c] : cl.start[c + 1]]
+        g = gr.of[c]
+        assert gr.joint[g] == cl.joint[c] == joint[members[0]]
+        assert np.all(np.linalg.norm(pts[members] - gr.centre[g], axis=1) <= gr.radius[g] + 1e-12)
+    pose = np.repeat(np.eye(4)[None, None], 5, axis=0).repeat(3, axis=1)
+    for t in range(5):
+        for f in range(3):
+            pose[t, f, :3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+            pose[t, f, :3, 3] = rng.normal(size=3)
+    got = frame_points(pose, cl.joint, cl.centre)
+    M = pose[:, cl.joint]
+    want = (M[..., :3, :3] @ cl.centre[:, :, None])[..., 0] + M[..., :3, 3]
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
 
 def test_grasp_penetration_at_one_configuration(panda) -> None:
