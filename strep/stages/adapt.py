@@ -145,7 +145,7 @@ def bind(
         skill, src_scene, src_reply, scene, replies.deploy.model, replies.grasps.model
     )
     target, checks = _checked_axis(
-        root, skill, src_scene, src_reply, scene, replies.deploy.model, target
+        root, skill, src_scene, src_reply, scene, replies.deploy.model, target, obj.registration
     )
     binding = DeploymentBinding(
         strep=BINDING_FORMAT_VERSION,
@@ -263,33 +263,38 @@ def _checked_axis(
     scene: Any,
     reply: DeployReply,
     target: Any,
+    carried: Any = None,
 ) -> tuple[Any, list[str]]:
     """An articulated skill's deployment axis Gamma_g^d (from the deployment cue pixels)
-    against the skill's source axis carried over by registering the hinged body (the
-    target's box in both scenes): :func:`strep.motion.hinge_check.check_deployment_axis`.
-    Returns the target to use and what the check found, in words."""
+    against the skill's source axis carried over by a registration of the hinged
+    structure: :func:`strep.motion.hinge_check.check_deployment_axis`. ``carried`` is
+    the manipulated part's registration (the object frame's; None when the deployment
+    names another object). The part turns about the hinge, and a rotation about the
+    hinge maps the hinge onto itself, so the part's registration carries the source
+    axis direction as the hinged body's does, whatever the part's opening in either
+    scene; without it the hinged body (the target's box in both scenes) is registered
+    (:func:`_hinged_body_registration`). Returns the target to use and what the check
+    found, in words."""
     from dataclasses import replace
 
     import numpy as np
 
     from strep.skill.geometries import get as get_geometry
 
-    src_cue, dep_cue = src_reply.grounding.target, reply.grounding.target
+    dep_cue = reply.grounding.target
     if target.direction is None or not get_geometry(skill.geometry).articulated:
         return target, []
     from strep.geometry.target import Target
     from strep.grounding.errors import GroundingError
-    from strep.grounding.register import register_masks
-    from strep.grounding.segment import segment_object
     from strep.motion.diagnosis import phase_tolerances
     from strep.motion.hinge_check import check_deployment_axis
     from strep.optimize.settings import OptimizerSettings
 
     label = f"{dep_cue.label!r} axis"
     try:
-        src_mask = segment_object(src_scene, src_cue.box, point=src_cue.point, cue="target.box")
-        dep_mask = segment_object(scene, dep_cue.box, point=dep_cue.point, cue="target.box")
-        reg = register_masks(src_scene, src_mask, scene, dep_mask, label=dep_cue.label)
+        reg = carried
+        if reg is None:
+            reg = _hinged_body_registration(src_scene, src_reply, scene, reply)
         with np.load(root / "trajectory.npz", allow_pickle=False) as z:
             poses = np.asarray(z["poses"], dtype=float)
             points_obj = np.asarray(z["points_obj"], dtype=float)
@@ -310,6 +315,21 @@ def _checked_axis(
         return target, []
     assert checked.warning is not None
     return replace(target, direction=checked.direction), [checked.warning]
+
+
+def _hinged_body_registration(
+    src_scene: Any, src_reply: SourceReply, scene: Any, reply: DeployReply
+) -> Any:
+    """The source -> deployment registration of the hinged body: the target's box
+    segmented in both scenes (used when no registration of the manipulated part is at
+    hand). Raises GroundingError when segmentation or registration fails."""
+    from strep.grounding.register import register_masks
+    from strep.grounding.segment import segment_object
+
+    src_cue, dep_cue = src_reply.grounding.target, reply.grounding.target
+    src_mask = segment_object(src_scene, src_cue.box, point=src_cue.point, cue="target.box")
+    dep_mask = segment_object(scene, dep_cue.box, point=dep_cue.point, cue="target.box")
+    return register_masks(src_scene, src_mask, scene, dep_mask, label=dep_cue.label)
 
 
 def summary(result: AdaptResult) -> dict[str, Any]:
