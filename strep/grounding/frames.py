@@ -22,6 +22,7 @@ import numpy as np
 from strep.grounding.errors import GroundingError
 from strep.grounding.lift import mask_points
 from strep.grounding.match import DEFAULT_MATCHER, Matcher
+from strep.grounding.memo import Memo, digest, scene_digest
 from strep.grounding.register import Registration, register_masks
 from strep.grounding.segment import DEFAULT_SEGMENTER, Segmenter, segment_object
 from strep.grounding.table import table_plane
@@ -60,17 +61,26 @@ def object_cloud(scene: Scene, mask: np.ndarray, *, cue: str) -> np.ndarray:
 
     Statistical outlier removal (as PCL / open3d): a point goes when its mean distance to
     its 16 nearest neighbours exceeds the cloud's mean of that by 2.5 standard deviations.
-    scipy's KD-tree does it without loading open3d on the compile path.
+    scipy's KD-tree does it without loading open3d on the compile path. Memoized by the
+    scene's content and the mask (:mod:`strep.grounding.memo`): adapt, grasp grounding
+    and a first compile's ground stage lift the same segment.
     """
     from scipy.spatial import cKDTree
 
+    key = digest(scene_digest(scene), np.asarray(mask, dtype=bool))
+    cached = _CLOUDS.get(key)
+    if cached is not None:
+        return cached
     pts = mask_points(scene, mask)
     if len(pts) < 20:
         raise GroundingError(cue, f"only {len(pts)} depth points in the object segment")
     dist, _ = cKDTree(pts).query(pts, k=17)  # the point itself and 16 neighbours
     mean_d = dist[:, 1:].mean(axis=1)
     keep = np.flatnonzero(mean_d <= mean_d.mean() + 2.5 * mean_d.std())
-    return pts[keep] if len(keep) >= 20 else pts
+    return _CLOUDS.put(key, pts[keep] if len(keep) >= 20 else pts)
+
+
+_CLOUDS = Memo()
 
 
 def subsample(points: np.ndarray, n: int = MAX_POINTS, *, seed: int = 0) -> np.ndarray:

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from strep.grounding.errors import GroundingError
+from strep.grounding.memo import scene_digest
 from strep.scene import Scene
 
 #: How many of the nearest valid readings the median of :func:`lift_pixel` uses.
@@ -102,6 +103,39 @@ def pixel_depth(
     return float(np.median(win[vv[nearest], uu[nearest]]))
 
 
+def pixel_depths(
+    scene: Scene, uv: np.ndarray, *, radius_px: int = 4, mask: np.ndarray | None = None
+) -> np.ndarray:
+    """:func:`pixel_depth` of many in-image pixels ``uv`` (N, 2) at once: depths (N,) [m],
+    NaN where no valid reading is in reach. Bit for bit the same values: the window's
+    readings in the same row-major order, the same stable nearest-first choice of at
+    most ``NEAREST_READINGS``, their median in the depth's own dtype."""
+    uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+    h, w = scene.depth.shape
+    r = int(radius_px)
+    centre = np.rint(uv).astype(np.int64)
+    dv, du = np.mgrid[-r : r + 1, -r : r + 1]
+    rows = centre[:, 1, None] + dv.reshape(-1)  # (N, (2r+1)^2), row-major window order
+    cols = centre[:, 0, None] + du.reshape(-1)
+    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    rc, cc = np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)
+    z = scene.depth[rc, cc]
+    ok = inside & (z > 0)
+    if mask is not None:
+        ok &= np.asarray(mask, dtype=bool)[rc, cc]
+    d2 = (cols - uv[:, 0, None]) ** 2 + (rows - uv[:, 1, None]) ** 2
+    order = np.argsort(np.where(ok, d2, np.inf), axis=1, kind="stable")[:, :NEAREST_READINGS]
+    count = np.minimum(ok.sum(axis=1), NEAREST_READINGS)
+    near = np.take_along_axis(np.where(ok, z, np.inf).astype(z.dtype), order, axis=1)
+    near.sort(axis=1)
+    k = np.arange(len(uv))
+    lo = near[k, np.maximum(count - 1, 0) // 2]
+    hi = near[k, np.maximum(count, 1) // 2]
+    two = np.asarray(2, dtype=z.dtype)
+    med = np.where(count % 2 == 1, lo, (lo + hi) / two)  # np.median: mean of the middle two
+    return np.where(count > 0, med.astype(float), np.nan)
+
+
 def lift_pixels(
     scene: Scene,
     uvs: Sequence[Sequence[float]] | np.ndarray,
@@ -121,18 +155,21 @@ def lift_pixels(
 
 
 def world_image(scene: Scene) -> np.ndarray:
-    """(H, W, 3) world points of every pixel, NaN where there is no reading (cached)."""
-    cached = _WORLD_CACHE.get(id(scene.depth))
-    if cached is not None and cached[0] is scene.depth:
-        return cached[1]
+    """(H, W, 3) world points of every pixel, NaN where there is no reading (cached per
+    scene content, :func:`strep.grounding.memo.scene_digest`; callers must not write
+    into it)."""
+    key = scene_digest(scene)
+    cached = _WORLD_CACHE.get(key)
+    if cached is not None:
+        return cached
     pts = scene.camera.depth_image_to_world(scene.depth)
     if len(_WORLD_CACHE) > 8:
         _WORLD_CACHE.clear()
-    _WORLD_CACHE[id(scene.depth)] = (scene.depth, pts)
+    _WORLD_CACHE[key] = pts
     return pts
 
 
-_WORLD_CACHE: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+_WORLD_CACHE: dict[str, np.ndarray] = {}
 
 
 def mask_points(scene: Scene, mask: np.ndarray) -> np.ndarray:

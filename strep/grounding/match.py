@@ -14,12 +14,13 @@ from __future__ import annotations
 import contextlib
 import importlib
 from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 
 from strep.grounding.errors import GroundingError
+from strep.grounding.memo import Memo, digest
 
 
 @runtime_checkable
@@ -90,6 +91,7 @@ class SiftMatcher:
         self.upsample_to = upsample_to
         self.ransac_px = ransac_px
         self.grow_px = grow_px
+        self._contrast = contrast
         self._sift = cv2.SIFT_create(nfeatures=4000, contrastThreshold=contrast)  # type: ignore[attr-defined]
 
     def __call__(
@@ -120,7 +122,24 @@ class SiftMatcher:
 
         Small objects are detected on a crop upsampled so its longer side is about
         ``upsample_to`` px: SIFT finds several times more stable keypoints there.
+        Memoized by the image, the mask and the detector's settings
+        (:mod:`strep.grounding.memo`): a skill adapted to many scenes in one process
+        detects its source features once.
         """
+        key = digest(rgb, np.asarray(mask, dtype=bool), self._settings())
+        cached = _FEATURES.get(key)
+        if cached is None:
+            cached = _FEATURES.put(key, self._detect_now(rgb, mask))
+        return cached
+
+    def _settings(self) -> tuple[Any, ...]:
+        """What the detection depends on besides the image and the mask."""
+        return (self.grow_px, self.upsample_to, self._contrast, cv2.__version__)
+
+    def _detect_now(
+        self, rgb: np.ndarray, mask: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`_detect` without the memo."""
         vv, uu = np.nonzero(mask)
         if vv.size == 0:
             return np.zeros((0, 2)), None
@@ -160,3 +179,5 @@ class SiftMatcher:
 
 
 register_matcher("sift", SiftMatcher)
+
+_FEATURES = Memo()

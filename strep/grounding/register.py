@@ -22,7 +22,7 @@ import numpy as np
 from strep.geometry.kabsch import kabsch as _kabsch
 from strep.geometry.se3 import make_pose
 from strep.grounding.errors import GroundingError
-from strep.grounding.lift import mask_points, pixel_depth
+from strep.grounding.lift import mask_points, pixel_depths
 from strep.grounding.match import DEFAULT_MATCHER, Matcher, get_matcher
 from strep.grounding.segment import DEFAULT_SEGMENTER, Segmenter, segment_object
 from strep.grounding.table import table_plane
@@ -78,9 +78,7 @@ def ransac_rigid(
     rng = np.random.default_rng(seed)
     idx = np.stack([rng.choice(n, 3, replace=False) for _ in range(iterations)])
     Ts = kabsch(P[idx], Q[idx])
-    res = np.linalg.norm(
-        np.einsum("kij,nj->kni", Ts[:, :3, :3], P) + Ts[:, None, :3, 3] - Q[None], axis=2
-    )
+    res = _hypothesis_residuals(Ts, P, Q)
     score = (res < threshold).sum(axis=1)
     best = int(np.argmax(score))
     inl = res[best] < threshold
@@ -95,6 +93,21 @@ def ransac_rigid(
         thr = float(np.clip(3.0 * np.sqrt(np.mean(res[inl] ** 2)), 0.004, threshold))
         inl = res < thr
     return T, inl
+
+
+def _hypothesis_residuals(Ts: np.ndarray, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """``|T_k p_n - q_n|`` (K, N) [m] of K hypotheses ``Ts`` (K, 4, 4) on the pairs ``P``,
+    ``Q`` (N, 3), one coordinate at a time on (K, N) planes (an einsum over (K, N, 3) is
+    ~10x slower; the two round differently in the last bit, below any threshold's
+    resolution)."""
+    R, t = Ts[:, :3, :3], Ts[:, :3, 3]
+    sq = np.zeros((len(Ts), len(P)))
+    for i in range(3):
+        x = R[:, i, 0, None] * P[:, 0] + R[:, i, 1, None] * P[:, 1]
+        x += R[:, i, 2, None] * P[:, 2]
+        x += t[:, i, None] - Q[:, i]
+        sq += x * x
+    return np.sqrt(sq)
 
 
 def register_object(
@@ -417,15 +430,24 @@ def _lift_matches(
     src_mask: np.ndarray | None = None,
     dep_mask: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """World points of matched pixels, depth from the object's own readings only."""
-    P, Q = [], []
-    for a, b in zip(uv0, uv1, strict=True):
-        za = pixel_depth(src, a, radius_px=2, mask=src_mask)
-        zb = pixel_depth(dep, b, radius_px=2, mask=dep_mask)
-        if za is not None and zb is not None:
-            P.append(src.camera.pixels_to_world(a, np.asarray(za)))
-            Q.append(dep.camera.pixels_to_world(b, np.asarray(zb)))
-    return np.reshape(P, (-1, 3)), np.reshape(Q, (-1, 3))
+    """World points (M, 3), (M, 3) of the matched pixel pairs (N, 2) whose pixels both have
+    a depth reading; depth from the object's own readings only (:func:`pixel_depths`)."""
+    uv0 = np.asarray(uv0, dtype=float).reshape(-1, 2)
+    uv1 = np.asarray(uv1, dtype=float).reshape(-1, 2)
+    za = pixel_depths(src, uv0, radius_px=2, mask=src_mask)
+    zb = pixel_depths(dep, uv1, radius_px=2, mask=dep_mask)
+    ok = ~(np.isnan(za) | np.isnan(zb))
+    return _pixels_to_world(src, uv0[ok], za[ok]), _pixels_to_world(dep, uv1[ok], zb[ok])
+
+
+def _pixels_to_world(scene: Scene, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """``camera.pixels_to_world`` of each pixel (N, 2) at its depth (N,) [m] -> (N, 3),
+    row by row: a stack of (1, 3) @ (3, 3) products, bit for bit the single-pixel call's
+    (one (N, 3) @ (3, 3) product goes through BLAS and rounds differently)."""
+    cam = scene.camera
+    pc = cam.pixels_to_camera(uv, z)
+    T = cam.T_wc
+    return (pc[:, None, :] @ T[:3, :3].T)[:, 0] + T[:3, 3]
 
 
 def _rmse(T: np.ndarray, P: np.ndarray, Q: np.ndarray) -> float:

@@ -31,6 +31,7 @@ import numpy as np
 from strep.grounding.errors import GroundingError
 from strep.grounding.fitting import fit_plane_ransac
 from strep.grounding.lift import check_box, check_pixel, world_image
+from strep.grounding.memo import Memo, digest, scene_digest
 from strep.grounding.table import TablePlane, table_plane
 from strep.scene import Scene
 
@@ -95,7 +96,19 @@ def segment_object(
     segmenter: str | Segmenter = DEFAULT_SEGMENTER,
     cue: str = "box",
 ) -> np.ndarray:
-    """(H, W) bool mask of the object inside ``box`` (at ``point`` if given)."""
+    """(H, W) bool mask of the object inside ``box`` (at ``point`` if given).
+
+    With a backend named by a string the mask is memoized by the scene's content, the
+    box and the point (:mod:`strep.grounding.memo`; a first compile segments the
+    deployment object in adapt and again in its ground stage); an instance passed in
+    is called every time."""
+    key = None
+    if isinstance(segmenter, str):
+        factory = id(_REGISTRY.get(segmenter))  # a name registered again is another backend
+        key = digest(segmenter, factory, scene_digest(scene), _cue_key(box), _cue_key(point))
+        cached = _MASKS.get(key)
+        if cached is not None:
+            return cached
     seg = get_segmenter(segmenter) if isinstance(segmenter, str) else segmenter
     mask = np.asarray(seg(scene, box, point=point, cue=cue), dtype=bool)
     if mask.shape != scene.depth.shape:
@@ -106,7 +119,16 @@ def segment_object(
         raise GroundingError(
             cue, "segmentation found fewer than 20 object pixels with depth inside the box"
         )
-    return mask
+    return mask if key is None else _MASKS.put(key, mask)
+
+
+_MASKS = Memo()
+
+
+def _cue_key(values: Sequence[float] | None) -> tuple[float, ...] | None:
+    """A box or point as a tuple of floats (a list, a tuple and an array of the same
+    numbers segment alike)."""
+    return None if values is None else tuple(float(v) for v in np.ravel(np.asarray(values)))
 
 
 class BoxDepthSegmenter:

@@ -15,6 +15,7 @@ import numpy as np
 from strep.grounding.errors import GroundingError
 from strep.grounding.fitting import fit_plane_ransac, robust_noise_m
 from strep.grounding.lift import world_image
+from strep.grounding.memo import scene_digest
 from strep.scene import Scene
 
 #: Hypotheses farther than this from world z are not the table.
@@ -40,10 +41,12 @@ class TablePlane:
 
 
 def table_plane(scene: Scene) -> TablePlane:
-    """The scene's :class:`TablePlane` (cached per depth image)."""
-    cached = _CACHE.get(id(scene.depth))
-    if cached is not None and cached[0] is scene.depth:
-        return cached[1]
+    """The scene's :class:`TablePlane` (cached per scene content:
+    :func:`strep.grounding.memo.scene_digest`, so a scene loaded again reuses it)."""
+    key = scene_digest(scene)
+    cached = _CACHE.get(key)
+    if cached is not None:
+        return cached
     pts = world_image(scene)[scene.depth > 0]
     if len(pts) < 100:
         raise GroundingError("scene", f"{scene.path}: too few depth readings to find the table")
@@ -67,11 +70,11 @@ def table_plane(scene: Scene) -> TablePlane:
     plane = TablePlane(point=point, normal=normal, noise_m=noise)
     if len(_CACHE) > 8:
         _CACHE.clear()
-    _CACHE[id(scene.depth)] = (scene.depth, plane)
+    _CACHE[key] = plane
     return plane
 
 
-_CACHE: dict[int, tuple[np.ndarray, TablePlane]] = {}
+_CACHE: dict[str, TablePlane] = {}
 
 
 def estimate_table_plane(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
