@@ -523,10 +523,14 @@ def voxel_down_sample(points: np.ndarray, voxel: float) -> np.ndarray:
         return pts.reshape(0, 3)
     origin = pts.min(axis=0) - 0.5 * voxel
     idx = np.floor((pts - origin) / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(idx, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    sums = np.zeros((counts.size, 3))
-    np.add.at(sums, inverse, pts)
+    # one int64 per voxel, ordered as its (x, y, z) grid index (all indices >= 0)
+    span = idx.max(axis=0) + 1
+    flat = (idx[:, 0] * span[1] + idx[:, 1]) * span[2] + idx[:, 2]
+    _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    # bincount adds in point order, as np.add.at does: the same sums bit for bit
+    sums = np.stack(
+        [np.bincount(inverse, weights=pts[:, i], minlength=counts.size) for i in range(3)], axis=1
+    )
     return sums / counts[:, None]
 
 
