@@ -104,18 +104,28 @@ class SiftMatcher:
             return empty
         bf = cv2.BFMatcher(cv2.NORM_L2)
         fwd = bf.knnMatch(des0, des1, k=2)
-        bwd = {m[0].queryIdx: m[0].trainIdx for m in bf.knnMatch(des1, des0, k=1) if m}
-        pairs = [
-            (m.queryIdx, m.trainIdx)
-            for m, n in (p for p in fwd if len(p) == 2)
-            if m.distance < self.ratio * n.distance and bwd.get(m.trainIdx) == m.queryIdx
+        passed = [
+            m for m, n in (p for p in fwd if len(p) == 2) if m.distance < self.ratio * n.distance
         ]
+        bwd = self._backward(bf, des0, des1, sorted({m.trainIdx for m in passed}))
+        pairs = [(m.queryIdx, m.trainIdx) for m in passed if bwd.get(m.trainIdx) == m.queryIdx]
         if not pairs:
             return empty
         uv0 = kp0[[i for i, _ in pairs]]
         uv1 = kp1[[j for _, j in pairs]]
         keep = self._epipolar_inliers(uv0, uv1)
         return uv0[keep], uv1[keep]
+
+    @staticmethod
+    def _backward(bf: Any, des0: np.ndarray, des1: np.ndarray, rows: list[int]) -> dict[int, int]:
+        """The mutual check's backward nearest neighbours: image-1 descriptor index ->
+        its nearest image-0 descriptor, for the ``rows`` of ``des1`` that a forward
+        match passing the ratio test points at (a brute-force row's neighbour does not
+        depend on the other rows, so this is the full backward match on those rows)."""
+        if not rows:
+            return {}
+        got = bf.knnMatch(np.ascontiguousarray(des1[rows]), des0, k=1)
+        return {rows[m[0].queryIdx]: m[0].trainIdx for m in got if m}
 
     def _detect(self, rgb: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Keypoints [u, v] (N, 2) in full-image pixels and descriptors inside the mask.
