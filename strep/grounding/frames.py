@@ -67,7 +67,8 @@ def object_cloud(scene: Scene, mask: np.ndarray, *, cue: str) -> np.ndarray:
     """
     from scipy.spatial import cKDTree
 
-    key = digest(scene_digest(scene), np.asarray(mask, dtype=bool))
+    tag = scene_digest(scene)
+    key = digest(tag, np.asarray(mask, dtype=bool))
     cached = _CLOUDS.get(key)
     if cached is not None:
         return cached
@@ -77,7 +78,7 @@ def object_cloud(scene: Scene, mask: np.ndarray, *, cue: str) -> np.ndarray:
     dist, _ = cKDTree(pts).query(pts, k=17)  # the point itself and 16 neighbours
     mean_d = dist[:, 1:].mean(axis=1)
     keep = np.flatnonzero(mean_d <= mean_d.mean() + 2.5 * mean_d.std())
-    return _CLOUDS.put(key, pts[keep] if len(keep) >= 20 else pts)
+    return _CLOUDS.put(key, pts[keep] if len(keep) >= 20 else pts, tag=tag)
 
 
 _CLOUDS = Memo()

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from strep.grounding.errors import GroundingError
-from strep.grounding.memo import scene_digest
+from strep.grounding.memo import Memo, scene_digest
 from strep.scene import Scene
 
 #: How many of the nearest valid readings the median of :func:`lift_pixel` uses.
@@ -163,13 +163,10 @@ def world_image(scene: Scene) -> np.ndarray:
     if cached is not None:
         return cached
     pts = scene.camera.depth_image_to_world(scene.depth)
-    if len(_WORLD_CACHE) > 8:
-        _WORLD_CACHE.clear()
-    _WORLD_CACHE[key] = pts
-    return pts
+    return _WORLD_CACHE.put(key, pts, tag=key)
 
 
-_WORLD_CACHE: dict[str, np.ndarray] = {}
+_WORLD_CACHE = Memo(max_entries=8, copy=False)
 
 
 def mask_points(scene: Scene, mask: np.ndarray) -> np.ndarray:

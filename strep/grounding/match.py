@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from strep.grounding.errors import GroundingError
-from strep.grounding.memo import Memo, digest
+from strep.grounding.memo import Memo, digest, image_digest
 
 
 @runtime_checkable
@@ -136,10 +136,11 @@ class SiftMatcher:
         (:mod:`strep.grounding.memo`): a skill adapted to many scenes in one process
         detects its source features once.
         """
-        key = digest(rgb, np.asarray(mask, dtype=bool), self._settings())
+        tag = image_digest(rgb)
+        key = digest(tag, np.asarray(mask, dtype=bool), self._settings())
         cached = _FEATURES.get(key)
         if cached is None:
-            cached = _FEATURES.put(key, self._detect_now(rgb, mask))
+            cached = _FEATURES.put(key, self._detect_now(rgb, mask), tag=tag)
         return cached
 
     def _settings(self) -> tuple[Any, ...]:

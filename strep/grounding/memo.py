@@ -7,7 +7,9 @@ a compile server adapting one skill to many scenes detects the same source featu
 every time. Each such step is a pure function of its inputs (pixels, depth, camera,
 cue, fixed seeds), so its result is kept here under a digest of those inputs and
 handed out again as a copy: the values are the ones a fresh computation gives, bit for
-bit. At most ``MAX_ENTRIES`` results per kind stay (least recently used goes first).
+bit. At most ``MAX_ENTRIES`` results per kind stay (least recently used goes first),
+and each adapt drops what was not computed from its skill's source scene
+(:func:`keep_only`).
 """
 
 from __future__ import annotations
@@ -44,40 +46,83 @@ def scene_digest(scene: Scene) -> str:
     cached = _SCENE_DIGESTS.get(id(scene))
     if cached is not None and cached[0] is scene.rgb and cached[1] is scene.depth:
         return cached[2]
-    key = digest(scene.rgb, scene.depth, scene.camera.model_dump_json())
+    key = digest(image_digest(scene.rgb), scene.depth, scene.camera.model_dump_json())
     if len(_SCENE_DIGESTS) > MAX_ENTRIES:
         _SCENE_DIGESTS.clear()
     _SCENE_DIGESTS[id(scene)] = (scene.rgb, scene.depth, key)
     return key
 
 
+def image_digest(rgb: np.ndarray) -> str:
+    """Digest of an image's pixels, kept per array object (callers must not write into
+    an image once grounded)."""
+    cached = _IMAGE_DIGESTS.get(id(rgb))
+    if cached is not None and cached[0] is rgb:
+        return cached[1]
+    key = digest(rgb)
+    if len(_IMAGE_DIGESTS) > MAX_ENTRIES:
+        _IMAGE_DIGESTS.clear()
+    _IMAGE_DIGESTS[id(rgb)] = (rgb, key)
+    return key
+
+
 _SCENE_DIGESTS: dict[int, tuple[np.ndarray, np.ndarray, str]] = {}
+_IMAGE_DIGESTS: dict[int, tuple[np.ndarray, str]] = {}
 
 
 class Memo:
-    """A small least-recently-used map key -> value; arrays go in and out as copies."""
+    """A small least-recently-used map key -> value, each entry tagged with the digest of
+    the scene (or image) it was computed from; with ``copy`` arrays go in and out as
+    copies (without, the caller promises not to write into what it gets)."""
 
-    def __init__(self, max_entries: int = MAX_ENTRIES) -> None:
-        self._items: OrderedDict[str, Any] = OrderedDict()
+    def __init__(self, max_entries: int = MAX_ENTRIES, *, copy: bool = True) -> None:
+        self._items: OrderedDict[str, tuple[str, Any]] = OrderedDict()
         self.max_entries = max_entries
+        self.copy = copy
+        _ALL.append(self)
 
     def get(self, key: str) -> Any:
-        """A copy of the value stored under ``key``, or None."""
+        """The value stored under ``key`` (a copy), or None."""
         if key not in self._items:
             return None
         self._items.move_to_end(key)
-        return _copied(self._items[key])
+        return self._out(self._items[key][1])
 
-    def put(self, key: str, value: Any) -> Any:
-        """Store a copy of ``value`` under ``key``; returns ``value``."""
-        self._items[key] = _copied(value)
+    def put(self, key: str, value: Any, *, tag: str) -> Any:
+        """Store ``value`` (a copy) under ``key``, computed from the scene ``tag``
+        (:func:`scene_digest` or :func:`image_digest`); returns ``value``."""
+        self._items[key] = (tag, self._out(value))
         self._items.move_to_end(key)
         while len(self._items) > self.max_entries:
             self._items.popitem(last=False)
         return value
 
+    def keep_tags(self, tags: set[str]) -> None:
+        """Drop every entry not computed from one of ``tags``."""
+        for key in [k for k, (tag, _) in self._items.items() if tag not in tags]:
+            del self._items[key]
+
     def clear(self) -> None:
         self._items.clear()
+
+    def _out(self, value: Any) -> Any:
+        return _copied(value) if self.copy else value
+
+
+_ALL: list[Memo] = []
+
+
+def keep_only(scene: Scene) -> None:
+    """Drop everything the memos hold except what was computed from ``scene``.
+
+    The adapt stage calls it with the skill's source scene as it starts: what a compile
+    computes on its deployment scene is reused within that compile (adapt, then its
+    ground stage), the source's across the compiles of one process (a server adapting
+    one skill to many scenes); a repeated compile of the same deployment content in the
+    same process computes it again, as a first compile does."""
+    tags = {scene_digest(scene), image_digest(scene.rgb)}
+    for m in _ALL:
+        m.keep_tags(tags)
 
 
 def _copied(value: Any) -> Any:

@@ -102,10 +102,10 @@ def segment_object(
     box and the point (:mod:`strep.grounding.memo`; a first compile segments the
     deployment object in adapt and again in its ground stage); an instance passed in
     is called every time."""
-    key = None
+    key, tag = None, scene_digest(scene)
     if isinstance(segmenter, str):
         factory = id(_REGISTRY.get(segmenter))  # a name registered again is another backend
-        key = digest(segmenter, factory, scene_digest(scene), _cue_key(box), _cue_key(point))
+        key = digest(segmenter, factory, tag, _cue_key(box), _cue_key(point))
         cached = _MASKS.get(key)
         if cached is not None:
             return cached
@@ -119,7 +119,7 @@ def segment_object(
         raise GroundingError(
             cue, "segmentation found fewer than 20 object pixels with depth inside the box"
         )
-    return mask if key is None else _MASKS.put(key, mask)
+    return mask if key is None else _MASKS.put(key, mask, tag=tag)
 
 
 _MASKS = Memo()

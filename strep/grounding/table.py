@@ -15,7 +15,7 @@ import numpy as np
 from strep.grounding.errors import GroundingError
 from strep.grounding.fitting import fit_plane_ransac, robust_noise_m
 from strep.grounding.lift import world_image
-from strep.grounding.memo import scene_digest
+from strep.grounding.memo import Memo, scene_digest
 from strep.scene import Scene
 
 #: Hypotheses farther than this from world z are not the table.
@@ -68,13 +68,10 @@ def table_plane(scene: Scene) -> TablePlane:
     noise = max(robust_noise_m(res), 5e-4)
     point = fit.point + normal * float(np.median(res))
     plane = TablePlane(point=point, normal=normal, noise_m=noise)
-    if len(_CACHE) > 8:
-        _CACHE.clear()
-    _CACHE[key] = plane
-    return plane
+    return _CACHE.put(key, plane, tag=key)
 
 
-_CACHE: dict[str, TablePlane] = {}
+_CACHE = Memo(copy=False)  # a TablePlane is not written into
 
 
 def estimate_table_plane(scene: Scene) -> tuple[np.ndarray, np.ndarray]:

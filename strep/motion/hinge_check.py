@@ -159,7 +159,10 @@ def check_deployment_axis(
     label: str = "axis",
 ) -> HingeCheck:
     """The deployment's axis from its cue pixels against the skill's source axis carried
-    over by the registration of the hinged body (both world, unit). When replaying the
+    over by a source -> deployment registration of the hinged structure (both world,
+    unit): the manipulated part's (adapt's object frame; a rotation about the hinge maps
+    the hinge onto itself, so the part's registration carries its direction whatever
+    the part's opening) or the hinged body's. When replaying the
     source turn (``T_world_obj_src`` (N, 4, 4), its cloud ``points_world_src`` (K, 3) at
     frame 0) about one instead of the other would move the path by more than
     ``DEPLOY_AXIS_BUDGET * tol_pos_m`` (the module docstring's

@@ -128,6 +128,7 @@ def bind(
     """The deployment binding of the skill in ``skill_dir`` for ``deploy_scene``, as a
     value (``path`` None): nothing is written (except live replies with ``--record``)."""
     from strep.geometry.target import matrix_to_pose
+    from strep.grounding.memo import keep_only
     from strep.skill import load_skill
 
     options = vlm if vlm is not None else VLMOptions()
@@ -136,6 +137,7 @@ def bind(
     skill = loaded.skill
     src_reply = source_reply_of(root)
     src_scene = load_scene_input(root / "source", role="skill source")
+    keep_only(src_scene)  # grounding results of earlier deployments go, the source's stay
     dep_dir = Path(deploy_scene)
     scene = load_scene_input(dep_dir, role="deployment")
     text = resolve_instruction(instruction, scene, fallback=skill.instruction)

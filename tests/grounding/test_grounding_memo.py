@@ -102,3 +102,18 @@ def test_features_memo_equals_a_fresh_detection(tabletop) -> None:
     assert des is not None and des2 is not None and fresh_des is not None
     assert np.array_equal(uv, fresh_uv) and np.array_equal(des, fresh_des)
     assert np.array_equal(uv2, uv) and np.array_equal(des2, des) and uv2 is not uv
+
+
+def test_keep_only_drops_what_another_scene_made(tabletop) -> None:
+    from strep.grounding import segment as seg
+
+    src, dep = tabletop["source"], tabletop["deploy"]
+    segment_object(src.scene, src.box_of("box"), cue="box")
+    mask = segment_object(dep.scene, dep.box_of("box"), cue="box")
+    object_cloud(dep.scene, mask, cue="box")
+    tags = {memo.scene_digest(src.scene), memo.image_digest(src.scene.rgb)}
+    assert {tag for tag, _ in seg._MASKS._items.values()} - tags  # the deployment's is there
+    memo.keep_only(src.scene)
+    for m in memo._ALL:
+        assert {tag for tag, _ in m._items.values()} <= tags
+    assert any(tag == memo.scene_digest(src.scene) for tag, _ in seg._MASKS._items.values())
