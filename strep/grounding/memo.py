@@ -3,8 +3,8 @@
 A first ``strep compile`` grounds the deployment scene twice: the adapt stage segments
 the manipulated object, lifts its cloud and fits the table plane, then the ground
 stage loads the scene again (new arrays) and repeats the same steps on the same bytes;
-a compile server adapting one skill to many scenes detects the same source features
-every time. Each such step is a pure function of its inputs (pixels, depth, camera,
+a process adapting one skill to many scenes (a ``strep batch`` pool worker) detects the
+same source features every time. Each such step is a pure function of its inputs (pixels, depth, camera,
 cue, fixed seeds), so its result is kept here under a digest of those inputs and
 handed out again as a copy: the values are the ones a fresh computation gives, bit for
 bit. At most ``MAX_ENTRIES`` results per kind stay (least recently used goes first),
@@ -117,8 +117,8 @@ def keep_only(scene: Scene) -> None:
 
     The adapt stage calls it with the skill's source scene as it starts: what a compile
     computes on its deployment scene is reused within that compile (adapt, then its
-    ground stage), the source's across the compiles of one process (a server adapting
-    one skill to many scenes); a repeated compile of the same deployment content in the
+    ground stage), the source's across the compiles of one process (a batch worker
+    adapting one skill to many scenes); a repeated compile of the same deployment content in the
     same process computes it again, as a first compile does."""
     tags = {scene_digest(scene), image_digest(scene.rgb)}
     for m in _ALL:
