@@ -1,14 +1,14 @@
 """In-process memo of deterministic grounding steps, keyed by content (not identity).
 
 A first ``strep compile`` grounds the deployment scene twice: the adapt stage segments
-the manipulated object, lifts its cloud and fits the table plane, then the ground
-stage loads the scene again (new arrays) and repeats the same steps on the same bytes;
-a process adapting one skill to many scenes (a ``strep batch`` pool worker) detects the
+the manipulated object, lifts its cloud and fits the table plane, then the ground stage
+loads the scene again (new arrays) and repeats the same steps on the same bytes; a
+process adapting one skill to many scenes (a ``strep batch`` pool worker) detects the
 same source features every time. Each such step is a pure function of its inputs
 (pixels, depth, camera, cue, fixed seeds), so its result is kept here under a digest of
-those inputs and handed out again as a copy: the values are the ones a fresh computation gives, bit for
-bit. At most ``MAX_ENTRIES`` results per kind stay (least recently used goes first),
-and each adapt drops what was not computed from its skill's source scene
+those inputs and handed out again as a copy: the values are the ones a fresh computation
+gives, bit for bit. At most ``MAX_ENTRIES`` results per kind stay (least recently used
+goes first), and each adapt drops what was not computed from its skill's source scene
 (:func:`keep_only`).
 """
 
