@@ -27,13 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from strep.optimize.gripper_fit import (
-    JAW_MARGIN_M,
-    GripperHulls,
-    _near_approach,
-    penetration,
-    to_tcp,
-)
+from strep.optimize.gripper_fit import GripperHulls, check_fit
 from strep.plan.assemble import ApproachInfeasible
 
 if TYPE_CHECKING:
@@ -82,43 +76,12 @@ def release_sweep(
     T_move = plan.object_achieved[r] @ np.linalg.inv(np.asarray(T_world_obj0, float))
     pts = np.asarray(own_points_world, float) @ T_move[:3, :3].T + T_move[:3, 3]
     open_m = float(np.max(plan.gripper))
-    grown = _grown_polytopes(hulls, open_m)
     worst = ReleaseSweep(0.0, None, None)
     for i in sorted({*range(r, len(plan.t), EVERY), len(plan.t) - 1}):
-        depth, k = _own_penetration(hulls, grown, plan.tcp[i], open_m, pts)
-        if depth > own_tol_m and k is not None and depth > worst.depth_m:
-            worst = ReleaseSweep(depth, hulls.link[k], float(plan.t[i]))
+        fit = check_fit(hulls, plan.tcp[i], open_m, pts, None, approach_m=0.0, own_tol_m=own_tol_m)
+        if not fit.fits and fit.own_m > worst.depth_m:
+            worst = ReleaseSweep(fit.own_m, fit.own_link, float(plan.t[i]))
     return worst
-
-
-def _grown_polytopes(hulls: GripperHulls, open_m: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The gripper's polytopes (TCP frame) at opening ``open_m`` (m), the jaws grown by
-    ``JAW_MARGIN_M``: what :func:`~strep.optimize.gripper_fit.check_fit` builds per call."""
-    polys = hulls.at_opening(open_m)
-    return [
-        (A, b + (JAW_MARGIN_M if s else 0.0)) for (A, b), s in zip(polys, hulls.side, strict=True)
-    ]
-
-
-def _own_penetration(
-    hulls: GripperHulls,
-    grown: list[tuple[np.ndarray, np.ndarray]],
-    T_world_tcp: np.ndarray,
-    open_m: float,
-    points_world: np.ndarray,
-) -> tuple[float, int | None]:
-    """(deepest point of ``points_world`` (N, 3) in the open gripper at ``T_world_tcp``
-    (4, 4), m; its primitive or None): the own-cloud part of ``check_fit(hulls, T, open_m,
-    points_world, None, approach_m=0.0)``, with the same operations on the same arrays
-    (so the same bits). With no approach, ``check_fit``'s ``APPROACH_STEPS`` poses all
-    equal the grasp pose and its later ones never raise the first one's depth: one is
-    computed (``tests/optimize/test_gripper_fit.py`` holds the two equal); the polytopes
-    at ``open_m`` are built once per sweep (:func:`_grown_polytopes`)."""
-    T = np.asarray(T_world_tcp, float)
-    near = _near_approach(hulls, T, 0.0, points_world, JAW_MARGIN_M)
-    Ts = T.copy()
-    Ts[:3, 3] = T[:3, 3] - 0.0 * T[:3, 2]  # check_fit's approach pose at s = 0
-    return penetration(grown, to_tcp(Ts, near), hulls.side, open_m)
 
 
 def clear_release(
