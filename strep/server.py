@@ -23,6 +23,7 @@ and re-executes itself once idle, so it never runs stale code.
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import io
 import json
@@ -86,6 +87,17 @@ PRELOAD = (
     "strep.plan.plots",
     "strep.grounding.overlay",
     "PIL.Image",
+    # what the worker's command path imports besides: the rich status line and summary
+    # (0.05 s), the process pool of the parallel candidates, a pydantic TypeAdapter
+    "rich.console",
+    "rich.status",
+    "rich.table",
+    "concurrent.futures.process",
+    "multiprocessing.connection",
+    "multiprocessing.popen_fork",
+    "multiprocessing.queues",
+    "multiprocessing.synchronize",
+    "pydantic.type_adapter",
 )
 
 #: Environment variables read when modules are imported (by the interpreter, numpy's
@@ -127,7 +139,10 @@ _REPLACED: list[Any] = []
 
 def preload(robots: Sequence[str] = ("panda",), log: Callable[[str], None] | None = None) -> None:
     """Import :data:`PRELOAD` (the scipy docstring trim first, as ``strep compile``
-    does) and build each robot's model and per-process caches."""
+    does), build the CLI's click command (:func:`strep.cli.build_command`), the
+    deferred pydantic validators (:func:`build_deferred_models`) and each robot's model
+    and per-process caches; then freeze the collector's view of it all
+    (``gc.freeze``)."""
     from strep.cli.startup import skip_scipy_doc_notes
 
     skip_scipy_doc_notes()
@@ -138,10 +153,42 @@ def preload(robots: Sequence[str] = ("panda",), log: Callable[[str], None] | Non
 
     import_osqp()
     _plt()
+    from strep.cli import build_command
+
+    build_command()
+    build_deferred_models()
     for robot in robots:
         warm_robot(robot)
         if log is not None:
             log(f"robot {robot}: model, spheres, surface points and gripper hulls built")
+    # what is loaded now lives as long as the server: out of the collector's way, so a
+    # worker's collections neither traverse it (15 -> 2 ms of a recompile's CPU) nor
+    # write its pages shared with the server (the gc module's advice for fork)
+    gc.collect()
+    gc.freeze()
+
+
+def build_deferred_models() -> None:
+    """Build the validators of strep's imported pydantic models that defer them to first
+    use (``defer_build``, so that ``strep validate`` builds only what it uses): a worker
+    would build each again, about 10 ms CPU each for the skill's and the binding's of
+    every compile. The same build as on first use (pydantic's ``model_rebuild``); a model
+    that cannot be built yet is left to its first use."""
+    from pydantic import BaseModel
+    from pydantic.errors import PydanticUndefinedAnnotation
+
+    for name, module in list(sys.modules.items()):
+        if name != "strep" and not name.startswith("strep."):
+            continue
+        for value in list(vars(module).values()):
+            if (
+                isinstance(value, type)
+                and issubclass(value, BaseModel)
+                and value.__module__ == name
+                and not value.__pydantic_complete__
+            ):
+                with contextlib.suppress(PydanticUndefinedAnnotation):
+                    value.model_rebuild()
 
 
 def warm_robot(robot: str) -> None:
