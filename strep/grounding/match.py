@@ -14,12 +14,13 @@ from __future__ import annotations
 import contextlib
 import importlib
 from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 
 from strep.grounding.errors import GroundingError
+from strep.grounding.memo import Memo, digest, image_digest
 
 
 @runtime_checkable
@@ -90,6 +91,7 @@ class SiftMatcher:
         self.upsample_to = upsample_to
         self.ransac_px = ransac_px
         self.grow_px = grow_px
+        self._contrast = contrast
         self._sift = cv2.SIFT_create(nfeatures=4000, contrastThreshold=contrast)  # type: ignore[attr-defined]
 
     def __call__(
@@ -102,12 +104,11 @@ class SiftMatcher:
             return empty
         bf = cv2.BFMatcher(cv2.NORM_L2)
         fwd = bf.knnMatch(des0, des1, k=2)
-        bwd = {m[0].queryIdx: m[0].trainIdx for m in bf.knnMatch(des1, des0, k=1) if m}
-        pairs = [
-            (m.queryIdx, m.trainIdx)
-            for m, n in (p for p in fwd if len(p) == 2)
-            if m.distance < self.ratio * n.distance and bwd.get(m.trainIdx) == m.queryIdx
+        passed = [
+            m for m, n in (p for p in fwd if len(p) == 2) if m.distance < self.ratio * n.distance
         ]
+        bwd = self._backward(bf, des0, des1, sorted({m.trainIdx for m in passed}))
+        pairs = [(m.queryIdx, m.trainIdx) for m in passed if bwd.get(m.trainIdx) == m.queryIdx]
         if not pairs:
             return empty
         uv0 = kp0[[i for i, _ in pairs]]
@@ -115,12 +116,41 @@ class SiftMatcher:
         keep = self._epipolar_inliers(uv0, uv1)
         return uv0[keep], uv1[keep]
 
+    @staticmethod
+    def _backward(bf: Any, des0: np.ndarray, des1: np.ndarray, rows: list[int]) -> dict[int, int]:
+        """The mutual check's backward nearest neighbours: image-1 descriptor index ->
+        its nearest image-0 descriptor, for the ``rows`` of ``des1`` that a forward
+        match passing the ratio test points at (a brute-force row's neighbour does not
+        depend on the other rows, so this is the full backward match on those rows)."""
+        if not rows:
+            return {}
+        got = bf.knnMatch(np.ascontiguousarray(des1[rows]), des0, k=1)
+        return {rows[m[0].queryIdx]: m[0].trainIdx for m in got if m}
+
     def _detect(self, rgb: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Keypoints [u, v] (N, 2) in full-image pixels and descriptors inside the mask.
 
         Small objects are detected on a crop upsampled so its longer side is about
         ``upsample_to`` px: SIFT finds several times more stable keypoints there.
+        Memoized by the image, the mask and the detector's settings
+        (:mod:`strep.grounding.memo`): a skill adapted to many scenes in one process
+        detects its source features once.
         """
+        tag = image_digest(rgb)
+        key = digest(tag, np.asarray(mask, dtype=bool), self._settings())
+        cached = _FEATURES.get(key)
+        if cached is None:
+            cached = _FEATURES.put(key, self._detect_now(rgb, mask), tag=tag)
+        return cached
+
+    def _settings(self) -> tuple[Any, ...]:
+        """What the detection depends on besides the image and the mask."""
+        return (self.grow_px, self.upsample_to, self._contrast, cv2.__version__)
+
+    def _detect_now(
+        self, rgb: np.ndarray, mask: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`_detect` without the memo."""
         vv, uu = np.nonzero(mask)
         if vv.size == 0:
             return np.zeros((0, 2)), None
@@ -160,3 +190,5 @@ class SiftMatcher:
 
 
 register_matcher("sift", SiftMatcher)
+
+_FEATURES = Memo()
