@@ -17,6 +17,7 @@ count as links of their own. Built once per process and robot (cached).
 
 from __future__ import annotations
 
+import functools
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -59,6 +60,52 @@ class SphereModel:
     def link_pair_name(self, pair_index: int) -> str:
         a, b = self.pairs[pair_index]
         return f"{self.link[a]}/{self.link[b]}"
+
+    @functools.cached_property
+    def link_balls(self) -> LinkBalls:
+        """One ball per link holding all its spheres (:class:`LinkBalls`)."""
+        names = sorted(set(self.link))
+        of = np.array([names.index(name) for name in self.link], int)
+        joint = np.zeros(len(names), int)
+        centre = np.zeros((len(names), 3))
+        radius = np.zeros(len(names))
+        for i in range(len(names)):
+            k = np.nonzero(of == i)[0]
+            joint[i] = self.joint[k[0]]
+            if np.any(self.joint[k] != joint[i]):  # not rigid: no ball, never culled
+                radius[i] = np.inf
+                continue
+            c = self.center_joint[k]
+            centre[i] = 0.5 * (c.min(axis=0) + c.max(axis=0))
+            radius[i] = np.max(np.linalg.norm(c - centre[i], axis=1) + self.radius[k])
+        pair_links = np.stack([of[self.pairs[:, 0]], of[self.pairs[:, 1]]], axis=1)
+        links, pair_of = np.unique(pair_links.reshape(-1, 2), axis=0, return_inverse=True)
+        return LinkBalls(joint, centre, radius, links.reshape(-1, 2), pair_of.reshape(-1))
+
+
+@dataclass(frozen=True)
+class LinkBalls:
+    """Per link a ball holding its spheres: ``joint`` (L,) the Pinocchio joint carrying
+    it, ``centre`` (L, 3) in that joint's frame and ``radius`` (L,), m (inf: the link's
+    spheres are on several joints); ``links`` (LP, 2) the link pairs the sphere pairs
+    join, ``pair_of`` (P,) each sphere pair's link pair."""
+
+    joint: np.ndarray
+    centre: np.ndarray
+    radius: np.ndarray
+    links: np.ndarray
+    pair_of: np.ndarray
+
+    def open_pairs(self, oMi: np.ndarray, d_safe: float) -> np.ndarray:
+        """(T, P) bool: the sphere pairs that may be closer than ``d_safe`` at each knot
+        of joint poses ``oMi`` (T, nj + 1, 4, 4). A pair is left out where its links'
+        balls are more than ``d_safe`` apart: |c_a - c_b| - r_a - r_b >= |o_A - o_B| -
+        R_A - R_B for spheres a, b in balls A, B (1e-9 m slack for rounding)."""
+        M = oMi[:, self.joint]  # (T, L, 4, 4)
+        o = (M[..., :3, :3] @ self.centre[:, :, None])[..., 0] + M[..., :3, 3]
+        a, b = self.links[:, 0], self.links[:, 1]
+        gap = np.linalg.norm(o[:, a] - o[:, b], axis=-1) - (self.radius[a] + self.radius[b])
+        return ~(gap > d_safe + 1e-9)[:, self.pair_of]
 
 
 def _cover_with_spheres(points: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

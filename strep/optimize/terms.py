@@ -219,10 +219,23 @@ class SelfCollision:
         d = np.linalg.norm(diff, axis=-1) - self.spheres.radius[a] - self.spheres.radius[b]
         return d, c
 
+    def _active(self, kin: TrajectoryKinematics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pairs closer than d_safe, knot-major as ``np.nonzero`` of :meth:`distances`
+        gives them: knots (R,), pairs (R,), clearances d (R,) m, computed only for the
+        pairs whose links' balls are within d_safe (:meth:`LinkBalls.open_pairs`; each d
+        the same value as in :meth:`distances`)."""
+        c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))
+        t, p = np.nonzero(self.spheres.link_balls.open_pairs(kin.oMi, self.d_safe))
+        a, b = self.spheres.pairs[p, 0], self.spheres.pairs[p, 1]
+        diff = c[t, a] - c[t, b]
+        d = np.linalg.norm(diff, axis=-1) - self.spheres.radius[a] - self.spheres.radius[b]
+        act = d < self.d_safe
+        return t[act], p[act], d[act]
+
     def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
-        d, c = self.distances(kin)
-        t_idx, p_idx = np.nonzero(d < self.d_safe)
-        r = (self.d_safe - d[t_idx, p_idx])[:, None]
+        t_idx, p_idx, d_act = self._active(kin)
+        c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))
+        r = (self.d_safe - d_act)[:, None]
         J = None
         if jacobian:
             a = self.spheres.pairs[p_idx, 0]

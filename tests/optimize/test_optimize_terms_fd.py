@@ -16,6 +16,7 @@ from strep.optimize.terms import (
     PositionTracking,
     SelfCollision,
     TableClearance,
+    _rowwise_point_jacobian,
 )
 from strep.vocab import Relation
 
@@ -118,6 +119,31 @@ def test_self_collision_jacobian(panda, Q) -> None:
     term = SelfCollision(spheres=load_sphere_model(panda), weight=1.0, d_safe=0.5, tol=0.0)
     res = check_fd(panda, term, Q)
     assert res.r.shape[0] > 10
+
+
+@pytest.mark.parametrize("d_safe", [0.005, 0.02, 0.1])
+def test_self_collision_rows_from_the_link_balls_equal_the_dense_pass(panda, d_safe) -> None:
+    """``evaluate`` computes only the sphere pairs whose links' balls are within d_safe:
+    the same rows, in the same order, values and Jacobians, bit for bit, as taking the
+    active pairs of every pair's distance (:meth:`SelfCollision.distances`)."""
+    rng = np.random.default_rng(4)
+    Q = Q_READY[None] + rng.normal(0.0, 0.9, (60, 7))
+    kin = compute_kinematics(panda, Q)
+    term = SelfCollision(spheres=load_sphere_model(panda), weight=1.0, d_safe=d_safe, tol=0.0)
+    res = term.evaluate(kin)
+    d, c = term.distances(kin)
+    t, p = np.nonzero(d < d_safe)
+    assert t.size > 3  # the test has active pairs
+    a, b = term.spheres.pairs[p, 0], term.spheres.pairs[p, 1]
+    n = c[t, a] - c[t, b]
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+    Ja = _rowwise_point_jacobian(kin, t, c[t, a], term.spheres.joint[a])
+    Jb = _rowwise_point_jacobian(kin, t, c[t, b], term.spheres.joint[b])
+    assert np.array_equal(res.knots, t)
+    assert np.array_equal(res.r[:, 0], d_safe - d[t, p])
+    assert res.J is not None and np.array_equal(res.J, -(n[:, None, :] @ (Ja - Jb)))
+    open_pairs = term.spheres.link_balls.open_pairs(kin.oMi, d_safe)
+    assert not open_pairs.all()  # pairs were left out
 
 
 def test_table_clearance_jacobian(panda, Q) -> None:
