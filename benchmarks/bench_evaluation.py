@@ -11,6 +11,11 @@ the optimize CPU per optimized candidate in ms. For before/after comparisons run
 each tree on ``PYTHONPATH``, interleaved (the numbers are CPU seconds, but a loaded
 machine still slows them). SCENE must hold a binding (``deployment.yaml``) or adapt runs
 in the warm compile and writes one.
+
+``--replay N``: also record every evaluation of the last compile and replay them all N
+times, printing each term's CPU per evaluation in ms (the smallest of the N replays) and
+a digest of every term's residual rows, Jacobians, weights and bounds (equal digests on
+two trees: the same evaluations, bit for bit).
 """
 
 from __future__ import annotations
@@ -51,21 +56,76 @@ def _install() -> dict[str, float]:
     return acc
 
 
+def _record() -> list[tuple[Any, Any, Any, bool]]:
+    """Wrap ``sqp._evaluate`` (again) to keep (context, terms, Q, jacobian) of each call."""
+    import numpy as np
+
+    import strep.optimize.sqp as sqp
+
+    calls: list[tuple[Any, Any, Any, bool]] = []
+    inner = sqp._evaluate
+
+    def recording(ctx: Any, terms: Any, Q: Any, v_step: Any, *, jacobian: bool = True) -> Any:
+        calls.append((ctx, terms, np.array(Q), jacobian))
+        return inner(ctx, terms, Q, v_step, jacobian=jacobian)
+
+    sqp._evaluate = recording  # type: ignore[assignment]
+    return calls
+
+
+def _replay(calls: list[tuple[Any, Any, Any, bool]], n: int) -> dict[str, Any]:
+    """Per term kind, the CPU ms per evaluation (smallest of ``n`` replays), and the
+    digest of every residual."""
+    import hashlib
+
+    import numpy as np
+
+    from strep.optimize.kinematics import compute_kinematics
+
+    h = hashlib.sha256()
+    for ctx, terms, Q, jac in calls:
+        kin = compute_kinematics(ctx.panda, Q, ctx.data)
+        for term in terms:
+            r = term.evaluate(kin, jacobian=jac)
+            for a in (r.knots, r.r, r.J, r.weight, r.lower, r.upper):
+                if a is not None:
+                    h.update(np.ascontiguousarray(a).tobytes() + str(a.shape).encode())
+    best: dict[str, float] = {}
+    for _ in range(n):
+        acc: dict[str, float] = {}
+        for ctx, terms, Q, jac in calls:
+            c0 = time.process_time()
+            kin = compute_kinematics(ctx.panda, Q, ctx.data)
+            acc["kinematics"] = acc.get("kinematics", 0.0) + time.process_time() - c0
+            for term in terms:
+                c0 = time.process_time()
+                term.evaluate(kin, jacobian=jac)
+                key = type(term).__name__
+                acc[key] = acc.get(key, 0.0) + time.process_time() - c0
+        for k, v in acc.items():
+            best[k] = min(best.get(k, np.inf), v)
+    per = {k: round(1e3 * v / max(len(calls), 1), 4) for k, v in best.items()}
+    return {"digest": h.hexdigest()[:16], "ms_per_evaluation_by_term": per}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("skill", type=Path)
     ap.add_argument("scene", type=Path)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", type=Path, default=Path("/tmp/bench_evaluation_out"))
+    ap.add_argument("--replay", type=int, default=0)
     args = ap.parse_args()
     from strep.stages.compile import compile_skill
 
     acc = _install()
+    calls = _record()
     settings = {"optimizer": {"candidate_workers": 1}, "plots": False}
     compile_skill(args.skill, args.scene, args.out, settings=settings, force=True)
     runs = []
     for _ in range(args.repeat):
         acc.update(optimize=0.0, evals=0.0, eval_cpu=0.0)
+        calls.clear()
         c0 = time.process_time()
         compile_skill(args.skill, args.scene, args.out, settings=settings, force=True)
         cpu = time.process_time() - c0
@@ -86,6 +146,7 @@ def main() -> None:
                 "candidates": runs[0][4],
                 "ms_per_candidate": med([1e3 * r[1] / max(r[4], 1) for r in runs]),
                 "runs": runs,
+                **(_replay(calls, args.replay) if args.replay > 0 else {}),
             }
         )
     )
