@@ -138,7 +138,9 @@ class SceneOccupancy:
         pc = np.minimum(np.maximum(P, lo), hi)  # = np.clip(p, origin, hi)
         u = (pc - lo) / v
         i = np.minimum(np.maximum(np.floor(u).astype(int), 0), top)
-        f = np.minimum(np.maximum(u - i, 0.0), 1.0)
+        # u - i >= 0 (pc >= lo, i <= floor(u)); the upper clamp catches u just above the
+        # last cell's far face (hi - lo rounded)
+        f = np.minimum(u - i, 1.0)
         o = P - pc
         ox, oy, oz = o
         outside = np.sqrt(ox * ox + oy * oy + oz * oz)  # = np.linalg.norm(out, axis=1)
@@ -146,12 +148,17 @@ class SceneOccupancy:
         c = self._flat.take((i[0] * stride[0] + i[1] * stride[1]) + i[2] + off)  # (8, N)
         fx, fy, fz = f
         ex = c[4:] - c[:4]  # x differences of the y-z corners 00, 10, 01, 11
-        cx = c[:4] + ex * fx  # c00, c10, c01, c11
+        cx = np.multiply(ex, fx)
+        cx += c[:4]  # c00, c10, c01, c11 (= c[:4] + ex * fx)
         ey = cx[1::2] - cx[0::2]  # c10 - c00, c11 - c01
-        c0, c1 = cx[0::2] + ey * fy
+        c01 = np.multiply(ey, fy)
+        c01 += cx[0::2]
+        c0, c1 = c01
         gz = c1 - c0
-        d = c0 + gz * fz + outside
-        grad = np.zeros_like(p)
+        d = np.multiply(gz, fz)
+        d += c0
+        d += outside  # = c0 + gz * fz + outside
+        grad = np.zeros(p.shape)
         if gradient:
             gx = (
                 (1 - fy) * (1 - fz) * ex[0]

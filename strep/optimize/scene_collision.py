@@ -411,18 +411,42 @@ class SceneClearance:
         S = self.sphere_idx.size
         return self.surface.clusters.upper(np.maximum(self.bound, self.radius)[S:])
 
+    @functools.cached_property
+    def _surface_group_bound(self) -> np.ndarray:
+        """(1, G) per group of surface clusters, the largest of its clusters' bounds, m."""
+        return self.surface.clusters.groups.upper(self._surface_bound[None])
+
+    @functools.cached_property
+    def _held_bound(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per knot, the largest bound of each held cluster's points (T, C) and of each
+        group's (T, G), m (``point_bound`` is fixed for the term's life)."""
+        cl = self.held_clusters
+        bound = cl.upper(self.point_bound)
+        return bound, cl.groups.upper(bound)
+
+    @staticmethod
+    @functools.lru_cache(maxsize=64)
+    def _all_rows(T: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Knot and point indices (T n,) of every point at every knot, by knot (read-only,
+        shared by the terms of one shape)."""
+        t, p = np.repeat(np.arange(T), n), np.tile(np.arange(n), T)
+        t.flags.writeable = False
+        p.flags.writeable = False
+        return t, p
+
     def _near(
-        self, cl: Clusters, pose: np.ndarray, bound: np.ndarray
+        self, cl: Clusters, pose: np.ndarray, bound: np.ndarray, group_bound: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """Knot and point indices (N,) of the points in clusters that may be within their
         bound of the scene, ordered by knot. The clusters' frames at the knots are
         ``pose`` (T, F, 4, 4) (indexed by :attr:`Clusters.joint`); ``bound`` (T, C) or
-        (C,) the largest bound of each cluster's points there. A ball (world centre c,
-        radius R) is left out at a knot when phi(c) - L R exceeds the largest bound of its
-        points (L the field's Lipschitz constant, :attr:`SceneOccupancy.lipschitz`): none
-        of its points can then be active. The groups of clusters
-        (:attr:`Clusters.groups`) are tested first, then the clusters of the groups not
-        left out."""
+        (C,) the largest bound of each cluster's points there, ``group_bound`` (T, G) or
+        (1, G) the largest of its groups' (:meth:`Groups.upper` of ``bound``). A ball
+        (world centre c, radius R) is left out at a knot when phi(c) - L R exceeds the
+        largest bound of its points (L the field's Lipschitz constant,
+        :attr:`SceneOccupancy.lipschitz`): none of its points can then be active. The
+        groups of clusters (:attr:`Clusters.groups`) are tested first, then the clusters
+        of the groups not left out."""
         T, C = pose.shape[0], cl.joint.size
         L = self.occupancy.lipschitz
         bound = np.broadcast_to(bound, (T, C))
@@ -432,7 +456,7 @@ class SceneClearance:
         dg, _ = self.occupancy.distance(
             frame_points(pose, gr.joint, gr.centre).reshape(-1, 3), gradient=False
         )
-        open_g = ~(dg.reshape(T, -1) - L * gr.radius > gr.upper(bound) + 1e-9)  # (T, G)
+        open_g = ~(dg.reshape(T, -1) - L * gr.radius > group_bound + 1e-9)  # (T, G)
         tn, cn = np.nonzero(open_g[:, gr.of])
         cc = frame_points(pose, cl.joint, cl.centre)[tn, cn]
         dc, _ = self.occupancy.distance(cc, gradient=False)
@@ -450,15 +474,17 @@ class SceneClearance:
         c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))
         cs = c[:, self.sphere_idx].reshape(-1, 3)
         if cull and sf.joint.size:
-            t_idx, p_idx = self._near(sf.clusters, kin.oMi, self._surface_bound)
+            t_idx, p_idx = self._near(
+                sf.clusters, kin.oMi, self._surface_bound, self._surface_group_bound
+            )
         else:
-            t_idx = np.repeat(np.arange(T), sf.joint.size)
-            p_idx = np.tile(np.arange(sf.joint.size), T)
+            t_idx, p_idx = self._all_rows(T, sf.joint.size)
         M = kin.oMi[t_idx, sf.joint[p_idx]]  # (N, 4, 4)
         sp = (M[:, :3, :3] @ sf.point_joint[p_idx][:, :, None])[..., 0] + M[:, :3, 3]
         pos = np.concatenate([cs, sp])
-        t = np.concatenate([np.repeat(np.arange(T), S), t_idx])
-        e = np.concatenate([np.tile(np.arange(S), T), S + p_idx])
+        t_s, e_s = self._all_rows(T, S)
+        t = np.concatenate([t_s, t_idx])
+        e = np.concatenate([e_s, S + p_idx])
         d, g = self.phi(pos, self.bound[e], gradient=gradient)
         return t, e, d, g, pos
 
@@ -478,10 +504,9 @@ class SceneClearance:
         pts, T_obj = self._held_points(kin)
         T, K = pts.shape[:2]
         if cull and K:
-            cl = self.held_clusters
-            tk, kk = self._near(cl, T_obj[:, None], cl.upper(self.point_bound))
+            tk, kk = self._near(self.held_clusters, T_obj[:, None], *self._held_bound)
         else:
-            tk, kk = np.repeat(np.arange(T), K), np.tile(np.arange(K), T)
+            tk, kk = self._all_rows(T, K)
         dk, gk = self.phi(pts[tk, kk], self.point_bound[tk, kk], gradient=gradient)
         return tk, kk, dk, gk, pts
 
