@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.linalg import _umath_linalg
 
 from strep.geometry.se3 import pose_errors as se3_pose_errors
 from strep.optimize.robot import RobotModel
@@ -80,6 +81,7 @@ def solve_ik(
         w_rot = panda.description.ik_rotation_weight
     res = _PoseResidual(panda, T_target, data, w_rot)
     lo, hi = panda.q_lower, panda.q_upper
+    box = _Box(lo, hi)
     q = np.clip(np.asarray(q_init, dtype=float).copy(), lo, hi)
     if not np.all(np.isfinite(q)):
         q = panda.q_ready.copy()
@@ -93,8 +95,8 @@ def solve_ik(
             break
         J = res.jacobian(q, iMd)
         mu = damping + 1e-2 * enorm**2
-        dq = _bounded_step(J, err, q, lo, hi, mu, max_step)
-        step = _line_search(res, q, dq, lo, hi, enorm)
+        dq = _bounded_step(J, err, q, box, mu, max_step)
+        step = _line_search(res, q, dq, box, enorm)
         if step is None:
             err, iMd = res.error(q)  # restore the kinematics of the current iterate
             break
@@ -152,7 +154,69 @@ class _PoseResidual:
 _EYE6 = np.eye(6)
 
 
+class _Box:
+    """The joint limits of one solve (nj,) [rad]: ``lo``/``hi``, and ``lo_in``/``hi_in``
+    (1e-9 rad inside them), below/above which a joint counts as at its bound."""
+
+    __slots__ = ("hi", "hi_in", "lo", "lo_in")
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        self.lo = lo
+        self.hi = hi
+        self.lo_in = lo + 1e-9
+        self.hi_in = hi - 1e-9
+
+    def clip(self, q: np.ndarray) -> np.ndarray:
+        """``q`` clipped to [lo, hi] (the values of ``np.clip``, with less call overhead)."""
+        return np.minimum(np.maximum(q, self.lo), self.hi)
+
+
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with A x = b for a (6, 6) A and (6,) b: the LAPACK routine of ``np.linalg.solve``
+    called directly (the same values; without its argument checks and error-state context,
+    which cost 5x the solve). A singular A gives NaN here (the caller falls back)."""
+    return _umath_linalg.solve1(A, b, signature="dd->d")  # type: ignore[no-any-return]
+
+
 def _bounded_step(
+    J: np.ndarray,
+    err: np.ndarray,
+    q: np.ndarray,
+    box: _Box,
+    mu: float,
+    max_step: float,
+) -> np.ndarray:
+    """The damped least-squares step dq (nj,) over the joints not pushed past a bound (an
+    active set, re-solved up to 3 times), scaled so no joint moves more than ``max_step``.
+
+    The values of :func:`_bounded_step_reference`, which it falls back to when a solve
+    gives NaN (a singular system: that one raises ``LinAlgError`` as before)."""
+    nj = q.shape[0]
+    dq = J.T @ _solve(J @ J.T + mu * _EYE6, err)
+    at_lo = q <= box.lo_in
+    at_hi = q >= box.hi_in
+    if at_lo.any() or at_hi.any():  # else no joint is blocked (the reference's first test)
+        free = np.ones(nj, dtype=bool)
+        for _ in range(3):  # active set on the joint bounds
+            blocked = (at_lo & (dq < 0)) | (at_hi & (dq > 0))
+            if not (blocked & free).any():
+                break
+            free &= ~blocked
+            if not free.any():
+                dq = np.zeros(nj)
+                break
+            Jf = J[:, free]
+            dq = np.zeros(nj)
+            dq[free] = Jf.T @ _solve(Jf @ Jf.T + mu * _EYE6, err)
+    biggest = float(np.abs(dq).max())
+    if biggest != biggest:  # NaN: a singular or non-finite system
+        return _bounded_step_reference(J, err, q, box.lo, box.hi, mu, max_step)
+    if biggest > max_step:
+        dq *= max_step / biggest
+    return dq
+
+
+def _bounded_step_reference(
     J: np.ndarray,
     err: np.ndarray,
     q: np.ndarray,
@@ -161,8 +225,8 @@ def _bounded_step(
     mu: float,
     max_step: float,
 ) -> np.ndarray:
-    """The damped least-squares step dq (nj,) over the joints not pushed past a bound (an
-    active set, re-solved up to 3 times), scaled so no joint moves more than ``max_step``."""
+    """:func:`_bounded_step` as first written (``np.linalg.solve`` per system): its
+    fallback, and the reference its tests compare with."""
     nj = q.shape[0]
     free = np.ones(nj, dtype=bool)
     dq = J.T @ np.linalg.solve(J @ J.T + mu * _EYE6, err)
@@ -187,15 +251,14 @@ def _line_search(
     res: _PoseResidual,
     q: np.ndarray,
     dq: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
+    box: _Box,
     enorm: float,
 ) -> tuple[np.ndarray, np.ndarray, Any, float] | None:
     """The first of ``q + dq``, ``q + dq / 2``, ... (6 tries, clipped to the bounds) that
     lowers ||e|| below ``enorm``: (q, e, T_tcp^-1 T_target, ||e||), or None."""
     alpha = 1.0
     for _ in range(6):
-        q_new = np.clip(q + alpha * dq, lo, hi)
+        q_new = box.clip(q + alpha * dq)
         err_new, iMd_new = res.error(q_new)
         en = math.sqrt(float(err_new @ err_new))
         if en < enorm:
