@@ -127,19 +127,23 @@ class _PoseResidual:
         self.p_target = T_target[:3, 3]
         self.w_rot = w_rot
         self.W = np.array([1.0, 1.0, 1.0, w_rot, w_rot, w_rot]) if w_rot != 1.0 else None
+        # world-from-TCP in ``d``: a reference into its frame placements (what the last
+        # forward kinematics left there)
+        self.oMtcp = self.d.oMf[self.fid]
+        self._fk = pin.framesForwardKinematics
+        self._log6 = pin.log6
 
     def error(self, qq: np.ndarray) -> tuple[np.ndarray, Any]:
         """(e (6,), T_tcp^-1 T_target) at ``qq``; updates the kinematics."""
-        pin = self.pin
-        pin.framesForwardKinematics(self.model, self.d, qq)
-        iMd = self.d.oMf[self.fid].actInv(self.oMdes)
-        e = pin.log6(iMd).vector
+        self._fk(self.model, self.d, qq)
+        iMd = self.oMtcp.actInv(self.oMdes)
+        e = self._log6(iMd).vector
         return (e if self.W is None else self.W * e), iMd
 
     def pose_err(self, e: np.ndarray) -> tuple[float, float]:
         """(position error m, rotation error rad) of the last evaluated configuration."""
         # |log3| of the relative rotation is the rotation angle; distance from translations
-        dpos = self.d.oMf[self.fid].translation - self.p_target
+        dpos = self.oMtcp.translation - self.p_target
         er = e[3:] if self.W is None else e[3:] / self.w_rot
         return math.sqrt(float(dpos @ dpos)), math.sqrt(float(er @ er))
 
