@@ -73,7 +73,7 @@ def solve_ik(
     closest configuration found with ``success=False``.
     """
     T_target = np.asarray(T_world_tcp, dtype=float)
-    if T_target.shape != (4, 4) or not np.all(np.isfinite(T_target)):
+    if T_target.shape != (4, 4) or not np.isfinite(T_target).all():
         raise ValueError("solve_ik: T_world_tcp must be a finite (4, 4) matrix")
     w_rot = 1.0
     if panda.description is not None:  # a 5-joint arm: the description's floor and weight
@@ -83,7 +83,7 @@ def solve_ik(
     lo, hi = panda.q_lower, panda.q_upper
     box = _Box(lo, hi)
     q = np.clip(np.asarray(q_init, dtype=float).copy(), lo, hi)
-    if not np.all(np.isfinite(q)):
+    if not np.isfinite(q).all():
         q = panda.q_ready.copy()
     err, iMd = res.error(q)
     enorm = math.sqrt(float(err @ err))
