@@ -2,6 +2,7 @@
 
     python benchmarks/bench_ik_replay.py record OUT.pkl -- SCRIPT.py [ARGS...]
     python benchmarks/bench_ik_replay.py replay [--repeat R] CALLS.pkl [CALLS.pkl ...]
+    python benchmarks/bench_ik_replay.py compile [--repeat R] SKILL SCENE
 
 ``record`` runs ``SCRIPT.py`` (e.g. ``benchmarks/bench_tail_cases.py --work DIR --case
 drawer_matching:3``) in this process with ``solve_ik`` wrapped where the optimizer and the
@@ -91,6 +92,42 @@ def replay(files: list[str], repeat: int) -> None:
         )
 
 
+def compile_cpu(skill: str, scene: str, repeat: int) -> None:
+    import statistics
+    import tempfile
+
+    import strep.optimize.sqp as sqp
+    from strep.stages.compile import compile_skill
+
+    spent = [0.0]
+    inner = sqp.initial_guess
+
+    def timed(*a: Any, **k: Any) -> Any:
+        c0 = time.process_time()
+        try:
+            return inner(*a, **k)
+        finally:
+            spent[0] += time.process_time() - c0
+
+    setattr(sqp, "initial_guess", timed)  # noqa: B010 (called by the module's own name)
+    settings = {"optimizer": {"candidate_workers": 1}, "plots": False}
+    out = tempfile.mkdtemp(prefix="bench_ik_")
+    compile_skill(skill, scene, out, settings=settings, force=True)
+    guess, optimize, total = [], [], []
+    for _ in range(repeat):
+        spent[0] = 0.0
+        c0 = time.process_time()
+        report = compile_skill(skill, scene, out, settings=settings, force=True)
+        total.append(time.process_time() - c0)
+        guess.append(spent[0])
+        optimize.append(report.cpu_timings.get("optimize", float("nan")))
+    med = statistics.median
+    print(
+        f"initial_guess {med(guess) * 1000:.1f} ms, optimize {med(optimize):.3f} s, "
+        f"compile {med(total):.3f} s CPU (medians of {repeat})"
+    )
+
+
 def main() -> None:
     if len(sys.argv) > 2 and sys.argv[1] == "record":
         if "--" not in sys.argv:
@@ -99,11 +136,16 @@ def main() -> None:
         record(sys.argv[2], sys.argv[cut + 1 :])
         return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("mode", choices=["replay"])
-    ap.add_argument("files", nargs="+")
+    ap.add_argument("mode", choices=["replay", "compile"])
+    ap.add_argument("files", nargs="+", help="CALLS.pkl... (replay) or SKILL SCENE (compile)")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
-    replay(args.files, args.repeat)
+    if args.mode == "compile":
+        if len(args.files) != 2:
+            ap.error("compile takes SKILL SCENE")
+        compile_cpu(args.files[0], args.files[1], args.repeat)
+    else:
+        replay(args.files, args.repeat)
 
 
 if __name__ == "__main__":
