@@ -18,6 +18,13 @@ with the nominal IK miss and the region searched.
 approach angles and its jaw margin m (worst case over the opening's uncertainty):
 
     r_i = (sigma_open / 15 deg)^2 + (sigma_approach / 15 deg)^2 + (max(0, 10 mm - m) / 10 mm)^2
+          + (max(0, 0.05 rad - g) / 0.05 rad)^2
+
+with g the trajectory's joint-limit margin (the smallest distance of any knot's joint
+from its position limit, rad; 0.05 rad is the reach margin of ``variants.py``): a
+trajectory that rests on a position limit makes the timed plan interpolate knots at the
+limit with a shape-preserving (C1) spline instead of the C2 one the optimizer's knots
+were tracked for, and the robot has no room left there to correct.
 
 1. *Ill-posed last.* A candidate grounding marked ``ill_posed`` (a direction sigma over
    15 deg, or jaws that may not fit) is ranked after every well-posed feasible one,
@@ -31,7 +38,8 @@ approach angles and its jaw margin m (worst case over the opening's uncertainty)
    the ill-posed threshold).
 3. *Outside the band cost decides.* Candidates costlier than the band follow, by cost.
 
-Both 180-deg twins of a proposal share its uncertainty, so between twins cost decides.
+Both 180-deg twins of a proposal share its uncertainty, so between twins cost and the
+joint-limit margin decide.
 A candidate without an uncertainty record (a binding from before it was recorded) has
 risk 0 and counts as well posed.
 
@@ -63,7 +71,7 @@ from strep.optimize.scene_variants import BAR_TILTS_DEG as BAR_TILTS
 from strep.optimize.scene_variants import grasp_penetration, is_bar, turn_about_bar
 from strep.optimize.settings import OptimizerSettings
 from strep.optimize.sqp import OptimizerContext, optimize_candidate
-from strep.optimize.variants import search_variant
+from strep.optimize.variants import JOINT_MARGIN_RAD, search_variant
 from strep.skill.models import GraspUncertainty
 from strep.transfer.reference import ObjectReference
 
@@ -81,6 +89,9 @@ RISK_SIGMA_DEG = 15.0
 FIT_TURNS = 2
 #: Jaw margin below which risk grows [m].
 RISK_JAW_MARGIN_M = 0.01
+#: Joint-limit margin of the trajectory below which risk grows [rad] (= the reach margin
+#: of :mod:`strep.optimize.variants`).
+RISK_LIMIT_MARGIN_RAD = JOINT_MARGIN_RAD
 
 
 def grasp_risk(unc: GraspUncertainty | None) -> float:
@@ -95,6 +106,28 @@ def grasp_risk(unc: GraspUncertainty | None) -> float:
     return float(r)
 
 
+def limit_margin_risk(margin_rad: float | None) -> float:
+    """The joint-limit part of r_i: (max(0, 0.05 rad - g) / 0.05 rad)^2 (0 when unknown)."""
+    if margin_rad is None or not np.isfinite(margin_rad):
+        return 0.0
+    return float((max(0.0, RISK_LIMIT_MARGIN_RAD - margin_rad) / RISK_LIMIT_MARGIN_RAD) ** 2)
+
+
+def trajectory_limit_margin(
+    q: np.ndarray | None, q_lower: np.ndarray, q_upper: np.ndarray
+) -> float | None:
+    """g: the smallest distance of any knot's joint from its position limit [rad]
+    (q (T, nj) rad; None without knots)."""
+    if q is None or np.size(q) == 0:
+        return None
+    q = np.asarray(q, dtype=float)
+    return float(min(np.min(q - q_lower), np.min(q_upper - q)))
+
+
+def _rounded(x: float | None) -> float | None:
+    return None if x is None else round(float(x), 4)
+
+
 def _posed(unc: GraspUncertainty | None) -> str:
     if unc is None:
         return "uncertainty unknown"
@@ -107,13 +140,20 @@ def rank_candidates(
     uncertainties: Sequence[GraspUncertainty | None],
     *,
     tie_band_rel: float = TIE_BAND_REL,
+    limit_margins: Sequence[float | None] | None = None,
 ) -> tuple[list[int], list[dict[str, Any]]]:
     """(feasible candidates best first, one ranking entry per candidate); see the module
-    docstring for the rule. Pure: no optimization."""
+    docstring for the rule. ``limit_margins``: g per candidate [rad] (None: unknown).
+    Pure: no optimization."""
     n = len(costs)
-    if not (len(feasible) == len(uncertainties) == n):
-        raise ValueError("rank_candidates: costs, feasible and uncertainties differ in length")
-    risk = [grasp_risk(u) for u in uncertainties]
+    margins = list(limit_margins) if limit_margins is not None else [None] * n
+    if not (len(feasible) == len(uncertainties) == len(margins) == n):
+        raise ValueError(
+            "rank_candidates: costs, feasible, uncertainties and margins differ in length"
+        )
+    risk = [
+        grasp_risk(u) + limit_margin_risk(g) for u, g in zip(uncertainties, margins, strict=True)
+    ]
     ill = [bool(u is not None and u.ill_posed) for u in uncertainties]
     ok = [i for i in range(n) if feasible[i] and np.isfinite(costs[i])]
     well = [i for i in ok if not ill[i]]
@@ -140,6 +180,7 @@ def rank_candidates(
             "ill_posed": ill[i],
             "in_tie_band": in_band[i],
             "rank": order.index(i) if i in order else None,
+            "limit_margin_rad": _rounded(margins[i]),
         }
         entry["verdict"] = _verdict(
             i, best, order, costs, risk, ill, in_band, uncertainties, tie_band_rel
@@ -249,6 +290,12 @@ def select_grasp(
         [r.feasible for r in results],
         uncs,
         tie_band_rel=tie_band_rel,
+        limit_margins=[
+            trajectory_limit_margin(r.q, ctx.panda.q_lower, ctx.panda.q_upper)
+            if r.feasible
+            else None
+            for r in results
+        ],
     )
     return Selection(
         candidates=results,

@@ -7,7 +7,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from strep.optimize.robot import load_panda
-from strep.optimize.select import TIE_BAND_REL, grasp_risk, rank_candidates, select_grasp
+from strep.optimize.select import (
+    TIE_BAND_REL,
+    grasp_risk,
+    limit_margin_risk,
+    rank_candidates,
+    select_grasp,
+    trajectory_limit_margin,
+)
 from strep.optimize.synthetic import box_points, placement_reference, top_grasps
 from strep.optimize.variants import Bounds, Offset, offsets, reach, search_variant
 from strep.skill.models import GraspUncertainty
@@ -159,3 +166,30 @@ def test_an_offset_pivots_about_the_grasp_centre() -> None:
     angle = Rotation.from_matrix(T[:3, :3].T @ Tv[:3, :3]).magnitude()
     assert 0.3 < angle < 0.4  # about 22 deg
     assert np.allclose(Offset(along_m=0.02).apply(T)[:3, 3], T[:3, 3] + 0.02 * T[:3, 0])
+
+
+def test_a_near_tie_at_a_joint_limit_loses_to_its_twin_with_margin() -> None:
+    """Twins share their uncertainty; the one whose knots rest on a position limit (the
+    bar-tapping case of issue 18: 4.4 % cheaper, joint 2 at its limit, a tap missed in
+    the timed plan) ranks after the one with margin, and the verdict says it is riskier."""
+    order, ranking = rank_candidates(
+        [0.9560, 1.0], [True, True], [WELL, WELL], limit_margins=[0.0, 0.75]
+    )
+    assert order == [1, 0]
+    assert ranking[0]["limit_margin_rad"] == 0.0 and "riskier" in ranking[0]["verdict"]
+    # with margin on both, cost decides; outside the tie band, cost decides whatever g is
+    assert rank_candidates([0.9560, 1.0], [True, True], [WELL, WELL], limit_margins=[0.06, 0.75])[
+        0
+    ] == [0, 1]
+    assert rank_candidates([0.5, 1.0], [True, True], [WELL, WELL], limit_margins=[0.0, 0.75])[
+        0
+    ] == [0, 1]
+
+
+def test_trajectory_limit_margin_is_the_closest_joint_to_its_limit() -> None:
+    lo, hi = np.array([-1.0, -2.0]), np.array([1.0, 2.0])
+    q = np.array([[0.0, 0.0], [0.9, -1.5], [0.2, 1.97]])
+    assert trajectory_limit_margin(q, lo, hi) == pytest.approx(0.03)
+    assert trajectory_limit_margin(None, lo, hi) is None
+    assert limit_margin_risk(None) == 0.0 and limit_margin_risk(0.05) == 0.0
+    assert limit_margin_risk(0.0) == pytest.approx(1.0) and 0 < limit_margin_risk(0.03) < 1
