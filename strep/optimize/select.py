@@ -71,7 +71,7 @@ from strep.optimize.scene_variants import BAR_TILTS_DEG as BAR_TILTS
 from strep.optimize.scene_variants import grasp_penetration, is_bar, turn_about_bar
 from strep.optimize.settings import OptimizerSettings
 from strep.optimize.sqp import OptimizerContext, optimize_candidate
-from strep.optimize.variants import JOINT_MARGIN_RAD, search_variant
+from strep.optimize.variants import JOINT_MARGIN_RAD, joint_margin, search_variant
 from strep.skill.models import GraspUncertainty
 from strep.transfer.reference import ObjectReference
 
@@ -111,17 +111,6 @@ def limit_margin_risk(margin_rad: float | None) -> float:
     if margin_rad is None or not np.isfinite(margin_rad):
         return 0.0
     return float((max(0.0, RISK_LIMIT_MARGIN_RAD - margin_rad) / RISK_LIMIT_MARGIN_RAD) ** 2)
-
-
-def trajectory_limit_margin(
-    q: np.ndarray | None, q_lower: np.ndarray, q_upper: np.ndarray
-) -> float | None:
-    """g: the smallest distance of any knot's joint from its position limit [rad]
-    (q (T, nj) rad; None without knots)."""
-    if q is None or np.size(q) == 0:
-        return None
-    q = np.asarray(q, dtype=float)
-    return float(min(np.min(q - q_lower), np.min(q_upper - q)))
 
 
 def _rounded(x: float | None) -> float | None:
@@ -291,9 +280,7 @@ def select_grasp(
         uncs,
         tie_band_rel=tie_band_rel,
         limit_margins=[
-            trajectory_limit_margin(r.q, ctx.panda.q_lower, ctx.panda.q_upper)
-            if r.feasible
-            else None
+            joint_margin(ctx.panda, r.q) if r.feasible and r.q is not None else None
             for r in results
         ],
     )

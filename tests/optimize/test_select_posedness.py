@@ -13,7 +13,6 @@ from strep.optimize.select import (
     limit_margin_risk,
     rank_candidates,
     select_grasp,
-    trajectory_limit_margin,
 )
 from strep.optimize.synthetic import box_points, placement_reference, top_grasps
 from strep.optimize.variants import Bounds, Offset, offsets, reach, search_variant
@@ -186,10 +185,6 @@ def test_a_near_tie_at_a_joint_limit_loses_to_its_twin_with_margin() -> None:
     ] == [0, 1]
 
 
-def test_trajectory_limit_margin_is_the_closest_joint_to_its_limit() -> None:
-    lo, hi = np.array([-1.0, -2.0]), np.array([1.0, 2.0])
-    q = np.array([[0.0, 0.0], [0.9, -1.5], [0.2, 1.97]])
-    assert trajectory_limit_margin(q, lo, hi) == pytest.approx(0.03)
-    assert trajectory_limit_margin(None, lo, hi) is None
+def test_the_limit_margin_risk_grows_below_the_reach_margin() -> None:
     assert limit_margin_risk(None) == 0.0 and limit_margin_risk(0.05) == 0.0
     assert limit_margin_risk(0.0) == pytest.approx(1.0) and 0 < limit_margin_risk(0.03) < 1
