@@ -22,7 +22,7 @@ import numpy as np
 from strep.grounding.errors import GroundingError
 from strep.grounding.lift import mask_points
 from strep.grounding.match import DEFAULT_MATCHER, Matcher
-from strep.grounding.memo import Memo, digest, scene_digest
+from strep.grounding.memo import Memo, array_codec, digest, scene_digest
 from strep.grounding.register import Registration, register_masks
 from strep.grounding.segment import DEFAULT_SEGMENTER, Segmenter, segment_object
 from strep.grounding.table import table_plane
@@ -81,7 +81,7 @@ def object_cloud(scene: Scene, mask: np.ndarray, *, cue: str) -> np.ndarray:
     return _CLOUDS.put(key, pts[keep] if len(keep) >= 20 else pts, tag=tag)
 
 
-_CLOUDS = Memo()
+_CLOUDS = Memo(name="clouds", codec=array_codec())
 
 
 def subsample(points: np.ndarray, n: int = MAX_POINTS, *, seed: int = 0) -> np.ndarray:

@@ -191,4 +191,14 @@ class SiftMatcher:
 
 register_matcher("sift", SiftMatcher)
 
-_FEATURES = Memo()
+
+def _encode(features: tuple[np.ndarray, np.ndarray | None]) -> list[np.ndarray]:
+    uv, des = features
+    return [uv] if des is None else [uv, des]
+
+
+def _decode(arrays: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+    return arrays[0], arrays[1] if len(arrays) > 1 else None
+
+
+_FEATURES = Memo(name="features", codec=(_encode, _decode))

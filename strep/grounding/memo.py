@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -70,15 +71,31 @@ _SCENE_DIGESTS: dict[int, tuple[np.ndarray, np.ndarray, str]] = {}
 _IMAGE_DIGESTS: dict[int, tuple[np.ndarray, str]] = {}
 
 
+#: How a memo's values go to arrays and back for :mod:`strep.grounding.source_cache`:
+#: (encode: value -> list of arrays, decode: list of arrays -> value), bit for bit.
+Codec = tuple[Callable[[Any], list[np.ndarray]], Callable[[list[np.ndarray]], Any]]
+
+
 class Memo:
     """A small least-recently-used map key -> value, each entry tagged with the digest of
     the scene (or image) it was computed from; with ``copy`` arrays go in and out as
-    copies (without, the caller promises not to write into what it gets)."""
+    copies (without, the caller promises not to write into what it gets). A memo with a
+    ``name`` and a ``codec`` can be persisted (:mod:`strep.grounding.source_cache`): its
+    keys must then be digests of content only (no process-specific ids)."""
 
-    def __init__(self, max_entries: int = MAX_ENTRIES, *, copy: bool = True) -> None:
+    def __init__(
+        self,
+        max_entries: int = MAX_ENTRIES,
+        *,
+        copy: bool = True,
+        name: str | None = None,
+        codec: Codec | None = None,
+    ) -> None:
         self._items: OrderedDict[str, tuple[str, Any]] = OrderedDict()
         self.max_entries = max_entries
         self.copy = copy
+        self.name = name
+        self.codec = codec
         _ALL.append(self)
 
     def get(self, key: str) -> Any:
@@ -105,11 +122,31 @@ class Memo:
     def clear(self) -> None:
         self._items.clear()
 
+    def tagged(self, tags: set[str]) -> dict[str, tuple[str, Any]]:
+        """``{key: (tag, value)}`` of the entries computed from one of ``tags`` (not
+        copied)."""
+        return {k: (tag, v) for k, (tag, v) in self._items.items() if tag in tags}
+
     def _out(self, value: Any) -> Any:
         return _copied(value) if self.copy else value
 
 
 _ALL: list[Memo] = []
+
+
+def persistable() -> dict[str, Memo]:
+    """The memos that can be persisted, by name (those created with a name and a codec)."""
+    return {m.name: m for m in _ALL if m.name is not None and m.codec is not None}
+
+
+def array_codec() -> Codec:
+    """The codec of a memo whose values are single arrays."""
+    return (lambda v: [v], lambda arrays: arrays[0])
+
+
+def scene_tags(scene: Scene) -> set[str]:
+    """The tags of what is computed from ``scene``: its content's and its image's."""
+    return {scene_digest(scene), image_digest(scene.rgb)}
 
 
 def keep_only(scene: Scene) -> None:
@@ -120,7 +157,7 @@ def keep_only(scene: Scene) -> None:
     ground stage), the source's across the compiles of one process (a batch worker
     adapting one skill to many scenes); a repeated compile of the same deployment content in the
     same process computes it again, as a first compile does."""
-    tags = {scene_digest(scene), image_digest(scene.rgb)}
+    tags = scene_tags(scene)
     for m in _ALL:
         m.keep_tags(tags)
 

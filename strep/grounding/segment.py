@@ -23,7 +23,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 from collections.abc import Callable, Sequence
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
@@ -31,7 +31,7 @@ import numpy as np
 from strep.grounding.errors import GroundingError
 from strep.grounding.fitting import fit_plane_ransac
 from strep.grounding.lift import check_box, check_pixel, world_image
-from strep.grounding.memo import Memo, digest, scene_digest
+from strep.grounding.memo import Memo, array_codec, digest, scene_digest
 from strep.grounding.table import TablePlane, table_plane
 from strep.scene import Scene
 
@@ -104,8 +104,7 @@ def segment_object(
     is called every time."""
     key, tag = None, scene_digest(scene)
     if isinstance(segmenter, str):
-        factory = id(_REGISTRY.get(segmenter))  # a name registered again is another backend
-        key = digest(segmenter, factory, tag, _cue_key(box), _cue_key(point))
+        key = digest(segmenter, _factory_token(segmenter), tag, _cue_key(box), _cue_key(point))
         cached = _MASKS.get(key)
         if cached is not None:
             return cached
@@ -122,7 +121,16 @@ def segment_object(
     return mask if key is None else _MASKS.put(key, mask, tag=tag)
 
 
-_MASKS = Memo()
+def _factory_token(name: str) -> Any:
+    """What identifies the backend registered under ``name`` in a memo key: ``"builtin"``
+    for the backends this module registers (the same in every process, so their masks
+    can be persisted, :mod:`strep.grounding.source_cache`), else the factory's ``id`` (a
+    name registered again is another backend)."""
+    factory = _REGISTRY.get(name)
+    return "builtin" if factory is not None and factory is _BUILTIN.get(name) else id(factory)
+
+
+_MASKS = Memo(name="masks", codec=array_codec())
 
 
 def _cue_key(values: Sequence[float] | None) -> tuple[float, ...] | None:
@@ -379,3 +387,4 @@ def _grabcut(rgb: np.ndarray, comp: np.ndarray, on_table: np.ndarray) -> np.ndar
 
 register_segmenter("box_depth", BoxDepthSegmenter)
 register_segmenter("box_depth_grabcut", lambda: BoxDepthSegmenter(grabcut=True))
+_BUILTIN = dict(_REGISTRY)

@@ -71,7 +71,16 @@ def table_plane(scene: Scene) -> TablePlane:
     return _CACHE.put(key, plane, tag=key)
 
 
-_CACHE = Memo(copy=False)  # a TablePlane is not written into
+def _encode(plane: TablePlane) -> list[np.ndarray]:
+    return [plane.point, plane.normal, np.array(plane.noise_m)]
+
+
+def _decode(arrays: list[np.ndarray]) -> TablePlane:
+    return TablePlane(point=arrays[0], normal=arrays[1], noise_m=float(arrays[2]))
+
+
+#: a TablePlane is not written into: no copies
+_CACHE = Memo(copy=False, name="table", codec=(_encode, _decode))
 
 
 def estimate_table_plane(scene: Scene) -> tuple[np.ndarray, np.ndarray]:

@@ -128,6 +128,7 @@ def bind(
     """The deployment binding of the skill in ``skill_dir`` for ``deploy_scene``, as a
     value (``path`` None): nothing is written (except live replies with ``--record``)."""
     from strep.geometry.target import matrix_to_pose
+    from strep.grounding import source_cache
     from strep.grounding.memo import keep_only
     from strep.skill import load_skill
 
@@ -138,6 +139,7 @@ def bind(
     src_reply = source_reply_of(root)
     src_scene = load_scene_input(root / "source", role="skill source")
     keep_only(src_scene)  # grounding results of earlier deployments go, the source's stay
+    restored = source_cache.restore(root, src_scene)  # the source's, from an earlier adapt
     dep_dir = Path(deploy_scene)
     scene = load_scene_input(dep_dir, role="deployment")
     text = resolve_instruction(instruction, scene, fallback=skill.instruction)
@@ -149,6 +151,7 @@ def bind(
     target, checks = _checked_axis(
         root, skill, src_scene, src_reply, scene, replies.deploy.model, target, obj.registration
     )
+    source_cache.store(root, src_scene, restored)
     binding = DeploymentBinding(
         strep=BINDING_FORMAT_VERSION,
         skill=SkillRef(name=skill.name, version=skill.version, sha256=loaded.sha256),
