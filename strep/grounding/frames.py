@@ -75,7 +75,9 @@ def object_cloud(scene: Scene, mask: np.ndarray, *, cue: str) -> np.ndarray:
     pts = mask_points(scene, mask)
     if len(pts) < 20:
         raise GroundingError(cue, f"only {len(pts)} depth points in the object segment")
-    dist, _ = cKDTree(pts).query(pts, k=17)  # the point itself and 16 neighbours
+    # the point itself and 16 neighbours; each query is independent of the others, so the
+    # threads (``workers``) give the one-thread result bit for bit
+    dist, _ = cKDTree(pts).query(pts, k=17, workers=-1)
     mean_d = dist[:, 1:].mean(axis=1)
     keep = np.flatnonzero(mean_d <= mean_d.mean() + 2.5 * mean_d.std())
     return _CLOUDS.put(key, pts[keep] if len(keep) >= 20 else pts, tag=tag)

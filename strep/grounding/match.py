@@ -127,6 +127,11 @@ class SiftMatcher:
         got = bf.knnMatch(np.ascontiguousarray(des1[rows]), des0, k=1)
         return {rows[m[0].queryIdx]: m[0].trainIdx for m in got if m}
 
+    def features(self, rgb: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """The keypoints [u, v] (N, 2) and descriptors (N, 128) or None this matcher finds
+        in ``rgb`` inside ``mask`` (:meth:`_detect`: memoized)."""
+        return self._detect(rgb, mask)
+
     def _detect(self, rgb: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Keypoints [u, v] (N, 2) in full-image pixels and descriptors inside the mask.
 

@@ -484,7 +484,7 @@ def joint_refine(
     for _ in range(iterations):
         R, t = T[:3, :3], T[:3, 3]
         s = S @ R.T + t
-        dist, j = tree.query(s, distance_upper_bound=max_dist)
+        dist, j = tree.query(s, distance_upper_bound=max_dist, workers=-1)  # threads: same result
         ok = np.isfinite(dist)
         fitness = float(ok.mean())
         s, d, n = s[ok], D[j[ok]], N[j[ok]]
@@ -549,7 +549,7 @@ def estimate_normals(points: np.ndarray, *, radius: float, max_nn: int) -> np.nd
     if n == 0:
         return pts.reshape(0, 3)
     k = min(max_nn, n)
-    dist, j = cKDTree(pts).query(pts, k=k, distance_upper_bound=radius)
+    dist, j = cKDTree(pts).query(pts, k=k, distance_upper_bound=radius, workers=-1)
     dist, j = dist.reshape(n, k), j.reshape(n, k)
     ok = np.isfinite(dist)
     cnt = ok.sum(axis=1)

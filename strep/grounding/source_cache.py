@@ -36,6 +36,7 @@ import numpy as np
 
 from strep.grounding import frames, match, memo, segment, table
 from strep.scene import Scene
+from strep.skill.models import ManipulatedCue
 
 #: The modules whose memos are persisted (imported here so that their memos exist).
 MODULES = (frames, match, segment, table)
@@ -163,3 +164,18 @@ def _write(path: Path, flat: dict[str, Any]) -> bool:
         if os.path.exists(tmp):
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
+
+
+def prepare(skill_dir: str | Path, scene: Scene, manipulated: ManipulatedCue) -> bool:
+    """Ground what every adapt asks of a skill's source scene and store it (for the end
+    of ``strep acquire``, which has segmented the object already): the manipulated
+    object's segment, cloud and table plane (:func:`strep.grounding.frames.object_frame`,
+    default segmenter) and the default matcher's features of the masked source image.
+    Returns whether the file was written. Raises GroundingError as ``object_frame``."""
+    if not enabled():
+        return False
+    obj = frames.object_frame(scene, manipulated)
+    matcher = match.get_matcher(match.DEFAULT_MATCHER)
+    if isinstance(matcher, match.SiftMatcher):
+        matcher.features(scene.rgb, obj.mask)
+    return store(skill_dir, scene, {})

@@ -66,9 +66,16 @@ def hinge_disagreement(
     d = np.asarray(direction, dtype=float)
     d = d / np.linalg.norm(d)
     delta = float(np.degrees(np.arccos(min(1.0, abs(float(axis @ d))))))
+    return delta, turn, path_error(points_world, axis, turn, delta)
+
+
+def path_error(points_world: np.ndarray, axis: np.ndarray, turn: float, delta: float) -> float:
+    """How far [m] a turn of ``turn`` deg about ``axis`` (world, unit) leaves its path when
+    replayed about an axis ``delta`` deg off it: ``e = 2 r sin(theta / 2) sin(delta)``, the
+    lever r from the object's cloud ``points_world`` (K, 3) at frame 0 (:func:`_lever`)."""
     err = 2.0 * _lever(points_world, axis) * np.sin(np.radians(turn) / 2)
     err *= np.sin(np.radians(delta))
-    return delta, turn, float(err)
+    return float(err)
 
 
 def _lever(points_world: np.ndarray, axis: np.ndarray) -> float:
@@ -178,9 +185,7 @@ def check_deployment_axis(
         return HingeCheck(None, d, False)
     axis, turn = got
     delta = float(np.degrees(np.arccos(min(1.0, abs(float(reg @ d))))))
-    # e = 2 r sin(theta / 2) sin(delta)
-    err = 2.0 * _lever(points_world_src, axis) * np.sin(np.radians(turn) / 2)
-    err *= np.sin(np.radians(delta))
+    err = path_error(points_world_src, axis, turn, delta)  # e = 2 r sin(theta / 2) sin(delta)
     if err <= DEPLOY_AXIS_BUDGET * tol_pos_m:
         return HingeCheck(None, d, False)
     signed = reg * (1.0 if float(reg @ d) >= 0 else -1.0)

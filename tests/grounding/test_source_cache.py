@@ -129,3 +129,33 @@ def test_builtin_segmenter_keys_do_not_depend_on_the_process(name: str, monkeypa
     monkeypatch.setitem(segment._REGISTRY, "replaced", lambda: segment.BoxDepthSegmenter())
     assert segment._factory_token("replaced") != "builtin"
     assert np.isscalar(segment._factory_token("replaced"))
+
+
+def _cue(rendered):
+    from strep.skill.models import ManipulatedCue
+
+    vv, uu = np.nonzero(rendered.mask("box"))
+    i = int(np.argmin((uu - uu.mean()) ** 2 + (vv - vv.mean()) ** 2))
+    box = [int(b) for b in rendered.box_of("box")]
+    return ManipulatedCue(label="box", point=[int(uu[i]), int(vv[i])], box=box)
+
+
+def test_prepare_at_acquisition_leaves_adapt_only_the_deployment(
+    tabletop, tmp_path, monkeypatch
+) -> None:
+    from strep.grounding.frames import deployment_object_frame
+
+    monkeypatch.delenv("STREP_CACHE", raising=False)
+    src, dep = tabletop["source"], tabletop["deploy"]
+    _clear()
+    cold = deployment_object_frame(src.scene, _cue(src), dep.scene, _cue(dep))
+    _clear()
+    assert source_cache.prepare(tmp_path, src.scene, _cue(src))
+    _clear()
+    assert source_cache.restore(tmp_path, src.scene)
+    calls = _count_detections(monkeypatch)
+    warm = deployment_object_frame(src.scene, _cue(src), dep.scene, _cue(dep))
+    assert len(calls) == 1  # the deployment image only
+    assert warm.T_world_obj.tobytes() == cold.T_world_obj.tobytes()
+    assert warm.points_obj.tobytes() == cold.points_obj.tobytes()
+    assert warm.contact_offset_m == cold.contact_offset_m
