@@ -68,6 +68,10 @@ JAW_OFFSET_M = 0.005
 SURFACE_STEP_M = 0.004
 #: Points farther than this from the TCP cannot touch the gripper, m.
 REACH_M = 0.3
+#: A bound decides a fit check's verdict only when it clears the tolerance by this much,
+#: m: far above the rounding by which a point transformed in a batch of another size may
+#: differ (~1e-16 m); within it the check itself runs (:func:`fits_any`).
+DECIDE_MARGIN_M = 1e-9
 
 
 @dataclass(frozen=True)
@@ -179,14 +183,33 @@ def penetration(
     between the jaws are the gripped part. Points outside a few of a polytope's faces
     (:func:`screen_faces`) are left out before its depths are computed: they are at
     depth 0, which never raises the deepest, so the result is the same."""
+    jaws = side is not None and open_m is not None
+    depths = [
+        _deepest(A, b, points_tcp, int(side[k]) if jaws else 0, open_m)  # type: ignore[index]
+        for k, (A, b) in enumerate(polytopes)
+    ]
+    return _first_deepest(depths)
+
+
+def _deepest(
+    A: np.ndarray, b: np.ndarray, points_tcp: np.ndarray, side: int, open_m: float | None
+) -> float | None:
+    """The deepest of ``points_tcp`` (N, 3) in ``A x <= b``, m (None: no point left), a
+    jaw (``side`` +-1) counting only the points beyond its inner face at ``open_m``."""
+    pts = points_tcp
+    if side != 0 and open_m is not None:
+        pts = pts[side * pts[:, 1] >= 0.5 * open_m]
+    d = inside_depth(A, b, _candidates(A, b, pts))
+    return float(d.max()) if d.size else None
+
+
+def _first_deepest(depths: list[float | None]) -> tuple[float, int | None]:
+    """(the largest of ``depths`` above 0, the first index holding it; 0 and None when
+    none is above 0): :func:`penetration`'s answer from each polytope's deepest point."""
     best, where = 0.0, None
-    for k, (A, b) in enumerate(polytopes):
-        pts = points_tcp
-        if side is not None and open_m is not None and side[k] != 0:
-            pts = pts[side[k] * pts[:, 1] >= 0.5 * open_m]
-        d = inside_depth(A, b, _candidates(A, b, pts))
-        if d.size and float(d.max()) > best:
-            best, where = float(d.max()), k
+    for k, d in enumerate(depths):
+        if d is not None and d > best:
+            best, where = d, k
     return best, where
 
 
@@ -259,22 +282,28 @@ def check_fit(
 ) -> GripperFit:
     """The open gripper at ``T_world_tcp`` (4, 4): own cloud along the approach (the jaws
     grown by ``jaw_margin_m``), scene occupancy at the grasp (module docstring)."""
-    polys = hulls.at_opening(open_m)
-    grown = [
-        (A, b + (jaw_margin_m if s else 0.0)) for (A, b), s in zip(polys, hulls.side, strict=True)
-    ]
     T = np.asarray(T_world_tcp, float)
-    own_pts = _near_approach(hulls, T, approach_m, own_points_world, jaw_margin_m)
+    way = _Approach(hulls, T, approach_m, own_points_world, jaw_margin_m)
+    return _check_at(way, open_m, occupancy, own_tol_m, scene_tol_m)
+
+
+def _check_at(
+    way: _Approach,
+    open_m: float,
+    occupancy: SceneOccupancy | None,
+    own_tol_m: float,
+    scene_tol_m: float,
+) -> GripperFit:
+    """:func:`check_fit` at opening ``open_m`` (m) along the approach ``way``."""
+    hulls = way.hulls
     own, own_k = 0.0, None
-    for s in _approach_offsets(approach_m):
-        Ts = T.copy()
-        Ts[:3, 3] = T[:3, 3] - s * T[:3, 2]
-        d, k = penetration(grown, to_tcp(Ts, own_pts), hulls.side, open_m)
+    for i in range(len(way.offsets)):
+        d, k = way.penetration(i, open_m)
         if d > own:
             own, own_k = d, k
     scene, scene_k = 0.0, None
     if occupancy is not None and hulls.surface:
-        scene, scene_k = _scene_penetration(hulls, T, open_m, occupancy)
+        scene, scene_k = _scene_penetration(hulls, way.T, open_m, occupancy)
     own_bad = own > own_tol_m
     scene_bad = scene > scene_tol_m
     return GripperFit(
@@ -285,6 +314,69 @@ def check_fit(
         scene_link=hulls.link[scene_k] if scene_bad and scene_k is not None else None,
         fits=not (own_bad or scene_bad),
     )
+
+
+class _Approach:
+    """The grasped object's own cloud along one approach: the TCP at ``T`` (4, 4, world)
+    moved back along its z by each of :func:`_approach_offsets` (m). Holds what does not
+    depend on the opening, each computed once when first asked for: the points near the
+    approach (:func:`_near_approach`), their TCP-frame coordinates at each pose and the
+    deepest of them in each hand primitive (not a jaw: it does not move with the opening
+    and is not grown, ``A x <= b + 0``: the same depths at every opening)."""
+
+    def __init__(
+        self,
+        hulls: GripperHulls,
+        T: np.ndarray,
+        approach_m: float,
+        own_points_world: np.ndarray,
+        jaw_margin_m: float,
+    ) -> None:
+        self.hulls = hulls
+        self.T = T
+        self.jaw_margin_m = jaw_margin_m
+        self.points = _near_approach(hulls, T, approach_m, own_points_world, jaw_margin_m)
+        self.offsets = _approach_offsets(approach_m)
+        self._tcp: dict[int, np.ndarray] = {}
+        self._hand: dict[tuple[int, int], float | None] = {}
+
+    def tcp(self, i: int) -> np.ndarray:
+        """The near points (M, 3) in the TCP frame at approach pose ``i``."""
+        x = self._tcp.get(i)
+        if x is None:
+            Ts = self.T.copy()
+            Ts[:3, 3] = self.T[:3, 3] - self.offsets[i] * self.T[:3, 2]
+            x = self._tcp[i] = to_tcp(Ts, self.points)
+        return x
+
+    def deepest(self, i: int, k: int, open_m: float) -> float | None:
+        """The deepest near point in primitive ``k`` at approach pose ``i`` and opening
+        ``open_m`` (a jaw grown by the margin), m; None when no point is left to test."""
+        h = self.hulls
+        if h.side[k] == 0:
+            key = (i, k)
+            if key not in self._hand:
+                self._hand[key] = _deepest(h.A[k], h.b[k], self.tcp(i), 0, open_m)
+            return self._hand[key]
+        A = h.A[k]
+        b = h.b[k] + A @ h.jaw_shift(k, open_m) + self.jaw_margin_m  # at_opening, grown
+        return _deepest(A, b, self.tcp(i), int(h.side[k]), open_m)
+
+    def penetration(self, i: int, open_m: float) -> tuple[float, int | None]:
+        """:func:`penetration` of the grown primitives at opening ``open_m`` and pose ``i``."""
+        return _first_deepest([self.deepest(i, k, open_m) for k in range(len(self.hulls.A))])
+
+    def exceeds(self, tol_m: float, open_m: float | None) -> bool:
+        """Is some near point deeper than ``tol_m`` at some pose: in a hand primitive
+        (``open_m`` None) or in a jaw at ``open_m``? The same depths as :meth:`penetration`,
+        stopping at the first one over."""
+        ks = [k for k in range(len(self.hulls.A)) if (self.hulls.side[k] == 0) == (open_m is None)]
+        for i in range(len(self.offsets)):
+            for k in ks:
+                d = self.deepest(i, k, 0.0 if open_m is None else open_m)
+                if d is not None and d > tol_m:
+                    return True
+        return False
 
 
 def _approach_offsets(approach_m: float) -> list[float]:
@@ -316,6 +408,50 @@ def _near_approach(
     return p[np.einsum("ij,ij->i", gap, gap) <= radius * radius]
 
 
+def _near_clusters(
+    hulls: GripperHulls, T: np.ndarray, open_m: float, occupancy: SceneOccupancy
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """(per ball of ``hulls.clusters`` at ``T`` and opening ``open_m``: may it hold a point
+    inside the scene (C,) bool, the signed distance at its centre (C,) m), or None when
+    there is no bound (no balls, or a field without a finite Lipschitz constant).
+
+    A ball whose centre is farther from the scene than the field's Lipschitz constant
+    times its radius (:attr:`SceneOccupancy.lipschitz`) holds no point inside it."""
+    cl = hulls.clusters
+    L = occupancy.lipschitz
+    if cl is None or not cl.radius.size or not np.isfinite(L):
+        return None
+    shift = np.zeros((cl.joint.size, 3))
+    shift[:, 1] = hulls.side[cl.joint] * 0.5 * (open_m - hulls.jaw_max_m)  # jaw_shift
+    centres = (cl.centre + shift) @ T[:3, :3].T + T[:3, 3]
+    dc, _ = occupancy.distance(centres, gradient=False)
+    return ~(dc - L * cl.radius > 1e-9), dc
+
+
+def _surface_sdf(
+    hulls: GripperHulls,
+    T: np.ndarray,
+    open_m: float,
+    occupancy: SceneOccupancy,
+    keep: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(the signed distance (N,) m at the surface points ``keep`` (N,) of the gripper at
+    ``T`` and opening ``open_m``, their primitives (N,))."""
+    surf, idx, _ = hulls.surface_all
+    idx = idx[keep]
+    pts = surf[keep]  # = surface_at(open_m)[0][keep]: the jaws moved along TCP y
+    pts[:, 1] += hulls.side[idx] * 0.5 * (open_m - hulls.jaw_max_m)
+    sdf, _ = occupancy.distance(pts @ T[:3, :3].T + T[:3, 3], gradient=False)
+    return sdf, idx
+
+
+def _members(hulls: GripperHulls, picked: np.ndarray) -> np.ndarray:
+    """The surface point indices (sorted) of the balls ``picked`` of ``hulls.clusters``."""
+    assert hulls.clusters is not None
+    _, members = hulls.clusters.members(np.zeros(picked.size, int), picked)
+    return np.sort(members)
+
+
 def _scene_penetration(
     hulls: GripperHulls,
     T: np.ndarray,
@@ -329,38 +465,70 @@ def _scene_penetration(
     ``hand_only``: the primitives that are not jaws (their points do not depend on
     ``open_m``).
 
-    A ball of points whose centre is farther from the scene than the field's Lipschitz
-    constant times its radius (:attr:`SceneOccupancy.lipschitz`) holds no point inside
-    the scene and is not looked up; the distance is per point, so the deepest point and
-    its index are those of the look-up of every point."""
-    surf, idx, _ = hulls.surface_all
-    cl = hulls.clusters
-    L = occupancy.lipschitz
-    if cl is not None and cl.radius.size and np.isfinite(L):
-        shift = np.zeros((cl.joint.size, 3))
-        shift[:, 1] = hulls.side[cl.joint] * 0.5 * (open_m - hulls.jaw_max_m)  # jaw_shift
-        centres = (cl.centre + shift) @ T[:3, :3].T + T[:3, 3]
-        dc, _ = occupancy.distance(centres, gradient=False)
-        near = ~(dc - L * cl.radius > 1e-9)
+    The balls of points that hold no point inside the scene (:func:`_near_clusters`) are
+    not looked up; the distance is per point, so the deepest point and its index are
+    those of the look-up of every point."""
+    near = _near_clusters(hulls, T, open_m, occupancy)
+    if near is not None:
+        assert hulls.clusters is not None
+        mask = near[0]
         if hand_only:
-            near &= hulls.side[cl.joint] == 0
-        picked = np.nonzero(near)[0]
+            mask &= hulls.side[hulls.clusters.joint] == 0
+        picked = np.nonzero(mask)[0]
         if picked.size == 0:
             return 0.0, None
-        _, members = cl.members(np.zeros(picked.size, int), picked)
-        keep = np.sort(members)
+        keep = _members(hulls, picked)
     else:
+        idx = hulls.surface_all[1]
         keep = np.nonzero(hulls.side[idx] == 0)[0] if hand_only else np.arange(idx.size)
     if keep.size == 0:
         return 0.0, None
-    idx = idx[keep]
-    pts = surf[keep]  # = surface_at(open_m)[0][keep]: the jaws moved along TCP y
-    pts[:, 1] += hulls.side[idx] * 0.5 * (open_m - hulls.jaw_max_m)
-    sdf, _ = occupancy.distance(pts @ T[:3, :3].T + T[:3, 3], gradient=False)
+    sdf, idx = _surface_sdf(hulls, T, open_m, occupancy, keep)
     k = int(np.argmin(sdf))
     if float(sdf[k]) < 0.0:
         return -float(sdf[k]), int(idx[k])
     return 0.0, None
+
+
+def _hand_deeper(
+    hulls: GripperHulls, T: np.ndarray, open_m: float, occupancy: SceneOccupancy, tol_m: float
+) -> bool:
+    """Is a point of the hand (not a jaw) at ``T`` proven deeper than ``tol_m`` in the
+    scene: one of the near ball whose centre is deepest (:func:`_near_clusters`) deeper
+    than ``tol_m + DECIDE_MARGIN_M``? (Then the hand part of :func:`_scene_penetration`,
+    which looks that point up too, is over ``tol_m``.) False: not proven."""
+    near = _near_clusters(hulls, T, open_m, occupancy)
+    if near is None:
+        return False
+    assert hulls.clusters is not None
+    mask, dc = near
+    hand = np.nonzero(mask & (hulls.side[hulls.clusters.joint] == 0))[0]
+    if hand.size == 0:
+        return False
+    first = hand[np.argmin(dc[hand])]
+    sdf, _ = _surface_sdf(hulls, T, open_m, occupancy, _members(hulls, np.array([first])))
+    return bool(sdf.size) and float(sdf.min()) < -(tol_m + DECIDE_MARGIN_M)
+
+
+def _jaws_clear(
+    hulls: GripperHulls, T: np.ndarray, open_m: float, occupancy: SceneOccupancy, tol_m: float
+) -> bool | None:
+    """Are the jaws' surface points at ``T`` and opening ``open_m`` no deeper than ``tol_m``
+    in the scene: True when all near ones (:func:`_near_clusters`) are shallower than
+    ``tol_m - DECIDE_MARGIN_M``, False when one is deeper than ``tol_m + DECIDE_MARGIN_M``,
+    None when undecided (within the margin of ``tol_m``, or no bound)."""
+    near = _near_clusters(hulls, T, open_m, occupancy)
+    if near is None:
+        return None
+    assert hulls.clusters is not None
+    jaw = np.nonzero(near[0] & (hulls.side[hulls.clusters.joint] != 0))[0]
+    if jaw.size == 0:
+        return True
+    sdf, _ = _surface_sdf(hulls, T, open_m, occupancy, _members(hulls, jaw))
+    low = float(sdf.min())
+    if low < -(tol_m + DECIDE_MARGIN_M):
+        return False
+    return True if low > -(tol_m - DECIDE_MARGIN_M) else None
 
 
 @dataclass
@@ -384,12 +552,19 @@ def best_opening(
     widths: list[float],
     own_points_world: np.ndarray,
     occupancy: SceneOccupancy | None,
-    **kw: float,
+    *,
+    approach_m: float = 0.1,
+    own_tol_m: float = OWN_TOL_M,
+    scene_tol_m: float = 0.005,
+    jaw_margin_m: float = JAW_MARGIN_M,
 ) -> FitSearch:
-    """Each opening of ``widths`` in turn until one fits."""
+    """:func:`check_fit` at each opening of ``widths`` in turn until one fits (the own
+    cloud along the approach and the hand's depths in it computed once for all)."""
+    T = np.asarray(T_world_tcp, float)
+    way = _Approach(hulls, T, approach_m, own_points_world, jaw_margin_m)
     out = FitSearch()
     for w in widths:
-        out.tried.append(check_fit(hulls, T_world_tcp, w, own_points_world, occupancy, **kw))
+        out.tried.append(_check_at(way, w, occupancy, own_tol_m, scene_tol_m))
         if out.tried[-1].fits:
             break
     return out
@@ -406,24 +581,39 @@ def fits_any(
     own_tol_m: float = OWN_TOL_M,
     scene_tol_m: float = 0.005,
 ) -> bool:
-    """``best_opening(...).fit is not None``, decided sooner when the hand alone does
-    not fit: the hand's primitives (not jaws) do not move with the opening and are not
-    grown, so a hand in the scene or in the own cloud beyond the tolerance fails every
-    opening (for screening poses; :func:`best_opening` says why)."""
+    """``best_opening(...).fit is not None``, the same answer decided sooner (for
+    screening poses; :func:`best_opening` says why). The hand first: its primitives do
+    not move with the opening and are not grown, so a hand in the scene or in the own
+    cloud beyond the tolerance fails every opening; in the scene proven by the near ball
+    whose centre is deepest (:func:`_hand_deeper`), else by the hand's exact check. Then
+    per opening, widest first: the jaws in the own cloud (the same depths as
+    :func:`check_fit`, stopping at the first over the tolerance), then the scene, from the
+    jaws' points alone when they and the hand clear the tolerance by ``DECIDE_MARGIN_M``
+    (:func:`_jaws_clear`), else by :func:`check_fit`'s own scene check."""
     T = np.asarray(T_world_tcp, float)
+    hand_m = 0.0
     if occupancy is not None and hulls.surface:
-        hand, _ = _scene_penetration(hulls, T, float(widths[0]), occupancy, hand_only=True)
-        if hand > scene_tol_m:
+        if _hand_deeper(hulls, T, float(widths[0]), occupancy, scene_tol_m):
             return False
-    polys = [(A, b) for A, b, s in zip(hulls.A, hulls.b, hulls.side, strict=True) if s == 0]
-    own = _near_approach(hulls, T, approach_m, own_points_world, JAW_MARGIN_M)
-    for s in _approach_offsets(approach_m):
-        Ts = T.copy()
-        Ts[:3, 3] = T[:3, 3] - s * T[:3, 2]
-        if penetration(polys, to_tcp(Ts, own))[0] > own_tol_m:
+        hand_m, _ = _scene_penetration(hulls, T, float(widths[0]), occupancy, hand_only=True)
+        if hand_m > scene_tol_m:
             return False
-    kw = dict(approach_m=approach_m, own_tol_m=own_tol_m, scene_tol_m=scene_tol_m)
-    return any(check_fit(hulls, T, w, own_points_world, occupancy, **kw).fits for w in widths)
+    way = _Approach(hulls, T, approach_m, own_points_world, JAW_MARGIN_M)
+    if way.exceeds(own_tol_m, None):
+        return False
+    for w in widths:
+        if way.exceeds(own_tol_m, w):
+            continue
+        if occupancy is None or not hulls.surface:
+            return True
+        clear = None
+        if hand_m <= scene_tol_m - DECIDE_MARGIN_M:
+            clear = _jaws_clear(hulls, T, w, occupancy, scene_tol_m)
+        if clear is None:
+            clear = not _scene_penetration(hulls, T, w, occupancy)[0] > scene_tol_m
+        if clear:
+            return True
+    return False
 
 
 def gripper_hulls(robot: RobotModel) -> GripperHulls:

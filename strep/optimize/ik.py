@@ -15,6 +15,7 @@ the target origin (world), ``rotation_error_rad`` the angle of ``R_tcp^T R_targe
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -32,7 +33,9 @@ class IkResult:
     """Outcome of one IK solve.
 
     ``q`` (7,) radians, always within the joint limits; ``success`` when both tolerances
-    are met; errors as in the module docstring; ``iterations`` the Gauss-Newton steps.
+    are met; errors as in the module docstring; ``iterations`` the Gauss-Newton steps;
+    ``stalled`` when the solve ended because no step of the line search lowered the error
+    (not at its step cap).
     """
 
     q: np.ndarray
@@ -40,6 +43,7 @@ class IkResult:
     position_error_m: float
     rotation_error_rad: float
     iterations: int
+    stalled: bool = False
 
 
 def pose_errors(T_world_a: np.ndarray, T_world_b: np.ndarray) -> tuple[float, float]:
@@ -88,6 +92,7 @@ def solve_ik(
     err, iMd = res.error(q)
     enorm = math.sqrt(float(err @ err))
     it = 0
+    stalled = False
     for it in range(1, max_iters + 1):
         dp, dr = res.pose_err(err)
         if dp < tol_pos and dr < tol_rot:
@@ -99,6 +104,7 @@ def solve_ik(
         step = _line_search(res, q, dq, box, enorm)
         if step is None:
             err, iMd = res.error(q)  # restore the kinematics of the current iterate
+            stalled = True
             break
         q, err, iMd, enorm = step
     dp, dr = res.pose_err(err)
@@ -108,7 +114,30 @@ def solve_ik(
         position_error_m=dp,
         rotation_error_rad=dr,
         iterations=it,
+        stalled=stalled,
     )
+
+
+def continue_ik(
+    panda: RobotModel,
+    T_world_tcp: np.ndarray,
+    earlier: IkResult,
+    *,
+    max_iters: int = 200,
+    data: Any | None = None,
+) -> IkResult:
+    """``solve_ik(panda, T_world_tcp, seed, max_iters=max_iters)`` (default tolerances and
+    damping) given ``earlier``, the same solve from the same seed with a lower step cap:
+    the same result bit for bit, without repeating the earlier steps.
+
+    Each step depends only on the current iterate (the error, its norm and the kinematics
+    are recomputed from ``q``, as the line search computed them), not on the cap: a solve
+    that converged or stalled ends there under any cap, and one stopped at its cap goes on
+    from its last iterate (a restart from it recomputes the same error first)."""
+    if earlier.success or earlier.stalled or earlier.iterations >= max_iters:
+        return earlier
+    r = solve_ik(panda, T_world_tcp, earlier.q, max_iters=max_iters - earlier.iterations, data=data)
+    return dataclasses.replace(r, iterations=earlier.iterations + r.iterations)
 
 
 class _PoseResidual:

@@ -374,19 +374,28 @@ class GripperFitter:
         self.own = np.asarray(own_points_world, float)
         self.occupancy = occupancy
         self.scene_tol_m = float(scene_tol_m)
+        self._searched: dict[tuple[bytes, tuple[float, ...], float], FitSearch] = {}
 
     def search(self, T_world_tcp: np.ndarray, unc: GraspUncertainty | None) -> FitSearch:
-        """Every opening (widest first) until one fits at ``T_world_tcp``."""
+        """Every opening (widest first) until one fits at ``T_world_tcp``; a pose searched
+        before with the same openings and tolerance (the chosen pose of a candidate,
+        searched before and after its optimization) is answered from the first search."""
         noise = unc.depth_noise_m if unc is not None else 0.0
-        return best_opening(
-            self.hulls,
-            T_world_tcp,
-            openings(unc, self.hulls.jaw_max_m),
-            self.own,
-            self.occupancy,
-            own_tol_m=max(0.001, 2.0 * noise),
-            scene_tol_m=self.scene_tol_m,
-        )
+        T = np.asarray(T_world_tcp, float)
+        widths = openings(unc, self.hulls.jaw_max_m)
+        own_tol = max(0.001, 2.0 * noise)
+        key = (T.tobytes(), tuple(widths), own_tol)
+        if key not in self._searched:
+            self._searched[key] = best_opening(
+                self.hulls,
+                T,
+                widths,
+                self.own,
+                self.occupancy,
+                own_tol_m=own_tol,
+                scene_tol_m=self.scene_tol_m,
+            )
+        return self._searched[key]
 
     def accepts(self, unc: GraspUncertainty | None) -> Callable[[np.ndarray], bool]:
         """Does some opening fit at a pose (``search(T, unc).fit is not None``, the hand

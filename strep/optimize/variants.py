@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from strep.optimize.ik import IkResult, default_seeds, solve_ik
+from strep.optimize.ik import IkResult, continue_ik, default_seeds, solve_ik
 from strep.optimize.robot import RobotModel, tcp_pose
 from strep.skill.models import GraspUncertainty
 
@@ -173,15 +173,27 @@ def reach(
     seeds: list[np.ndarray] | None = None,
     *,
     max_iters: int = 200,
+    solves: list[tuple[np.ndarray, IkResult]] | None = None,
+    earlier: list[tuple[np.ndarray, IkResult]] | None = None,
 ) -> Reach:
     """IK from each seed in turn; the first solution with joint margin, else the solution
-    with the largest margin, else the closest miss."""
+    with the largest margin, else the closest miss. ``solves``: each (seed, solve) is
+    appended to it. ``earlier``: (seed, solve) of this pose with a lower step cap (another
+    call's ``solves``); a seed among them is continued from where its solve stopped
+    (:func:`strep.optimize.ik.continue_ik`: the same result)."""
     seeds = seeds if seeds is not None else default_seeds(panda)
     d = panda.new_data()
     best_ok: Reach | None = None
     best_miss: IkResult | None = None
     for seed in seeds:
-        r = solve_ik(panda, T_world_tcp, seed, max_iters=max_iters, data=d)
+        key = np.asarray(seed, float).tobytes()
+        before = next((r for s, r in earlier or [] if s.tobytes() == key), None)
+        if before is not None:
+            r = continue_ik(panda, T_world_tcp, before, max_iters=max_iters, data=d)
+        else:
+            r = solve_ik(panda, T_world_tcp, seed, max_iters=max_iters, data=d)
+        if solves is not None:
+            solves.append((seed, r))
         if r.success:
             m = joint_margin(panda, r.q)
             cand = Reach(r, m)
@@ -261,11 +273,14 @@ def search_variant(
     fallback: tuple[Offset, Reach] | None = None
     for k, off in enumerate(cands):
         Tv = off.apply(T)
-        screen = reach(panda, Tv, seeds, max_iters=SCREEN_ITERS)
+        screened: list[tuple[np.ndarray, IkResult]] = []
+        screen = reach(panda, Tv, seeds, max_iters=SCREEN_ITERS, solves=screened)
         if not screen.reachable:
             continue
         full = (
-            screen if screen.with_margin else reach(panda, Tv, [screen.ik.q, *default_seeds(panda)])
+            screen
+            if screen.with_margin
+            else reach(panda, Tv, [screen.ik.q, *default_seeds(panda)], earlier=screened)
         )
         if full.with_margin:
             return VariantSearch(Tv, full.ik.q, off, nominal, k + 1, bounds)

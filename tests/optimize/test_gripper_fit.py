@@ -312,3 +312,106 @@ def test_the_points_left_out_of_the_approach_change_no_depth(hulls, approach_m) 
         assert fit.own_link is None or fit.own_link == hulls.link[want_k]
         seen += want > 0
     assert seen > 5
+
+
+# --- the former check (d90323e), the reference the faster paths give the answers of ------
+
+
+def _reference_check_fit(hulls, T, open_m, own, occupancy, approach_m=0.1, own_tol_m=0.001):
+    """:func:`check_fit` as it was before the approach's shared parts (d90323e), every
+    own-cloud point's depth computed."""
+    from strep.optimize.gripper_fit import (
+        JAW_MARGIN_M,
+        GripperFit,
+        _approach_offsets,
+        _near_approach,
+        _scene_penetration,
+        to_tcp,
+    )
+
+    grown = [
+        (A, b + (JAW_MARGIN_M if s else 0.0))
+        for (A, b), s in zip(hulls.at_opening(open_m), hulls.side, strict=True)
+    ]
+    own_pts = _near_approach(hulls, T, approach_m, own, JAW_MARGIN_M)
+    d_own, own_k = 0.0, None
+    for s in _approach_offsets(approach_m):
+        Ts = T.copy()
+        Ts[:3, 3] = T[:3, 3] - s * T[:3, 2]
+        d, k = _brute_penetration(grown, to_tcp(Ts, own_pts), hulls.side, open_m)
+        if d > d_own:
+            d_own, own_k = d, k
+    scene, scene_k = 0.0, None
+    if occupancy is not None:  # = _brute_scene (test_the_clear_balls_skipped_...)
+        scene, scene_k = _scene_penetration(hulls, T, open_m, occupancy)
+    own_bad, scene_bad = d_own > own_tol_m, scene > 0.005
+    return GripperFit(
+        open_m=float(open_m),
+        own_m=d_own,
+        scene_m=scene,
+        own_link=hulls.link[own_k] if own_bad and own_k is not None else None,
+        scene_link=hulls.link[scene_k] if scene_bad and scene_k is not None else None,
+        fits=not (own_bad or scene_bad),
+    )
+
+
+def _fit_cases(hulls, n: int, seed: int):
+    """(T, own cloud, widths): poses around a cluttered scene, a drawer-like cloud."""
+    rng = np.random.default_rng(seed)
+    unc = GraspUncertainty(
+        opening_sigma_deg=3.0,
+        approach_sigma_deg=2.0,
+        position_sigma_m=0.002,
+        depth_noise_m=0.001,
+        width_m=0.016,
+        width_worst_m=0.018,
+    )
+    widths = openings(unc, hulls.jaw_max_m)
+    for _ in range(n):
+        T = _pose(rng, np.array([0.5, 0.0, 0.2]), 0.12)
+        yield T, to_world(T, _drawer(float(rng.uniform(0.01, 0.04)))), widths
+
+
+def test_the_openings_searched_give_the_former_checks_fits(hulls) -> None:
+    from strep.optimize.gripper_fit import best_opening
+
+    occ = _scene(np.random.default_rng(3))
+    fits = set()
+    for T, own, widths in _fit_cases(hulls, 12, 4):
+        found = best_opening(hulls, T, widths, own, occ, scene_tol_m=0.005)
+        want = []
+        for w in widths:
+            want.append(_reference_check_fit(hulls, T, w, own, occ))
+            assert check_fit(hulls, T, w, own, occ) == want[-1]
+            if want[-1].fits:
+                break
+        assert found.tried == want
+        fits.add(found.fit is not None)
+    assert fits == {True, False}
+
+
+def test_fits_any_decided_by_its_bounds_answers_as_the_former_check(hulls, monkeypatch) -> None:
+    """Every path of :func:`fits_any` (the hand proven in the scene, the jaws decided
+    clear or not from their own points, the exact check) gives the former answer."""
+    from strep.optimize import gripper_fit as gf
+
+    seen: dict[str, int] = {}
+
+    def counted(name, fn):
+        def wrapper(*a, **k):
+            out = fn(*a, **k)
+            seen[f"{name}={out}"] = seen.get(f"{name}={out}", 0) + 1
+            return out
+
+        return wrapper
+
+    monkeypatch.setattr(gf, "_hand_deeper", counted("hand", gf._hand_deeper))
+    monkeypatch.setattr(gf, "_jaws_clear", counted("jaws", gf._jaws_clear))
+    occ = _scene(np.random.default_rng(3))
+    answers = set()
+    for T, own, widths in _fit_cases(hulls, 30, 9):
+        want = any(_reference_check_fit(hulls, T, w, own, occ).fits for w in widths)
+        assert gf.fits_any(hulls, T, widths, own, occ, scene_tol_m=0.005) == want
+        answers.add(want)
+    assert answers == {True, False}
+    assert {"hand=True", "hand=False", "jaws=True", "jaws=False"} <= set(seen), seen

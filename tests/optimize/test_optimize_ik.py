@@ -153,3 +153,37 @@ def test_bounded_step_equals_the_reference_and_falls_back_on_a_singular_system(p
     # J J^T zero, no damping: singular, LinAlgError as before
     with pytest.raises(np.linalg.LinAlgError), np.errstate(invalid="ignore"):
         ik._bounded_step(np.zeros((6, 7)), np.ones(6), Q_READY, box, 0.0, 0.5)
+
+
+def test_a_solve_continued_past_its_cap_equals_the_longer_solve_bit_for_bit(panda) -> None:
+    """``continue_ik`` from a solve capped at 60 steps against the 200-step solve from the
+    same seed: reachable, out-of-reach (capped and stalled) and bound-started solves."""
+    from strep.optimize.ik import continue_ik
+
+    rng = np.random.default_rng(5)
+    lo, hi = panda.q_lower, panda.q_upper
+    ends = set()
+    for k in range(40):
+        T = tcp_pose(panda, rng.uniform(lo, hi))
+        if k % 3 == 1:
+            T[:3, 3] *= 1.6  # out of reach
+        q0 = rng.uniform(lo, hi) if k % 2 else np.clip(Q_READY, lo, hi)
+        short = solve_ik(panda, T, q0, max_iters=60)
+        want = solve_ik(panda, T, q0, max_iters=200)
+        got = continue_ik(panda, T, short, max_iters=200)
+        assert got.q.tobytes() == want.q.tobytes()
+        assert (
+            got.success,
+            got.position_error_m,
+            got.rotation_error_rad,
+            got.iterations,
+            got.stalled,
+        ) == (
+            want.success,
+            want.position_error_m,
+            want.rotation_error_rad,
+            want.iterations,
+            want.stalled,
+        )
+        ends.add(("converged" if short.success else "stalled" if short.stalled else "capped"))
+    assert ends == {"converged", "stalled", "capped"}
