@@ -185,5 +185,5 @@ def test_a_solve_continued_past_its_cap_equals_the_longer_solve_bit_for_bit(pand
             want.iterations,
             want.stalled,
         )
-        ends.add(("converged" if short.success else "stalled" if short.stalled else "capped"))
+        ends.add("converged" if short.success else "stalled" if short.stalled else "capped")
     assert ends == {"converged", "stalled", "capped"}
