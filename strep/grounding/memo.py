@@ -15,7 +15,6 @@ goes first), and each adapt drops what was not computed from its skill's source 
 from __future__ import annotations
 
 import hashlib
-import threading
 from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
@@ -93,8 +92,6 @@ class Memo:
         codec: Codec | None = None,
     ) -> None:
         self._items: OrderedDict[str, tuple[str, Any]] = OrderedDict()
-        # adapt prefetches in a thread (strep.stages.adapt): one look-up or store at a time
-        self._lock = threading.Lock()
         self.max_entries = max_entries
         self.copy = copy
         self.name = name
@@ -103,39 +100,32 @@ class Memo:
 
     def get(self, key: str) -> Any:
         """The value stored under ``key`` (a copy), or None."""
-        with self._lock:
-            if key not in self._items:
-                return None
-            self._items.move_to_end(key)
-            value = self._items[key][1]
-        return self._out(value)
+        if key not in self._items:
+            return None
+        self._items.move_to_end(key)
+        return self._out(self._items[key][1])
 
     def put(self, key: str, value: Any, *, tag: str) -> Any:
         """Store ``value`` (a copy) under ``key``, computed from the scene ``tag``
         (:func:`scene_digest` or :func:`image_digest`); returns ``value``."""
-        stored = self._out(value)
-        with self._lock:
-            self._items[key] = (tag, stored)
-            self._items.move_to_end(key)
-            while len(self._items) > self.max_entries:
-                self._items.popitem(last=False)
+        self._items[key] = (tag, self._out(value))
+        self._items.move_to_end(key)
+        while len(self._items) > self.max_entries:
+            self._items.popitem(last=False)
         return value
 
     def keep_tags(self, tags: set[str]) -> None:
         """Drop every entry not computed from one of ``tags``."""
-        with self._lock:
-            for key in [k for k, (tag, _) in self._items.items() if tag not in tags]:
-                del self._items[key]
+        for key in [k for k, (tag, _) in self._items.items() if tag not in tags]:
+            del self._items[key]
 
     def clear(self) -> None:
-        with self._lock:
-            self._items.clear()
+        self._items.clear()
 
     def tagged(self, tags: set[str]) -> dict[str, tuple[str, Any]]:
         """``{key: (tag, value)}`` of the entries computed from one of ``tags`` (not
         copied)."""
-        with self._lock:
-            return {k: (tag, v) for k, (tag, v) in self._items.items() if tag in tags}
+        return {k: (tag, v) for k, (tag, v) in self._items.items() if tag in tags}
 
     def _out(self, value: Any) -> Any:
         return _copied(value) if self.copy else value

@@ -22,9 +22,6 @@ T^d(0) is that object's own frame (cloud centroid, world-parallel axes), i.e. it
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,7 +33,6 @@ from strep.skill.models import (
     DeployPhase,
     DeployReply,
     GraspReply,
-    ManipulatedCue,
     Provenance,
     Skill,
     SkillRef,
@@ -249,12 +245,10 @@ def _ground_deployment(
     )
 
     manipulated = reply.grounding.manipulated
-    same = same_object(src_reply.grounding.manipulated.label, manipulated.label)
-    with _prefetching(src_scene, src_reply.grounding.manipulated, scene, manipulated, same):
-        target = ground_deployment_target(
-            src_scene, src_reply.grounding.target, scene, reply.grounding.target, skill.geometry
-        )
-    if same:
+    target = ground_deployment_target(
+        src_scene, src_reply.grounding.target, scene, reply.grounding.target, skill.geometry
+    )
+    if same_object(src_reply.grounding.manipulated.label, manipulated.label):
         obj = deployment_object_frame(
             src_scene, src_reply.grounding.manipulated, scene, manipulated
         )
@@ -264,50 +258,6 @@ def _ground_deployment(
         skill_object = src_reply.grounding.manipulated.label
         how = f"own frame of the {manipulated.label} (the skill moved the {skill_object})"
     return target, obj, how, grasp_candidates(scene, grasps, obj.mask)
-
-
-@contextmanager
-def _prefetching(
-    src_scene: Any, src_cue: ManipulatedCue, scene: Any, dep_cue: ManipulatedCue, same: bool
-) -> Iterator[None]:
-    """While the body runs (the target's grounding), ground in a second thread what the
-    object frame will ask for next: the manipulated object's segment in both scenes, its
-    deployment cloud and, when it is registered (``same``), the SIFT features of both
-    masked images. Each is a memoized pure function (:mod:`strep.grounding.memo`), so
-    the object frame then gets the values it would compute itself, bit for bit; OpenCV
-    and scipy's KD-tree release the GIL, so the two threads overlap on two cores. The
-    thread's errors are dropped: the object frame computes the failing step again after
-    the target, in the order of a single thread, and raises there. Leaves only when the
-    thread has finished (no second computation of a step in flight)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from strep.grounding.table import table_plane
-
-    with contextlib.suppress(Exception):  # raised again by whichever step needs it
-        table_plane(scene)  # both threads need it: computed once, before they split
-    with ThreadPoolExecutor(1, thread_name_prefix="strep-adapt") as pool:
-        pool.submit(_prefetch_object, src_scene, src_cue, scene, dep_cue, same)
-        yield
-
-
-def _prefetch_object(
-    src_scene: Any, src_cue: ManipulatedCue, scene: Any, dep_cue: ManipulatedCue, same: bool
-) -> None:
-    """The memoized steps of :func:`_prefetching`, errors dropped (see there)."""
-    from strep.grounding.frames import object_cloud
-    from strep.grounding.match import SiftMatcher
-    from strep.grounding.segment import segment_object
-
-    try:
-        src_mask = segment_object(src_scene, src_cue.box, point=src_cue.point) if same else None
-        if src_mask is not None:
-            SiftMatcher().features(src_scene.rgb, src_mask)
-        mask = segment_object(scene, dep_cue.box, point=dep_cue.point)
-        if same:
-            SiftMatcher().features(scene.rgb, mask)
-        object_cloud(scene, mask, cue="prefetch")
-    except Exception:  # the object frame computes it again and raises in order
-        return
 
 
 def _checked_axis(
