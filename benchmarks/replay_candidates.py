@@ -76,8 +76,25 @@ def _percentile(values: list[float], p: float) -> float:
     return s[lo] + (s[hi] - s[lo]) * (k - lo)
 
 
+def _count_evaluations() -> dict[str, int]:
+    """Count the SQP's term evaluations (``sqp._evaluate`` calls) from here on."""
+    import strep.optimize.sqp as sqp
+
+    count = {"n": 0}
+    inner = sqp._evaluate
+
+    def counted(*a: Any, **k: Any) -> Any:
+        count["n"] += 1
+        return inner(*a, **k)
+
+    sqp._evaluate = counted  # type: ignore[assignment]
+    return count
+
+
 def replay(directory: Path, out: Path, sets: list[str]) -> None:
     from strep.optimize.select import select_grasp
+
+    evaluations = _count_evaluations()
 
     res: dict[str, Any] = {}
     for f in sorted(directory.glob("*.pkl")):
@@ -117,7 +134,8 @@ def replay(directory: Path, out: Path, sets: list[str]) -> None:
     print(
         f"{len(ms)} candidates: p50 / p95 / max CPU ms {_percentile(ms, 50):.0f} / "
         f"{_percentile(ms, 95):.0f} / {max(ms):.0f}, sum {sum(ms) / 1000:.2f} s; SQP "
-        f"iterations sum {sum(its)}, max {max(its)} (load average {os.getloadavg()[0]:.1f})"
+        f"iterations sum {sum(its)}, max {max(its)}, evaluations {evaluations['n']} "
+        f"(load average {os.getloadavg()[0]:.1f})"
     )
     out.write_text(json.dumps(res))
 

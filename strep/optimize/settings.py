@@ -293,6 +293,19 @@ class SqpSettings(_Section):
         "constraint violation (grasp rows [m, rad] and velocity rows [rad] summed) is "
         "at most this.",
     )
+    stall_cost_rel: float = Field(
+        1e-2,
+        ge=0,
+        description="A step that lowers the merit by less than this (relative) counts as "
+        "slow; see stall_iterations.",
+    )
+    stall_iterations: int = Field(
+        2,
+        ge=0,
+        description="Stop (converged) after this many accepted slow steps in a row, each "
+        "at an iterate within tol_violation (a rejected step does not break the run; "
+        "0 = off).",
+    )
     damping_init: float = Field(
         1e-2, ge=0, description="Initial Levenberg-Marquardt damping mu, [cost]/[rad^2]."
     )

@@ -266,7 +266,9 @@ class _Box:
 class _SqpState:
     """The SQP loop's iterate (``Q`` (T, nj) [rad] and its evaluation) and its
     globalisation: Levenberg-Marquardt damping ``mu``, the l1 merit's penalty ``rho``,
-    the QP's warm-start duals, whether the trust box is off after a failed QP."""
+    the QP's warm-start duals, whether the trust box is off after a failed QP; ``slow``
+    the accepted steps in a row that lowered the merit by less than ``sqp.stall_cost_rel``
+    (relative) at a feasible iterate (a rejected step leaves it as it is)."""
 
     Q: np.ndarray
     ev: _Evaluation
@@ -277,6 +279,7 @@ class _SqpState:
     iterations: int = 0
     status: Status = "max_iterations"
     qp_iters: list[int] = field(default_factory=list)
+    slow: int = 0
 
 
 def optimize_candidate(
@@ -534,18 +537,25 @@ def _accept(
     step: float,
 ) -> bool:
     """Take the step; adapt the damping from the gain ``ratio``; True when converged
-    (step, relative or absolute merit decrease below the tolerances)."""
+    (step, relative or absolute merit decrease below the tolerances) or stalled
+    (``sqp.stall_iterations`` accepted steps in a row each below ``sqp.stall_cost_rel``),
+    both only at an iterate within ``sqp.tol_violation`` of its constraints."""
     rel = actual / max(abs(merit_old), 1e-12)
     st.Q, st.ev = Q_new, ev_new
     if ratio > 0.75:
         st.mu = max(st.mu / 5.0, s.sqp.damping_min)
     elif ratio < 0.25:
         st.mu = min(st.mu * 2.0, s.sqp.damping_max)
-    if st.ev.violation <= s.sqp.tol_violation and (
+    feasible = st.ev.violation <= s.sqp.tol_violation
+    if feasible and (
         step < s.sqp.tol_step_rad
         or 0 <= rel < s.sqp.tol_cost_rel
         or 0 <= actual < s.sqp.tol_cost_abs
     ):
+        st.status = "converged"
+        return True
+    st.slow = st.slow + 1 if feasible and rel < s.sqp.stall_cost_rel else 0
+    if 0 < s.sqp.stall_iterations <= st.slow:
         st.status = "converged"
         return True
     return False
