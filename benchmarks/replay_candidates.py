@@ -11,8 +11,15 @@ candidates in sequence and the settings the bench gave (this tree's defaults for
 rest), ``--set part.field=JSON`` applied, and prints per candidate its SQP iterations, CPU ms
 (``solve_cpu_s``: variant and gripper-fit searches included), selection cost and
 feasibility, the chosen candidate per trial, and p50 / p95 / max over all candidates;
-OUT.json keeps it all (with the chosen knots) for comparing two runs. Run with
-``OMP_NUM_THREADS=1`` for CPU times comparable to a bench worker's.
+OUT.json keeps it all (with the chosen knots and their tracking) for comparing two runs;
+the summary line also counts the SQP's term evaluations (``sqp._evaluate`` calls). Run
+with ``OMP_NUM_THREADS=1`` for CPU times comparable to a bench worker's.
+
+    .venv/bin/python benchmarks/replay_candidates.py compare BEFORE.json AFTER.json
+
+prints per trial the chosen candidate, its selection cost and the SQP iterations of every
+candidate before -> after, and the largest change of the chosen candidate's tracking at
+the knots (position mm, orientation deg, per phase).
 """
 
 from __future__ import annotations
@@ -91,6 +98,15 @@ def _count_evaluations() -> dict[str, int]:
     return count
 
 
+def _tracking(res: Any) -> dict[str, list[float | None]]:
+    """The chosen candidate's tracking at the knots per phase: [position max mm,
+    orientation max deg (None for a free phase)]."""
+    return {
+        p.name: [1000.0 * p.position_max_m, p.orientation_max_deg]
+        for p in res.phase_tracking.values()
+    }
+
+
 def replay(directory: Path, out: Path, sets: list[str]) -> None:
     from strep.optimize.select import select_grasp
 
@@ -118,6 +134,7 @@ def replay(directory: Path, out: Path, sets: list[str]) -> None:
             cpu=time.process_time() - c0,
             chosen=None if best is None else best.grasp_index,
             q=None if best is None else best.q.tolist(),
+            tracking=None if best is None else _tracking(best),
             cands=cands,
         )
         print(
@@ -140,6 +157,41 @@ def replay(directory: Path, out: Path, sets: list[str]) -> None:
     out.write_text(json.dumps(res))
 
 
+def _tracking_change(a: dict[str, Any], b: dict[str, Any]) -> str:
+    """The largest change (after - before) of the chosen candidate's per-phase tracking
+    maxima: position mm, orientation deg."""
+    ta, tb = a.get("tracking") or {}, b.get("tracking") or {}
+    dp = [tb[k][0] - ta[k][0] for k in ta if k in tb]
+    do = [tb[k][1] - ta[k][1] for k in ta if k in tb and ta[k][1] is not None]
+    if not dp:
+        return "tracking -"
+    worst_p = max(dp, key=abs)
+    worst_o = max(do, key=abs) if do else 0.0
+    return f"tracking {worst_p:+.3f} mm {worst_o:+.3f} deg"
+
+
+def _g(x: float | None) -> str:
+    return "-" if x is None else f"{x:.6g}"
+
+
+def compare(before: Path, after: Path) -> None:
+    a, b = json.loads(before.read_text()), json.loads(after.read_text())
+    for k in sorted(set(a) & set(b)):
+        ca = {c["i"]: c for c in a[k]["cands"]}
+        cb = {c["i"]: c for c in b[k]["cands"]}
+        cost = [
+            None if r["chosen"] is None else cands[r["chosen"]]["cost"]
+            for r, cands in ((a[k], ca), (b[k], cb))
+        ]
+        its = " ".join(f"{ca[i]['it']}->{cb[i]['it']}" for i in ca if i in cb)
+        same = "" if a[k]["chosen"] == b[k]["chosen"] else "  (another candidate)"
+        print(
+            f"{k}: chosen {a[k]['chosen']}->{b[k]['chosen']}{same} "
+            f"cost {_g(cost[0])}->{_g(cost[1])} "
+            f"| it {its} | {_tracking_change(a[k], b[k])}"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -150,9 +202,14 @@ def main() -> None:
     r.add_argument("dir", type=Path)
     r.add_argument("out", type=Path)
     r.add_argument("--set", nargs="*", default=[])
+    m = sub.add_parser("compare")
+    m.add_argument("before", type=Path)
+    m.add_argument("after", type=Path)
     args = ap.parse_args()
     if args.cmd == "capture":
         capture(args.dir, tuple(args.protocol or ("I", "II", "III")))
+    elif args.cmd == "compare":
+        compare(args.before, args.after)
     else:
         replay(args.dir, args.out, args.set)
 

@@ -58,6 +58,41 @@ def test_a_tiny_merit_decrease_stops_the_loop_only_at_a_feasible_iterate() -> No
         assert st.status == ("converged" if done else "max_iterations")
 
 
+def test_slow_steps_in_a_row_stop_the_loop_and_a_fast_or_infeasible_one_resets_the_run() -> None:
+    s = OptimizerSettings()
+    n = s.sqp.stall_iterations
+    rel = 0.5 * s.sqp.stall_cost_rel  # slow, but above tol_cost_rel: no convergence test fires
+    assert rel > s.sqp.tol_cost_rel and n >= 2
+    Q = np.zeros((3, 7))
+
+    def step(st: _SqpState, rel_decrease: float, violation: float = 0.0) -> bool:
+        m = st.ev.cost
+        new = _evaluation(m * (1.0 - rel_decrease), violation)
+        return _accept(s, st, Q, new, 1.0, m * rel_decrease, m, 1e-2)
+
+    st = _SqpState(Q=Q, ev=_evaluation(1.0, 0.0), mu=1e-2, rho=1.0)
+    assert not any(step(st, rel) for _ in range(n - 1))
+    assert not step(st, 10 * s.sqp.stall_cost_rel)  # a fast step: the run starts again
+    assert not step(st, rel, violation=10 * s.sqp.tol_violation)  # infeasible: not counted
+    assert not any(step(st, rel) for _ in range(n - 1))
+    assert step(st, rel) and st.status == "converged"
+    off = s.model_copy(update={"sqp": s.sqp.model_copy(update={"stall_iterations": 0})})
+    st = _SqpState(Q=Q, ev=_evaluation(1.0, 0.0), mu=1e-2, rho=1.0)
+    assert not any(
+        _accept(
+            off,
+            st,
+            Q,
+            _evaluation(st.ev.cost * (1 - rel), 0.0),
+            1.0,
+            st.ev.cost * rel,
+            st.ev.cost,
+            1e-2,
+        )
+        for _ in range(3 * n)
+    )
+
+
 def test_the_correction_restores_the_grasp_rows_at_knot_0() -> None:
     ctx, grasp, T0 = _case()
     res = optimize_candidate(ctx, grasp, T0)
