@@ -90,7 +90,7 @@ def solve_ik(
     if not np.isfinite(q).all():
         q = panda.q_ready.copy()
     err, iMd = res.error(q)
-    enorm = math.sqrt(float(err @ err))
+    enorm = math.sqrt(err.dot(err))  # = float(err @ err): the same ddot
     it = 0
     stalled = False
     for it in range(1, max_iters + 1):
@@ -174,7 +174,7 @@ class _PoseResidual:
         # |log3| of the relative rotation is the rotation angle; distance from translations
         dpos = self.oMtcp.translation - self.p_target
         er = e[3:] if self.W is None else e[3:] / self.w_rot
-        return math.sqrt(float(dpos @ dpos)), math.sqrt(float(er @ er))
+        return math.sqrt(dpos.dot(dpos)), math.sqrt(er.dot(er))
 
     def jacobian(self, q: np.ndarray, iMd: Any) -> np.ndarray:
         """d e / d q (6, nj) at ``q`` (e = W log6(T^-1 T_des))."""
@@ -191,13 +191,23 @@ class _Box:
     """The joint limits of one solve (nj,) [rad]: ``lo``/``hi``, and ``lo_in``/``hi_in``
     (1e-9 rad inside them), below/above which a joint counts as at its bound."""
 
-    __slots__ = ("hi", "hi_in", "lo", "lo_in")
+    __slots__ = ("hi", "hi_in", "hi_list", "lo", "lo_in", "lo_list")
 
     def __init__(self, lo: np.ndarray, hi: np.ndarray) -> None:
         self.lo = lo
         self.hi = hi
         self.lo_in = lo + 1e-9
         self.hi_in = hi - 1e-9
+        self.lo_list: list[float] = self.lo_in.tolist()
+        self.hi_list: list[float] = self.hi_in.tolist()
+
+    def at_bounds(self, q: np.ndarray) -> tuple[list[int], list[int]]:
+        """(the joints of ``q`` at or below ``lo_in``, those at or above ``hi_in``): the
+        tests ``q <= lo_in``, ``q >= hi_in`` on Python floats (the same IEEE comparisons)."""
+        x = q.tolist()
+        at_lo = [i for i, (v, b) in enumerate(zip(x, self.lo_list, strict=True)) if v <= b]
+        at_hi = [i for i, (v, b) in enumerate(zip(x, self.hi_list, strict=True)) if v >= b]
+        return at_lo, at_hi
 
     def clip(self, q: np.ndarray) -> np.ndarray:
         """``q`` clipped to [lo, hi] (the values of ``np.clip``, with less call overhead)."""
@@ -226,21 +236,22 @@ def _bounded_step(
     gives NaN (a singular system: that one raises ``LinAlgError`` as before)."""
     nj = q.shape[0]
     dq = J.T @ _solve(J @ J.T + mu * _EYE6, err)
-    at_lo = q <= box.lo_in
-    at_hi = q >= box.hi_in
-    if at_lo.any() or at_hi.any():  # else no joint is blocked (the reference's first test)
-        free = np.ones(nj, dtype=bool)
+    at_lo, at_hi = box.at_bounds(q)
+    if at_lo or at_hi:  # else no joint is blocked (the reference's first test)
+        free = set(range(nj))
         for _ in range(3):  # active set on the joint bounds
-            blocked = (at_lo & (dq < 0)) | (at_hi & (dq > 0))
-            if not (blocked & free).any():
+            d = dq.tolist()
+            blocked = {i for i in at_lo if d[i] < 0} | {i for i in at_hi if d[i] > 0}
+            if not blocked & free:
                 break
-            free &= ~blocked
-            if not free.any():
+            free -= blocked
+            if not free:
                 dq = np.zeros(nj)
                 break
-            Jf = J[:, free]
+            cols = sorted(free)  # = the reference's boolean mask, as indices in order
+            Jf = J[:, cols]
             dq = np.zeros(nj)
-            dq[free] = Jf.T @ _solve(Jf @ Jf.T + mu * _EYE6, err)
+            dq[cols] = Jf.T @ _solve(Jf @ Jf.T + mu * _EYE6, err)
     biggest = float(np.abs(dq).max())
     if biggest != biggest:  # NaN: a singular or non-finite system
         return _bounded_step_reference(J, err, q, box.lo, box.hi, mu, max_step)
@@ -291,9 +302,9 @@ def _line_search(
     lowers ||e|| below ``enorm``: (q, e, T_tcp^-1 T_target, ||e||), or None."""
     alpha = 1.0
     for _ in range(6):
-        q_new = box.clip(q + alpha * dq)
+        q_new = box.clip(q + dq if alpha == 1.0 else q + alpha * dq)  # 1.0 * dq == dq
         err_new, iMd_new = res.error(q_new)
-        en = math.sqrt(float(err_new @ err_new))
+        en = math.sqrt(err_new.dot(err_new))
         if en < enorm:
             return q_new, err_new, iMd_new, en
         alpha *= 0.5
