@@ -415,3 +415,25 @@ def test_fits_any_decided_by_its_bounds_answers_as_the_former_check(hulls, monke
         answers.add(want)
     assert answers == {True, False}
     assert {"hand=True", "hand=False", "jaws=True", "jaws=False"} <= set(seen), seen
+
+
+def test_the_fitter_answers_a_pose_searched_before_from_its_first_search(hulls) -> None:
+    from strep.optimize.gripper_fit import best_opening
+    from strep.optimize.select import GripperFitter
+
+    occ = _scene(np.random.default_rng(3))
+    (T, own, widths), (T2, _, _) = list(_fit_cases(hulls, 2, 5))
+    unc = GraspUncertainty(
+        opening_sigma_deg=3.0,
+        approach_sigma_deg=2.0,
+        position_sigma_m=0.002,
+        depth_noise_m=0.001,
+        width_m=0.016,
+        width_worst_m=0.018,
+    )
+    fitter = GripperFitter(load_panda(), own, occ, 0.005)
+    first = fitter.search(T, unc)
+    assert first.tried == best_opening(hulls, T, widths, own, occ, own_tol_m=0.002).tried
+    assert fitter.search(T.copy(), unc) is first  # the same pose: the first search
+    assert fitter.search(T2, unc) is not first
+    assert fitter.search(T, None) is not first  # other openings: searched again
