@@ -121,6 +121,8 @@ def _compile(
 #: tree does not have is skipped, so two trees can be compared.
 SPLIT = (
     ("strep.optimize.gripper_fit", "check_fit"),
+    ("strep.optimize.select", "best_opening"),
+    ("strep.optimize.select", "fits_any"),
     ("strep.plan.release_clearance", "check_fit"),
     ("strep.optimize.select", "search_variant"),
     ("strep.optimize.select", "turn_about_bar"),
