@@ -11,6 +11,9 @@ every candidate is timed alone:
     .venv/bin/python benchmarks/bench_tail_cases.py --work DIR [--json OUT.json]
         [--profile OUT.prof] [--case drawer_matching:1 ...] [--set qp_solver='"piqp"']
 
+``--case`` is ``task:variant`` (protocol II style) or ``task:0:demo:I`` (protocol I: only
+the shared proposal's two 180-deg twins offered, e.g. ``drawer_matching:0:1:I``).
+
 Printed per candidate: CPU ms of the whole candidate (variant and turned-grasp search
 included: ``solve_cpu_s`` of ``plan.json``), SQP iterations, feasible, selection cost;
 per case the chosen candidate, its largest retain_video position error and a digest of
@@ -46,14 +49,28 @@ CASES = (
 
 
 def _prepare(work: Path, spec: str) -> tuple[Path, Path]:
-    from strep.bench.methods import CaseDirs, adapt_scene, prepare_case
+    """(skill, adapted scene) of ``task:variant`` (protocol II style: every candidate
+    offered) or ``task:0:demo:I`` (protocol I: the shared proposal's twins only, as
+    ``strep bench`` offers them)."""
+    from strep.bench.methods import (
+        CaseDirs,
+        adapt_scene,
+        keep_only_grasp,
+        prepare_case,
+        shared_grasp,
+    )
 
-    task, variant = spec.split(":")
-    root = work / f"{task}_v{variant}"
+    task, variant, *rest = spec.split(":")
+    demo = int(rest[0]) if rest else 0
+    shared = len(rest) > 1 and rest[1] == "I"
+    root = work / (f"{task}_d{demo}_I" if shared else f"{task}_v{variant}")
     scene = root / "deploy_strep"
     if not (scene / "deployment.yaml").is_file():
-        case = prepare_case(root, task, variant=int(variant), demo=0, seed=0, reuse=None)
+        case = prepare_case(root, task, variant=int(variant), demo=demo, seed=0, reuse=None)
+        grasp = shared_grasp(adapt_scene(case, "shared")) if shared else None
         scene = adapt_scene(case, "strep")
+        if grasp is not None:
+            keep_only_grasp(scene, grasp)
     else:
         case = CaseDirs(
             root=root, source=root / "source", deploy=root / "deploy", skill=root / "skill"
@@ -235,7 +252,7 @@ def main() -> None:
     prof = cProfile.Profile() if args.profile else None
     data: dict[str, Any] = {"cases": {}, "settings": extra}
     for spec, (skill, scene) in prepared.items():
-        out = args.work / f"out_{spec.replace(':', '_v')}"
+        out = args.work / f"out_{spec.replace(':', '_')}"
         if prof is not None:
             prof.enable()
         if split is not None:
