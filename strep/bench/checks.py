@@ -70,12 +70,16 @@ def _tilt(T_world_body: np.ndarray, axis_body: list[float]) -> float:
     return float(np.arccos(np.clip(a[2] / np.linalg.norm(a), -1.0, 1.0)))
 
 
+def _release_pose(truth: WorldTruth, ex: Execution) -> np.ndarray:
+    """T_world_body of the manipulated body at the planned release (the held object
+    frame at ``release_index`` composed with the object-to-body offset)."""
+    return ex.T_world_obj[ex.release_index] @ _body_from_obj(truth)
+
+
 def _settled(truth: WorldTruth, ex: Execution) -> tuple[np.ndarray, bool]:
     if ex.rest is not None:
         return ex.rest
-    name = truth.deploy.manipulated
-    T_release = ex.T_world_obj[ex.release_index] @ _body_from_obj(truth)
-    result = settle(truth, name, T_release)
+    result = settle(truth, truth.deploy.manipulated, _release_pose(truth, ex))
     return result.T_world_body, result.at_rest
 
 
@@ -93,13 +97,25 @@ def _on_support(
 
 
 def check_placement(truth: WorldTruth, ex: Execution) -> TaskOutcome:
-    """Apple / bottle: stays on the plate after release (bottle: upright when required)."""
+    """Apple / bottle: stays on the plate after release (bottle: upright when required).
+
+    Metrics: ``distance_to_center_m`` (the settled body's centroid from the plate centre,
+    xy, m) and, not judged, ``release_distance_to_center_m`` (the same of the body at the
+    planned release, before it settles: where the plan put it)."""
     s = truth.deploy.success
     center = s.get("plate_center") or s["target_center"]
     radius = float(s.get("plate_radius") or s["target_radius"])
     T_final, at_rest = _settled(truth, ex)
     on, dist, gap = _on_support(truth, T_final, center, radius)
-    out = TaskOutcome(success=True, metrics={"distance_to_center_m": dist, "support_gap_m": gap})
+    _, release_dist, _ = _on_support(truth, _release_pose(truth, ex), center, radius)
+    out = TaskOutcome(
+        success=True,
+        metrics={
+            "distance_to_center_m": dist,
+            "release_distance_to_center_m": release_dist,
+            "support_gap_m": gap,
+        },
+    )
     if not on:
         out.success = False
         out.reasons.append(

@@ -43,6 +43,31 @@ def test_placement_off_the_plate_fails(truths: dict[str, WorldTruth]) -> None:
         assert not outcome.success and "not resting" in outcome.reasons[0]
 
 
+def test_placement_reports_where_the_plan_released_the_body(
+    truths: dict[str, WorldTruth],
+) -> None:
+    """``release_distance_to_center_m`` is the body's centroid at the planned release
+    (from the world's own body trajectory, not the check's object-to-body offset), so a
+    release moved 20 mm along x moves it, and the settled distance stays near it."""
+    for task in ("apple_placement", "bottle_placement"):
+        truth = truths[task]
+        ex = demonstrated(truth)
+        shift = np.eye(4)
+        shift[:3, 3] = [0.02, 0.0, 0.0]
+        moved = _after(ex, ex.grasp_index, lambda M, s=shift: s @ M)
+        center = np.asarray(truth.deploy.success["plate_center"][:2])
+        verts = np.concatenate([v for v, _ in truth.body_meshes(truth.deploy.manipulated)])
+        T_body = truth.body_trajectory_array()[ex.release_index]
+        for execution, dx in ((ex, 0.0), (moved, 0.02)):
+            outcome = check_task(truth, execution)
+            centroid = (verts @ T_body[:3, :3].T + T_body[:3, 3]).mean(0)[:2]
+            centroid[0] += dx
+            expected = float(np.linalg.norm(centroid - center))
+            got = outcome.metrics["release_distance_to_center_m"]
+            assert abs(got - expected) < 1e-6, (task, dx, got, expected)
+            assert abs(outcome.metrics["distance_to_center_m"] - got) < 0.005, outcome.metrics
+
+
 def test_tilted_bottle_falls_and_fails(truths: dict[str, WorldTruth]) -> None:
     truth = truths["bottle_placement"]
     ex = demonstrated(truth)
