@@ -127,6 +127,11 @@ class SiftMatcher:
         got = bf.knnMatch(np.ascontiguousarray(des1[rows]), des0, k=1)
         return {rows[m[0].queryIdx]: m[0].trainIdx for m in got if m}
 
+    def features(self, rgb: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """The keypoints [u, v] (N, 2) and descriptors (N, 128) or None this matcher finds
+        in ``rgb`` inside ``mask`` (:meth:`_detect`: memoized)."""
+        return self._detect(rgb, mask)
+
     def _detect(self, rgb: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Keypoints [u, v] (N, 2) in full-image pixels and descriptors inside the mask.
 
@@ -191,4 +196,14 @@ class SiftMatcher:
 
 register_matcher("sift", SiftMatcher)
 
-_FEATURES = Memo()
+
+def _encode(features: tuple[np.ndarray, np.ndarray | None]) -> list[np.ndarray]:
+    uv, des = features
+    return [uv] if des is None else [uv, des]
+
+
+def _decode(arrays: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+    return arrays[0], arrays[1] if len(arrays) > 1 else None
+
+
+_FEATURES = Memo(name="features", codec=(_encode, _decode))
