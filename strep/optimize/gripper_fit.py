@@ -370,6 +370,8 @@ class _Approach:
         """Is some near point deeper than ``tol_m`` at some pose: in a hand primitive
         (``open_m`` None) or in a jaw at ``open_m``? The same depths as :meth:`penetration`,
         stopping at the first one over."""
+        if tol_m < 0.0:  # the deepest is 0 with no point inside, as in check_fit
+            return True
         ks = [k for k in range(len(self.hulls.A)) if (self.hulls.side[k] == 0) == (open_m is None)]
         for i in range(len(self.offsets)):
             for k in ks:
@@ -525,6 +527,8 @@ def _jaws_clear(
     if jaw.size == 0:
         return True
     sdf, _ = _surface_sdf(hulls, T, open_m, occupancy, _members(hulls, jaw))
+    if sdf.size == 0:
+        return True
     low = float(sdf.min())
     if low < -(tol_m + DECIDE_MARGIN_M):
         return False

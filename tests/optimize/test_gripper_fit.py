@@ -413,6 +413,7 @@ def test_fits_any_decided_by_its_bounds_answers_as_the_former_check(hulls, monke
         want = any(_reference_check_fit(hulls, T, w, own, occ).fits for w in widths)
         assert gf.fits_any(hulls, T, widths, own, occ, scene_tol_m=0.005) == want
         answers.add(want)
+    assert not gf.fits_any(hulls, T, widths, own, occ, own_tol_m=-1.0)  # no depth is < 0
     assert answers == {True, False}
     assert {"hand=True", "hand=False", "jaws=True", "jaws=False"} <= set(seen), seen
 
