@@ -586,30 +586,35 @@ def fits_any(
     scene_tol_m: float = 0.005,
 ) -> bool:
     """``best_opening(...).fit is not None``, the same answer decided sooner (for
-    screening poses; :func:`best_opening` says why). The hand first: its primitives do
+    screening poses; :func:`best_opening` says why): every test below must pass for
+    some opening, so their order changes no answer. The hand first: its primitives do
     not move with the opening and are not grown, so a hand in the scene or in the own
     cloud beyond the tolerance fails every opening; in the scene proven by the near ball
-    whose centre is deepest (:func:`_hand_deeper`), else by the hand's exact check. Then
-    per opening, widest first: the jaws in the own cloud (the same depths as
-    :func:`check_fit`, stopping at the first over the tolerance), then the scene, from the
-    jaws' points alone when they and the hand clear the tolerance by ``DECIDE_MARGIN_M``
-    (:func:`_jaws_clear`), else by :func:`check_fit`'s own scene check."""
+    whose centre is deepest (:func:`_hand_deeper`), then in the own cloud. Then per
+    opening, widest first: the jaws in the own cloud (the same depths as
+    :func:`check_fit`, stopping at the first over the tolerance); for the first opening
+    whose jaws pass, the hand's exact scene check; then the scene at that opening, from
+    the jaws' points alone when they and the hand clear the tolerance by
+    ``DECIDE_MARGIN_M`` (:func:`_jaws_clear`), else by :func:`check_fit`'s scene check."""
     T = np.asarray(T_world_tcp, float)
-    hand_m = 0.0
-    if occupancy is not None and hulls.surface:
+    scene = occupancy is not None and bool(hulls.surface)
+    if scene:
+        assert occupancy is not None
         if _hand_deeper(hulls, T, float(widths[0]), occupancy, scene_tol_m):
-            return False
-        hand_m, _ = _scene_penetration(hulls, T, float(widths[0]), occupancy, hand_only=True)
-        if hand_m > scene_tol_m:
             return False
     way = _Approach(hulls, T, approach_m, own_points_world, JAW_MARGIN_M)
     if way.exceeds(own_tol_m, None):
         return False
+    hand_m: float | None = None
     for w in widths:
         if way.exceeds(own_tol_m, w):
             continue
-        if occupancy is None or not hulls.surface:
+        if occupancy is None or not scene:
             return True
+        if hand_m is None:
+            hand_m, _ = _scene_penetration(hulls, T, float(widths[0]), occupancy, hand_only=True)
+            if hand_m > scene_tol_m:
+                return False
         clear = None
         if hand_m <= scene_tol_m - DECIDE_MARGIN_M:
             clear = _jaws_clear(hulls, T, w, occupancy, scene_tol_m)
