@@ -53,6 +53,18 @@ class OrientationSettings(_Section):
         ge=0,
         description="beta_F of e_F = ||R_O - R_hat||_F^2 (~2 rad^2 at small angles), [cost].",
     )
+    beta_free: float = Field(
+        0.0,
+        ge=0,
+        description=(
+            "free retain_video phases: a weak e_F toward the reference orientation, [cost] "
+            "per unit e_F (0: off). It decides the rotation the position term leaves open "
+            "(else the smoothness regulariser does, and the tracked point, the visible "
+            "centroid, is not the body's centre). 0.1 releases the bench's apples within "
+            "1 deg of the video's orientation (settle median 19.2 -> 7.6 mm) at about 2x "
+            "the SQP iterations: docs/optimizer.md, 'Free orientation'"
+        ),
+    )
 
 
 class GraspSettings(_Section):

@@ -25,7 +25,7 @@ from strep.optimize.collision import SphereModel, sphere_centers_world
 from strep.optimize.kinematics import TrajectoryKinematics
 from strep.optimize.protocol import ConstraintRows, Residual, Term, TermInputs, TermLayout
 from strep.optimize.settings import OptimizerSettings, TermKind
-from strep.vocab import OrientationMode, Relation
+from strep.vocab import MotionSource, OrientationMode, Relation
 
 
 def _cross_columns(Jw: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -413,7 +413,7 @@ class TrackingBuilder:
         ]
         for k, spec in enumerate(ref.phases):
             knots = np.nonzero(sched.phase == k)[0]
-            if knots.size == 0 or spec.mode == OrientationMode.free:
+            if knots.size == 0:
                 continue
             lm = spec.position_weight
 
@@ -448,6 +448,10 @@ class TrackingBuilder:
                     terms.append(tracking(ori.beta_R, "e_R"))
             elif spec.mode == OrientationMode.full_tracking:
                 terms.append(tracking(ori.beta_F, "e_F"))
+            elif ori.beta_free > 0 and spec.motion == MotionSource.retain_video:
+                # free: the tracked point is not the body's centre,
+                # so the release orientation moves where the body lands; weakly the video's
+                terms.append(tracking(ori.beta_free, "e_free"))
         return terms
 
 
