@@ -53,6 +53,18 @@ class OrientationSettings(_Section):
         ge=0,
         description="beta_F of e_F = ||R_O - R_hat||_F^2 (~2 rad^2 at small angles), [cost].",
     )
+    beta_free: float = Field(
+        0.0,
+        ge=0,
+        description=(
+            "free retain_video phases: a weak e_F toward the reference orientation, [cost] "
+            "per unit e_F (0: off). It decides the rotation the position term leaves open "
+            "(else the smoothness regulariser does, and the tracked point, the visible "
+            "centroid, is not the body's centre). 0.1 releases the bench's apples within "
+            "1 deg of the video's orientation (settle median 19.2 -> 7.6 mm) at about 2x "
+            "the SQP iterations: docs/optimizer.md, 'Free orientation'"
+        ),
+    )
 
 
 class GraspSettings(_Section):
@@ -292,6 +304,19 @@ class SqpSettings(_Section):
         description="The merit tests above stop the loop only when the iterate's l1 "
         "constraint violation (grasp rows [m, rad] and velocity rows [rad] summed) is "
         "at most this.",
+    )
+    stall_cost_rel: float = Field(
+        1e-2,
+        ge=0,
+        description="A step that lowers the merit by less than this (relative) counts as "
+        "slow; see stall_iterations.",
+    )
+    stall_iterations: int = Field(
+        2,
+        ge=0,
+        description="Stop (converged) after this many accepted slow steps in a row, each "
+        "at an iterate within tol_violation (a rejected step does not break the run; "
+        "0 = off).",
     )
     damping_init: float = Field(
         1e-2, ge=0, description="Initial Levenberg-Marquardt damping mu, [cost]/[rad^2]."
