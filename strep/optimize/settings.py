@@ -312,11 +312,12 @@ class SqpSettings(_Section):
         "slow; see stall_iterations.",
     )
     stall_iterations: int = Field(
-        2,
+        0,
         ge=0,
         description="Stop (converged) after this many accepted slow steps in a row, each "
         "at an iterate within tol_violation (a rejected step does not break the run; "
-        "0 = off).",
+        "0 = off, the default: at 2 it saved 6 % of the bench's SQP iterations and "
+        "covered one wiping mark point fewer, docs/optimizer.md).",
     )
     damping_init: float = Field(
         1e-2, ge=0, description="Initial Levenberg-Marquardt damping mu, [cost]/[rad^2]."

@@ -59,7 +59,8 @@ def test_a_tiny_merit_decrease_stops_the_loop_only_at_a_feasible_iterate() -> No
 
 
 def test_slow_steps_in_a_row_stop_the_loop_and_a_fast_or_infeasible_one_resets_the_run() -> None:
-    s = OptimizerSettings()
+    s = OptimizerSettings.model_validate({"sqp": {"stall_iterations": 2}})
+    assert OptimizerSettings().sqp.stall_iterations == 0  # off by default
     n = s.sqp.stall_iterations
     rel = 0.5 * s.sqp.stall_cost_rel  # slow, but above tol_cost_rel: no convergence test fires
     assert rel > s.sqp.tol_cost_rel and n >= 2
