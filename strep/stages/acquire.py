@@ -137,6 +137,8 @@ def acquire(
 
     Raises ``StrepInputError`` (exit 2) for a missing or invalid input, reply or cue.
     """
+    from strep.grounding import source_cache
+
     options = vlm if vlm is not None else VLMOptions()
     scene_dir = Path(source_scene)
     out = Path(skill_dir)
@@ -153,6 +155,8 @@ def acquire(
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a skill is an ordinary folder
         _copy_scene(scene_dir, tmp / "source")
         _save_source_files(tmp, asked, rec)
+        # the source side every adapt grounds, computed once (strep.grounding.source_cache)
+        source_cache.prepare(tmp, scene, asked.reply.grounding.manipulated)
         skill = _make_skill(tmp, skill_name(out, name), text, scene_dir, asked, rec)
         _publish(skill, tmp, out, scene_dir, force=force)
     except BaseException:

@@ -55,3 +55,34 @@ def test_second_adapt_reads_the_source_grounding_and_binds_the_same(
     off = bind(skill, deploy).binding
     assert len(calls) == 3  # both images again
     assert _content(off) == _content(cold)
+
+
+def test_acquire_stores_the_source_grounding_so_the_first_adapt_detects_once(
+    world_case, skills, tmp_path, monkeypatch
+) -> None:
+    monkeypatch.delenv("STREP_CACHE", raising=False)
+    skill = tmp_path / "skill"
+    shutil.copytree(skills(TASK), skill)  # as `strep acquire` left it
+    stored = skill / source_cache.FILE
+    assert stored.is_file()
+    written = stored.stat().st_mtime_ns
+    deploy = tmp_path / "deploy"
+    shutil.copytree(world_case(TASK) / "deploy", deploy)
+    (deploy / "deployment.yaml").unlink(missing_ok=True)
+    calls: list[int] = []
+    fresh = SiftMatcher._detect_now
+
+    def counted(self, rgb, mask):
+        calls.append(1)
+        return fresh(self, rgb, mask)
+
+    monkeypatch.setattr(SiftMatcher, "_detect_now", counted)
+    for m in memo._ALL:  # as a fresh process
+        m.clear()
+    first = bind(skill, deploy).binding
+    assert len(calls) == 1  # the deployment image only
+    assert stored.stat().st_mtime_ns == written  # acquire stored all the source side
+    monkeypatch.setenv("STREP_CACHE", "0")
+    for m in memo._ALL:
+        m.clear()
+    assert _content(bind(skill, deploy).binding) == _content(first)
