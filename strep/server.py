@@ -140,7 +140,8 @@ _REPLACED: list[Any] = []
 def preload(robots: Sequence[str] = ("panda",), log: Callable[[str], None] | None = None) -> None:
     """Import :data:`PRELOAD` (the scipy docstring trim first, as ``strep compile``
     does), build the CLI's click command (:func:`strep.cli.build_command`), the
-    deferred pydantic validators (:func:`build_deferred_models`) and each robot's model
+    deferred pydantic validators (:func:`build_deferred_models`), the prompt templates
+    (:func:`strep.vlm.prompts.warm`) and each robot's model
     and per-process caches; then freeze the collector's view of it all
     (``gc.freeze``)."""
     from strep.cli.startup import skip_scipy_doc_notes
@@ -157,6 +158,9 @@ def preload(robots: Sequence[str] = ("panda",), log: Callable[[str], None] | Non
 
     build_command()
     build_deferred_models()
+    from strep.vlm.prompts import warm as warm_prompts
+
+    warm_prompts()
     for robot in robots:
         warm_robot(robot)
         if log is not None:

@@ -172,6 +172,27 @@ def _environment(folder: str) -> Any:
     )
 
 
+@lru_cache(maxsize=len(KINDS))
+def _schema_text(kind: ReplyKind) -> str:
+    """The reply schema as the templates show it (the models are fixed at import)."""
+    return json.dumps(reply_schema(kind), indent=1, sort_keys=True)
+
+
+def warm() -> None:
+    """Import jinja, compile every template and build the reply schemas once (for
+    ``strep serve``'s preload: about 0.06 s a forked worker no longer pays). The
+    environment still reloads a template whose file changed."""
+    import jinja2
+
+    for kind in KINDS:
+        try:
+            path = template_path(kind)
+            _environment(str(path.parent)).get_template(path.name)
+        except (StrepInputError, jinja2.TemplateError):
+            continue  # render names the problem when the template is used
+        _schema_text(kind)
+
+
 def render(kind: ReplyKind, context: dict[str, Any]) -> RenderedPrompt:
     """Render template ``kind`` with ``context`` plus the vocabulary and reply schema."""
     import jinja2
@@ -180,7 +201,7 @@ def render(kind: ReplyKind, context: dict[str, Any]) -> RenderedPrompt:
     env = _environment(str(path.parent))
     full = {
         "vocab": vocabulary(),
-        "schema": json.dumps(reply_schema(kind), indent=1, sort_keys=True),
+        "schema": _schema_text(kind),
         **context,
     }
     try:

@@ -217,6 +217,12 @@ def test_concurrent_clients(
         assert (d / "out" / "trajectory.npz").read_bytes() == want
 
 
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a running process (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def test_an_interrupted_client_interrupts_its_compile(
     setup: tuple[Path, Path, dict[str, str]], server: Server, tmp_path: Path
 ) -> None:
@@ -237,9 +243,16 @@ def test_an_interrupted_client_interrupts_its_compile(
         while flag == "--server" and sum("] compile" in x for x in server.lines) == n_started:
             assert time.monotonic() < end and proc.poll() is None
             time.sleep(0.05)
-        # a warm server finishes a compile in about 2-3 s on a quiet machine: interrupt it
-        # soon after it starts; the in-process compile first pays its imports
-        time.sleep(0.5 if flag == "--server" else 3.0)
+        # a warm server finishes a compile in about 2 s on a quiet machine: interrupt it
+        # soon after it starts; the in-process compile first pays its imports (about 1 s
+        # of CPU), so interrupt it once it has spent 1.6 s of CPU (in adapt), whatever the
+        # machine's load: a warm first compile can end within 3 s of wall
+        if flag == "--server":
+            time.sleep(0.5)
+        else:
+            while _cpu_seconds(proc.pid) < 1.6:
+                assert time.monotonic() < end and proc.poll() is None
+                time.sleep(0.02)
         assert proc.poll() is None
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=120)

@@ -156,3 +156,21 @@ def test_missing_template_is_a_clear_error(tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("STREP_PROMPTS_DIR", str(tmp_path))
     with pytest.raises(StrepInputError, match=r"source.j2: prompt template missing"):
         prompts.template_sha256("source")
+
+
+def test_warmed_templates_render_the_same_and_still_follow_an_edited_file(
+    tmp_path, monkeypatch
+) -> None:
+    before = {kind: p.text for kind, p in rendered().items()}
+    prompts.warm()
+    assert {kind: p.text for kind, p in rendered().items()} == before
+    for kind in prompts.KINDS:  # a copy of the templates, one of them edited after warm()
+        (tmp_path / f"{kind}.j2").write_bytes(prompts.template_path(kind).read_bytes())
+    monkeypatch.setenv("STREP_PROMPTS_DIR", str(tmp_path))
+    prompts.warm()
+    edited = tmp_path / "deploy.j2"
+    edited.write_text("edited {{ vocab | length }}\n")
+    os.utime(edited, (1e9 + 7, 1e9 + 7))  # a different mtime, whatever the clock's grain
+    assert rendered()["deploy"].text.startswith("edited ")
+    (tmp_path / "grasps.j2").unlink()
+    prompts.warm()  # a missing template is left for render to name
