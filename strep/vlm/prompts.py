@@ -172,16 +172,11 @@ def _environment(folder: str) -> Any:
     )
 
 
-@lru_cache(maxsize=len(KINDS))
-def _schema_text(kind: ReplyKind) -> str:
-    """The reply schema as the templates show it (the models are fixed at import)."""
-    return json.dumps(reply_schema(kind), indent=1, sort_keys=True)
-
-
 def warm() -> None:
-    """Import jinja, compile every template and build the reply schemas once (for
-    ``strep serve``'s preload: about 0.06 s a forked worker no longer pays). The
-    environment still reloads a template whose file changed."""
+    """Import jinja and compile every template once (for ``strep serve``'s preload: about
+    0.05 s a forked worker no longer pays). The environment still reloads a template
+    whose file changed; the reply schemas are built on every render, as geometries
+    registered at run time change them."""
     import jinja2
 
     for kind in KINDS:
@@ -190,7 +185,6 @@ def warm() -> None:
             _environment(str(path.parent)).get_template(path.name)
         except (StrepInputError, jinja2.TemplateError):
             continue  # render names the problem when the template is used
-        _schema_text(kind)
 
 
 def render(kind: ReplyKind, context: dict[str, Any]) -> RenderedPrompt:
@@ -201,7 +195,7 @@ def render(kind: ReplyKind, context: dict[str, Any]) -> RenderedPrompt:
     env = _environment(str(path.parent))
     full = {
         "vocab": vocabulary(),
-        "schema": _schema_text(kind),
+        "schema": json.dumps(reply_schema(kind), indent=1, sort_keys=True),
         **context,
     }
     try:
