@@ -19,6 +19,19 @@ def _content(binding) -> dict:
     return data
 
 
+def _count_detections(monkeypatch) -> list[int]:
+    """One entry per SIFT detection run from now on (not served from a memo or the file)."""
+    calls: list[int] = []
+    fresh = SiftMatcher._detect_now
+
+    def counted(self, rgb, mask):
+        calls.append(1)
+        return fresh(self, rgb, mask)
+
+    monkeypatch.setattr(SiftMatcher, "_detect_now", counted)
+    return calls
+
+
 def test_second_adapt_reads_the_source_grounding_and_binds_the_same(
     world_case, skills, tmp_path, monkeypatch
 ) -> None:
@@ -35,14 +48,7 @@ def test_second_adapt_reads_the_source_grounding_and_binds_the_same(
     stored = skill / source_cache.FILE
     assert stored.is_file()
     written = stored.stat().st_mtime_ns
-    calls: list[int] = []
-    fresh = SiftMatcher._detect_now
-
-    def counted(self, rgb, mask):
-        calls.append(1)
-        return fresh(self, rgb, mask)
-
-    monkeypatch.setattr(SiftMatcher, "_detect_now", counted)
+    calls = _count_detections(monkeypatch)
     for m in memo._ALL:
         m.clear()
     warm = bind(skill, deploy).binding
@@ -69,14 +75,7 @@ def test_acquire_stores_the_source_grounding_so_the_first_adapt_detects_once(
     deploy = tmp_path / "deploy"
     shutil.copytree(world_case(TASK) / "deploy", deploy)
     (deploy / "deployment.yaml").unlink(missing_ok=True)
-    calls: list[int] = []
-    fresh = SiftMatcher._detect_now
-
-    def counted(self, rgb, mask):
-        calls.append(1)
-        return fresh(self, rgb, mask)
-
-    monkeypatch.setattr(SiftMatcher, "_detect_now", counted)
+    calls = _count_detections(monkeypatch)
     for m in memo._ALL:  # as a fresh process
         m.clear()
     first = bind(skill, deploy).binding
