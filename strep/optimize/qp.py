@@ -24,6 +24,7 @@ successive iterations and grasp candidates only update values
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -125,6 +126,41 @@ class QpPattern:
         self._A_term_canon = order[is_term] - n_const  # ... and their canonical index
         A.data = self.A_const_data.copy()
         self.A_template = A
+        self._term_rows_csr(A, n + n_vel)
+        for M in (self.P_template, self.A_template):  # shared by every QP's P and A
+            M.indices.flags.writeable = False
+            M.indptr.flags.writeable = False
+
+    def _term_rows_csr(self, A: sp.csc_matrix, first: int) -> None:
+        """The CSR layout of A's constraint-term rows (``first`` on): ``A.tocsr()``'s
+        index arrays of those rows and the CSC positions of their values, in its order."""
+        tagged = A.copy()
+        tagged.data = np.arange(1, A.nnz + 1, dtype=float)
+        rows = tagged.tocsr()[first:]
+        self._term_first = first
+        self._term_indptr = rows.indptr.copy()
+        self._term_indices = rows.indices.copy()
+        self._term_from_csc = (rows.data - 1).astype(np.int64)
+        self._A_const_pos = np.setdiff1d(np.arange(A.nnz), self.A_perm)
+
+    def term_rows(self, A: sp.csc_matrix) -> sp.csr_matrix | None:
+        """The constraint-term rows of ``A`` (CSR, as ``A.tocsr()[first:]`` gives them), or
+        None when A is not this pattern's: another sparsity or other identity and
+        velocity rows (then the caller takes the general path)."""
+        tmpl = self.A_template
+        if (
+            A.shape != tmpl.shape
+            or A.nnz != tmpl.nnz
+            or not (A.indptr is tmpl.indptr or np.array_equal(A.indptr, tmpl.indptr))
+            or not (A.indices is tmpl.indices or np.array_equal(A.indices, tmpl.indices))
+        ):
+            return None
+        const = self._A_const_pos
+        if not np.array_equal(A.data[const], self.A_const_data[const]):
+            return None
+        shape = (A.shape[0] - self._term_first, A.shape[1])
+        data = A.data[self._term_from_csc]
+        return sp.csr_matrix((data, self._term_indices, self._term_indptr), shape=shape)
 
     @property
     def n_vars(self) -> int:
@@ -205,8 +241,13 @@ def _add_rows(out: np.ndarray, knots: np.ndarray, values: np.ndarray, layout: st
 def _knot_layout(knots: np.ndarray) -> str:
     """ "consecutive" (a slice), "unique" (fancy index) or "repeated" (np.add.at)."""
     n = knots.shape[0]
-    if n and knots[-1] - knots[0] == n - 1 and np.all(np.diff(knots) == 1):
+    if n < 2:
+        return "consecutive" if n else "unique"
+    d = np.diff(knots)
+    if knots[-1] - knots[0] == n - 1 and np.all(d == 1):
         return "consecutive"
+    if np.all(d > 0):  # strictly increasing: no knot twice, without sorting
+        return "unique"
     return "unique" if np.unique(knots).size == n else "repeated"
 
 
@@ -286,7 +327,7 @@ def build_qp(
     H, g, cons = accumulate_banded(residuals, T, nj, band=pattern.band)
     eye = np.eye(nj)
     blocks = [2.0 * H[0] + damping * eye, *(2.0 * h for h in H[1:])]
-    P = pattern.P_template.copy()
+    P = copy.copy(pattern.P_template)  # the pattern's (read-only) index arrays, new data
     P.data = pattern.P_data(blocks)
     grad = 2.0 * g
     # rows: bounds & trust region, velocity, constraint terms
@@ -311,9 +352,11 @@ def build_qp(
     extra = [c.name for c in cons if c.name not in pattern.row_offset]
     if extra:
         raise ValueError(f"build_qp: constraint terms {extra} have no rows in the QP layout")
-    A = pattern.A_template.copy()
+    A = copy.copy(pattern.A_template)
     if term_rows:
         A.data = pattern.A_data(np.concatenate(term_rows))
+    else:
+        A.data = pattern.A_const_data.copy()
     l_all = np.concatenate([lb, lv, *lc])
     u_all = np.concatenate([ub, uv, *uc])
     costs = {r.name: r.cost() for r in residuals if r.kind == "cost"}
@@ -610,10 +653,13 @@ class _SpdSolver:
         except ImportError:  # pragma: no cover - qdldl ships with cvxpy here
             self._qdldl = None
         self._cho: np.ndarray | None = None
+        self._U: sp.csc_matrix | None = None
 
     def factor(self, P_data: np.ndarray) -> None:
         if self._qdldl is not None:
-            U = self.pattern.P_template.copy()  # upper triangle, fixed pattern
+            if self._U is None:
+                self._U = self.pattern.P_template.copy()  # upper triangle, fixed pattern
+            U = self._U
             U.data = P_data
             if self._ldl is None:
                 self._ldl = self._qdldl.Solver(U, upper=True)
@@ -661,6 +707,78 @@ def solve_equality_qp(
     return solve_active_set_qp(problem, pattern, max_rounds=0, tol=tol, spd=spd)
 
 
+class _Rows:
+    """The rows of a QP's A by kind, for the products of the active-set solve without
+    sparse row indexing: the identity rows (bounds, trust box), the consecutive-knot
+    differences (velocity) and the constraint-term rows (CSR, from
+    :meth:`QpPattern.term_rows`). Every product equals the one of ``A.tocsr()`` bit for bit:
+    scipy's CSR kernels sum a row's entries in column order starting from 0, so an
+    identity row is ``0 + v_i`` and a velocity row ``(0 - v_k) + v_{k+nj}``."""
+
+    def __init__(self, pattern: QpPattern, term: sp.csr_matrix):
+        self.n = pattern.n_vars
+        self.nj = pattern.n_joints
+        self.first = pattern.n_bound_rows + pattern.n_velocity_rows
+        self.term = term
+
+    def _split(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sorted ``rows`` as (identity rows, velocity rows' first variable, term rows)."""
+        a, b = np.searchsorted(rows, (self.n, self.first))
+        return rows[:a], rows[a:b] - self.n, rows[b:] - self.first
+
+    def _term(self, sub: np.ndarray) -> sp.csr_matrix:
+        return self.term if sub.size == self.term.shape[0] else self.term[sub]
+
+    def product(self, rows: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """``A[rows] @ V`` for sorted ``rows`` and V (n,) or (n, k) C-contiguous."""
+        ids, vel, sub = self._split(rows)
+        parts = [V[ids] + 0.0, (0.0 - V[vel]) + V[vel + self.nj]]
+        if sub.size:
+            parts.append(np.asarray(self._term(sub) @ V))
+        return np.concatenate(parts)
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        """``A @ x``."""
+        nj = self.nj
+        return np.concatenate([x + 0.0, (0.0 - x[:-nj]) + x[nj:], self.term @ x])
+
+    def dense_t(self, rows: np.ndarray) -> np.ndarray:
+        """``A[rows].toarray().T`` (n, len(rows)), C-contiguous, for sorted ``rows``."""
+        ids, vel, sub = self._split(rows)
+        R = np.zeros((self.n, rows.size))
+        R[ids, np.arange(ids.size)] = 1.0
+        k = ids.size + np.arange(vel.size)
+        R[vel, k] = -1.0
+        R[vel + self.nj, k] = 1.0
+        if sub.size:
+            R[:, ids.size + vel.size :] = self._term(sub).toarray().T
+        return R
+
+
+class _Columns:
+    """The solved columns ``P^-1 A_i'`` of one QP's rows, computed once per row."""
+
+    def __init__(self, spd: _SpdSolver, rows: _Rows, n_rows: int):
+        self.spd, self.rows = spd, rows
+        self.slot = np.full(n_rows, -1, dtype=np.int64)
+        self.buf = np.empty((rows.n, 0))
+        self.used = 0
+
+    def matrix(self, W: np.ndarray) -> np.ndarray:
+        """``Y = P^-1 A_W'`` (n, |W|), C-contiguous; solves only the rows not seen yet."""
+        new = W[self.slot[W] < 0]
+        if new.size:
+            cols = self.spd.solve(self.rows.dense_t(new)).reshape(-1, new.size)
+            if self.used + new.size > self.buf.shape[1]:
+                grown = np.empty((self.rows.n, max(2 * (self.used + new.size), 64)))
+                grown[:, : self.used] = self.buf[:, : self.used]
+                self.buf = grown
+            self.buf[:, self.used : self.used + new.size] = cols
+            self.slot[new] = self.used + np.arange(new.size)
+            self.used += new.size
+        return np.ascontiguousarray(np.take(self.buf, self.slot[W], axis=1))
+
+
 def solve_active_set_qp(
     problem: QpProblem,
     pattern: QpPattern,
@@ -687,6 +805,102 @@ def solve_active_set_qp(
     ``max_active`` active rows, so the caller falls back to OSQP.
     """
     spd = spd if spd is not None else _SpdSolver(pattern)
+    term = pattern.term_rows(problem.A)
+    if term is None:
+        return _solve_active_set_general(problem, spd, max_rounds, max_active, tol, warm)
+    l, u = problem.l, problem.u
+    try:
+        spd.factor(problem.P.data)
+        x0 = -spd.solve(problem.q)
+    except (np.linalg.LinAlgError, ValueError, RuntimeError):
+        return None
+    rows = _Rows(pattern, term)
+    columns = _Columns(spd, rows, l.size)
+    side = _initial_sides(l, u, warm)
+    for round_ in range(max_rounds + 1):
+        W = np.nonzero(side != 0)[0]
+        lam = np.zeros(0)
+        x = x0
+        if W.size > max_active:
+            return None
+        if W.size:
+            Y = columns.matrix(W)
+            step = _multipliers(rows.product(W, Y), rows.product(W, x0), side[W], l[W], u[W])
+            if step is None:
+                return None
+            lam = step
+            x = x0 - Y @ lam
+        done = _kkt_round(x, rows.times(x), lam, W, side, l, u, tol, round_ == max_rounds)
+        if done is not None:
+            return done or None
+    return None
+
+
+def _initial_sides(l: np.ndarray, u: np.ndarray, warm: np.ndarray | None) -> np.ndarray:
+    """Row sides of round 0: 0 free, +1 upper, -1 lower (``warm``'s signs), 2 equality."""
+    side = np.zeros(l.size, dtype=np.int8)
+    if warm is not None and warm.shape == l.shape:
+        side[warm > 0] = 1
+        side[warm < 0] = -1
+    side[l == u] = 2
+    return side
+
+
+def _multipliers(
+    S: np.ndarray, AWx0: np.ndarray, side_W: np.ndarray, l_W: np.ndarray, u_W: np.ndarray
+) -> np.ndarray | None:
+    """``lam`` of ``(A_W Y) lam = A_W x0 - b_W`` (S = A_W Y), lightly regularised; None
+    when singular."""
+    b = np.where(side_W == -1, l_W, u_W)
+    reg = 1e-12 * max(float(np.trace(S)) / side_W.size, 1.0)
+    try:
+        return np.asarray(np.linalg.solve(S + reg * np.eye(side_W.size), AWx0 - b))
+    except np.linalg.LinAlgError:
+        return None
+
+
+def _kkt_round(
+    x: np.ndarray,
+    Ax: np.ndarray,
+    lam: np.ndarray,
+    W: np.ndarray,
+    side: np.ndarray,
+    l: np.ndarray,
+    u: np.ndarray,
+    tol: float,
+    last: bool,
+) -> tuple[np.ndarray, np.ndarray] | tuple[()] | None:
+    """One round's KKT test: (x, y) when verified; ``()`` (give up) when x is not finite
+    or this was the ``last`` round; else None after moving ``side`` (violated rows held,
+    wrong-signed ones freed) for the next round."""
+    if not np.all(np.isfinite(x)):
+        return ()
+    free = side == 0
+    low = free & (Ax < l - tol)
+    high = free & (Ax > u + tol)
+    dual_tol = 1e-9 * max(1.0, float(np.max(np.abs(lam))) if lam.size else 1.0)
+    wrong = W[((side[W] == 1) & (lam < -dual_tol)) | ((side[W] == -1) & (lam > dual_tol))]
+    if not low.any() and not high.any() and wrong.size == 0:
+        y = np.zeros(l.shape)
+        y[W] = lam
+        return x, y
+    if last:
+        return ()
+    side[low] = -1
+    side[high] = 1
+    side[wrong] = 0
+    return None
+
+
+def _solve_active_set_general(
+    problem: QpProblem,
+    spd: _SpdSolver,
+    max_rounds: int,
+    max_active: int,
+    tol: float,
+    warm: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`solve_active_set_qp` for an A not of the pattern's layout (sparse rows)."""
     l, u = problem.l, problem.u
     A = problem.A.tocsr()
     try:
@@ -694,11 +908,7 @@ def solve_active_set_qp(
         x0 = -spd.solve(problem.q)
     except (np.linalg.LinAlgError, ValueError, RuntimeError):
         return None
-    side = np.zeros(l.size, dtype=np.int8)  # 0 free, +1 upper, -1 lower, 2 equality
-    if warm is not None and warm.shape == l.shape:
-        side[warm > 0] = 1
-        side[warm < 0] = -1
-    side[l == u] = 2
+    side = _initial_sides(l, u, warm)
     cache: dict[int, np.ndarray] = {}
     for round_ in range(max_rounds + 1):
         W = np.nonzero(side != 0)[0]
@@ -715,31 +925,14 @@ def solve_active_set_qp(
                     cache[i] = cols[:, k]
             Y = np.stack([cache[int(i)] for i in W], axis=1)
             AW = A[W]
-            S = np.asarray(AW @ Y)
-            b = np.where(side[W] == -1, l[W], u[W])
-            reg = 1e-12 * max(float(np.trace(S)) / W.size, 1.0)
-            try:
-                lam = np.linalg.solve(S + reg * np.eye(W.size), AW @ x0 - b)
-            except np.linalg.LinAlgError:
+            step = _multipliers(np.asarray(AW @ Y), AW @ x0, side[W], l[W], u[W])
+            if step is None:
                 return None
+            lam = step
             x = x0 - Y @ lam
-        if not np.all(np.isfinite(x)):
-            return None
-        Ax = A @ x
-        free = side == 0
-        low = free & (Ax < l - tol)
-        high = free & (Ax > u + tol)
-        dual_tol = 1e-9 * max(1.0, float(np.max(np.abs(lam))) if lam.size else 1.0)
-        wrong = W[((side[W] == 1) & (lam < -dual_tol)) | ((side[W] == -1) & (lam > dual_tol))]
-        if not low.any() and not high.any() and wrong.size == 0:
-            y = np.zeros(l.shape)
-            y[W] = lam
-            return x, y
-        if round_ == max_rounds:
-            return None
-        side[low] = -1
-        side[high] = 1
-        side[wrong] = 0
+        done = _kkt_round(x, A @ x, lam, W, side, l, u, tol, round_ == max_rounds)
+        if done is not None:
+            return done or None
     return None
 
 
