@@ -415,6 +415,7 @@ class QpSolver:
         active_set_rounds: int = 0,
         backend: str = "osqp",
         active_set_max_rows: int = 400,
+        dual_iterations: int = 0,
     ):
         if backend not in QP_BACKENDS:
             raise ValueError(f"QpSolver: backend {backend!r} is not one of {QP_BACKENDS}")
@@ -425,7 +426,9 @@ class QpSolver:
         self.backend = backend
         if backend == "osqp+piqp":
             max_iter = min(max_iter, HYBRID_OSQP_ITER)
+        self.dual_iterations = dual_iterations
         self.n_direct = 0
+        self.n_dual = 0
         self.n_osqp = 0
         self._piqp: _PiqpSolver | None = None
         self.settings = dict(
@@ -460,26 +463,16 @@ class QpSolver:
     ) -> QpSolution:
         t0 = time.perf_counter()
         if self.direct_first and self.pattern is not None:
-            if self._spd is None:
-                self._spd = _SpdSolver(self.pattern)
-            direct = solve_active_set_qp(
-                problem,
-                self.pattern,
-                max_rounds=self.active_set_rounds,
-                max_active=self.active_set_max_rows,
-                spd=self._spd,
-                warm=self._y_active if self.active_set_rounds > 0 else None,
-            )
-            if direct is not None:
-                self._y_active = direct[1]
-                self.n_direct += 1
+            exact = self._solve_exact(problem)
+            if exact is not None:
+                self._y_active = exact[1]
                 return QpSolution(
-                    x=direct[0],
-                    y=direct[1],
+                    x=exact[0],
+                    y=exact[1],
                     status="solved",
                     iterations=0,
                     solve_time_s=time.perf_counter() - t0,
-                    method="direct",
+                    method=exact[2],
                 )
         self.n_osqp += 1
         if self.backend == "piqp":
@@ -513,6 +506,33 @@ class QpSolver:
             iterations=int(res.info.iter),
             solve_time_s=time.perf_counter() - t0,
         )
+
+    def _solve_exact(self, problem: QpProblem) -> tuple[np.ndarray, np.ndarray, str] | None:
+        """(x, y, method) by the direct path: the primal-dual rounds ("direct"), then the
+        dual active-set method ("dual") on the same factorisation; None: OSQP's turn."""
+        if self._spd is None:
+            self._spd = _SpdSolver(self.pattern)
+        factored = factor_qp(problem, self.pattern, self._spd)
+        warm = self._y_active if self.active_set_rounds > 0 else None
+        direct = solve_active_set_qp(
+            problem,
+            self.pattern,
+            max_rounds=self.active_set_rounds,
+            max_active=self.active_set_max_rows,
+            spd=self._spd,
+            warm=warm,
+            factored=factored,
+        )
+        if direct is not None:
+            self.n_direct += 1
+            return direct[0], direct[1], "direct"
+        if factored is None or self.dual_iterations <= 0:
+            return None
+        dual = solve_dual_active_set_qp(factored, max_iter=self.dual_iterations, warm=warm)
+        if dual is None:
+            return None
+        self.n_dual += 1
+        return dual[0], dual[1], "dual"
 
     def _piqp_solve(self, problem: QpProblem, t0: float) -> QpSolution:
         if self._piqp is None:
@@ -601,7 +621,7 @@ class _PiqpSolver:
         st.max_iter = max(self.max_iter, 50)
         box_lo, box_up = lo[:n], up[:n]
         solver.setup(
-            problem.P,
+            problem.P.copy(),  # PIQP's binding wants writeable index arrays
             problem.q,
             A[eq].tocsc() if eq.size else None,
             up[eq] if eq.size else None,
@@ -779,6 +799,35 @@ class _Columns:
         return np.ascontiguousarray(np.take(self.buf, self.slot[W], axis=1))
 
 
+@dataclass
+class _Factored:
+    """One QP's factorisation of P and its row products, shared by the primal-dual
+    rounds (:func:`solve_active_set_qp`) and the dual active-set method
+    (:func:`solve_dual_active_set_qp`) that follows them: ``x0 = -P^-1 q``, the solved
+    columns ``P^-1 A_i'`` (each row's once per QP)."""
+
+    rows: _Rows
+    columns: _Columns
+    x0: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+
+
+def factor_qp(problem: QpProblem, pattern: QpPattern, spd: _SpdSolver) -> _Factored | None:
+    """Factorise P (``spd``) and solve ``x0``; None when P is not SPD or A is not of the
+    pattern's layout (see :meth:`QpPattern.term_rows`)."""
+    term = pattern.term_rows(problem.A)
+    if term is None:
+        return None
+    try:
+        spd.factor(problem.P.data)
+        x0 = -spd.solve(problem.q)
+    except (np.linalg.LinAlgError, ValueError, RuntimeError):
+        return None
+    rows = _Rows(pattern, term)
+    return _Factored(rows, _Columns(spd, rows, problem.l.size), x0, problem.l, problem.u)
+
+
 def solve_active_set_qp(
     problem: QpProblem,
     pattern: QpPattern,
@@ -788,6 +837,7 @@ def solve_active_set_qp(
     tol: float = 1e-9,
     spd: _SpdSolver | None = None,
     warm: np.ndarray | None = None,
+    factored: _Factored | None = None,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """The QP's exact solution by a few rounds of a primal-dual active-set method, or None.
 
@@ -802,21 +852,25 @@ def solve_active_set_qp(
     and ``(A_W Y) lam = A_W x0 - b_W``. Returns (x, y) only when the KKT conditions are
     verified (primal feasible within ``tol``, multipliers of the right sign; y in OSQP's
     convention: positive at an upper bound); None after ``max_rounds`` or beyond
-    ``max_active`` active rows, so the caller falls back to OSQP.
+    ``max_active`` active rows, so the caller falls back to OSQP. ``factored``: this
+    problem's :func:`factor_qp` (else it is made here).
     """
     spd = spd if spd is not None else _SpdSolver(pattern)
-    term = pattern.term_rows(problem.A)
-    if term is None:
-        return _solve_active_set_general(problem, spd, max_rounds, max_active, tol, warm)
-    l, u = problem.l, problem.u
-    try:
-        spd.factor(problem.P.data)
-        x0 = -spd.solve(problem.q)
-    except (np.linalg.LinAlgError, ValueError, RuntimeError):
-        return None
-    rows = _Rows(pattern, term)
-    columns = _Columns(spd, rows, l.size)
-    side = _initial_sides(l, u, warm)
+    if factored is None:
+        if pattern.term_rows(problem.A) is None:
+            return _solve_active_set_general(problem, spd, max_rounds, max_active, tol, warm)
+        factored = factor_qp(problem, pattern, spd)
+        if factored is None:
+            return None
+    side = _initial_sides(problem.l, problem.u, warm)
+    return _primal_dual_rounds(factored, side, max_rounds, max_active, tol)
+
+
+def _primal_dual_rounds(
+    f: _Factored, side: np.ndarray, max_rounds: int, max_active: int, tol: float
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The rounds of :func:`solve_active_set_qp` from the row sides ``side`` (changed)."""
+    l, u, x0, rows = f.l, f.u, f.x0, f.rows
     for round_ in range(max_rounds + 1):
         W = np.nonzero(side != 0)[0]
         lam = np.zeros(0)
@@ -824,7 +878,7 @@ def solve_active_set_qp(
         if W.size > max_active:
             return None
         if W.size:
-            Y = columns.matrix(W)
+            Y = f.columns.matrix(W)
             step = _multipliers(rows.product(W, Y), rows.product(W, x0), side[W], l[W], u[W])
             if step is None:
                 return None
@@ -934,6 +988,203 @@ def _solve_active_set_general(
         if done is not None:
             return done or None
     return None
+
+
+def solve_dual_active_set_qp(
+    f: _Factored, *, max_iter: int, tol: float = 1e-9, warm: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The QP's exact solution by Goldfarb and Idnani's dual active-set method, or None.
+
+    Starts at the equality-constrained optimum (the l == u rows, the grasp), a point that
+    is dual feasible, or with ``warm`` (a previous QP's multipliers) at the optimum with
+    its rows held too, less those whose multiplier then has the wrong sign (dropped one at
+    a time, the most negative first; a cold start when they are dependent). Each
+    iteration takes the most violated row and moves its multiplier up from 0 while the
+    active rows stay at their bounds, dropping an active row whose multiplier reaches 0
+    on the way, until the row is met (then held). No cycling: the dual objective rises at
+    every step (D. Goldfarb, A. Idnani, "A numerically stable dual method for solving
+    strictly convex quadratic programs", Math. Programming 27, 1983). One solve
+    ``P^-1 a_p`` per row taken (shared with the primal-dual rounds through ``f``), dense
+    updates of ``(A_J P^-1 A_J')^-1`` otherwise. The active set found is solved once more
+    exactly and its KKT conditions verified by the primal-dual rounds (a few, for rows
+    within rounding of their bound); None after ``max_iter`` iterations (each row added
+    or dropped counts), when a row cannot be met (infeasible QP) or when the check
+    fails, so the caller falls back to OSQP.
+    """
+    eq = np.nonzero(f.l == f.u)[0]
+    das = _DualActiveSet(f)
+    held = np.zeros(0, dtype=np.int64)
+    if warm is not None and warm.shape == f.l.shape:
+        held = np.nonzero((warm != 0) & (f.l != f.u))[0]
+    if not (held.size and das.start(eq, held, np.sign(warm[held]).astype(np.int8))):  # type: ignore[index]
+        das = _DualActiveSet(f)
+        if not das.start(eq, held[:0], np.zeros(0, dtype=np.int8)):
+            return None
+    for _ in range(max_iter):
+        p = das.most_violated(0.1 * tol)
+        if p < 0:
+            side = np.zeros(f.l.size, dtype=np.int8)
+            side[das.J[: das.k]] = das.sig[: das.k]
+            side[eq] = 2
+            return _primal_dual_rounds(f, side, 5, f.l.size, tol)
+        if not das.take(p, max_iter):
+            return None
+    return None
+
+
+class _DualActiveSet:
+    """The iterate of :func:`solve_dual_active_set_qp`: active rows ``J[:k]`` with
+    sides ``sig`` (+1 upper, -1 lower, 0 equality) and multipliers ``y`` (OSQP's
+    convention), ``Yb[:, :k] = P^-1 A_J'``, ``M = (A_J P^-1 A_J')^-1``, x and A x."""
+
+    def __init__(self, f: _Factored):
+        self.f = f
+        n, m = f.x0.size, f.l.size
+        self.J = np.zeros(m, dtype=np.int64)
+        self.sig = np.zeros(m, dtype=np.int8)
+        self.y = np.zeros(m)
+        self.k = 0
+        self.Yb = np.zeros((n, 64), order="F")
+        self.M = np.zeros((0, 0))
+        self.lo = f.l.copy()  # -inf at active rows: only free rows are violated
+        self.hi = f.u.copy()
+        self.x = f.x0
+        self.Ax = np.zeros(m)
+        self.iterations = 0
+
+    def start(self, eq: np.ndarray, held: np.ndarray, sides: np.ndarray) -> bool:
+        """The optimum with the rows ``eq`` and ``held`` (at the bound ``sides`` says)
+        as equalities, less the held rows whose multiplier has the wrong sign; False
+        when the rows are dependent (S not positive definite)."""
+        f = self.f
+        W = np.concatenate([eq, held])
+        order = np.argsort(W, kind="stable")
+        W, sig = W[order], np.concatenate([np.zeros(eq.size, np.int8), sides])[order]
+        if W.size:
+            Y = f.columns.matrix(W)
+            S = f.rows.product(W, Y)
+            try:
+                piv = np.diag(np.linalg.cholesky(S)) ** 2
+                self.M = np.linalg.inv(S)
+            except np.linalg.LinAlgError:
+                return False
+            if piv.min() <= 1e-12 * piv.max():
+                return False
+            self._grow(W.size)
+            k = self.k = W.size
+            self.J[:k], self.sig[:k] = W, sig
+            self.Yb[:, :k] = Y
+            self.lo[W], self.hi[W] = -np.inf, np.inf
+            g = f.rows.product(W, f.x0) - np.where(sig == -1, f.l[W], f.u[W])
+            self._dual_feasible(g)
+            self.x = f.x0 - self.Yb[:, : self.k] @ self.y[: self.k]
+        self.Ax = f.rows.times(self.x)
+        return bool(np.all(np.isfinite(self.x)))
+
+    def _dual_feasible(self, g: np.ndarray) -> None:
+        """``y = M g`` (g = A_J x0 - b_J), dropping the held row with the most negative
+        signed multiplier until none is negative."""
+        while True:
+            k = self.k
+            y = self.M @ g[:k]
+            signed = self.sig[:k] * y
+            j = int(np.argmin(signed))
+            if self.sig[j] == 0 or signed[j] >= 0:
+                self.y[:k] = y
+                return
+            g[j] = g[k - 1]
+            self._drop(j)
+
+    def most_violated(self, tol: float) -> int:
+        """The free row violated most (> tol), or -1; its side in ``self._side``."""
+        vl = self.lo - self.Ax
+        vh = self.Ax - self.hi
+        il, ih = int(np.argmax(vl)), int(np.argmax(vh))
+        if max(vl[il], vh[ih]) <= tol:
+            return -1
+        self._side = 1 if vh[ih] >= vl[il] else -1
+        return ih if self._side == 1 else il
+
+    def take(self, p: int, max_iter: int) -> bool:
+        """Raise row p's multiplier until p is met (then held), dropping the active rows
+        whose multiplier reaches 0; False when p cannot be met or beyond ``max_iter``."""
+        f, s = self.f, self._side
+        bound = f.u[p] if s == 1 else f.l[p]
+        yp = f.columns.matrix(np.array([p]))[:, 0]
+        Ayp = f.rows.times(yp)
+        mult = 0.0
+        while self.iterations < max_iter:
+            self.iterations += 1
+            k = self.k
+            r = self.M @ Ayp[self.J[:k]]
+            z = yp - self.Yb[:, :k] @ r
+            Az = f.rows.times(z)
+            # t2: the full step meets row p; t1: the first active multiplier reaching 0
+            t2 = s * (self.Ax[p] - bound) / Az[p] if Az[p] > 1e-12 * Ayp[p] else np.inf
+            t1, j = self._ratio(s * r)
+            t = min(t1, t2)
+            if not np.isfinite(t):
+                return False
+            self.x = self.x - (s * t) * z
+            self.Ax = self.Ax - (s * t) * Az
+            self.y[:k] -= (s * t) * r
+            mult += s * t
+            if t2 <= t1:
+                self._add(p, s, mult, yp, r, float(Az[p]))
+                return True
+            self._drop(j)
+        return False
+
+    def _ratio(self, d: np.ndarray) -> tuple[float, int]:
+        """Largest step before an active inequality's multiplier changes sign: rows with
+        ``sig * d > 0`` lose ``sig * y`` at that rate. (inf, -1) when none does."""
+        k = self.k
+        sig = self.sig[:k].astype(float)
+        rate = sig * d
+        falling = rate > 0
+        if not falling.any():
+            return np.inf, -1
+        ratio = np.full(k, np.inf)
+        ratio[falling] = sig[falling] * self.y[:k][falling] / rate[falling]
+        j = int(np.argmin(ratio))
+        return max(float(ratio[j]), 0.0), j
+
+    def _grow(self, k: int) -> None:
+        if k > self.Yb.shape[1]:
+            Yb = np.zeros((self.Yb.shape[0], 2 * k), order="F")
+            Yb[:, : self.k] = self.Yb[:, : self.k]
+            self.Yb = Yb
+
+    def _add(self, p: int, s: int, mult: float, yp: np.ndarray, r: np.ndarray, nz: float) -> None:
+        """Hold row p: bordered inverse of ``A_J P^-1 A_J'`` (Schur complement nz)."""
+        k = self.k
+        self._grow(k + 1)
+        M = np.empty((k + 1, k + 1))
+        M[:k, :k] = self.M + np.outer(r, r) / nz
+        M[:k, k] = M[k, :k] = -r / nz
+        M[k, k] = 1.0 / nz
+        self.M = M
+        self.Yb[:, k] = yp
+        self.J[k], self.sig[k], self.y[k] = p, s, mult
+        self.lo[p], self.hi[p] = -np.inf, np.inf
+        self.k = k + 1
+
+    def _drop(self, j: int) -> None:
+        """Free the active row at position j (its multiplier is 0): downdate M, move the
+        last active row into its place."""
+        k, f = self.k, self.f
+        row = self.J[j]
+        self.lo[row], self.hi[row] = f.l[row], f.u[row]
+        mj = self.M[:, j].copy()
+        M = self.M - np.outer(mj, mj) / mj[j]
+        last = k - 1
+        for a in (self.J, self.sig, self.y):
+            a[j] = a[last]
+        self.Yb[:, j] = self.Yb[:, last]
+        M[j, :] = M[last, :]
+        M[:, j] = M[:, last]
+        self.M = M[:last, :last].copy()
+        self.k = last
 
 
 def solve_qp(

@@ -362,6 +362,13 @@ class QpSettings(_Section):
         description="The active-set rounds give up (to the solver below) when more rows "
         "than this would be active (each round solves a dense system of that size).",
     )
+    dual_iterations: int = Field(
+        400,
+        ge=0,
+        description="When the active-set rounds give up: iterations (rows added or "
+        "dropped) of Goldfarb and Idnani's dual active-set method on the same "
+        "factorisation before the solver below (0 = none); its solution is exact too.",
+    )
     solver: Literal["osqp", "piqp", "osqp+piqp"] = Field(
         "osqp",
         description="QP solver when the direct solve does not apply (a bound, velocity "

@@ -114,6 +114,7 @@ class OptimizerContext:
             direct_first=qp.direct_first,
             active_set_rounds=qp.active_set_rounds,
             active_set_max_rows=qp.active_set_max_rows,
+            dual_iterations=qp.dual_iterations,
             backend=qp.solver,
         )
         return cls(
