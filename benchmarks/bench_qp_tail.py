@@ -11,11 +11,13 @@ grasps, self-collision and table terms on):
 
 For each scenario and solver (``osqp``, ``piqp``, ``osqp+piqp``): CPU seconds per candidate
 (``time.process_time``, median and max over the candidates and repeats), SQP
-iterations, the share of QPs that needed the iterative solver, and the chosen
-candidate's cost and retain_video position error (max, mm).
+iterations, the share of QPs that needed the iterative solver, the share solved by the
+dual active-set method (``qp.dual_iterations``; ``--dual-iterations 0`` turns it off, for
+a before/after in one tree), and the chosen candidate's cost and retain_video position
+error (max, mm).
 
     .venv/bin/python benchmarks/bench_qp_tail.py [--knots 100] [--repeats 3]
-        [--solvers osqp piqp osqp+piqp]
+        [--solvers osqp piqp osqp+piqp] [--dual-iterations N]
 """
 
 from __future__ import annotations
@@ -56,8 +58,11 @@ def scenarios(n: int) -> dict[str, tuple]:
     }
 
 
-def run(name: str, T0, ref, extra: dict, solver: str, repeats: int) -> dict:
+def run(name: str, T0, ref, extra: dict, solver: str, repeats: int, dual: int | None) -> dict:
     settings = OptimizerSettings(qp_solver=solver, candidate_workers=1, **extra)
+    if dual is not None:
+        qp = settings.qp.model_copy(update={"dual_iterations": dual})
+        settings = settings.model_copy(update={"qp": qp})
     pts = box_points((0.03, 0.03, 0.05))
     ctx = OptimizerContext.create(ref, settings=settings, object_points_obj=pts, table_z=0.0)
     grasps = top_grasps(T0, 6)
@@ -74,12 +79,14 @@ def run(name: str, T0, ref, extra: dict, solver: str, repeats: int) -> dict:
     err = None
     if best is not None:
         err = max(p.position_max_m for p in best.phase_tracking.values()) * 1000
-    n_qp = ctx.solver.n_direct + ctx.solver.n_osqp
+    n_dual = getattr(ctx.solver, "n_dual", 0)  # (a tree before the dual method: 0)
+    n_qp = ctx.solver.n_direct + n_dual + ctx.solver.n_osqp
     return dict(
         cpu_median=statistics.median(cpu),
         cpu_max=max(cpu),
         iterations=statistics.median(iters),
         iterative_share=ctx.solver.n_osqp / max(n_qp, 1),
+        dual_share=n_dual / max(n_qp, 1),
         cost=None if best is None else best.selection_cost,
         err_mm=err,
     )
@@ -92,21 +99,23 @@ def main() -> None:
     ap.add_argument(
         "--solvers", nargs="+", default=["osqp", "piqp", "osqp+piqp"], help="QP solvers to run"
     )
+    ap.add_argument("--dual-iterations", type=int, default=None, help="qp.dual_iterations")
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f}; T = {args.knots} knots, CPU seconds")
     print(
         "\n| scenario | solver | median CPU s | max CPU s | SQP it. | QPs iterative "
-        "| chosen cost | max pos. error mm |"
+        "| QPs dual | chosen cost | max pos. error mm |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, (T0, ref, extra) in scenarios(args.knots).items():
         for solver in args.solvers:
-            r = run(name, T0, ref, extra, solver, args.repeats)
+            r = run(name, T0, ref, extra, solver, args.repeats, args.dual_iterations)
             cost = "-" if r["cost"] is None else f"{r['cost']:.5g}"
             err = "-" if r["err_mm"] is None else f"{r['err_mm']:.2f}"
             print(
                 f"| {name} | {solver} | {r['cpu_median']:.3f} | {r['cpu_max']:.3f} "
-                f"| {r['iterations']:.0f} | {r['iterative_share']:.0%} | {cost} | {err} |",
+                f"| {r['iterations']:.0f} | {r['iterative_share']:.0%} | {r['dual_share']:.0%} "
+                f"| {cost} | {err} |",
                 flush=True,
             )
 

@@ -363,11 +363,12 @@ class QpSettings(_Section):
         "than this would be active (each round solves a dense system of that size).",
     )
     dual_iterations: int = Field(
-        400,
+        0,
         ge=0,
         description="When the active-set rounds give up: iterations (rows added or "
         "dropped) of Goldfarb and Idnani's dual active-set method on the same "
-        "factorisation before the solver below (0 = none); its solution is exact too.",
+        "factorisation before the solver below (0 = none, the default; 400 solved every "
+        "QP that went to OSQP in the bench); its solution is exact too.",
     )
     solver: Literal["osqp", "piqp", "osqp+piqp"] = Field(
         "osqp",

@@ -1,0 +1,169 @@
+"""CPU per QP of the SQP loop, on the QPs of real candidates, replayed through a tree.
+
+    .venv/bin/python benchmarks/bench_qp_replay.py capture CAPTURE_DIR QP_DIR
+    .venv/bin/python benchmarks/bench_qp_replay.py replay QP_DIR [--repeat 2] [--set field=N]
+
+``capture`` runs ``select_grasp`` on every ``*.pkl`` of CAPTURE_DIR (the inputs that
+``benchmarks/replay_candidates.py capture`` keeps: candidates in sequence, one BLAS
+thread) and pickles every ``QpSolver.solve`` call into QP_DIR, one file per trial: the
+problem and warm start as they were at the call (copied: OSQP keeps pointers into the
+arrays of the problem it was set up with and writes later problems' values into them),
+the solver's warm active set, settings and pattern, the solution and its method.
+
+``replay`` feeds those QPs, in their order and with the same resets, to this tree's
+:class:`~strep.optimize.qp.QpSolver` (the settings of the capture, ``--set`` applied to
+the solver's constructor, e.g. ``--set dual_iterations=0``) and prints per trial and
+method the QPs and CPU ms (``time.process_time`` around ``QpSolver.solve``), and how many
+solutions differ bit for bit from the captured ones. Run the trees interleaved
+(``PYTHONPATH=TREE``) for a before/after on the same QPs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import pickle
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+
+def capture(src: Path, dst: Path) -> None:
+    sys.path.insert(0, str(Path(__file__).parent))
+    import replay_candidates as rc
+
+    import strep.optimize.qp as qp
+    from strep.optimize.select import select_grasp
+
+    dst.mkdir(parents=True, exist_ok=True)
+    log: list[dict[str, Any]] = []
+    solve, reset = qp.QpSolver.solve, qp.QpSolver.reset
+
+    def logged_solve(self: Any, problem: Any, *, warm_start: Any) -> Any:
+        entry = dict(
+            problem=pickle.loads(pickle.dumps(problem)),
+            warm=pickle.loads(pickle.dumps(warm_start)),
+            y_active=None if self._y_active is None else self._y_active.copy(),
+            solver=id(self),
+            pattern=(
+                self.pattern.n_knots,
+                self.pattern.constraint_blocks,
+                self.pattern.n_joints,
+                self.pattern.band,
+            ),
+            kwargs=dict(
+                eps_abs=self.settings["eps_abs"],
+                eps_rel=self.settings["eps_rel"],
+                max_iter=self.settings["max_iter"],
+                direct_first=self.direct_first,
+                active_set_rounds=self.active_set_rounds,
+                active_set_max_rows=self.active_set_max_rows,
+                backend=self.backend,
+            ),
+        )
+        sol = solve(self, problem, warm_start=warm_start)
+        entry.update(x=sol.x.copy(), y=sol.y.copy(), method=sol.method)
+        log.append(entry)
+        return sol
+
+    def logged_reset(self: Any) -> None:
+        log.append(dict(reset=True, solver=id(self)))
+        reset(self)
+
+    qp.QpSolver.solve = logged_solve  # type: ignore[method-assign]
+    qp.QpSolver.reset = logged_reset  # type: ignore[method-assign]
+    for f in sorted(src.glob("*.pkl")):
+        log.clear()
+        with open(f, "rb") as fh:
+            a, k = pickle.load(fh)
+        k["settings"] = rc._settings(k["settings"], [])
+        select_grasp(*a, **k)
+        methods = collections.Counter(e["method"] for e in log if "method" in e)
+        print(f"{f.stem}: {sum(methods.values())} QPs {dict(methods)}", flush=True)
+        with open(dst / f.name, "wb") as out:
+            pickle.dump(list(log), out)
+
+
+def _solver(entry: dict[str, Any], sets: dict[str, int]) -> Any:
+    import strep.optimize.qp as qp
+
+    T, blocks, nj, band = entry["pattern"]
+    pattern = qp.QpPattern(T, blocks, n_joints=nj, band=band)
+    solver = qp.QpSolver(pattern, **{**entry["kwargs"], **sets})
+    if entry["y_active"] is not None:
+        solver._y_active = entry["y_active"].copy()
+    return solver
+
+
+def _replay_trial(log: list[dict[str, Any]], sets: dict[str, int], rows: list[Any]) -> int:
+    """One pass over a trial's QPs; appends (method, CPU s) to ``rows``; returns the
+    number of solutions that differ from the captured ones."""
+    solvers: dict[int, Any] = {}
+    differ = 0
+    for e in log:
+        if "reset" in e:
+            if e["solver"] in solvers:
+                solvers[e["solver"]].reset()
+            continue
+        if e["solver"] not in solvers:
+            solvers[e["solver"]] = _solver(e, sets)
+        c0 = time.process_time()
+        sol = solvers[e["solver"]].solve(e["problem"], warm_start=e["warm"])
+        rows.append((sol.method, time.process_time() - c0))
+        differ += not (np.array_equal(sol.x, e["x"]) and np.array_equal(sol.y, e["y"]))
+    return differ
+
+
+def replay(qdir: Path, repeat: int, sets: dict[str, int]) -> None:
+    total, n_total, differ = 0.0, 0, 0
+    for f in sorted(qdir.glob("*.pkl")):
+        with open(f, "rb") as fh:
+            log = pickle.load(fh)
+        rows: list[tuple[str, float]] = []
+        for rep in range(repeat):
+            d = _replay_trial(log, sets, rows)
+            differ += d if rep == 0 else 0
+        per: dict[str, list[float]] = collections.defaultdict(list)
+        for method, cpu in rows:
+            per[method].append(cpu)
+        parts = [
+            f"{m} {len(v) // repeat} QPs {1e3 * sum(v) / repeat:.1f} ms"
+            for m, v in sorted(per.items())
+        ]
+        total += sum(c for _, c in rows) / repeat
+        n_total += len(rows) // repeat
+        print(f"{f.stem}: " + ", ".join(parts), flush=True)
+    print(
+        f"all: {n_total} QPs, {1e3 * total:.0f} ms CPU per pass ({1e3 * total / n_total:.2f} ms "
+        f"per QP); {differ} solutions differ from the capture; load average "
+        f"{os.getloadavg()[0]:.1f}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("capture")
+    c.add_argument("src", type=Path)
+    c.add_argument("dst", type=Path)
+    r = sub.add_parser("replay")
+    r.add_argument("qdir", type=Path)
+    r.add_argument("--repeat", type=int, default=2)
+    r.add_argument("--set", action="append", default=[], help="QpSolver argument=INT")
+    args = ap.parse_args()
+    if args.cmd == "capture":
+        capture(args.src, args.dst)
+    else:
+        sets = {k: int(v) for k, v in (s.split("=", 1) for s in args.set)}
+        replay(args.qdir, args.repeat, sets)
+
+
+if __name__ == "__main__":
+    main()
