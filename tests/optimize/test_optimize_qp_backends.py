@@ -137,3 +137,58 @@ def test_hybrid_hands_the_qps_osqp_does_not_finish_to_piqp() -> None:
         backend="osqp+piqp",
     ).solve(boxed, warm_start=None)
     assert easy.method == "osqp" and easy.solved and easy.iterations <= 200
+
+
+def test_the_rows_products_equal_the_sparse_ones_bit_for_bit() -> None:
+    # what keeps the direct path's plans unchanged: the products of the active-set solve
+    # by row kind are those of A.tocsr(), to the last bit
+    from strep.optimize.qp import _Rows
+
+    ctx, boxed, _ = _boxed_problem()
+    A = boxed.A.tocsr()
+    term = ctx.pattern.term_rows(boxed.A)
+    assert term is not None
+    rows = _Rows(ctx.pattern, term)
+    rng = np.random.default_rng(0)
+    n, m = A.shape[1], A.shape[0]
+    W = np.sort(rng.choice(m - 6, 40, replace=False))
+    W = np.concatenate([W, np.arange(m - 6, m)])  # with the grasp rows
+    Y = rng.standard_normal((n, W.size))
+    x = rng.standard_normal(n)
+    assert rows.product(W, Y).tobytes() == np.asarray(A[W] @ Y).tobytes()
+    assert rows.product(W, x).tobytes() == (A[W] @ x).tobytes()
+    assert rows.times(x).tobytes() == (A @ x).tobytes()
+    assert rows.dense_t(W).tobytes() == np.ascontiguousarray(A[W].toarray().T).tobytes()
+    # another layout of A: no structured rows, the general path
+    other = boxed.A.copy()
+    other.data = other.data * 2.0
+    assert ctx.pattern.term_rows(other) is None
+
+
+def test_dual_active_set_solves_the_boxed_step_exactly() -> None:
+    from strep.optimize.qp import (
+        _SpdSolver,
+        factor_qp,
+        solve_active_set_qp,
+        solve_dual_active_set_qp,
+    )
+
+    ctx, boxed, _ = _boxed_problem()
+    exact = solve_active_set_qp(boxed, ctx.pattern, max_rounds=30, max_active=5000)
+    assert exact is not None and np.count_nonzero(exact[1][: ctx.pattern.n_vars]) >= 10
+    f = factor_qp(boxed, ctx.pattern, _SpdSolver(ctx.pattern))
+    assert f is not None
+    for warm in (None, exact[1], -exact[1]):  # cold, right and wrong-signed warm starts
+        dual = solve_dual_active_set_qp(f, max_iter=2000, warm=warm)
+        assert dual is not None
+        np.testing.assert_allclose(dual[0], exact[0], atol=1e-9)
+        np.testing.assert_allclose(dual[1], exact[1], atol=1e-6 * np.abs(exact[1]).max())
+    # behind QpSolver: without rounds the dual method takes the QP, not OSQP; with too
+    # few iterations it hands it on
+    kw = dict(eps_abs=1e-4, eps_rel=1e-4, max_iter=4000, active_set_rounds=0)
+    solver = QpSolver(ctx.pattern, **kw, dual_iterations=2000)
+    sol = solver.solve(boxed, warm_start=None)
+    assert sol.method == "dual" and solver.n_dual == 1 and solver.n_osqp == 0
+    np.testing.assert_allclose(sol.x, exact[0], atol=1e-9)
+    short = QpSolver(ctx.pattern, **kw, dual_iterations=2)
+    assert short.solve(boxed, warm_start=None).method == "osqp" and short.n_dual == 0
