@@ -325,6 +325,30 @@ class _Gaps(NamedTuple):
     held: np.ndarray
 
 
+class _Rows(NamedTuple):
+    """The term's rows evaluated at one trajectory: robot elements ``e`` (N,) at knots
+    ``t`` (N,) at world positions ``pos`` (N, 3); held points ``kk`` (N',) at knots
+    ``tk`` (N',); ``held`` (T, K, 3) every held point in the world, m."""
+
+    t: np.ndarray
+    e: np.ndarray
+    pos: np.ndarray
+    tk: np.ndarray
+    kk: np.ndarray
+    held: np.ndarray
+
+
+class _CullSet(NamedTuple):
+    """Points in balls to cull (:meth:`SceneClearance._near`): the clusters ``cl``, their
+    frames ``pose`` (T, F, 4, 4), the largest bound of each cluster's points ``bound``
+    (T, C) or (C,) and of each group's ``group_bound`` (T, G) or (1, G), m."""
+
+    cl: Clusters
+    pose: np.ndarray
+    bound: np.ndarray
+    group_bound: np.ndarray
+
+
 class _Active(NamedTuple):
     """The hinge's active rows (gap > 0): elements ``elem`` (R,) at knots ``t_elem`` with
     gaps ``elem_gap`` and world positions ``elem_pos`` (R, 3); held points ``point`` (R',)
@@ -447,46 +471,69 @@ class SceneClearance:
         :attr:`SceneOccupancy.lipschitz`): none of its points can then be active. The
         groups of clusters (:attr:`Clusters.groups`) are tested first, then the clusters
         of the groups not left out."""
-        T, C = pose.shape[0], cl.joint.size
-        L = self.occupancy.lipschitz
-        bound = np.broadcast_to(bound, (T, C))
-        if not np.isfinite(L) or C == 0:
-            return cl.members(*np.nonzero(np.ones((T, C), bool)))
-        gr = cl.groups
-        dg, _ = self.occupancy.distance(
-            frame_points(pose, gr.joint, gr.centre).reshape(-1, 3), gradient=False
-        )
-        open_g = ~(dg.reshape(T, -1) - L * gr.radius > group_bound + 1e-9)  # (T, G)
-        tn, cn = np.nonzero(open_g[:, gr.of])
-        cc = frame_points(pose, cl.joint, cl.centre)[tn, cn]
-        dc, _ = self.occupancy.distance(cc, gradient=False)
-        near = ~(dc - L * cl.radius[cn] > bound[tn, cn] + 1e-9)
-        return cl.members(tn[near], cn[near])
+        return self._near_sets([_CullSet(cl, pose, bound, group_bound)])[0]
 
-    def _element_rows(
-        self, kin: TrajectoryKinematics, *, gradient: bool, cull: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The robot elements evaluated, one row per (knot, element): knot (N,), element
-        (N,), distance (N,), gradient (N, 3), position (N, 3) (every sphere at every
-        knot, then the surface points not culled, by knot)."""
+    def _near_sets(self, sets: list[_CullSet]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """:meth:`_near` of each set, with one look-up of the voxel field per level (the
+        groups of all sets, then their clusters not left out): the field is evaluated
+        point by point, so each set's answer is the same as its own :meth:`_near`."""
+        L = self.occupancy.lipschitz
+        if not np.isfinite(L) or any(s.cl.joint.size == 0 for s in sets) or not sets:
+            return [
+                s.cl.members(*np.nonzero(np.ones((s.pose.shape[0], s.cl.joint.size), bool)))
+                for s in sets
+            ]
+        T = sets[0].pose.shape[0]
+        centres = [frame_points(s.pose, s.cl.groups.joint, s.cl.groups.centre) for s in sets]
+        dg = self._split_distance([c.reshape(-1, 3) for c in centres])
+        open_rows = []
+        for s, d in zip(sets, dg, strict=True):
+            gr = s.cl.groups
+            open_g = ~(d.reshape(T, -1) - L * gr.radius > s.group_bound + 1e-9)  # (T, G)
+            tn, cn = np.nonzero(open_g[:, gr.of])
+            open_rows.append((tn, cn, frame_points(s.pose, s.cl.joint, s.cl.centre)[tn, cn]))
+        dc = self._split_distance([cc for _, _, cc in open_rows])
+        out = []
+        for s, (tn, cn, _), d in zip(sets, open_rows, dc, strict=True):
+            bound = np.broadcast_to(s.bound, (T, s.cl.joint.size))
+            near = ~(d - L * s.cl.radius[cn] > bound[tn, cn] + 1e-9)
+            out.append(s.cl.members(tn[near], cn[near]))
+        return out
+
+    def _split_distance(self, points: list[np.ndarray]) -> list[np.ndarray]:
+        """The voxel field (no gradient) at each of several point sets (N_i, 3), m, in one
+        call over all of them (the field is evaluated point by point)."""
+        sizes = np.cumsum([p.shape[0] for p in points])[:-1]
+        d, _ = self.occupancy.distance(np.concatenate(points), gradient=False)
+        return np.split(d, sizes)
+
+    def _rows(self, kin: TrajectoryKinematics, *, cull: bool) -> _Rows:
+        """The rows evaluated and their world positions (:class:`_Rows`): every sphere at
+        every knot, then the surface points not culled, by knot; the held points not
+        culled (:meth:`_near`, both cullings in one pass, :meth:`_near_sets`)."""
         sf = self.surface
-        T, S = kin.n_knots, self.sphere_idx.size
+        T, S, P = kin.n_knots, self.sphere_idx.size, sf.joint.size
         c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))
         cs = c[:, self.sphere_idx].reshape(-1, 3)
-        if cull and sf.joint.size:
-            t_idx, p_idx = self._near(
-                sf.clusters, kin.oMi, self._surface_bound, self._surface_group_bound
+        pts, T_obj = self._held_points(kin)
+        K = pts.shape[1]
+        sets = []
+        if cull and P:
+            sets.append(
+                _CullSet(sf.clusters, kin.oMi, self._surface_bound, self._surface_group_bound)
             )
-        else:
-            t_idx, p_idx = self._all_rows(T, sf.joint.size)
+        if cull and K:
+            sets.append(_CullSet(self.held_clusters, T_obj[:, None], *self._held_bound))
+        near = iter(self._near_sets(sets))
+        t_idx, p_idx = next(near) if cull and P else self._all_rows(T, P)
+        tk, kk = next(near) if cull and K else self._all_rows(T, K)
         M = kin.oMi[t_idx, sf.joint[p_idx]]  # (N, 4, 4)
         sp = (M[:, :3, :3] @ sf.point_joint[p_idx][:, :, None])[..., 0] + M[:, :3, 3]
         pos = np.concatenate([cs, sp])
         t_s, e_s = self._all_rows(T, S)
         t = np.concatenate([t_s, t_idx])
         e = np.concatenate([e_s, S + p_idx])
-        d, g = self.phi(pos, self.bound[e], gradient=gradient)
-        return t, e, d, g, pos
+        return _Rows(t, e, pos, tk, kk, pts)
 
     def _held_points(self, kin: TrajectoryKinematics) -> tuple[np.ndarray, np.ndarray]:
         """(T, K, 3) the held points in the world, and (T, 4, 4) the object poses."""
@@ -496,34 +543,22 @@ class SceneClearance:
         pts = (T_obj[:, :3, :3] @ self.points_obj.T).transpose(0, 2, 1) + T_obj[:, None, :3, 3]
         return pts, T_obj
 
-    def _held_rows(
-        self, kin: TrajectoryKinematics, *, gradient: bool, cull: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The held points evaluated: knot (N,), point (N,), distance (N,), gradient
-        (N, 3), and every held point in the world (T, K, 3)."""
-        pts, T_obj = self._held_points(kin)
-        T, K = pts.shape[:2]
-        if cull and K:
-            tk, kk = self._near(self.held_clusters, T_obj[:, None], *self._held_bound)
-        else:
-            tk, kk = self._all_rows(T, K)
-        dk, gk = self.phi(pts[tk, kk], self.point_bound[tk, kk], gradient=gradient)
-        return tk, kk, dk, gk, pts
-
     def _sparse_gaps(self, kin: TrajectoryKinematics, *, gradient: bool, cull: bool) -> _Gaps:
-        t, e, de, ge, pos = self._element_rows(kin, gradient=gradient, cull=cull)
+        rows = self._rows(kin, cull=cull)
+        t, e, tk, kk = rows.t, rows.e, rows.tk, rows.kk
+        de, ge = self.phi(rows.pos, self.bound[e], gradient=gradient)
+        dk, gk = self.phi(rows.held[tk, kk], self.point_bound[tk, kk], gradient=gradient)
         T, E = kin.n_knots, self.bound.size
         slot = np.full((T, E), -1, int)
         slot[t, e] = np.arange(t.size)
         elem_gap = np.full((T, E), -np.inf)
         elem_gap[t, e] = self.bound[e] - de
         elem_gap[self.exempt] = -np.inf
-        tk, kk, dk, gk, pts = self._held_rows(kin, gradient=gradient, cull=cull)
-        point_gap = np.full(pts.shape[:2], -np.inf)
-        point_grad = np.zeros(pts.shape)
+        point_gap = np.full(rows.held.shape[:2], -np.inf)
+        point_grad = np.zeros(rows.held.shape)
         point_gap[tk, kk] = self.point_bound[tk, kk] - dk
         point_grad[tk, kk] = gk
-        return _Gaps(elem_gap, slot, ge, pos, point_gap, point_grad, pts)
+        return _Gaps(elem_gap, slot, ge, rows.pos, point_gap, point_grad, rows.held)
 
     def gaps(
         self, kin: TrajectoryKinematics, *, gradient: bool = True, cull: bool = True
@@ -553,16 +588,24 @@ class SceneClearance:
     def _active(self, kin: TrajectoryKinematics) -> _Active:
         """The hinge's active rows, knot-major as ``np.nonzero`` of the dense gaps
         (:meth:`_sparse_gaps`) orders them, from the evaluated rows only: elements
-        (not exempt) and held points closer than their bounds."""
-        t, e, de, _, pos = self._element_rows(kin, gradient=False, cull=CULL)
-        gap = self.bound[e] - de  # = _sparse_gaps' elem, row by row
+        (not exempt) and held points closer than their bounds. phi without its gradient
+        in one call for the elements and the held points (point by point: the values of
+        two calls)."""
+        rows = self._rows(kin, cull=CULL)
+        t, e, tk, kk, pts = rows.t, rows.e, rows.tk, rows.kk, rows.held
+        bound_k = self.point_bound[tk, kk]
+        d, _ = self.phi(
+            np.concatenate([rows.pos, pts[tk, kk]]),
+            np.concatenate([self.bound[e], bound_k]),
+            gradient=False,
+        )
+        gap = self.bound[e] - d[: t.size]  # = _sparse_gaps' elem, row by row
         ae = np.nonzero((gap > 0) & ~self.exempt[t, e])[0]
         ae = ae[np.argsort(t[ae] * self.bound.size + e[ae], kind="stable")]
-        tk, kk, dk, _, pts = self._held_rows(kin, gradient=False, cull=CULL)
-        gap_k = self.point_bound[tk, kk] - dk
+        gap_k = bound_k - d[t.size :]
         ak = np.nonzero(gap_k > 0)[0]
         ak = ak[np.argsort(tk[ak] * pts.shape[1] + kk[ak], kind="stable")]
-        return _Active(t[ae], e[ae], gap[ae], pos[ae], tk[ak], kk[ak], gap_k[ak], pts)
+        return _Active(t[ae], e[ae], gap[ae], rows.pos[ae], tk[ak], kk[ak], gap_k[ak], pts)
 
     def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
         # phi without its gradient at every evaluated point; the gradient only at the

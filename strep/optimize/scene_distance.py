@@ -80,6 +80,21 @@ class NearSurfaceField:
         d_down = np.where((v > a) & (v < b), -1.0 / (b - a), 0.0)
         return up * down, d_up * down + up * d_down
 
+    def _ramped(
+        self, v: np.ndarray, upto: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The points ``near`` (M,) where r(v) > 0 (and v < ``upto``, when given) of the
+        voxel field values ``v`` (N,) m, with r and dr/dv there (M,): :meth:`ramp`
+        evaluated only where it can be positive (-inside_m < v < far_m; r is 0 elsewhere),
+        each value the same, bit for bit, as :meth:`ramp` of all of ``v``."""
+        maybe = (v > -self.inside_m) & (v < self.far_m)
+        if upto is not None:
+            maybe &= v < np.broadcast_to(np.asarray(upto, dtype=float), v.shape)
+        cand = np.nonzero(maybe)[0]
+        r, dr = self.ramp(v[cand])
+        keep = r > 0.0
+        return cand[keep], r[keep], dr[keep]
+
     def distance(
         self, p: np.ndarray, *, gradient: bool = True, upto: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -92,16 +107,12 @@ class NearSurfaceField:
         k-d tree look-up)."""
         p = np.asarray(p, dtype=float).reshape(-1, 3)
         v, gv = self.occupancy.distance(p, gradient=gradient)
-        r, dr = self.ramp(v)
-        want = r > 0.0
-        if upto is not None:
-            want &= v < np.broadcast_to(np.asarray(upto, dtype=float), v.shape)
-        near = np.nonzero(want)[0]
+        near, r_near, dr_near = self._ramped(v, upto)
         if near.size == 0 or self.cloud.shape[0] == 0:
             return v, gv
         d, g = v.copy(), gv.copy()
         vn = v[near]
-        cap = vn + self.cap_m * r[near]  # v + c(v)
+        cap = vn + self.cap_m * r_near  # v + c(v)
         # e is only used below v + c(v): points farther than that + m need no exact answer
         bound = float(np.max(cap)) + self.margin_m + 1e-9
         dist, idx = self.tree.query(p[near], distance_upper_bound=bound)
@@ -118,7 +129,7 @@ class NearSurfaceField:
                 diff = p[near[found]] - self.cloud[idx[found]]
                 n = np.linalg.norm(diff, axis=1, keepdims=True)
                 ge[found] = np.divide(diff, n, out=np.zeros_like(diff), where=n > 0)
-            gc = gn * (1.0 + self.cap_m * dr[near])[:, None]
+            gc = gn * (1.0 + self.cap_m * dr_near)[:, None]
             g[near] = np.where(take_e[:, None], ge, np.where(take_cap[:, None], gc, gn))
         return d, g
 
