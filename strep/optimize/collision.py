@@ -100,9 +100,11 @@ class LinkBalls:
         """(T, P) bool: the sphere pairs that may be closer than ``d_safe`` at each knot
         of joint poses ``oMi`` (T, nj + 1, 4, 4). A pair is left out where its links'
         balls are more than ``d_safe`` apart: |c_a - c_b| - r_a - r_b >= |o_A - o_B| -
-        R_A - R_B for spheres a, b in balls A, B (1e-9 m slack for rounding)."""
-        M = oMi[:, self.joint]  # (T, L, 4, 4)
-        o = (M[..., :3, :3] @ self.centre[:, :, None])[..., 0] + M[..., :3, 3]
+        R_A - R_B for spheres a, b in balls A, B (1e-9 m slack for rounding: the ball
+        centres are summed column by column, not by a matrix product per link and knot)."""
+        M = oMi[:, self.joint, :3]  # (T, L, 3, 4)
+        x, y, z = (self.centre[:, None, k] for k in range(3))
+        o = M[..., 0] * x + M[..., 1] * y + M[..., 2] * z + M[..., 3]
         a, b = self.links[:, 0], self.links[:, 1]
         gap = np.linalg.norm(o[:, a] - o[:, b], axis=-1) - (self.radius[a] + self.radius[b])
         return ~(gap > d_safe + 1e-9)[:, self.pair_of]

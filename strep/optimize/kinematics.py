@@ -15,11 +15,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar, cast
 
 import numpy as np
 
 from strep.optimize.robot import RobotModel
+
+_V = TypeVar("_V")
 
 #: Arm joints of the default robot (the Panda); the arrays carry their own count nj.
 N_JOINTS = 7
@@ -40,13 +42,13 @@ class TrajectoryKinematics:
     oMi: np.ndarray
     J: np.ndarray
     T_world_tcp: np.ndarray
-    _memo: dict[Any, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
+    _memo: dict[Any, Any] = field(default_factory=dict, compare=False, repr=False)
 
-    def cached(self, key: Any, compute: Callable[[], np.ndarray]) -> np.ndarray:
-        """A derived array of these kinematics, computed once (e.g. sphere centres)."""
+    def cached(self, key: Any, compute: Callable[[], _V]) -> _V:
+        """A value derived from these kinematics, computed once (e.g. sphere centres)."""
         if key not in self._memo:
             self._memo[key] = compute()
-        return self._memo[key]
+        return cast(_V, self._memo[key])
 
     @property
     def n_knots(self) -> int:
@@ -140,29 +142,37 @@ def _batched_chain(
     n, nj = Q.shape
     axes = axes if axes is not None else (2,) * nj
     c, s = np.cos(Q), np.sin(Q)
+    R = _rotations(c, s, axes)
     oMi = np.empty((n, nj + 1, 4, 4))
     oMi[:, 0] = np.eye(4)
     for j in range(nj):
-        oMi[:, j + 1] = (oMi[:, j] @ M[j]) @ _rotation(c[:, j], s[:, j], axes[j])
+        oMi[:, j + 1] = (oMi[:, j] @ M[j]) @ R[:, j]
     # (T, nj, 3) joint axes in the world: the axis column of each joint frame
-    z = np.stack([oMi[:, j + 1, :3, axes[j]] for j in range(nj)], axis=1)
+    z = np.moveaxis(oMi[:, np.arange(1, nj + 1), :3, np.array(axes)], 0, 1)
     p = oMi[:, 1:, :3, 3]
     J = np.empty((n, 6, nj))
-    J[:, :3] = np.cross(p, z).transpose(0, 2, 1)  # v_o = p x w (twist at the world origin)
+    # v_o = p x w (twist at the world origin), as np.cross(p, z) computes it
+    J[:, 0] = p[..., 1] * z[..., 2] - p[..., 2] * z[..., 1]
+    J[:, 1] = p[..., 2] * z[..., 0] - p[..., 0] * z[..., 2]
+    J[:, 2] = p[..., 0] * z[..., 1] - p[..., 1] * z[..., 0]
     J[:, 3:] = z.transpose(0, 2, 1)
     return oMi, J
 
 
-def _rotation(c: np.ndarray, s: np.ndarray, axis: int) -> np.ndarray:
-    """(T, 4, 4) homogeneous rotations by angles with cosines c and sines s about x/y/z."""
-    i, k = [(1, 2), (2, 0), (0, 1)][axis]
-    R = np.zeros((c.shape[0], 4, 4))
-    R[:, axis, axis] = 1.0
-    R[:, 3, 3] = 1.0
-    R[:, i, i] = c
-    R[:, i, k] = -s
-    R[:, k, i] = s
-    R[:, k, k] = c
+def _rotations(c: np.ndarray, s: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
+    """(T, nj, 4, 4) homogeneous rotations of each joint by angles with cosines c and
+    sines s (T, nj) about the x/y/z axis ``axes[j]`` (0, 1, 2) of its frame."""
+    jj = np.arange(len(axes))
+    a = np.array(axes)
+    i = (a + 1) % 3  # (i, k) = (1, 2), (2, 0), (0, 1) for x, y, z
+    k = (a + 2) % 3
+    R = np.zeros((c.shape[0], len(axes), 4, 4))
+    R[:, jj, a, a] = 1.0
+    R[:, :, 3, 3] = 1.0
+    R[:, jj, i, i] = c
+    R[:, jj, i, k] = -s
+    R[:, jj, k, i] = s
+    R[:, jj, k, k] = c
     return R
 
 

@@ -58,7 +58,7 @@ from strep.optimize.collision import SphereModel, load_sphere_model, sphere_cent
 from strep.optimize.kinematics import TrajectoryKinematics, compute_kinematics
 from strep.optimize.robot import RobotModel
 from strep.optimize.settings import OptimizerSettings, TermKind
-from strep.optimize.terms import Residual, _ranges, _rowwise_point_jacobian
+from strep.optimize.terms import Residual, _ranges, _rowwise_point_jacobian, held_points
 
 if TYPE_CHECKING:
     from strep.grounding.occupancy import SceneOccupancy
@@ -503,9 +503,11 @@ class SceneClearance:
     def _split_distance(self, points: list[np.ndarray]) -> list[np.ndarray]:
         """The voxel field (no gradient) at each of several point sets (N_i, 3), m, in one
         call over all of them (the field is evaluated point by point)."""
-        sizes = np.cumsum([p.shape[0] for p in points])[:-1]
+        sizes = np.cumsum([p.shape[0] for p in points])
+        if sizes[-1] == 0:
+            return [np.zeros(0) for _ in points]
         d, _ = self.occupancy.distance(np.concatenate(points), gradient=False)
-        return np.split(d, sizes)
+        return np.split(d, sizes[:-1])
 
     def _rows(self, kin: TrajectoryKinematics, *, cull: bool) -> _Rows:
         """The rows evaluated and their world positions (:class:`_Rows`): every sphere at
@@ -536,12 +538,10 @@ class SceneClearance:
         return _Rows(t, e, pos, tk, kk, pts)
 
     def _held_points(self, kin: TrajectoryKinematics) -> tuple[np.ndarray, np.ndarray]:
-        """(T, K, 3) the held points in the world, and (T, 4, 4) the object poses."""
-        T_obj = kin.T_world_tcp @ self.T_tcp_obj
-        if not self.points_obj.shape[0]:
-            return np.zeros((kin.n_knots, 0, 3)), T_obj
-        pts = (T_obj[:, :3, :3] @ self.points_obj.T).transpose(0, 2, 1) + T_obj[:, None, :3, 3]
-        return pts, T_obj
+        """(T, K, 3) the held points in the world, and (T, 4, 4) the object poses
+        (:func:`~strep.optimize.terms.held_points`: read-only, shared with the table term
+        when it holds the same points)."""
+        return held_points(kin, self.T_tcp_obj, self.points_obj)
 
     def _sparse_gaps(self, kin: TrajectoryKinematics, *, gradient: bool, cull: bool) -> _Gaps:
         rows = self._rows(kin, cull=cull)

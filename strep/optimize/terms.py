@@ -17,6 +17,7 @@ the object pose is ``T_world_obj(q) = T_world_tcp(q) @ T_tcp_obj``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,27 @@ def _cross_columns(Jw: np.ndarray, a: np.ndarray) -> np.ndarray:
 def object_poses(kin: TrajectoryKinematics, T_tcp_obj: np.ndarray) -> np.ndarray:
     """(T, 4, 4) world-from-object poses through forward kinematics and the rigid grasp."""
     return kin.T_world_tcp @ T_tcp_obj
+
+
+def held_points(
+    kin: TrajectoryKinematics, T_tcp_obj: np.ndarray, points_obj: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(T, K, 3) world positions of held-object points ``points_obj`` (K, 3, object
+    frame) and (T, 4, 4) the object poses, m; computed once per kinematics for the same
+    grasp and points (the table and scene terms share them; read-only)."""
+    key = ("held_points", T_tcp_obj.tobytes(), points_obj.shape, points_obj.tobytes())
+
+    def compute() -> tuple[np.ndarray, np.ndarray]:
+        T_obj = kin.T_world_tcp @ T_tcp_obj
+        if not points_obj.shape[0]:
+            pts = np.zeros((kin.n_knots, 0, 3))
+        else:
+            pts = (T_obj[:, :3, :3] @ points_obj.T).transpose(0, 2, 1) + T_obj[:, None, :3, 3]
+        pts.flags.writeable = False
+        T_obj.flags.writeable = False
+        return pts, T_obj
+
+    return kin.cached(key, compute)
 
 
 @dataclass(frozen=True)
@@ -296,7 +318,10 @@ class TableClearance:
     name: str = "table"
     kind: TermKind = "cost"
 
+    @functools.cached_property
     def _link_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The link spheres checked (S',) (base links exempt) and their lowest allowed
+        centre heights (S',) m (computed once per term)."""
         idx = np.array(
             [i for i, link in enumerate(self.spheres.link) if link not in self.spheres.base_links],
             dtype=int,
@@ -314,14 +339,13 @@ class TableClearance:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Link gaps (T, S') and object gaps (T, K) (positive = below the bound, m),
         with the link sphere centres (T, S', 3) and object points (T, K, 3) in the world."""
-        idx, zmin = self._link_bounds()
+        idx, zmin = self._link_bounds
         c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))[
             :, idx
         ]
         link_gap = zmin[None, :] - c[..., 2]
         if self.points_obj.shape[0]:
-            T_obj = kin.T_world_tcp @ self.T_tcp_obj
-            pts = (T_obj[:, :3, :3] @ self.points_obj.T).transpose(0, 2, 1) + T_obj[:, None, :3, 3]
+            pts, _ = held_points(kin, self.T_tcp_obj, self.points_obj)
             obj_gap = self.obj_bound[:, None] - pts[..., 2]
         else:
             pts = np.zeros((kin.n_knots, 0, 3))
@@ -329,7 +353,7 @@ class TableClearance:
         return link_gap, obj_gap, c, pts
 
     def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
-        idx, _ = self._link_bounds()
+        idx, _ = self._link_bounds
         link_gap, obj_gap, c, pts = self.gaps(kin)
         tl, sl = np.nonzero(link_gap > 0)
         to, ko = np.nonzero(obj_gap > 0)
@@ -344,7 +368,7 @@ class TableClearance:
         return Residual(self.name, self.kind, knots, r, J, w, hinge=True)
 
     def violations(self, kin: TrajectoryKinematics) -> list[str]:
-        idx, _ = self._link_bounds()
+        idx, _ = self._link_bounds
         link_gap, obj_gap, _, _ = self.gaps(kin)
         out: list[str] = []
         for s in range(link_gap.shape[1]):
@@ -539,4 +563,5 @@ __all__ = [
     "TableBuilder",
     "TableClearance",
     "TrackingBuilder",
+    "held_points",
 ]
