@@ -615,7 +615,9 @@ class SceneClearance:
         knots = np.concatenate([te, tk])
         r = np.concatenate([a.elem_gap, a.point_gap])[:, None]
         J = None
-        if jacobian:
+        if jacobian and not knots.size:
+            J = np.zeros((0, 1, kin.n_joints))  # nothing within its bound
+        elif jacobian:
             pk = a.held[tk, kk]
             ge = self._active_gradient(a.elem_pos, self.bound[ee])
             gk = self._active_gradient(pk, self.point_bound[tk, kk])
@@ -626,7 +628,7 @@ class SceneClearance:
             Jk_r = -np.einsum("ri,rij->rj", gk, Jk)
             J = np.concatenate([Je_r, Jk_r])[:, None, :]
         w = np.full_like(r, self.weight)
-        return Residual(self.name, self.kind, knots, r, J, w)
+        return Residual(self.name, self.kind, knots, r, J, w, hinge=True)
 
     def penetrations(
         self, kin: TrajectoryKinematics, *, cull: bool | None = None

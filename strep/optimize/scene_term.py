@@ -35,7 +35,8 @@ class SceneTerm:
         return self.clearance.kind
 
     def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
-        return dataclasses.replace(self.clearance.evaluate(kin, jacobian=jacobian), hinge=True)
+        res = self.clearance.evaluate(kin, jacobian=jacobian)
+        return res if res.hinge else dataclasses.replace(res, hinge=True)
 
     def violations(self, kin: TrajectoryKinematics) -> list[str]:
         return self.clearance.violations(kin)

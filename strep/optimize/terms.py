@@ -259,7 +259,9 @@ class SelfCollision:
         c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))
         r = (self.d_safe - d_act)[:, None]
         J = None
-        if jacobian:
+        if jacobian and not t_idx.size:
+            J = np.zeros((0, 1, kin.n_joints))  # no pair within d_safe
+        elif jacobian:
             a = self.spheres.pairs[p_idx, 0]
             b = self.spheres.pairs[p_idx, 1]
             ca, cb = c[t_idx, a], c[t_idx, b]
@@ -291,6 +293,8 @@ def _rowwise_point_jacobian(
     kin: TrajectoryKinematics, t_idx: np.ndarray, p: np.ndarray, joint: np.ndarray
 ) -> np.ndarray:
     """(R, 3, nj) linear Jacobians of points p (R, 3) at knots t_idx carried by joints (R,)."""
+    if not t_idx.size:
+        return np.zeros((0, 3, kin.n_joints))
     Jk = kin.J[t_idx]  # (R, 6, nj)
     out = Jk[:, :3] + _cross_columns(Jk[:, 3:], p)
     mask = np.arange(1, kin.n_joints + 1)[None, :] <= joint[:, None]
@@ -360,7 +364,9 @@ class TableClearance:
         knots = np.concatenate([tl, to])
         r = np.concatenate([link_gap[tl, sl], obj_gap[to, ko]])[:, None]
         J = None
-        if jacobian:
+        if jacobian and not knots.size:
+            J = np.zeros((0, 1, kin.n_joints))  # nothing below its bound
+        elif jacobian:
             Jl = _rowwise_point_jacobian(kin, tl, c[tl, sl], self.spheres.joint[idx[sl]])
             Jo = _rowwise_point_jacobian(kin, to, pts[to, ko], np.full(to.shape, kin.n_joints))
             J = -np.concatenate([Jl[:, 2], Jo[:, 2]])[:, None, :]  # r = bound - z
