@@ -96,17 +96,22 @@ class LinkBalls:
     links: np.ndarray
     pair_of: np.ndarray
 
+    @functools.cached_property
+    def _homogeneous(self) -> np.ndarray:
+        """(L, 4) the ball centres in homogeneous coordinates (joint frames, m)."""
+        return np.concatenate([self.centre, np.ones((self.centre.shape[0], 1))], axis=1)
+
     def open_pairs(self, oMi: np.ndarray, d_safe: float) -> np.ndarray:
         """(T, P) bool: the sphere pairs that may be closer than ``d_safe`` at each knot
         of joint poses ``oMi`` (T, nj + 1, 4, 4). A pair is left out where its links'
         balls are more than ``d_safe`` apart: |c_a - c_b| - r_a - r_b >= |o_A - o_B| -
         R_A - R_B for spheres a, b in balls A, B (1e-9 m slack for rounding: the ball
-        centres are summed column by column, not by a matrix product per link and knot)."""
-        M = oMi[:, self.joint, :3]  # (T, L, 3, 4)
-        x, y, z = (self.centre[:, None, k] for k in range(3))
-        o = M[..., 0] * x + M[..., 1] * y + M[..., 2] * z + M[..., 3]
+        centres are one einsum, not a matrix product per link and knot)."""
+        # (3, T, L) ball centres: sum_j M[i, j] c_j + M[i, 3], c the homogeneous centre
+        o = np.einsum("tlij,lj->itl", oMi[:, self.joint, :3], self._homogeneous)
         a, b = self.links[:, 0], self.links[:, 1]
-        gap = np.linalg.norm(o[:, a] - o[:, b], axis=-1) - (self.radius[a] + self.radius[b])
+        dx, dy, dz = o[:, :, a] - o[:, :, b]
+        gap = np.sqrt(dx * dx + dy * dy + dz * dz) - (self.radius[a] + self.radius[b])
         return ~(gap > d_safe + 1e-9)[:, self.pair_of]
 
 
