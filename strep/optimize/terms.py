@@ -297,6 +297,8 @@ def _rowwise_point_jacobian(
         return np.zeros((0, 3, kin.n_joints))
     Jk = kin.J[t_idx]  # (R, 6, nj)
     out = Jk[:, :3] + _cross_columns(Jk[:, 3:], p)
+    if np.min(joint) >= kin.n_joints:  # every point on the last joint: no column masked
+        return out
     mask = np.arange(1, kin.n_joints + 1)[None, :] <= joint[:, None]
     return out * mask[:, None, :]
 
