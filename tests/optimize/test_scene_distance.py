@@ -164,3 +164,25 @@ def test_drawer_like_clearance_reads_near_the_truth() -> None:
         worst_voxel = max(worst_voxel, float(np.max(gap - v)))
         worst_exact = max(worst_exact, float(np.max(gap - phi)))
     assert worst_voxel >= 0.008 and worst_exact <= MARGIN + 0.004
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), with_upto=st.booleans())
+def test_ramp_on_the_candidates_only_equals_the_ramp_of_every_value(
+    seed: int, with_upto: bool
+) -> None:
+    """``distance`` evaluates the ramp r(v) only where it can be positive: the points it
+    keeps, and r and dr/dv there, are the same, bit for bit, as from :meth:`ramp` of every
+    value (the ramp's corners, 0 and +-0, included)."""
+    rng = np.random.default_rng(seed)
+    f = near_surface_field(distance_field(_cloud(rng, "blob"), voxel_m=0.01), margin_m=MARGIN)
+    edges = np.array([-f.inside_m, 0.0, -0.0, f.near_m, f.far_m, np.nextafter(f.far_m, 0.0)])
+    v = np.concatenate([rng.uniform(-0.05, 0.3, 500), edges, -edges])
+    upto = rng.uniform(-0.02, 0.3, v.size) if with_upto else None
+    near, r, dr = f._ramped(v, upto)
+    r_all, dr_all = f.ramp(v)
+    want = r_all > 0.0
+    if upto is not None:
+        want &= v < upto
+    assert np.array_equal(near, np.nonzero(want)[0]) and near.size > 10
+    assert r.tobytes() == r_all[near].tobytes() and dr.tobytes() == dr_all[near].tobytes()
