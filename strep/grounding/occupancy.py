@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -188,8 +189,6 @@ def distance_field(
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     if voxel_m <= 0 or not np.isfinite(voxel_m):
         raise ValueError(f"distance_field: voxel_m must be positive, got {voxel_m}")
-    from scipy.ndimage import distance_transform_edt
-
     if pts.shape[0] == 0:
         sdf = np.full((2, 2, 2), PAD_M, dtype=float)
         return SceneOccupancy(
@@ -204,33 +203,69 @@ def distance_field(
     idx = np.clip(np.round((pts - lo) / v).astype(int), 0, n - 1)
     occ = np.zeros(tuple(n), dtype=bool)
     occ[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-    outside = distance_transform_edt(~occ) * v
-    inside = _inside_edt(occ, idx) * v
     # voxel-centre distances, made conservative: a point lies within half a voxel
-    # diagonal of its voxel's centre
+    # diagonal of its voxel's centre. Free voxels: outside * v - half_diag; occupied ones:
+    # -(inside * v - v) - half_diag (the same operations as on whole grids, elementwise)
     half_diag = 0.5 * np.sqrt(3.0) * v
-    sdf = np.where(occ, -(inside - v), outside) - half_diag
-    centres = lo + np.argwhere(occ) * v
-    return SceneOccupancy(
-        lo, v, sdf.astype(float), int(pts.shape[0]), float(unknown_fraction), centres, pts
-    )
+    sdf = _edt(~occ)
+    sdf *= v
+    sdf -= half_diag
+    cells = np.argwhere(occ)
+    inside = _inside_edt_at(occ, idx, cells) * v
+    inside -= v
+    sdf[tuple(cells.T)] = -inside - half_diag
+    centres = lo + cells * v
+    return SceneOccupancy(lo, v, sdf, int(pts.shape[0]), float(unknown_fraction), centres, pts)
 
 
-def _inside_edt(occ: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """``distance_transform_edt(occ)`` (voxels), computed on the occupied voxels' bounding
-    box grown by one free layer when that fits in the grid: the nearest free voxel of an
-    occupied one is then always in the box (clamping a voxel outside onto the box's free
-    layer does not lengthen its distance), so the result is the same, on a smaller grid."""
+def _squared_distances(ft: np.ndarray, cells: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
+    """Squared distances (int32, voxels^2) from voxels to their feature voxels ``ft``
+    (``(ndim, *shape)`` int32, scipy's feature transform); at the voxels ``cells`` (a tuple
+    of index arrays) only, or on the whole grid. Integers: exact, whatever the order."""
+    shape = ft.shape[1:]
+    d2: np.ndarray | None = None
+    for a in range(len(shape)):
+        if cells is None:
+            along = np.arange(shape[a], dtype=np.int32).reshape(
+                [-1 if b == a else 1 for b in range(len(shape))]
+            )
+            diff = ft[a] - along
+        else:
+            diff = ft[a][cells] - cells[a].astype(np.int32)
+        diff *= diff
+        d2 = diff if d2 is None else np.add(d2, diff, out=d2)
+    assert d2 is not None
+    return d2
+
+
+def _edt(mask: np.ndarray) -> np.ndarray:
+    """``scipy.ndimage.distance_transform_edt(mask)`` (float64, voxels), bit for bit:
+    scipy's feature transform, then the squared distances summed in integers (exact, as
+    scipy's float64 sums of squared integers are) and one ``sqrt``; fewer passes over the
+    grid than scipy's own distances."""
+    from scipy.ndimage import distance_transform_edt
+
+    ft = distance_transform_edt(mask, return_distances=False, return_indices=True)
+    return np.sqrt(_squared_distances(ft), dtype=np.float64)
+
+
+def _inside_edt_at(occ: np.ndarray, idx: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """``distance_transform_edt(occ)[tuple(cells.T)]`` (voxels) at the occupied voxels
+    ``cells`` (K, 3), computed on the occupied voxels' bounding box grown by one free
+    layer when that fits in the grid (``idx`` (N, 3) the occupied voxel indices): the
+    nearest free voxel of an occupied one is then always in the box (clamping a voxel
+    outside onto the box's free layer does not lengthen its distance), so the result is
+    the same, on a smaller grid."""
     from scipy.ndimage import distance_transform_edt
 
     lo = idx.min(axis=0) - 1
     hi = idx.max(axis=0) + 2
     if np.any(lo < 0) or np.any(hi > np.array(occ.shape)):
-        return np.asarray(distance_transform_edt(occ), dtype=float)
+        lo, hi = np.zeros(3, dtype=int), np.array(occ.shape)
     box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
-    out = np.zeros(occ.shape, dtype=float)
-    out[box] = distance_transform_edt(occ[box])
-    return out
+    ft = distance_transform_edt(occ[box], return_distances=False, return_indices=True)
+    local = tuple((cells - lo).T)
+    return np.sqrt(_squared_distances(ft, local), dtype=np.float64)
 
 
 def _fill_small_holes(depth: np.ndarray, radius_px: int) -> tuple[np.ndarray, np.ndarray]:
@@ -318,3 +353,17 @@ def scene_occupancy(
     pts = np.concatenate([surf, behind.reshape(-1, 3)])
     frac = float(np.count_nonzero(unknown)) / float(H * W)
     return distance_field(pts, voxel_m=voxel_m, unknown_fraction=frac)
+
+
+def contact_planes(geometry: Any, target: Any, table: TablePlane) -> tuple[TablePlane, ...]:
+    """The surface a surface-contact target's held object is meant to touch (world frame;
+    ``plane`` targets): ``target`` a binding's target (``point``, ``normal``), the noise
+    that of the ``table``; empty for other geometries."""
+    from strep.skill.geometries import get as get_geometry
+
+    if not get_geometry(geometry).surface_contact:
+        return ()
+    if target.point is None or target.normal is None:
+        return ()
+    n = np.asarray(target.normal, float)
+    return (TablePlane(np.asarray(target.point, float), n / np.linalg.norm(n), table.noise_m),)

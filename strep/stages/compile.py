@@ -352,7 +352,9 @@ def resolve_binding(
     from strep.skill.loader import binding_text
     from strep.stages.adapt import bind
 
-    binding = bind(inputs.skill_dir, inputs.scene_dir, instruction=instruction).binding
+    binding = bind(
+        inputs.skill_dir, inputs.scene_dir, instruction=instruction, prefetch_occupancy=True
+    ).binding
     again = _binding_is_current(binding, sha, instruction)
     if again is not None:
         raise StrepInputError(f"{scene_file}: the new binding is stale: {again}")
@@ -487,7 +489,8 @@ def _previous_grounding(out_dir: Path, bound: ResolvedBinding, T0: np.ndarray) -
 
 def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray, key: str) -> Grounded:
     from strep.grounding.frames import contact_offset, object_cloud, subsample
-    from strep.grounding.occupancy import scene_occupancy
+    from strep.grounding.occupancy import contact_planes
+    from strep.grounding.occupancy_prefetch import cancel, occupancy
     from strep.grounding.segment import segment_object
     from strep.grounding.table import table_plane
     from strep.scene import load_scene
@@ -499,11 +502,13 @@ def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray, key: str) -> Gr
     pts = object_cloud(scene, mask, cue=name)
     local = (pts - T0[:3, 3]) @ T0[:3, :3]
     plane = table_plane(scene)
-    occupancy = _cached_occupancy(key)
-    if occupancy is None:
-        planes = _contact_planes(binding, plane)
-        occupancy = scene_occupancy(scene, exclude=mask, table=plane, contact_planes=planes)
-        _store_occupancy(key, occupancy)
+    occ = _cached_occupancy(key)
+    if occ is None:  # adapt's prefetch of the same inputs when one runs (a first compile)
+        planes = contact_planes(binding.geometry, binding.target, plane)
+        occ = occupancy(scene, exclude=mask, table=plane, contact_planes=planes)
+        _store_occupancy(key, occ)
+    else:
+        cancel()
     table_z = float(
         plane.point[2] - (plane.normal[:2] @ (T0[:2, 3] - plane.point[:2])) / plane.normal[2]
     )
@@ -512,7 +517,7 @@ def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray, key: str) -> Gr
         points_obj=subsample(local),
         contact_offset_m=contact_offset(scene, T0[:3, 3], pts),
         table_z=table_z,
-        occupancy=occupancy,
+        occupancy=occ,
     )
 
 
@@ -562,21 +567,6 @@ def _store_occupancy(key: str, occupancy: Any) -> None:
     from strep.cache import store_arrays
 
     store_arrays("occupancy", key, {f.name: getattr(occupancy, f.name) for f in fields(occupancy)})
-
-
-def _contact_planes(binding: Any, table: Any) -> tuple[Any, ...]:
-    """A surface-contact target's surface (world frame; ``plane``), which the held object is
-    meant to touch."""
-    from strep.grounding.table import TablePlane
-    from strep.skill.geometries import get as get_geometry
-
-    target = binding.target
-    if not get_geometry(binding.geometry).surface_contact:
-        return ()
-    if target.point is None or target.normal is None:
-        return ()
-    n = np.asarray(target.normal, float)
-    return (TablePlane(np.asarray(target.point, float), n / np.linalg.norm(n), table.noise_m),)
 
 
 def make_reference(
