@@ -159,14 +159,41 @@ def test_distance_gradient_norm_is_at_most_the_lipschitz_constant(seed: int, vox
 def test_inside_distance_on_the_cropped_box_equals_the_whole_grid(seed: int, flat: bool) -> None:
     from scipy.ndimage import distance_transform_edt
 
-    from strep.grounding.occupancy import _inside_edt
+    from strep.grounding.occupancy import _edt, _inside_edt_at
 
     rng = np.random.default_rng(seed)
     shape = (30, 25, 8 if flat else 20)
     idx = rng.integers(0, 20, (int(rng.integers(1, 400)), 3)) % np.array(shape)
     occ = np.zeros(shape, bool)
     occ[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-    assert np.array_equal(_inside_edt(occ, idx), distance_transform_edt(occ))
+    cells = np.argwhere(occ)
+    whole = distance_transform_edt(occ)
+    assert np.array_equal(_inside_edt_at(occ, idx, cells), whole[tuple(cells.T)])
+    # the distances from scipy's feature transform summed in integers: scipy's, bit for bit
+    for mask in (occ, ~occ):
+        mine, theirs = _edt(mask), distance_transform_edt(mask)
+        assert mine.dtype == theirs.dtype and mine.tobytes() == theirs.tobytes()
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), voxel=st.sampled_from([0.005, 0.01, 0.02]))
+def test_distance_field_equals_the_whole_grid_formula(seed: int, voxel: float) -> None:
+    """The field from the occupied voxels' distances only: the first version's values
+    (both distance transforms on whole grids, then ``np.where``), bit for bit."""
+    from scipy.ndimage import distance_transform_edt
+
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-0.2, 0.2, (int(rng.integers(1, 2000)), 3)) * rng.uniform(0.1, 1.5, 3)
+    occ = distance_field(pts, voxel_m=voxel)
+    v = occ.voxel_m
+    idx = np.clip(np.round((pts - occ.origin) / v).astype(int), 0, np.array(occ.shape) - 1)
+    grid = np.zeros(occ.shape, bool)
+    grid[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    outside = distance_transform_edt(~grid) * v
+    inside = distance_transform_edt(grid) * v
+    want = (np.where(grid, -(inside - v), outside) - 0.5 * np.sqrt(3.0) * v).astype(float)
+    assert occ.sdf.dtype == want.dtype and occ.sdf.tobytes() == want.tobytes()
+    assert np.array_equal(occ.points, occ.origin + np.argwhere(grid) * v)
 
 
 def _distance_reference(occ, p):

@@ -85,3 +85,49 @@ def test_acquire_stores_the_source_grounding_so_the_first_adapt_detects_once(
     for m in memo._ALL:
         m.clear()
     assert _content(bind(skill, deploy).binding) == _content(first)
+
+
+def test_a_compiles_adapt_prefetches_the_occupancy_its_ground_stage_uses(
+    world_case, skills, tmp_path, monkeypatch
+) -> None:
+    """A first compile's adapt starts the deployment occupancy in a forked child
+    (:mod:`strep.grounding.occupancy_prefetch`); the ground stage takes it: the same
+    binding and the same grounding, bit for bit, as computed in process."""
+    from dataclasses import fields
+
+    import pytest
+
+    from strep.grounding import occupancy_prefetch
+    from strep.stages import compile as stages
+
+    if not occupancy_prefetch.enabled():
+        pytest.skip("prefetch needs fork and more than one core")
+    monkeypatch.setenv("STREP_CACHE_DIR", str(tmp_path / "cache"))
+    deploy = tmp_path / "deploy"
+    shutil.copytree(world_case(TASK) / "deploy", deploy)
+    (deploy / "deployment.yaml").unlink(missing_ok=True)
+    inputs = stages.load_inputs(skills(TASK), deploy, stages.CompileSettings())
+    bound = stages.resolve_binding(inputs, tmp_path / "out", None)
+    assert bound.adapted and len(occupancy_prefetch._PENDING) == 1
+    assert _content(bound.binding) == _content(bind(skills(TASK), deploy).binding)
+    in_process = occupancy_prefetch.scene_occupancy
+    allowed = [False]
+
+    def only_when_allowed(*args, **kwargs):
+        assert allowed[0], "computed in process although the prefetch had it"
+        return in_process(*args, **kwargs)
+
+    monkeypatch.setattr(occupancy_prefetch, "scene_occupancy", only_when_allowed)
+    got = stages.ground(deploy, bound, tmp_path / "out")
+    assert not occupancy_prefetch._PENDING
+    allowed[0] = True
+    monkeypatch.setenv(occupancy_prefetch.ENV, "0")
+    monkeypatch.setenv("STREP_CACHE", "0")  # not the occupancy the first call stored
+    want = stages.ground(deploy, bound, tmp_path / "out")
+    for f in fields(want.occupancy):
+        a, b = getattr(got.occupancy, f.name), getattr(want.occupancy, f.name)
+        assert type(a) is type(b) and (
+            a.tobytes() == b.tobytes() if hasattr(a, "tobytes") else a == b
+        )
+    assert got.points_obj.tobytes() == want.points_obj.tobytes()
+    assert (got.contact_offset_m, got.table_z) == (want.contact_offset_m, want.table_z)
