@@ -11,14 +11,13 @@ imports. Matches are restricted to the two object masks.
 
 from __future__ import annotations
 
-import contextlib
-import importlib
 from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 
+from strep.backends import Backends
 from strep.grounding.errors import GroundingError
 from strep.grounding.memo import Memo, digest, image_digest
 
@@ -34,7 +33,14 @@ class Matcher(Protocol):
         ...
 
 
-_REGISTRY: dict[str, Callable[[], Matcher]] = {}
+def _unknown_matcher(name: str, available: list[str]) -> GroundingError:
+    hint = " (install 'kornia' and 'torch' to enable it)" if name == "loftr" else ""
+    return GroundingError("matcher", f"unknown backend {name!r}{hint}; available: {available}")
+
+
+#: The matcher backends; the learned one (:mod:`strep.grounding.match_loftr`) registers
+#: where its libraries import, on the first look-up.
+MATCHERS: Backends[Matcher] = Backends(_unknown_matcher, ("strep.grounding.match_loftr",))
 
 #: Backend used when none is named.
 DEFAULT_MATCHER = "sift"
@@ -42,37 +48,16 @@ DEFAULT_MATCHER = "sift"
 
 def register_matcher(name: str, factory: Callable[[], Matcher]) -> None:
     """Register a matcher backend under ``name``."""
-    _REGISTRY[name] = factory
-
-
-def _load_optional_backends() -> None:
-    """Register the optional learned backend (:mod:`strep.grounding.match_loftr`) where its
-    libraries import; once per process, on the first look-up of a backend."""
-    global _OPTIONAL_LOADED
-    if _OPTIONAL_LOADED:
-        return
-    _OPTIONAL_LOADED = True
-    with contextlib.suppress(ImportError):
-        importlib.import_module("strep.grounding.match_loftr")
-
-
-_OPTIONAL_LOADED = False
+    MATCHERS.register(name, factory)
 
 
 def available_matchers() -> list[str]:
-    _load_optional_backends()
-    return sorted(_REGISTRY)
+    return MATCHERS.names()
 
 
 def get_matcher(name: str) -> Matcher:
     """A new instance of the backend ``name``."""
-    _load_optional_backends()
-    if name not in _REGISTRY:
-        hint = " (install 'kornia' and 'torch' to enable it)" if name == "loftr" else ""
-        raise GroundingError(
-            "matcher", f"unknown backend {name!r}{hint}; available: {available_matchers()}"
-        )
-    return _REGISTRY[name]()
+    return MATCHERS.get(name)
 
 
 class SiftMatcher:

@@ -20,14 +20,13 @@ The result is an (H, W) bool mask in the pixel grid of the scene.
 
 from __future__ import annotations
 
-import contextlib
-import importlib
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 
+from strep.backends import Backends
 from strep.grounding.errors import GroundingError
 from strep.grounding.fitting import fit_plane_ransac
 from strep.grounding.lift import check_box, check_pixel, world_image
@@ -47,7 +46,14 @@ class Segmenter(Protocol):
         ...
 
 
-_REGISTRY: dict[str, Callable[[], Segmenter]] = {}
+def _unknown_segmenter(name: str, available: list[str]) -> GroundingError:
+    hint = " (install the 'sam2' package to enable it)" if name == "sam2" else ""
+    return GroundingError("segmenter", f"unknown backend {name!r}{hint}; available: {available}")
+
+
+#: The segmenter backends; the learned one (:mod:`strep.grounding.segment_sam2`)
+#: registers where its libraries import, on the first look-up.
+SEGMENTERS: Backends[Segmenter] = Backends(_unknown_segmenter, ("strep.grounding.segment_sam2",))
 
 #: Backend used when none is named.
 DEFAULT_SEGMENTER = "box_depth"
@@ -55,37 +61,16 @@ DEFAULT_SEGMENTER = "box_depth"
 
 def register_segmenter(name: str, factory: Callable[[], Segmenter]) -> None:
     """Register a segmenter backend under ``name`` (a later registration replaces it)."""
-    _REGISTRY[name] = factory
-
-
-def _load_optional_backends() -> None:
-    """Register the optional learned backend (:mod:`strep.grounding.segment_sam2`) where its
-    libraries import; once per process, on the first look-up of a backend."""
-    global _OPTIONAL_LOADED
-    if _OPTIONAL_LOADED:
-        return
-    _OPTIONAL_LOADED = True
-    with contextlib.suppress(ImportError):
-        importlib.import_module("strep.grounding.segment_sam2")
-
-
-_OPTIONAL_LOADED = False
+    SEGMENTERS.register(name, factory)
 
 
 def available_segmenters() -> list[str]:
-    _load_optional_backends()
-    return sorted(_REGISTRY)
+    return SEGMENTERS.names()
 
 
 def get_segmenter(name: str) -> Segmenter:
-    """A new instance of the backend ``name``; StrepInputError-style error if unknown."""
-    _load_optional_backends()
-    if name not in _REGISTRY:
-        hint = " (install the 'sam2' package to enable it)" if name == "sam2" else ""
-        raise GroundingError(
-            "segmenter", f"unknown backend {name!r}{hint}; available: {available_segmenters()}"
-        )
-    return _REGISTRY[name]()
+    """A new instance of the backend ``name``; GroundingError if unknown."""
+    return SEGMENTERS.get(name)
 
 
 def segment_object(
@@ -126,7 +111,7 @@ def _factory_token(name: str) -> Any:
     for the backends this module registers (the same in every process, so their masks
     can be persisted, :mod:`strep.grounding.source_cache`), else the factory's ``id`` (a
     name registered again is another backend)."""
-    factory = _REGISTRY.get(name)
+    factory = SEGMENTERS.factories.get(name)
     return "builtin" if factory is not None and factory is _BUILTIN.get(name) else id(factory)
 
 
@@ -387,4 +372,4 @@ def _grabcut(rgb: np.ndarray, comp: np.ndarray, on_table: np.ndarray) -> np.ndar
 
 register_segmenter("box_depth", BoxDepthSegmenter)
 register_segmenter("box_depth_grabcut", lambda: BoxDepthSegmenter(grabcut=True))
-_BUILTIN = dict(_REGISTRY)
+_BUILTIN = dict(SEGMENTERS.factories)

@@ -15,6 +15,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from strep.backends import Backends
 from strep.errors import StrepInputError
 
 #: Called with (frames done, frames in all) while a tracker runs.
@@ -52,7 +53,15 @@ class Tracker(Protocol):
         ...
 
 
-_REGISTRY: dict[str, Callable[[], Tracker]] = {}
+def _unknown_tracker(name: str, available: list[str]) -> StrepInputError:
+    return StrepInputError(
+        f"unknown tracker {name!r}; available: {', '.join(available)} "
+        "(a learned tracker's output is imported with --from)"
+    )
+
+
+#: The tracker backends by name.
+TRACKERS: Backends[Tracker] = Backends(_unknown_tracker)
 
 #: Backend used when none is named.
 DEFAULT_TRACKER = "lk"
@@ -60,18 +69,13 @@ DEFAULT_TRACKER = "lk"
 
 def register_tracker(name: str, factory: Callable[[], Tracker]) -> None:
     """Register a tracker backend under ``name`` (a later registration replaces it)."""
-    _REGISTRY[name] = factory
+    TRACKERS.register(name, factory)
 
 
 def available_trackers() -> list[str]:
-    return sorted(_REGISTRY)
+    return TRACKERS.names()
 
 
 def get_tracker(name: str) -> Tracker:
     """A new instance of the backend ``name``; StrepInputError if unknown."""
-    if name not in _REGISTRY:
-        raise StrepInputError(
-            f"unknown tracker {name!r}; available: {', '.join(available_trackers())} "
-            "(a learned tracker's output is imported with --from)"
-        )
-    return _REGISTRY[name]()
+    return TRACKERS.get(name)

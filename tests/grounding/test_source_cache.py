@@ -126,7 +126,9 @@ def test_builtin_segmenter_keys_do_not_depend_on_the_process(name: str, monkeypa
     from strep.grounding import segment
 
     assert segment._factory_token(name) == "builtin"
-    monkeypatch.setitem(segment._REGISTRY, "replaced", lambda: segment.BoxDepthSegmenter())
+    monkeypatch.setitem(
+        segment.SEGMENTERS.factories, "replaced", lambda: segment.BoxDepthSegmenter()
+    )
     assert segment._factory_token("replaced") != "builtin"
     assert np.isscalar(segment._factory_token("replaced"))
 
