@@ -26,6 +26,7 @@ from strep.grounding.memo import Memo, array_codec, digest, scene_digest
 from strep.grounding.register import Registration, register_masks
 from strep.grounding.segment import DEFAULT_SEGMENTER, Segmenter, segment_object
 from strep.grounding.table import table_plane
+from strep.interrupts import interrupts_deferred
 from strep.scene import Scene
 from strep.skill.models import ManipulatedCue
 
@@ -77,7 +78,8 @@ def object_cloud(scene: Scene, mask: np.ndarray, *, cue: str) -> np.ndarray:
         raise GroundingError(cue, f"only {len(pts)} depth points in the object segment")
     # the point itself and 16 neighbours; each query is independent of the others, so the
     # threads (``workers``) give the one-thread result bit for bit
-    dist, _ = cKDTree(pts).query(pts, k=17, workers=-1)
+    with interrupts_deferred():  # threads: Ctrl-C after they are joined
+        dist, _ = cKDTree(pts).query(pts, k=17, workers=-1)
     mean_d = dist[:, 1:].mean(axis=1)
     keep = np.flatnonzero(mean_d <= mean_d.mean() + 2.5 * mean_d.std())
     return _CLOUDS.put(key, pts[keep] if len(keep) >= 20 else pts, tag=tag)

@@ -26,6 +26,7 @@ from strep.grounding.lift import mask_points, pixel_depths
 from strep.grounding.match import DEFAULT_MATCHER, Matcher, get_matcher
 from strep.grounding.segment import DEFAULT_SEGMENTER, Segmenter, segment_object
 from strep.grounding.table import table_plane
+from strep.interrupts import interrupts_deferred
 from strep.scene import Scene
 
 #: Minimum 2D correspondences and 3D RANSAC inliers for a registration.
@@ -484,7 +485,8 @@ def joint_refine(
     for _ in range(iterations):
         R, t = T[:3, :3], T[:3, 3]
         s = S @ R.T + t
-        dist, j = tree.query(s, distance_upper_bound=max_dist, workers=-1)  # threads: same result
+        with interrupts_deferred():  # threads (same result): Ctrl-C after they are joined
+            dist, j = tree.query(s, distance_upper_bound=max_dist, workers=-1)
         ok = np.isfinite(dist)
         fitness = float(ok.mean())
         s, d, n = s[ok], D[j[ok]], N[j[ok]]
@@ -549,7 +551,8 @@ def estimate_normals(points: np.ndarray, *, radius: float, max_nn: int) -> np.nd
     if n == 0:
         return pts.reshape(0, 3)
     k = min(max_nn, n)
-    dist, j = cKDTree(pts).query(pts, k=k, distance_upper_bound=radius, workers=-1)
+    with interrupts_deferred():  # threads: Ctrl-C after they are joined
+        dist, j = cKDTree(pts).query(pts, k=k, distance_upper_bound=radius, workers=-1)
     dist, j = dist.reshape(n, k), j.reshape(n, k)
     ok = np.isfinite(dist)
     cnt = ok.sum(axis=1)
