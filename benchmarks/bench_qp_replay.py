@@ -8,7 +8,8 @@
 thread) and pickles every ``QpSolver.solve`` call into QP_DIR, one file per trial: the
 problem and warm start as they were at the call (copied: OSQP keeps pointers into the
 arrays of the problem it was set up with and writes later problems' values into them),
-the solver's warm active set, settings and pattern, the solution and its method.
+the solver's warm active set, settings and pattern, the solution and its method
+(``replay`` copies them again per call, for the same reason).
 
 ``replay`` feeds those QPs, in their order and with the same resets, to this tree's
 :class:`~strep.optimize.qp.QpSolver` (the settings of the capture, ``--set`` applied to
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import copy
 import os
 import pickle
 import sys
@@ -114,8 +116,10 @@ def _replay_trial(log: list[dict[str, Any]], sets: dict[str, int], rows: list[An
             continue
         if e["solver"] not in solvers:
             solvers[e["solver"]] = _solver(e, sets)
+        # copies: OSQP writes later problems' values into the arrays it was set up with
+        problem, warm = copy.deepcopy(e["problem"]), copy.deepcopy(e["warm"])
         c0 = time.process_time()
-        sol = solvers[e["solver"]].solve(e["problem"], warm_start=e["warm"])
+        sol = solvers[e["solver"]].solve(problem, warm_start=warm)
         rows.append((sol.method, time.process_time() - c0))
         differ += not (np.array_equal(sol.x, e["x"]) and np.array_equal(sol.y, e["y"]))
     return differ
@@ -127,9 +131,7 @@ def replay(qdir: Path, repeat: int, sets: dict[str, int]) -> None:
         with open(f, "rb") as fh:
             log = pickle.load(fh)
         rows: list[tuple[str, float]] = []
-        for rep in range(repeat):
-            d = _replay_trial(log, sets, rows)
-            differ += d if rep == 0 else 0
+        differ += sum(_replay_trial(log, sets, rows) for _ in range(repeat))
         per: dict[str, list[float]] = collections.defaultdict(list)
         for method, cpu in rows:
             per[method].append(cpu)
@@ -142,7 +144,7 @@ def replay(qdir: Path, repeat: int, sets: dict[str, int]) -> None:
         print(f"{f.stem}: " + ", ".join(parts), flush=True)
     print(
         f"all: {n_total} QPs, {1e3 * total:.0f} ms CPU per pass ({1e3 * total / n_total:.2f} ms "
-        f"per QP); {differ} solutions differ from the capture; load average "
+        f"per QP); {differ} solutions differ from the capture (all passes); load average "
         f"{os.getloadavg()[0]:.1f}"
     )
 
