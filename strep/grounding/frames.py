@@ -63,15 +63,21 @@ def object_cloud(scene: Scene, mask: np.ndarray, *, cue: str) -> np.ndarray:
     its 16 nearest neighbours exceeds the cloud's mean of that by 2.5 standard deviations.
     scipy's KD-tree does it without loading open3d on the compile path. Memoized by the
     scene's content and the mask (:mod:`strep.grounding.memo`): adapt, grasp grounding
-    and a first compile's ground stage lift the same segment.
+    and a first compile's ground stage lift the same segment; a compile's prefetch child
+    may have computed it ahead (:mod:`strep.grounding.prefetch`).
     """
     from scipy.spatial import cKDTree
+
+    from strep.grounding import prefetch
 
     tag = scene_digest(scene)
     key = digest(tag, np.asarray(mask, dtype=bool))
     cached = _CLOUDS.get(key)
     if cached is not None:
         return cached
+    ahead = prefetch.take(key)  # a compile's prefetch child computed it (cloud_job)
+    if ahead is not prefetch.MISSING:
+        return _CLOUDS.put(key, np.asarray(ahead), tag=tag)
     pts = mask_points(scene, mask)
     if len(pts) < 20:
         raise GroundingError(cue, f"only {len(pts)} depth points in the object segment")
@@ -84,6 +90,13 @@ def object_cloud(scene: Scene, mask: np.ndarray, *, cue: str) -> np.ndarray:
 
 
 _CLOUDS = Memo(name="clouds", codec=array_codec())
+
+
+def cloud_job(scene: Scene, mask: np.ndarray) -> tuple[str, np.ndarray]:
+    """(key, cloud) of :func:`object_cloud` (the prefetch child's job,
+    :mod:`strep.grounding.prefetch`; raises as it does)."""
+    pts = object_cloud(scene, mask, cue="prefetch")
+    return digest(scene_digest(scene), np.asarray(mask, dtype=bool)), pts
 
 
 def subsample(points: np.ndarray, n: int = MAX_POINTS, *, seed: int = 0) -> np.ndarray:

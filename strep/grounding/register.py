@@ -24,6 +24,7 @@ from strep.geometry.se3 import make_pose
 from strep.grounding.errors import GroundingError
 from strep.grounding.lift import mask_points, pixel_depths
 from strep.grounding.match import DEFAULT_MATCHER, Matcher, get_matcher
+from strep.grounding.memo import digest
 from strep.grounding.segment import DEFAULT_SEGMENTER, Segmenter, segment_object
 from strep.grounding.table import table_plane
 from strep.scene import Scene
@@ -476,8 +477,8 @@ def joint_refine(
     """
     from scipy.spatial import cKDTree
 
-    S, D = voxel_down_sample(src_pts, 0.003), voxel_down_sample(dep_pts, 0.003)
-    N = estimate_normals(D, radius=0.015, max_nn=30)
+    S, D = voxel_down_sample(src_pts, REFINE_VOXEL_M), voxel_down_sample(dep_pts, REFINE_VOXEL_M)
+    N = refine_normals(D)
     tree = cKDTree(D)
     T = T0.copy()
     fitness = 0.0
@@ -509,6 +510,35 @@ def joint_refine(
         if np.linalg.norm(x[:3]) < 1e-5 and np.linalg.norm(x[3:]) < 1e-6:
             break
     return T, fitness
+
+
+#: The joint refinement's voxel (m) and its deployment normals' neighbourhood (m, points).
+REFINE_VOXEL_M = 0.003
+NORMAL_RADIUS_M = 0.015
+NORMAL_MAX_NN = 30
+
+
+def _normals_key(D: np.ndarray) -> str:
+    return digest("refine normals", D, NORMAL_RADIUS_M, NORMAL_MAX_NN)
+
+
+def refine_normals(D: np.ndarray) -> np.ndarray:
+    """The joint refinement's normals (N, 3) of the downsampled deployment cloud ``D``:
+    :func:`estimate_normals`, or the same values computed ahead by a compile's
+    prefetch child (:mod:`strep.grounding.prefetch`) when they have arrived."""
+    from strep.grounding import prefetch
+
+    got = prefetch.take(_normals_key(D))
+    if got is not prefetch.MISSING:
+        return np.asarray(got)
+    return estimate_normals(D, radius=NORMAL_RADIUS_M, max_nn=NORMAL_MAX_NN)
+
+
+def refine_normals_job(dep_scene: Scene, dep_mask: np.ndarray) -> tuple[str, np.ndarray]:
+    """(key, normals) as :func:`joint_refine` of :func:`register_masks` computes them
+    for the deployment segment ``dep_mask`` (the prefetch child's job)."""
+    D = voxel_down_sample(mask_points(dep_scene, dep_mask), REFINE_VOXEL_M)
+    return _normals_key(D), estimate_normals(D, radius=NORMAL_RADIUS_M, max_nn=NORMAL_MAX_NN)
 
 
 def voxel_down_sample(points: np.ndarray, voxel: float) -> np.ndarray:

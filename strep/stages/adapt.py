@@ -124,14 +124,15 @@ def bind(
     *,
     instruction: str | None = None,
     vlm: VLMOptions | None = None,
-    prefetch_occupancy: bool = False,
+    prefetch: bool = False,
 ) -> AdaptResult:
     """The deployment binding of the skill in ``skill_dir`` for ``deploy_scene``, as a
     value (``path`` None): nothing is written (except live replies with ``--record``).
 
-    ``prefetch_occupancy`` (a compile's adapt): the deployment scene's occupancy, which
-    the compile's ground stage needs next, is started in a forked child as soon as its
-    inputs are known (:mod:`strep.grounding.occupancy_prefetch`; the binding is the same)."""
+    ``prefetch`` (a compile's adapt): a forked child computes, as soon as their inputs
+    are known, the registration's deployment normals, the deployment object cloud and
+    the occupancy the compile's ground stage needs next (:mod:`strep.grounding.prefetch`;
+    the binding is the same, bit for bit)."""
     from strep.geometry.target import matrix_to_pose
     from strep.grounding import source_cache
     from strep.grounding.memo import keep_only
@@ -157,7 +158,7 @@ def bind(
         scene,
         replies.deploy.model,
         replies.grasps.model,
-        prefetch_occupancy=prefetch_occupancy,
+        prefetch=prefetch,
     )
     target, checks = _checked_axis(
         root, skill, src_scene, src_reply, scene, replies.deploy.model, target, obj.registration
@@ -247,10 +248,10 @@ def _ground_deployment(
     reply: DeployReply,
     grasps: GraspReply,
     *,
-    prefetch_occupancy: bool = False,
+    prefetch: bool = False,
 ) -> tuple[Any, Any, str, list[Any]]:
     """(target Gamma_g^d, object frame T^d(0), how the frame was found, grasp candidates);
-    with ``prefetch_occupancy`` the occupancy is started once the target is grounded."""
+    with ``prefetch`` the prefetch child is started once the target is grounded."""
     from strep.grounding import (
         deployment_object_frame,
         grasp_candidates,
@@ -262,8 +263,8 @@ def _ground_deployment(
     target = ground_deployment_target(
         src_scene, src_reply.grounding.target, scene, reply.grounding.target, skill.geometry
     )
-    if prefetch_occupancy:
-        _start_occupancy(scene, manipulated, skill.geometry, target)
+    if prefetch:
+        _start_prefetch(scene, manipulated, skill.geometry, target)
     if same_object(src_reply.grounding.manipulated.label, manipulated.label):
         obj = deployment_object_frame(
             src_scene, src_reply.grounding.manipulated, scene, manipulated
@@ -276,13 +277,14 @@ def _ground_deployment(
     return target, obj, how, grasp_candidates(scene, grasps, obj.mask)
 
 
-def _start_occupancy(scene: Any, cue: Any, geometry: Any, target: Any) -> None:
-    """Start the deployment occupancy of a compile's ground stage in a forked child from
-    what is known now, the inputs ground will compute again (memoized, bit for bit): the
+def _start_prefetch(scene: Any, cue: Any, geometry: Any, target: Any) -> None:
+    """Start the deployment side's prefetch child (:mod:`strep.grounding.prefetch`: the
+    registration's normals, the object cloud, the ground stage's occupancy) from what is
+    known now, the inputs those steps compute again (memoized, bit for bit): the
     manipulated object's segment (the object frame's own segmentation then finds it),
     the table plane and the target's contact plane. A failure here is left to the steps
     that follow (they raise it as without a prefetch)."""
-    from strep.grounding import occupancy_prefetch
+    from strep.grounding import prefetch
     from strep.grounding.errors import GroundingError
     from strep.grounding.occupancy import contact_planes
     from strep.grounding.segment import segment_object
@@ -295,7 +297,7 @@ def _start_occupancy(scene: Any, cue: Any, geometry: Any, target: Any) -> None:
     except GroundingError:
         return
     planes = contact_planes(geometry, target.to_model(), table)
-    occupancy_prefetch.start(scene, exclude=mask, table=table, contact_planes=planes)
+    prefetch.start_deployment(scene, mask=mask, table=table, contact_planes=planes)
 
 
 def _checked_axis(

@@ -353,7 +353,7 @@ def resolve_binding(
     from strep.stages.adapt import bind
 
     binding = bind(
-        inputs.skill_dir, inputs.scene_dir, instruction=instruction, prefetch_occupancy=True
+        inputs.skill_dir, inputs.scene_dir, instruction=instruction, prefetch=True
     ).binding
     again = _binding_is_current(binding, sha, instruction)
     if again is not None:
@@ -490,7 +490,7 @@ def _previous_grounding(out_dir: Path, bound: ResolvedBinding, T0: np.ndarray) -
 def _ground_scene(scene_dir: Path, binding: Any, T0: np.ndarray, key: str) -> Grounded:
     from strep.grounding.frames import contact_offset, object_cloud, subsample
     from strep.grounding.occupancy import contact_planes
-    from strep.grounding.occupancy_prefetch import cancel, occupancy
+    from strep.grounding.prefetch import cancel, occupancy
     from strep.grounding.segment import segment_object
     from strep.grounding.table import table_plane
     from strep.scene import load_scene

@@ -91,16 +91,16 @@ def test_a_compiles_adapt_prefetches_the_occupancy_its_ground_stage_uses(
     world_case, skills, tmp_path, monkeypatch
 ) -> None:
     """A first compile's adapt starts the deployment occupancy in a forked child
-    (:mod:`strep.grounding.occupancy_prefetch`); the ground stage takes it: the same
+    (:mod:`strep.grounding.prefetch`); the ground stage takes it: the same
     binding and the same grounding, bit for bit, as computed in process."""
     from dataclasses import fields
 
     import pytest
 
-    from strep.grounding import occupancy_prefetch
+    from strep.grounding import prefetch
     from strep.stages import compile as stages
 
-    if not occupancy_prefetch.enabled():
+    if not prefetch.enabled():
         pytest.skip("prefetch needs fork and more than one core")
     monkeypatch.setenv("STREP_CACHE_DIR", str(tmp_path / "cache"))
     deploy = tmp_path / "deploy"
@@ -108,20 +108,20 @@ def test_a_compiles_adapt_prefetches_the_occupancy_its_ground_stage_uses(
     (deploy / "deployment.yaml").unlink(missing_ok=True)
     inputs = stages.load_inputs(skills(TASK), deploy, stages.CompileSettings())
     bound = stages.resolve_binding(inputs, tmp_path / "out", None)
-    assert bound.adapted and len(occupancy_prefetch._PENDING) == 1
+    assert bound.adapted and len(prefetch._CHILD) == 1
     assert _content(bound.binding) == _content(bind(skills(TASK), deploy).binding)
-    in_process = occupancy_prefetch.scene_occupancy
+    in_process = prefetch.scene_occupancy
     allowed = [False]
 
     def only_when_allowed(*args, **kwargs):
         assert allowed[0], "computed in process although the prefetch had it"
         return in_process(*args, **kwargs)
 
-    monkeypatch.setattr(occupancy_prefetch, "scene_occupancy", only_when_allowed)
+    monkeypatch.setattr(prefetch, "scene_occupancy", only_when_allowed)
     got = stages.ground(deploy, bound, tmp_path / "out")
-    assert not occupancy_prefetch._PENDING
+    assert not prefetch._CHILD
     allowed[0] = True
-    monkeypatch.setenv(occupancy_prefetch.ENV, "0")
+    monkeypatch.setenv(prefetch.ENV, "0")
     monkeypatch.setenv("STREP_CACHE", "0")  # not the occupancy the first call stored
     want = stages.ground(deploy, bound, tmp_path / "out")
     for f in fields(want.occupancy):
