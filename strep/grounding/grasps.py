@@ -61,6 +61,7 @@ from strep.grounding.errors import GroundingError
 from strep.grounding.fitting import fit_plane_ransac
 from strep.grounding.frames import object_cloud
 from strep.grounding.lift import camera_position, check_pixel, lift_pixel, pixel_depth, world_image
+from strep.grounding.memo import digest, scene_digest
 from strep.grounding.table import TablePlane, table_plane
 from strep.optimize.robot import GRIPPER_MAX_OPENING
 from strep.scene import Scene
@@ -139,6 +140,29 @@ class _Reject(Exception):
         self.partial = partial
 
 
+def _grasps_key(scene: Scene, reply: GraspReply, object_mask: np.ndarray) -> str:
+    mask = np.asarray(object_mask, dtype=bool)
+    return digest("grasps", scene_digest(scene), mask, reply.model_dump_json())
+
+
+def grasps_job(
+    scene: Scene, reply: GraspReply, object_mask: np.ndarray
+) -> tuple[str, list[GraspCandidate]]:
+    """(key, candidates) of ``grasp_candidates(scene, reply, object_mask)`` (the
+    prefetch child's job, :mod:`strep.grounding.prefetch`; raises as it does)."""
+    return _grasps_key(scene, reply, object_mask), grasp_candidates(scene, reply, object_mask)
+
+
+def _prefetched(
+    scene: Scene, reply: GraspReply, object_mask: np.ndarray
+) -> list[GraspCandidate] | None:
+    """The candidates the prefetch child computed for these inputs, if they arrived."""
+    from strep.grounding import prefetch
+
+    got = prefetch.take(_grasps_key(scene, reply, object_mask))
+    return None if got is prefetch.MISSING else list(got)
+
+
 def grasp_candidates(
     scene: Scene,
     reply: GraspReply,
@@ -152,8 +176,13 @@ def grasp_candidates(
     ``object_mask`` (H, W) bool: the manipulated object's segment in ``scene``;
     ``table_point`` (3,) [m] and ``table_normal`` (3,), world frame, give the supporting
     plane (estimated from the depth when both are None). Each candidate's ``T_world_tcp``
-    is a ``panda_hand_tcp`` pose (4, 4) in the world frame, metres.
+    is a ``panda_hand_tcp`` pose (4, 4) in the world frame, metres. Without a table given,
+    a compile's prefetch child may have computed them ahead (:func:`grasps_job`).
     """
+    if table_point is None and table_normal is None:
+        ahead = _prefetched(scene, reply, object_mask)
+        if ahead is not None:
+            return ahead
     mask = np.asarray(object_mask, dtype=bool)
     if mask.shape != scene.depth.shape:
         raise GroundingError(

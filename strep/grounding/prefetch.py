@@ -217,11 +217,14 @@ def start_deployment(
     mask: np.ndarray,
     table: TablePlane,
     contact_planes: Sequence[TablePlane] = (),
+    grasps: Any = None,
 ) -> bool:
     """Start the child for a compile's deployment scene: the joint refinement's normals
-    of the ``mask``'s cloud, the outlier-filtered cloud of ``mask``, then the occupancy
+    of the ``mask``'s cloud, the outlier-filtered cloud of ``mask``, the grasp candidates
+    of the ``grasps`` reply (a ``GraspReply``; None: not those), then the occupancy
     without ``mask`` (the manipulated object's segment), ``table`` and ``contact_planes``."""
     from strep.grounding.frames import cloud_job
+    from strep.grounding.grasps import grasps_job
     from strep.grounding.register import refine_normals_job
 
     planes = tuple(contact_planes)
@@ -231,7 +234,9 @@ def start_deployment(
         occ = scene_occupancy(scene, exclude=mask, table=table, contact_planes=planes)
         return key, {name: getattr(occ, name) for name in _OCCUPANCY_FIELDS}
 
-    jobs = [lambda: refine_normals_job(scene, mask), lambda: cloud_job(scene, mask)]
+    jobs: list[Job] = [lambda: refine_normals_job(scene, mask), lambda: cloud_job(scene, mask)]
+    if grasps is not None:
+        jobs.append(lambda: grasps_job(scene, grasps, mask))
     return start([*jobs, occupancy_job], expected=[key])
 
 

@@ -130,9 +130,9 @@ def bind(
     value (``path`` None): nothing is written (except live replies with ``--record``).
 
     ``prefetch`` (a compile's adapt): a forked child computes, as soon as their inputs
-    are known, the registration's deployment normals, the deployment object cloud and
-    the occupancy the compile's ground stage needs next (:mod:`strep.grounding.prefetch`;
-    the binding is the same, bit for bit)."""
+    are known, the registration's deployment normals, the deployment object cloud, the
+    grasp candidates and the occupancy the compile's ground stage needs next
+    (:mod:`strep.grounding.prefetch`; the binding is the same, bit for bit)."""
     from strep.geometry.target import matrix_to_pose
     from strep.grounding import source_cache
     from strep.grounding.memo import keep_only
@@ -264,7 +264,7 @@ def _ground_deployment(
         src_scene, src_reply.grounding.target, scene, reply.grounding.target, skill.geometry
     )
     if prefetch:
-        _start_prefetch(scene, manipulated, skill.geometry, target)
+        _start_prefetch(scene, manipulated, skill.geometry, target, grasps)
     if same_object(src_reply.grounding.manipulated.label, manipulated.label):
         obj = deployment_object_frame(
             src_scene, src_reply.grounding.manipulated, scene, manipulated
@@ -277,9 +277,10 @@ def _ground_deployment(
     return target, obj, how, grasp_candidates(scene, grasps, obj.mask)
 
 
-def _start_prefetch(scene: Any, cue: Any, geometry: Any, target: Any) -> None:
+def _start_prefetch(scene: Any, cue: Any, geometry: Any, target: Any, grasps: Any) -> None:
     """Start the deployment side's prefetch child (:mod:`strep.grounding.prefetch`: the
-    registration's normals, the object cloud, the ground stage's occupancy) from what is
+    registration's normals, the object cloud, the grasp candidates of the ``grasps``
+    reply, the ground stage's occupancy) from what is
     known now, the inputs those steps compute again (memoized, bit for bit): the
     manipulated object's segment (the object frame's own segmentation then finds it),
     the table plane and the target's contact plane. A failure here is left to the steps
@@ -297,7 +298,7 @@ def _start_prefetch(scene: Any, cue: Any, geometry: Any, target: Any) -> None:
     except GroundingError:
         return
     planes = contact_planes(geometry, target.to_model(), table)
-    prefetch.start_deployment(scene, mask=mask, table=table, contact_planes=planes)
+    prefetch.start_deployment(scene, mask=mask, table=table, contact_planes=planes, grasps=grasps)
 
 
 def _checked_axis(
