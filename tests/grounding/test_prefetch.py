@@ -12,13 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from strep.grounding import frames, memo, prefetch, register
+from strep.grounding import frames, grasps, memo, prefetch, register
 from strep.grounding.errors import GroundingError
 from strep.grounding.lift import mask_points
-from strep.grounding.occupancy import SceneOccupancy, scene_occupancy
+from strep.grounding.occupancy import scene_occupancy
 from strep.grounding.segment import segment_object
 from strep.grounding.table import TablePlane, table_plane
 from strep.scene import load_scene
+from strep.skill import validate_reply
 
 DEPLOY = Path(__file__).resolve().parents[2] / "examples" / "bottle_placement" / "deploy"
 
@@ -37,11 +38,15 @@ def _inputs():
     return scene, mask, table, (lifted,)
 
 
-def _same_occupancy(a: SceneOccupancy, b: SceneOccupancy) -> None:
-    for f in fields(SceneOccupancy):
+def _same_fields(a, b) -> None:
+    """Every field of two dataclasses equal: arrays by dtype, shape and bytes, models by
+    their dump, the rest by ``==`` and type."""
+    for f in fields(a):
         x, y = getattr(a, f.name), getattr(b, f.name)
         if isinstance(x, np.ndarray):
             _same_array(x, y)
+        elif hasattr(x, "model_dump"):
+            assert x.model_dump() == y.model_dump(), f.name
         else:
             assert type(x) is type(y) and x == y, f.name
 
@@ -75,8 +80,13 @@ def test_the_prefetched_values_are_the_in_process_ones(monkeypatch) -> None:
     want_normals = register.estimate_normals(
         D, radius=register.NORMAL_RADIUS_M, max_nn=register.NORMAL_MAX_NN
     )
+    reply = validate_reply("grasps", (DEPLOY / "vlm" / "grasps.json").read_bytes(), origin="g")
+    want_grasps = grasps.grasp_candidates(scene, reply, mask)
     _clear_memos()
-    assert prefetch.start_deployment(scene, mask=mask, table=table, contact_planes=planes)
+    started = prefetch.start_deployment(
+        scene, mask=mask, table=table, contact_planes=planes, grasps=reply
+    )
+    assert started
     (child,) = prefetch._CHILD
     assert child.reader is not None
     child.reader.join()  # all three sent (the consumers below do not wait for two of them)
@@ -84,12 +94,17 @@ def test_the_prefetched_values_are_the_in_process_ones(monkeypatch) -> None:
     monkeypatch.setattr(prefetch, "scene_occupancy", _fail)
     monkeypatch.setattr(register, "estimate_normals", _fail)
     monkeypatch.setattr(frames, "mask_points", _fail)
+    monkeypatch.setattr(grasps, "_grasp", _fail)
     _same_array(register.refine_normals(D), want_normals)
     again, *_ = _inputs()  # another scene object of the same content, as ground loads it
     _clear_memos()
     _same_array(frames.object_cloud(again, mask.copy(), cue="bottle"), want_cloud)
+    got_grasps = grasps.grasp_candidates(again, reply, mask.copy())
+    assert len(got_grasps) == len(want_grasps) > 0
+    for a, b in zip(got_grasps, want_grasps, strict=True):
+        _same_fields(a, b)
     got = prefetch.occupancy(again, exclude=mask.copy(), table=table, contact_planes=planes)
-    _same_occupancy(got, want_occ)
+    _same_fields(got, want_occ)
     assert not prefetch._CHILD and _gone(child.pid)
 
 
@@ -98,7 +113,7 @@ def test_other_inputs_are_computed_in_process_and_the_child_ended() -> None:
     assert prefetch.start_deployment(scene, mask=mask, table=table, contact_planes=planes)
     (child,) = prefetch._CHILD
     got = prefetch.occupancy(scene, exclude=mask, table=table)  # without the contact plane
-    _same_occupancy(got, scene_occupancy(scene, exclude=mask, table=table))
+    _same_fields(got, scene_occupancy(scene, exclude=mask, table=table))
     assert not prefetch._CHILD and _gone(child.pid)
 
 
