@@ -486,15 +486,22 @@ class SceneClearance:
         T = sets[0].pose.shape[0]
         centres = [frame_points(s.pose, s.cl.groups.joint, s.cl.groups.centre) for s in sets]
         dg = self._split_distance([c.reshape(-1, 3) for c in centres])
+        none = np.zeros(0, int)
         open_rows = []
         for s, d in zip(sets, dg, strict=True):
             gr = s.cl.groups
             open_g = ~(d.reshape(T, -1) - L * gr.radius > s.group_bound + 1e-9)  # (T, G)
+            if not open_g.any():  # every group clear: no cluster to test
+                open_rows.append((none, none, np.zeros((0, 3))))
+                continue
             tn, cn = np.nonzero(open_g[:, gr.of])
             open_rows.append((tn, cn, frame_points(s.pose, s.cl.joint, s.cl.centre)[tn, cn]))
         dc = self._split_distance([cc for _, _, cc in open_rows])
         out = []
         for s, (tn, cn, _), d in zip(sets, open_rows, dc, strict=True):
+            if not tn.size:
+                out.append((none, none))
+                continue
             bound = np.broadcast_to(s.bound, (T, s.cl.joint.size))
             near = ~(d - L * s.cl.radius[cn] > bound[tn, cn] + 1e-9)
             out.append(s.cl.members(tn[near], cn[near]))
