@@ -84,6 +84,46 @@ def solve_ik(
         tol_rot = max(tol_rot, panda.description.ik_rotation_tolerance_rad)
         w_rot = panda.description.ik_rotation_weight
     res = _PoseResidual(panda, T_target, data, w_rot)
+    return _iterate(res, panda, q_init, max_iters, tol_pos, tol_rot, damping, max_step)
+
+
+def solve_ik_free_axis(
+    panda: RobotModel,
+    T_world_tool: np.ndarray,
+    q_init: np.ndarray,
+    T_tcp_tool: np.ndarray,
+    axis_tool: np.ndarray,
+    *,
+    max_iters: int = 200,
+    tol_pos: float = 1e-4,
+    tol_rot: float = 1e-3,
+    data: Any | None = None,
+) -> IkResult:
+    """IK of a tool frame rigidly attached to the TCP (``T_tcp_tool`` (4, 4), e.g. a held
+    object) to the (4, 4) world pose ``T_world_tool``, up to a rotation about the tool's
+    ``axis_tool`` (3,) through its origin (a 5D target: the tool origin and the axis
+    direction). The same damped least squares, joint limits and line search as
+    :func:`solve_ik`; ``position_error_m`` is the distance of the tool origin to the
+    target's, ``rotation_error_rad`` the rotation error without its component about the
+    axis."""
+    T_target = np.asarray(T_world_tool, dtype=float)
+    if T_target.shape != (4, 4) or not np.isfinite(T_target).all():
+        raise ValueError("solve_ik_free_axis: T_world_tool must be a finite (4, 4) matrix")
+    res = _FreeAxisResidual(panda, T_target, data, T_tcp_tool, axis_tool)
+    return _iterate(res, panda, q_init, max_iters, tol_pos, tol_rot, 1e-6, 0.5)
+
+
+def _iterate(
+    res: _PoseResidual,
+    panda: RobotModel,
+    q_init: np.ndarray,
+    max_iters: int,
+    tol_pos: float,
+    tol_rot: float,
+    damping: float,
+    max_step: float,
+) -> IkResult:
+    """The damped least-squares iterations of :func:`solve_ik` on the error ``res``."""
     lo, hi = panda.q_lower, panda.q_upper
     box = _Box(lo, hi)
     q = np.clip(np.asarray(q_init, dtype=float).copy(), lo, hi)
@@ -182,6 +222,53 @@ class _PoseResidual:
         J_local = pin.computeFrameJacobian(self.model, self.d, q, self.fid, pin.LOCAL)
         J = pin.Jlog6(iMd.inverse()) @ J_local
         return J if self.W is None else self.W[:, None] * J
+
+
+class _FreeAxisResidual(_PoseResidual):
+    """The error of a tool frame attached to the TCP (``T_tcp_tool``), e =
+    log6(T_tool^-1 T_target) (6,) in the current tool frame with the rotation about the
+    unit ``axis`` (tool frame) removed (rows projected onto the plane normal to it)."""
+
+    def __init__(
+        self,
+        panda: RobotModel,
+        T_target: np.ndarray,
+        data: Any | None,
+        T_tcp_tool: np.ndarray,
+        axis: np.ndarray,
+    ):
+        super().__init__(panda, T_target, data, 1.0)
+        pin = self.pin
+        T = np.asarray(T_tcp_tool, dtype=float)
+        self.M_tcp_tool = pin.SE3(T[:3, :3], T[:3, 3])
+        #: twist in the TCP frame -> the same twist in the tool frame
+        self.Ad_tool_tcp = self.M_tcp_tool.inverse().action
+        a = np.asarray(axis, dtype=float)
+        a = a / np.linalg.norm(a)
+        self.proj = np.eye(3) - np.outer(a, a)
+
+    def error(self, qq: np.ndarray) -> tuple[np.ndarray, Any]:
+        """(e (6,), T_tool^-1 T_target) at ``qq``; updates the kinematics."""
+        self._fk(self.model, self.d, qq)
+        self.oMtool = self.oMtcp * self.M_tcp_tool
+        iMd = self.oMtool.actInv(self.oMdes)
+        e = self._log6(iMd).vector.copy()
+        e[3:] = self.proj @ e[3:]
+        return e, iMd
+
+    def pose_err(self, e: np.ndarray) -> tuple[float, float]:
+        """(tool origin distance m, rotation error without the free axis rad)."""
+        dpos = self.oMtool.translation - self.p_target
+        return math.sqrt(dpos.dot(dpos)), math.sqrt(e[3:].dot(e[3:]))
+
+    def jacobian(self, q: np.ndarray, iMd: Any) -> np.ndarray:
+        """(6, nj) at ``q``, in :class:`_PoseResidual`'s convention (the steps use it as
+        ``-d e / d q``)."""
+        pin = self.pin
+        J_local = pin.computeFrameJacobian(self.model, self.d, q, self.fid, pin.LOCAL)
+        J = pin.Jlog6(iMd.inverse()) @ (self.Ad_tool_tcp @ J_local)
+        J[3:] = self.proj @ J[3:]
+        return J
 
 
 _EYE6 = np.eye(6)

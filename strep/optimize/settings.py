@@ -272,6 +272,14 @@ class ProblemSettings(_Section):
         description="Initial guess: IK at every k-th knot, joint-space interpolation "
         "between (0 = automatic, about 34 IK solves per trajectory).",
     )
+    guess_free_axis: bool = Field(
+        False,
+        description="Initial guess: at the knots of an aligned or anti-aligned "
+        "axis_constrained phase, IK of the held object up to its rotation about the axis "
+        "(a 5D target) instead of the TCP pose the chained orientation fixes (off by "
+        "default: the same SQP iterations summed over the replayed quick bench, "
+        "docs/optimizer.md).",
+    )
     candidate_workers: int = Field(
         0,
         ge=0,
@@ -332,6 +340,14 @@ class SqpSettings(_Section):
         ge=0,
         description="Second-order corrections of a trial point that raises the merit, at "
         "most (each a per-knot Gauss-Newton projection and one evaluation; 0 = none).",
+    )
+    reject_growth_cap: float = Field(
+        1.0,
+        ge=1.0,
+        description="A rejected step multiplies the damping by 8 * min(max(-ratio, 1), "
+        "this), ratio the gain ratio (1 = always x8, the default; 8 measured: 5 % fewer "
+        "SQP iterations on the replayed quick bench, the bundled bottle's slow candidate "
+        "17 -> 29, docs/optimizer.md).",
     )
     merit_penalty: float = Field(
         1.0,

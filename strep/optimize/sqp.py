@@ -27,7 +27,13 @@ import numpy as np
 
 from strep.geometry.se3 import R_min
 from strep.optimize.collision import SphereModel, load_sphere_model
-from strep.optimize.ik import IkResult, pose_errors, solve_ik, solve_ik_multistart
+from strep.optimize.ik import (
+    IkResult,
+    pose_errors,
+    solve_ik,
+    solve_ik_free_axis,
+    solve_ik_multistart,
+)
 from strep.optimize.kinematics import TrajectoryKinematics, compute_kinematics
 from strep.optimize.linear_terms import (
     joint_limit_violations,
@@ -202,7 +208,7 @@ def _constrained_target(R_prev: np.ndarray, spec: PhaseSpec, R_ref: np.ndarray) 
 
 
 def initial_guess(
-    ctx: OptimizerContext, q0: np.ndarray, T_tcp_obj: np.ndarray
+    ctx: OptimizerContext, q0: np.ndarray, T_tcp_obj: np.ndarray, *, free_axis: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """IK of the TCP targets T_target_obj @ inv(T_tcp_obj) along the knots, each seeded
     from the previous solved knot; knot 0 is ``q0``.
@@ -210,12 +216,13 @@ def initial_guess(
     The object target takes the reference position and an orientation that uses the
     phase's rotational freedom (:func:`_constrained_target`, chained from the previous
     target). IK runs at every ``guess_stride``-th knot (and the last); the knots between
-    are interpolated linearly in joint space — the SQP refines them anyway.
+    are interpolated linearly in joint space — the SQP refines them anyway. With
+    ``free_axis`` the knots of an aligned or anti-aligned axis_constrained phase solve
+    for the held object up to its rotation about the axis (:func:`_guess_knot`).
     Returns (Q (T, nj), ik_ok (T,) bool: IK reached the target at that knot or both
     neighbouring solved knots did).
     """
     s = ctx.settings
-    T_obj_tcp = np.linalg.inv(T_tcp_obj)
     ref = ctx.reference.T_world_obj[ctx.schedule.sample_index]
     n = ctx.schedule.n_knots
     stride = s.problem.guess_stride if s.problem.guess_stride > 0 else max(1, int(np.ceil(n / 34)))
@@ -231,15 +238,8 @@ def initial_guess(
     ok_solved = np.ones(solve_at.size, dtype=bool)
     Q_solved[0] = q0
     for i in range(1, solve_at.size):
-        res = solve_ik(
-            ctx.panda,
-            targets[solve_at[i]] @ T_obj_tcp,
-            Q_solved[i - 1],
-            max_iters=15,
-            tol_pos=5e-4,
-            tol_rot=5e-3,
-            data=ctx.data,
-        )
+        k = int(solve_at[i])
+        res = _guess_knot(ctx, targets[k], T_tcp_obj, Q_solved[i - 1], k, free_axis)
         Q_solved[i] = res.q
         ok_solved[i] = res.success
     knots = np.arange(n)
@@ -249,6 +249,57 @@ def initial_guess(
     ok = ok_solved[seg] & ok_solved[seg_next]
     ok[solve_at] = ok_solved
     return Q, ok
+
+
+def _free_axis(spec: PhaseSpec) -> np.ndarray | None:
+    """The object axis e (3,) (object frame) about which a phase leaves the rotation free
+    (an aligned or anti-aligned axis_constrained phase not fixed from the video), else
+    None."""
+    if (
+        spec.mode != OrientationMode.axis_constrained
+        or spec.fixed_residual
+        or spec.axis_object is None
+        or spec.relation == Relation.perpendicular
+    ):
+        return None
+    return np.asarray(spec.axis_object, dtype=float)
+
+
+def _guess_knot(
+    ctx: OptimizerContext,
+    target_obj: np.ndarray,
+    T_tcp_obj: np.ndarray,
+    seed: np.ndarray,
+    knot: int,
+    free_axis: bool,
+) -> IkResult:
+    """IK of one knot of the initial guess from ``seed`` (nj,) [rad]: the TCP to
+    ``target_obj @ inv(T_tcp_obj)`` (world, (4, 4)); with ``free_axis``, at a knot of a
+    phase that leaves the rotation about an object axis free, the held object to
+    ``target_obj`` up to that rotation (:func:`strep.optimize.ik.solve_ik_free_axis`)."""
+    spec = ctx.reference.phases[int(ctx.schedule.phase[knot])]
+    axis = _free_axis(spec) if free_axis else None
+    if axis is not None:
+        return solve_ik_free_axis(
+            ctx.panda,
+            target_obj,
+            seed,
+            T_tcp_obj,
+            axis,
+            max_iters=15,
+            tol_pos=5e-4,
+            tol_rot=5e-3,
+            data=ctx.data,
+        )
+    return solve_ik(
+        ctx.panda,
+        target_obj @ np.linalg.inv(T_tcp_obj),
+        seed,
+        max_iters=15,
+        tol_pos=5e-4,
+        tol_rot=5e-3,
+        data=ctx.data,
+    )
 
 
 @dataclass(frozen=True)
@@ -377,7 +428,7 @@ def _initial_knots(
         )
         Q[0] = q0
         return Q, np.ones(sched.n_knots, dtype=bool)
-    Q, ik_ok = initial_guess(ctx, q0, T_tcp_obj)
+    Q, ik_ok = initial_guess(ctx, q0, T_tcp_obj, free_axis=ctx.settings.problem.guess_free_axis)
     n_failed = int(np.sum(~ik_ok))
     if n_failed:
         notes.append(
@@ -474,7 +525,7 @@ def _sqp_iteration(
         trace.append(_trace_entry(st, ev_new, merit_old, ratio, step, accepted, sol))
     if accepted:
         return _accept(ctx.settings, st, Q_new, ev_new, ratio, actual, merit_old, step)
-    return _reject(ctx.settings, st, step)
+    return _reject(ctx.settings, st, step, ratio)
 
 
 def _trial_point(
@@ -561,10 +612,12 @@ def _accept(
     return False
 
 
-def _reject(s: OptimizerSettings, st: _SqpState, step: float) -> bool:
-    """Refuse the step and raise the damping; True when the step was already below the
-    tolerance (converged) or the damping reached its cap (stalled)."""
-    st.mu = min(st.mu * 8.0, s.sqp.damping_max)
+def _reject(s: OptimizerSettings, st: _SqpState, step: float, ratio: float) -> bool:
+    """Refuse the step and raise the damping (x8, or x8 min(-ratio,
+    ``sqp.reject_growth_cap``) after a gain ``ratio`` below -1); True when the step was
+    already below the tolerance (converged) or the damping reached its cap (stalled)."""
+    growth = 8.0 * (min(-ratio, s.sqp.reject_growth_cap) if ratio < -1.0 else 1.0)
+    st.mu = min(st.mu * growth, s.sqp.damping_max)
     if step < s.sqp.tol_step_rad:
         st.status = "converged"
         return True
