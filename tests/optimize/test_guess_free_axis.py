@@ -84,7 +84,9 @@ def test_the_free_axis_guess_tracks_positions_and_the_axis_at_every_solved_knot(
         T0, n_samples=120, yaw_total=-4.0, place_mode=OrientationMode.axis_constrained
     )
     ctx = OptimizerContext.create(
-        ref, settings=OptimizerSettings(), object_points_obj=box_points((0.03, 0.03, 0.05)),
+        ref,
+        settings=OptimizerSettings(),
+        object_points_obj=box_points((0.03, 0.03, 0.05)),
         table_z=0.0,
     )
     grasp = top_grasps(T0, 1)[0]
