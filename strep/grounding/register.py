@@ -24,8 +24,10 @@ from strep.geometry.se3 import make_pose
 from strep.grounding.errors import GroundingError
 from strep.grounding.lift import mask_points, pixel_depths
 from strep.grounding.match import DEFAULT_MATCHER, Matcher, get_matcher
+from strep.grounding.memo import digest
 from strep.grounding.segment import DEFAULT_SEGMENTER, Segmenter, segment_object
 from strep.grounding.table import table_plane
+from strep.interrupts import interrupts_deferred
 from strep.scene import Scene
 
 #: Minimum 2D correspondences and 3D RANSAC inliers for a registration.
@@ -476,15 +478,16 @@ def joint_refine(
     """
     from scipy.spatial import cKDTree
 
-    S, D = voxel_down_sample(src_pts, 0.003), voxel_down_sample(dep_pts, 0.003)
-    N = estimate_normals(D, radius=0.015, max_nn=30)
+    S, D = voxel_down_sample(src_pts, REFINE_VOXEL_M), voxel_down_sample(dep_pts, REFINE_VOXEL_M)
+    N = refine_normals(D)
     tree = cKDTree(D)
     T = T0.copy()
     fitness = 0.0
     for _ in range(iterations):
         R, t = T[:3, :3], T[:3, 3]
         s = S @ R.T + t
-        dist, j = tree.query(s, distance_upper_bound=max_dist, workers=-1)  # threads: same result
+        with interrupts_deferred():  # threads (same result): Ctrl-C after they are joined
+            dist, j = tree.query(s, distance_upper_bound=max_dist, workers=-1)
         ok = np.isfinite(dist)
         fitness = float(ok.mean())
         s, d, n = s[ok], D[j[ok]], N[j[ok]]
@@ -509,6 +512,35 @@ def joint_refine(
         if np.linalg.norm(x[:3]) < 1e-5 and np.linalg.norm(x[3:]) < 1e-6:
             break
     return T, fitness
+
+
+#: The joint refinement's voxel (m) and its deployment normals' neighbourhood (m, points).
+REFINE_VOXEL_M = 0.003
+NORMAL_RADIUS_M = 0.015
+NORMAL_MAX_NN = 30
+
+
+def _normals_key(D: np.ndarray) -> str:
+    return digest("refine normals", D, NORMAL_RADIUS_M, NORMAL_MAX_NN)
+
+
+def refine_normals(D: np.ndarray) -> np.ndarray:
+    """The joint refinement's normals (N, 3) of the downsampled deployment cloud ``D``:
+    :func:`estimate_normals`, or the same values computed ahead by a compile's
+    prefetch child (:mod:`strep.grounding.prefetch`) when they have arrived."""
+    from strep.grounding import prefetch
+
+    got = prefetch.take(_normals_key(D))
+    if got is not prefetch.MISSING:
+        return np.asarray(got)
+    return estimate_normals(D, radius=NORMAL_RADIUS_M, max_nn=NORMAL_MAX_NN)
+
+
+def refine_normals_job(dep_scene: Scene, dep_mask: np.ndarray) -> tuple[str, np.ndarray]:
+    """(key, normals) as :func:`joint_refine` of :func:`register_masks` computes them
+    for the deployment segment ``dep_mask`` (the prefetch child's job)."""
+    D = voxel_down_sample(mask_points(dep_scene, dep_mask), REFINE_VOXEL_M)
+    return _normals_key(D), estimate_normals(D, radius=NORMAL_RADIUS_M, max_nn=NORMAL_MAX_NN)
 
 
 def voxel_down_sample(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -549,7 +581,8 @@ def estimate_normals(points: np.ndarray, *, radius: float, max_nn: int) -> np.nd
     if n == 0:
         return pts.reshape(0, 3)
     k = min(max_nn, n)
-    dist, j = cKDTree(pts).query(pts, k=k, distance_upper_bound=radius, workers=-1)
+    with interrupts_deferred():  # threads: Ctrl-C after they are joined
+        dist, j = cKDTree(pts).query(pts, k=k, distance_upper_bound=radius, workers=-1)
     dist, j = dist.reshape(n, k), j.reshape(n, k)
     ok = np.isfinite(dist)
     cnt = ok.sum(axis=1)
