@@ -71,8 +71,11 @@ def _settings(captured: Any, sets: list[str]) -> Any:
     data.setdefault("problem", {})["candidate_workers"] = 1
     for s in sets:
         key, value = s.split("=", 1)
-        part, field = key.split(".")
-        data.setdefault(part, {})[field] = json.loads(value)
+        *parts, field = key.split(".")  # part.field or part.section.field
+        node = data
+        for part in parts:
+            node = node.setdefault(part, {})
+        node[field] = json.loads(value)
     return OptimizerSettings.model_validate(data)
 
 

@@ -306,6 +306,41 @@ def accumulate_residuals(
     return H[0], g, cons
 
 
+#: Constraint blocks named ``<hinge term><NEAR_SUFFIX>`` hold near-contact rows.
+NEAR_SUFFIX = ":near"
+#: The bound of an unused near-contact slot (0 dq <= UNUSED_SLOT): OSQP's infinity, but
+#: finite, so a warm start that holds the slot gives a finite multiplier (0 * inf = NaN).
+UNUSED_SLOT = 1e30
+
+
+def near_contact_rows(
+    residuals: Sequence[Residual], blk: ConstraintBlock, n_knots: int, n_joints: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The QP rows of block ``blk`` (``m`` slots at every knot) from the near-contact rows
+    of its hinge term (:func:`strep.optimize.terms.hinge_residual`: weight 0, finite
+    ``upper``): per knot the ``m`` closest to their bound (largest r), each
+    ``J dq_t <= upper - r``; unused slots are ``0 dq <= UNUSED_SLOT``. Returns J (T, m, nj)
+    and the upper bounds (T m,); the lower bounds are -UNUSED_SLOT. A hinge term with no residual
+    (no occupancy, say) leaves every slot unused."""
+    name = blk.name[: -len(NEAR_SUFFIX)]
+    J = np.zeros((n_knots, blk.m, n_joints))
+    u = np.full((n_knots, blk.m), UNUSED_SLOT)
+    res = next((r for r in residuals if r.name == name), None)
+    if res is None or res.upper is None or res.J is None or not res.r.shape[0]:
+        return J, u.ravel()
+    rows = np.nonzero(np.isfinite(res.upper[:, 0]))[0]
+    t, r = res.knots[rows], res.r[rows, 0]
+    order = np.lexsort((-r, t))  # by knot, then the closest first
+    rows, t = rows[order], t[order]
+    first = np.searchsorted(t, t, side="left")
+    rank = np.arange(t.size) - first
+    keep = rank < blk.m
+    rows, t, rank = rows[keep], t[keep], rank[keep]
+    J[t, rank] = res.J[rows, 0]
+    u[t, rank] = res.upper[rows, 0] - res.r[rows, 0]
+    return J, u.ravel()
+
+
 def build_qp(
     pattern: QpPattern,
     residuals: Sequence[Residual],
@@ -321,7 +356,8 @@ def build_qp(
     ``residuals`` (costs and constraints alike).
 
     ``dq_velocity_max`` (T-1, nj): hard bound on ``|q_{t+1} - q_t|``. Joint bounds
-    ``q_lower``/``q_upper`` (nj,).
+    ``q_lower``/``q_upper`` (nj,). A block ``"<hinge>:near"`` of the pattern holds the
+    near-contact rows of that hinge term (:func:`near_contact_rows`).
     """
     T, nj = Q.shape
     H, g, cons = accumulate_banded(residuals, T, nj, band=pattern.band)
@@ -338,6 +374,12 @@ def build_qp(
     uv = (dq_velocity_max - dQ).ravel()
     term_rows, lc, uc = [], [], []
     for blk in pattern.constraint_blocks:
+        if blk.name.endswith(NEAR_SUFFIX):
+            J_near, u_near = near_contact_rows(residuals, blk, T, nj)
+            term_rows.append(J_near.reshape(-1))
+            lc.append(np.full(u_near.size, -UNUSED_SLOT))
+            uc.append(u_near)
+            continue
         res = next((c for c in cons if c.name == blk.name), None)
         if res is None or res.J is None or res.lower is None or res.upper is None:
             raise ValueError(f"build_qp: constraint term {blk.name!r} missing from residuals")

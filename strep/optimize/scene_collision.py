@@ -58,7 +58,15 @@ from strep.optimize.collision import SphereModel, load_sphere_model, sphere_cent
 from strep.optimize.kinematics import TrajectoryKinematics, compute_kinematics
 from strep.optimize.robot import RobotModel
 from strep.optimize.settings import OptimizerSettings, TermKind
-from strep.optimize.terms import Residual, _ranges, _rowwise_point_jacobian, held_points
+from strep.optimize.terms import (
+    NearRows,
+    Residual,
+    _ranges,
+    _rowwise_point_jacobian,
+    held_points,
+    hinge_residual,
+    near_rows,
+)
 
 if TYPE_CHECKING:
     from strep.grounding.occupancy import SceneOccupancy
@@ -375,7 +383,8 @@ class SceneClearance:
     ``point_bound`` (T, K) b_{t,k}, m; ``held_clusters`` those points in balls (object
     frame); ``T_tcp_obj`` the rigid grasp. ``field`` phi (the voxel field of ``occupancy``
     made exact near the surface, :mod:`strep.optimize.scene_distance`; None: the voxel
-    field itself).
+    field itself). ``near``: elements and points within ``near.within`` m of their bounds
+    give near-contact rows (:func:`~strep.optimize.terms.hinge_residual`).
 
     Only what can be active is evaluated point by point: a ball of surface or held points
     whose centre is farther from the scene than the field's Lipschitz constant times its
@@ -399,6 +408,7 @@ class SceneClearance:
     weight: float
     tol: float
     field: NearSurfaceField | None = None
+    near: NearRows | None = None
     name: str = "scene"
     kind: TermKind = "cost"
 
@@ -416,6 +426,11 @@ class SceneClearance:
     def link(self) -> tuple[str, ...]:
         """(E,) link name per robot element."""
         return tuple(self.spheres.link[int(i)] for i in self.sphere_idx) + self.surface.link
+
+    @property
+    def _within(self) -> float:
+        """How far from their bounds rows are taken (near-contact rows), m; 0: off."""
+        return 0.0 if self.near is None else self.near.within
 
     @property
     def joint(self) -> np.ndarray:
@@ -529,10 +544,23 @@ class SceneClearance:
         sets = []
         if cull and P:
             sets.append(
-                _CullSet(sf.clusters, kin.oMi, self._surface_bound, self._surface_group_bound)
+                _CullSet(
+                    sf.clusters,
+                    kin.oMi,
+                    self._surface_bound + self._within,
+                    self._surface_group_bound + self._within,
+                )
             )
         if cull and K:
-            sets.append(_CullSet(self.held_clusters, T_obj[:, None], *self._held_bound))
+            held_bound, held_group_bound = self._held_bound
+            sets.append(
+                _CullSet(
+                    self.held_clusters,
+                    T_obj[:, None],
+                    held_bound + self._within,
+                    held_group_bound + self._within,
+                )
+            )
         near = iter(self._near_sets(sets))
         t_idx, p_idx = next(near) if cull and P else self._all_rows(T, P)
         tk, kk = next(near) if cull and K else self._all_rows(T, K)
@@ -595,22 +623,22 @@ class SceneClearance:
     def _active(self, kin: TrajectoryKinematics) -> _Active:
         """The hinge's active rows, knot-major as ``np.nonzero`` of the dense gaps
         (:meth:`_sparse_gaps`) orders them, from the evaluated rows only: elements
-        (not exempt) and held points closer than their bounds. phi without its gradient
-        in one call for the elements and the held points (point by point: the values of
-        two calls)."""
+        (not exempt) and held points closer than their bounds + ``near``. phi without its
+        gradient in one call for the elements and the held points (point by point: the
+        values of two calls)."""
         rows = self._rows(kin, cull=CULL)
         t, e, tk, kk, pts = rows.t, rows.e, rows.tk, rows.kk, rows.held
         bound_k = self.point_bound[tk, kk]
         d, _ = self.phi(
             np.concatenate([rows.pos, pts[tk, kk]]),
-            np.concatenate([self.bound[e], bound_k]),
+            np.concatenate([self.bound[e], bound_k]) + self._within,
             gradient=False,
         )
         gap = self.bound[e] - d[: t.size]  # = _sparse_gaps' elem, row by row
-        ae = np.nonzero((gap > 0) & ~self.exempt[t, e])[0]
+        ae = np.nonzero((gap > -self._within) & ~self.exempt[t, e])[0]
         ae = ae[np.argsort(t[ae] * self.bound.size + e[ae], kind="stable")]
         gap_k = bound_k - d[t.size :]
-        ak = np.nonzero(gap_k > 0)[0]
+        ak = np.nonzero(gap_k > -self._within)[0]
         ak = ak[np.argsort(tk[ak] * pts.shape[1] + kk[ak], kind="stable")]
         return _Active(t[ae], e[ae], gap[ae], rows.pos[ae], tk[ak], kk[ak], gap_k[ak], pts)
 
@@ -620,22 +648,21 @@ class SceneClearance:
         a = self._active(kin)
         te, ee, tk, kk = a.t_elem, a.elem, a.t_point, a.point
         knots = np.concatenate([te, tk])
-        r = np.concatenate([a.elem_gap, a.point_gap])[:, None]
+        gap = np.concatenate([a.elem_gap, a.point_gap])
         J = None
         if jacobian and not knots.size:
             J = np.zeros((0, 1, kin.n_joints))  # nothing within its bound
         elif jacobian:
             pk = a.held[tk, kk]
-            ge = self._active_gradient(a.elem_pos, self.bound[ee])
-            gk = self._active_gradient(pk, self.point_bound[tk, kk])
+            ge = self._active_gradient(a.elem_pos, self.bound[ee] + self._within)
+            gk = self._active_gradient(pk, self.point_bound[tk, kk] + self._within)
             Je = _rowwise_point_jacobian(kin, te, a.elem_pos, self.joint[ee])  # (R, 3, 7)
             Jk = _rowwise_point_jacobian(kin, tk, pk, np.full(tk.shape, 7))
             # r = bound - phi(p): dr/dq = -grad phi^T J_p
             Je_r = -np.einsum("ri,rij->rj", ge, Je)
             Jk_r = -np.einsum("ri,rij->rj", gk, Jk)
             J = np.concatenate([Je_r, Jk_r])[:, None, :]
-        w = np.full_like(r, self.weight)
-        return Residual(self.name, self.kind, knots, r, J, w, hinge=True)
+        return hinge_residual(self.name, knots, gap, J, self.weight, self.near)
 
     def penetrations(
         self, kin: TrajectoryKinematics, *, cull: bool | None = None
@@ -732,6 +759,7 @@ def scene_clearance(
         weight=s.w_scene,
         tol=s.scene_tol_m,
         field=field,
+        near=near_rows(s.terms.scene),
     )
 
 

@@ -46,7 +46,12 @@ class SceneBuilder:
     """The scene term, when there is an occupancy and ``terms.scene`` is on and weighted."""
 
     def layout(self, settings: OptimizerSettings, n_knots: int) -> TermLayout:
-        return TermLayout()
+        sc = settings.terms.scene
+        if not (sc.enabled and sc.weight > 0):
+            return TermLayout()
+        from strep.optimize.terms import near_layout
+
+        return near_layout("scene", sc, n_knots)  # empty slots when there is no occupancy
 
     def build(self, inputs: TermInputs) -> list[Term]:
         sc = inputs.settings.terms.scene

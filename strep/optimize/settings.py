@@ -143,6 +143,23 @@ class SelfCollisionSettings(_Section):
     tol_m: float = Field(
         0.005, ge=0, description="Reported as violated when spheres overlap by more, m."
     )
+    near_m: float = Field(
+        0.0,
+        ge=0,
+        description="Near-contact rows: a sphere pair within this of its bound "
+        "(not yet active) "
+        "also enter the SQP's QP as linear inequalities gap + J dq <= near_step_m (at most "
+        "near_slots per knot, the closest first; the cost is unchanged), so a step cannot "
+        "run into contact the model did not hold, m; 0: off.",
+    )
+    near_slots: int = Field(
+        4, ge=1, description="Near-contact rows per knot in the QP (the closest), when near_m > 0."
+    )
+    near_step_m: float = Field(
+        0.002,
+        ge=0,
+        description="How far one SQP step may move a near-contact row past its bound, m.",
+    )
 
 
 class TableSettings(_Section):
@@ -168,6 +185,23 @@ class TableSettings(_Section):
     )
     tol_m: float = Field(
         0.003, ge=0, description="Reported as violated when below the bound by more, m."
+    )
+    near_m: float = Field(
+        0.0,
+        ge=0,
+        description="Near-contact rows: a link sphere or held point within this of its bound "
+        "(not yet active) "
+        "also enter the SQP's QP as linear inequalities gap + J dq <= near_step_m (at most "
+        "near_slots per knot, the closest first; the cost is unchanged), so a step cannot "
+        "run into contact the model did not hold, m; 0: off.",
+    )
+    near_slots: int = Field(
+        4, ge=1, description="Near-contact rows per knot in the QP (the closest), when near_m > 0."
+    )
+    near_step_m: float = Field(
+        0.002,
+        ge=0,
+        description="How far one SQP step may move a near-contact row past its bound, m.",
     )
 
 
@@ -232,6 +266,23 @@ class SceneSettings(_Section):
         ge=0,
         description="The exact near-surface distance is lowered by this sensor margin (the "
         "surface between two neighbouring depth samples can be nearer than either), m.",
+    )
+    near_m: float = Field(
+        0.0,
+        ge=0,
+        description="Near-contact rows: a robot element or held point within this of its bound "
+        "(not yet active) "
+        "also enter the SQP's QP as linear inequalities gap + J dq <= near_step_m (at most "
+        "near_slots per knot, the closest first; the cost is unchanged), so a step cannot "
+        "run into contact the model did not hold, m; 0: off.",
+    )
+    near_slots: int = Field(
+        4, ge=1, description="Near-contact rows per knot in the QP (the closest), when near_m > 0."
+    )
+    near_step_m: float = Field(
+        0.002,
+        ge=0,
+        description="How far one SQP step may move a near-contact row past its bound, m.",
     )
 
 

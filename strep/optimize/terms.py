@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -223,13 +224,15 @@ class SelfCollision:
     """Self-collision penalty on the sphere model: w * max(0, d_safe - d)^2 per pair.
 
     d = ||c_a - c_b|| - r_a - r_b for sphere pairs of links the SRDF does not exclude;
-    weight [cost]/[m^2]. Only pairs within d_safe of contact produce rows.
+    weight [cost]/[m^2]. Only pairs within d_safe of contact produce rows (within
+    d_safe + ``near.within``: near-contact rows, :func:`hinge_residual`).
     """
 
     spheres: SphereModel
     weight: float
     d_safe: float
     tol: float
+    near: NearRows | None = None
     name: str = "self_collision"
     kind: TermKind = "cost"
 
@@ -242,25 +245,25 @@ class SelfCollision:
         return d, c
 
     def _active(self, kin: TrajectoryKinematics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The pairs closer than d_safe, knot-major as ``np.nonzero`` of :meth:`distances`
-        gives them: knots (R,), pairs (R,), clearances d (R,) m, computed only for the
-        pairs whose links' balls are within d_safe (:meth:`LinkBalls.open_pairs`; each d
-        the same value as in :meth:`distances`)."""
+        """The pairs closer than d_safe + near, knot-major as ``np.nonzero`` of
+        :meth:`distances` gives them: knots (R,), pairs (R,), clearances d (R,) m, computed
+        only for the pairs whose links' balls are within d_safe + near
+        (:meth:`LinkBalls.open_pairs`; each d the same value as in :meth:`distances`)."""
         c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))
-        t, p = np.nonzero(self.spheres.link_balls.open_pairs(kin.oMi, self.d_safe))
+        reach = self.d_safe + (0.0 if self.near is None else self.near.within)
+        t, p = np.nonzero(self.spheres.link_balls.open_pairs(kin.oMi, reach))
         a, b = self.spheres.pairs[p, 0], self.spheres.pairs[p, 1]
         diff = c[t, a] - c[t, b]
         d = np.linalg.norm(diff, axis=-1) - self.spheres.radius[a] - self.spheres.radius[b]
-        act = d < self.d_safe
+        act = d < reach
         return t[act], p[act], d[act]
 
     def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
         t_idx, p_idx, d_act = self._active(kin)
         c = kin.cached(id(self.spheres), lambda: sphere_centers_world(self.spheres, kin.oMi))
-        r = (self.d_safe - d_act)[:, None]
         J = None
         if jacobian and not t_idx.size:
-            J = np.zeros((0, 1, kin.n_joints))  # no pair within d_safe
+            J = np.zeros((0, 1, kin.n_joints))  # no pair within reach
         elif jacobian:
             a = self.spheres.pairs[p_idx, 0]
             b = self.spheres.pairs[p_idx, 1]
@@ -270,8 +273,7 @@ class SelfCollision:
             Ja = _rowwise_point_jacobian(kin, t_idx, ca, self.spheres.joint[a])
             Jb = _rowwise_point_jacobian(kin, t_idx, cb, self.spheres.joint[b])
             J = -(n[:, None, :] @ (Ja - Jb))  # r = d_safe - d; (R, 1, 7)
-        w = np.full_like(r, self.weight)
-        return Residual(self.name, self.kind, t_idx, r, J, w, hinge=True)
+        return hinge_residual(self.name, t_idx, self.d_safe - d_act, J, self.weight, self.near)
 
     def violations(self, kin: TrajectoryKinematics) -> list[str]:
         d, _ = self.distances(kin)
@@ -287,6 +289,61 @@ class SelfCollision:
             f"{_ranges(np.array(knots[name]))}"
             for name in sorted(worst)
         ]
+
+
+def hinge_residual(
+    name: str,
+    knots: np.ndarray,
+    gap: np.ndarray,
+    J: np.ndarray | None,
+    weight: float,
+    near: NearRows | None,
+) -> Residual:
+    """The hinge term's :class:`Residual` from the gaps ``gap`` (R,) m (positive = closer
+    than the bound) of its rows at ``knots`` (R,), Jacobians J (R, 1, nj) or None.
+
+    With ``near`` (near-contact rows, ``terms.<hinge>.near_m``), the rows were taken within
+    ``near.within`` m of their bounds: those not active (gap <= 0) keep r = gap with weight
+    0 (no cost, no Gauss-Newton block) and ``upper`` = ``near.step``, the most a QP step
+    may move them past the bound (``r + J dq <= upper``); the active rows have upper +inf.
+    :func:`strep.optimize.qp.build_qp` turns them into linear inequalities. The residual is
+    a cost term's, so ``upper`` is no bound on r itself (``Residual.violation`` is 0)."""
+    r = gap[:, None]
+    if near is None:
+        return Residual(name, "cost", knots, r, J, np.full_like(r, weight), hinge=True)
+    active = r > 0
+    w = np.where(active, weight, 0.0)
+    upper = np.where(active, np.inf, near.step)
+    return Residual(name, "cost", knots, r, J, w, upper=upper, hinge=True)
+
+
+@dataclass(frozen=True)
+class NearRows:
+    """Near-contact rows of a hinge term: rows within ``within`` m of their bound enter
+    the QP as ``r + J dq <= step`` (m), at most ``slots`` per knot."""
+
+    within: float
+    step: float
+    slots: int
+
+
+def near_rows(section: Any) -> NearRows | None:
+    """The :class:`NearRows` of a hinge term's settings section (``near_m``,
+    ``near_step_m``, ``near_slots``), or None when ``near_m`` is 0 (off)."""
+    if section.near_m <= 0:
+        return None
+    return NearRows(float(section.near_m), float(section.near_step_m), int(section.near_slots))
+
+
+def near_layout(name: str, section: Any, n_knots: int) -> TermLayout:
+    """The QP rows the near-contact rows of hinge term ``name`` need: ``slots`` per knot
+    at every knot (block ``"<name>:near"``), or none when off."""
+    near = near_rows(section)
+    if near is None:
+        return TermLayout()
+    return TermLayout(
+        constraints=(ConstraintRows(f"{name}:near", tuple(range(n_knots)), near.slots),)
+    )
 
 
 def _rowwise_point_jacobian(
@@ -310,7 +367,8 @@ class TableClearance:
     Link spheres (base links exempt) keep ``z - radius >= table_z + margin`` (gripper
     links: margin 0); held-object points ``points_obj`` (K, 3, object frame) keep
     ``z >= obj_bound[t]`` (table_z, or table_z - contact_allowance at knots where the
-    reference puts the object on the table). weight [cost]/[m^2].
+    reference puts the object on the table). weight [cost]/[m^2]. Spheres and points
+    within ``near.within`` above their bound give near-contact rows (:func:`hinge_residual`).
     """
 
     spheres: SphereModel
@@ -321,6 +379,7 @@ class TableClearance:
     T_tcp_obj: np.ndarray
     weight: float
     tol: float
+    near: NearRows | None = None
     name: str = "table"
     kind: TermKind = "cost"
 
@@ -361,19 +420,19 @@ class TableClearance:
     def evaluate(self, kin: TrajectoryKinematics, *, jacobian: bool = True) -> Residual:
         idx, _ = self._link_bounds
         link_gap, obj_gap, c, pts = self.gaps(kin)
-        tl, sl = np.nonzero(link_gap > 0)
-        to, ko = np.nonzero(obj_gap > 0)
+        within = 0.0 if self.near is None else self.near.within
+        tl, sl = np.nonzero(link_gap > -within)
+        to, ko = np.nonzero(obj_gap > -within)
         knots = np.concatenate([tl, to])
-        r = np.concatenate([link_gap[tl, sl], obj_gap[to, ko]])[:, None]
+        gap = np.concatenate([link_gap[tl, sl], obj_gap[to, ko]])
         J = None
         if jacobian and not knots.size:
-            J = np.zeros((0, 1, kin.n_joints))  # nothing below its bound
+            J = np.zeros((0, 1, kin.n_joints))  # nothing below its bound (+ within)
         elif jacobian:
             Jl = _rowwise_point_jacobian(kin, tl, c[tl, sl], self.spheres.joint[idx[sl]])
             Jo = _rowwise_point_jacobian(kin, to, pts[to, ko], np.full(to.shape, kin.n_joints))
             J = -np.concatenate([Jl[:, 2], Jo[:, 2]])[:, None, :]  # r = bound - z
-        w = np.full_like(r, self.weight)
-        return Residual(self.name, self.kind, knots, r, J, w, hinge=True)
+        return hinge_residual(self.name, knots, gap, J, self.weight, self.near)
 
     def violations(self, kin: TrajectoryKinematics) -> list[str]:
         idx, _ = self._link_bounds
@@ -512,7 +571,10 @@ class SelfCollisionBuilder:
     """The self-collision hinge (``terms.self_collision``), when enabled and weighted."""
 
     def layout(self, settings: OptimizerSettings, n_knots: int) -> TermLayout:
-        return TermLayout()
+        sc = settings.terms.self_collision
+        if not (sc.enabled and sc.weight > 0):
+            return TermLayout()
+        return near_layout("self_collision", sc, n_knots)
 
     def build(self, inputs: TermInputs) -> list[Term]:
         sc = inputs.settings.terms.self_collision
@@ -520,7 +582,11 @@ class SelfCollisionBuilder:
             return []
         return [
             SelfCollision(
-                spheres=inputs.spheres, weight=sc.weight, d_safe=sc.margin_m, tol=sc.tol_m
+                spheres=inputs.spheres,
+                weight=sc.weight,
+                d_safe=sc.margin_m,
+                tol=sc.tol_m,
+                near=near_rows(sc),
             )
         ]
 
@@ -530,7 +596,8 @@ class TableBuilder:
     reference puts the object on it."""
 
     def layout(self, settings: OptimizerSettings, n_knots: int) -> TermLayout:
-        return TermLayout()
+        tb = settings.terms.table
+        return TermLayout() if tb.weight <= 0 else near_layout("table", tb, n_knots)
 
     def build(self, inputs: TermInputs) -> list[Term]:
         tb = inputs.settings.terms.table
@@ -551,6 +618,7 @@ class TableBuilder:
                 T_tcp_obj=inputs.T_tcp_obj,
                 weight=tb.weight,
                 tol=tb.tol_m,
+                near=near_rows(tb),
             )
         ]
 
@@ -562,6 +630,7 @@ __all__ = [
     "AxisAlignment",
     "GraspBuilder",
     "GraspPose",
+    "NearRows",
     "NonlinearTerm",
     "OrientationTracking",
     "PositionTracking",
@@ -572,4 +641,7 @@ __all__ = [
     "TableClearance",
     "TrackingBuilder",
     "held_points",
+    "hinge_residual",
+    "near_layout",
+    "near_rows",
 ]
