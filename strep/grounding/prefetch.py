@@ -20,8 +20,9 @@ is the parent's at the fork) and pickle carries arrays bit for bit, so every val
 the in-process one, bit for bit (``tests/grounding/test_prefetch.py``); a job that fails
 in the child sends nothing and the parent computes it (raising the same error as without
 a prefetch). Only where it can pay: ``fork`` available, more than one core, not inside a
-pool's worker process (a batch or bench pool already uses the cores);
-``STREP_PREFETCH=0`` turns it off. At most one child runs (a new start ends the old);
+pool's worker process (a batch or bench pool already uses the cores), and by default a
+core idle when adapt gets there (:func:`enabled`; ``STREP_PREFETCH=1`` forks whatever the
+load, ``0`` never). At most one child runs (a new start ends the old);
 it dies with its parent (``PR_SET_PDEATHSIG``) and is killed through its pidfd (never a
 reused pid) when its results are not wanted (:func:`cancel`).
 """
@@ -43,7 +44,7 @@ from strep.grounding.occupancy import SceneOccupancy, scene_occupancy
 from strep.grounding.table import TablePlane
 from strep.scene import Scene
 
-#: Environment switch: "0" (or false/no/off) computes everything in process.
+#: Environment switch: "auto" (default: fork while a core is idle), "1" (always), "0" (never).
 ENV = "STREP_PREFETCH"
 
 #: What :func:`take` returns for a key the child has not (yet) sent.
@@ -72,18 +73,42 @@ class _Child:
 _CHILD: list[_Child] = []  # the running child, if any (at most one)
 
 
-def enabled() -> bool:
-    """Whether :func:`start` forks: fork available, > 1 core, not a pool worker, not off."""
+def available() -> bool:
+    """Whether a prefetch child can pay at all: fork available, more than one core, not
+    inside a pool's worker process (a batch or bench pool already uses the cores)."""
     import multiprocessing
 
-    if os.environ.get(ENV, "1").strip().lower() in ("0", "false", "no", "off"):
-        return False
     if "fork" not in multiprocessing.get_all_start_methods():
         return False
     if multiprocessing.parent_process() is not None:
         return False
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    return cores > 1
+    return _cores() > 1
+
+
+def enabled() -> bool:
+    """Whether :func:`start` forks now: :func:`available`, and ``STREP_PREFETCH`` is "1"
+    (always) or unset / "auto" (only while a core is idle: fewer runnable tasks than
+    cores, this process included, in ``/proc/loadavg``; on a busy machine the child
+    would only take the cores' time from this process and others); "0" never."""
+    mode = os.environ.get(ENV, "auto").strip().lower()
+    if mode in ("0", "false", "no", "off") or not available():
+        return False
+    return mode in ("1", "true", "yes", "on", "always") or _idle_core()
+
+
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+
+
+def _idle_core() -> bool:
+    """Fewer runnable tasks (threads) now than cores, this process included (Linux's
+    ``/proc/loadavg`` 4th field); True where it cannot be read."""
+    try:
+        with open("/proc/loadavg", encoding="ascii") as fh:
+            running = int(fh.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return True
+    return running < _cores()
 
 
 def start(jobs: Sequence[Job], *, expected: Sequence[str] = ()) -> bool:

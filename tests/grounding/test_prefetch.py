@@ -24,8 +24,14 @@ from strep.skill import validate_reply
 DEPLOY = Path(__file__).resolve().parents[2] / "examples" / "bottle_placement" / "deploy"
 
 pytestmark = pytest.mark.skipif(
-    not prefetch.enabled(), reason="prefetch needs fork and more than one core"
+    not prefetch.available(), reason="prefetch needs fork and more than one core"
 )
+
+
+@pytest.fixture(autouse=True)
+def _always(monkeypatch) -> None:
+    """Fork whatever the machine's load (the default waits for an idle core)."""
+    monkeypatch.setenv(prefetch.ENV, "1")
 
 
 def _inputs():
@@ -144,3 +150,11 @@ def test_off_by_environment(monkeypatch) -> None:
     assert not prefetch.enabled()
     assert not prefetch.start_deployment(scene, mask=mask, table=table)
     assert not prefetch._CHILD
+
+
+def test_by_default_only_while_a_core_is_idle(monkeypatch) -> None:
+    monkeypatch.delenv(prefetch.ENV)
+    monkeypatch.setattr(prefetch, "_idle_core", lambda: False)
+    assert not prefetch.enabled()
+    monkeypatch.setattr(prefetch, "_idle_core", lambda: True)
+    assert prefetch.enabled()

@@ -100,8 +100,9 @@ def test_a_compiles_adapt_prefetches_the_occupancy_its_ground_stage_uses(
     from strep.grounding import prefetch
     from strep.stages import compile as stages
 
-    if not prefetch.enabled():
+    if not prefetch.available():
         pytest.skip("prefetch needs fork and more than one core")
+    monkeypatch.setenv(prefetch.ENV, "1")  # whatever the machine's load
     monkeypatch.setenv("STREP_CACHE_DIR", str(tmp_path / "cache"))
     deploy = tmp_path / "deploy"
     shutil.copytree(world_case(TASK) / "deploy", deploy)
