@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from strep.cli.client import COMMAND, PROTOCOL
+from strep.cli.client import COMMAND, FORWARDED_SIGNALS, PROTOCOL
 from strep.errors import StrepInputError
 from strep.optimize.parallel import _die_with_parent
 
@@ -386,10 +386,15 @@ class CompileServer:
         for s in self.sessions.values():
             keep_out += [s.conn.fileno(), s.pidfd]
         server_pid = os.getpid()
+        # the client's forwarded signals are held back across the fork: until the worker
+        # has installed its own handlers it runs the server's, which would swallow a
+        # Ctrl-C sent right after the start (pending, it reaches the worker's handler)
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, FORWARDED_SIGNALS)
         pid = os.fork()
         if pid == 0:
             conn.close()
-            run_worker(request, fds, keep_out, server_pid)  # never returns
+            run_worker(request, fds, keep_out, server_pid, mask)  # never returns
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for fd in fds:
             os.close(fd)
         pidfd = os.pidfd_open(pid)
@@ -467,11 +472,16 @@ def _listen(path: str) -> socket.socket:
 
 
 def run_worker(
-    request: dict[str, Any], fds: list[int], close: Sequence[int], server_pid: int
+    request: dict[str, Any],
+    fds: list[int],
+    close: Sequence[int],
+    server_pid: int,
+    mask: set[int | signal.Signals] | None = None,
 ) -> None:
     """In the forked worker: become the client's process (descriptors, environment,
     cwd, umask, argv, signals), run the CLI as the console script does and exit with its
-    status. Never returns."""
+    status. ``mask``: the signal mask to restore once the client's signal handlers are
+    in place (the server forks with the client's signals blocked). Never returns."""
     status = 3
     try:
         _die_with_parent(server_pid)
@@ -484,6 +494,8 @@ def run_worker(
         signal.signal(signal.SIGINT, signal.default_int_handler)
         for sig in request.get("ignored_signals") or []:
             signal.signal(int(sig), signal.SIG_IGN)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for target, fd in enumerate(fds):
             os.dup2(fd, target)
             os.close(fd)
@@ -498,6 +510,8 @@ def run_worker(
         from strep.cli import run_and_exit
 
         run_and_exit()
+    except KeyboardInterrupt:  # a Ctrl-C pending since the fork: as typer ends on one
+        status = 130
     except BaseException as exc:  # the worker must end here, whatever happens
         with contextlib.suppress(Exception):
             sys.stderr.write(f"internal error: compile server worker: {exc!r}\n")

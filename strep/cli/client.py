@@ -118,6 +118,8 @@ def maybe_forward(argv: Sequence[str]) -> None:
     except Unavailable as exc:
         if mode == "require":
             _die(f"error: --server: {exc}", 2)
+    except KeyboardInterrupt:  # before the signals are forwarded: ending closes the
+        _die(None, 130)  # connection, and the server kills a worker it started for it
 
 
 def forward(argv: Sequence[str]) -> None:

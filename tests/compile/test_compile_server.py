@@ -262,6 +262,42 @@ def test_an_interrupted_client_interrupts_its_compile(
     assert got["--server"][0] == 130
 
 
+def test_a_ctrl_c_right_at_the_start_of_a_served_compile_ends_it_with_130(
+    setup: tuple[Path, Path, dict[str, str]], server: Server, tmp_path: Path
+) -> None:
+    """SIGINT the moment the server reports the start: it may reach the client before
+    it forwards signals, or the worker before its own handlers are in place (the server
+    forks with them blocked). Before, 4 of 30 such runs ended with exit 3 ("internal
+    error: compile server worker: KeyboardInterrupt()") and 2 of 200 with a traceback.
+    A KeyboardInterrupt raised where Python ignores exceptions (printed as "Exception
+    ignored in", e.g. inside pydantic building a validator) lets the compile finish, in
+    process as well: then the plan must be complete and the interrupt said."""
+    script, skill, env = setup
+    for k in range(4):
+        d = _workdir(tmp_path, f"early{k}")
+        n_started = sum("] compile" in line for line in server.lines)
+        proc = subprocess.Popen(
+            [sys.executable, str(script), "compile", str(skill), "scene", "-o", "out", "--server"],
+            env=env,
+            cwd=d,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        end = time.monotonic() + 120
+        while sum("] compile" in x for x in server.lines) == n_started:
+            assert time.monotonic() < end and proc.poll() is None
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=300)
+        if proc.returncode == 0:
+            assert "Exception ignored" in err and "KeyboardInterrupt" in err, err[-2000:]
+            assert (d / "out" / "plan.json").exists()
+            continue
+        assert (proc.returncode, err) == (130, ""), err[-2000:]
+        assert not (d / "out" / "trajectory.npz").exists()
+
+
 def test_a_refused_client_compiles_in_process(
     setup: tuple[Path, Path, dict[str, str]], server: Server, tmp_path: Path
 ) -> None:
