@@ -24,6 +24,7 @@ successive iterations and grasp candidates only update values
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -125,6 +126,41 @@ class QpPattern:
         self._A_term_canon = order[is_term] - n_const  # ... and their canonical index
         A.data = self.A_const_data.copy()
         self.A_template = A
+        self._term_rows_csr(A, n + n_vel)
+        for M in (self.P_template, self.A_template):  # shared by every QP's P and A
+            M.indices.flags.writeable = False
+            M.indptr.flags.writeable = False
+
+    def _term_rows_csr(self, A: sp.csc_matrix, first: int) -> None:
+        """The CSR layout of A's constraint-term rows (``first`` on): ``A.tocsr()``'s
+        index arrays of those rows and the CSC positions of their values, in its order."""
+        tagged = A.copy()
+        tagged.data = np.arange(1, A.nnz + 1, dtype=float)
+        rows = tagged.tocsr()[first:]
+        self._term_first = first
+        self._term_indptr = rows.indptr.copy()
+        self._term_indices = rows.indices.copy()
+        self._term_from_csc = (rows.data - 1).astype(np.int64)
+        self._A_const_pos = np.setdiff1d(np.arange(A.nnz), self.A_perm)
+
+    def term_rows(self, A: sp.csc_matrix) -> sp.csr_matrix | None:
+        """The constraint-term rows of ``A`` (CSR, as ``A.tocsr()[first:]`` gives them), or
+        None when A is not this pattern's: another sparsity or other identity and
+        velocity rows (then the caller takes the general path)."""
+        tmpl = self.A_template
+        if (
+            A.shape != tmpl.shape
+            or A.nnz != tmpl.nnz
+            or not (A.indptr is tmpl.indptr or np.array_equal(A.indptr, tmpl.indptr))
+            or not (A.indices is tmpl.indices or np.array_equal(A.indices, tmpl.indices))
+        ):
+            return None
+        const = self._A_const_pos
+        if not np.array_equal(A.data[const], self.A_const_data[const]):
+            return None
+        shape = (A.shape[0] - self._term_first, A.shape[1])
+        data = A.data[self._term_from_csc]
+        return sp.csr_matrix((data, self._term_indices, self._term_indptr), shape=shape)
 
     @property
     def n_vars(self) -> int:
@@ -205,8 +241,13 @@ def _add_rows(out: np.ndarray, knots: np.ndarray, values: np.ndarray, layout: st
 def _knot_layout(knots: np.ndarray) -> str:
     """ "consecutive" (a slice), "unique" (fancy index) or "repeated" (np.add.at)."""
     n = knots.shape[0]
-    if n and knots[-1] - knots[0] == n - 1 and np.all(np.diff(knots) == 1):
+    if n < 2:
+        return "consecutive" if n else "unique"
+    d = np.diff(knots)
+    if knots[-1] - knots[0] == n - 1 and np.all(d == 1):
         return "consecutive"
+    if np.all(d > 0):  # strictly increasing: no knot twice, without sorting
+        return "unique"
     return "unique" if np.unique(knots).size == n else "repeated"
 
 
@@ -286,7 +327,7 @@ def build_qp(
     H, g, cons = accumulate_banded(residuals, T, nj, band=pattern.band)
     eye = np.eye(nj)
     blocks = [2.0 * H[0] + damping * eye, *(2.0 * h for h in H[1:])]
-    P = pattern.P_template.copy()
+    P = copy.copy(pattern.P_template)  # the pattern's (read-only) index arrays, new data
     P.data = pattern.P_data(blocks)
     grad = 2.0 * g
     # rows: bounds & trust region, velocity, constraint terms
@@ -311,9 +352,11 @@ def build_qp(
     extra = [c.name for c in cons if c.name not in pattern.row_offset]
     if extra:
         raise ValueError(f"build_qp: constraint terms {extra} have no rows in the QP layout")
-    A = pattern.A_template.copy()
+    A = copy.copy(pattern.A_template)
     if term_rows:
         A.data = pattern.A_data(np.concatenate(term_rows))
+    else:
+        A.data = pattern.A_const_data.copy()
     l_all = np.concatenate([lb, lv, *lc])
     u_all = np.concatenate([ub, uv, *uc])
     costs = {r.name: r.cost() for r in residuals if r.kind == "cost"}
@@ -372,6 +415,7 @@ class QpSolver:
         active_set_rounds: int = 0,
         backend: str = "osqp",
         active_set_max_rows: int = 400,
+        dual_iterations: int = 0,
     ):
         if backend not in QP_BACKENDS:
             raise ValueError(f"QpSolver: backend {backend!r} is not one of {QP_BACKENDS}")
@@ -382,7 +426,9 @@ class QpSolver:
         self.backend = backend
         if backend == "osqp+piqp":
             max_iter = min(max_iter, HYBRID_OSQP_ITER)
+        self.dual_iterations = dual_iterations
         self.n_direct = 0
+        self.n_dual = 0
         self.n_osqp = 0
         self._piqp: _PiqpSolver | None = None
         self.settings = dict(
@@ -417,26 +463,16 @@ class QpSolver:
     ) -> QpSolution:
         t0 = time.perf_counter()
         if self.direct_first and self.pattern is not None:
-            if self._spd is None:
-                self._spd = _SpdSolver(self.pattern)
-            direct = solve_active_set_qp(
-                problem,
-                self.pattern,
-                max_rounds=self.active_set_rounds,
-                max_active=self.active_set_max_rows,
-                spd=self._spd,
-                warm=self._y_active if self.active_set_rounds > 0 else None,
-            )
-            if direct is not None:
-                self._y_active = direct[1]
-                self.n_direct += 1
+            exact = self._solve_exact(problem)
+            if exact is not None:
+                self._y_active = exact[1]
                 return QpSolution(
-                    x=direct[0],
-                    y=direct[1],
+                    x=exact[0],
+                    y=exact[1],
                     status="solved",
                     iterations=0,
                     solve_time_s=time.perf_counter() - t0,
-                    method="direct",
+                    method=exact[2],
                 )
         self.n_osqp += 1
         if self.backend == "piqp":
@@ -470,6 +506,33 @@ class QpSolver:
             iterations=int(res.info.iter),
             solve_time_s=time.perf_counter() - t0,
         )
+
+    def _solve_exact(self, problem: QpProblem) -> tuple[np.ndarray, np.ndarray, str] | None:
+        """(x, y, method) by the direct path: the primal-dual rounds ("direct"), then the
+        dual active-set method ("dual") on the same factorisation; None: OSQP's turn."""
+        if self._spd is None:
+            self._spd = _SpdSolver(self.pattern)
+        factored = factor_qp(problem, self.pattern, self._spd)
+        warm = self._y_active if self.active_set_rounds > 0 else None
+        direct = solve_active_set_qp(
+            problem,
+            self.pattern,
+            max_rounds=self.active_set_rounds,
+            max_active=self.active_set_max_rows,
+            spd=self._spd,
+            warm=warm,
+            factored=factored,
+        )
+        if direct is not None:
+            self.n_direct += 1
+            return direct[0], direct[1], "direct"
+        if factored is None or self.dual_iterations <= 0:
+            return None
+        dual = solve_dual_active_set_qp(factored, max_iter=self.dual_iterations, warm=warm)
+        if dual is None:
+            return None
+        self.n_dual += 1
+        return dual[0], dual[1], "dual"
 
     def _piqp_solve(self, problem: QpProblem, t0: float) -> QpSolution:
         if self._piqp is None:
@@ -558,7 +621,7 @@ class _PiqpSolver:
         st.max_iter = max(self.max_iter, 50)
         box_lo, box_up = lo[:n], up[:n]
         solver.setup(
-            problem.P,
+            problem.P.copy(),  # PIQP's binding wants writeable index arrays
             problem.q,
             A[eq].tocsc() if eq.size else None,
             up[eq] if eq.size else None,
@@ -610,10 +673,13 @@ class _SpdSolver:
         except ImportError:  # pragma: no cover - qdldl ships with cvxpy here
             self._qdldl = None
         self._cho: np.ndarray | None = None
+        self._U: sp.csc_matrix | None = None
 
     def factor(self, P_data: np.ndarray) -> None:
         if self._qdldl is not None:
-            U = self.pattern.P_template.copy()  # upper triangle, fixed pattern
+            if self._U is None:
+                self._U = self.pattern.P_template.copy()  # upper triangle, fixed pattern
+            U = self._U
             U.data = P_data
             if self._ldl is None:
                 self._ldl = self._qdldl.Solver(U, upper=True)
@@ -661,6 +727,107 @@ def solve_equality_qp(
     return solve_active_set_qp(problem, pattern, max_rounds=0, tol=tol, spd=spd)
 
 
+class _Rows:
+    """The rows of a QP's A by kind, for the products of the active-set solve without
+    sparse row indexing: the identity rows (bounds, trust box), the consecutive-knot
+    differences (velocity) and the constraint-term rows (CSR, from
+    :meth:`QpPattern.term_rows`). Every product equals the one of ``A.tocsr()`` bit for bit:
+    scipy's CSR kernels sum a row's entries in column order starting from 0, so an
+    identity row is ``0 + v_i`` and a velocity row ``(0 - v_k) + v_{k+nj}``."""
+
+    def __init__(self, pattern: QpPattern, term: sp.csr_matrix):
+        self.n = pattern.n_vars
+        self.nj = pattern.n_joints
+        self.first = pattern.n_bound_rows + pattern.n_velocity_rows
+        self.term = term
+
+    def _split(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sorted ``rows`` as (identity rows, velocity rows' first variable, term rows)."""
+        a, b = np.searchsorted(rows, (self.n, self.first))
+        return rows[:a], rows[a:b] - self.n, rows[b:] - self.first
+
+    def _term(self, sub: np.ndarray) -> sp.csr_matrix:
+        return self.term if sub.size == self.term.shape[0] else self.term[sub]
+
+    def product(self, rows: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """``A[rows] @ V`` for sorted ``rows`` and V (n,) or (n, k) C-contiguous."""
+        ids, vel, sub = self._split(rows)
+        parts = [V[ids] + 0.0, (0.0 - V[vel]) + V[vel + self.nj]]
+        if sub.size:
+            parts.append(np.asarray(self._term(sub) @ V))
+        return np.concatenate(parts)
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        """``A @ x``."""
+        nj = self.nj
+        return np.concatenate([x + 0.0, (0.0 - x[:-nj]) + x[nj:], self.term @ x])
+
+    def dense_t(self, rows: np.ndarray) -> np.ndarray:
+        """``A[rows].toarray().T`` (n, len(rows)), C-contiguous, for sorted ``rows``."""
+        ids, vel, sub = self._split(rows)
+        R = np.zeros((self.n, rows.size))
+        R[ids, np.arange(ids.size)] = 1.0
+        k = ids.size + np.arange(vel.size)
+        R[vel, k] = -1.0
+        R[vel + self.nj, k] = 1.0
+        if sub.size:
+            R[:, ids.size + vel.size :] = self._term(sub).toarray().T
+        return R
+
+
+class _Columns:
+    """The solved columns ``P^-1 A_i'`` of one QP's rows, computed once per row."""
+
+    def __init__(self, spd: _SpdSolver, rows: _Rows, n_rows: int):
+        self.spd, self.rows = spd, rows
+        self.slot = np.full(n_rows, -1, dtype=np.int64)
+        self.buf = np.empty((rows.n, 0))
+        self.used = 0
+
+    def matrix(self, W: np.ndarray) -> np.ndarray:
+        """``Y = P^-1 A_W'`` (n, |W|), C-contiguous; solves only the rows not seen yet."""
+        new = W[self.slot[W] < 0]
+        if new.size:
+            cols = self.spd.solve(self.rows.dense_t(new)).reshape(-1, new.size)
+            if self.used + new.size > self.buf.shape[1]:
+                grown = np.empty((self.rows.n, max(2 * (self.used + new.size), 64)))
+                grown[:, : self.used] = self.buf[:, : self.used]
+                self.buf = grown
+            self.buf[:, self.used : self.used + new.size] = cols
+            self.slot[new] = self.used + np.arange(new.size)
+            self.used += new.size
+        return np.ascontiguousarray(np.take(self.buf, self.slot[W], axis=1))
+
+
+@dataclass
+class _Factored:
+    """One QP's factorisation of P and its row products, shared by the primal-dual
+    rounds (:func:`solve_active_set_qp`) and the dual active-set method
+    (:func:`solve_dual_active_set_qp`) that follows them: ``x0 = -P^-1 q``, the solved
+    columns ``P^-1 A_i'`` (each row's once per QP)."""
+
+    rows: _Rows
+    columns: _Columns
+    x0: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+
+
+def factor_qp(problem: QpProblem, pattern: QpPattern, spd: _SpdSolver) -> _Factored | None:
+    """Factorise P (``spd``) and solve ``x0``; None when P is not SPD or A is not of the
+    pattern's layout (see :meth:`QpPattern.term_rows`)."""
+    term = pattern.term_rows(problem.A)
+    if term is None:
+        return None
+    try:
+        spd.factor(problem.P.data)
+        x0 = -spd.solve(problem.q)
+    except (np.linalg.LinAlgError, ValueError, RuntimeError):
+        return None
+    rows = _Rows(pattern, term)
+    return _Factored(rows, _Columns(spd, rows, problem.l.size), x0, problem.l, problem.u)
+
+
 def solve_active_set_qp(
     problem: QpProblem,
     pattern: QpPattern,
@@ -670,6 +837,7 @@ def solve_active_set_qp(
     tol: float = 1e-9,
     spd: _SpdSolver | None = None,
     warm: np.ndarray | None = None,
+    factored: _Factored | None = None,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """The QP's exact solution by a few rounds of a primal-dual active-set method, or None.
 
@@ -684,9 +852,109 @@ def solve_active_set_qp(
     and ``(A_W Y) lam = A_W x0 - b_W``. Returns (x, y) only when the KKT conditions are
     verified (primal feasible within ``tol``, multipliers of the right sign; y in OSQP's
     convention: positive at an upper bound); None after ``max_rounds`` or beyond
-    ``max_active`` active rows, so the caller falls back to OSQP.
+    ``max_active`` active rows, so the caller falls back to OSQP. ``factored``: this
+    problem's :func:`factor_qp` (else it is made here).
     """
     spd = spd if spd is not None else _SpdSolver(pattern)
+    if factored is None:
+        if pattern.term_rows(problem.A) is None:
+            return _solve_active_set_general(problem, spd, max_rounds, max_active, tol, warm)
+        factored = factor_qp(problem, pattern, spd)
+        if factored is None:
+            return None
+    side = _initial_sides(problem.l, problem.u, warm)
+    return _primal_dual_rounds(factored, side, max_rounds, max_active, tol)
+
+
+def _primal_dual_rounds(
+    f: _Factored, side: np.ndarray, max_rounds: int, max_active: int, tol: float
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The rounds of :func:`solve_active_set_qp` from the row sides ``side`` (changed)."""
+    l, u, x0, rows = f.l, f.u, f.x0, f.rows
+    for round_ in range(max_rounds + 1):
+        W = np.nonzero(side != 0)[0]
+        lam = np.zeros(0)
+        x = x0
+        if W.size > max_active:
+            return None
+        if W.size:
+            Y = f.columns.matrix(W)
+            step = _multipliers(rows.product(W, Y), rows.product(W, x0), side[W], l[W], u[W])
+            if step is None:
+                return None
+            lam = step
+            x = x0 - Y @ lam
+        done = _kkt_round(x, rows.times(x), lam, W, side, l, u, tol, round_ == max_rounds)
+        if done is not None:
+            return done or None
+    return None
+
+
+def _initial_sides(l: np.ndarray, u: np.ndarray, warm: np.ndarray | None) -> np.ndarray:
+    """Row sides of round 0: 0 free, +1 upper, -1 lower (``warm``'s signs), 2 equality."""
+    side = np.zeros(l.size, dtype=np.int8)
+    if warm is not None and warm.shape == l.shape:
+        side[warm > 0] = 1
+        side[warm < 0] = -1
+    side[l == u] = 2
+    return side
+
+
+def _multipliers(
+    S: np.ndarray, AWx0: np.ndarray, side_W: np.ndarray, l_W: np.ndarray, u_W: np.ndarray
+) -> np.ndarray | None:
+    """``lam`` of ``(A_W Y) lam = A_W x0 - b_W`` (S = A_W Y), lightly regularised; None
+    when singular."""
+    b = np.where(side_W == -1, l_W, u_W)
+    reg = 1e-12 * max(float(np.trace(S)) / side_W.size, 1.0)
+    try:
+        return np.asarray(np.linalg.solve(S + reg * np.eye(side_W.size), AWx0 - b))
+    except np.linalg.LinAlgError:
+        return None
+
+
+def _kkt_round(
+    x: np.ndarray,
+    Ax: np.ndarray,
+    lam: np.ndarray,
+    W: np.ndarray,
+    side: np.ndarray,
+    l: np.ndarray,
+    u: np.ndarray,
+    tol: float,
+    last: bool,
+) -> tuple[np.ndarray, np.ndarray] | tuple[()] | None:
+    """One round's KKT test: (x, y) when verified; ``()`` (give up) when x is not finite
+    or this was the ``last`` round; else None after moving ``side`` (violated rows held,
+    wrong-signed ones freed) for the next round."""
+    if not np.all(np.isfinite(x)):
+        return ()
+    free = side == 0
+    low = free & (Ax < l - tol)
+    high = free & (Ax > u + tol)
+    dual_tol = 1e-9 * max(1.0, float(np.max(np.abs(lam))) if lam.size else 1.0)
+    wrong = W[((side[W] == 1) & (lam < -dual_tol)) | ((side[W] == -1) & (lam > dual_tol))]
+    if not low.any() and not high.any() and wrong.size == 0:
+        y = np.zeros(l.shape)
+        y[W] = lam
+        return x, y
+    if last:
+        return ()
+    side[low] = -1
+    side[high] = 1
+    side[wrong] = 0
+    return None
+
+
+def _solve_active_set_general(
+    problem: QpProblem,
+    spd: _SpdSolver,
+    max_rounds: int,
+    max_active: int,
+    tol: float,
+    warm: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`solve_active_set_qp` for an A not of the pattern's layout (sparse rows)."""
     l, u = problem.l, problem.u
     A = problem.A.tocsr()
     try:
@@ -694,11 +962,7 @@ def solve_active_set_qp(
         x0 = -spd.solve(problem.q)
     except (np.linalg.LinAlgError, ValueError, RuntimeError):
         return None
-    side = np.zeros(l.size, dtype=np.int8)  # 0 free, +1 upper, -1 lower, 2 equality
-    if warm is not None and warm.shape == l.shape:
-        side[warm > 0] = 1
-        side[warm < 0] = -1
-    side[l == u] = 2
+    side = _initial_sides(l, u, warm)
     cache: dict[int, np.ndarray] = {}
     for round_ in range(max_rounds + 1):
         W = np.nonzero(side != 0)[0]
@@ -715,32 +979,212 @@ def solve_active_set_qp(
                     cache[i] = cols[:, k]
             Y = np.stack([cache[int(i)] for i in W], axis=1)
             AW = A[W]
-            S = np.asarray(AW @ Y)
-            b = np.where(side[W] == -1, l[W], u[W])
-            reg = 1e-12 * max(float(np.trace(S)) / W.size, 1.0)
-            try:
-                lam = np.linalg.solve(S + reg * np.eye(W.size), AW @ x0 - b)
-            except np.linalg.LinAlgError:
+            step = _multipliers(np.asarray(AW @ Y), AW @ x0, side[W], l[W], u[W])
+            if step is None:
                 return None
+            lam = step
             x = x0 - Y @ lam
-        if not np.all(np.isfinite(x)):
-            return None
-        Ax = A @ x
-        free = side == 0
-        low = free & (Ax < l - tol)
-        high = free & (Ax > u + tol)
-        dual_tol = 1e-9 * max(1.0, float(np.max(np.abs(lam))) if lam.size else 1.0)
-        wrong = W[((side[W] == 1) & (lam < -dual_tol)) | ((side[W] == -1) & (lam > dual_tol))]
-        if not low.any() and not high.any() and wrong.size == 0:
-            y = np.zeros(l.shape)
-            y[W] = lam
-            return x, y
-        if round_ == max_rounds:
-            return None
-        side[low] = -1
-        side[high] = 1
-        side[wrong] = 0
+        done = _kkt_round(x, A @ x, lam, W, side, l, u, tol, round_ == max_rounds)
+        if done is not None:
+            return done or None
     return None
+
+
+def solve_dual_active_set_qp(
+    f: _Factored, *, max_iter: int, tol: float = 1e-9, warm: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The QP's exact solution by Goldfarb and Idnani's dual active-set method, or None.
+
+    Starts at the equality-constrained optimum (the l == u rows, the grasp), a point that
+    is dual feasible, or with ``warm`` (a previous QP's multipliers) at the optimum with
+    its rows held too, less those whose multiplier then has the wrong sign (dropped one at
+    a time, the most negative first; a cold start when they are dependent). Each
+    iteration takes the most violated row and moves its multiplier up from 0 while the
+    active rows stay at their bounds, dropping an active row whose multiplier reaches 0
+    on the way, until the row is met (then held). No cycling: the dual objective rises at
+    every step (D. Goldfarb, A. Idnani, "A numerically stable dual method for solving
+    strictly convex quadratic programs", Math. Programming 27, 1983). One solve
+    ``P^-1 a_p`` per row taken (shared with the primal-dual rounds through ``f``), dense
+    updates of ``(A_J P^-1 A_J')^-1`` otherwise. The active set found is solved once more
+    exactly and its KKT conditions verified by the primal-dual rounds (a few, for rows
+    within rounding of their bound); None after ``max_iter`` iterations (each row added
+    or dropped counts), when a row cannot be met (infeasible QP) or when the check
+    fails, so the caller falls back to OSQP.
+    """
+    eq = np.nonzero(f.l == f.u)[0]
+    das = _DualActiveSet(f)
+    held = np.zeros(0, dtype=np.int64)
+    if warm is not None and warm.shape == f.l.shape:
+        held = np.nonzero((warm != 0) & (f.l != f.u))[0]
+    if not (held.size and das.start(eq, held, np.sign(warm[held]).astype(np.int8))):  # type: ignore[index]
+        das = _DualActiveSet(f)
+        if not das.start(eq, held[:0], np.zeros(0, dtype=np.int8)):
+            return None
+    for _ in range(max_iter):
+        p = das.most_violated(0.1 * tol)
+        if p < 0:
+            side = np.zeros(f.l.size, dtype=np.int8)
+            side[das.J[: das.k]] = das.sig[: das.k]
+            side[eq] = 2
+            return _primal_dual_rounds(f, side, 5, f.l.size, tol)
+        if not das.take(p, max_iter):
+            return None
+    return None
+
+
+class _DualActiveSet:
+    """The iterate of :func:`solve_dual_active_set_qp`: active rows ``J[:k]`` with
+    sides ``sig`` (+1 upper, -1 lower, 0 equality) and multipliers ``y`` (OSQP's
+    convention), ``Yb[:, :k] = P^-1 A_J'``, ``M = (A_J P^-1 A_J')^-1``, x and A x."""
+
+    def __init__(self, f: _Factored):
+        self.f = f
+        n, m = f.x0.size, f.l.size
+        self.J = np.zeros(m, dtype=np.int64)
+        self.sig = np.zeros(m, dtype=np.int8)
+        self.y = np.zeros(m)
+        self.k = 0
+        self.Yb = np.zeros((n, 64), order="F")
+        self.M = np.zeros((0, 0))
+        self.lo = f.l.copy()  # -inf at active rows: only free rows are violated
+        self.hi = f.u.copy()
+        self.x = f.x0
+        self.Ax = np.zeros(m)
+        self.iterations = 0
+
+    def start(self, eq: np.ndarray, held: np.ndarray, sides: np.ndarray) -> bool:
+        """The optimum with the rows ``eq`` and ``held`` (at the bound ``sides`` says)
+        as equalities, less the held rows whose multiplier has the wrong sign; False
+        when the rows are dependent (S not positive definite)."""
+        f = self.f
+        W = np.concatenate([eq, held])
+        order = np.argsort(W, kind="stable")
+        W, sig = W[order], np.concatenate([np.zeros(eq.size, np.int8), sides])[order]
+        if W.size:
+            Y = f.columns.matrix(W)
+            S = f.rows.product(W, Y)
+            try:
+                piv = np.diag(np.linalg.cholesky(S)) ** 2
+                self.M = np.linalg.inv(S)
+            except np.linalg.LinAlgError:
+                return False
+            if piv.min() <= 1e-12 * piv.max():
+                return False
+            self._grow(W.size)
+            k = self.k = W.size
+            self.J[:k], self.sig[:k] = W, sig
+            self.Yb[:, :k] = Y
+            self.lo[W], self.hi[W] = -np.inf, np.inf
+            g = f.rows.product(W, f.x0) - np.where(sig == -1, f.l[W], f.u[W])
+            self._dual_feasible(g)
+            self.x = f.x0 - self.Yb[:, : self.k] @ self.y[: self.k]
+        self.Ax = f.rows.times(self.x)
+        return bool(np.all(np.isfinite(self.x)))
+
+    def _dual_feasible(self, g: np.ndarray) -> None:
+        """``y = M g`` (g = A_J x0 - b_J), dropping the held row with the most negative
+        signed multiplier until none is negative."""
+        while True:
+            k = self.k
+            y = self.M @ g[:k]
+            signed = self.sig[:k] * y
+            j = int(np.argmin(signed))
+            if self.sig[j] == 0 or signed[j] >= 0:
+                self.y[:k] = y
+                return
+            g[j] = g[k - 1]
+            self._drop(j)
+
+    def most_violated(self, tol: float) -> int:
+        """The free row violated most (> tol), or -1; its side in ``self._side``."""
+        vl = self.lo - self.Ax
+        vh = self.Ax - self.hi
+        il, ih = int(np.argmax(vl)), int(np.argmax(vh))
+        if max(vl[il], vh[ih]) <= tol:
+            return -1
+        self._side = 1 if vh[ih] >= vl[il] else -1
+        return ih if self._side == 1 else il
+
+    def take(self, p: int, max_iter: int) -> bool:
+        """Raise row p's multiplier until p is met (then held), dropping the active rows
+        whose multiplier reaches 0; False when p cannot be met or beyond ``max_iter``."""
+        f, s = self.f, self._side
+        bound = f.u[p] if s == 1 else f.l[p]
+        yp = f.columns.matrix(np.array([p]))[:, 0]
+        Ayp = f.rows.times(yp)
+        mult = 0.0
+        while self.iterations < max_iter:
+            self.iterations += 1
+            k = self.k
+            r = self.M @ Ayp[self.J[:k]]
+            z = yp - self.Yb[:, :k] @ r
+            Az = f.rows.times(z)
+            # t2: the full step meets row p; t1: the first active multiplier reaching 0
+            t2 = s * (self.Ax[p] - bound) / Az[p] if Az[p] > 1e-12 * Ayp[p] else np.inf
+            t1, j = self._ratio(s * r)
+            t = min(t1, t2)
+            if not np.isfinite(t):
+                return False
+            self.x = self.x - (s * t) * z
+            self.Ax = self.Ax - (s * t) * Az
+            self.y[:k] -= (s * t) * r
+            mult += s * t
+            if t2 <= t1:
+                self._add(p, s, mult, yp, r, float(Az[p]))
+                return True
+            self._drop(j)
+        return False
+
+    def _ratio(self, d: np.ndarray) -> tuple[float, int]:
+        """Largest step before an active inequality's multiplier changes sign: rows with
+        ``sig * d > 0`` lose ``sig * y`` at that rate. (inf, -1) when none does."""
+        k = self.k
+        sig = self.sig[:k].astype(float)
+        rate = sig * d
+        falling = rate > 0
+        if not falling.any():
+            return np.inf, -1
+        ratio = np.full(k, np.inf)
+        ratio[falling] = sig[falling] * self.y[:k][falling] / rate[falling]
+        j = int(np.argmin(ratio))
+        return max(float(ratio[j]), 0.0), j
+
+    def _grow(self, k: int) -> None:
+        if k > self.Yb.shape[1]:
+            Yb = np.zeros((self.Yb.shape[0], 2 * k), order="F")
+            Yb[:, : self.k] = self.Yb[:, : self.k]
+            self.Yb = Yb
+
+    def _add(self, p: int, s: int, mult: float, yp: np.ndarray, r: np.ndarray, nz: float) -> None:
+        """Hold row p: bordered inverse of ``A_J P^-1 A_J'`` (Schur complement nz)."""
+        k = self.k
+        self._grow(k + 1)
+        M = np.empty((k + 1, k + 1))
+        M[:k, :k] = self.M + np.outer(r, r) / nz
+        M[:k, k] = M[k, :k] = -r / nz
+        M[k, k] = 1.0 / nz
+        self.M = M
+        self.Yb[:, k] = yp
+        self.J[k], self.sig[k], self.y[k] = p, s, mult
+        self.lo[p], self.hi[p] = -np.inf, np.inf
+        self.k = k + 1
+
+    def _drop(self, j: int) -> None:
+        """Free the active row at position j (its multiplier is 0): downdate M, move the
+        last active row into its place."""
+        k, f = self.k, self.f
+        row = self.J[j]
+        self.lo[row], self.hi[row] = f.l[row], f.u[row]
+        mj = self.M[:, j].copy()
+        M = self.M - np.outer(mj, mj) / mj[j]
+        last = k - 1
+        for a in (self.J, self.sig, self.y):
+            a[j] = a[last]
+        self.Yb[:, j] = self.Yb[:, last]
+        M[j, :] = M[last, :]
+        M[:, j] = M[:, last]
+        self.M = M[:last, :last].copy()
+        self.k = last
 
 
 def solve_qp(

@@ -272,6 +272,14 @@ class ProblemSettings(_Section):
         description="Initial guess: IK at every k-th knot, joint-space interpolation "
         "between (0 = automatic, about 34 IK solves per trajectory).",
     )
+    guess_free_axis: bool = Field(
+        False,
+        description="Initial guess: at the knots of an aligned or anti-aligned "
+        "axis_constrained phase, IK of the held object up to its rotation about the axis "
+        "(a 5D target) instead of the TCP pose the chained orientation fixes (off by "
+        "default: the same SQP iterations summed over the replayed quick bench, "
+        "docs/optimizer.md).",
+    )
     candidate_workers: int = Field(
         0,
         ge=0,
@@ -333,6 +341,14 @@ class SqpSettings(_Section):
         description="Second-order corrections of a trial point that raises the merit, at "
         "most (each a per-knot Gauss-Newton projection and one evaluation; 0 = none).",
     )
+    reject_growth_cap: float = Field(
+        1.0,
+        ge=1.0,
+        description="A rejected step multiplies the damping by 8 * min(max(-ratio, 1), "
+        "this), ratio the gain ratio (1 = always x8, the default; 8 measured: 5 % fewer "
+        "SQP iterations on the replayed quick bench, the bundled bottle's slow candidate "
+        "17 -> 29, docs/optimizer.md).",
+    )
     merit_penalty: float = Field(
         1.0,
         gt=0,
@@ -361,6 +377,14 @@ class QpSettings(_Section):
         ge=1,
         description="The active-set rounds give up (to the solver below) when more rows "
         "than this would be active (each round solves a dense system of that size).",
+    )
+    dual_iterations: int = Field(
+        0,
+        ge=0,
+        description="When the active-set rounds give up: iterations (rows added or "
+        "dropped) of Goldfarb and Idnani's dual active-set method on the same "
+        "factorisation before the solver below (0 = none, the default; 400 solved every "
+        "QP that went to OSQP in the bench); its solution is exact too.",
     )
     solver: Literal["osqp", "piqp", "osqp+piqp"] = Field(
         "osqp",
