@@ -123,6 +123,13 @@ class OptimizerContext:
             dual_iterations=qp.dual_iterations,
             backend=qp.solver,
         )
+        if occupancy is not None:
+            # the robot's surface points (per-process cache, 0.12 s CPU for the Panda):
+            # built here, once, not inside the first candidate's terms (nor in each of
+            # the candidates' forked processes)
+            from strep.optimize.scene_collision import surface_points
+
+            surface_points(panda)
         return cls(
             panda=panda,
             spheres=load_sphere_model(panda),
