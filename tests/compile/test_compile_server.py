@@ -223,6 +223,30 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _start_compile(
+    script: Path, skill: Path, env: dict[str, str], cwd: Path, flag: str
+) -> subprocess.Popen[str]:
+    """``strep compile SKILL scene -o out FLAG`` started in ``cwd``, its output piped."""
+    return subprocess.Popen(
+        [sys.executable, str(script), "compile", str(skill), "scene", "-o", "out", flag],
+        env=env,
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _wait_for_a_start(
+    server: Server, n_started: int, proc: subprocess.Popen[str], *, poll_s: float
+) -> None:
+    """Until the server logged more than ``n_started`` compile starts (``proc`` running)."""
+    end = time.monotonic() + 120
+    while sum("] compile" in x for x in server.lines) == n_started:
+        assert time.monotonic() < end and proc.poll() is None
+        time.sleep(poll_s)
+
+
 def test_an_interrupted_client_interrupts_its_compile(
     setup: tuple[Path, Path, dict[str, str]], server: Server, tmp_path: Path
 ) -> None:
@@ -231,18 +255,10 @@ def test_an_interrupted_client_interrupts_its_compile(
     for flag in ("--server", "--no-server"):
         d = _workdir(tmp_path, flag.strip("-"))
         n_started = sum("] compile" in line for line in server.lines)
-        proc = subprocess.Popen(
-            [sys.executable, str(script), "compile", str(skill), "scene", "-o", "out", flag],
-            env=env,
-            cwd=d,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        proc = _start_compile(script, skill, env, d, flag)
         end = time.monotonic() + 120
-        while flag == "--server" and sum("] compile" in x for x in server.lines) == n_started:
-            assert time.monotonic() < end and proc.poll() is None
-            time.sleep(0.05)
+        if flag == "--server":
+            _wait_for_a_start(server, n_started, proc, poll_s=0.05)
         # a warm server finishes a compile in about 2 s on a quiet machine: interrupt it
         # soon after it starts; the in-process compile first pays its imports (about 1 s
         # of CPU), so interrupt it once it has spent 1.6 s of CPU (in adapt), whatever the
@@ -276,18 +292,8 @@ def test_a_ctrl_c_right_at_the_start_of_a_served_compile_ends_it_with_130(
     for k in range(4):
         d = _workdir(tmp_path, f"early{k}")
         n_started = sum("] compile" in line for line in server.lines)
-        proc = subprocess.Popen(
-            [sys.executable, str(script), "compile", str(skill), "scene", "-o", "out", "--server"],
-            env=env,
-            cwd=d,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        end = time.monotonic() + 120
-        while sum("] compile" in x for x in server.lines) == n_started:
-            assert time.monotonic() < end and proc.poll() is None
-            time.sleep(0.005)
+        proc = _start_compile(script, skill, env, d, "--server")
+        _wait_for_a_start(server, n_started, proc, poll_s=0.005)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=300)
         if proc.returncode == 0:
