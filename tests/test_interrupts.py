@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from strep.interrupts import interrupts_deferred
+from strep import interrupts
+from strep.interrupts import interrupts_deferred, note_interrupts, raise_if_interrupted
 
 
 def test_an_interrupt_inside_is_raised_once_the_body_finished() -> None:
@@ -71,3 +72,34 @@ def test_a_threaded_kd_tree_query_interrupted_many_times_ends_by_keyboardinterru
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=60) == 130
+
+
+class _RaisesSigintWhenCollected:
+    def __del__(self) -> None:
+        signal.raise_signal(signal.SIGINT)
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_an_interrupt_python_swallowed_is_raised_again_at_the_next_check() -> None:
+    """A KeyboardInterrupt raised in a finaliser is only printed ("Exception ignored");
+    the noted interrupt is raised again by raise_if_interrupted."""
+    previous = note_interrupts()
+    try:
+        assert previous is signal.default_int_handler
+        raise_if_interrupted()  # nothing noted yet
+        obj = _RaisesSigintWhenCollected()
+        del obj  # the handler raises inside __del__: swallowed
+        with pytest.raises(KeyboardInterrupt):
+            raise_if_interrupted()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        interrupts._INTERRUPTED[0] = False
+
+
+def test_an_ignored_sigint_stays_ignored() -> None:
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        note_interrupts()
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)

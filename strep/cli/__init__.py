@@ -138,6 +138,9 @@ def _invoke() -> None:
 
 
 def _run() -> None:
+    from strep.interrupts import note_interrupts
+
+    note_interrupts()
     try:
         _invoke()
     except StrepError as exc:

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from strep.errors import StrepInputError
+from strep.interrupts import raise_if_interrupted
 from strep.plan.assemble import Plan
 
 PLAN_FORMAT = 1
@@ -267,6 +268,7 @@ def publish_dir(
     try:
         tmp.mkdir()
         fill(tmp)
+        raise_if_interrupted()  # never publish what a Ctrl-C interrupted
         # decide and publish under the output's lock: concurrent compiles into one OUT
         # end with one complete output, and a failed one never replaces a good one
         with dir_lock(out_dir):

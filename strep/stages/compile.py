@@ -41,6 +41,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from strep.errors import PlanInfeasible, StrepInputError
+from strep.interrupts import raise_if_interrupted
 from strep.plan import physics_needs
 from strep.plan.assemble import PlanSettings
 from strep.vocab import MotionSource
@@ -173,6 +174,7 @@ class _Clock:
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
+        raise_if_interrupted()  # a Ctrl-C that Python swallowed stops the compile here
         if self.progress is not None:
             self.progress("stage", name=name)
         t0, c0 = time.perf_counter(), time.process_time()

@@ -284,10 +284,10 @@ def test_a_ctrl_c_right_at_the_start_of_a_served_compile_ends_it_with_130(
     """SIGINT the moment the server reports the start: it may reach the client before
     it forwards signals, or the worker before its own handlers are in place (the server
     forks with them blocked). Before, 4 of 30 such runs ended with exit 3 ("internal
-    error: compile server worker: KeyboardInterrupt()") and 2 of 200 with a traceback.
-    A KeyboardInterrupt raised where Python ignores exceptions (printed as "Exception
-    ignored in", e.g. inside pydantic building a validator) lets the compile finish, in
-    process as well: then the plan must be complete and the interrupt said."""
+    error: compile server worker: KeyboardInterrupt()"), 2 of 200 with a traceback, and
+    4 of 400 ran to the end: the KeyboardInterrupt was raised where Python ignores
+    exceptions (printed as "Exception ignored in", e.g. inside pydantic building a
+    validator); now it is raised again at the next stage (strep.interrupts)."""
     script, skill, env = setup
     for k in range(4):
         d = _workdir(tmp_path, f"early{k}")
@@ -296,11 +296,8 @@ def test_a_ctrl_c_right_at_the_start_of_a_served_compile_ends_it_with_130(
         _wait_for_a_start(server, n_started, proc, poll_s=0.005)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=300)
-        if proc.returncode == 0:
-            assert "Exception ignored" in err and "KeyboardInterrupt" in err, err[-2000:]
-            assert (d / "out" / "plan.json").exists()
-            continue
-        assert (proc.returncode, err) == (130, ""), err[-2000:]
+        assert proc.returncode == 130, err[-2000:]
+        assert err == "" or err.startswith("Exception ignored"), err[-2000:]
         assert not (d / "out" / "trajectory.npz").exists()
 
 
