@@ -28,6 +28,27 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+def _near_m(what: str) -> Any:
+    """The ``near_m`` field of a hinge term's settings; ``what`` names its rows."""
+    return Field(
+        0.0,
+        ge=0,
+        description=f"Near-contact rows: {what} within this of its bound (not yet active) "
+        "also enter the SQP's QP as linear inequalities gap + J dq <= near_step_m (at most "
+        "near_slots per knot, the closest first; the cost is unchanged), so a step cannot "
+        "run into contact the model did not hold, m; 0: off.",
+    )
+
+
+#: The ``near_slots`` and ``near_step_m`` fields of a hinge term's settings.
+_NEAR_SLOTS: Any = Field(
+    4, ge=1, description="Near-contact rows per knot in the QP (the closest), when near_m > 0."
+)
+_NEAR_STEP_M: Any = Field(
+    0.002, ge=0, description="How far one SQP step may move a near-contact row past its bound, m."
+)
+
+
 class PositionSettings(_Section):
     """E_pos: object position tracking (paper Sec. III.E)."""
 
@@ -143,23 +164,9 @@ class SelfCollisionSettings(_Section):
     tol_m: float = Field(
         0.005, ge=0, description="Reported as violated when spheres overlap by more, m."
     )
-    near_m: float = Field(
-        0.0,
-        ge=0,
-        description="Near-contact rows: a sphere pair within this of its bound "
-        "(not yet active) "
-        "also enter the SQP's QP as linear inequalities gap + J dq <= near_step_m (at most "
-        "near_slots per knot, the closest first; the cost is unchanged), so a step cannot "
-        "run into contact the model did not hold, m; 0: off.",
-    )
-    near_slots: int = Field(
-        4, ge=1, description="Near-contact rows per knot in the QP (the closest), when near_m > 0."
-    )
-    near_step_m: float = Field(
-        0.002,
-        ge=0,
-        description="How far one SQP step may move a near-contact row past its bound, m.",
-    )
+    near_m: float = _near_m("a sphere pair")
+    near_slots: int = _NEAR_SLOTS
+    near_step_m: float = _NEAR_STEP_M
 
 
 class TableSettings(_Section):
@@ -186,23 +193,9 @@ class TableSettings(_Section):
     tol_m: float = Field(
         0.003, ge=0, description="Reported as violated when below the bound by more, m."
     )
-    near_m: float = Field(
-        0.0,
-        ge=0,
-        description="Near-contact rows: a link sphere or held point within this of its bound "
-        "(not yet active) "
-        "also enter the SQP's QP as linear inequalities gap + J dq <= near_step_m (at most "
-        "near_slots per knot, the closest first; the cost is unchanged), so a step cannot "
-        "run into contact the model did not hold, m; 0: off.",
-    )
-    near_slots: int = Field(
-        4, ge=1, description="Near-contact rows per knot in the QP (the closest), when near_m > 0."
-    )
-    near_step_m: float = Field(
-        0.002,
-        ge=0,
-        description="How far one SQP step may move a near-contact row past its bound, m.",
-    )
+    near_m: float = _near_m("a link sphere or held point")
+    near_slots: int = _NEAR_SLOTS
+    near_step_m: float = _NEAR_STEP_M
 
 
 class SceneSettings(_Section):
@@ -267,23 +260,9 @@ class SceneSettings(_Section):
         description="The exact near-surface distance is lowered by this sensor margin (the "
         "surface between two neighbouring depth samples can be nearer than either), m.",
     )
-    near_m: float = Field(
-        0.0,
-        ge=0,
-        description="Near-contact rows: a robot element or held point within this of its bound "
-        "(not yet active) "
-        "also enter the SQP's QP as linear inequalities gap + J dq <= near_step_m (at most "
-        "near_slots per knot, the closest first; the cost is unchanged), so a step cannot "
-        "run into contact the model did not hold, m; 0: off.",
-    )
-    near_slots: int = Field(
-        4, ge=1, description="Near-contact rows per knot in the QP (the closest), when near_m > 0."
-    )
-    near_step_m: float = Field(
-        0.002,
-        ge=0,
-        description="How far one SQP step may move a near-contact row past its bound, m.",
-    )
+    near_m: float = _near_m("a robot element or held point")
+    near_slots: int = _NEAR_SLOTS
+    near_step_m: float = _NEAR_STEP_M
 
 
 class LimitSettings(_Section):
