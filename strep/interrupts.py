@@ -78,3 +78,14 @@ def raise_if_interrupted() -> None:
     ignored it is raised again here."""
     if _INTERRUPTED[0]:
         raise KeyboardInterrupt
+
+
+def restore_interrupts(previous: Callable[[int, FrameType | None], Any] | int | None) -> None:
+    """Undo :func:`note_interrupts` (``previous``: what it returned), so a command run
+    in-process leaves the caller's SIGINT handler as it was."""
+    if (
+        threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGINT) is _note_and_raise
+        and previous is not None
+    ):
+        signal.signal(signal.SIGINT, previous)

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -14,6 +15,15 @@ from scipy.spatial import cKDTree
 
 from strep import interrupts
 from strep.interrupts import interrupts_deferred, note_interrupts, raise_if_interrupted
+
+
+@pytest.fixture(autouse=True)
+def _python_sigint_handler() -> Iterator[None]:
+    """Each test starts with Python's own SIGINT handler and leaves the one it found."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+    interrupts._INTERRUPTED[0] = False
 
 
 def test_an_interrupt_inside_is_raised_once_the_body_finished() -> None:
@@ -92,8 +102,8 @@ def test_an_interrupt_python_swallowed_is_raised_again_at_the_next_check() -> No
         with pytest.raises(KeyboardInterrupt):
             raise_if_interrupted()
     finally:
-        signal.signal(signal.SIGINT, previous)
-        interrupts._INTERRUPTED[0] = False
+        interrupts.restore_interrupts(previous)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_an_ignored_sigint_stays_ignored() -> None:

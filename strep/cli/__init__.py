@@ -138,9 +138,9 @@ def _invoke() -> None:
 
 
 def _run() -> None:
-    from strep.interrupts import note_interrupts
+    from strep.interrupts import note_interrupts, restore_interrupts
 
-    note_interrupts()
+    previous = note_interrupts()
     try:
         _invoke()
     except StrepError as exc:
@@ -157,6 +157,8 @@ def _run() -> None:
             err=True,
         )
         sys.exit(3)
+    finally:
+        restore_interrupts(previous)
 
 
 def run_and_exit() -> None:

@@ -272,7 +272,10 @@ def test_an_interrupted_client_interrupts_its_compile(
         assert proc.poll() is None
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=120)
-        got[flag] = (proc.returncode, out, err)
+        # Python prints a KeyboardInterrupt it had to ignore (raised in a finaliser); the
+        # compile raises it again at its next stage (strep.interrupts): still exit 130
+        assert err == "" or err.startswith("Exception ignored"), err[-2000:]
+        got[flag] = (proc.returncode, out)
         assert not (d / "out" / "trajectory.npz").exists()
     assert got["--server"] == got["--no-server"]
     assert got["--server"][0] == 130

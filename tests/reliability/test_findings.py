@@ -225,9 +225,12 @@ def test_9_text_saved_as_flow_npz_is_not_called_pickled(good: Good, tmp_path: Pa
 
 
 def _raise_internal_or_bad(job: object) -> object:
+    from strep.batch.plan import PairJob
     from strep.errors import StrepInputError
 
-    if "bad" in str(job):
+    assert isinstance(job, PairJob)
+    # by the scene's name: the job's text holds a content hash, where "bad" can occur
+    if job.scene_dir.name == "bad_scene":
         raise StrepInputError("bad input of this job")
     raise RuntimeError("a bug in this job")
 
