@@ -63,3 +63,23 @@ def world_case(world_case_cached: Callable[..., Path], tmp_path: Path) -> Callab
         return dest
 
     return make
+
+
+@pytest.fixture
+def count_sift_detections(monkeypatch: pytest.MonkeyPatch) -> Callable[[], list[int]]:
+    """``count()`` starts counting SIFT detections that really run (not served from a
+    memo or a skill's source grounding): one entry per run, in the list it returns."""
+    from strep.grounding.match import SiftMatcher
+
+    def count() -> list[int]:
+        calls: list[int] = []
+        fresh = SiftMatcher._detect_now
+
+        def counted(self: SiftMatcher, rgb: object, mask: object) -> object:
+            calls.append(1)
+            return fresh(self, rgb, mask)
+
+        monkeypatch.setattr(SiftMatcher, "_detect_now", counted)
+        return calls
+
+    return count

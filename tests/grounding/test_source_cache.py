@@ -35,19 +35,9 @@ def _source_values(rendered):
     return mask, object_cloud(scene, mask, cue="box"), table_plane(scene), uv, des
 
 
-def _count_detections(monkeypatch) -> list[int]:
-    calls: list[int] = []
-    fresh = SiftMatcher._detect_now
-
-    def counted(self, rgb, mask):
-        calls.append(1)
-        return fresh(self, rgb, mask)
-
-    monkeypatch.setattr(SiftMatcher, "_detect_now", counted)
-    return calls
-
-
-def test_restored_entries_equal_a_fresh_computation(tabletop, tmp_path, monkeypatch) -> None:
+def test_restored_entries_equal_a_fresh_computation(
+    count_sift_detections, tabletop, tmp_path, monkeypatch
+) -> None:
     monkeypatch.delenv("STREP_CACHE", raising=False)
     src = tabletop["source"]
     _clear()
@@ -58,7 +48,7 @@ def test_restored_entries_equal_a_fresh_computation(tabletop, tmp_path, monkeypa
     _clear()
     restored = source_cache.restore(tmp_path, src.scene)
     assert {name for name, _ in restored} == {"masks", "clouds", "table", "features"}
-    calls = _count_detections(monkeypatch)
+    calls = count_sift_detections()
     again = _source_values(src)
     assert not calls  # the source's features came from the file
     for a, b in zip(fresh[:2] + fresh[3:], again[:2] + again[3:], strict=True):
@@ -143,7 +133,7 @@ def _cue(rendered):
 
 
 def test_prepare_at_acquisition_leaves_adapt_only_the_deployment(
-    tabletop, tmp_path, monkeypatch
+    count_sift_detections, tabletop, tmp_path, monkeypatch
 ) -> None:
     from strep.grounding.frames import deployment_object_frame
 
@@ -155,7 +145,7 @@ def test_prepare_at_acquisition_leaves_adapt_only_the_deployment(
     assert source_cache.prepare(tmp_path, src.scene, _cue(src))
     _clear()
     assert source_cache.restore(tmp_path, src.scene)
-    calls = _count_detections(monkeypatch)
+    calls = count_sift_detections()
     warm = deployment_object_frame(src.scene, _cue(src), dep.scene, _cue(dep))
     assert len(calls) == 1  # the deployment image only
     assert warm.T_world_obj.tobytes() == cold.T_world_obj.tobytes()

@@ -7,7 +7,6 @@ from __future__ import annotations
 import shutil
 
 from strep.grounding import memo, source_cache
-from strep.grounding.match import SiftMatcher
 from strep.stages.adapt import bind
 
 TASK = "bottle_placement"
@@ -19,21 +18,8 @@ def _content(binding) -> dict:
     return data
 
 
-def _count_detections(monkeypatch) -> list[int]:
-    """One entry per SIFT detection run from now on (not served from a memo or the file)."""
-    calls: list[int] = []
-    fresh = SiftMatcher._detect_now
-
-    def counted(self, rgb, mask):
-        calls.append(1)
-        return fresh(self, rgb, mask)
-
-    monkeypatch.setattr(SiftMatcher, "_detect_now", counted)
-    return calls
-
-
 def test_second_adapt_reads_the_source_grounding_and_binds_the_same(
-    world_case, skills, tmp_path, monkeypatch
+    count_sift_detections, world_case, skills, tmp_path, monkeypatch
 ) -> None:
     monkeypatch.delenv("STREP_CACHE", raising=False)
     skill = tmp_path / "skill"
@@ -48,7 +34,7 @@ def test_second_adapt_reads_the_source_grounding_and_binds_the_same(
     stored = skill / source_cache.FILE
     assert stored.is_file()
     written = stored.stat().st_mtime_ns
-    calls = _count_detections(monkeypatch)
+    calls = count_sift_detections()
     for m in memo._ALL:
         m.clear()
     warm = bind(skill, deploy).binding
@@ -64,7 +50,7 @@ def test_second_adapt_reads_the_source_grounding_and_binds_the_same(
 
 
 def test_acquire_stores_the_source_grounding_so_the_first_adapt_detects_once(
-    world_case, skills, tmp_path, monkeypatch
+    count_sift_detections, world_case, skills, tmp_path, monkeypatch
 ) -> None:
     monkeypatch.delenv("STREP_CACHE", raising=False)
     skill = tmp_path / "skill"
@@ -75,7 +61,7 @@ def test_acquire_stores_the_source_grounding_so_the_first_adapt_detects_once(
     deploy = tmp_path / "deploy"
     shutil.copytree(world_case(TASK) / "deploy", deploy)
     (deploy / "deployment.yaml").unlink(missing_ok=True)
-    calls = _count_detections(monkeypatch)
+    calls = count_sift_detections()
     for m in memo._ALL:  # as a fresh process
         m.clear()
     first = bind(skill, deploy).binding
