@@ -12,7 +12,9 @@ rest), ``--set part.field=JSON`` applied, and prints per candidate its SQP itera
 (``solve_cpu_s``: variant and gripper-fit searches included), selection cost and
 feasibility, the chosen candidate per trial, and p50 / p95 / max over all candidates;
 OUT.json keeps it all (with the chosen knots and their tracking) for comparing two runs;
-the summary line also counts the SQP's term evaluations (``sqp._evaluate`` calls). Run
+the summary line also counts the SQP's term evaluations (``sqp._evaluate`` calls; by the
+context's ``problem.max_knots`` when a coarse-to-fine solve adds coarse ones) and, with
+``problem.coarse_knots`` set, the coarse stage's SQP iterations and CPU (from its note). Run
 with ``OMP_NUM_THREADS=1`` for CPU times comparable to a bench worker's.
 
     .venv/bin/python benchmarks/replay_candidates.py compare BEFORE.json AFTER.json
@@ -28,6 +30,7 @@ import argparse
 import json
 import os
 import pickle
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -87,7 +90,8 @@ def _percentile(values: list[float], p: float) -> float:
 
 
 def _count_evaluations() -> dict[str, int]:
-    """Count the SQP's term evaluations (``sqp._evaluate`` calls) from here on."""
+    """Count the SQP's term evaluations (``sqp._evaluate`` calls) from here on: ``n`` all,
+    ``max_knots=K`` those of contexts with that ``problem.max_knots``."""
     import strep.optimize.sqp as sqp
 
     count = {"n": 0}
@@ -95,6 +99,8 @@ def _count_evaluations() -> dict[str, int]:
 
     def counted(*a: Any, **k: Any) -> Any:
         count["n"] += 1
+        key = f"max_knots={a[0].settings.problem.max_knots}"
+        count[key] = count.get(key, 0) + 1
         return inner(*a, **k)
 
     sqp._evaluate = counted  # type: ignore[assignment]
@@ -108,6 +114,26 @@ def _tracking(res: Any) -> dict[str, list[float | None]]:
         p.name: [1000.0 * p.position_max_m, p.orientation_max_deg]
         for p in res.phase_tracking.values()
     }
+
+
+def _coarse_stage(notes: list[str]) -> tuple[int | None, float | None]:
+    """(SQP iterations, CPU ms) of a coarse-to-fine solve's coarse stage, from its note
+    (strep.optimize.coarse); (None, None) without one."""
+    m = next(
+        (
+            re.search(r"(\d+) SQP iterations \(\w+, (\d+) ms CPU", n)
+            for n in notes
+            if n.startswith("coarse-to-fine")
+        ),
+        None,
+    )
+    return (None, None) if m is None else (int(m.group(1)), float(m.group(2)))
+
+
+def _ik_missed(notes: list[str]) -> int:
+    """Knots where the initial guess's IK missed its target (from the SQP's note)."""
+    m = next((re.search(r"IK missed the tracking target at (\d+) of", n) for n in notes), None)
+    return 0 if m is None else int(m.group(1))
 
 
 def replay(directory: Path, out: Path, sets: list[str]) -> None:
@@ -129,6 +155,11 @@ def replay(directory: Path, out: Path, sets: list[str]) -> None:
                 cpu=c.solve_cpu_s,
                 cost=c.selection_cost,
                 feasible=c.feasible,
+                coarse_it=_coarse_stage(c.notes)[0],
+                coarse_ms=_coarse_stage(c.notes)[1],
+                fallback=any(n.startswith("coarse-to-fine") and "direct" in n for n in c.notes),
+                knots=c.n_knots,
+                ik_missed=_ik_missed(c.notes),
             )
             for c in sel.candidates
         ]
@@ -143,14 +174,25 @@ def replay(directory: Path, out: Path, sets: list[str]) -> None:
         print(
             f"{f.stem}: chosen {res[f.stem]['chosen']} | "
             + " ".join(
-                f"[{c['i']}: {c['it']} it {1000 * (c['cpu'] or 0):.0f} ms {c['cost']:.6g}"
-                f"{'' if c['feasible'] else ' infeasible'}]"
+                f"[{c['i']}: {c['it']} it{_coarse_text(c)} {1000 * (c['cpu'] or 0):.0f} ms "
+                f"{c['cost']:.6g}{'' if c['feasible'] else ' infeasible'}]"
                 for c in cands
             ),
             flush=True,
         )
     ms = [1000 * (c["cpu"] or 0) for r in res.values() for c in r["cands"]]
     its = [c["it"] for r in res.values() for c in r["cands"]]
+    t100 = [1000 * (c["cpu"] or 0) for r in res.values() for c in r["cands"] if c["knots"] == 100]
+    coarse_its = [c["coarse_it"] for r in res.values() for c in r["cands"] if c["coarse_it"]]
+    if t100:
+        print(
+            f"T = 100: {len(t100)} candidates, p50 / p95 / max CPU ms {_percentile(t100, 50):.0f}"
+            f" / {_percentile(t100, 95):.0f} / {max(t100):.0f}, over 100 ms "
+            f"{sum(v > 100 for v in t100)}; coarse stages {len(coarse_its)}, their SQP "
+            f"iterations {sum(coarse_its)}, fallbacks to the direct solve "
+            f"{sum(c['fallback'] for r in res.values() for c in r['cands'])}; evaluations "
+            + ", ".join(f"{k} {v}" for k, v in sorted(evaluations.items()) if k != "n")
+        )
     print(
         f"{len(ms)} candidates: p50 / p95 / max CPU ms {_percentile(ms, 50):.0f} / "
         f"{_percentile(ms, 95):.0f} / {max(ms):.0f}, sum {sum(ms) / 1000:.2f} s; SQP "
@@ -158,6 +200,13 @@ def replay(directory: Path, out: Path, sets: list[str]) -> None:
         f"(load average {os.getloadavg()[0]:.1f})"
     )
     out.write_text(json.dumps(res))
+
+
+def _coarse_text(c: dict[str, Any]) -> str:
+    """`` (+N coarse)`` for a candidate solved coarse to fine ("direct" after a fallback)."""
+    if c.get("coarse_it") is None:
+        return ""
+    return f" (+{c['coarse_it']} coarse{', direct' if c.get('fallback') else ''})"
 
 
 def _tracking_change(a: dict[str, Any], b: dict[str, Any]) -> str:

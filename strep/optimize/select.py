@@ -56,6 +56,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from strep.optimize.coarse import coarse_context, optimize_coarse_to_fine
 from strep.optimize.gripper_fit import (
     FitSearch,
     best_opening,
@@ -260,13 +261,14 @@ def select_grasp(
         panda=robot,
     )
     fitter = _gripper_fitter(ctx, object_points_obj, T0, occupancy) if check_gripper_fit else None
+    coarse = coarse_context(ctx)  # problem.coarse_knots: shared by the candidates
 
     def one(i: int, step: Callable[[int, float, bool], None] | None = None) -> CandidateResult:
         c0 = time.process_time()
         if not search_variants:
-            res = optimize_candidate(ctx, poses[i], T0, grasp_index=i, on_iteration=step)
+            res = _solve(ctx, coarse, poses[i], T0, i, step)
         else:
-            res = _optimize_reachable(ctx, poses[i], T0, uncs[i], i, step, fitter)
+            res = _optimize_reachable(ctx, poses[i], T0, uncs[i], i, step, fitter, coarse)
         return dataclasses.replace(res, solve_cpu_s=time.process_time() - c0)
 
     workers = candidate_workers(settings, len(poses))
@@ -496,6 +498,26 @@ def _rejected(
     )
 
 
+def _solve(
+    ctx: OptimizerContext,
+    coarse: OptimizerContext | None,
+    pose: np.ndarray,
+    T0: np.ndarray,
+    index: int,
+    step: Callable[[int, float, bool], None] | None,
+    q_grasp: np.ndarray | None = None,
+) -> CandidateResult:
+    """One candidate's SQP at the grasp ``pose`` (world, (4, 4)): direct, or coarse to
+    fine on ``coarse``'s knots (:mod:`strep.optimize.coarse`) when given."""
+    if coarse is None:
+        return optimize_candidate(
+            ctx, pose, T0, grasp_index=index, on_iteration=step, q_grasp=q_grasp
+        )
+    return optimize_coarse_to_fine(
+        ctx, coarse, pose, T0, grasp_index=index, on_iteration=step, q_grasp=q_grasp
+    )
+
+
 def _optimize_reachable(
     ctx: OptimizerContext,
     pose: np.ndarray,
@@ -504,6 +526,7 @@ def _optimize_reachable(
     index: int,
     step: Callable[[int, float, bool], None] | None,
     fitter: GripperFitter | None = None,
+    coarse: OptimizerContext | None = None,
 ) -> CandidateResult:
     t_start = time.perf_counter()
     found = search_variant(ctx.panda, pose, unc)
@@ -520,7 +543,7 @@ def _optimize_reachable(
             variant=info,
             notes=list(found.notes),
         )
-    res = _optimize_fitting(ctx, pose, found, T0, unc, index, step, fitter, info, t_start)
+    res = _optimize_fitting(ctx, pose, found, T0, unc, index, step, fitter, info, t_start, coarse)
     if fitter is not None and res.feasible and res.gripper_open_m is None:
         res = _with_fit(res, fitter.search(res.T_world_tcp_grasp, unc), fitter.hulls.jaw_max_m)
     return res
@@ -537,7 +560,11 @@ def _optimize_fitting(
     fitter: GripperFitter | None,
     info: dict[str, Any],
     t_start: float,
+    coarse: OptimizerContext | None = None,
 ) -> CandidateResult:
+    """The candidate at the reachable variant ``found`` (turned about its bar when the
+    open gripper does not fit there or it is in the scene at the grasp; the nominal
+    ``pose`` again when the variant ends infeasible); ``coarse``: see :func:`_solve`."""
     accept = fitter.accepts(unc) if fitter is not None else None
     if fitter is not None:
         fit = fitter.search(found.pose, unc)
@@ -561,9 +588,7 @@ def _optimize_fitting(
                 + ")"
             )
             return dataclasses.replace(turned, notes=[note, *turned.notes[1:]])
-    res = optimize_candidate(
-        ctx, found.pose, T0, grasp_index=index, on_iteration=step, q_grasp=found.q
-    )
+    res = _solve(ctx, coarse, found.pose, T0, index, step, found.q)
     s = ctx.settings
     if not res.feasible and ctx.occupancy is not None and s.scene_collision and res.q.shape[0]:
         # in the scene at the grasp itself: no trajectory helps, a turned grasp may
@@ -576,9 +601,7 @@ def _optimize_fitting(
         return res
     if found.offset is not None and found.nominal.reachable and not res.feasible:
         # the nominal was reachable (without margin): it may still do better
-        nominal = optimize_candidate(
-            ctx, pose, T0, grasp_index=index, on_iteration=step, q_grasp=found.nominal.ik.q
-        )
+        nominal = _solve(ctx, coarse, pose, T0, index, step, found.nominal.ik.q)
         if nominal.feasible:
             note = (
                 f"a variant with joint margin ({found.offset.describe()}) was infeasible; "

@@ -310,6 +310,19 @@ class ProblemSettings(_Section):
         "default: the same SQP iterations summed over the replayed quick bench, "
         "docs/optimizer.md).",
     )
+    coarse_knots: int = Field(
+        0,
+        ge=0,
+        description="Coarse-to-fine solve: each candidate is first optimized on at most "
+        "this many knots, and the fine SQP starts from that solution interpolated to the "
+        "fine knots (strep.optimize.coarse; 0 = off, the direct solve).",
+    )
+    coarse_tol_cost_rel: float = Field(
+        0.0,
+        ge=0,
+        description="Coarse-to-fine solve: the coarse SQP stops at this relative merit "
+        "decrease (0 = the fine SQP's sqp.tol_cost_rel).",
+    )
     candidate_workers: int = Field(
         0,
         ge=0,

@@ -351,6 +351,7 @@ def optimize_candidate(
     trace: list[dict[str, Any]] | None = None,
     on_iteration: Callable[[int, float, bool], None] | None = None,
     q_grasp: np.ndarray | None = None,
+    time_scale: float | None = None,
 ) -> CandidateResult:
     """Optimize the joint trajectory for one grasp candidate; never raises on infeasibility.
 
@@ -358,10 +359,13 @@ def optimize_candidate(
     search, with joint margin); it seeds the grasp IK instead of the multi-start.
 
     ``q_init`` (T, nj): an initial guess replacing the per-knot IK (knot 0 is always the
-    grasp IK); ``trace``: if given, one dict per SQP iteration is appended (merit, cost,
-    violation, damping, step, accepted, OSQP status and iterations); ``on_iteration``:
-    called as ``on_iteration(iteration, merit, accepted)`` after each SQP iteration (for
-    progress displays; it must not raise).
+    grasp IK); ``time_scale`` (with ``q_init`` only): the knots' time scale (>= 1) that
+    ``q_init`` was made for (e.g. a coarse solve's, :mod:`strep.optimize.coarse`), used
+    instead of the one :func:`_time_scale` reads from ``q_init``; ``trace``: if given,
+    one dict per SQP iteration is appended (merit, cost, violation, damping, step,
+    accepted, OSQP status and iterations); ``on_iteration``: called as
+    ``on_iteration(iteration, merit, accepted)`` after each SQP iteration (for progress
+    displays; it must not raise).
     """
     s = ctx.settings
     t_start = time.perf_counter()
@@ -384,7 +388,8 @@ def optimize_candidate(
         return _rejected(ctx, grasp_index, "grasp_unreachable", [msg], T_tcp_obj, T_grasp, t_start)
 
     Q, ik_ok = _initial_knots(ctx, ik0.q, T_tcp_obj, q_init, notes)
-    time_scale = _time_scale(ctx, Q, ik_ok, notes)
+    if q_init is None or time_scale is None:
+        time_scale = _time_scale(ctx, Q, ik_ok, notes)
     dt = ctx.schedule.dt * time_scale
     box = _Box(
         lo=ctx.panda.q_lower + s.limits.joint_limit_margin_rad,
