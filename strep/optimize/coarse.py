@@ -94,7 +94,19 @@ def optimize_coarse_to_fine(
         return optimize_candidate(
             ctx, T_grasp, T_world_obj0, grasp_index=grasp_index, q_grasp=q_grasp
         )
-    Q_guess, time_scale, guess_notes = start
+    Q_guess, time_scale, guess_notes, missed = start
+    if missed < ctx.settings.problem.coarse_min_missed:  # the direct solve, bit for bit
+        res = optimize_candidate(
+            ctx,
+            T_grasp,
+            T_world_obj0,
+            grasp_index=grasp_index,
+            q_init=Q_guess,
+            time_scale=time_scale,
+            on_iteration=on_iteration,
+            q_grasp=q_grasp,
+        )
+        return dataclasses.replace(res, notes=[*guess_notes, *res.notes])
     c0 = time.process_time()
     res_c = optimize_candidate(
         coarse,
@@ -145,10 +157,11 @@ def _direct_guess(
     T_grasp: np.ndarray,
     T_world_obj0: np.ndarray,
     q_grasp: np.ndarray | None,
-) -> tuple[np.ndarray, float, list[str]] | None:
+) -> tuple[np.ndarray, float, list[str], int] | None:
     """The direct solve's start on ``ctx``'s knots: the per-knot IK guess Q (T, nj)
     [rad] from the grasp IK (as :func:`strep.optimize.sqp.optimize_candidate` finds
-    it), its time scale and their notes; None when the grasp IK fails."""
+    it), its time scale, their notes and the knots where the IK missed its target; None
+    when the grasp IK fails."""
     ik0 = (
         solve_ik(ctx.panda, T_grasp, np.asarray(q_grasp, dtype=float), data=ctx.data)
         if q_grasp is not None
@@ -159,7 +172,7 @@ def _direct_guess(
     notes: list[str] = []
     T_tcp_obj = grasp_transform(T_grasp, T_world_obj0)
     Q, ik_ok = _initial_knots(ctx, ik0.q, T_tcp_obj, None, notes)
-    return Q, _time_scale(ctx, Q, ik_ok, notes), notes
+    return Q, _time_scale(ctx, Q, ik_ok, notes), notes, int(np.sum(~ik_ok))
 
 
 def _resample_linear(Q: np.ndarray, t: np.ndarray, t_new: np.ndarray) -> np.ndarray:

@@ -317,6 +317,13 @@ class ProblemSettings(_Section):
         "this many knots, and the fine SQP starts from that solution interpolated to the "
         "fine knots (strep.optimize.coarse; 0 = off, the direct solve).",
     )
+    coarse_min_missed: int = Field(
+        0,
+        ge=0,
+        description="Coarse-to-fine solve only for a candidate whose initial guess's IK "
+        "missed its target at at least this many knots (the others: the direct solve, bit "
+        "for bit; 0 = every candidate).",
+    )
     coarse_tol_cost_rel: float = Field(
         0.0,
         ge=0,
