@@ -9,7 +9,8 @@ most ``--knots`` knots (from the direct solve's guess and time scale, as
 :func:`strep.optimize.coarse.optimize_coarse_to_fine` does) and of the fine SQP from its
 interpolated solution; the smallest CPU of ``--repeat`` passes. Then the CPU of one
 evaluation of every term (and the kinematics) at the direct and at the coarse solution
-of the last candidate, fine against coarse knots. One BLAS thread.
+of the last candidate, fine against coarse knots. ``--trace``: the fine stage's merit
+per iteration. One BLAS thread.
 """
 
 from __future__ import annotations
@@ -69,8 +70,11 @@ def _counted(run: Any) -> tuple[Any, float, int]:
         sqp._evaluate = inner  # type: ignore[assignment]
 
 
-def _stages(ctx: Any, coarse: Any, pose: Any, q: Any, T0: Any) -> list[tuple[Any, float, int]]:
-    """The direct solve, the coarse stage and the fine SQP from it (each counted)."""
+def _stages(
+    ctx: Any, coarse: Any, pose: Any, q: Any, T0: Any, trace: list[Any] | None = None
+) -> list[tuple[Any, float, int]]:
+    """The direct solve, the coarse stage and the fine SQP from it (each counted; the
+    fine stage's iterations appended to ``trace`` when given)."""
     from strep.optimize.coarse import _direct_guess, _resample_linear, interpolate_knots
     from strep.optimize.sqp import optimize_candidate
 
@@ -86,7 +90,9 @@ def _stages(ctx: Any, coarse: Any, pose: Any, q: Any, T0: Any) -> list[tuple[Any
         c[0].q, coarse.schedule.time_s, ctx.schedule.time_s, ctx.panda.q_lower, ctx.panda.q_upper
     )
     fine = _counted(
-        lambda: optimize_candidate(ctx, pose, T0, q_grasp=q, q_init=Q0, time_scale=scale)
+        lambda: optimize_candidate(
+            ctx, pose, T0, q_grasp=q, q_init=Q0, time_scale=scale, trace=trace
+        )
     )
     return [direct, c, fine]
 
@@ -131,6 +137,7 @@ def main() -> None:
     ap.add_argument("capture", type=Path)
     ap.add_argument("--knots", type=int, default=34)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--trace", action="store_true", help="the fine stage's merit per iteration")
     args = ap.parse_args()
     import numpy as np
 
@@ -143,7 +150,9 @@ def main() -> None:
         found = search_variant(ctx.panda, np.asarray(p, float), None)
         if found.pose is None:
             continue
-        runs = [_stages(ctx, coarse, found.pose, found.q, T0) for _ in range(args.repeat)]
+        trace: list[Any] = []
+        runs = [_stages(ctx, coarse, found.pose, found.q, T0) for _ in range(args.repeat - 1)]
+        runs.append(_stages(ctx, coarse, found.pose, found.q, T0, trace))
         best = [min((r[s] for r in runs), key=lambda x: x[1]) for s in range(3)]
         total = 1000 * (best[1][1] + best[2][1])
         print(
@@ -151,6 +160,14 @@ def main() -> None:
             f"{_line('fine', best[2])} | coarse + fine {total:.0f} ms"
         )
         last = (found.pose, best[0][0], best[1][0])
+        if args.trace:
+            print(
+                f"    fine stage from merit {trace[0]['merit']:.4g} (coarse optimum "
+                f"{best[1][0].selection_cost:.4g}): "
+                + ", ".join(
+                    f"{e['merit_new']:.3g}{'' if e['accepted'] else ' rejected'}" for e in trace
+                )
+            )
     if last is not None:
         pose, direct, c = last
         for name, cx, res in (("fine", ctx, direct), ("coarse", coarse, c)):

@@ -180,9 +180,11 @@ def replay(directory: Path, out: Path, sets: list[str]) -> None:
             ),
             flush=True,
         )
-    ms = [1000 * (c["cpu"] or 0) for r in res.values() for c in r["cands"]]
+    ms = [1000.0 * (c["cpu"] or 0.0) for r in res.values() for c in r["cands"]]
     its = [c["it"] for r in res.values() for c in r["cands"]]
-    t100 = [1000 * (c["cpu"] or 0) for r in res.values() for c in r["cands"] if c["knots"] == 100]
+    t100 = [
+        1000.0 * (c["cpu"] or 0.0) for r in res.values() for c in r["cands"] if c["knots"] == 100
+    ]
     coarse_its = [c["coarse_it"] for r in res.values() for c in r["cands"] if c["coarse_it"]]
     if t100:
         print(
