@@ -16,7 +16,15 @@ the solver's warm active set, settings and pattern, the solution and its method
 the solver's constructor, e.g. ``--set dual_iterations=0``) and prints per trial and
 method the QPs and CPU ms (``time.process_time`` around ``QpSolver.solve``), and how many
 solutions differ bit for bit from the captured ones. Run the trees interleaved
-(``PYTHONPATH=TREE``) for a before/after on the same QPs.
+(``PYTHONPATH=TREE``) for a before/after on the same QPs. The replayed problems share
+the pattern's index arrays, as ``build_qp``'s do in the SQP (a copy would make the
+solver compare them element by element). ``--save OUT.npz`` keeps the first pass's
+solutions, and
+
+    .venv/bin/python benchmarks/bench_qp_replay.py same A.npz B.npz
+
+counts those of two replays that differ bit for bit (e.g. two trees with ``--set
+dual_iterations=400``, whose solutions the capture does not hold).
 """
 
 from __future__ import annotations
@@ -104,9 +112,22 @@ def _solver(entry: dict[str, Any], sets: dict[str, int]) -> Any:
     return solver
 
 
-def _replay_trial(log: list[dict[str, Any]], sets: dict[str, int], rows: list[Any]) -> int:
-    """One pass over a trial's QPs; appends (method, CPU s) to ``rows``; returns the
-    number of solutions that differ from the captured ones."""
+def _share_indices(problem: Any, pattern: Any) -> None:
+    """Give the problem's P and A the pattern's index arrays when equal (as in the SQP)."""
+    for M, tmpl in ((problem.P, pattern.P_template), (problem.A, pattern.A_template)):
+        if np.array_equal(M.indptr, tmpl.indptr) and np.array_equal(M.indices, tmpl.indices):
+            M.indptr, M.indices = tmpl.indptr, tmpl.indices
+
+
+def _replay_trial(
+    log: list[dict[str, Any]],
+    sets: dict[str, int],
+    rows: list[Any],
+    keep: list[np.ndarray] | None = None,
+) -> int:
+    """One pass over a trial's QPs; appends (method, CPU s) to ``rows`` and, with
+    ``keep``, each solution's x and y; returns the number of solutions that differ from
+    the captured ones."""
     solvers: dict[int, Any] = {}
     differ = 0
     for e in log:
@@ -118,23 +139,30 @@ def _replay_trial(log: list[dict[str, Any]], sets: dict[str, int], rows: list[An
             solvers[e["solver"]] = _solver(e, sets)
         # copies: OSQP writes later problems' values into the arrays it was set up with
         problem, warm = copy.deepcopy(e["problem"]), copy.deepcopy(e["warm"])
+        _share_indices(problem, solvers[e["solver"]].pattern)
         c0 = time.process_time()
         sol = solvers[e["solver"]].solve(problem, warm_start=warm)
         rows.append((sol.method, time.process_time() - c0))
+        if keep is not None:
+            keep += [sol.x, sol.y]
         differ += not (np.array_equal(sol.x, e["x"]) and np.array_equal(sol.y, e["y"]))
     return differ
 
 
-def replay(qdir: Path, repeat: int, sets: dict[str, int]) -> None:
+def replay(qdir: Path, repeat: int, sets: dict[str, int], save: Path | None = None) -> None:
     total, n_total, differ = 0.0, 0, 0
+    keep: list[np.ndarray] = []
+    by_method: dict[str, list[float]] = collections.defaultdict(list)
     for f in sorted(qdir.glob("*.pkl")):
         with open(f, "rb") as fh:
             log = pickle.load(fh)
         rows: list[tuple[str, float]] = []
-        differ += sum(_replay_trial(log, sets, rows) for _ in range(repeat))
+        differ += _replay_trial(log, sets, rows, keep)
+        differ += sum(_replay_trial(log, sets, rows) for _ in range(repeat - 1))
         per: dict[str, list[float]] = collections.defaultdict(list)
         for method, cpu in rows:
             per[method].append(cpu)
+            by_method[method].append(cpu)
         parts = [
             f"{m} {len(v) // repeat} QPs {1e3 * sum(v) / repeat:.1f} ms"
             for m, v in sorted(per.items())
@@ -143,10 +171,29 @@ def replay(qdir: Path, repeat: int, sets: dict[str, int]) -> None:
         n_total += len(rows) // repeat
         print(f"{f.stem}: " + ", ".join(parts), flush=True)
     print(
+        "by method: "
+        + ", ".join(
+            f"{m} {len(v) // repeat} QPs {1e3 * sum(v) / len(v):.3f} ms per QP"
+            for m, v in sorted(by_method.items())
+        )
+    )
+    if save is not None:
+        np.savez(save, *keep)
+        print(f"solutions of the first pass in {save}")
+    print(
         f"all: {n_total} QPs, {1e3 * total:.0f} ms CPU per pass ({1e3 * total / n_total:.2f} ms "
         f"per QP); {differ} solutions differ from the capture (all passes); load average "
         f"{os.getloadavg()[0]:.1f}"
     )
+
+
+def same(a: Path, b: Path) -> None:
+    """Count the solution arrays of two ``replay --save`` files that differ bit for bit."""
+    with np.load(a) as za, np.load(b) as zb:
+        if len(za.files) != len(zb.files):
+            raise SystemExit(f"{a} holds {len(za.files)} arrays, {b} {len(zb.files)}")
+        differ = sum(za[k].tobytes() != zb[k].tobytes() for k in za.files)
+    print(f"{len(za.files) // 2} solutions: {differ} arrays differ bit for bit")
 
 
 def main() -> None:
@@ -159,12 +206,18 @@ def main() -> None:
     r.add_argument("qdir", type=Path)
     r.add_argument("--repeat", type=int, default=2)
     r.add_argument("--set", action="append", default=[], help="QpSolver argument=INT")
+    r.add_argument("--save", type=Path, help="keep the first pass's solutions (.npz)")
+    s = sub.add_parser("same", help="do two --save files hold the same solutions, bit for bit")
+    s.add_argument("a", type=Path)
+    s.add_argument("b", type=Path)
     args = ap.parse_args()
     if args.cmd == "capture":
         capture(args.src, args.dst)
+    elif args.cmd == "same":
+        same(args.a, args.b)
     else:
         sets = {k: int(v) for k, v in (s.split("=", 1) for s in args.set)}
-        replay(args.qdir, args.repeat, sets)
+        replay(args.qdir, args.repeat, sets, args.save)
 
 
 if __name__ == "__main__":

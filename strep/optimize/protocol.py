@@ -62,10 +62,16 @@ class Residual:
     hinge: bool = False
 
     def cost(self) -> float:
-        """sum w r^2 (cost terms); constraint terms cost nothing."""
+        """sum w r^2 (cost terms); constraint terms cost nothing. Computed once per
+        residual (the SQP asks for it up to three times; a residual's arrays are not
+        changed after it is made)."""
         if self.kind != "cost":
             return 0.0
-        return float(np.sum(self.weight * self.r**2))
+        cost = self.__dict__.get("_cost")
+        if cost is None:
+            cost = float(np.sum(self.weight * self.r**2))
+            object.__setattr__(self, "_cost", cost)  # a memo, not a field
+        return cost
 
     def violation(self) -> float:
         """l1 violation of the bounds (constraint terms), else 0."""

@@ -24,7 +24,6 @@ successive iterations and grasp candidates only update values
 
 from __future__ import annotations
 
-import copy
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -32,6 +31,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse import _sparsetools  # the kernels behind a CSR/CSC matrix's ``@``
 
 from strep.optimize.protocol import ConstraintRows, Residual
 
@@ -138,10 +138,12 @@ class QpPattern:
         tagged.data = np.arange(1, A.nnz + 1, dtype=float)
         rows = tagged.tocsr()[first:]
         self._term_first = first
-        self._term_indptr = rows.indptr.copy()
-        self._term_indices = rows.indices.copy()
         self._term_from_csc = (rows.data - 1).astype(np.int64)
         self._A_const_pos = np.setdiff1d(np.arange(A.nnz), self.A_perm)
+        rows.data = np.zeros(rows.nnz)
+        rows.indices.flags.writeable = False  # shared by every QP's term rows
+        rows.indptr.flags.writeable = False
+        self._term_template = rows
 
     def term_rows(self, A: sp.csc_matrix) -> sp.csr_matrix | None:
         """The constraint-term rows of ``A`` (CSR, as ``A.tocsr()[first:]`` gives them), or
@@ -158,9 +160,7 @@ class QpPattern:
         const = self._A_const_pos
         if not np.array_equal(A.data[const], self.A_const_data[const]):
             return None
-        shape = (A.shape[0] - self._term_first, A.shape[1])
-        data = A.data[self._term_from_csc]
-        return sp.csr_matrix((data, self._term_indices, self._term_indptr), shape=shape)
+        return _with_data(self._term_template, A.data[self._term_from_csc])
 
     @property
     def n_vars(self) -> int:
@@ -189,6 +189,15 @@ class QpPattern:
         data = self.A_const_data.copy()
         data[self.A_perm] = term_rows[self._A_term_canon]
         return data
+
+
+def _with_data(template: Any, data: np.ndarray) -> Any:
+    """``copy.copy(template)`` (a scipy sparse matrix: same class, shape and index arrays,
+    shared) holding ``data``, without re-checking the format as a constructor would."""
+    out = template.__class__.__new__(template.__class__)
+    out.__dict__.update(template.__dict__)
+    out.data = data
+    return out
 
 
 @dataclass(frozen=True)
@@ -223,8 +232,26 @@ class QpProblem:
         )
 
     def objective(self, x: np.ndarray) -> float:
-        """1/2 x'Px + q'x with P given as its upper triangle."""
-        Px = self.P @ x + self.P.T @ x - self.P.diagonal() * x
+        """1/2 x'Px + q'x with P given as its upper triangle: ``P x + P' x - diag(P) x``."""
+        P = self.P
+        n = P.shape[0]
+        if not (
+            x.__class__ is np.ndarray
+            and x.dtype == np.float64
+            and x.shape == (n,)
+            and x.flags.c_contiguous
+            and P.format == "csc"
+            and P.dtype == np.float64
+            and P.shape == (n, n)
+        ):
+            Px = P @ x + P.T @ x - P.diagonal() * x
+            return float(0.5 * x @ Px + self.q @ x)
+        # the kernels that P @ x, P.T @ x and P.diagonal() call, without building P.T
+        Pu, Pl, d = np.zeros(n), np.zeros(n), np.empty(n)
+        _sparsetools.csc_matvec(n, n, P.indptr, P.indices, P.data, x, Pu)
+        _sparsetools.csr_matvec(n, n, P.indptr, P.indices, P.data, x, Pl)
+        _sparsetools.csr_diagonal(0, n, n, P.indptr, P.indices, P.data, d)
+        Px = Pu + Pl - d * x
         return float(0.5 * x @ Px + self.q @ x)
 
 
@@ -251,6 +278,38 @@ def _knot_layout(knots: np.ndarray) -> str:
     return "unique" if np.unique(knots).size == n else "repeated"
 
 
+#: ``(J, weight, (WJ)', (WJ)'J)`` of the last few constant Jacobians, by ``id(J)``
+_GN_CACHE: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+_GN_CACHE_SIZE = 8
+
+
+def _gauss_newton_products(J: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(W J)'`` (n, k, m), a transposed view, and ``(W J)' J`` (n, k, k) of a cost
+    residual's rows (J (n, m, k), weight (n, m)). For a read-only J that owns its memory
+    (a linear term's constant Jacobian, :class:`strep.optimize.linear_terms.FiniteDifferenceCost`)
+    they are kept, and given again while the same J comes with the same weight bytes:
+    the same values as computing them anew."""
+    const = not J.flags.writeable and J.base is None
+    if const:
+        hit = _GN_CACHE.get(id(J))
+        if (
+            hit is not None
+            and hit[0] is J
+            and hit[1].shape == weight.shape
+            and hit[1].dtype == weight.dtype
+            and hit[1].tobytes() == weight.tobytes()
+        ):
+            return hit[2], hit[3]
+    WJt = (weight[:, :, None] * J).transpose(0, 2, 1)
+    h = WJt @ J
+    if const:
+        while len(_GN_CACHE) >= _GN_CACHE_SIZE:
+            _GN_CACHE.pop(next(iter(_GN_CACHE)))
+        WJt.flags.writeable = h.flags.writeable = False
+        _GN_CACHE[id(J)] = (J, weight.copy(), WJt, h)
+    return WJt, h
+
+
 def accumulate_banded(
     residuals: Sequence[Residual], n_knots: int, n_joints: int = NJ, band: int = 2
 ) -> tuple[list[np.ndarray], np.ndarray, list[Residual]]:
@@ -275,9 +334,7 @@ def accumulate_banded(
             raise ValueError(
                 f"term {res.name!r} couples {w} knots; the QP pattern allows {band + 1}"
             )
-        WJ = res.weight[:, :, None] * res.J
-        WJt = WJ.transpose(0, 2, 1)
-        h = WJt @ res.J
+        WJt, h = _gauss_newton_products(res.J, res.weight)
         gg = (WJt @ res.r[:, :, None])[:, :, 0]
         knots = res.knots
         layout = _knot_layout(knots)
@@ -363,8 +420,7 @@ def build_qp(
     H, g, cons = accumulate_banded(residuals, T, nj, band=pattern.band)
     eye = np.eye(nj)
     blocks = [2.0 * H[0] + damping * eye, *(2.0 * h for h in H[1:])]
-    P = copy.copy(pattern.P_template)  # the pattern's (read-only) index arrays, new data
-    P.data = pattern.P_data(blocks)
+    P = _with_data(pattern.P_template, pattern.P_data(blocks))  # the pattern's index arrays
     grad = 2.0 * g
     # rows: bounds & trust region, velocity, constraint terms
     lb = np.maximum(q_lower[None] - Q, -max_step).ravel()
@@ -394,11 +450,10 @@ def build_qp(
     extra = [c.name for c in cons if c.name not in pattern.row_offset]
     if extra:
         raise ValueError(f"build_qp: constraint terms {extra} have no rows in the QP layout")
-    A = copy.copy(pattern.A_template)
     if term_rows:
-        A.data = pattern.A_data(np.concatenate(term_rows))
+        A = _with_data(pattern.A_template, pattern.A_data(np.concatenate(term_rows)))
     else:
-        A.data = pattern.A_const_data.copy()
+        A = _with_data(pattern.A_template, pattern.A_const_data.copy())
     l_all = np.concatenate([lb, lv, *lc])
     u_all = np.concatenate([ub, uv, *uc])
     costs = {r.name: r.cost() for r in residuals if r.kind == "cost"}
@@ -820,7 +875,7 @@ class _Rows:
 class _Columns:
     """The solved columns ``P^-1 A_i'`` of one QP's rows, computed once per row."""
 
-    def __init__(self, spd: _SpdSolver, rows: _Rows, n_rows: int):
+    def __init__(self, spd: _SpdSolver, rows: _Rows | _SparseRows, n_rows: int):
         self.spd, self.rows = spd, rows
         self.slot = np.full(n_rows, -1, dtype=np.int64)
         self.buf = np.empty((rows.n, 0))
@@ -838,7 +893,28 @@ class _Columns:
             self.buf[:, self.used : self.used + new.size] = cols
             self.slot[new] = self.used + np.arange(new.size)
             self.used += new.size
-        return np.ascontiguousarray(np.take(self.buf, self.slot[W], axis=1))
+        return np.take(self.buf, self.slot[W], axis=1)
+
+
+class _SparseRows:
+    """The products of the active-set solve for an A not of the pattern's layout: by
+    sparse row indexing of ``A.tocsr()`` (the interface of :class:`_Rows`)."""
+
+    def __init__(self, A: sp.csc_matrix):
+        self.A = A.tocsr()
+        self.n = int(A.shape[1])
+
+    def product(self, rows: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """``A[rows] @ V``."""
+        return np.asarray(self.A[rows] @ V)
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        """``A @ x``."""
+        return np.asarray(self.A @ x)
+
+    def dense_t(self, rows: np.ndarray) -> np.ndarray:
+        """``A[rows].toarray().T`` (n, len(rows)), C-contiguous."""
+        return np.ascontiguousarray(self.A[rows].toarray().T)
 
 
 @dataclass
@@ -848,25 +924,28 @@ class _Factored:
     (:func:`solve_dual_active_set_qp`) that follows them: ``x0 = -P^-1 q``, the solved
     columns ``P^-1 A_i'`` (each row's once per QP)."""
 
-    rows: _Rows
+    rows: _Rows | _SparseRows
     columns: _Columns
     x0: np.ndarray
     l: np.ndarray
     u: np.ndarray
 
 
-def factor_qp(problem: QpProblem, pattern: QpPattern, spd: _SpdSolver) -> _Factored | None:
-    """Factorise P (``spd``) and solve ``x0``; None when P is not SPD or A is not of the
-    pattern's layout (see :meth:`QpPattern.term_rows`)."""
+def factor_qp(
+    problem: QpProblem, pattern: QpPattern, spd: _SpdSolver, *, general: bool = False
+) -> _Factored | None:
+    """Factorise P (``spd``) and solve ``x0``; None when P is not SPD, or when A is not of
+    the pattern's layout (see :meth:`QpPattern.term_rows`) unless ``general`` (then the
+    products index A's sparse rows, :class:`_SparseRows`)."""
     term = pattern.term_rows(problem.A)
-    if term is None:
+    if term is None and not general:
         return None
     try:
         spd.factor(problem.P.data)
         x0 = -spd.solve(problem.q)
     except (np.linalg.LinAlgError, ValueError, RuntimeError):
         return None
-    rows = _Rows(pattern, term)
+    rows = _SparseRows(problem.A) if term is None else _Rows(pattern, term)
     return _Factored(rows, _Columns(spd, rows, problem.l.size), x0, problem.l, problem.u)
 
 
@@ -899,9 +978,7 @@ def solve_active_set_qp(
     """
     spd = spd if spd is not None else _SpdSolver(pattern)
     if factored is None:
-        if pattern.term_rows(problem.A) is None:
-            return _solve_active_set_general(problem, spd, max_rounds, max_active, tol, warm)
-        factored = factor_qp(problem, pattern, spd)
+        factored = factor_qp(problem, pattern, spd, general=True)
         if factored is None:
             return None
     side = _initial_sides(problem.l, problem.u, warm)
@@ -911,22 +988,27 @@ def solve_active_set_qp(
 def _primal_dual_rounds(
     f: _Factored, side: np.ndarray, max_rounds: int, max_active: int, tol: float
 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """The rounds of :func:`solve_active_set_qp` from the row sides ``side`` (changed)."""
+    """The rounds of :func:`solve_active_set_qp` from the row sides ``side`` (changed).
+
+    ``A_W x0`` is taken from ``A x0``, computed once: each row's product is taken on its
+    own (:class:`_Rows`, :class:`_SparseRows`), so its bits are those of ``A_W @ x0``."""
     l, u, x0, rows = f.l, f.u, f.x0, f.rows
+    Ax0 = rows.times(x0)
+    bounds = (l, u, l - tol, u + tol)
     for round_ in range(max_rounds + 1):
-        W = np.nonzero(side != 0)[0]
+        W = np.flatnonzero(side)
         lam = np.zeros(0)
         x = x0
         if W.size > max_active:
             return None
         if W.size:
             Y = f.columns.matrix(W)
-            step = _multipliers(rows.product(W, Y), rows.product(W, x0), side[W], l[W], u[W])
+            step = _multipliers(rows.product(W, Y), Ax0[W], side[W], l[W], u[W])
             if step is None:
                 return None
             lam = step
             x = x0 - Y @ lam
-        done = _kkt_round(x, rows.times(x), lam, W, side, l, u, tol, round_ == max_rounds)
+        done = _kkt_round(x, rows.times(x), lam, W, side, bounds, round_ == max_rounds)
         if done is not None:
             return done or None
     return None
@@ -961,21 +1043,21 @@ def _kkt_round(
     lam: np.ndarray,
     W: np.ndarray,
     side: np.ndarray,
-    l: np.ndarray,
-    u: np.ndarray,
-    tol: float,
+    bounds: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     last: bool,
 ) -> tuple[np.ndarray, np.ndarray] | tuple[()] | None:
     """One round's KKT test: (x, y) when verified; ``()`` (give up) when x is not finite
     or this was the ``last`` round; else None after moving ``side`` (violated rows held,
-    wrong-signed ones freed) for the next round."""
+    wrong-signed ones freed) for the next round. ``bounds``: l, u and l - tol, u + tol."""
     if not np.all(np.isfinite(x)):
         return ()
+    l, _, l_tol, u_tol = bounds
     free = side == 0
-    low = free & (Ax < l - tol)
-    high = free & (Ax > u + tol)
+    low = free & (Ax < l_tol)
+    high = free & (Ax > u_tol)
     dual_tol = 1e-9 * max(1.0, float(np.max(np.abs(lam))) if lam.size else 1.0)
-    wrong = W[((side[W] == 1) & (lam < -dual_tol)) | ((side[W] == -1) & (lam > dual_tol))]
+    sW = side[W]
+    wrong = W[((sW == 1) & (lam < -dual_tol)) | ((sW == -1) & (lam > dual_tol))]
     if not low.any() and not high.any() and wrong.size == 0:
         y = np.zeros(l.shape)
         y[W] = lam
@@ -985,50 +1067,6 @@ def _kkt_round(
     side[low] = -1
     side[high] = 1
     side[wrong] = 0
-    return None
-
-
-def _solve_active_set_general(
-    problem: QpProblem,
-    spd: _SpdSolver,
-    max_rounds: int,
-    max_active: int,
-    tol: float,
-    warm: np.ndarray | None,
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """:func:`solve_active_set_qp` for an A not of the pattern's layout (sparse rows)."""
-    l, u = problem.l, problem.u
-    A = problem.A.tocsr()
-    try:
-        spd.factor(problem.P.data)
-        x0 = -spd.solve(problem.q)
-    except (np.linalg.LinAlgError, ValueError, RuntimeError):
-        return None
-    side = _initial_sides(l, u, warm)
-    cache: dict[int, np.ndarray] = {}
-    for round_ in range(max_rounds + 1):
-        W = np.nonzero(side != 0)[0]
-        lam = np.zeros(0)
-        x = x0
-        if W.size > max_active:
-            return None
-        if W.size:
-            new = [int(i) for i in W if int(i) not in cache]
-            if new:
-                cols = spd.solve(np.ascontiguousarray(A[new].toarray().T))
-                cols = cols.reshape(-1, len(new))
-                for k, i in enumerate(new):
-                    cache[i] = cols[:, k]
-            Y = np.stack([cache[int(i)] for i in W], axis=1)
-            AW = A[W]
-            step = _multipliers(np.asarray(AW @ Y), AW @ x0, side[W], l[W], u[W])
-            if step is None:
-                return None
-            lam = step
-            x = x0 - Y @ lam
-        done = _kkt_round(x, A @ x, lam, W, side, l, u, tol, round_ == max_rounds)
-        if done is not None:
-            return done or None
     return None
 
 

@@ -142,7 +142,7 @@ def test_hybrid_hands_the_qps_osqp_does_not_finish_to_piqp() -> None:
 def test_the_rows_products_equal_the_sparse_ones_bit_for_bit() -> None:
     # what keeps the direct path's plans unchanged: the products of the active-set solve
     # by row kind are those of A.tocsr(), to the last bit
-    from strep.optimize.qp import _Rows
+    from strep.optimize.qp import _Rows, _SparseRows
 
     ctx, boxed, _ = _boxed_problem()
     A = boxed.A.tocsr()
@@ -159,10 +159,86 @@ def test_the_rows_products_equal_the_sparse_ones_bit_for_bit() -> None:
     assert rows.product(W, x).tobytes() == (A[W] @ x).tobytes()
     assert rows.times(x).tobytes() == (A @ x).tobytes()
     assert rows.dense_t(W).tobytes() == np.ascontiguousarray(A[W].toarray().T).tobytes()
+    # the rounds take A_W x0 from A x0: each row's product is its own
+    assert rows.times(x)[W].tobytes() == rows.product(W, x).tobytes()
+    general = _SparseRows(boxed.A)
+    assert general.product(W, Y).tobytes() == np.asarray(A[W] @ Y).tobytes()
+    assert general.times(x)[W].tobytes() == (A[W] @ x).tobytes()
+    assert general.dense_t(W).tobytes() == rows.dense_t(W).tobytes()
     # another layout of A: no structured rows, the general path
     other = boxed.A.copy()
     other.data = other.data * 2.0
     assert ctx.pattern.term_rows(other) is None
+
+
+def test_the_general_path_solves_a_problem_of_another_layout_like_the_pattern_path() -> None:
+    # A with an explicit zero entry more: not the pattern's layout, so the rounds index
+    # its sparse rows (_SparseRows); the same active set, the same solution
+    import scipy.sparse as sp
+
+    from strep.optimize.qp import solve_active_set_qp
+
+    ctx, boxed, _ = _boxed_problem()
+    coo = boxed.A.tocoo()
+    rows, cols = np.append(coo.row, 0), np.append(coo.col, 5)  # (0, 5) stored, value 0
+    A = sp.csc_matrix((np.append(coo.data, 0.0), (rows, cols)), shape=coo.shape)
+    assert A.nnz == boxed.A.nnz + 1 and ctx.pattern.term_rows(A) is None
+    other = type(boxed)(P=boxed.P, q=boxed.q, A=A, l=boxed.l, u=boxed.u, meta=boxed.meta)
+    exact = solve_active_set_qp(boxed, ctx.pattern, max_rounds=30, max_active=5000)
+    general = solve_active_set_qp(other, ctx.pattern, max_rounds=30, max_active=5000)
+    assert exact is not None and general is not None
+    np.testing.assert_allclose(general[0], exact[0], atol=1e-12)
+    np.testing.assert_array_equal(general[1] != 0, exact[1] != 0)
+
+
+def test_the_qp_objective_is_the_sparse_expression_bit_for_bit() -> None:
+    # objective() calls scipy's kernels directly; the bits are those of the expression
+    _, boxed, _ = _boxed_problem()
+    P, q = boxed.P, boxed.q
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        x = rng.standard_normal(q.size)
+        Px = P @ x + P.T @ x - P.diagonal() * x
+        assert boxed.objective(x) == float(0.5 * x @ Px + q @ x)
+    x = rng.standard_normal(2 * q.size)[::2]  # not contiguous: the expression itself
+    Px = P @ x + P.T @ x - P.diagonal() * x
+    assert boxed.objective(x) == float(0.5 * x @ Px + q @ x)
+
+
+def test_a_residual_cost_is_computed_once_and_is_the_weighted_square_sum() -> None:
+    from strep.optimize.protocol import Residual
+
+    rng = np.random.default_rng(3)
+    r, w = rng.standard_normal((5, 3)), rng.uniform(size=(5, 3))
+    res = Residual("e", "cost", np.arange(5), r, None, w)
+    assert res.cost() == float(np.sum(w * r**2)) and res.__dict__["_cost"] == res.cost()
+    assert res == Residual("e", "cost", res.knots, r, None, w)  # the memo is not a field
+    assert Residual("g", "constraint", np.arange(5), r, None, w).cost() == 0.0
+
+
+def test_constant_jacobian_products_are_kept_only_for_the_same_weights() -> None:
+    from strep.optimize.qp import _GN_CACHE, _gauss_newton_products
+
+    rng = np.random.default_rng(2)
+    J = rng.standard_normal((20, 7, 21))
+    J.setflags(write=False)
+    w = rng.uniform(0.5, 2.0, (20, 7))
+
+    def fresh(weight):
+        WJt = (weight[:, :, None] * J).transpose(0, 2, 1)
+        return WJt, WJt @ J
+
+    first = _gauss_newton_products(J, w)
+    again = _gauss_newton_products(J, w.copy())  # equal weights, another array: kept
+    assert again[1] is first[1] and id(J) in _GN_CACHE
+    assert again[1].tobytes() == fresh(w)[1].tobytes()
+    w2 = w.copy()
+    w2[3, 2] *= 1.5
+    other = _gauss_newton_products(J, w2)  # other weights: computed anew
+    assert other[1] is not first[1] and other[1].tobytes() == fresh(w2)[1].tobytes()
+    writable = J.copy()  # a Jacobian that may change: never kept
+    _gauss_newton_products(writable, w)
+    assert id(writable) not in _GN_CACHE
 
 
 def test_dual_active_set_solves_the_boxed_step_exactly() -> None:
