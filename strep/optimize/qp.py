@@ -797,6 +797,15 @@ class _SpdSolver:
         assert self._cho is not None
         return np.asarray(sla.cho_solve_banded((self._cho, False), b, check_finite=False))
 
+    def solve_rows(self, R: np.ndarray, out: np.ndarray) -> None:
+        """``out[:, k] = P^-1 R[k]`` for the rows of R (k, n), C-contiguous: what
+        ``solve(R.T)`` gives, the right-hand sides handed over without copies."""
+        if self._qdldl is not None:
+            for k in range(R.shape[0]):
+                out[:, k] = self._ldl.solve(R[k])
+        else:
+            out[:] = self.solve(np.ascontiguousarray(R.T)).reshape(out.shape)
+
 
 def _active_rows(y: np.ndarray, l: np.ndarray, u: np.ndarray, eps: float) -> np.ndarray:
     """OSQP's multipliers y (m,) with those below ``eps`` (relative to the largest) zeroed:
@@ -859,16 +868,16 @@ class _Rows:
         nj = self.nj
         return np.concatenate([x + 0.0, (0.0 - x[:-nj]) + x[nj:], self.term @ x])
 
-    def dense_t(self, rows: np.ndarray) -> np.ndarray:
-        """``A[rows].toarray().T`` (n, len(rows)), C-contiguous, for sorted ``rows``."""
+    def dense(self, rows: np.ndarray) -> np.ndarray:
+        """``A[rows].toarray()`` (len(rows), n) for sorted ``rows``."""
         ids, vel, sub = self._split(rows)
-        R = np.zeros((self.n, rows.size))
-        R[ids, np.arange(ids.size)] = 1.0
+        R = np.zeros((rows.size, self.n))
+        R[np.arange(ids.size), ids] = 1.0
         k = ids.size + np.arange(vel.size)
-        R[vel, k] = -1.0
-        R[vel + self.nj, k] = 1.0
+        R[k, vel] = -1.0
+        R[k, vel + self.nj] = 1.0
         if sub.size:
-            R[:, ids.size + vel.size :] = self._term(sub).toarray().T
+            R[ids.size + vel.size :] = self._term(sub).toarray()
         return R
 
 
@@ -885,12 +894,12 @@ class _Columns:
         """``Y = P^-1 A_W'`` (n, |W|), C-contiguous; solves only the rows not seen yet."""
         new = W[self.slot[W] < 0]
         if new.size:
-            cols = self.spd.solve(self.rows.dense_t(new)).reshape(-1, new.size)
             if self.used + new.size > self.buf.shape[1]:
                 grown = np.empty((self.rows.n, max(2 * (self.used + new.size), 64)))
                 grown[:, : self.used] = self.buf[:, : self.used]
                 self.buf = grown
-            self.buf[:, self.used : self.used + new.size] = cols
+            out = self.buf[:, self.used : self.used + new.size]
+            self.spd.solve_rows(self.rows.dense(new), out)
             self.slot[new] = self.used + np.arange(new.size)
             self.used += new.size
         return np.take(self.buf, self.slot[W], axis=1)
@@ -912,9 +921,9 @@ class _SparseRows:
         """``A @ x``."""
         return np.asarray(self.A @ x)
 
-    def dense_t(self, rows: np.ndarray) -> np.ndarray:
-        """``A[rows].toarray().T`` (n, len(rows)), C-contiguous."""
-        return np.ascontiguousarray(self.A[rows].toarray().T)
+    def dense(self, rows: np.ndarray) -> np.ndarray:
+        """``A[rows].toarray()`` (len(rows), n)."""
+        return np.asarray(self.A[rows].toarray())
 
 
 @dataclass

@@ -158,13 +158,13 @@ def test_the_rows_products_equal_the_sparse_ones_bit_for_bit() -> None:
     assert rows.product(W, Y).tobytes() == np.asarray(A[W] @ Y).tobytes()
     assert rows.product(W, x).tobytes() == (A[W] @ x).tobytes()
     assert rows.times(x).tobytes() == (A @ x).tobytes()
-    assert rows.dense_t(W).tobytes() == np.ascontiguousarray(A[W].toarray().T).tobytes()
+    assert rows.dense(W).tobytes() == A[W].toarray().tobytes()
     # the rounds take A_W x0 from A x0: each row's product is its own
     assert rows.times(x)[W].tobytes() == rows.product(W, x).tobytes()
     general = _SparseRows(boxed.A)
     assert general.product(W, Y).tobytes() == np.asarray(A[W] @ Y).tobytes()
     assert general.times(x)[W].tobytes() == (A[W] @ x).tobytes()
-    assert general.dense_t(W).tobytes() == rows.dense_t(W).tobytes()
+    assert general.dense(W).tobytes() == rows.dense(W).tobytes()
     # another layout of A: no structured rows, the general path
     other = boxed.A.copy()
     other.data = other.data * 2.0
