@@ -82,6 +82,12 @@ class QpPattern:
         P = coo.tocsc()
         P.sort_indices()
         self.P_perm = (P.data - 1).astype(np.int64)
+        # the same map from the blocks' flat values [H0.ravel(), H1.ravel(), ...]
+        ntri, T0 = iu.size, T * nj * nj
+        canon_flat = np.arange(r.size)
+        canon_flat[: T * ntri] = (nj * nj * t[:, None] + nj * iu[None] + ju[None]).ravel()
+        canon_flat[T * ntri :] = T0 + np.arange(r.size - T * ntri)
+        self._P_from_flat = canon_flat[self.P_perm]
         P.data = np.zeros_like(P.data)
         self.P_template = P
         # banded (upper) storage of P for the direct equality-QP path
@@ -180,9 +186,11 @@ class QpPattern:
         """P.data from block arrays ``H[d]`` (T-d, nj, nj), d = 0..band (H[0] symmetric)."""
         if len(H) != self.band + 1:
             raise ValueError(f"P_data: {len(H)} block diagonals for band {self.band}")
-        iu, ju = np.triu_indices(self.n_joints)
-        canon = np.concatenate([H[0][:, iu, ju].ravel(), *(h.ravel() for h in H[1:])])
-        return canon[self.P_perm]
+        T, nj = self.n_knots, self.n_joints
+        for d, h in enumerate(H):
+            if h.shape != (max(T - d, 0), nj, nj):
+                raise ValueError(f"P_data: block diagonal {d} has shape {h.shape}")
+        return np.concatenate([h.ravel() for h in H])[self._P_from_flat]
 
     def A_data(self, term_rows: np.ndarray) -> np.ndarray:
         """A.data with the constraint-term Jacobian values (canonical row-major order)."""
@@ -270,11 +278,9 @@ def _knot_layout(knots: np.ndarray) -> str:
     n = knots.shape[0]
     if n < 2:
         return "consecutive" if n else "unique"
-    d = np.diff(knots)
-    if knots[-1] - knots[0] == n - 1 and np.all(d == 1):
-        return "consecutive"
-    if np.all(d > 0):  # strictly increasing: no knot twice, without sorting
-        return "unique"
+    if (knots[1:] > knots[:-1]).all():  # strictly increasing: no knot twice
+        # integers: consecutive exactly when they span n - 1
+        return "consecutive" if knots[-1] - knots[0] == n - 1 else "unique"
     return "unique" if np.unique(knots).size == n else "repeated"
 
 

@@ -268,3 +268,19 @@ def test_dual_active_set_solves_the_boxed_step_exactly() -> None:
     np.testing.assert_allclose(sol.x, exact[0], atol=1e-9)
     short = QpSolver(ctx.pattern, **kw, dual_iterations=2)
     assert short.solve(boxed, warm_start=None).method == "osqp" and short.n_dual == 0
+
+
+def test_knot_layouts_choose_slice_fancy_index_or_add_at() -> None:
+    from strep.optimize.qp import _knot_layout
+
+    cases = {
+        (): "unique",
+        (4,): "consecutive",
+        (3, 4, 5, 6): "consecutive",
+        (3, 5, 6): "unique",
+        (6, 3, 5): "unique",
+        (3, 3, 5): "repeated",
+        (5, 4, 5): "repeated",
+    }
+    for knots, layout in cases.items():
+        assert _knot_layout(np.array(knots, dtype=np.int64)) == layout, knots
