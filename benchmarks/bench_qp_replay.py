@@ -25,6 +25,13 @@ solutions, and
 
 counts those of two replays that differ bit for bit (e.g. two trees with ``--set
 dual_iterations=400``, whose solutions the capture does not hold).
+
+    .venv/bin/python benchmarks/bench_qp_replay.py ab QP_DIR --base TREE [--repeat 2]
+
+runs this tree's QpSolver and TREE's (its ``qp.py`` loaded as a module of its own) side
+by side in one process, alternating QP by QP (the order swapped every other QP), so a
+shared machine's load falls on both alike: CPU ms per QP by method for each, and the
+solutions that differ between the two, bit for bit.
 """
 
 from __future__ import annotations
@@ -101,8 +108,10 @@ def capture(src: Path, dst: Path) -> None:
             pickle.dump(list(log), out)
 
 
-def _solver(entry: dict[str, Any], sets: dict[str, int]) -> Any:
-    import strep.optimize.qp as qp
+def _solver(entry: dict[str, Any], sets: dict[str, int], qp: Any = None) -> Any:
+    """A QpSolver of ``qp`` (a tree's module; default this tree's) as captured."""
+    if qp is None:
+        import strep.optimize.qp as qp
 
     T, blocks, nj, band = entry["pattern"]
     pattern = qp.QpPattern(T, blocks, n_joints=nj, band=band)
@@ -187,6 +196,69 @@ def replay(qdir: Path, repeat: int, sets: dict[str, int], save: Path | None = No
     )
 
 
+def _load_qp(tree: Path) -> Any:
+    """TREE's ``strep/optimize/qp.py`` as a module of its own (``base_qp``)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("base_qp", tree / "strep/optimize/qp.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["base_qp"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def ab(qdir: Path, base: Path, repeat: int, sets: dict[str, int]) -> None:
+    """This tree's QpSolver against TREE's, alternating QP by QP (the order swapped every
+    other QP): CPU ms per QP by method, and the solutions that differ between them."""
+    import strep.optimize.qp as qp
+
+    mods = {"this": qp, "base": _load_qp(base)}
+    cpu: dict[str, dict[str, float]] = {t: collections.defaultdict(float) for t in mods}
+    count: collections.Counter[str] = collections.Counter()
+    differ = 0
+    for f in sorted(qdir.glob("*.pkl")):
+        with open(f, "rb") as fh:
+            log = pickle.load(fh)
+        for rep in range(repeat):
+            solvers: dict[str, dict[int, Any]] = {t: {} for t in mods}
+            for i, e in enumerate(log):
+                if "reset" in e:
+                    for t in mods:
+                        if e["solver"] in solvers[t]:
+                            solvers[t][e["solver"]].reset()
+                    continue
+                order = list(mods) if (i + rep) % 2 == 0 else list(reversed(mods))
+                sols = {}
+                for t in order:
+                    if e["solver"] not in solvers[t]:
+                        solvers[t][e["solver"]] = _solver(e, sets, mods[t])
+                    solver = solvers[t][e["solver"]]
+                    problem, warm = copy.deepcopy(e["problem"]), copy.deepcopy(e["warm"])
+                    _share_indices(problem, solver.pattern)
+                    c0 = time.process_time()
+                    sols[t] = solver.solve(problem, warm_start=warm)
+                    cpu[t][sols[t].method] += time.process_time() - c0
+                a, b = sols["this"], sols["base"]
+                differ += not (
+                    a.method == b.method
+                    and a.x.tobytes() == b.x.tobytes()
+                    and a.y.tobytes() == b.y.tobytes()
+                )
+                count[a.method] += 1
+    for m in sorted(count):
+        print(
+            f"{m}: {count[m] // repeat} QPs, base {1e3 * cpu['base'][m] / count[m]:.3f} / this "
+            f"{1e3 * cpu['this'][m] / count[m]:.3f} ms per QP"
+        )
+    n = sum(count.values())
+    print(
+        f"all: base {1e3 * sum(cpu['base'].values()) / n:.3f} / this "
+        f"{1e3 * sum(cpu['this'].values()) / n:.3f} ms per QP; {differ} of {n} solutions "
+        f"differ between the trees (bit for bit); load average {os.getloadavg()[0]:.1f}"
+    )
+
+
 def same(a: Path, b: Path) -> None:
     """Count the solution arrays of two ``replay --save`` files that differ bit for bit."""
     with np.load(a) as za, np.load(b) as zb:
@@ -207,6 +279,11 @@ def main() -> None:
     r.add_argument("--repeat", type=int, default=2)
     r.add_argument("--set", action="append", default=[], help="QpSolver argument=INT")
     r.add_argument("--save", type=Path, help="keep the first pass's solutions (.npz)")
+    b = sub.add_parser("ab", help="this tree against --base TREE, alternating QP by QP")
+    b.add_argument("qdir", type=Path)
+    b.add_argument("--base", type=Path, required=True)
+    b.add_argument("--repeat", type=int, default=2)
+    b.add_argument("--set", action="append", default=[], help="QpSolver argument=INT")
     s = sub.add_parser("same", help="do two --save files hold the same solutions, bit for bit")
     s.add_argument("a", type=Path)
     s.add_argument("b", type=Path)
@@ -217,7 +294,10 @@ def main() -> None:
         same(args.a, args.b)
     else:
         sets = {k: int(v) for k, v in (s.split("=", 1) for s in args.set)}
-        replay(args.qdir, args.repeat, sets, args.save)
+        if args.cmd == "ab":
+            ab(args.qdir, args.base, args.repeat, sets)
+        else:
+            replay(args.qdir, args.repeat, sets, args.save)
 
 
 if __name__ == "__main__":
