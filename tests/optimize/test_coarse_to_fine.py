@@ -56,16 +56,16 @@ def test_the_interpolation_keeps_the_limits_knot_0_and_the_coarse_knots() -> Non
     Qc[2:4, 3] = hi[3]  # two knots on a limit: a cubic through them would overshoot it
     Qc[1, 0] = lo[0]
     t_f = np.linspace(0.0, 2.0, 41)
-    Q = interpolate_knots(Qc, t_c, t_f, lo, hi)
-    assert Q.shape == (41, 7)
-    assert np.all(Q >= lo) and np.all(Q <= hi)
-    np.testing.assert_array_equal(Q[0], Qc[0])  # knot 0 (the grasp IK) as it was
-    np.testing.assert_allclose(Q[-1], Qc[-1], atol=1e-12)
+    q_fine = interpolate_knots(Qc, t_c, t_f, lo, hi)
+    assert q_fine.shape == (41, 7)
+    assert np.all(q_fine >= lo) and np.all(q_fine <= hi)
+    np.testing.assert_array_equal(q_fine[0], Qc[0])  # knot 0 (the grasp IK) as it was
+    np.testing.assert_allclose(q_fine[-1], Qc[-1], atol=1e-12)
     at = [int(np.argmin(np.abs(t_f - t))) for t in t_c]
-    np.testing.assert_allclose(Q[at], Qc, atol=1e-12)  # through the coarse knots
+    np.testing.assert_allclose(q_fine[at], Qc, atol=1e-12)  # through the coarse knots
     # between two knots on the limit it stays on it (shape-preserving, no overshoot)
     inside = (t_f >= 0.5) & (t_f <= 1.1)
-    np.testing.assert_array_equal(Q[inside, 3], hi[3])
+    np.testing.assert_array_equal(q_fine[inside, 3], hi[3])
 
 
 def test_the_coarse_context_is_off_at_0_and_when_the_fine_knots_are_fewer(case) -> None:
