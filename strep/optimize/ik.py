@@ -149,7 +149,7 @@ def _iterate(
         q, err, iMd, enorm = step
     dp, dr = res.pose_err(err)
     return IkResult(
-        q=q,
+        q=q if q.base is None else q.copy(),  # a row of the line search's tries: its own
         success=bool(dp < tol_pos and dr < tol_rot),
         position_error_m=dp,
         rotation_error_rad=dr,
@@ -296,9 +296,17 @@ class _Box:
         at_hi = [i for i, (v, b) in enumerate(zip(x, self.hi_list, strict=True)) if v >= b]
         return at_lo, at_hi
 
+    def any_at_bound(self, q: np.ndarray) -> bool:
+        """Whether a joint of ``q`` is at or past ``lo_in`` / ``hi_in`` (the tests of
+        :meth:`at_bounds`, without building the index lists)."""
+        x = q.tolist()
+        return any(map(float.__le__, x, self.lo_list)) or any(map(float.__ge__, x, self.hi_list))
+
     def clip(self, q: np.ndarray) -> np.ndarray:
-        """``q`` clipped to [lo, hi] (the values of ``np.clip``, with less call overhead)."""
-        return np.minimum(np.maximum(q, self.lo), self.hi)
+        """``q`` (nj,) or (k, nj) clipped to [lo, hi] per joint (the values of
+        ``np.clip``, with less call overhead)."""
+        x = np.maximum(q, self.lo)
+        return np.minimum(x, self.hi, out=x)
 
 
 def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -322,9 +330,11 @@ def _bounded_step(
     The values of :func:`_bounded_step_reference`, which it falls back to when a solve
     gives NaN (a singular system: that one raises ``LinAlgError`` as before)."""
     nj = q.shape[0]
-    dq = J.T @ _solve(J @ J.T + mu * _EYE6, err)
-    at_lo, at_hi = box.at_bounds(q)
-    if at_lo or at_hi:  # else no joint is blocked (the reference's first test)
+    A = J @ J.T
+    A += mu * _EYE6  # = J J^T + mu I, one temporary fewer
+    dq = J.T @ _solve(A, err)
+    if box.any_at_bound(q):  # else no joint is blocked (the reference's first test)
+        at_lo, at_hi = box.at_bounds(q)
         free = set(range(nj))
         for _ in range(3):  # active set on the joint bounds
             d = dq.tolist()
@@ -339,9 +349,11 @@ def _bounded_step(
             Jf = J[:, cols]
             dq = np.zeros(nj)
             dq[cols] = Jf.T @ _solve(Jf @ Jf.T + mu * _EYE6, err)
-    biggest = float(np.abs(dq).max())
-    if biggest != biggest:  # NaN: a singular or non-finite system
+    d = dq.tolist()
+    total = sum(d)  # NaN when any component is (also inf - inf: the reference decides)
+    if total != total:  # NaN: a singular or non-finite system
         return _bounded_step_reference(J, err, q, box.lo, box.hi, mu, max_step)
+    biggest = max(map(abs, d))  # = np.abs(dq).max() on NaN-free values
     if biggest > max_step:
         dq *= max_step / biggest
     return dq
@@ -387,15 +399,19 @@ def _line_search(
 ) -> tuple[np.ndarray, np.ndarray, Any, float] | None:
     """The first of ``q + dq``, ``q + dq / 2``, ... (6 tries, clipped to the bounds) that
     lowers ||e|| below ``enorm``: (q, e, T_tcp^-1 T_target, ||e||), or None."""
-    alpha = 1.0
-    for _ in range(6):
-        q_new = box.clip(q + dq if alpha == 1.0 else q + alpha * dq)  # 1.0 * dq == dq
+    # all six tries at once, row k = q + 0.5^k dq clipped (the same products and sums
+    # per element as one try at a time; 1.0 * dq == dq), each row evaluated in turn
+    trials = box.clip(q + _HALVINGS * dq)
+    for q_new in trials:
         err_new, iMd_new = res.error(q_new)
         en = math.sqrt(err_new.dot(err_new))
         if en < enorm:
             return q_new, err_new, iMd_new, en
-        alpha *= 0.5
     return None
+
+
+#: the line search's step fractions 1, 1/2, ..., 1/32 (6, 1): exact powers of two
+_HALVINGS = np.array([[0.5**k] for k in range(6)])
 
 
 def default_seeds(panda: RobotModel) -> list[np.ndarray]:

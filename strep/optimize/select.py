@@ -260,6 +260,7 @@ def select_grasp(
         occupancy=occupancy,
         panda=robot,
     )
+    _warm_occupancy(occupancy)
     fitter = _gripper_fitter(ctx, object_points_obj, T0, occupancy) if check_gripper_fit else None
     coarse = coarse_context(ctx)  # problem.coarse_knots: shared by the candidates
 
@@ -321,6 +322,15 @@ def _checked_candidates(
     if T0.shape != (4, 4) or not np.all(np.isfinite(T0)):
         raise ValueError("select_grasp: T_world_obj0 is not a finite (4, 4) pose")
     return poses, uncs, T0
+
+
+def _warm_occupancy(occupancy: SceneOccupancy | None) -> None:
+    """Compute the occupancy's Lipschitz constant (a cached property every candidate's
+    gripper fit and scene term read; 17-27 ms CPU for the bench's scenes) once here,
+    before the candidates: not on the first candidate's clock, and inherited by the
+    candidates' processes when they fork instead of each computing the same value."""
+    if occupancy is not None:
+        occupancy.lipschitz  # noqa: B018 -- the cached property computed here
 
 
 def _gripper_fitter(
