@@ -18,6 +18,7 @@ sparsity pattern and OSQP instance).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -215,6 +216,58 @@ def _constrained_target(R_prev: np.ndarray, spec: PhaseSpec, R_ref: np.ndarray) 
     return np.asarray(R_min(a, b) @ R_prev)
 
 
+_EYE3 = np.eye(3)
+
+
+def _held_axes(spec: PhaseSpec) -> tuple[np.ndarray, list[float]] | None:
+    """(the unit object axis e (3,), object frame; the unit target direction b, world) of
+    a phase whose guess targets :func:`_constrained_target` turns by ``R_min(R e, b)``
+    with b fixed (an aligned or anti-aligned axis_constrained phase not fixed from the
+    video), else None."""
+    e = _free_axis(spec)
+    if e is None or spec.axis_world is None:
+        return None
+    v = np.asarray(spec.axis_world, float)
+    v = v / np.linalg.norm(v)
+    b = -v if spec.relation == Relation.anti_aligned else v
+    return e / np.linalg.norm(e), b.tolist()
+
+
+def _axis_held(R_prev: np.ndarray, axes: tuple[np.ndarray, list[float]] | None) -> bool:
+    """Whether the orientation ``R_prev`` (3, 3) already holds the phase's axis on its
+    direction (``axes`` from :func:`_held_axes`): then ``R_min(R_prev e, b)`` is the
+    identity (its branch ``s < 1e-9``, ``cos > 0``) and :func:`_constrained_target`
+    returns ``eye(3) @ R_prev``. Decided on an estimate of s and cos (Python floats,
+    without the unit vectors' rounding) with margins far beyond its few-ulp difference
+    from R_min's values: s < 1e-10 and cos > 0.5 with both vectors' norms near 1; any
+    other case (also NaN) answers False, and the caller computes the target in full."""
+    if axes is None:
+        return False
+    a1, a2, a3 = (R_prev @ axes[0]).tolist()
+    b1, b2, b3 = axes[1]
+    na, nb = a1 * a1 + a2 * a2 + a3 * a3, b1 * b1 + b2 * b2 + b3 * b3
+    if not (0.25 < na < 4.0 and 0.25 < nb < 4.0):
+        return False
+    c1, c2, c3 = a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1
+    ss = (c1 * c1 + c2 * c2 + c3 * c3) / (na * nb)  # sin^2 of the angle between them
+    cos = (a1 * b1 + a2 * b2 + a3 * b3) / math.sqrt(na * nb)
+    return ss < 1e-20 and cos > 0.5
+
+
+def _next_target(
+    R_prev: np.ndarray,
+    spec: PhaseSpec,
+    axes: tuple[np.ndarray, list[float]] | None,
+    R_ref: np.ndarray,
+) -> np.ndarray:
+    """:func:`_constrained_target` (3, 3) of one knot, bit for bit, without its R_min
+    when ``R_prev`` already holds the phase's axis (``axes``: :func:`_held_axes` of
+    ``spec``): then its value is ``eye(3) @ R_prev``."""
+    if _axis_held(R_prev, axes):
+        return np.asarray(_EYE3 @ R_prev)  # = R_min(a, b) @ R_prev with R_min's eye(3)
+    return _constrained_target(R_prev, spec, R_ref)
+
+
 def initial_guess(
     ctx: OptimizerContext, q0: np.ndarray, T_tcp_obj: np.ndarray, *, free_axis: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -237,10 +290,12 @@ def initial_guess(
     solve_at = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
     targets = np.empty((n, 4, 4))
     R_prev = (ctx.panda_tcp(q0) @ T_tcp_obj)[:3, :3]
+    axes = [_held_axes(spec) for spec in ctx.reference.phases]
     for t in range(n):
-        spec = ctx.reference.phases[int(ctx.schedule.phase[t])]
+        phase = int(ctx.schedule.phase[t])
+        spec = ctx.reference.phases[phase]
         targets[t] = ref[t]
-        targets[t, :3, :3] = R_prev = _constrained_target(R_prev, spec, ref[t, :3, :3])
+        targets[t, :3, :3] = R_prev = _next_target(R_prev, spec, axes[phase], ref[t, :3, :3])
     nj = ctx.panda.nq
     Q_solved = np.empty((solve_at.size, nj))
     ok_solved = np.ones(solve_at.size, dtype=bool)
