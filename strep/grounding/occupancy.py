@@ -138,13 +138,15 @@ class SceneOccupancy:
         P = np.ascontiguousarray(p.T)  # (3, N)
         pc = np.minimum(np.maximum(P, lo), hi)  # = np.clip(p, origin, hi)
         u = (pc - lo) / v
-        i = np.minimum(np.maximum(np.floor(u).astype(int), 0), top)
+        # u >= 0 (pc >= lo), so truncation is floor (NaN: the lower clamp, as before)
+        i = np.minimum(np.maximum(u.astype(int), 0), top)
         # u - i >= 0 (pc >= lo, i <= floor(u)); the upper clamp catches u just above the
         # last cell's far face (hi - lo rounded)
         f = np.minimum(u - i, 1.0)
         o = P - pc
         ox, oy, oz = o
-        outside = np.sqrt(ox * ox + oy * oy + oz * oz)  # = np.linalg.norm(out, axis=1)
+        # = np.linalg.norm(out, axis=1); every point in the grid (the usual case): all 0
+        outside = np.sqrt(ox * ox + oy * oy + oz * oz) if o.any() else np.zeros(1)
         # the cell's corners at flat index ((x0 + i) ny + y0 + j) nz + z0 + k
         c = self._flat.take((i[0] * stride[0] + i[1] * stride[1]) + i[2] + off)  # (8, N)
         fx, fy, fz = f
@@ -173,7 +175,7 @@ class SceneOccupancy:
             grad[:, 1] = gy / v * (oy == 0.0)
             grad[:, 2] = gz / v * (oz == 0.0)
             beyond = outside > 0.0
-            if beyond.any():
+            if np.any(beyond):
                 grad[beyond] += o[:, beyond].T / outside[beyond, None]
         return d, grad
 

@@ -147,8 +147,12 @@ def _batched_chain(
     oMi[:, 0] = np.eye(4)
     for j in range(nj):
         oMi[:, j + 1] = (oMi[:, j] @ M[j]) @ R[:, j]
-    # (T, nj, 3) joint axes in the world: the axis column of each joint frame
-    z = np.moveaxis(oMi[:, np.arange(1, nj + 1), :3, np.array(axes)], 0, 1)
+    # (T, nj, 3) joint axes in the world: the axis column of each joint frame (one
+    # axis for all joints, the Panda's z: a view of the same values)
+    if len(set(axes)) == 1:
+        z = oMi[:, 1:, :3, axes[0]]
+    else:
+        z = np.moveaxis(oMi[:, np.arange(1, nj + 1), :3, np.array(axes)], 0, 1)
     p = oMi[:, 1:, :3, 3]
     J = np.empty((n, 6, nj))
     # v_o = p x w (twist at the world origin), as np.cross(p, z) computes it
@@ -162,11 +166,21 @@ def _batched_chain(
 def _rotations(c: np.ndarray, s: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
     """(T, nj, 4, 4) homogeneous rotations of each joint by angles with cosines c and
     sines s (T, nj) about the x/y/z axis ``axes[j]`` (0, 1, 2) of its frame."""
+    R = np.zeros((c.shape[0], len(axes), 4, 4))
+    if len(set(axes)) == 1:  # one axis for all joints (the Panda's z): the same values
+        a0 = axes[0]
+        i0, k0 = (a0 + 1) % 3, (a0 + 2) % 3
+        R[:, :, a0, a0] = 1.0
+        R[:, :, 3, 3] = 1.0
+        R[:, :, i0, i0] = c
+        R[:, :, i0, k0] = -s
+        R[:, :, k0, i0] = s
+        R[:, :, k0, k0] = c
+        return R
     jj = np.arange(len(axes))
     a = np.array(axes)
     i = (a + 1) % 3  # (i, k) = (1, 2), (2, 0), (0, 1) for x, y, z
     k = (a + 2) % 3
-    R = np.zeros((c.shape[0], len(axes), 4, 4))
     R[:, jj, a, a] = 1.0
     R[:, :, 3, 3] = 1.0
     R[:, jj, i, i] = c

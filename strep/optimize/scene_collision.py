@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -131,6 +132,15 @@ class Clusters:
         """The clusters grouped into balls per frame (:data:`GROUP_M`)."""
         return make_groups(self)
 
+    @functools.cached_property
+    def lever(self) -> np.ndarray:
+        """(C,) per cluster, the farthest any of its points can be from its group's centre
+        (its centre's distance from the group's centre plus its radius; both in the same
+        frame, so fixed), m: with the field read at the group's centre, the cluster's own
+        culling test needs no look-up of its own (:meth:`SceneClearance._near_sets`)."""
+        gr = self.groups
+        return np.linalg.norm(self.centre - gr.centre[gr.of], axis=1) + self.radius
+
     def upper(self, values: np.ndarray) -> np.ndarray:
         """Per cluster, the largest of ``values`` (..., P) over its points: (..., C)."""
         if values.shape[-1] == 0:
@@ -193,7 +203,7 @@ def frame_points(pose: np.ndarray, frame: np.ndarray, local: np.ndarray) -> np.n
     culling tests only (rounded differently from the per-point products of the terms'
     own positions, by ~1e-16 m: within the tests' 1e-9 m slack)."""
     T, C = pose.shape[0], frame.size
-    if C and np.all(frame == frame[0]):
+    if C and frame.min() == frame.max():  # one frame
         f = int(frame[0])
         R = pose[:, f, :3, :3].reshape(3 * T, 3)
         out = (R @ local.T).reshape(T, 3, C).transpose(0, 2, 1)
@@ -203,6 +213,22 @@ def frame_points(pose: np.ndarray, frame: np.ndarray, local: np.ndarray) -> np.n
         k = np.nonzero(frame == f)[0]
         out[:, k] = frame_points(pose, np.full(k.size, f), local[k])
     return out
+
+
+def frame_points_at(
+    pose: np.ndarray, frame: np.ndarray, local: np.ndarray, t: np.ndarray, c: np.ndarray
+) -> np.ndarray:
+    """(N, 3) the rows (t, c) of ``frame_points(pose, frame, local)``, bit for bit: points
+    ``local[c]`` in frames ``frame[c]`` at knots ``t`` (N,), m; the translation added
+    only at those rows (for the culling tests only)."""
+    if not t.size:
+        return np.zeros((0, 3))
+    if frame.min() != frame.max():  # several frames
+        return frame_points(pose, frame, local)[t, c]
+    f = int(frame[0])
+    T, C = pose.shape[0], frame.size
+    W = (pose[:, f, :3, :3].reshape(3 * T, 3) @ local.T).reshape(T, 3, C)
+    return W[t, :, c] + pose[t, f, :3, 3]
 
 
 def _thin(points: np.ndarray, radius: float) -> np.ndarray:
@@ -357,6 +383,35 @@ class _CullSet(NamedTuple):
     group_bound: np.ndarray
 
 
+class _Pending(NamedTuple):
+    """Clusters still to be looked up (:func:`_open_clusters`): cluster ``c`` (N,) at
+    knot ``t`` (N,), the largest bound of its points there ``bound`` (N,) and its world
+    centre ``centre`` (N, 3), m."""
+
+    t: np.ndarray
+    c: np.ndarray
+    bound: np.ndarray
+    centre: np.ndarray
+
+
+def _open_clusters(s: _CullSet, d: np.ndarray, L: float) -> _Pending:
+    """The clusters of ``s`` neither their group's test nor the lever test leaves out,
+    from the voxel field ``d`` (T, G) at the group centres, m, and its Lipschitz constant
+    L: a group (radius R_g) is out where d - L R_g exceeds its bound, a cluster of a
+    group not out where d - L lever exceeds the cluster's bound (1e-9 m slack for the
+    centres' rounding)."""
+    gr = s.cl.groups
+    open_g = ~(d - L * gr.radius > s.group_bound + 1e-9)  # (T, G)
+    if not open_g.any():  # every group clear: no cluster to test
+        none = np.zeros(0, int)
+        return _Pending(none, none, np.zeros(0), np.zeros((0, 3)))
+    tn, cn = np.nonzero(open_g[:, gr.of])
+    bound = s.bound[tn, cn] if s.bound.ndim == 2 else s.bound[cn]
+    keep = np.nonzero(~(d[tn, gr.of[cn]] - L * s.cl.lever[cn] > bound + 1e-9))[0]
+    tn, cn = tn[keep], cn[keep]
+    return _Pending(tn, cn, bound[keep], frame_points_at(s.pose, s.cl.joint, s.cl.centre, tn, cn))
+
+
 class _Active(NamedTuple):
     """The hinge's active rows (gap > 0): elements ``elem`` (R,) at knots ``t_elem`` with
     gaps ``elem_gap`` and world positions ``elem_pos`` (R, 3); held points ``point`` (R',)
@@ -491,7 +546,13 @@ class SceneClearance:
     def _near_sets(self, sets: list[_CullSet]) -> list[tuple[np.ndarray, np.ndarray]]:
         """:meth:`_near` of each set, with one look-up of the voxel field per level (the
         groups of all sets, then their clusters not left out): the field is evaluated
-        point by point, so each set's answer is the same as its own :meth:`_near`."""
+        point by point, so each set's answer is the same as its own :meth:`_near`.
+
+        A cluster of a group not left out is tested first with the field already read at
+        its group's centre c_g: ``v(c_g) - L lever > bound`` (``lever`` = |c - c_g| + R,
+        the farthest its points can be from c_g, :attr:`Clusters.lever`) leaves it out
+        without a look-up of its own. That test implies the cluster's own (v(c) >= v(c_g)
+        - L |c - c_g|), so the clusters left out are the same as with a look-up of each."""
         L = self.occupancy.lipschitz
         if not np.isfinite(L) or any(s.cl.joint.size == 0 for s in sets) or not sets:
             return [
@@ -501,35 +562,22 @@ class SceneClearance:
         T = sets[0].pose.shape[0]
         centres = [frame_points(s.pose, s.cl.groups.joint, s.cl.groups.centre) for s in sets]
         dg = self._split_distance([c.reshape(-1, 3) for c in centres])
-        none = np.zeros(0, int)
-        open_rows = []
-        for s, d in zip(sets, dg, strict=True):
-            gr = s.cl.groups
-            open_g = ~(d.reshape(T, -1) - L * gr.radius > s.group_bound + 1e-9)  # (T, G)
-            if not open_g.any():  # every group clear: no cluster to test
-                open_rows.append((none, none, np.zeros((0, 3))))
-                continue
-            tn, cn = np.nonzero(open_g[:, gr.of])
-            open_rows.append((tn, cn, frame_points(s.pose, s.cl.joint, s.cl.centre)[tn, cn]))
-        dc = self._split_distance([cc for _, _, cc in open_rows])
+        pending = [_open_clusters(s, d.reshape(T, -1), L) for s, d in zip(sets, dg, strict=True)]
+        dc = self._split_distance([p.centre for p in pending])
         out = []
-        for s, (tn, cn, _), d in zip(sets, open_rows, dc, strict=True):
-            if not tn.size:
-                out.append((none, none))
-                continue
-            bound = np.broadcast_to(s.bound, (T, s.cl.joint.size))
-            near = ~(d - L * s.cl.radius[cn] > bound[tn, cn] + 1e-9)
-            out.append(s.cl.members(tn[near], cn[near]))
+        for s, p, d in zip(sets, pending, dc, strict=True):
+            near = ~(d - L * s.cl.radius[p.c] > p.bound + 1e-9)
+            out.append(s.cl.members(p.t[near], p.c[near]))
         return out
 
     def _split_distance(self, points: list[np.ndarray]) -> list[np.ndarray]:
         """The voxel field (no gradient) at each of several point sets (N_i, 3), m, in one
         call over all of them (the field is evaluated point by point)."""
-        sizes = np.cumsum([p.shape[0] for p in points])
-        if sizes[-1] == 0:
+        ends = list(itertools.accumulate(p.shape[0] for p in points))
+        if ends[-1] == 0:
             return [np.zeros(0) for _ in points]
         d, _ = self.occupancy.distance(np.concatenate(points), gradient=False)
-        return np.split(d, sizes[:-1])
+        return [d[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
 
     def _rows(self, kin: TrajectoryKinematics, *, cull: bool) -> _Rows:
         """The rows evaluated and their world positions (:class:`_Rows`): every sphere at
@@ -635,7 +683,8 @@ class SceneClearance:
             gradient=False,
         )
         gap = self.bound[e] - d[: t.size]  # = _sparse_gaps' elem, row by row
-        ae = np.nonzero((gap > -self._within) & ~self.exempt[t, e])[0]
+        ae = np.nonzero(gap > -self._within)[0]
+        ae = ae[~self.exempt[t[ae], e[ae]]]  # exempt looked up at those rows only
         ae = ae[np.argsort(t[ae] * self.bound.size + e[ae], kind="stable")]
         gap_k = bound_k - d[t.size :]
         ak = np.nonzero(gap_k > -self._within)[0]

@@ -180,7 +180,7 @@ def _evaluate(
         check_residual(res, kin.n_knots, kin.n_joints)
     cost = sum(r.cost() for r in residuals)
     viol = sum(r.violation() for r in residuals)
-    viol += float(np.sum(np.maximum(np.abs(np.diff(Q, axis=0)) - v_step, 0.0)))
+    viol += float(np.sum(np.maximum(np.abs(Q[1:] - Q[:-1]) - v_step, 0.0)))  # = np.diff
     return _Evaluation(kin, residuals, cost, viol)
 
 

@@ -33,14 +33,11 @@ from strep.vocab import MotionSource, OrientationMode, Relation
 def _cross_columns(Jw: np.ndarray, a: np.ndarray) -> np.ndarray:
     """(n, 3, nj): column-wise w_i x a for Jw (n, 3, nj) and vectors a (n, 3)."""
     a = a[:, :, None]
-    return np.stack(
-        (
-            Jw[:, 1] * a[:, 2] - Jw[:, 2] * a[:, 1],
-            Jw[:, 2] * a[:, 0] - Jw[:, 0] * a[:, 2],
-            Jw[:, 0] * a[:, 1] - Jw[:, 1] * a[:, 0],
-        ),
-        axis=1,
-    )
+    out = np.empty((Jw.shape[0], 3, Jw.shape[2]))  # = np.stack of the three rows, axis 1
+    np.subtract(Jw[:, 1] * a[:, 2], Jw[:, 2] * a[:, 1], out=out[:, 0])
+    np.subtract(Jw[:, 2] * a[:, 0], Jw[:, 0] * a[:, 2], out=out[:, 1])
+    np.subtract(Jw[:, 0] * a[:, 1], Jw[:, 1] * a[:, 0], out=out[:, 2])
+    return out
 
 
 def object_poses(kin: TrajectoryKinematics, T_tcp_obj: np.ndarray) -> np.ndarray:
@@ -254,7 +251,9 @@ class SelfCollision:
         t, p = np.nonzero(self.spheres.link_balls.open_pairs(kin.oMi, reach))
         a, b = self.spheres.pairs[p, 0], self.spheres.pairs[p, 1]
         diff = c[t, a] - c[t, b]
-        d = np.linalg.norm(diff, axis=-1) - self.spheres.radius[a] - self.spheres.radius[b]
+        dx, dy, dz = diff[:, 0], diff[:, 1], diff[:, 2]
+        # = np.linalg.norm(diff, axis=-1), bit for bit ((x^2 + y^2) + z^2)
+        d = np.sqrt(dx * dx + dy * dy + dz * dz) - self.spheres.radius[a] - self.spheres.radius[b]
         act = d < reach
         return t[act], p[act], d[act]
 
@@ -354,7 +353,7 @@ def _rowwise_point_jacobian(
         return np.zeros((0, 3, kin.n_joints))
     Jk = kin.J[t_idx]  # (R, 6, nj)
     out = Jk[:, :3] + _cross_columns(Jk[:, 3:], p)
-    if np.min(joint) >= kin.n_joints:  # every point on the last joint: no column masked
+    if joint.min() >= kin.n_joints:  # every point on the last joint: no column masked
         return out
     mask = np.arange(1, kin.n_joints + 1)[None, :] <= joint[:, None]
     return out * mask[:, None, :]

@@ -476,7 +476,7 @@ def test_groups_hold_their_clusters_and_frame_points_match_the_per_point_product
     """The culling's first level: every point of a group's clusters lies within the group's
     radius of its centre, and the cluster and group centres in the world
     (``frame_points``, one product per frame) are the per-point products to 1e-12 m."""
-    from strep.optimize.scene_collision import frame_points, make_clusters
+    from strep.optimize.scene_collision import frame_points, frame_points_at, make_clusters
 
     rng = np.random.default_rng(seed)
     joint = rng.integers(0, 3, 400)
@@ -497,6 +497,21 @@ def test_groups_hold_their_clusters_and_frame_points_match_the_per_point_product
     M = pose[:, cl.joint]
     want = (M[..., :3, :3] @ cl.centre[:, :, None])[..., 0] + M[..., :3, 3]
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    # the lever test's radius: every point of a cluster within its lever of the group's
+    # centre, and never more than the group's radius
+    for c in range(cl.joint.size):
+        members = cl.order[cl.start[c] : cl.start[c + 1]]
+        g = gr.centre[gr.of[c]]
+        assert np.all(np.linalg.norm(pts[members] - g, axis=1) <= cl.lever[c] + 1e-12)
+    assert np.all(cl.lever <= gr.radius[gr.of] + 1e-12)
+    # frame_points_at: the rows (t, c) of frame_points, bit for bit, one frame or several
+    t, c = rng.integers(0, 5, 50), rng.integers(0, cl.joint.size, 50)
+    assert np.array_equal(frame_points_at(pose, cl.joint, cl.centre, t, c), got[t, c])
+    one = np.zeros_like(cl.joint)
+    assert np.array_equal(
+        frame_points_at(pose, one, cl.centre, t, c), frame_points(pose, one, cl.centre)[t, c]
+    )
+    assert frame_points_at(pose, one, cl.centre, t[:0], c[:0]).shape == (0, 3)
 
 
 def test_grasp_penetration_at_one_configuration(panda) -> None:
