@@ -511,6 +511,21 @@ class SceneClearance:
         return self.surface.clusters.groups.upper(self._surface_bound[None])
 
     @functools.cached_property
+    def _cull_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The culling's bounds, each raised by the near rows' reach (computed once per
+        term): per surface cluster (C,) and group (1, G), per held cluster (T, C') and
+        group (T, G'), m."""
+        w = self._within
+        none = np.zeros((self.point_bound.shape[0], 0))
+        held, held_group = self._held_bound if self.points_obj.shape[0] else (none, none)
+        return (
+            self._surface_bound + w,
+            self._surface_group_bound + w,
+            held + w,
+            held_group + w,
+        )
+
+    @functools.cached_property
     def _held_bound(self) -> tuple[np.ndarray, np.ndarray]:
         """Per knot, the largest bound of each held cluster's points (T, C) and of each
         group's (T, G), m (``point_bound`` is fixed for the term's life)."""
@@ -590,31 +605,20 @@ class SceneClearance:
         pts, T_obj = self._held_points(kin)
         K = pts.shape[1]
         sets = []
+        surface_bound, surface_group_bound, held_bound, held_group_bound = self._cull_bounds
         if cull and P:
-            sets.append(
-                _CullSet(
-                    sf.clusters,
-                    kin.oMi,
-                    self._surface_bound + self._within,
-                    self._surface_group_bound + self._within,
-                )
-            )
+            sets.append(_CullSet(sf.clusters, kin.oMi, surface_bound, surface_group_bound))
         if cull and K:
-            held_bound, held_group_bound = self._held_bound
-            sets.append(
-                _CullSet(
-                    self.held_clusters,
-                    T_obj[:, None],
-                    held_bound + self._within,
-                    held_group_bound + self._within,
-                )
-            )
+            sets.append(_CullSet(self.held_clusters, T_obj[:, None], held_bound, held_group_bound))
         near = iter(self._near_sets(sets))
         t_idx, p_idx = next(near) if cull and P else self._all_rows(T, P)
         tk, kk = next(near) if cull and K else self._all_rows(T, K)
-        M = kin.oMi[t_idx, sf.joint[p_idx]]  # (N, 4, 4)
-        sp = (M[:, :3, :3] @ sf.point_joint[p_idx][:, :, None])[..., 0] + M[:, :3, 3]
-        pos = np.concatenate([cs, sp])
+        if t_idx.size:
+            M = kin.oMi[t_idx, sf.joint[p_idx]]  # (N, 4, 4)
+            sp = (M[:, :3, :3] @ sf.point_joint[p_idx][:, :, None])[..., 0] + M[:, :3, 3]
+            pos = np.concatenate([cs, sp])
+        else:  # no surface point near the scene (the usual case far from contact)
+            pos = cs
         t_s, e_s = self._all_rows(T, S)
         t = np.concatenate([t_s, t_idx])
         e = np.concatenate([e_s, S + p_idx])
