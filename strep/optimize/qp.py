@@ -864,15 +864,41 @@ class _Rows:
     def product(self, rows: np.ndarray, V: np.ndarray) -> np.ndarray:
         """``A[rows] @ V`` for sorted ``rows`` and V (n,) or (n, k) C-contiguous."""
         ids, vel, sub = self._split(rows)
-        parts = [V[ids] + 0.0, (0.0 - V[vel]) + V[vel + self.nj]]
+        out = np.empty((rows.size, *V.shape[1:]))
+        a, b = ids.size, ids.size + vel.size
+        np.add(V[ids], 0.0, out=out[:a])
+        np.subtract(0.0, V[vel], out=out[a:b])
+        out[a:b] += V[vel + self.nj]
         if sub.size:
-            parts.append(np.asarray(self._term(sub) @ V))
-        return np.concatenate(parts)
+            self._term_times(self._term(sub), V, out[b:])
+        return out
 
     def times(self, x: np.ndarray) -> np.ndarray:
         """``A @ x``."""
-        nj = self.nj
-        return np.concatenate([x + 0.0, (0.0 - x[:-nj]) + x[nj:], self.term @ x])
+        n, nj, first = self.n, self.nj, self.first
+        out = np.empty(first + self.term.shape[0])
+        np.add(x, 0.0, out=out[:n])
+        np.subtract(0.0, x[:-nj], out=out[n:first])
+        out[n:first] += x[nj:]
+        self._term_times(self.term, x, out[first:])
+        return out
+
+    @staticmethod
+    def _term_times(M: sp.csr_matrix, V: np.ndarray, out: np.ndarray) -> None:
+        """``out = M @ V`` by the kernel scipy's ``@`` calls (``csr_matvec`` or
+        ``csr_matvecs`` into zeros), without its wrappers; scipy's own ``@`` when V is
+        not a C-contiguous float64 array."""
+        if not (V.dtype == np.float64 and V.flags.c_contiguous and M.dtype == np.float64):
+            out[:] = np.asarray(M @ V)
+            return
+        out[:] = 0.0
+        rows, cols = M.shape
+        if V.ndim == 1:
+            _sparsetools.csr_matvec(rows, cols, M.indptr, M.indices, M.data, V, out)
+        else:
+            k = V.shape[1]
+            flat = out.reshape(-1)  # a view: out is a C-contiguous block of rows
+            _sparsetools.csr_matvecs(rows, cols, k, M.indptr, M.indices, M.data, V.ravel(), flat)
 
     def dense(self, rows: np.ndarray) -> np.ndarray:
         """``A[rows].toarray()`` (len(rows), n) for sorted ``rows``."""
