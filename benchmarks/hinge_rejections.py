@@ -63,7 +63,7 @@ def _instrument(log: list, qp_stats: collections.Counter, qp_cpu: collections.Co
     def trial(ctx: Any, terms: Any, st: Any, box: Any, dQ: np.ndarray) -> Any:
         Q_raw = np.clip(st.Q + dQ, box.lo, box.hi)
         ev_raw = sqp._evaluate(ctx, terms, Q_raw, box.v_step)
-        Q_new, ev_new = inner_trial(ctx, terms, st, box, dQ)
+        Q_new, ev_new, ev_first = inner_trial(ctx, terms, st, box, dQ)
         log.append(
             (
                 _hinge_costs(st.ev),
@@ -73,7 +73,7 @@ def _instrument(log: list, qp_stats: collections.Counter, qp_cpu: collections.Co
                 float(np.abs(dQ).max()),
             )
         )
-        return Q_new, ev_new
+        return Q_new, ev_new, ev_first
 
     def solve(self: Any, problem: Any, **k: Any) -> Any:
         c0 = time.process_time()

@@ -365,6 +365,14 @@ class SqpSettings(_Section):
     max_step_rad: float = Field(
         0.5, gt=0, description="Trust-region box |dq| <= this per joint and knot, rad."
     )
+    box_violation_max: float = Field(
+        1e-9,
+        gt=0,
+        description="The trust box max_step_rad holds a QP step only at an iterate whose "
+        "l1 constraint violation (grasp rows [m, rad], velocity rows [rad]) is at most "
+        "this (above it only the damping limits the step, so the box cannot make the "
+        "linearised constraints infeasible).",
+    )
     soc_passes: int = Field(
         2,
         ge=0,
@@ -378,6 +386,28 @@ class SqpSettings(_Section):
         "this), ratio the gain ratio (1 = always x8, the default; 8 measured: 5 % fewer "
         "SQP iterations on the replayed quick bench, the bundled bottle's slow candidate "
         "17 -> 29, docs/optimizer.md).",
+    )
+    contact_box: float = Field(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description="Per-knot trust box after a step rejected at new contacts: at the "
+        "knots (and contact_box_spread neighbours) where a hinge term's cost (scene, table, "
+        "self-collision) rose at the trial point, the next QP's box |dq| is this fraction "
+        "of the rejected step's there; doubled back toward max_step_rad at each accepted "
+        "step (0 = off, the default; docs/optimizer.md).",
+    )
+    contact_box_spread: int = Field(
+        2, ge=0, description="Neighbouring knots each side that share a knot's contact box."
+    )
+    contact_box_regrow: float = Field(
+        2.0, ge=1.0, description="The per-knot box's growth at each accepted step."
+    )
+    contact_box_growth: float = Field(
+        8.0,
+        ge=1.0,
+        description="The damping's growth after a step rejected at new contacts while "
+        "contact_box is on (instead of x8).",
     )
     merit_penalty: float = Field(
         1.0,

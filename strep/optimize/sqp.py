@@ -327,7 +327,9 @@ class _SqpState:
     globalisation: Levenberg-Marquardt damping ``mu``, the l1 merit's penalty ``rho``,
     the QP's warm-start duals, whether the trust box is off after a failed QP; ``slow``
     the accepted steps in a row that lowered the merit by less than ``sqp.stall_cost_rel``
-    (relative) at a feasible iterate (a rejected step leaves it as it is)."""
+    (relative) at a feasible iterate (a rejected step leaves it as it is); ``knot_box``
+    (T,) rad the per-knot trust box after steps rejected at new contacts
+    (``sqp.contact_box``; None: the box ``sqp.max_step_rad`` at every knot)."""
 
     Q: np.ndarray
     ev: _Evaluation
@@ -339,6 +341,7 @@ class _SqpState:
     status: Status = "max_iterations"
     qp_iters: list[int] = field(default_factory=list)
     slow: int = 0
+    knot_box: np.ndarray | None = None
 
 
 def optimize_candidate(
@@ -488,13 +491,16 @@ def _sqp_iteration(
     # the trust box must not make the linear constraints infeasible: while the iterate
     # violates them (e.g. an initial guess faster than the velocity limits), only the
     # damping limits the step
-    max_step = 1e3 if (st.box_off or st.ev.violation > 1e-9) else s.sqp.max_step_rad
+    max_step = (
+        1e3 if (st.box_off or st.ev.violation > s.sqp.box_violation_max) else s.sqp.max_step_rad
+    )
+    q_lower, q_upper = _knot_bounds(st, box, max_step < 1e3)
     problem = build_qp(
         ctx.pattern,
         st.ev.residuals,
         st.Q,
-        q_lower=box.lo,
-        q_upper=box.hi,
+        q_lower=q_lower,
+        q_upper=q_upper,
         dq_velocity_max=box.v_step,
         damping=st.mu,
         max_step=max_step,
@@ -518,7 +524,7 @@ def _sqp_iteration(
     if y_cons.size:
         st.rho = max(st.rho, 2.0 * float(np.max(np.abs(y_cons))))
     dQ = dx.reshape(-1, st.Q.shape[1])
-    Q_new, ev_new = _trial_point(ctx, terms, st, box, dQ)
+    Q_new, ev_new, ev_raw = _trial_point(ctx, terms, st, box, dQ)
     # predicted decrease of the Gauss-Newton model (without the damping term)
     pred = -(problem.objective(dx) - 0.5 * st.mu * float(dx @ dx))
     pred += st.rho * st.ev.violation  # the linearised constraints are met
@@ -533,17 +539,65 @@ def _sqp_iteration(
         trace.append(_trace_entry(st, ev_new, merit_old, ratio, step, accepted, sol))
     if accepted:
         return _accept(ctx.settings, st, Q_new, ev_new, ratio, actual, merit_old, step)
-    return _reject(ctx.settings, st, step, ratio)
+    if s.sqp.contact_box > 0:
+        rose = _contact_knots(st.ev, ev_raw, st.Q.shape[0])
+        _contact_box(s, st, dQ, rose)
+        # the contact growth only while the per-knot box holds the next step
+        return _reject(s, st, step, ratio, contact=bool(rose.any()) and max_step < 1e3)
+    return _reject(s, st, step, ratio)
+
+
+def _knot_bounds(st: _SqpState, box: _Box, boxed: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The QP's joint bounds: the box's ``lo``/``hi`` (nj,), or with a per-knot trust box
+    (``st.knot_box``, and ``boxed``: the trust box is on) (T, nj) [rad], the joint
+    bounds narrowed to ``st.Q`` +- the knot's box."""
+    if st.knot_box is None or not boxed:
+        return box.lo, box.hi
+    kb = st.knot_box[:, None]
+    return np.maximum(box.lo, st.Q - kb), np.minimum(box.hi, st.Q + kb)
+
+
+def _contact_knots(ev: _Evaluation, ev_trial: _Evaluation, T: int) -> np.ndarray:
+    """(T,) bool: the knots where the hinge terms' summed cost (scene, table,
+    self-collision: rows that exist where the penalty is active) is higher at the trial
+    point's evaluation ``ev_trial`` than at ``ev``."""
+
+    def per_knot(e: _Evaluation) -> np.ndarray:
+        c = np.zeros(T)
+        for r in e.residuals:
+            if r.hinge and r.kind == "cost" and r.r.shape[0]:
+                np.add.at(c, r.knots, np.sum(r.weight * r.r**2, axis=1))
+        return c
+
+    before = per_knot(ev)
+    return np.asarray(per_knot(ev_trial) > before * (1.0 + 1e-4) + 1e-12)
+
+
+def _contact_box(s: OptimizerSettings, st: _SqpState, dQ: np.ndarray, rose: np.ndarray) -> None:
+    """After a step ``dQ`` (T, nj) [rad] rejected with new hinge cost at the knots
+    ``rose`` (T,) bool: the per-knot box of those knots and ``sqp.contact_box_spread``
+    neighbours each side becomes at most ``sqp.contact_box`` times the rejected step's
+    max |dq| there (not below 1e-3 rad)."""
+    if not rose.any():
+        return
+    n = s.sqp.contact_box_spread
+    near = np.convolve(rose.astype(float), np.ones(2 * n + 1), mode="same") > 0
+    knot_step = np.abs(dQ).max(axis=1)
+    kb = st.knot_box if st.knot_box is not None else np.full(rose.size, s.sqp.max_step_rad)
+    tight = np.maximum(s.sqp.contact_box * knot_step, 1e-3)
+    st.knot_box = np.where(near, np.minimum(kb, tight), kb)
 
 
 def _trial_point(
     ctx: OptimizerContext, terms: Sequence[Term], st: _SqpState, box: _Box, dQ: np.ndarray
-) -> tuple[np.ndarray, _Evaluation]:
+) -> tuple[np.ndarray, _Evaluation, _Evaluation]:
     """``st.Q + dQ`` clipped to the box, and its evaluation; when it does not lower the
     merit, up to ``sqp.soc_passes`` second-order corrections of it, each kept while it
-    lowers the trial point's merit (stop once the merit is below ``st``'s)."""
+    lowers the trial point's merit (stop once the merit is below ``st``'s). Also returns
+    the evaluation of the uncorrected point."""
     Q_new = np.clip(st.Q + dQ, box.lo, box.hi)
     ev_new = _evaluate(ctx, terms, Q_new, box.v_step)
+    ev_raw = ev_new
     merit_old = st.ev.merit(st.rho)
     for _ in range(ctx.settings.sqp.soc_passes):
         if ev_new.merit(st.rho) <= merit_old:
@@ -556,7 +610,7 @@ def _trial_point(
         if ev_soc.merit(st.rho) >= ev_new.merit(st.rho):
             break
         Q_new, ev_new = Q_soc, ev_soc
-    return Q_new, ev_new
+    return Q_new, ev_new, ev_raw
 
 
 def _trace_entry(
@@ -601,6 +655,9 @@ def _accept(
     both only at an iterate within ``sqp.tol_violation`` of its constraints."""
     rel = actual / max(abs(merit_old), 1e-12)
     st.Q, st.ev = Q_new, ev_new
+    if st.knot_box is not None:  # the per-knot box grows back after each accepted step
+        kb = np.minimum(s.sqp.contact_box_regrow * st.knot_box, s.sqp.max_step_rad)
+        st.knot_box = None if bool(np.all(kb >= s.sqp.max_step_rad)) else kb
     if ratio > 0.75:
         st.mu = max(st.mu / 5.0, s.sqp.damping_min)
     elif ratio < 0.25:
@@ -620,11 +677,16 @@ def _accept(
     return False
 
 
-def _reject(s: OptimizerSettings, st: _SqpState, step: float, ratio: float) -> bool:
+def _reject(
+    s: OptimizerSettings, st: _SqpState, step: float, ratio: float, *, contact: bool = False
+) -> bool:
     """Refuse the step and raise the damping (x8, or x8 min(-ratio,
-    ``sqp.reject_growth_cap``) after a gain ``ratio`` below -1); True when the step was
-    already below the tolerance (converged) or the damping reached its cap (stalled)."""
+    ``sqp.reject_growth_cap``) after a gain ``ratio`` below -1; x ``sqp.contact_box_growth``
+    when ``contact``: a per-knot box holds the knots of new contacts); True when the step
+    was already below the tolerance (converged) or the damping reached its cap (stalled)."""
     growth = 8.0 * (min(-ratio, s.sqp.reject_growth_cap) if ratio < -1.0 else 1.0)
+    if contact:
+        growth = s.sqp.contact_box_growth
     st.mu = min(st.mu * growth, s.sqp.damping_max)
     if step < s.sqp.tol_step_rad:
         st.status = "converged"
