@@ -585,8 +585,10 @@ def _contact_box(s: OptimizerSettings, st: _SqpState, dQ: np.ndarray, rose: np.n
     max |dq| there (not below 1e-3 rad)."""
     if not rose.any():
         return
-    n = s.sqp.contact_box_spread
-    near = np.convolve(rose.astype(float), np.ones(2 * n + 1), mode="same") > 0
+    # within contact_box_spread knots of a knot in rose (any spread, any T: a convolution
+    # "same" returns max(T, 2 n + 1) values)
+    gap = np.abs(np.arange(rose.size)[:, None] - np.flatnonzero(rose)[None, :])
+    near = gap.min(axis=1) <= s.sqp.contact_box_spread
     knot_step = np.abs(dQ).max(axis=1)
     kb = st.knot_box if st.knot_box is not None else np.full(rose.size, s.sqp.max_step_rad)
     tight = np.maximum(s.sqp.contact_box * knot_step, 1e-3)

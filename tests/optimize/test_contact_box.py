@@ -80,6 +80,27 @@ def test_box_narrows_at_the_contact_knots_and_neighbours_and_grows_back() -> Non
     assert st.knot_box is None  # back to sqp.max_step_rad everywhere
 
 
+def test_box_spread_wider_than_the_knots_covers_them_all() -> None:
+    """A spread whose window (2 spread + 1 knots) is longer than the trajectory (a short
+    reference, or a large ``contact_box_spread``): every knot within the spread narrows,
+    the others keep their box, and the box keeps one value per knot."""
+    s = _settings(contact_box=0.5, contact_box_spread=2)
+    st = _SqpState(Q=np.zeros((4, NJ)), ev=_ev([], []), mu=1e-3, rho=1.0)
+    rose = np.array([False, False, False, True])
+    _contact_box(s, st, np.full((4, NJ), 0.2), rose)
+    assert st.knot_box is not None and st.knot_box.shape == (4,)
+    np.testing.assert_allclose(st.knot_box, [0.5, 0.1, 0.1, 0.1])
+    st = _state()
+    rose = np.zeros(T, bool)
+    rose[[0, 9]] = True
+    step = np.full((T, NJ), 0.4)
+    _contact_box(_settings(contact_box=0.5, contact_box_spread=3 * T), st, step, rose)
+    assert st.knot_box is not None
+    np.testing.assert_allclose(st.knot_box, np.full(T, 0.2))
+    _contact_box(_settings(contact_box=0.25, contact_box_spread=0), st, step, rose)
+    np.testing.assert_allclose(st.knot_box, [0.1] + [0.2] * (T - 2) + [0.1])
+
+
 def test_knot_bounds_hold_the_box_and_are_the_old_arrays_when_off() -> None:
     box = _Box(lo=np.full(NJ, -2.0), hi=np.full(NJ, 2.0), v_step=np.ones((T - 1, NJ)))
     st = _state()
