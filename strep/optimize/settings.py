@@ -19,7 +19,7 @@ import difflib
 from collections.abc import Mapping
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 TermKind = Literal["cost", "constraint"]
 
@@ -314,8 +314,9 @@ class ProblemSettings(_Section):
         0,
         ge=0,
         description="Coarse-to-fine solve: each candidate is first optimized on at most "
-        "this many knots, and the fine SQP starts from that solution interpolated to the "
-        "fine knots (strep.optimize.coarse; 0 = off, the direct solve).",
+        "this many knots (>= 2), and the fine SQP starts from that "
+        "solution interpolated to the fine knots (strep.optimize.coarse; 0 = off, the "
+        "direct solve).",
     )
     coarse_min_missed: int = Field(
         0,
@@ -338,6 +339,16 @@ class ProblemSettings(_Section):
         "inside a batch/bench worker), 1 = sequential, N = at most N; the results are the "
         "same bit for bit (strep.optimize.parallel).",
     )
+
+    @field_validator("coarse_knots")
+    @classmethod
+    def _coarse_knots_off_or_two(cls, v: int) -> int:
+        """0 (off) or at least 2, like ``max_knots``: a schedule has 2 knots or more."""
+        if v == 1:
+            raise ValueError(
+                "coarse_knots must be 0 (off) or at least 2 (knots of the coarse solve)"
+            )
+        return v
 
 
 class SqpSettings(_Section):
@@ -418,16 +429,23 @@ class SqpSettings(_Section):
         "step (0 = off, the default; docs/optimizer.md).",
     )
     contact_box_spread: int = Field(
-        2, ge=0, description="Neighbouring knots each side that share a knot's contact box."
+        2,
+        ge=0,
+        description="Neighbouring knots each side that share a knot's contact box (0 = "
+        "the knots of new contacts only).",
     )
     contact_box_regrow: float = Field(
-        2.0, ge=1.0, description="The per-knot box's growth at each accepted step."
+        2.0,
+        ge=1.0,
+        description="The per-knot box's growth factor at each accepted step (up to "
+        "max_step_rad, where the per-knot box ends; 1 = it stays).",
     )
     contact_box_growth: float = Field(
         8.0,
         ge=1.0,
-        description="The damping's growth after a step rejected at new contacts while "
-        "contact_box is on (instead of x8).",
+        description="The damping's growth factor after a step rejected at new contacts "
+        "while contact_box is on and the trust box held that step (instead of the usual x8, "
+        "or x8 min(-gain, reject_growth_cap)).",
     )
     merit_penalty: float = Field(
         1.0,

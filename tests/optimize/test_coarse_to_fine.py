@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from strep.optimize.coarse import coarse_context, interpolate_knots, optimize_coarse_to_fine
 from strep.optimize.robot import load_panda
@@ -137,3 +138,31 @@ def test_off_select_grasp_is_the_direct_solve_bit_for_bit(case) -> None:
         settings=_settings(candidate_workers=1, coarse_knots=30),
     )
     assert all(c.notes[0].startswith("coarse-to-fine: ") for c in on.candidates)
+
+
+def test_a_candidate_below_coarse_min_missed_is_the_direct_solve_bit_for_bit() -> None:
+    """``problem.coarse_min_missed`` above the guess's missed knots: the candidate takes
+    the direct solve from the guess already made (its time scale passed on), equal to
+    ``optimize_candidate`` bit for bit, notes included, with no coarse stage. The case (a
+    60 cm placement in 2 s) has knots the guess's IK misses and a time scale > 1, which
+    ``optimize_candidate`` would read differently from the guess alone."""
+    T0 = _T0()
+    ref = placement_reference(T0, n_samples=60, distance=0.6, yaw_total=0.4)
+    grasp = top_grasps(T0, 1)[0]
+    ctx = _ctx(ref, _settings(coarse_knots=20, coarse_min_missed=10**6))
+    coarse = coarse_context(ctx)
+    assert coarse is not None
+    direct = optimize_candidate(ctx, grasp, T0)
+    assert direct.time_scale > 1.0 and any("IK missed" in n for n in direct.notes)  # premise
+    res = optimize_coarse_to_fine(ctx, coarse, grasp, T0)
+    np.testing.assert_array_equal(res.q, direct.q)
+    assert res.notes == direct.notes
+    assert not any(n.startswith("coarse-to-fine") for n in res.notes)
+    assert res.iterations == direct.iterations and res.selection_cost == direct.selection_cost
+    assert res.time_scale == direct.time_scale and res.feasible == direct.feasible
+
+
+def test_coarse_knots_1_is_refused() -> None:
+    with pytest.raises(ValidationError, match="coarse_knots must be 0"):
+        _settings(coarse_knots=1)
+    assert _settings(coarse_knots=2).problem.coarse_knots == 2
