@@ -26,10 +26,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy loads BLAS, or it has no effect
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
 
 HINGE = ("scene", "table", "self_collision")
 RATIO_BINS = (0.0, 0.05, 0.1, 0.2, 0.5, 1.0, np.inf)

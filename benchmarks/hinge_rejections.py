@@ -21,10 +21,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy loads BLAS, or it has no effect
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
 
 HINGE = ("scene", "table", "self_collision")
 
