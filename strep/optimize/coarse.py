@@ -13,7 +13,9 @@ candidates.
 Fallback, so no candidate the direct solve finds feasible is lost to it: a coarse solve
 that ends infeasible, or a fine solve from it that ends infeasible, is followed by the
 direct solve (the per-knot IK guess), whose result is returned. The CPU of every stage
-is the candidate's (``select_grasp`` times the whole call). Measured in
+is the candidate's (``select_grasp`` times the whole call). Grasps turned about their bar
+(:func:`strep.optimize.scene_variants.turn_about_bar`, when the open gripper does not fit
+or is in the scene at the grasp) take the direct solve. Measured in
 ``docs/optimizer.md``, "Coarse-to-fine solve".
 """
 

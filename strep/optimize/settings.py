@@ -315,8 +315,8 @@ class ProblemSettings(_Section):
         ge=0,
         description="Coarse-to-fine solve: each candidate is first optimized on at most "
         "this many knots (>= 2), and the fine SQP starts from that "
-        "solution interpolated to the fine knots (strep.optimize.coarse; 0 = off, the "
-        "direct solve).",
+        "solution interpolated to the fine knots (strep.optimize.coarse; grasps turned "
+        "about their bar take the direct solve; 0 = off, the direct solve).",
     )
     coarse_min_missed: int = Field(
         0,
