@@ -279,7 +279,8 @@ def _distance_per_axis(occ, p):
 )
 def test_distance_on_stacked_axes_equals_the_per_axis_lookup(seed: int, shape, n: int) -> None:
     """The (3, N) / (8, N) look-up gives the per-axis one's distances and gradients bit
-    for bit (inside, on cell faces, clamped, outside the grid)."""
+    for bit (inside, on cell faces, clamped, outside the grid; and a batch with every
+    point inside)."""
     from strep.grounding.occupancy import SceneOccupancy
 
     rng = np.random.default_rng(seed)
@@ -290,11 +291,14 @@ def test_distance_on_stacked_axes_equals_the_per_axis_lookup(seed: int, shape, n
         occ = SceneOccupancy(rng.normal(0.0, 0.05, 3), 0.02, sdf, 0, 0.0, np.zeros((0, 3)))
     q = rng.uniform(-0.3, 0.3, (n, 3))
     q[: n // 3] = occ.origin + rng.integers(-3, 12, (n // 3, 3)) * 0.5 * occ.voxel_m
-    for gradient in (True, False):
-        d, g = occ.distance(q, gradient=gradient)
-        d_ref, g_ref = _distance_per_axis(occ, q)
-        assert np.array_equal(d, d_ref)
-        assert np.array_equal(g, g_ref if gradient else np.zeros_like(q))
+    # and every point in the grid's box (the look-up skips the distance to the box then)
+    inside = np.clip(q, occ.origin, occ.origin + (np.array(occ.shape) - 1) * occ.voxel_m)
+    for p in (q, inside):
+        for gradient in (True, False):
+            d, g = occ.distance(p, gradient=gradient)
+            d_ref, g_ref = _distance_per_axis(occ, p)
+            assert np.array_equal(d, d_ref)
+            assert np.array_equal(g, g_ref if gradient else np.zeros_like(p))
 
 
 def test_occlusion_shadow_makes_a_seen_face_a_slab() -> None:
