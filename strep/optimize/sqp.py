@@ -564,8 +564,9 @@ def _knot_bounds(st: _SqpState, box: _Box, boxed: bool) -> tuple[np.ndarray, np.
 
 def _contact_knots(ev: _Evaluation, ev_trial: _Evaluation, T: int) -> np.ndarray:
     """(T,) bool: the knots where the hinge terms' summed cost (scene, table,
-    self-collision: rows that exist where the penalty is active) is higher at the trial
-    point's evaluation ``ev_trial`` than at ``ev``."""
+    self-collision: rows that exist where the penalty is active; sum w r^2 per knot) is
+    higher at the trial point's evaluation ``ev_trial`` than at ``ev`` (by more than 1e-4
+    of it plus 1e-12, so rounding does not count as a new contact)."""
 
     def per_knot(e: _Evaluation) -> np.ndarray:
         c = np.zeros(T)
