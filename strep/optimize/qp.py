@@ -419,7 +419,8 @@ def build_qp(
     ``residuals`` (costs and constraints alike).
 
     ``dq_velocity_max`` (T-1, nj): hard bound on ``|q_{t+1} - q_t|``. Joint bounds
-    ``q_lower``/``q_upper`` (nj,). A block ``"<hinge>:near"`` of the pattern holds the
+    ``q_lower``/``q_upper`` [rad]: (nj,), or (T, nj) per knot (``sqp.contact_box``'s
+    tighter box at knots near a new contact). A block ``"<hinge>:near"`` of the pattern holds the
     near-contact rows of that hinge term (:func:`near_contact_rows`).
     """
     T, nj = Q.shape
