@@ -288,21 +288,21 @@ def initial_guess(
     n = ctx.schedule.n_knots
     stride = s.problem.guess_stride if s.problem.guess_stride > 0 else max(1, int(np.ceil(n / 34)))
     solve_at = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
-    targets = np.empty((n, 4, 4))
+    targets = np.array(ref)  # the reference poses; their rotations replaced below
     R_prev = (ctx.panda_tcp(q0) @ T_tcp_obj)[:3, :3]
-    axes = [_held_axes(spec) for spec in ctx.reference.phases]
-    for t in range(n):
-        phase = int(ctx.schedule.phase[t])
-        spec = ctx.reference.phases[phase]
-        targets[t] = ref[t]
-        targets[t, :3, :3] = R_prev = _next_target(R_prev, spec, axes[phase], ref[t, :3, :3])
+    phases = ctx.reference.phases
+    axes = [_held_axes(spec) for spec in phases]
+    for t, phase in enumerate(ctx.schedule.phase.tolist()):
+        R_prev = _next_target(R_prev, phases[phase], axes[phase], ref[t, :3, :3])
+        targets[t, :3, :3] = R_prev
+    T_obj_tcp = np.linalg.inv(T_tcp_obj)  # the same inverse at every knot, computed once
     nj = ctx.panda.nq
     Q_solved = np.empty((solve_at.size, nj))
     ok_solved = np.ones(solve_at.size, dtype=bool)
     Q_solved[0] = q0
     for i in range(1, solve_at.size):
         k = int(solve_at[i])
-        res = _guess_knot(ctx, targets[k], T_tcp_obj, Q_solved[i - 1], k, free_axis)
+        res = _guess_knot(ctx, targets[k], T_tcp_obj, T_obj_tcp, Q_solved[i - 1], k, free_axis)
         Q_solved[i] = res.q
         ok_solved[i] = res.success
     knots = np.arange(n)
@@ -332,12 +332,14 @@ def _guess_knot(
     ctx: OptimizerContext,
     target_obj: np.ndarray,
     T_tcp_obj: np.ndarray,
+    T_obj_tcp: np.ndarray,
     seed: np.ndarray,
     knot: int,
     free_axis: bool,
 ) -> IkResult:
     """IK of one knot of the initial guess from ``seed`` (nj,) [rad]: the TCP to
-    ``target_obj @ inv(T_tcp_obj)`` (world, (4, 4)); with ``free_axis``, at a knot of a
+    ``target_obj @ T_obj_tcp`` (world, (4, 4); ``T_obj_tcp`` = ``inv(T_tcp_obj)``, computed
+    by the caller once for all knots); with ``free_axis``, at a knot of a
     phase that leaves the rotation about an object axis free, the held object to
     ``target_obj`` up to that rotation (:func:`strep.optimize.ik.solve_ik_free_axis`)."""
     spec = ctx.reference.phases[int(ctx.schedule.phase[knot])]
@@ -356,7 +358,7 @@ def _guess_knot(
         )
     return solve_ik(
         ctx.panda,
-        target_obj @ np.linalg.inv(T_tcp_obj),
+        target_obj @ T_obj_tcp,
         seed,
         max_iters=15,
         tol_pos=5e-4,
