@@ -380,6 +380,15 @@ class SqpSettings(_Section):
         description="A step that lowers the merit by less than this (relative) counts as "
         "slow; see stall_iterations.",
     )
+    converge_min_ratio: float = Field(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description="The merit-decrease tests (tol_cost_rel, tol_cost_abs) stop the loop only "
+        "on an accepted step whose gain ratio (actual over predicted decrease) is at least "
+        "this: a small decrease from a step the model mispredicted is not convergence "
+        "(0 = any accepted step, the default).",
+    )
     stall_iterations: int = Field(
         0,
         ge=0,

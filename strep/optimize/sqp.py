@@ -726,11 +726,10 @@ def _accept(
     elif ratio < 0.25:
         st.mu = min(st.mu * 2.0, s.sqp.damping_max)
     feasible = st.ev.violation <= s.sqp.tol_violation
-    if feasible and (
-        step < s.sqp.tol_step_rad
-        or 0 <= rel < s.sqp.tol_cost_rel
-        or 0 <= actual < s.sqp.tol_cost_abs
-    ):
+    small_decrease = ratio >= s.sqp.converge_min_ratio and (
+        0 <= rel < s.sqp.tol_cost_rel or 0 <= actual < s.sqp.tol_cost_abs
+    )
+    if feasible and (step < s.sqp.tol_step_rad or small_decrease):
         st.status = "converged"
         return True
     st.slow = st.slow + 1 if feasible and rel < s.sqp.stall_cost_rel else 0

@@ -58,6 +58,25 @@ def test_a_tiny_merit_decrease_stops_the_loop_only_at_a_feasible_iterate() -> No
         assert st.status == ("converged" if done else "max_iterations")
 
 
+def test_a_tiny_decrease_from_a_mispredicted_step_is_not_convergence_when_asked() -> None:
+    # qp28's II microwave v2: a candidate stopped "converged" on an accepted step of gain
+    # ratio 0.003 (actual over predicted decrease) after two rejections
+    Q = np.zeros((3, 7))
+    on = OptimizerSettings.model_validate({"sqp": {"converge_min_ratio": 0.1}})
+    for s, ratio, done in (
+        (OptimizerSettings(), 0.003, True),  # the default: any accepted step counts
+        (on, 0.003, False),
+        (on, 0.1, True),
+        (on, 0.9, True),
+    ):
+        st = _SqpState(Q=Q, ev=_evaluation(1.0, 0.0), mu=1e-2, rho=1.0)
+        stop = _accept(s, st, Q, _evaluation(1.0 - 1e-6, 0.0), ratio, 1e-6, 1.0, 1e-2)
+        assert stop is done, (s.sqp.converge_min_ratio, ratio)
+        # a step below tol_step_rad stops the loop whatever the ratio
+        st = _SqpState(Q=Q, ev=_evaluation(1.0, 0.0), mu=1e-2, rho=1.0)
+        assert _accept(s, st, Q, _evaluation(1.0 - 1e-6, 0.0), ratio, 1e-6, 1.0, 1e-7)
+
+
 def test_slow_steps_in_a_row_stop_the_loop_and_a_fast_or_infeasible_one_resets_the_run() -> None:
     s = OptimizerSettings.model_validate({"sqp": {"stall_iterations": 2}})
     assert OptimizerSettings().sqp.stall_iterations == 0  # off by default
