@@ -7,7 +7,7 @@ capture``; candidates in sequence, the settings as its ``replay`` sets them, the
 near-surface field built first as ``strep.stages.compile`` does) with the candidate's
 parts timed by ``time.process_time``:
 the whole candidate (``select._optimize_reachable``, the span of ``solve_cpu_s``), the SQP
-loop (``sqp._sqp_iteration``), and outside it the initial guess (``sqp._initial_knots``),
+loop (``sqp._sqp_iteration``), and outside it the initial guess (``sqp.initial_knots``),
 the terms (``sqp._candidate_terms``), ``sqp._finish``, the variant search and the gripper
 fit search. Prints the mean CPU ms per candidate over all candidates and over those with
 100 knots (the bench's T = 100); ``OUT.json`` keeps the per-candidate rows. "outside" is
@@ -53,7 +53,7 @@ def _instrument(acc: dict[str, float], rows: list[dict[str, float]]) -> None:
 
     for mod, name, key in (
         (sqp, "_sqp_iteration", "loop"),
-        (sqp, "_initial_knots", "guess"),
+        (sqp, "initial_knots", "guess"),
         (sqp, "_candidate_terms", "terms"),
         (sqp, "_finish", "finish"),
         (select, "search_variant", "variant"),

@@ -32,7 +32,7 @@ from scipy.interpolate import PchipInterpolator
 from strep.optimize.ik import solve_ik, solve_ik_multistart
 from strep.optimize.problem import grasp_transform
 from strep.optimize.result import CandidateResult
-from strep.optimize.sqp import OptimizerContext, _initial_knots, _time_scale, optimize_candidate
+from strep.optimize.sqp import OptimizerContext, guess_time_scale, initial_knots, optimize_candidate
 
 
 def coarse_context(ctx: OptimizerContext) -> OptimizerContext | None:
@@ -173,8 +173,8 @@ def _direct_guess(
         return None
     notes: list[str] = []
     T_tcp_obj = grasp_transform(T_grasp, T_world_obj0)
-    Q, ik_ok = _initial_knots(ctx, ik0.q, T_tcp_obj, None, notes)
-    return Q, _time_scale(ctx, Q, ik_ok, notes), notes, int(np.sum(~ik_ok))
+    Q, ik_ok = initial_knots(ctx, ik0.q, T_tcp_obj, None, notes)
+    return Q, guess_time_scale(ctx, Q, ik_ok, notes), notes, int(np.sum(~ik_ok))
 
 
 def _resample_linear(Q: np.ndarray, t: np.ndarray, t_new: np.ndarray) -> np.ndarray:

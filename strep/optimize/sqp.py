@@ -447,9 +447,9 @@ def optimize_candidate(
         )
         return _rejected(ctx, grasp_index, "grasp_unreachable", [msg], T_tcp_obj, T_grasp, t_start)
 
-    Q, ik_ok = _initial_knots(ctx, ik0.q, T_tcp_obj, q_init, notes)
+    Q, ik_ok = initial_knots(ctx, ik0.q, T_tcp_obj, q_init, notes)
     if q_init is None or time_scale is None:
-        time_scale = _time_scale(ctx, Q, ik_ok, notes)
+        time_scale = guess_time_scale(ctx, Q, ik_ok, notes)
     dt = ctx.schedule.dt * time_scale
     box = _Box(
         lo=ctx.panda.q_lower + s.limits.joint_limit_margin_rad,
@@ -482,7 +482,7 @@ def optimize_candidate(
     )
 
 
-def _initial_knots(
+def initial_knots(
     ctx: OptimizerContext,
     q0: np.ndarray,
     T_tcp_obj: np.ndarray,
@@ -510,7 +510,9 @@ def _initial_knots(
     return Q, ik_ok
 
 
-def _time_scale(ctx: OptimizerContext, Q: np.ndarray, ik_ok: np.ndarray, notes: list[str]) -> float:
+def guess_time_scale(
+    ctx: OptimizerContext, Q: np.ndarray, ik_ok: np.ndarray, notes: list[str]
+) -> float:
     """How much slower than the reference's own timing the knots are spaced (>= 1): the
     guess's joint-velocity demand over consecutive knots both reached by IK, against the
     limits' usable fraction, times the margin, capped at :data:`MAX_TIME_SCALE` (1 when
