@@ -300,7 +300,10 @@ def test_a_ctrl_c_right_at_the_start_of_a_served_compile_ends_it_with_130(
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=300)
         assert proc.returncode == 130, err[-2000:]
-        assert err == "" or err.startswith("Exception ignored"), err[-2000:]
+        # silent (the signal came before the command ran), "interrupted" (the CLI's own
+        # message: it came inside the command), or Python's note of a KeyboardInterrupt it
+        # ignored (raised again at the next stage); never exit 3's "internal error"
+        assert err in ("", "interrupted\n") or err.startswith("Exception ignored"), err[-2000:]
         assert not (d / "out" / "trajectory.npz").exists()
 
 
